@@ -1,0 +1,136 @@
+"""The baseline stage: run a hand-made controller on CartPole-v0 for a number of trials.
+
+Trial i (0-based) resets a fresh episode with ``env_seed = derive_env_seed(seed, i)``.
+Outputs (docs/formats.md), written atomically after every episode has run:
+
+* ``<out>/returns.csv``: ``trial,env_seed,return``
+* ``<out>/metrics.json``: controller, trials, seed, mean, std (population, ddof=0), min,
+  max, perfect_fraction, gym_error (std / 9), solved (mean >= 195).
+"""
+
+from __future__ import annotations
+
+import numbers
+import warnings
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from cpreplicate.config import CONTROLLER_NAMES
+from cpreplicate.controllers import get_controller
+from cpreplicate.errors import BadInput
+from cpreplicate.io import write_csv_atomic, write_json_atomic
+from cpreplicate.stats import describe
+
+ENV_ID = "CartPole-v0"
+MAX_RETURN = 200  # CartPole-v0's episode cap
+SOLVED_THRESHOLD = 195.0  # Gym's rule: average reward >= 195 over 100 trials
+GYM_ERROR_DIVISOR = 9.0  # Gym's old "error" = std / (sqrt(100) - 1)
+
+ENV_SEED_DERIVATION = (
+    "env_seed = int(numpy.random.SeedSequence([seed, i]).generate_state(1)[0]), "
+    "a uint32 hash of (base seed, 0-based trial index i)"
+)
+
+
+def derive_env_seed(seed: int, i: int) -> int:
+    """The reset seed of trial ``i`` under base seed ``seed``.
+
+    ``int(np.random.SeedSequence([seed, i]).generate_state(1)[0])``: numpy's SeedSequence
+    hashes the pair (seed, i) into a uint32, so the result depends on nothing but (seed, i)
+    (same on every machine and numpy version that keeps SeedSequence's documented
+    algorithm) and differs between pairs except for ~2^-32 hash collisions (none among
+    seeds 0-99 x trials 0-999; tests check a sample)."""
+    return int(np.random.SeedSequence([int(seed), int(i)]).generate_state(1)[0])
+
+
+def run_episodes(act: Callable[[np.ndarray], int], env_seeds: Sequence[int]) -> list[int]:
+    """Play one CartPole-v0 episode per entry of ``env_seeds`` (``env.reset(seed=...)``),
+    choosing every action with ``act(obs)``; return each episode's return (1..200).
+
+    ``obs`` is gymnasium's float32 observation of shape (4,); ``act`` must return 0 or 1."""
+    with warnings.catch_warnings():
+        # gymnasium flags v0 as out of date; the paper's 200-step, 195-threshold v0 is the point.
+        warnings.filterwarnings("ignore", message=".*CartPole-v0 is out of date.*")
+        env = gym.make(ENV_ID)
+    returns: list[int] = []
+    try:
+        for env_seed in env_seeds:
+            obs, _ = env.reset(seed=int(env_seed))
+            total = 0.0
+            done = False
+            while not done:
+                obs, reward, terminated, truncated, _ = env.step(int(act(obs)))
+                total += float(reward)
+                done = terminated or truncated
+            returns.append(int(round(total)))
+    finally:
+        env.close()
+    return returns
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _validate(controller: Any, trials: Any, seed: Any) -> None:
+    if not _is_int(trials) or trials < 1:
+        raise BadInput(f"--trials {trials} is not allowed; trials must be an integer >= 1")
+    if not _is_int(seed) or seed < 0:
+        raise BadInput(f"--seed {seed} is not allowed; seed must be an integer >= 0")
+    if controller not in CONTROLLER_NAMES:
+        get_controller(controller)  # raises BadInput naming the allowed controllers
+
+
+def metrics_from_returns(controller: str, trials: int, seed: int, returns: Sequence[int]) -> dict:
+    """metrics.json's content for the given episode returns (std is population, ddof=0)."""
+    d = describe(returns)
+    return {
+        "controller": controller,
+        "trials": int(trials),
+        "seed": int(seed),
+        "mean": d["mean"],
+        "std": d["std"],
+        "min": d["min"],
+        "max": d["max"],
+        "perfect_fraction": float(np.mean(np.asarray(returns) == MAX_RETURN)),
+        "gym_error": d["std"] / GYM_ERROR_DIVISOR,
+        "solved": bool(d["mean"] >= SOLVED_THRESHOLD),
+    }
+
+
+def run_baseline(controller: str, trials: int = 100, seed: int = 0, out: Path | None = None) -> dict:
+    """Run ``controller`` for ``trials`` CartPole-v0 episodes and write its outputs.
+
+    Validates every argument before anything runs or is written (BadInput, one line naming
+    the bad value and what is allowed). Trial i resets with ``derive_env_seed(seed, i)``.
+    Writes ``out/returns.csv`` and ``out/metrics.json`` (default out:
+    ``data/baseline/<controller>``) only after all episodes ran, and returns the metrics:
+    mean, std (population std, ddof=0), min, max, perfect_fraction (share of 200-step
+    episodes), gym_error (std / 9, Gym's std / (sqrt(100) - 1)) and solved (mean >= 195)."""
+    _validate(controller, trials, seed)
+    act = get_controller(controller)
+    out = Path("data/baseline") / controller if out is None else Path(out)
+
+    env_seeds = [derive_env_seed(seed, i) for i in range(trials)]
+    returns = run_episodes(act, env_seeds)
+    metrics = metrics_from_returns(controller, trials, seed, returns)
+
+    write_csv_atomic(
+        out / "returns.csv",
+        ["trial", "env_seed", "return"],
+        [(i, s, r) for i, (s, r) in enumerate(zip(env_seeds, returns))],
+    )
+    write_json_atomic(out / "metrics.json", metrics)
+    return metrics
+
+
+def summary_line(metrics: dict) -> str:
+    """One line for the CLI, e.g. ``paper: 193.2 ± 12.9 over 100 trials (perfect 62%, solved: no)``."""
+    return (
+        f"{metrics['controller']}: {metrics['mean']:.1f} ± {metrics['std']:.1f} "
+        f"over {metrics['trials']} trials "
+        f"(perfect {100 * metrics['perfect_fraction']:.0f}%, solved: {'yes' if metrics['solved'] else 'no'})"
+    )

@@ -1,0 +1,251 @@
+"""Figures 4 and 5 of the paper, and the figures beyond it, as PNG and PDF.
+
+Deterministic: matplotlib's default style (whatever matplotlibrc says), fixed sizes and
+dpi, and no timestamps or software tags in the files, so the same data give the same bytes.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from cpreplicate.config import CONTROLLER_NAMES  # noqa: E402
+from cpreplicate.errors import BadInput  # noqa: E402
+from cpreplicate.io import write_bytes_atomic  # noqa: E402
+from cpreplicate.report import (  # noqa: E402
+    RunData,
+    episodes_to_solve,
+    gamma_dirname,
+    representative_seed,
+    solved_map,
+)
+from cpreplicate.stats import bootstrap_ci  # noqa: E402
+from cpreplicate.verdicts import trailing_means  # noqa: E402
+
+__all__ = ["render_figures", "figure_catalog", "representative_seed", "moving_average", "HIGH_GAMMA"]
+
+DPI = 150
+PANEL_W, PANEL_H = 5.0, 3.2  # inches per panel
+HIGH_GAMMA = 0.5  # Figure 4 shows gammas >= this; Figure 5 the ones below
+PNG_METADATA = {"Software": None}
+PDF_METADATA = {"CreationDate": None, "ModDate": None, "Producer": None, "Creator": None}
+
+
+def _env_limits() -> tuple[int | None, float | None]:
+    """CartPole-v0's episode cap and solved threshold, from gymnasium's registry."""
+    try:
+        import gymnasium
+
+        spec = gymnasium.spec("CartPole-v0")
+        return spec.max_episode_steps, spec.reward_threshold
+    except Exception:  # pragma: no cover - gymnasium is a dependency
+        return None, None
+
+
+def moving_average(steps: Sequence[float], window: int) -> np.ndarray:
+    """Simple moving average of the last `window` episodes (fewer for the first ones)."""
+    return trailing_means(steps, window)
+
+
+def figure_catalog(window: int = 10) -> list[dict]:
+    """Names, titles and captions of every figure render_figures may write."""
+    rep = ("One representative seed per gamma: the median seed by Gym episodes to solve "
+           "(unsolved counted as +inf, ties to the lower seed; the lower median for an even count); "
+           "the seed is named in each panel's title.")
+    band = (f"Median over seeds of the {window}-episode moving average, with the interquartile band; "
+            "a seed that stopped training keeps its last moving-average value.")
+    return [
+        {"name": "figure4", "title": "Figure 4: learning curves, high discount factors",
+         "caption": f"Steps per training episode (blue) and their {window}-episode simple moving average "
+                    f"(orange), one panel per gamma >= {HIGH_GAMMA:g}. {rep}"},
+        {"name": "figure5", "title": "Figure 5: learning curves, low discount factors",
+         "caption": f"As Figure 4 for gamma < {HIGH_GAMMA:g}. {rep}"},
+        {"name": "figure4-all-seeds", "title": "Figure 4 over all seeds",
+         "caption": f"Beyond the paper: the panels of Figure 4 over all seeds. {band}"},
+        {"name": "figure5-all-seeds", "title": "Figure 5 over all seeds",
+         "caption": f"Beyond the paper: the panels of Figure 5 over all seeds. {band}"},
+        {"name": "episodes-to-solve", "title": "Episodes to solve against gamma",
+         "caption": "Beyond the paper: Gym episodes before solve per seed (points; unsolved seeds as open "
+                    "triangles at the episode budget) and their median with a 95% bootstrap CI of the median."},
+        {"name": "baseline-returns", "title": "Baseline controllers' returns",
+         "caption": "Beyond the paper: histogram of the returns of every baseline controller's trials."},
+    ]
+
+
+def _grid(n: int) -> tuple[plt.Figure, list[plt.Axes]]:
+    ncols = 1 if n == 1 else 2
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(PANEL_W * ncols, PANEL_H * nrows), dpi=DPI, squeeze=False)
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.remove()
+    return fig, flat[:n]
+
+
+def _ylim(ax: plt.Axes, cap: int | None) -> None:
+    if cap:
+        ax.set_ylim(0, cap * 1.025)
+
+
+def _save(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
+    paths = []
+    for ext, meta in (("png", PNG_METADATA), ("pdf", PDF_METADATA)):
+        buf = io.BytesIO()
+        fig.savefig(buf, format=ext, dpi=DPI, metadata=meta)
+        paths.append(write_bytes_atomic(out_dir / f"{name}.{ext}", buf.getvalue()))
+    plt.close(fig)
+    return paths
+
+
+def _finish(fig: plt.Figure, ax: plt.Axes, title: str) -> plt.Figure:
+    """Suptitle, and one legend below the panels so it never hides a curve."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.suptitle(title)
+    h = fig.get_size_inches()[1]
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize="small", frameon=False)
+    fig.tight_layout(rect=(0, 0.35 / h, 1, 1))
+    return fig
+
+
+def _curve_panels(run: RunData, gammas: list[float], window: int, cap: int | None, title: str) -> plt.Figure:
+    fig, axes = _grid(len(gammas))
+    for ax, g in zip(axes, gammas):
+        curves = run.curves(g) or {}
+        seed = representative_seed(solved_map(run.summary(g)), list(curves))
+        steps = curves[seed]
+        ep = np.arange(1, steps.size + 1)
+        ax.plot(ep, steps, color="C0", linewidth=0.6, label="steps per episode")
+        ax.plot(ep, moving_average(steps, window), color="C1", linewidth=1.2,
+                label=f"{window}-episode moving average")
+        ax.set_title(f"γ = {g!r} (seed {seed}, the median of {len(curves)})")
+        ax.set_xlabel("episode")
+        ax.set_ylabel("steps balanced")
+        _ylim(ax, cap)
+    return _finish(fig, axes[0], title)
+
+
+def _band_panels(run: RunData, gammas: list[float], window: int, cap: int | None, title: str) -> plt.Figure:
+    fig, axes = _grid(len(gammas))
+    for ax, g in zip(axes, gammas):
+        curves = run.curves(g) or {}
+        length = max(c.size for c in curves.values())
+        mas = np.empty((len(curves), length))
+        for i, s in enumerate(sorted(curves)):
+            ma = moving_average(curves[s], window)
+            mas[i, : ma.size] = ma
+            mas[i, ma.size :] = ma[-1]  # a stopped seed keeps its last value
+        q25, q50, q75 = np.percentile(mas, [25, 50, 75], axis=0)
+        ep = np.arange(1, length + 1)
+        ax.fill_between(ep, q25, q75, color="C1", alpha=0.3, linewidth=0, label="interquartile range")
+        ax.plot(ep, q50, color="C1", linewidth=1.2, label=f"median {window}-episode moving average")
+        ax.set_title(f"γ = {g!r} ({len(curves)} seeds)")
+        ax.set_xlabel("episode")
+        ax.set_ylabel("steps balanced")
+        _ylim(ax, cap)
+    return _finish(fig, axes[0], title)
+
+
+def _solve_figure(run: RunData, gammas: list[float]) -> plt.Figure:
+    fig, ax = plt.subplots(figsize=(PANEL_W * 1.4, PANEL_H * 1.2), dpi=DPI)
+    asc = sorted(gammas)
+    budgets = []
+    for x, g in enumerate(asc):
+        vals, b = episodes_to_solve(run.summary(g))
+        if not vals:
+            continue
+        budgets.append(b)
+        arr = np.array([vals[s] for s in sorted(vals)], dtype=np.float64)
+        offs = np.linspace(-0.15, 0.15, arr.size) if arr.size > 1 else np.zeros(1)
+        solved = arr < b
+        ax.scatter(x + offs[solved], arr[solved], s=12, color="0.5", zorder=2,
+                   label="seed (solved)" if x == 0 else None)
+        ax.scatter(x + offs[~solved], arr[~solved], s=18, marker="v", facecolors="none", edgecolors="0.3",
+                   zorder=2, label="seed (unsolved, at budget)" if x == 0 else None)
+        med = float(np.median(arr))
+        lo, hi = bootstrap_ci(arr, "median")
+        ax.errorbar([x], [med], yerr=[[med - lo], [hi - med]], fmt="o", color="C3", capsize=4, zorder=3,
+                    label="median, 95% CI" if x == 0 else None)
+    if budgets:
+        ax.axhline(max(budgets), color="0.6", linestyle="--", linewidth=0.8, zorder=1)
+    ax.set_xticks(range(len(asc)), [repr(g) for g in asc])
+    ax.set_xlabel("discount factor γ")
+    ax.set_ylabel("episodes before solve (Gym rule)")
+    ax.set_ylim(bottom=0)
+    ax.set_title("Episodes to solve against γ")
+    ax.legend(loc="upper right", fontsize="small")
+    fig.tight_layout()
+    return fig
+
+
+def _baseline_figure(run: RunData, controllers: list[str], cap: int | None, threshold: float | None) -> plt.Figure:
+    fig, axes = _grid(len(controllers))
+    all_returns = [run.baseline(c)["returns"] for c in controllers]
+    top = cap or max(float(r.max()) for r in all_returns)
+    bins = np.linspace(0, top, 21)
+    for ax, c, r in zip(axes, controllers, all_returns):
+        ax.hist(r, bins=bins, color="C0", edgecolor="white", linewidth=0.5)
+        if threshold is not None:
+            ax.axvline(threshold, color="C3", linestyle="--", linewidth=0.8, label="Gym solved threshold")
+            ax.legend(loc="upper left", fontsize="small")
+        ax.set_title(f"{c}: mean {r.mean():.2f} over {r.size} trials")
+        ax.set_xlabel("return (steps balanced)")
+        ax.set_ylabel("trials")
+        ax.set_xlim(0, top * 1.025)
+    fig.suptitle("Baseline controllers")
+    fig.tight_layout()
+    return fig
+
+
+def render_figures(
+    data_dir: Path = Path("data"),
+    out_dir: Path = Path("paper/figures"),
+    window: int = 10,
+    gammas: list[float] | None = None,
+) -> list[Path]:
+    """Render every figure the data allow into out_dir as <name>.png and <name>.pdf.
+
+    gammas: restrict to these (each must have data/train/gamma-<G>/curves.csv); default all.
+    Returns the written paths."""
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    if window < 1:
+        raise BadInput(f"window: must be >= 1 (got {window})")
+    run = RunData(data_dir)
+    have = [g for g in run.gammas() if run.curves(g)]
+    if gammas is not None:
+        for g in gammas:
+            if float(g) not in have:
+                raise BadInput(f"{data_dir / 'train' / gamma_dirname(g) / 'curves.csv'}: not found")
+        have = sorted({float(g) for g in gammas}, reverse=True)
+    controllers = [c for c in list(CONTROLLER_NAMES) + sorted(set(run.controllers()) - set(CONTROLLER_NAMES))
+                   if run.baseline(c) is not None and run.baseline(c)["returns"] is not None]
+    if not have and not controllers:
+        raise BadInput(f"{data_dir}: no learning curves (train/gamma-*/curves.csv) or baseline returns to plot")
+    cap, threshold = _env_limits()
+    if cap is None:
+        cap = max([int(c.max()) for g in have for c in run.curves(g).values()] or [0]) or None
+
+    written: list[Path] = []
+    high = [g for g in have if g >= HIGH_GAMMA]
+    low = [g for g in have if g < HIGH_GAMMA]
+    with plt.style.context("default"):
+        plt.rcParams["svg.hashsalt"] = "cpreplicate"
+        for name, sel, label in (("figure4", high, "high"), ("figure5", low, "low")):
+            if not sel:
+                continue
+            written += _save(_curve_panels(run, sel, window, cap, f"REINFORCE learning curves, {label} γ"),
+                             out_dir, name)
+            written += _save(_band_panels(run, sel, window, cap, f"REINFORCE learning curves over seeds, {label} γ"),
+                             out_dir, f"{name}-all-seeds")
+        if any(episodes_to_solve(run.summary(g))[0] for g in have):
+            written += _save(_solve_figure(run, [g for g in have if run.summary(g)]), out_dir, "episodes-to-solve")
+        if controllers:
+            written += _save(_baseline_figure(run, controllers, cap, threshold), out_dir, "baseline-returns")
+    return written

@@ -1,0 +1,557 @@
+"""REINFORCE (the paper's Algorithm 2) for many seeds at once, in one process.
+
+Reads top to bottom:
+  1. seeds -> each learner's own random streams (init, env resets, action sampling, dropout)
+  2. the batched policy: every learner's 4-128-2 network lives in one row of a flat
+     parameter matrix, so one numpy/torch call serves all learners
+  3. `rollout`: one CartPole-v0 episode for every active learner, in lockstep
+  4. `update`: Eq. 3 returns, Eq. 23 loss, one optimizer step per learner per episode
+  5. `train`: the loop, stop rules, checkpoints, and the output files
+
+Why it is fast: per environment step the whole batch costs a handful of numpy calls on
+tiny arrays (no autograd graph, no torch dispatch); the gradient is taken once per
+episode on the padded (N, 200) batch, where torch's batched matmuls do the work.
+
+Why a learner does not depend on its batch-mates: every per-learner quantity has a fixed
+shape (episodes padded to 200 steps, parameters padded to a multiple of 16 floats), each
+learner draws a fixed number of random numbers per episode from its own generators, and
+batched matmuls/element-wise kernels compute each learner's slice with the same
+arithmetic whatever N is (with threads=1; tests/test_reinforce.py pins solo == batch).
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from gymnasium.utils import seeding
+from torch import nn
+
+from cpreplicate import physics
+from cpreplicate.backprop import discounted_returns
+from cpreplicate.config import TrainParams
+from cpreplicate.errors import BadInput
+from cpreplicate.io import write_bytes_atomic, write_csv_atomic, write_json_atomic
+
+MAX_STEPS = 200  # CartPole-v0's TimeLimit
+SOLVE_THRESHOLD = 195.0  # CartPole-v0's reward_threshold
+HIDDEN = 128
+EPS = float(np.finfo(np.float32).eps)  # the PyTorch example's eps in (G - mean) / (std + eps)
+
+# The flat per-learner parameter vector: [W1 (128*4) | b1 (128) | W2 (2*128) | b2 (2) | pad].
+# The pad (zeros, zero gradient, so Adam never moves it) makes each learner's row a
+# multiple of 16 floats: vectorised kernels then treat every learner's slice alike.
+_LAYOUT = (("0.weight", (HIDDEN, 4)), ("0.bias", (HIDDEN,)), ("2.weight", (2, HIDDEN)), ("2.bias", (2,)))
+_N_PARAMS = sum(math.prod(s) for _, s in _LAYOUT)  # 898
+ROW = -(-_N_PARAMS // 16) * 16  # 912
+
+
+# --------------------------------------------------------------------------------------
+# 1. Seeds and streams
+# --------------------------------------------------------------------------------------
+def train_env_seed(seed: int) -> int:
+    """The gymnasium seed of learner `seed`'s environment: it is reset once with this seed
+    and then continues that stream, exactly as ``env.reset(seed=2*seed)`` then
+    ``env.reset()`` would. Training env seeds are even; evaluation's are odd."""
+    return 2 * seed
+
+
+@dataclass
+class Streams:
+    """One learner's random streams; nothing else random touches its run."""
+
+    init_seed: int  # torch.manual_seed for PyTorch's default initialisation
+    env: np.random.Generator  # gymnasium's reset generator (uniform(-0.05, 0.05, 4))
+    actions: np.random.Generator  # MAX_STEPS uniforms per episode, used or not
+    dropout: np.random.Generator  # (MAX_STEPS, 128) uniforms per episode when dropout > 0
+
+    @classmethod
+    def for_seed(cls, seed: int) -> "Streams":
+        init, act, drop = np.random.SeedSequence(seed).spawn(3)
+        env, _ = seeding.np_random(train_env_seed(seed))
+        return cls(
+            init_seed=int(init.generate_state(1, np.uint64)[0]),
+            env=env,
+            actions=np.random.Generator(np.random.PCG64(act)),
+            dropout=np.random.Generator(np.random.PCG64(drop)),
+        )
+
+    def state(self) -> dict:
+        return {
+            "init_seed": self.init_seed,
+            "env": self.env.bit_generator.state,
+            "actions": self.actions.bit_generator.state,
+            "dropout": self.dropout.bit_generator.state,
+        }
+
+    def restore(self, state: dict) -> None:
+        self.env.bit_generator.state = state["env"]
+        self.actions.bit_generator.state = state["actions"]
+        self.dropout.bit_generator.state = state["dropout"]
+
+
+# --------------------------------------------------------------------------------------
+# 2. The policy: Linear(4,128) -> ReLU [-> Dropout] -> Linear(128,2) -> softmax
+# --------------------------------------------------------------------------------------
+def make_policy(dropout: float = 0.0) -> nn.Sequential:
+    """The paper's 4-128-2 network. Dropout (if any) sits after the ReLU; its module has
+    no parameters, and `state_dict_of` always exports keys 0.* and 2.* so policy.pt loads
+    into the plain three-layer Sequential."""
+    layers: list[nn.Module] = [nn.Linear(4, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, 2)]
+    if dropout > 0:
+        layers.insert(2, nn.Dropout(dropout))
+    return nn.Sequential(*layers)
+
+
+def initial_row(init_seed: int) -> torch.Tensor:
+    """PyTorch's default initialisation of the 4-128-2 network under `init_seed`, as a
+    float32 row of the flat layout (independent of the global RNG, which is restored)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(init_seed)
+        net = nn.Sequential(nn.Linear(4, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, 2))
+    row = torch.zeros(ROW, dtype=torch.float32)
+    flat = torch.cat([net.state_dict()[k].reshape(-1) for k, _ in _LAYOUT])
+    row[: flat.numel()] = flat
+    return row
+
+
+def unpack(rows: torch.Tensor | np.ndarray) -> dict:
+    """Views W1 (N,128,4), b1 (N,128), W2 (N,2,128), b2 (N,2) into flat rows (N, ROW)."""
+    out, start = {}, 0
+    for key, shape in _LAYOUT:
+        size = math.prod(shape)
+        out[key] = rows[:, start : start + size].reshape(rows.shape[0], *shape)
+        start += size
+    return out
+
+
+def state_dict_of(row: torch.Tensor) -> dict[str, torch.Tensor]:
+    """One learner's row as a plain float32 state_dict of the three-layer Sequential."""
+    views = unpack(row.detach().reshape(1, -1))
+    return {k: v[0].to(torch.float32).clone().contiguous() for k, v in views.items()}
+
+
+def logit_gap(params: dict, obs: np.ndarray, dropout_scale: np.ndarray | None = None) -> np.ndarray:
+    """logit(action 1) - logit(action 0) for every learner: obs (N, 4) -> (N,).
+    With two actions softmax is the logistic of this gap: P(a=1) = 1 / (1 + exp(-gap))."""
+    h = np.matmul(params["0.weight"], obs[:, :, None])[:, :, 0]
+    h += params["0.bias"]
+    np.maximum(h, 0, out=h)
+    if dropout_scale is not None:
+        h *= dropout_scale
+    logits = np.matmul(params["2.weight"], h[:, :, None])[:, :, 0] + params["2.bias"]
+    return logits[:, 1] - logits[:, 0]
+
+
+def log_probs_torch(params: dict, obs: torch.Tensor, actions: torch.Tensor, drop: torch.Tensor | None) -> torch.Tensor:
+    """log pi(a_t | s_t) for the padded batch: obs (N,T,4), actions (N,T) -> (N,T)."""
+    h = torch.relu(torch.matmul(obs, params["0.weight"].transpose(1, 2)) + params["0.bias"][:, None, :])
+    if drop is not None:
+        h = h * drop
+    logits = torch.matmul(h, params["2.weight"].transpose(1, 2)) + params["2.bias"][:, None, :]
+    return torch.log_softmax(logits, dim=-1).gather(-1, actions[..., None])[..., 0]
+
+
+# --------------------------------------------------------------------------------------
+# 3. Rollout: one episode for every active learner, stepping all CartPoles as one array
+# --------------------------------------------------------------------------------------
+@dataclass
+class Episodes:
+    """A padded batch of episodes; step t of learner n is real iff mask[n, t]."""
+
+    obs: np.ndarray  # (N, 200, 4) in the policy's dtype (gymnasium's float32 observations)
+    actions: np.ndarray  # (N, 200) int64
+    mask: np.ndarray  # (N, 200) bool
+    drop: np.ndarray | None  # (N, 200, 128) dropout scale (0 or 1/(1-p)) or None
+    lengths: np.ndarray  # (N,) steps = return of each episode
+
+
+def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.dtype) -> Episodes:
+    """Sample one CartPole-v0 episode per learner from its stochastic policy.
+
+    The environment is gymnasium's CartPoleEnv arithmetic (`physics.euler_step`, checked
+    bit-for-bit against gymnasium in tests) on an (N,) array per state variable, reset from
+    each learner's own gymnasium generator. Learners whose episode has ended keep being
+    stepped (cheaper than freezing them) but are masked out of everything they return.
+    """
+    n = len(streams)
+    params = unpack(rows)
+    state = np.stack([s.env.uniform(low=-0.05, high=0.05, size=(4,)) for s in streams], axis=1)  # (4, N)
+    # Action 1 iff u < P(a=1) = 1/(1+exp(-gap)), i.e. iff gap > log(u / (1 - u)): the
+    # per-step exp is traded for one log per episode. u ~ U[0,1), MAX_STEPS per episode.
+    with np.errstate(divide="ignore"):
+        u = np.stack([s.actions.random(MAX_STEPS) for s in streams])
+        threshold = np.log(u) - np.log1p(-u)  # (N, 200); u = 0 -> -inf -> action 1
+    drop = None
+    if dropout > 0:
+        keep = np.stack([s.dropout.random((MAX_STEPS, HIDDEN)) for s in streams]) >= dropout
+        drop = (keep / (1.0 - dropout)).astype(dtype)
+    obs = np.zeros((MAX_STEPS, n, 4), dtype=np.float32)  # gymnasium's float32 observations
+    actions = np.zeros((MAX_STEPS, n), dtype=np.int64)
+    mask = np.zeros((MAX_STEPS, n), dtype=bool)
+    alive = np.ones(n, dtype=bool)
+    forces = np.array([-physics.FORCE_MAG, physics.FORCE_MAG])
+    for t in range(MAX_STEPS):
+        o = obs[t]
+        o[:] = state.T
+        mask[t] = alive
+        gap = logit_gap(params, o if dtype == np.float32 else o.astype(dtype), None if drop is None else drop[:, t])
+        a = actions[t]
+        np.greater(gap, threshold[:, t], out=a, casting="unsafe")
+        x, x_dot, theta, theta_dot = state
+        state = np.array(physics.euler_step(x, x_dot, theta, theta_dot, forces[a]))
+        alive &= (np.abs(state[0]) <= physics.X_THRESHOLD) & (np.abs(state[2]) <= physics.THETA_THRESHOLD)
+        if not alive.any():
+            break
+    # Trim the padding to the longest episode, rounded up to a multiple of 8 steps so
+    # every learner's slice of every batched array keeps 64-byte alignment. Trailing
+    # zero-weight steps add exact zeros to the time sums, so a learner's gradient does not
+    # depend on how long its batch-mates' episodes were (tests pin solo == batch).
+    lengths = mask.sum(axis=0)
+    t_max = min(MAX_STEPS, -(-int(lengths.max()) // 8) * 8)
+    return Episodes(
+        obs[:t_max].transpose(1, 0, 2).astype(dtype),
+        np.ascontiguousarray(actions[:t_max].T),
+        np.ascontiguousarray(mask[:t_max].T),
+        None if drop is None else np.ascontiguousarray(drop[:, :t_max]),
+        lengths,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# 4. Update: Eq. 3 returns, Eq. 23 loss, one optimizer step per learner
+# --------------------------------------------------------------------------------------
+def episode_returns(mask: np.ndarray, gamma: float, normalize: bool) -> np.ndarray:
+    """G_t of Eq. 3 for reward 1 on every real step (float64, zero on padding), optionally
+    standardised per episode as the PyTorch example does: (G - mean) / (std + eps) with
+    the unbiased std (std := 0 for a one-step episode)."""
+    rewards = mask.astype(np.float64)
+    g = discounted_returns(rewards, gamma, mask)
+    if not normalize:
+        return g
+    n = mask.sum(axis=1, keepdims=True)
+    mean = g.sum(axis=1, keepdims=True) / n
+    var = (((g - mean) * mask) ** 2).sum(axis=1, keepdims=True) / np.maximum(n - 1, 1)
+    return np.where(mask, (g - mean) / (np.sqrt(var) + EPS), 0.0)
+
+
+def loss_torch(rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
+    """Minus Eq. 23 summed over learners: -sum_n sum_t log pi(a_t|s_t) G_t. Each learner's
+    gradient is that of its own term, since its parameters appear in no other term."""
+    dtype = rows.dtype
+    logp = log_probs_torch(
+        unpack(rows),
+        torch.from_numpy(ep.obs),
+        torch.from_numpy(ep.actions),
+        None if ep.drop is None else torch.from_numpy(ep.drop),
+    )
+    weights = torch.from_numpy(returns.astype(_np_dtype(dtype)))
+    return -(logp * weights).sum()
+
+
+def _np_dtype(dtype: torch.dtype) -> np.dtype:
+    return np.dtype({torch.float32: "float32", torch.float64: "float64"}[dtype])
+
+
+def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
+    """d(-Eq. 23)/d(rows), (N, ROW): by torch autograd, or by the hand-written backprop of
+    Algorithm 1 (cpreplicate.backprop), which never sees torch."""
+    if backend == "torch":
+        with torch.enable_grad():
+            leaf = rows.detach().requires_grad_(True)
+            loss_torch(leaf, ep, returns).backward()
+        return leaf.grad
+    from cpreplicate import backprop
+
+    np_rows = rows.detach().numpy()
+    if ep.drop is not None:
+        raise BadInput("backend 'numpy' supports dropout 0 only; use backend 'torch' for dropout > 0")
+    grads = backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns.astype(np_rows.dtype), ep.mask)
+    out = np.zeros_like(np_rows)
+    start = 0
+    for key, shape in _LAYOUT:
+        size = math.prod(shape)
+        out[:, start : start + size] = grads[key].reshape(len(np_rows), size)
+        start += size
+    return torch.from_numpy(out)
+
+
+def make_optimizer(name: str, param: torch.Tensor, lr: float) -> torch.optim.Optimizer:
+    if name == "adam":
+        # foreach=False: the plain per-tensor loop, whose element-wise arithmetic does not
+        # depend on how many learners share the tensor
+        return torch.optim.Adam([param], lr=lr, foreach=False)
+    return torch.optim.SGD([param], lr=lr, foreach=False)
+
+
+# --------------------------------------------------------------------------------------
+# 5. Training loop
+# --------------------------------------------------------------------------------------
+def gym_solved_at(steps: list[int] | np.ndarray, threshold: float = SOLVE_THRESHOLD) -> int | None:
+    """Gym's old "episodes before solve": the first 0-based i with mean(steps[i:i+100]) >= 195."""
+    arr = np.asarray(steps, dtype=np.float64)
+    if arr.size < 100:
+        return None
+    window = np.convolve(arr, np.ones(100), mode="valid") / 100.0
+    hits = np.flatnonzero(window >= threshold - 1e-9)
+    return int(hits[0]) if hits.size else None
+
+
+def ema_solved_at(steps: list[int] | np.ndarray, threshold: float = SOLVE_THRESHOLD) -> int | None:
+    """1-based episode at which running = 0.05 R + 0.95 running (from 10) first exceeds 195."""
+    running = 10.0
+    for i, r in enumerate(steps, start=1):
+        running = 0.05 * r + 0.95 * running
+        if running > threshold:
+            return i
+    return None
+
+
+def first_perfect(steps: list[int] | np.ndarray) -> int | None:
+    """1-based episode of the first 200-step episode."""
+    hits = np.flatnonzero(np.asarray(steps) >= MAX_STEPS)
+    return int(hits[0]) + 1 if hits.size else None
+
+
+@dataclass
+class Learner:
+    """Book-keeping of one seed: its curve, its running reward, whether it still learns."""
+
+    seed: int
+    streams: Streams
+    steps: list[int] = field(default_factory=list)
+    running: float = 10.0
+    stopped: str | None = None  # "ema", "gym" or "max_episodes"
+
+    def record(self, length: int, stop: str) -> None:
+        self.steps.append(length)
+        self.running = 0.05 * length + 0.95 * self.running
+        if stop == "ema" and self.running > SOLVE_THRESHOLD:
+            self.stopped = "ema"
+        elif stop == "gym" and len(self.steps) >= 100 and sum(self.steps[-100:]) >= 100 * SOLVE_THRESHOLD:
+            self.stopped = "gym"
+
+
+@dataclass
+class Progress:
+    episode: int
+    max_episodes: int
+    active: int
+    solved: int
+    total: int
+    recent_mean: float
+
+
+class Interrupted(Exception):
+    """Raised after a checkpoint was saved because of SIGINT/SIGTERM."""
+
+    def __init__(self, checkpoint: Path, episode: int, signum: int):
+        super().__init__(f"interrupted at episode {episode}; checkpoint saved to {checkpoint}")
+        self.checkpoint, self.episode, self.signum = checkpoint, episode, signum
+
+
+def checkpoint_path(out: Path) -> Path:
+    """Next to, not inside, the output directory: `dvc repro` deletes a stage's outputs
+    before running it, and the checkpoint must survive that to resume."""
+    return out.parent / f".{out.name}.ckpt"
+
+
+def _config_key(gamma: float, seeds: list[int], p: TrainParams) -> dict:
+    cfg = p.model_dump(exclude={"gammas", "seeds", "threads", "checkpoint_every"})
+    return {"gamma": gamma, "seeds": list(seeds), **cfg}
+
+
+class _SignalFlag:
+    """Turns SIGINT/SIGTERM into a flag the loop checks between episodes."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, object] = {}
+
+    def __enter__(self) -> "_SignalFlag":
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: leave signals alone
+                pass
+        return self
+
+    def _handle(self, signum, frame) -> None:  # noqa: ARG002
+        self.signum = signum
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("cpreplicate", "torch", "numpy", "gymnasium"):
+        try:
+            out[pkg] = version(pkg)
+        except Exception:  # pragma: no cover - a source tree without metadata
+            out[pkg] = "unknown"
+    return out
+
+
+def train(
+    gamma: float,
+    seeds: list[int],
+    params: TrainParams,
+    out: Path,
+    progress: Callable[[Progress], None] | None = None,
+    resume: bool = True,
+) -> dict:
+    """Train one learner per seed for discount factor `gamma`; write policy.pt per seed,
+    curves.csv, summary.json and timing.json under `out`. Returns the summary dict.
+
+    Resumes from `checkpoint_path(out)` when it holds a run of the same configuration.
+    """
+    if not 0.0 <= gamma <= 1.0:
+        raise BadInput(f"gamma {gamma} is outside [0, 1]")
+    started = time.perf_counter()
+    torch.set_num_threads(params.threads)
+    np_dtype = np.dtype(params.dtype)
+    t_dtype = {"float32": torch.float32, "float64": torch.float64}[params.dtype]
+    seeds = list(seeds)
+    learners = [Learner(s, Streams.for_seed(s)) for s in seeds]
+    rows = torch.stack([initial_row(l.streams.init_seed) for l in learners]).to(t_dtype)
+    final_rows = rows.clone()  # each learner's parameters when it stopped
+    param = rows.clone()  # active learners only, in `active` order
+    active = list(range(len(learners)))
+    opt = make_optimizer(params.optimizer, param, params.lr)
+    episode = 0
+    key = _config_key(gamma, seeds, params)
+    ckpt = checkpoint_path(out)
+
+    if resume and ckpt.exists():
+        saved = torch.load(ckpt, weights_only=False)
+        if saved["config"] == key:
+            episode, active = saved["episode"], saved["active"]
+            final_rows = saved["final_rows"]
+            param = saved["param"].clone()
+            opt = make_optimizer(params.optimizer, param, params.lr)
+            opt.load_state_dict(saved["optimizer"])
+            for l, st in zip(learners, saved["learners"]):
+                l.steps, l.running, l.stopped = list(st["steps"]), st["running"], st["stopped"]
+                l.streams.restore(st["streams"])
+
+    def save_checkpoint() -> None:
+        blob = {
+            "config": key,
+            "episode": episode,
+            "active": active,
+            "final_rows": final_rows,
+            "param": param.detach(),
+            "optimizer": opt.state_dict(),
+            "learners": [
+                {"steps": l.steps, "running": l.running, "stopped": l.stopped, "streams": l.streams.state()}
+                for l in learners
+            ],
+        }
+        import io as _io
+
+        buf = _io.BytesIO()
+        torch.save(blob, buf)
+        write_bytes_atomic(ckpt, buf.getvalue())
+
+    with _SignalFlag() as flag:
+        while active and episode < params.max_episodes:
+            if flag.signum is not None:
+                save_checkpoint()
+                raise Interrupted(ckpt, episode, flag.signum)
+            batch = [learners[i] for i in active]
+            with torch.no_grad():
+                ep = rollout(param.detach().numpy(), [l.streams for l in batch], params.dropout, np_dtype)
+            returns = episode_returns(ep.mask, gamma, params.normalize_returns)
+            grad = compute_gradient(params.backend, param, ep, returns)
+            param.grad = grad.to(t_dtype)
+            opt.step()
+            episode += 1
+            for l, length in zip(batch, ep.lengths.tolist()):
+                l.record(int(length), params.stop)
+                if l.stopped is None and episode >= params.max_episodes:
+                    l.stopped = "max_episodes"
+            done = [j for j, l in enumerate(batch) if l.stopped is not None]
+            if done:
+                with torch.no_grad():
+                    for j in done:
+                        final_rows[active[j]] = param[j].detach()
+                keep = [j for j in range(len(batch)) if batch[j].stopped is None]
+                active = [active[j] for j in keep]
+                param, opt = _compact(param, opt, keep, params)
+            if episode % params.checkpoint_every == 0 and active:
+                save_checkpoint()
+            if progress is not None:
+                recent = [np.mean(l.steps[-10:]) for l in learners if l.steps]
+                progress(
+                    Progress(
+                        episode=episode,
+                        max_episodes=params.max_episodes,
+                        active=len(active),
+                        solved=sum(l.stopped in ("ema", "gym") for l in learners),
+                        total=len(learners),
+                        recent_mean=float(np.mean(recent)) if recent else 0.0,
+                    )
+                )
+
+    summary = write_outputs(gamma, learners, final_rows, params, out)
+    write_json_atomic(out / "timing.json", {"wall_seconds": time.perf_counter() - started, "threads": params.threads})
+    ckpt.unlink(missing_ok=True)
+    return summary
+
+
+def _compact(param: torch.Tensor, opt: torch.optim.Optimizer, keep: list[int], params: TrainParams):
+    """Drop stopped learners' rows from the parameter matrix and the optimizer state."""
+    new = param.detach()[keep].clone()
+    new_opt = make_optimizer(params.optimizer, new, params.lr)
+    old_state = opt.state.get(param, {})
+    if old_state:
+        new_opt.state[new] = {
+            k: (v[keep].clone() if torch.is_tensor(v) and v.ndim > 0 else v.clone() if torch.is_tensor(v) else v)
+            for k, v in old_state.items()
+        }
+    return new, new_opt
+
+
+def write_outputs(gamma: float, learners: list[Learner], final_rows: torch.Tensor, params: TrainParams, out: Path) -> dict:
+    """policy.pt per seed, curves.csv, summary.json — everything bit-reproducible."""
+    import io as _io
+
+    for l, row in zip(learners, final_rows):
+        buf = _io.BytesIO()
+        torch.save(state_dict_of(row), buf)
+        write_bytes_atomic(out / f"seed-{l.seed}" / "policy.pt", buf.getvalue())
+    write_csv_atomic(
+        out / "curves.csv",
+        ["seed", "episode", "steps"],
+        ((l.seed, i, s) for l in learners for i, s in enumerate(l.steps, start=1)),
+    )
+    summary = {
+        "gamma": gamma,
+        "params": params.model_dump(exclude={"gammas", "seeds"}),
+        "versions": versions(),
+        "threads": params.threads,
+        "seeds": {
+            str(l.seed): {
+                "episodes": len(l.steps),
+                "solved_gym": gym_solved_at(l.steps),
+                "solved_ema": ema_solved_at(l.steps),
+                "first_perfect": first_perfect(l.steps),
+                "env_steps": int(sum(l.steps)),
+                "stopped": l.stopped,
+            }
+            for l in learners
+        },
+    }
+    write_json_atomic(out / "summary.json", summary)
+    return summary
