@@ -83,13 +83,18 @@ def parse_seeds(spec: str) -> list[int]:
 @handles_bad_input
 def baseline(
     controller: str = typer.Option("paper", "--controller", help="paper | pole-and-cart | lqr"),
-    trials: int = typer.Option(100, "--trials", help="Episodes to run (>= 1)."),
-    seed: int = typer.Option(0, "--seed", help="Base seed; trial i resets with a seed derived from (seed, i)."),
+    trials: Optional[int] = typer.Option(None, "--trials", help="Episodes to run (>= 1) [default: baseline.trials, 100]."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Base seed; trial i resets with a seed derived from (seed, i) [default: baseline.seed, 0]."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory [default: data/baseline/CONTROLLER]."),
+    params_path: Path = PARAMS_OPTION,
 ) -> None:
     """Run a physics controller on CartPole-v0 (the paper's Section 3.1 baseline and stronger ones)."""
     from cpreplicate.baseline import run_baseline, summary_line
+    from cpreplicate.config import load_params
 
+    p = load_params(params_path).baseline
+    trials = p.trials if trials is None else trials
+    seed = p.seed if seed is None else seed
     metrics = run_baseline(controller, trials=trials, seed=seed, out=out)
     typer.echo(summary_line(metrics))
 

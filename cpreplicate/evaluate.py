@@ -14,7 +14,6 @@ Both modes use the same environment seeds (paired comparison). Sampling draws co
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Callable
 
@@ -47,7 +46,7 @@ def load_policy(path: Path) -> dict[str, np.ndarray]:
         raise BadInput(f"policy file {path} does not exist")
     try:
         sd = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as exc:
+    except Exception as exc:  # torch raises many types (UnpicklingError, RuntimeError, ...)
         raise BadInput(f"policy file {path} is not a readable torch state_dict ({exc.__class__.__name__})") from exc
     if not isinstance(sd, dict) or set(sd) != set(_KEYS):
         got = sorted(sd) if isinstance(sd, dict) else type(sd).__name__

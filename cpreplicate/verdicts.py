@@ -160,7 +160,7 @@ def check_mean_in_ci(
         f"{pct(confidence)} bootstrap CI {fmt_ci((lo, hi))} of the mean over {n} {over}."
     )
     if spread is not None:
-        evidence += f" Published spread ± {spread:g}; reproduced std {fmt(std)}."
+        evidence += f" Published spread ± {fmt(spread)}; reproduced std {fmt(std)}."
     if n == 1:
         evidence += " With a single value the interval is that value."
     return Verdict(REPRODUCED if inside else NOT_REPRODUCED, text, f"{mean - published:+.2f}{u}", evidence)
@@ -389,8 +389,8 @@ def check_monotone(
 
     def show(g: float) -> str:
         if censor is not None and stat[g] >= censor:
-            return f"gamma {g:g}: unsolved"
-        return f"gamma {g:g}: {fmt(stat[g], 1)} {fmt_ci(cis[g], 1)}"
+            return f"gamma {g!r}: unsolved"
+        return f"gamma {g!r}: {fmt(stat[g], 1)} {fmt_ci(cis[g], 1)}"
 
     listing = "; ".join(show(g) for g in reversed(gammas))
     if math.isnan(rho):
@@ -399,16 +399,16 @@ def check_monotone(
     best_val = min(stat.values()) if lower_is_better else max(stat.values())
     best_all = [g for g in gammas if stat[g] == best_val]
     if best_gamma not in stat:
-        best_ok, best_text = None, f"gamma {best_gamma:g} not run"
+        best_ok, best_text = None, f"gamma {best_gamma!r} not run"
     elif best_gamma in best_all:
-        best_ok, best_text = True, f"gamma {best_gamma:g} best"
+        best_ok, best_text = True, f"gamma {best_gamma!r} best"
     else:
         champ = max(best_all)
         blo, bhi = cis[best_gamma]
         clo, chi = cis[champ]
         overlap = blo <= chi and clo <= bhi
         best_ok = overlap
-        best_text = f"gamma {champ:g} best, gamma {best_gamma:g} {'tied within CI' if overlap else 'worse'}"
+        best_text = f"gamma {champ!r} best, gamma {best_gamma!r} {'tied within CI' if overlap else 'worse'}"
     if best_ok is None:
         verdict = INCONCLUSIVE
     elif signed >= MONOTONE_RHO_REPRODUCED and best_ok:

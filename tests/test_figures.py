@@ -1,0 +1,63 @@
+"""Figures: which files, byte-identical re-renders, the representative seed."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cpreplicate.errors import BadInput
+from cpreplicate.figures import figure_catalog, moving_average, render_figures, representative_seed
+
+
+def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
+    a = render_figures(synthetic_data, tmp_path / "a", window=10)
+    b = render_figures(synthetic_data, tmp_path / "b", window=10)
+    names = sorted(p.name for p in a)
+    expected = sorted(f"{f['name']}.{ext}" for f in figure_catalog() for ext in ("png", "pdf"))
+    assert names == expected  # the fixture has high and low gammas, summaries and baselines
+    assert [p.name for p in a] == [p.name for p in b]
+    for pa, pb in zip(a, b):
+        assert pa.is_file() and pa.stat().st_size > 1000
+        assert pa.read_bytes() == pb.read_bytes(), pa.name
+    pdf = (tmp_path / "a" / "figure4.pdf").read_bytes()
+    assert b"CreationDate" not in pdf and b"ModDate" not in pdf
+    png = (tmp_path / "a" / "figure4.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and b"matplotlib" not in png.lower()
+
+
+def test_gamma_selection_and_missing_gamma(make_data, tmp_path):
+    data = make_data(learn_at={1.0: 40, 0.99: 50})
+    out = render_figures(data, tmp_path / "figs", gammas=[1.0])
+    names = {p.name for p in out}
+    assert "figure4.png" in names and "figure5.png" not in names
+    with pytest.raises(BadInput, match="gamma-0.25"):
+        render_figures(data, tmp_path / "figs", gammas=[0.25])
+
+
+def test_missing_data_dir_names_the_path(tmp_path):
+    with pytest.raises(BadInput, match="nowhere"):
+        render_figures(tmp_path / "nowhere", tmp_path / "figs")
+
+
+def test_representative_seed_is_the_median():
+    # sorted by episodes to solve: seed 2 (40), seed 0 (55), seed 1 (70)
+    assert representative_seed({0: 55, 1: 70, 2: 40}) == 0
+    # unsolved counts as +inf: 3 (10), 1 (20), 0 (inf), 2 (inf) -> lower median is seed 1
+    assert representative_seed({"0": None, "1": 20, "2": None, "3": 10}) == 1
+    # ties are ordered by seed; an even count takes the lower median
+    assert representative_seed({5: 30, 4: 30, 9: 30}) == 5
+    assert representative_seed({4: 30, 5: 30}) == 4
+    # a seed with a curve but no summary entry counts as unsolved
+    assert representative_seed({0: 10}, seeds=[0, 1, 2]) == 1
+
+
+def test_representative_seed_in_fixture_matches_summary(synthetic_data):
+    summary = json.loads((synthetic_data / "train" / "gamma-1.0" / "summary.json").read_text())
+    solved = {int(k): v["solved_gym"] for k, v in summary["seeds"].items()}
+    order = sorted(solved, key=lambda s: (solved[s], s))
+    assert representative_seed(solved) == order[1]
+
+
+def test_moving_average():
+    assert list(moving_average([10, 20, 30, 40], 2)) == [10, 15, 25, 35]

@@ -1,0 +1,91 @@
+"""End to end: the DVC pipeline in a scratch git repo with tiny params.
+
+Checks what a user of `dvc repro` relies on: every stage runs, a second repro runs
+nothing, a params change reruns exactly the stages downstream of it, `dvc exp run -S`
+works, and `dvc metrics show` lists the metrics.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+TINY = {
+    "baseline": {"controllers": ["paper", "pole-and-cart", "lqr"], "trials": 3, "seed": 0},
+    "train": {
+        "gammas": [1.0, 0.5], "seeds": [0, 1], "optimizer": "adam", "lr": 0.01, "normalize_returns": True,
+        "dropout": 0.0, "max_episodes": 30, "stop": "gym", "threads": 1, "checkpoint_every": 10,
+        "backend": "torch", "dtype": "float32",
+    },
+    "evaluate": {"trials": 3, "mode": "both", "seed": 0},
+    "figures": {"window": 10},
+    "report": {"confidence": 0.95},
+}  # fmt: skip
+
+
+def _sh(*args: str, cwd: Path) -> str:
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env.pop("CI", None)
+    proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, f"{' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}"
+    return proc.stdout + proc.stderr
+
+
+def _ran(output: str) -> set[str]:
+    return set(re.findall(r"Running stage '([^']+)'", output))
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory) -> Path:
+    repo = tmp_path_factory.mktemp("pipeline")
+    shutil.copytree(ROOT / "cpreplicate", repo / "cpreplicate", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "paper", repo / "paper", ignore=shutil.ignore_patterns("figures", "report.*"))
+    shutil.copy(ROOT / "dvc.yaml", repo / "dvc.yaml")
+    (repo / "params.yaml").write_text(yaml.safe_dump(TINY, sort_keys=False))
+    (repo / ".gitignore").write_text("data/train/.*.ckpt\n__pycache__/\n")
+    _sh("git", "init", "-q", "-b", "main", cwd=repo)
+    _sh("git", "config", "user.email", "ci@example.invalid", cwd=repo)
+    _sh("git", "config", "user.name", "ci", cwd=repo)
+    _sh("dvc", "init", "-q", cwd=repo)
+    _sh("dvc", "config", "core.analytics", "false", cwd=repo)
+    return repo
+
+
+def test_pipeline_end_to_end(repo):
+    stages = set(yaml.safe_load((repo / "dvc.yaml").read_text())["stages"])
+    first = _sh("dvc", "repro", cwd=repo)
+    ran = _ran(first)
+    expected = {"baseline"} | {f"{s}@{g}" for s in ("train", "evaluate") for g in ("1.0", "0.5")} | (stages - {"baseline", "train", "evaluate"})
+    assert ran == expected
+    for g in ("1.0", "0.5"):
+        assert (repo / f"data/train/gamma-{g}/curves.csv").exists()
+        assert (repo / f"data/eval/gamma-{g}.json").exists()
+
+    # nothing changed -> nothing runs
+    assert _ran(_sh("dvc", "repro", cwd=repo)) == set()
+
+    # a train param reruns train, evaluate and everything after them, but not the baseline
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["train"]["lr"] = 0.02
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    rerun = _ran(_sh("dvc", "repro", cwd=repo))
+    assert "baseline" not in rerun
+    assert rerun == expected - {"baseline"}
+
+    metrics = _sh("dvc", "metrics", "show", cwd=repo)
+    assert "data/eval/gamma-1.0.json" in metrics and "data/baseline/lqr/metrics.json" in metrics
+
+    _sh("git", "add", "-A", cwd=repo)
+    _sh("git", "commit", "-qm", "tiny pipeline", cwd=repo)
+    exp = _sh("dvc", "exp", "run", "-S", "train.lr=0.005", cwd=repo)
+    assert "train@1.0" in _ran(exp)

@@ -1,0 +1,179 @@
+"""The report: tables well formed, verdicts follow the data, LaTeX compiles."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import REPO
+from cpreplicate.config import Params
+from cpreplicate.errors import BadInput
+from cpreplicate.figures import render_figures
+from cpreplicate.report import build_context, field_docs, latex_escape, render_report
+from cpreplicate.config import TrainParams
+
+PUBLISHED = yaml.safe_load((REPO / "paper" / "published.yaml").read_text())
+CLAIMS = {c["id"]: c for c in PUBLISHED["claims"]}
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
+
+
+def pipe_tables(md: str) -> dict[str, list[list[str]]]:
+    """heading -> rows (header first, the --- row dropped) of the first table under it."""
+    tables: dict[str, list[list[str]]] = {}
+    heading, rows = None, None
+    for line in md.splitlines() + [""]:
+        if line.startswith("#"):
+            heading = line.lstrip("#").strip()
+        if line.startswith("|"):
+            rows = rows if rows is not None else []
+            rows.append(_cells(line))
+        elif rows is not None:
+            assert len(rows) >= 2 and all(set(c) <= set("-: ") for c in rows[1]), f"bad table under {heading}"
+            tables.setdefault(heading, [rows[0]] + rows[2:])
+            rows = None
+    return tables
+
+
+def render(data: Path, paper: Path, tmp_path: Path) -> str:
+    md, tex = render_report(data, paper, tmp_path / "params.yaml")
+    assert md == paper / "report.md" and tex == paper / "report.tex"
+    return md.read_text()
+
+
+def verdicts_of(md: str) -> dict[str, str]:
+    rows = pipe_tables(md)["Claims checklist"]
+    head = rows[0]
+    out = {}
+    for r in rows[1:]:
+        cid = re.match(r"`([^`]+)`", r[head.index("Claim")]).group(1)
+        out[cid] = r[head.index("Verdict")]
+    return out
+
+
+def test_tables_are_well_formed(synthetic_data, paper_dir, tmp_path):
+    md = render(synthetic_data, paper_dir, tmp_path)
+    tables = pipe_tables(md)
+    for heading in ("Headline numbers", "Training", "Final evaluation", "Claims checklist",
+                    "What the paper left unspecified, and what this run chose", "Provenance"):
+        assert heading in tables, heading
+    for heading, rows in tables.items():
+        for r in rows:
+            assert len(r) == len(rows[0]), (heading, r)
+    headline = tables["Headline numbers"]
+    numbers = [c for c in PUBLISHED["claims"] if "value" in c]
+    assert len(headline) - 1 == len(numbers)
+    assert [r[2] for r in headline[1:]] == [str(c["printed"]) for c in numbers]
+    assert len(tables["Claims checklist"]) - 1 == len(PUBLISHED["claims"])
+    for r in headline[1:]:
+        assert r[-1] in ("reproduced", "not reproduced", "inconclusive")
+
+
+def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
+    md = render(synthetic_data, paper_dir, tmp_path)
+    ev = {r[0]: r for r in pipe_tables(md)["Final evaluation"][1:]}
+    assert ev["0.1"][2] == "not run" and ev["0.1"][3] == "not run"  # the fixture has no eval for 0.1
+    assert ev["1.0"][2].startswith("200.00")
+    train = {r[0]: r for r in pipe_tables(md)["Training"][1:]}
+    assert train["0.25"][1] == "not run"  # in params' default gammas, not in the data
+    assert train["1.0"][2] == "3/3 (100%)" and train["0.1"][2] == "0/3 (0%)"
+    assert verdicts_of(md)["gamma025-never-perfect"] == "inconclusive"
+    assert "## Errata" not in md
+
+
+def test_verdicts_follow_the_data(make_data, paper_dir, tmp_path):
+    base = make_data("base")
+    v = verdicts_of(render(base, paper_dir, tmp_path))
+    assert v["baseline-mean"] == "not reproduced"  # fixture's baseline mean 185
+    assert v["baseline-below-gym"] == "reproduced"
+    assert v["reinforce-eval-gamma1"] == "reproduced"
+    assert v["gamma01-never-balances"] == "reproduced"
+    assert v["gamma-ordering-episodes"] == "reproduced"
+    assert v["reinforce-beats-physics"] == "reproduced"
+    assert v["cart-velocity-benchmark"] == "reproduced"
+
+    flipped = make_data(
+        "flipped",
+        baseline_means={"paper": CLAIMS["baseline-mean"]["value"], "pole-and-cart": 150.0, "lqr": 200.0},
+        learn_at={1.0: 40, 0.5: 90, 0.1: 30},  # now gamma 0.1 learns, faster than 0.5
+        eval_means={1.0: 150.0},
+    )
+    v2 = verdicts_of(render(flipped, paper_dir, tmp_path))
+    assert v2["baseline-mean"] == "reproduced"
+    assert v2["reinforce-eval-gamma1"] == "not reproduced"
+    assert v2["gamma01-never-balances"] == "not reproduced"
+    assert v2["gamma-ordering-episodes"] == "not reproduced"  # gamma 0.1 now beats 0.5
+    assert v2["reinforce-beats-physics"] == "not reproduced"
+    assert v2["cart-velocity-benchmark"] == "not reproduced"
+
+
+def test_choices_come_from_params_and_docstrings(synthetic_data, paper_dir, tmp_path):
+    (tmp_path / "params.yaml").write_text("train:\n  lr: 0.005\n  gammas: [1.0, 0.5, 0.1]\n")
+    md = render(synthetic_data, paper_dir, tmp_path)
+    rows = {r[1].strip("`"): r for r in pipe_tables(md)["What the paper left unspecified, and what this run chose"][1:]}
+    docs = field_docs(TrainParams)
+    assert set(TrainParams.model_fields) <= set(rows)
+    assert rows["lr"][2].startswith("0.005 (the data: 0.01)")  # params differ from the data's
+    assert rows["lr"][3] == docs["lr"] and docs["lr"]
+    assert "0.25" not in {r[0] for r in pipe_tables(md)["Training"][1:]}
+    prov = "\n".join(l for l in md.splitlines() if "sha256" in l)
+    assert re.search(r"sha256 `[0-9a-f]{64}`", prov)
+
+
+def test_errata_section(synthetic_data, paper_dir, tmp_path):
+    (paper_dir / "errata.yaml").write_text(
+        "- where: Eq. 20\n  printed: W^[l]T\n  corrected: W^[l+1]T\n  why: the layer index | is off by one\n")
+    md = render(synthetic_data, paper_dir, tmp_path)
+    rows = pipe_tables(md)["Errata"]
+    assert rows[1][0] == "Eq. 20" and rows[1][2] == "W^[l+1]T"
+    tex = (paper_dir / "report.tex").read_text()
+    assert r"W\textasciicircum{}[l+1]T" in tex
+
+
+def test_missing_inputs_raise_badinput(synthetic_data, paper_dir, tmp_path):
+    with pytest.raises(BadInput, match="no-such-data"):
+        render_report(tmp_path / "no-such-data", paper_dir, tmp_path / "params.yaml")
+    with pytest.raises(BadInput, match="published.yaml"):
+        build_context(synthetic_data, Params(), tmp_path / "nope" / "published.yaml", tmp_path / "figs")
+
+
+def test_latex_escape():
+    assert latex_escape("a_b & 5% #1 $x$ {y} ~ ^") == (
+        r"a\_b \& 5\% \#1 \$x\$ \{y\} \textasciitilde{} \textasciicircum{}")
+    assert latex_escape("γ ± ≥") == r"\ensuremath{\gamma} \ensuremath{\pm} \ensuremath{\geq}"
+    assert latex_escape("café ☃") == "cafe ?"
+
+
+def test_no_published_number_is_restated_in_code_or_templates():
+    texts = {p: p.read_text() for p in [REPO / "cpreplicate" / f for f in ("report.py", "verdicts.py", "figures.py")]
+             + sorted((REPO / "paper" / "templates").glob("*.j2"))}
+    for c in PUBLISHED["claims"]:
+        for key in ("value", "spread"):
+            v = c.get(key)
+            if v is None or float(v) in (0.0, 1.0, 12.0, 100.0, 195.0, 200.0):
+                continue  # too generic to search for
+            for s in {f"{v}", f"{v:,}"} - {"0.05"}:
+                for p, t in texts.items():
+                    assert not re.search(rf"(?<![\d.]){re.escape(s)}(?![\d])", t), (c["id"], s, p.name)
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
+def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
+    (paper_dir / "errata.yaml").write_text("- {where: 'Sec. 4', printed: '50% & #1', corrected: 'x_1', why: '~ test {a}'}\n")
+    render_figures(synthetic_data, paper_dir / "figures")
+    render_report(synthetic_data, paper_dir, tmp_path / "params.yaml")
+    tex = (paper_dir / "report.tex").read_text()
+    assert tex.count(r"\includegraphics") == 6
+    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
+                       cwd=paper_dir, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:]
+    assert (paper_dir / "report.pdf").stat().st_size > 10_000
+    used = set(re.findall(r"\\usepackage(?:\[[^]]*\])?\{([^}]*)\}", tex))
+    assert used <= {"booktabs", "graphicx"}
