@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from cpreplicate.config import CONTROLLER_NAMES  # noqa: E402
 from cpreplicate.errors import BadInput  # noqa: E402
-from cpreplicate.io import write_bytes_atomic  # noqa: E402
+from cpreplicate.io import write_bytes_atomic, write_csv_atomic  # noqa: E402
 from cpreplicate.report import (  # noqa: E402
     RunData,
     episodes_to_solve,
@@ -63,15 +63,15 @@ def figure_catalog(window: int = 10) -> list[dict]:
     band = (f"Median over seeds of the {window}-episode moving average, with the interquartile band; "
             "a seed that stopped training keeps its last moving-average value.")
     return [
-        {"name": "figure4", "title": "Figure 4: learning curves, high discount factors",
+        {"name": "figure4", "title": "Learning curves, high discount factors (the paper's Figure 4)",
          "caption": f"Steps per training episode (blue) and their {window}-episode simple moving average "
                     f"(orange), one panel per gamma >= {HIGH_GAMMA:g}. {rep}"},
-        {"name": "figure5", "title": "Figure 5: learning curves, low discount factors",
-         "caption": f"As Figure 4 for gamma < {HIGH_GAMMA:g}. {rep}"},
-        {"name": "figure4-all-seeds", "title": "Figure 4 over all seeds",
-         "caption": f"Beyond the paper: the panels of Figure 4 over all seeds. {band}"},
-        {"name": "figure5-all-seeds", "title": "Figure 5 over all seeds",
-         "caption": f"Beyond the paper: the panels of Figure 5 over all seeds. {band}"},
+        {"name": "figure5", "title": "Learning curves, low discount factors (the paper's Figure 5)",
+         "caption": f"As the paper's Figure 4, for gamma < {HIGH_GAMMA:g}. {rep}"},
+        {"name": "figure4-all-seeds", "title": "Learning curves over all seeds, high discount factors",
+         "caption": f"Beyond the paper: the panels of the paper's Figure 4 over all seeds. {band}"},
+        {"name": "figure5-all-seeds", "title": "Learning curves over all seeds, low discount factors",
+         "caption": f"Beyond the paper: the panels of the paper's Figure 5 over all seeds. {band}"},
         {"name": "episodes-to-solve", "title": "Episodes to solve against gamma",
          "caption": "Beyond the paper: Gym episodes before solve per seed (points; unsolved seeds as open "
                     "triangles at the episode budget) and their median with a 95% bootstrap CI of the median."},
@@ -132,18 +132,35 @@ def _curve_panels(run: RunData, gammas: list[float], window: int, cap: int | Non
     return _finish(fig, axes[0], title)
 
 
+def seed_bands(curves: dict, window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """episode, and the 25th/50th/75th percentile over seeds of the `window`-episode moving
+    average; a seed that stopped learning keeps its last value."""
+    length = max(c.size for c in curves.values())
+    mas = np.empty((len(curves), length))
+    for i, s in enumerate(sorted(curves)):
+        ma = moving_average(curves[s], window)
+        mas[i, : ma.size] = ma
+        mas[i, ma.size :] = ma[-1]
+    q25, q50, q75 = np.percentile(mas, [25, 50, 75], axis=0)
+    return np.arange(1, length + 1), q25, q50, q75
+
+
+def write_plot_data(run: RunData, gammas: list[float], window: int, plots_dir: Path) -> list[Path]:
+    """data/plots/gamma-G.csv: the all-seeds learning curve as DVC plots reads it
+    (`dvc plots show`: x episode, y median_sma)."""
+    written = []
+    for g in gammas:
+        ep, q25, q50, q75 = seed_bands(run.curves(g), window)
+        rows = ((int(e), f"{a:.4f}", f"{b:.4f}", f"{c:.4f}") for e, a, b, c in zip(ep, q50, q25, q75))
+        written.append(write_csv_atomic(plots_dir / f"{gamma_dirname(g)}.csv", ["episode", "median_sma", "q25_sma", "q75_sma"], rows))
+    return written
+
+
 def _band_panels(run: RunData, gammas: list[float], window: int, cap: int | None, title: str) -> plt.Figure:
     fig, axes = _grid(len(gammas))
     for ax, g in zip(axes, gammas):
         curves = run.curves(g) or {}
-        length = max(c.size for c in curves.values())
-        mas = np.empty((len(curves), length))
-        for i, s in enumerate(sorted(curves)):
-            ma = moving_average(curves[s], window)
-            mas[i, : ma.size] = ma
-            mas[i, ma.size :] = ma[-1]  # a stopped seed keeps its last value
-        q25, q50, q75 = np.percentile(mas, [25, 50, 75], axis=0)
-        ep = np.arange(1, length + 1)
+        ep, q25, q50, q75 = seed_bands(curves, window)
         ax.fill_between(ep, q25, q75, color="C1", alpha=0.3, linewidth=0, label="interquartile range")
         ax.plot(ep, q50, color="C1", linewidth=1.2, label=f"median {window}-episode moving average")
         ax.set_title(f"γ = {g!r} ({len(curves)} seeds)")
@@ -157,6 +174,13 @@ def _solve_figure(run: RunData, gammas: list[float]) -> plt.Figure:
     fig, ax = plt.subplots(figsize=(PANEL_W * 1.4, PANEL_H * 1.2), dpi=DPI)
     asc = sorted(gammas)
     budgets = []
+    shown: set[str] = set()
+
+    def once(label: str) -> str | None:  # each legend entry once
+        if label in shown:
+            return None
+        shown.add(label)
+        return label
     for x, g in enumerate(asc):
         vals, b = episodes_to_solve(run.summary(g))
         if not vals:
@@ -166,23 +190,20 @@ def _solve_figure(run: RunData, gammas: list[float]) -> plt.Figure:
         offs = np.linspace(-0.15, 0.15, arr.size) if arr.size > 1 else np.zeros(1)
         solved = arr < b
         ax.scatter(x + offs[solved], arr[solved], s=12, color="0.5", zorder=2,
-                   label="seed (solved)" if x == 0 else None)
+                   label=once("seed (solved)") if solved.any() else None)
         ax.scatter(x + offs[~solved], arr[~solved], s=18, marker="v", facecolors="none", edgecolors="0.3",
-                   zorder=2, label="seed (unsolved, at budget)" if x == 0 else None)
+                   zorder=2, label=once("seed (unsolved, at budget)") if (~solved).any() else None)
         med = float(np.median(arr))
         lo, hi = bootstrap_ci(arr, "median")
         ax.errorbar([x], [med], yerr=[[med - lo], [hi - med]], fmt="o", color="C3", capsize=4, zorder=3,
-                    label="median, 95% CI" if x == 0 else None)
+                    label=once("median, 95% CI"))
     if budgets:
         ax.axhline(max(budgets), color="0.6", linestyle="--", linewidth=0.8, zorder=1)
     ax.set_xticks(range(len(asc)), [repr(g) for g in asc])
     ax.set_xlabel("discount factor γ")
     ax.set_ylabel("episodes before solve (Gym rule)")
     ax.set_ylim(bottom=0)
-    ax.set_title("Episodes to solve against γ")
-    ax.legend(loc="upper right", fontsize="small")
-    fig.tight_layout()
-    return fig
+    return _finish(fig, ax, "Episodes to solve against γ")
 
 
 def _baseline_figure(run: RunData, controllers: list[str], cap: int | None, threshold: float | None) -> plt.Figure:
@@ -209,8 +230,10 @@ def render_figures(
     out_dir: Path = Path("paper/figures"),
     window: int = 10,
     gammas: list[float] | None = None,
+    plots_dir: Path | None = None,
 ) -> list[Path]:
-    """Render every figure the data allow into out_dir as <name>.png and <name>.pdf.
+    """Render every figure the data allow into out_dir as <name>.png and <name>.pdf, and
+    the all-seeds learning curves as CSV into plots_dir (default data_dir/plots).
 
     gammas: restrict to these (each must have data/train/gamma-<G>/curves.csv); default all.
     Returns the written paths."""
@@ -232,7 +255,7 @@ def render_figures(
     if cap is None:
         cap = max([int(c.max()) for g in have for c in run.curves(g).values()] or [0]) or None
 
-    written: list[Path] = []
+    written: list[Path] = write_plot_data(run, have, window, Path(plots_dir) if plots_dir else data_dir / "plots")
     high = [g for g in have if g >= HIGH_GAMMA]
     low = [g for g in have if g < HIGH_GAMMA]
     with plt.style.context("default"):

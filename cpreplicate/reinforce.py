@@ -21,6 +21,7 @@ arithmetic whatever N is (with threads=1; tests/test_reinforce.py pins solo == b
 
 from __future__ import annotations
 
+import ctypes
 import math
 import platform
 import signal
@@ -151,12 +152,16 @@ def logit_gap(params: dict, obs: np.ndarray, dropout_scale: np.ndarray | None = 
 
 
 def log_probs_torch(params: dict, obs: torch.Tensor, actions: torch.Tensor, drop: torch.Tensor | None) -> torch.Tensor:
-    """log pi(a_t | s_t) for the padded batch: obs (N,T,4), actions (N,T) -> (N,T)."""
-    h = torch.relu(torch.matmul(obs, params["0.weight"].transpose(1, 2)) + params["0.bias"][:, None, :])
+    """log pi(a_t | s_t) for the padded batch: obs (N,T,4), actions (N,T) -> (N,T).
+
+    With two actions, log softmax(z)[a] = log sigmoid(+-(z_1 - z_0)) (+ for a = 1): the
+    same function in fewer autograd nodes."""
+    h = torch.relu(torch.baddbmm(params["0.bias"][:, None, :], obs, params["0.weight"].transpose(1, 2)))
     if drop is not None:
         h = h * drop
-    logits = torch.matmul(h, params["2.weight"].transpose(1, 2)) + params["2.bias"][:, None, :]
-    return torch.log_softmax(logits, dim=-1).gather(-1, actions[..., None])[..., 0]
+    logits = torch.baddbmm(params["2.bias"][:, None, :], h, params["2.weight"].transpose(1, 2))
+    gap = logits[..., 1] - logits[..., 0]
+    return torch.nn.functional.logsigmoid(torch.where(actions == 1, gap, -gap))
 
 
 # --------------------------------------------------------------------------------------
@@ -172,14 +177,26 @@ class Episodes:
     drop: np.ndarray | None  # (N, 200, 128) dropout scale (0 or 1/(1-p)) or None
     lengths: np.ndarray  # (N,) steps = return of each episode
 
+    @property
+    def horizon(self) -> int:
+        """The longest episode rounded up to 8 steps (keeps every learner's slice of every
+        array 64-byte aligned)."""
+        return min(MAX_STEPS, -(-int(self.lengths.max()) // 8) * 8)
+
+    def first(self, t: int) -> "Episodes":
+        """Steps 0..t-1 only (t >= every episode's length loses nothing)."""
+        cut = lambda arr: np.ascontiguousarray(arr[:, :t])  # noqa: E731
+        return Episodes(cut(self.obs), cut(self.actions), cut(self.mask), None if self.drop is None else cut(self.drop), self.lengths)
+
 
 def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.dtype) -> Episodes:
     """Sample one CartPole-v0 episode per learner from its stochastic policy.
 
-    The environment is gymnasium's CartPoleEnv arithmetic (`physics.euler_step`, checked
-    bit-for-bit against gymnasium in tests) on an (N,) array per state variable, reset from
-    each learner's own gymnasium generator. Learners whose episode has ended keep being
-    stepped (cheaper than freezing them) but are masked out of everything they return.
+    The environment is gymnasium's CartPoleEnv arithmetic (`physics.accelerations` and the
+    Euler step, checked bit-for-bit against gymnasium in tests) on a (4, N) state array,
+    reset from each learner's own gymnasium generator. Learners whose episode has ended
+    keep being stepped until half of the working set is done; then the working set is
+    compacted to the live ones, so long episodes do not drag dead ones along.
     """
     n = len(streams)
     params = unpack(rows)
@@ -196,32 +213,38 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
     obs = np.zeros((MAX_STEPS, n, 4), dtype=np.float32)  # gymnasium's float32 observations
     actions = np.zeros((MAX_STEPS, n), dtype=np.int64)
     mask = np.zeros((MAX_STEPS, n), dtype=bool)
-    alive = np.ones(n, dtype=bool)
     forces = np.array([-physics.FORCE_MAG, physics.FORCE_MAG])
+    bounds = np.array([[physics.X_THRESHOLD], [physics.THETA_THRESHOLD]])  # |x|, |theta| limits
+    # the working set: learners `idx` (all of them, then the live ones after compaction)
+    idx = np.arange(n)
+    alive = np.ones(n, dtype=bool)
+    w_params, w_threshold, w_drop = params, threshold, drop
+    deriv = np.empty_like(state)  # d(x, x_dot, theta, theta_dot)/dt
     for t in range(MAX_STEPS):
-        o = obs[t]
-        o[:] = state.T
-        mask[t] = alive
-        gap = logit_gap(params, o if dtype == np.float32 else o.astype(dtype), None if drop is None else drop[:, t])
-        a = actions[t]
-        np.greater(gap, threshold[:, t], out=a, casting="unsafe")
-        x, x_dot, theta, theta_dot = state
-        state = np.array(physics.euler_step(x, x_dot, theta, theta_dot, forces[a]))
-        alive &= (np.abs(state[0]) <= physics.X_THRESHOLD) & (np.abs(state[2]) <= physics.THETA_THRESHOLD)
-        if not alive.any():
+        o = state.T.astype(np.float32)
+        obs[t, idx] = o
+        mask[t, idx] = alive
+        gap = logit_gap(w_params, o if dtype == np.float32 else o.astype(dtype), None if w_drop is None else w_drop[:, t])
+        a = (gap > w_threshold[:, t]).astype(np.int64)
+        actions[t, idx] = a
+        # physics.euler_step's arithmetic, with the four Euler updates as one array op
+        thetaacc, xacc = physics.accelerations(state[2], state[3], forces[a])
+        deriv[0], deriv[1], deriv[2], deriv[3] = state[1], xacc, state[3], thetaacc
+        state += physics.TAU * deriv
+        inside = np.abs(state[::2]) <= bounds
+        alive &= inside[0]
+        alive &= inside[1]
+        live = int(alive.sum())
+        if live == 0:
             break
-    # Trim the padding to the longest episode, rounded up to a multiple of 8 steps so
-    # every learner's slice of every batched array keeps 64-byte alignment. Trailing
-    # zero-weight steps add exact zeros to the time sums, so a learner's gradient does not
-    # depend on how long its batch-mates' episodes were (tests pin solo == batch).
-    lengths = mask.sum(axis=0)
-    t_max = min(MAX_STEPS, -(-int(lengths.max()) // 8) * 8)
+        if live <= len(idx) // 2 and len(idx) >= 8:
+            idx, alive, state = idx[alive], alive[alive], state[:, alive]
+            w_params = {k: v[idx] for k, v in params.items()}
+            w_threshold = threshold[idx]
+            w_drop = None if drop is None else drop[idx]
+            deriv = np.empty_like(state)
     return Episodes(
-        obs[:t_max].transpose(1, 0, 2).astype(dtype),
-        np.ascontiguousarray(actions[:t_max].T),
-        np.ascontiguousarray(mask[:t_max].T),
-        None if drop is None else np.ascontiguousarray(drop[:, :t_max]),
-        lengths,
+        obs.transpose(1, 0, 2).astype(dtype), np.ascontiguousarray(actions.T), np.ascontiguousarray(mask.T), drop, mask.sum(axis=0)
     )
 
 
@@ -232,14 +255,19 @@ def episode_returns(mask: np.ndarray, gamma: float, normalize: bool) -> np.ndarr
     """G_t of Eq. 3 for reward 1 on every real step (float64, zero on padding), optionally
     standardised per episode as the PyTorch example does: (G - mean) / (std + eps) with
     the unbiased std (std := 0 for a one-step episode)."""
-    rewards = mask.astype(np.float64)
-    g = discounted_returns(rewards, gamma, mask)
+    t = int(mask.sum(axis=1).max())  # the recursion need not run over the padding
+    g = np.zeros(mask.shape)
+    g[:, :t] = discounted_returns(mask[:, :t].astype(np.float64), gamma, mask[:, :t])
     if not normalize:
         return g
-    n = mask.sum(axis=1, keepdims=True)
-    mean = g.sum(axis=1, keepdims=True) / n
-    var = (((g - mean) * mask) ** 2).sum(axis=1, keepdims=True) / np.maximum(n - 1, 1)
-    return np.where(mask, (g - mean) / (np.sqrt(var) + EPS), 0.0)
+    # Sums over time run on the (T, N) transpose: numpy then accumulates step by step in
+    # order, so trailing padding (exact zeros) cannot regroup a learner's sum.
+    gt, mt = np.ascontiguousarray(g.T), np.ascontiguousarray(mask.T)
+    n = mt.sum(axis=0)
+    mean = gt.sum(axis=0) / n
+    dev = (gt - mean) * mt
+    std = np.sqrt((dev * dev).sum(axis=0) / np.maximum(n - 1, 1))
+    return np.where(mask, (g - mean[:, None]) / (std[:, None] + EPS), 0.0)
 
 
 def loss_torch(rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
@@ -262,7 +290,14 @@ def _np_dtype(dtype: torch.dtype) -> np.dtype:
 
 def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
     """d(-Eq. 23)/d(rows), (N, ROW): by torch autograd, or by the hand-written backprop of
-    Algorithm 1 (cpreplicate.backprop), which never sees torch."""
+    Algorithm 1 (cpreplicate.backprop), which never sees torch.
+
+    Shapes decide whether a learner's gradient depends on its batch-mates. torch's batched
+    matmul backward reduces over time in an order that depends on the padded length, so the
+    torch backend always works on the full (N, 200) padding: every learner then meets the
+    same kernels whatever the others did. numpy's reductions over time run step by step in
+    order, so the numpy backend can drop the padding past the longest episode (zeros added
+    at the end change no sum) and does."""
     if backend == "torch":
         with torch.enable_grad():
             leaf = rows.detach().requires_grad_(True)
@@ -273,7 +308,9 @@ def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np
     np_rows = rows.detach().numpy()
     if ep.drop is not None:
         raise BadInput("backend 'numpy' supports dropout 0 only; use backend 'torch' for dropout > 0")
-    grads = backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns.astype(np_rows.dtype), ep.mask)
+    t = ep.horizon
+    ep = ep.first(t)
+    grads = backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns[:, :t].astype(np_rows.dtype), ep.mask)
     out = np.zeros_like(np_rows)
     start = 0
     for key, shape in _LAYOUT:
@@ -285,10 +322,10 @@ def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np
 
 def make_optimizer(name: str, param: torch.Tensor, lr: float) -> torch.optim.Optimizer:
     if name == "adam":
-        # foreach=False: the plain per-tensor loop, whose element-wise arithmetic does not
-        # depend on how many learners share the tensor
-        return torch.optim.Adam([param], lr=lr, foreach=False)
-    return torch.optim.SGD([param], lr=lr, foreach=False)
+        # fused: one element-wise kernel over the (N, 912) matrix; rows are multiples of 16
+        # floats, so every learner's slice meets the same vector code whatever N is
+        return torch.optim.Adam([param], lr=lr, fused=True)
+    return torch.optim.SGD([param], lr=lr, fused=True)
 
 
 # --------------------------------------------------------------------------------------
@@ -346,7 +383,7 @@ class Progress:
     active: int
     solved: int
     total: int
-    recent_mean: float
+    recent_mean: float  # mean over learners of the running reward 0.05 R + 0.95 running
 
 
 class Interrupted(Exception):
@@ -391,6 +428,19 @@ class _SignalFlag:
             signal.signal(sig, old)
 
 
+def keep_freed_memory() -> None:
+    """Ask glibc to serve the update's ~10 MB temporaries from the heap and keep them when
+    freed. By default each is a fresh mmap, and first-touch page faults then cost as much
+    as the arithmetic (the CPU tuning guide of PyTorch recommends a caching allocator for
+    the same reason). Results do not change; elsewhere than glibc this does nothing."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 32 * 1024 * 1024)  # M_MMAP_THRESHOLD: its maximum on 64-bit
+        libc.mallopt(-1, 256 * 1024 * 1024)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        pass
+
+
 def versions() -> dict[str, str]:
     from importlib.metadata import version
 
@@ -420,6 +470,7 @@ def train(
         raise BadInput(f"gamma {gamma} is outside [0, 1]")
     started = time.perf_counter()
     torch.set_num_threads(params.threads)
+    keep_freed_memory()
     np_dtype = np.dtype(params.dtype)
     t_dtype = {"float32": torch.float32, "float64": torch.float64}[params.dtype]
     seeds = list(seeds)
@@ -473,8 +524,7 @@ def train(
             with torch.no_grad():
                 ep = rollout(param.detach().numpy(), [l.streams for l in batch], params.dropout, np_dtype)
             returns = episode_returns(ep.mask, gamma, params.normalize_returns)
-            grad = compute_gradient(params.backend, param, ep, returns)
-            param.grad = grad.to(t_dtype)
+            param.grad = compute_gradient(params.backend, param, ep, returns)
             opt.step()
             episode += 1
             for l, length in zip(batch, ep.lengths.tolist()):
@@ -492,7 +542,6 @@ def train(
             if episode % params.checkpoint_every == 0 and active:
                 save_checkpoint()
             if progress is not None:
-                recent = [np.mean(l.steps[-10:]) for l in learners if l.steps]
                 progress(
                     Progress(
                         episode=episode,
@@ -500,7 +549,7 @@ def train(
                         active=len(active),
                         solved=sum(l.stopped in ("ema", "gym") for l in learners),
                         total=len(learners),
-                        recent_mean=float(np.mean(recent)) if recent else 0.0,
+                        recent_mean=sum(l.running for l in learners) / len(learners),
                     )
                 )
 

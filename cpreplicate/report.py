@@ -19,6 +19,7 @@ import math
 import os
 import platform
 import re
+import struct
 import subprocess
 import textwrap
 import unicodedata
@@ -172,6 +173,11 @@ class RunData:
 
         return self._cached(("curves", float(gamma)), load)
 
+    def timing(self, gamma: float) -> dict | None:
+        """train/gamma-<G>/timing.json (wall time of the whole, batched training run)."""
+        path = self.train_dir(gamma) / "timing.json"
+        return self._cached(("timing", float(gamma)), lambda: _read_json(path) if path.is_file() else None)
+
     def evaluation(self, gamma: float) -> dict | None:
         path = self.eval_path(gamma)
         return self._cached(("eval", float(gamma)), lambda: _read_json(path) if path.is_file() else None)
@@ -236,6 +242,22 @@ def seed_minutes(summary: dict | None) -> list[float]:
     return [float(v) / 60.0 for _, v in sorted(per.items(), key=lambda kv: int(kv[0]))]
 
 
+def wall_minutes(run: RunData, gamma: float) -> tuple[list[float], str]:
+    """Training wall time in minutes and what the values range over: per seed from
+    summary.json timing.per_seed_wall_seconds if present, else one value for the whole run
+    (summary.json timing.wall_seconds or timing.json wall_seconds; the seeds of one gamma
+    train together in one batched process, so this bounds one learner's time from above)."""
+    summary = run.summary(gamma)
+    per = seed_minutes(summary)
+    if per:
+        return per, "seeds"
+    n = len(_seeds(summary))
+    for t in (((summary or {}).get("timing") or {}), (run.timing(gamma) or {})):
+        if isinstance(t.get("wall_seconds"), (int, float)):
+            return [float(t["wall_seconds"]) / 60.0], f"run, {n} seeds trained together"
+    return [], "seeds"
+
+
 def eval_seed_means(evaluation: dict | None, mode: str) -> list[float]:
     m = ((evaluation or {}).get("modes") or {}).get(mode) or {}
     per = m.get("per_seed") or {}
@@ -297,9 +319,11 @@ def _values(run: RunData, subj: Mapping[str, Any]) -> tuple[list[float] | None, 
     if src == "train_episodes":
         vals = seed_episodes(summary)
     elif src == "train_minutes":
-        vals = seed_minutes(summary)
+        vals, over = wall_minutes(run, g)
         if summary is not None and not vals:
-            return None, "seeds", f"{path}: no timing.per_seed_wall_seconds"
+            return None, "seeds", f"{path}: no timing, and no {run.train_dir(g) / 'timing.json'}"
+        if vals:
+            return vals, over, str(path)
     else:
         raise BadInput(f"published.yaml: unknown subject source {src!r}")
     if not vals:
@@ -422,8 +446,8 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
             if n:
                 arr = list(vals.values())
 
-                def show(x: float) -> str:
-                    return f"unsolved (>= {b:g})" if x >= b else V.fmt(x, 1)
+                def show(x: float) -> str:  # a censored value: unsolved within the budget
+                    return "unsolved" if x >= b else V.fmt(x, 1)
 
                 med = float(np.median(arr))
                 lo, hi = bootstrap_ci(arr, "median", confidence)
@@ -577,6 +601,15 @@ def provenance(run: RunData, params_path: Path | None) -> dict:
     }
 
 
+def _width_fraction(png: Path, dpi: float, full_inches: float) -> float:
+    """The PNG's width as a share of a two-panel figure's, so every figure keeps one scale."""
+    head = png.read_bytes()[:24]
+    if head[:8] != b"\x89PNG\r\n\x1a\n":
+        return 1.0
+    width_px = struct.unpack(">I", head[16:20])[0]
+    return max(0.3, min(1.0, width_px / (dpi * full_inches)))
+
+
 # =========================================================================================
 # The context
 # =========================================================================================
@@ -626,7 +659,8 @@ def build_context(
         png, pdf = figures_dir / f"{f['name']}.png", figures_dir / f"{f['name']}.pdf"
         if png.is_file() and pdf.is_file():
             rel = Path(os.path.relpath(figures_dir, paper_dir)).as_posix()
-            figs.append({**f, "png": f"{rel}/{f['name']}.png", "pdf": f"{rel}/{f['name']}.pdf"})
+            figs.append({**f, "png": f"{rel}/{f['name']}.png", "pdf": f"{rel}/{f['name']}.pdf",
+                         "tex_width": RawLatex(f"{_width_fraction(png, F.DPI, 2 * F.PANEL_W):.2f}\\textwidth")})
         else:
             missing.append(f["name"])
 

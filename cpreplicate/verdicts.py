@@ -96,6 +96,14 @@ def fmt_ci(ci: Sequence[float], digits: int = 2) -> str:
     return f"[{fmt(ci[0], digits)}, {fmt(ci[1], digits)}]"
 
 
+def _spread_text(ci: Sequence[float], n: int, over: str, confidence: float, pct_fmt: bool = False) -> str:
+    """"95% CI [lo, hi], n = 3 seeds", or just "n = 1 run" when there is nothing to resample."""
+    if n == 1:
+        return f"n = 1 {over}"
+    inner = f"[{ci[0]:.1%}, {ci[1]:.1%}]" if pct_fmt else fmt_ci(ci)
+    return f"{pct(confidence)} CI {inner}, n = {n} {over}"
+
+
 def _inside(x: float, lo: float, hi: float) -> bool:
     tol = _EPS * max(1.0, abs(x), abs(lo), abs(hi))
     return lo - tol <= x <= hi + tol
@@ -154,7 +162,7 @@ def check_mean_in_ci(
     n = len(values)
     u = f" {unit}" if unit else ""
     inside = _inside(published, lo, hi)
-    text = f"{fmt(mean)} ± {fmt(std)}{u} ({pct(confidence)} CI {fmt_ci((lo, hi))}, n = {n} {over})"
+    text = f"{fmt(mean)} ± {fmt(std)}{u} ({_spread_text((lo, hi), n, over, confidence)})"
     evidence = (
         f"The published {published:g} lies {'inside' if inside else 'outside'} the "
         f"{pct(confidence)} bootstrap CI {fmt_ci((lo, hi))} of the mean over {n} {over}."
@@ -188,7 +196,7 @@ def check_below_threshold(
         verdict, how = INCONCLUSIVE, "straddles"
     return Verdict(
         verdict,
-        f"{fmt(mean)}{u} ({pct(confidence)} CI {fmt_ci((lo, hi))}, n = {len(values)} {over})",
+        f"{fmt(mean)}{u} ({_spread_text((lo, hi), len(values), over, confidence)})",
         f"{mean - threshold:+.2f}{u}",
         f"The {pct(confidence)} CI {fmt_ci((lo, hi))} of the mean over {len(values)} {over} {how} the threshold {threshold:g}.",
     )
@@ -217,9 +225,9 @@ def check_wall_time(
     verdict, how = _factor_verdict(published, mean, lo, hi)
     return Verdict(
         verdict,
-        f"{fmt(mean)} {unit} ({pct(confidence)} CI {fmt_ci((lo, hi))}, n = {len(values)} {over})",
+        f"{fmt(mean)} {unit} ({_spread_text((lo, hi), len(values), over, confidence)})",
         f"{mean - published:+.2f} {unit}",
-        f"The published {published:g} {unit} is {how} the reproduced mean per-seed wall time; "
+        f"The published {published:g} {unit} is {how} the reproduced mean wall time (over {len(values)} {over}); "
         "the machine differs from the paper's, so only the order of magnitude is comparable.",
     )
 
@@ -272,7 +280,7 @@ def check_ratio(
         why += f" The paper's own numbers give {share(paper_value):.1%}."
     return Verdict(
         verdict,
-        f"{s:.1%} ({pct(confidence)} CI [{s_lo:.1%}, {s_hi:.1%}], n = {len(values)} {over})",
+        f"{s:.1%} ({_spread_text((s_lo, s_hi), len(values), over, confidence, pct_fmt=True)})",
         f"{(s - published) * 100:+.1f} points",
         why,
     )

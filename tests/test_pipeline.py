@@ -49,7 +49,7 @@ def _ran(output: str) -> set[str]:
 def repo(tmp_path_factory) -> Path:
     repo = tmp_path_factory.mktemp("pipeline")
     shutil.copytree(ROOT / "cpreplicate", repo / "cpreplicate", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(ROOT / "paper", repo / "paper", ignore=shutil.ignore_patterns("figures", "report.*"))
+    shutil.copytree(ROOT / "paper", repo / "paper", ignore=shutil.ignore_patterns("figures", "report.md", "report.tex", "*.pdf", "*.aux", "*.log"))
     shutil.copy(ROOT / "dvc.yaml", repo / "dvc.yaml")
     (repo / "params.yaml").write_text(yaml.safe_dump(TINY, sort_keys=False))
     (repo / ".gitignore").write_text("data/train/.*.ckpt\n__pycache__/\n")

@@ -177,3 +177,18 @@ def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     assert (paper_dir / "report.pdf").stat().st_size > 10_000
     used = set(re.findall(r"\\usepackage(?:\[[^]]*\])?\{([^}]*)\}", tex))
     assert used <= {"booktabs", "graphicx"}
+
+
+def test_wall_time_from_timing_json(synthetic_data, paper_dir, tmp_path):
+    """The train stage may keep timing out of summary.json, in timing.json of the whole run."""
+    import json
+
+    path = synthetic_data / "train" / "gamma-1.0" / "summary.json"
+    summary = json.loads(path.read_text())
+    del summary["timing"]
+    path.write_text(json.dumps(summary))
+    (path.parent / "timing.json").write_text(json.dumps({"wall_seconds": 600.0, "threads": 1}))
+    headline = {r[0]: r for r in pipe_tables(render(synthetic_data, paper_dir, tmp_path))["Headline numbers"][1:]}
+    row = headline[CLAIMS["reinforce-train-minutes"]["what"]]
+    assert row[3] == "10.00 minutes (n = 1 run, 3 seeds trained together)"
+    assert row[5] == "inconclusive"  # not the published time, but within the hardware factor
