@@ -187,22 +187,30 @@ def forward(params: Params, obs: Any) -> dict[str, np.ndarray]:
     return cache
 
 
-def reinforce_loss(
-    params: Params, obs: Any, actions: Any, returns: Any, mask: Any | None = None
-) -> np.ndarray | float:
-    """``L = -sum_t mask_t * G_t * log pi(a_t|s_t)`` (minus Eq. 23's summand, summed over
-    steps): shape (N,) when batched, a float when unbatched. Used for finite differences."""
+def _episode_inputs(params: Params, obs: Any, actions: Any, returns: Any, mask: Any | None):
+    """Lift to the batched form and validate shapes: (params, obs, actions, per-step weight
+    mask_t * G_t, batched). Padded obs are zeroed: they may be anything, keep them finite."""
     p, o, batched = _lift(params, obs)
     n, t = o.shape[:2]
     dtype = o.dtype
     a = _steps(actions, n, t, batched, "actions", np.int64)
     g = _steps(returns, n, t, batched, "returns", dtype)
     m = np.ones((n, t), dtype) if mask is None else _steps(mask, n, t, batched, "mask", dtype)
-    o = np.where(m[..., None] != 0, o, 0)
+    valid = m != 0
+    o = np.where(valid[..., None], o, 0)
+    w = np.where(valid, g, 0).astype(dtype, copy=False)
+    return p, o, a, w, batched
+
+
+def reinforce_loss(
+    params: Params, obs: Any, actions: Any, returns: Any, mask: Any | None = None
+) -> np.ndarray | float:
+    """``L = -sum_t mask_t * G_t * log pi(a_t|s_t)`` (minus Eq. 23's summand, summed over
+    steps): shape (N,) when batched, a float when unbatched. Used for finite differences."""
+    p, o, a, w, batched = _episode_inputs(params, obs, actions, returns, mask)
     logp = _forward_lifted(p, o)["logp"]
     onehot = a[..., None] == np.arange(N_ACTIONS)
     logp_a = np.where(onehot, logp, 0).sum(axis=-1)
-    w = np.where(m != 0, g, 0)
     loss = -(w * logp_a).sum(axis=-1)
     return loss if batched else float(loss[0])
 
@@ -220,15 +228,8 @@ def reinforce_gradient(
     obs/action/return values. Returns grads with the params' keys, shapes and dtype; this is
     ``-grad U`` of Eq. 23, ready to be used as ``param.grad`` for a minimising optimizer.
     """
-    p, o, batched = _lift(params, obs)
-    n, t = o.shape[:2]
+    p, o, a, w, batched = _episode_inputs(params, obs, actions, returns, mask)
     dtype = o.dtype
-    a = _steps(actions, n, t, batched, "actions", np.int64)
-    g = _steps(returns, n, t, batched, "returns", dtype)
-    m = np.ones((n, t), dtype) if mask is None else _steps(mask, n, t, batched, "mask", dtype)
-    valid = m != 0
-    o = np.where(valid[..., None], o, 0)  # padded obs may be anything; keep it finite
-    w = np.where(valid, g, 0).astype(dtype, copy=False)  # per-step weight mask_t * G_t
 
     # ---- forward pass: Algorithm 1 lines 1-4 (Eq. 5 per layer) ----
     c = _forward_lifted(p, o)

@@ -177,16 +177,10 @@ class Episodes:
     drop: np.ndarray | None  # (N, 200, 128) dropout scale (0 or 1/(1-p)) or None
     lengths: np.ndarray  # (N,) steps = return of each episode
 
-    @property
-    def horizon(self) -> int:
-        """The longest episode rounded up to 8 steps (keeps every learner's slice of every
-        array 64-byte aligned)."""
-        return min(MAX_STEPS, -(-int(self.lengths.max()) // 8) * 8)
-
-    def first(self, t: int) -> "Episodes":
-        """Steps 0..t-1 only (t >= every episode's length loses nothing)."""
-        cut = lambda arr: np.ascontiguousarray(arr[:, :t])  # noqa: E731
-        return Episodes(cut(self.obs), cut(self.actions), cut(self.mask), None if self.drop is None else cut(self.drop), self.lengths)
+    def select(self, which: np.ndarray | slice, t: int) -> "Episodes":
+        """Learners `which`, steps 0..t-1 only (t >= their lengths loses nothing)."""
+        cut = lambda arr: np.ascontiguousarray(arr[which, :t])  # noqa: E731
+        return Episodes(cut(self.obs), cut(self.actions), cut(self.mask), None if self.drop is None else cut(self.drop), self.lengths[which])
 
 
 def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.dtype) -> Episodes:
@@ -213,10 +207,10 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
     obs = np.zeros((MAX_STEPS, n, 4), dtype=np.float32)  # gymnasium's float32 observations
     actions = np.zeros((MAX_STEPS, n), dtype=np.int64)
     mask = np.zeros((MAX_STEPS, n), dtype=bool)
-    forces = np.array([-physics.FORCE_MAG, physics.FORCE_MAG])
     bounds = np.array([[physics.X_THRESHOLD], [physics.THETA_THRESHOLD]])  # |x|, |theta| limits
     # the working set: learners `idx` (all of them, then the live ones after compaction)
-    idx = np.arange(n)
+    idx: slice | np.ndarray = slice(None)
+    width = n
     alive = np.ones(n, dtype=bool)
     w_params, w_threshold, w_drop = params, threshold, drop
     deriv = np.empty_like(state)  # d(x, x_dot, theta, theta_dot)/dt
@@ -225,20 +219,21 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
         obs[t, idx] = o
         mask[t, idx] = alive
         gap = logit_gap(w_params, o if dtype == np.float32 else o.astype(dtype), None if w_drop is None else w_drop[:, t])
-        a = (gap > w_threshold[:, t]).astype(np.int64)
+        a = gap > w_threshold[:, t]
         actions[t, idx] = a
         # physics.euler_step's arithmetic, with the four Euler updates as one array op
-        thetaacc, xacc = physics.accelerations(state[2], state[3], forces[a])
+        thetaacc, xacc = physics.accelerations(state[2], state[3], np.where(a, physics.FORCE_MAG, -physics.FORCE_MAG))
         deriv[0], deriv[1], deriv[2], deriv[3] = state[1], xacc, state[3], thetaacc
         state += physics.TAU * deriv
         inside = np.abs(state[::2]) <= bounds
         alive &= inside[0]
         alive &= inside[1]
-        live = int(alive.sum())
+        live = np.count_nonzero(alive)
         if live == 0:
             break
-        if live <= len(idx) // 2 and len(idx) >= 8:
-            idx, alive, state = idx[alive], alive[alive], state[:, alive]
+        if live <= width // 2 and width >= 8:
+            idx = np.flatnonzero(alive) if isinstance(idx, slice) else idx[alive]
+            alive, state, width = alive[alive], state[:, alive], live
             w_params = {k: v[idx] for k, v in params.items()}
             w_threshold = threshold[idx]
             w_drop = None if drop is None else drop[idx]
@@ -288,16 +283,32 @@ def _np_dtype(dtype: torch.dtype) -> np.dtype:
     return np.dtype({torch.float32: "float32", torch.float64: "float64"}[dtype])
 
 
-def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
-    """d(-Eq. 23)/d(rows), (N, ROW): by torch autograd, or by the hand-written backprop of
-    Algorithm 1 (cpreplicate.backprop), which never sees torch.
+# Each learner's gradient is taken on its episode padded to the shortest of these lengths
+# that holds it. The padded length thus depends on the learner alone, so a learner meets
+# the same array shapes trained solo or in any batch: that matters because torch's matmul
+# backward sums over time in an order that depends on the padded length. (All are
+# multiples of 8 steps, which keeps every learner's slice 64-byte aligned.)
+PAD_LENGTHS = (32, 64, 128, MAX_STEPS)
 
-    Shapes decide whether a learner's gradient depends on its batch-mates. torch's batched
-    matmul backward reduces over time in an order that depends on the padded length, so the
-    torch backend always works on the full (N, 200) padding: every learner then meets the
-    same kernels whatever the others did. numpy's reductions over time run step by step in
-    order, so the numpy backend can drop the padding past the longest episode (zeros added
-    at the end change no sum) and does."""
+
+def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
+    """d(-Eq. 23)/d(rows), (N, ROW), one group of learners per padded length (PAD_LENGTHS)."""
+    bucket = np.searchsorted(PAD_LENGTHS, ep.lengths)  # the shortest padded length >= each episode
+    buckets = np.unique(bucket)
+    if len(buckets) == 1:  # one group: no gather/scatter
+        t = PAD_LENGTHS[buckets[0]]
+        return _gradient(backend, rows, ep.select(slice(None), t), np.ascontiguousarray(returns[:, :t]))
+    grad = torch.zeros_like(rows)
+    for b in buckets:
+        group, t = np.flatnonzero(bucket == b), PAD_LENGTHS[b]
+        g = torch.from_numpy(group)
+        grad[g] = _gradient(backend, rows[g], ep.select(group, t), np.ascontiguousarray(returns[group, :t]))
+    return grad
+
+
+def _gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
+    """By torch autograd, or by the hand-written backprop of Algorithm 1
+    (cpreplicate.backprop), which never sees torch."""
     if backend == "torch":
         with torch.enable_grad():
             leaf = rows.detach().requires_grad_(True)
@@ -308,9 +319,7 @@ def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np
     np_rows = rows.detach().numpy()
     if ep.drop is not None:
         raise BadInput("backend 'numpy' supports dropout 0 only; use backend 'torch' for dropout > 0")
-    t = ep.horizon
-    ep = ep.first(t)
-    grads = backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns[:, :t].astype(np_rows.dtype), ep.mask)
+    grads = backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns.astype(np_rows.dtype), ep.mask)
     out = np.zeros_like(np_rows)
     start = 0
     for key, shape in _LAYOUT:

@@ -7,13 +7,21 @@ import json
 import pytest
 
 from cpreplicate.errors import BadInput
+from cpreplicate.report import RunData
 from cpreplicate.figures import figure_catalog, moving_average, render_figures, representative_seed
 
 
 def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
     a = render_figures(synthetic_data, tmp_path / "a", window=10)
     b = render_figures(synthetic_data, tmp_path / "b", window=10)
+    csvs = [p for p in a if p.suffix == ".csv"]
+    a = [p for p in a if p.suffix != ".csv"]
+    b = [p for p in b if p.suffix != ".csv"]
     names = sorted(p.name for p in a)
+    # the DVC plots data: one all-seeds learning curve per gamma
+    assert sorted(p.name for p in csvs) == sorted({f"gamma-{g!r}.csv" for g in RunData(synthetic_data).gammas()})
+    header, first = csvs[0].read_text().splitlines()[:2]
+    assert header == "episode,median_sma,q25_sma,q75_sma" and first.startswith("1,")
     expected = sorted(f"{f['name']}.{ext}" for f in figure_catalog() for ext in ("png", "pdf"))
     assert names == expected  # the fixture has high and low gammas, summaries and baselines
     assert [p.name for p in a] == [p.name for p in b]

@@ -219,3 +219,33 @@ def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig):
     assert not (tmp_path / "run" / "curves.csv").exists()
     assert _cli(*args, cwd=tmp_path).wait(timeout=120) == 0
     assert _files(tmp_path / "run") == _files(tmp_path / "ref")
+
+
+# ------------------------------------------------------------------ numpy backend (Algorithm 1 by hand)
+def test_numpy_backend_update_matches_torch_in_float64():
+    rows, ep = _random_episodes(4, seed=21)
+    returns = R.episode_returns(ep.mask, 0.99, normalize=True)
+    g_torch = R.compute_gradient("torch", rows, ep, returns)
+    g_numpy = R.compute_gradient("numpy", rows, ep, returns)
+    torch.testing.assert_close(g_numpy, g_torch, rtol=1e-10, atol=1e-10)
+    stepped = []
+    for g in (g_torch, g_numpy):
+        p = rows.clone()
+        opt = R.make_optimizer("adam", p, 1e-2)
+        p.grad = g
+        opt.step()
+        stepped.append(p)
+    torch.testing.assert_close(stepped[0], stepped[1], rtol=1e-10, atol=1e-10)
+    assert not torch.equal(stepped[0], rows)  # the step did move the parameters
+
+
+def test_numpy_backend_short_run_gives_the_same_curve(tmp_path):
+    p = TrainParams(max_episodes=80, stop="none", dtype="float64")
+    R.train(0.99, [0, 1], p, tmp_path / "torch")
+    R.train(0.99, [0, 1], p.model_copy(update={"backend": "numpy"}), tmp_path / "numpy")
+    assert (tmp_path / "torch/curves.csv").read_bytes() == (tmp_path / "numpy/curves.csv").read_bytes()
+    for s in (0, 1):
+        a = torch.load(tmp_path / f"torch/seed-{s}/policy.pt", weights_only=True)
+        b = torch.load(tmp_path / f"numpy/seed-{s}/policy.pt", weights_only=True)
+        for k in a:
+            torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-6)

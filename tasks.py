@@ -1,0 +1,67 @@
+#!/usr/bin/env python3
+"""One-command entry points that set themselves up from a fresh clone.
+
+    python3 tasks.py repro    # create .venv if needed, install, run the whole pipeline (dvc repro)
+    python3 tasks.py test     # create .venv if needed, install, run the test suite
+    python3 tasks.py bench    # the throughput benchmarks (not part of `test`)
+
+Needs only Python >= 3.11 and git. Extra arguments go to the underlying tool
+(`python3 tasks.py test -k physics`, `python3 tasks.py repro --force`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = ROOT / ".venv"
+BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
+STAMP = VENV / ".cpreplicate-installed"
+
+
+def _run(cmd: list[str], **kw) -> int:
+    print("+", " ".join(str(c) for c in cmd), flush=True)
+    return subprocess.call(cmd, cwd=ROOT, **kw)
+
+
+def ensure_env() -> None:
+    """Create .venv and install the package with its test extra, once per pyproject.toml."""
+    if sys.version_info < (3, 11):
+        sys.exit(f"Python >= 3.11 is required, this is {sys.version.split()[0]}")
+    want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    if STAMP.exists() and STAMP.read_text() == want:
+        return
+    if not (BIN / "python").exists():
+        venv.create(VENV, with_pip=True)
+    # torch is pinned to 2.13.0 in pyproject.toml: that CPU build is what pip finds on the
+    # project's machines; an unpinned request could pull a multi-GB CUDA build.
+    rc = _run([str(BIN / "python"), "-m", "pip", "install", "--quiet", "-e", ".[test]"])
+    if rc:
+        sys.exit(rc)
+    STAMP.write_text(want)
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"}
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] not in ("test", "repro", "bench"):
+        print(__doc__)
+        return 2
+    task, rest = argv[0], argv[1:]
+    ensure_env()
+    if task == "test":
+        return _run([str(BIN / "python"), "-m", "pytest", *rest], env=_env())
+    if task == "bench":
+        return _run([str(BIN / "python"), "-m", "pytest", "benchmarks", *rest], env=_env())
+    return _run([str(BIN / "dvc"), "repro", *rest], env=_env())
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
