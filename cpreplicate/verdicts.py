@@ -169,6 +169,13 @@ def check_mean_in_ci(
     )
     if spread is not None:
         evidence += f" Published spread ± {fmt(spread)}; reproduced std {fmt(std)}."
+    if n > 1:
+        # the paper reports one run: say where its number falls among ours, not only the mean
+        arr = np.asarray(values, dtype=np.float64)
+        evidence += (
+            f" Per {over.rstrip('s')}: min {fmt(arr.min())}, median {fmt(float(np.median(arr)))}, max {fmt(arr.max())};"
+            f" {int(np.sum(arr >= published - _EPS))} of {n} at or above the published value."
+        )
     if n == 1:
         evidence += " With a single value the interval is that value."
     return Verdict(REPRODUCED if inside else NOT_REPRODUCED, text, f"{mean - published:+.2f}{u}", evidence)
