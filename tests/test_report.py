@@ -192,3 +192,9 @@ def test_wall_time_from_timing_json(synthetic_data, paper_dir, tmp_path):
     row = headline[CLAIMS["reinforce-train-minutes"]["what"]]
     assert row[3] == "10.00 minutes (n = 1 run, 3 seeds trained together)"
     assert row[5] == "inconclusive"  # not the published time, but within the hardware factor
+
+
+def test_rendering_twice_gives_identical_files(synthetic_data, paper_dir, tmp_path):
+    first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, tmp_path / "params.yaml")]
+    second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, tmp_path / "params.yaml")]
+    assert first == second and all(len(b) > 1000 for b in first)
