@@ -8,15 +8,17 @@ Reads top to bottom:
   4. `update`: Eq. 3 returns, Eq. 23 loss, one optimizer step per learner per episode
   5. `train`: the loop, stop rules, checkpoints, and the output files
 
-Why it is fast: per environment step the whole batch costs a handful of numpy calls on
+Why it is fast: per environment step the whole batch costs a few dozen numpy calls on
 tiny arrays (no autograd graph, no torch dispatch); the gradient is taken once per
-episode on the padded (N, 200) batch, where torch's batched matmuls do the work.
+episode for the whole padded batch, where batched matmuls do the work.
 
-Why a learner does not depend on its batch-mates: every per-learner quantity has a fixed
-shape (episodes padded to 200 steps, parameters padded to a multiple of 16 floats), each
-learner draws a fixed number of random numbers per episode from its own generators, and
-batched matmuls/element-wise kernels compute each learner's slice with the same
-arithmetic whatever N is (with threads=1; tests/test_reinforce.py pins solo == batch).
+Why a learner does not depend on its batch-mates: every per-learner array has a shape
+that depends on that learner alone (its episode padded to one of PAD_LENGTHS, its
+parameters padded to a multiple of 16 floats), each learner draws a fixed number of random
+numbers per episode from its own generators, and batched matmuls and element-wise
+kernels compute each learner's slice with the same arithmetic whatever N is (with
+threads=1; tests/test_reinforce.py pins solo == batch, benchmarks/agreement.py checks a
+whole 10,000-episode run).
 """
 
 from __future__ import annotations
@@ -116,11 +118,8 @@ def initial_row(init_seed: int) -> torch.Tensor:
     float32 row of the flat layout (independent of the global RNG, which is restored)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(init_seed)
-        net = nn.Sequential(nn.Linear(4, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, 2))
-    row = torch.zeros(ROW, dtype=torch.float32)
-    flat = torch.cat([net.state_dict()[k].reshape(-1) for k, _ in _LAYOUT])
-    row[: flat.numel()] = flat
-    return row
+        net = make_policy()
+    return pack({k: v[None] for k, v in net.state_dict().items()})[0]
 
 
 def unpack(rows: torch.Tensor | np.ndarray) -> dict:
@@ -131,6 +130,13 @@ def unpack(rows: torch.Tensor | np.ndarray) -> dict:
         out[key] = rows[:, start : start + size].reshape(rows.shape[0], *shape)
         start += size
     return out
+
+
+def pack(params: dict) -> torch.Tensor:
+    """The inverse of `unpack`: batched tensors or arrays by state_dict key -> rows (N, ROW)."""
+    parts = [torch.as_tensor(params[key]).reshape(len(params[key]), -1) for key, _ in _LAYOUT]
+    flat = torch.cat(parts, dim=1)
+    return torch.nn.functional.pad(flat, (0, ROW - flat.shape[1]))
 
 
 def state_dict_of(row: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -268,19 +274,13 @@ def episode_returns(mask: np.ndarray, gamma: float, normalize: bool) -> np.ndarr
 def loss_torch(rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
     """Minus Eq. 23 summed over learners: -sum_n sum_t log pi(a_t|s_t) G_t. Each learner's
     gradient is that of its own term, since its parameters appear in no other term."""
-    dtype = rows.dtype
     logp = log_probs_torch(
         unpack(rows),
         torch.from_numpy(ep.obs),
         torch.from_numpy(ep.actions),
         None if ep.drop is None else torch.from_numpy(ep.drop),
     )
-    weights = torch.from_numpy(returns.astype(_np_dtype(dtype)))
-    return -(logp * weights).sum()
-
-
-def _np_dtype(dtype: torch.dtype) -> np.dtype:
-    return np.dtype({torch.float32: "float32", torch.float64: "float64"}[dtype])
+    return -(logp * torch.from_numpy(returns).to(rows.dtype)).sum()
 
 
 # Each learner's gradient is taken on its episode padded to the shortest of these lengths
@@ -319,14 +319,7 @@ def _gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarra
     np_rows = rows.detach().numpy()
     if ep.drop is not None:
         raise BadInput("backend 'numpy' supports dropout 0 only; use backend 'torch' for dropout > 0")
-    grads = backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns.astype(np_rows.dtype), ep.mask)
-    out = np.zeros_like(np_rows)
-    start = 0
-    for key, shape in _LAYOUT:
-        size = math.prod(shape)
-        out[:, start : start + size] = grads[key].reshape(len(np_rows), size)
-        start += size
-    return torch.from_numpy(out)
+    return pack(backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns.astype(np_rows.dtype), ep.mask))
 
 
 def make_optimizer(name: str, param: torch.Tensor, lr: float) -> torch.optim.Optimizer:
