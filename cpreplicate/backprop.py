@@ -44,6 +44,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import numba
 import numpy as np
 
 from cpreplicate.errors import BadInput
@@ -93,14 +94,20 @@ def discounted_returns(
         if m.shape != r.shape:
             raise ValueError(f"mask shape {m.shape} does not match rewards shape {r.shape}")
         m = m.astype(dtype)
-    g = dtype.type(gamma)
     out = np.zeros(r.shape, dtype=dtype)
-    running = np.zeros(r.shape[:-1], dtype=dtype)  # G_{t+1}, zero past the horizon
-    for t in range(r.shape[-1] - 1, -1, -1):
-        # Eq. 3 as a recursion; multiplying by m_t zeroes masked steps and cuts the sum there.
-        running = m[..., t] * (r[..., t] + g * running)
-        out[..., t] = running
+    _discount(r.reshape(-1, r.shape[-1]), m.reshape(-1, r.shape[-1]), dtype.type(gamma), out.reshape(-1, r.shape[-1]))
     return out
+
+
+@numba.njit(cache=True)
+def _discount(r, m, g, out):  # pragma: no cover - compiled
+    """Eq. 3 as a recursion, row by row: G_t = m_t * (r_t + gamma * G_{t+1}), G_{T+1} = 0.
+    Multiplying by m_t zeroes masked steps and cuts the sum there."""
+    for n in range(r.shape[0]):
+        running = g * 0  # G_{t+1}, zero past the horizon (in the rewards' dtype)
+        for t in range(r.shape[1] - 1, -1, -1):
+            running = m[n, t] * (r[n, t] + g * running)
+            out[n, t] = running
 
 
 # --------------------------------------------------------------------------------------

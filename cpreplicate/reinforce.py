@@ -4,13 +4,14 @@ Reads top to bottom:
   1. seeds -> each learner's own random streams (init, env resets, action sampling, dropout)
   2. the batched policy: every learner's 4-128-2 network lives in one row of a flat
      parameter matrix, so one numpy/torch call serves all learners
-  3. `rollout`: one CartPole-v0 episode for every active learner, in lockstep
+  3. `rollout`: one CartPole-v0 episode for every active learner (compiled `_play`)
   4. `update`: Eq. 3 returns, Eq. 23 loss, one optimizer step per learner per episode
   5. `train`: the loop, stop rules, checkpoints, and the output files
 
-Why it is fast: per environment step the whole batch costs a few dozen numpy calls on
-tiny arrays (no autograd graph, no torch dispatch); the gradient is taken once per
-episode for the whole padded batch, where batched matmuls do the work.
+Why it is fast: the per-step loop (policy forward, sampling, CartPole physics) is one
+compiled function over all learners (numba), so a step costs well under a microsecond per
+learner instead of a torch forward, a Categorical and a gymnasium step; the gradient is
+taken once per episode for the whole padded batch, where batched matmuls do the work.
 
 Why a learner does not depend on its batch-mates: every per-learner array has a shape
 that depends on that learner alone (its episode padded to one of PAD_LENGTHS, its
@@ -32,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import numba
 import numpy as np
 import torch
 from gymnasium.utils import seeding
@@ -189,64 +191,78 @@ class Episodes:
         return Episodes(cut(self.obs), cut(self.actions), cut(self.mask), None if self.drop is None else cut(self.drop), self.lengths[which])
 
 
+@numba.njit(cache=True, nogil=True)
+def _play(w1, b1, w2, b2, state0, threshold, drop, obs, actions, lengths):  # pragma: no cover - compiled
+    """Compiled body of `rollout`: learner by learner, step by step, one CartPole-v0 episode.
+
+    The physics is `physics.accelerations` and the Euler step of gymnasium's CartPoleEnv,
+    operation for operation (libm cos/sin, no fused multiply-adds: numba's default is strict
+    IEEE arithmetic), so episodes stay bit-identical to gymnasium's. The policy runs in the
+    parameters' dtype with sums in a fixed order."""
+    n_learners, hidden = b1.shape
+    for n in range(n_learners):
+        x, x_dot, theta, theta_dot = state0[n, 0], state0[n, 1], state0[n, 2], state0[n, 3]
+        h = np.empty(hidden, dtype=b1.dtype)
+        for t in range(MAX_STEPS):
+            # gymnasium hands the agent float32 observations of its float64 state
+            obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3] = x, x_dot, theta, theta_dot
+            for j in range(hidden):
+                z = b1[n, j]
+                for k in range(4):
+                    z += w1[n, j, k] * obs[n, t, k]
+                h[j] = z if z > 0 else 0
+                if drop.shape[0] > 0:
+                    h[j] *= drop[n, t, j]
+            z0, z1 = b2[n, 0], b2[n, 1]
+            for j in range(hidden):
+                z0 += w2[n, 0, j] * h[j]
+                z1 += w2[n, 1, j] * h[j]
+            a = (z1 - z0) > threshold[n, t]
+            actions[n, t] = a
+            force = FORCE if a else -FORCE
+            costheta, sintheta = math.cos(theta), math.sin(theta)
+            temp = (force + PML * (theta_dot * theta_dot) * sintheta) / TOTAL
+            thetaacc = (GRAVITY * sintheta - costheta * temp) / (LENGTH * (4.0 / 3.0 - MASS_POLE * (costheta * costheta) / TOTAL))
+            xacc = temp - PML * thetaacc * costheta / TOTAL
+            x, x_dot, theta, theta_dot = x + TAU * x_dot, x_dot + TAU * xacc, theta + TAU * theta_dot, theta_dot + TAU * thetaacc
+            lengths[n] = t + 1
+            if x < -X_LIMIT or x > X_LIMIT or theta < -THETA_LIMIT or theta > THETA_LIMIT:
+                break
+
+
+# module-level floats, so numba compiles them in as constants
+FORCE, PML, TOTAL, GRAVITY, LENGTH, MASS_POLE, TAU = (
+    physics.FORCE_MAG, physics.POLEMASS_LENGTH, physics.TOTAL_MASS, physics.GRAVITY,
+    physics.LENGTH, physics.MASS_POLE, physics.TAU,
+)  # fmt: skip
+X_LIMIT, THETA_LIMIT = physics.X_THRESHOLD, physics.THETA_THRESHOLD
+
+
 def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.dtype) -> Episodes:
     """Sample one CartPole-v0 episode per learner from its stochastic policy.
 
-    The environment is gymnasium's CartPoleEnv arithmetic (`physics.accelerations` and the
-    Euler step, checked bit-for-bit against gymnasium in tests) on a (4, N) state array,
-    reset from each learner's own gymnasium generator. Learners whose episode has ended
-    keep being stepped until half of the working set is done; then the working set is
-    compacted to the live ones, so long episodes do not drag dead ones along.
+    Each learner's environment is reset from its own gymnasium generator and its actions
+    drawn from its own stream (a fixed MAX_STEPS uniforms per episode, used or not), then
+    `_play` runs every episode in compiled code.
     """
     n = len(streams)
     params = unpack(rows)
-    state = np.stack([s.env.uniform(low=-0.05, high=0.05, size=(4,)) for s in streams], axis=1)  # (4, N)
-    # Action 1 iff u < P(a=1) = 1/(1+exp(-gap)), i.e. iff gap > log(u / (1 - u)): the
-    # per-step exp is traded for one log per episode. u ~ U[0,1), MAX_STEPS per episode.
+    state0 = np.stack([s.env.uniform(low=-0.05, high=0.05, size=(4,)) for s in streams])  # (N, 4)
+    # Action 1 iff u < P(a=1) = 1/(1+exp(-gap)), i.e. iff gap > log(u / (1 - u)).
     with np.errstate(divide="ignore"):
         u = np.stack([s.actions.random(MAX_STEPS) for s in streams])
         threshold = np.log(u) - np.log1p(-u)  # (N, 200); u = 0 -> -inf -> action 1
-    drop = None
+    drop = np.zeros((0, 0, 0), dtype=dtype)
     if dropout > 0:
         keep = np.stack([s.dropout.random((MAX_STEPS, HIDDEN)) for s in streams]) >= dropout
         drop = (keep / (1.0 - dropout)).astype(dtype)
-    obs = np.zeros((MAX_STEPS, n, 4), dtype=np.float32)  # gymnasium's float32 observations
-    actions = np.zeros((MAX_STEPS, n), dtype=np.int64)
-    mask = np.zeros((MAX_STEPS, n), dtype=bool)
-    bounds = np.array([[physics.X_THRESHOLD], [physics.THETA_THRESHOLD]])  # |x|, |theta| limits
-    # the working set: learners `idx` (all of them, then the live ones after compaction)
-    idx: slice | np.ndarray = slice(None)
-    width = n
-    alive = np.ones(n, dtype=bool)
-    w_params, w_threshold, w_drop = params, threshold, drop
-    deriv = np.empty_like(state)  # d(x, x_dot, theta, theta_dot)/dt
-    for t in range(MAX_STEPS):
-        o = state.T.astype(np.float32)
-        obs[t, idx] = o
-        mask[t, idx] = alive
-        gap = logit_gap(w_params, o if dtype == np.float32 else o.astype(dtype), None if w_drop is None else w_drop[:, t])
-        a = gap > w_threshold[:, t]
-        actions[t, idx] = a
-        # physics.euler_step's arithmetic, with the four Euler updates as one array op
-        thetaacc, xacc = physics.accelerations(state[2], state[3], np.where(a, physics.FORCE_MAG, -physics.FORCE_MAG))
-        deriv[0], deriv[1], deriv[2], deriv[3] = state[1], xacc, state[3], thetaacc
-        state += physics.TAU * deriv
-        inside = np.abs(state[::2]) <= bounds
-        alive &= inside[0]
-        alive &= inside[1]
-        live = np.count_nonzero(alive)
-        if live == 0:
-            break
-        if live <= width // 2 and width >= 8:
-            idx = np.flatnonzero(alive) if isinstance(idx, slice) else idx[alive]
-            alive, state, width = alive[alive], state[:, alive], live
-            w_params = {k: v[idx] for k, v in params.items()}
-            w_threshold = threshold[idx]
-            w_drop = None if drop is None else drop[idx]
-            deriv = np.empty_like(state)
-    return Episodes(
-        obs.transpose(1, 0, 2).astype(dtype), np.ascontiguousarray(actions.T), np.ascontiguousarray(mask.T), drop, mask.sum(axis=0)
-    )
+    obs = np.zeros((n, MAX_STEPS, 4), dtype=np.float32)
+    actions = np.zeros((n, MAX_STEPS), dtype=np.int64)
+    lengths = np.zeros(n, dtype=np.int64)
+    c = np.ascontiguousarray
+    _play(c(params["0.weight"]), c(params["0.bias"]), c(params["2.weight"]), c(params["2.bias"]), state0, threshold, drop, obs, actions, lengths)
+    mask = np.arange(MAX_STEPS) < lengths[:, None]
+    return Episodes(obs.astype(dtype), actions, mask, drop if dropout > 0 else None, lengths)
 
 
 # --------------------------------------------------------------------------------------

@@ -82,20 +82,21 @@ def test_gradient_equals_autograd_of_written_out_eq23(backend):
 def test_rollout_replays_gymnasium_cartpole_v0_exactly():
     """The engine's episodes are gymnasium CartPole-v0 episodes: same resets (env seeded
     once with train_env_seed), same float32 observations, same lengths, given the actions."""
-    seed = 5
-    streams = [R.Streams.for_seed(seed)]
-    rows = R.initial_row(streams[0].init_seed)[None]
-    env = gym.make("CartPole-v0")
-    obs, _ = env.reset(seed=R.train_env_seed(seed))
-    for episode in range(5):
+    seeds = [5, 6, 7]
+    streams = [R.Streams.for_seed(s) for s in seeds]
+    rows = torch.stack([R.initial_row(s.init_seed) for s in streams])
+    rows[1] *= 3  # a more decisive policy: long episodes, far from the reset state
+    envs = [gym.make("CartPole-v0") for _ in seeds]
+    obs = [env.reset(seed=R.train_env_seed(s))[0] for env, s in zip(envs, seeds)]
+    for episode in range(15):
         ep = R.rollout(rows.numpy(), streams, 0.0, np.dtype("float32"))
-        if episode:
-            obs, _ = env.reset()
-        for t in range(int(ep.lengths[0])):
-            assert np.array_equal(obs, ep.obs[0, t]), (episode, t)
-            obs, _, terminated, truncated, _ = env.step(int(ep.actions[0, t]))
-        assert terminated or truncated
-        assert ep.lengths[0] == t + 1
+        for n, env in enumerate(envs):
+            o = obs[n] if episode == 0 else env.reset()[0]
+            for t in range(int(ep.lengths[n])):
+                assert np.array_equal(o, ep.obs[n, t]), (n, episode, t)
+                o, _, terminated, truncated, _ = env.step(int(ep.actions[n, t]))
+            assert terminated or truncated
+            assert ep.lengths[n] == t + 1 and not ep.mask[n, t + 1 :].any() and ep.mask[n, : t + 1].all()
 
 
 # ------------------------------------------------------------------ interchange format
