@@ -43,3 +43,12 @@ def test_engine(benchmark, tmp_path, learners, backend):
 
     summary = benchmark.pedantic(run, rounds=ROUNDS, iterations=1)
     _record(f"engine {backend} x{learners}", benchmark, sum(v["env_steps"] for v in summary["seeds"].values()))
+
+
+def test_engine_100_learners_two_threads(benchmark, tmp_path):
+    """The same 100-learner run with `threads: 2` (torch's intra-op threads for the update,
+    which dominates at this size; the curves are identical to threads: 1)."""
+    params = TrainParams(max_episodes=EPISODES, stop="none", threads=2)
+    summary = benchmark.pedantic(lambda: train(1.0, list(range(100)), params, tmp_path), rounds=ROUNDS, iterations=1)
+    _record("engine torch x100 2thr", benchmark, sum(v["env_steps"] for v in summary["seeds"].values()))
+    torch.set_num_threads(1)
