@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import time
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -113,7 +114,7 @@ class _Reporter:
 
             self.bar = Progress(
                 TextColumn("{task.description}"),
-                BarColumn(),
+                BarColumn(bar_width=20),
                 MofNCompleteColumn(),
                 TextColumn("{task.fields[info]}"),
                 TimeElapsedColumn(),
@@ -131,11 +132,11 @@ class _Reporter:
             self.bar.stop()
 
     def __call__(self, p) -> None:
-        info = f"recent mean {p.recent_mean:6.1f} | solved {p.solved}/{p.total} | learning {p.active}"
+        info = f"running reward {p.recent_mean:5.1f}, solved {p.solved}/{p.total}"
         if self.bar is not None:
             self.bar.update(self.task, completed=p.episode, info=info)
         elif p.episode % self.every == 0 or p.active == 0:
-            typer.echo(f"{self.label}: episode {p.episode}/{p.max_episodes} | {info}", err=True)
+            typer.echo(f"train {self.label}: episode {p.episode}/{p.max_episodes}, {info}, still learning {p.active}", err=True)
 
 
 @app.command()
@@ -180,15 +181,20 @@ def train(
 
     from cpreplicate.reinforce import Interrupted, train as run_train
 
-    label = f"train gamma={gamma} seeds={len(seed_list)}"
+    label = f"gamma={gamma} x{len(seed_list)} seeds"
+    started = time.perf_counter()
     try:
         with _Reporter(label, params.max_episodes) as reporter:
             summary = run_train(gamma, seed_list, params, out, progress=reporter, resume=resume)
     except Interrupted as exc:
         typer.echo(f"{exc}. Run the same command again to resume.", err=True)
         raise typer.Exit(130)
-    solved = [s for s, v in summary["seeds"].items() if v["solved_gym"] is not None]
-    typer.echo(f"gamma={gamma}: {len(solved)}/{len(summary['seeds'])} seeds met Gym's rule; wrote {out}")
+    solved = sorted(v["solved_gym"] for v in summary["seeds"].values() if v["solved_gym"] is not None)
+    when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""
+    typer.echo(
+        f"gamma={gamma}: {len(solved)}/{len(summary['seeds'])} seeds met Gym's rule{when}; "
+        f"{time.perf_counter() - started:.1f} s; wrote {out}"
+    )
 
 
 # ---------------------------------------------------------------------------- evaluate

@@ -191,11 +191,15 @@ class Episodes:
         return Episodes(cut(self.obs), cut(self.actions), cut(self.mask), None if self.drop is None else cut(self.drop), self.lengths[which])
 
 
+# Eqs. 21-22 exactly as physics.py writes them, compiled for scalars
+_accelerations = numba.njit(cache=True)(physics.accelerations)
+
+
 @numba.njit(cache=True, nogil=True)
 def _play(w1, b1, w2, b2, state0, threshold, drop, obs, actions, lengths):  # pragma: no cover - compiled
     """Compiled body of `rollout`: learner by learner, step by step, one CartPole-v0 episode.
 
-    The physics is `physics.accelerations` and the Euler step of gymnasium's CartPoleEnv,
+    The physics is `physics.accelerations` itself (compiled) and gymnasium's Euler step,
     operation for operation (libm cos/sin, no fused multiply-adds: numba's default is strict
     IEEE arithmetic), so episodes stay bit-identical to gymnasium's. The policy runs in the
     parameters' dtype with sums in a fixed order."""
@@ -219,23 +223,13 @@ def _play(w1, b1, w2, b2, state0, threshold, drop, obs, actions, lengths):  # pr
                 z1 += w2[n, 1, j] * h[j]
             a = (z1 - z0) > threshold[n, t]
             actions[n, t] = a
-            force = FORCE if a else -FORCE
-            costheta, sintheta = math.cos(theta), math.sin(theta)
-            temp = (force + PML * (theta_dot * theta_dot) * sintheta) / TOTAL
-            thetaacc = (GRAVITY * sintheta - costheta * temp) / (LENGTH * (4.0 / 3.0 - MASS_POLE * (costheta * costheta) / TOTAL))
-            xacc = temp - PML * thetaacc * costheta / TOTAL
-            x, x_dot, theta, theta_dot = x + TAU * x_dot, x_dot + TAU * xacc, theta + TAU * theta_dot, theta_dot + TAU * thetaacc
+            force = physics.FORCE_MAG if a else -physics.FORCE_MAG
+            thetaacc, xacc = _accelerations(theta, theta_dot, force)
+            tau = physics.TAU
+            x, x_dot, theta, theta_dot = x + tau * x_dot, x_dot + tau * xacc, theta + tau * theta_dot, theta_dot + tau * thetaacc
             lengths[n] = t + 1
-            if x < -X_LIMIT or x > X_LIMIT or theta < -THETA_LIMIT or theta > THETA_LIMIT:
+            if abs(x) > physics.X_THRESHOLD or abs(theta) > physics.THETA_THRESHOLD:
                 break
-
-
-# module-level floats, so numba compiles them in as constants
-FORCE, PML, TOTAL, GRAVITY, LENGTH, MASS_POLE, TAU = (
-    physics.FORCE_MAG, physics.POLEMASS_LENGTH, physics.TOTAL_MASS, physics.GRAVITY,
-    physics.LENGTH, physics.MASS_POLE, physics.TAU,
-)  # fmt: skip
-X_LIMIT, THETA_LIMIT = physics.X_THRESHOLD, physics.THETA_THRESHOLD
 
 
 def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.dtype) -> Episodes:
