@@ -4,7 +4,7 @@
 
 Trains --seed alone and inside --batch for --episodes episodes with stop rule `none` (so
 every learner plays the full budget) and prints the first episode whose length differs,
-and whether the final policies are byte-identical. About 2 minutes for the defaults.
+and whether the final policies are byte-identical. About a minute for the defaults.
 """
 
 from __future__ import annotations
