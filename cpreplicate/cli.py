@@ -17,6 +17,7 @@ from typing import Callable, Optional
 import typer
 
 from cpreplicate import __version__
+from cpreplicate.config import gamma_dirname
 from cpreplicate.errors import BadInput
 
 app = typer.Typer(
@@ -56,11 +57,6 @@ def main(
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
 ) -> None:
     """Replicate the paper: baseline -> train -> evaluate -> figures -> report (`dvc repro` runs them all)."""
-
-
-def gamma_dir_name(gamma: float) -> str:
-    """`gamma-1.0`, `gamma-0.99`: the float as Python writes it, as in params.yaml."""
-    return f"gamma-{float(gamma)!r}"
 
 
 def parse_seeds(spec: str) -> list[int]:
@@ -177,7 +173,7 @@ def train(
     base.update({k: v for k, v in overrides.items() if v is not None})
     params = validate_block(TrainParams, base, "train")
     seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else list(params.seeds)
-    out = out or Path("data/train") / gamma_dir_name(gamma)
+    out = out or Path("data/train") / gamma_dirname(gamma)
 
     from cpreplicate.reinforce import Interrupted, train as run_train
 
@@ -225,7 +221,7 @@ def evaluate(
         for m, r in result["modes"].items():
             typer.echo(f"{policy} [{m}]: {r['mean']:.2f} ± {r['std']:.2f} over {trials} trials (perfect {r['perfect_fraction']:.0%})")
         return
-    name = gamma_dir_name(gamma)
+    name = gamma_dirname(gamma)
     train_dir = train_dir or Path("data/train") / name
     if not train_dir.exists() and float(gamma) not in [float(g) for g in p.train.gammas]:
         allowed = ", ".join(repr(float(g)) for g in p.train.gammas)

@@ -17,6 +17,11 @@ from cpreplicate.errors import BadInput
 CONTROLLER_NAMES = ("paper", "pole-and-cart", "lqr")
 
 
+def gamma_dirname(gamma: float) -> str:
+    """`gamma-1.0`, `gamma-0.99`: the float as Python writes it, as in params.yaml."""
+    return f"gamma-{float(gamma)!r}"
+
+
 class _Block(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=False, frozen=True)
 

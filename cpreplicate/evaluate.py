@@ -20,6 +20,7 @@ from typing import Callable
 import numpy as np
 import torch
 
+from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.baseline import run_episodes
 from cpreplicate.errors import BadInput
 from cpreplicate.io import write_json_atomic
@@ -31,9 +32,6 @@ ENV_SEED_DERIVATION = (
     "trial i of learner seed s under evaluation seed S resets CartPole-v0 with "
     "2 * SeedSequence([S, s, i]).generate_state(1)[0] + 1 (odd; training env seeds are the even 2 * s)"
 )
-_KEYS = {"0.weight": (128, 4), "0.bias": (128,), "2.weight": (2, 128), "2.bias": (2,)}
-
-
 def eval_env_seed(eval_seed: int, learner_seed: int, trial: int) -> int:
     return 2 * int(np.random.SeedSequence([eval_seed, learner_seed, trial]).generate_state(1)[0]) + 1
 
@@ -48,10 +46,10 @@ def load_policy(path: Path) -> dict[str, np.ndarray]:
         sd = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types (UnpicklingError, RuntimeError, ...)
         raise BadInput(f"policy file {path} is not a readable torch state_dict ({exc.__class__.__name__})") from exc
-    if not isinstance(sd, dict) or set(sd) != set(_KEYS):
+    if not isinstance(sd, dict) or set(sd) != set(PARAM_SHAPES):
         got = sorted(sd) if isinstance(sd, dict) else type(sd).__name__
-        raise BadInput(f"policy file {path} is not a 4-128-2 state_dict: expected keys {sorted(_KEYS)}, got {got}")
-    for key, shape in _KEYS.items():
+        raise BadInput(f"policy file {path} is not a 4-128-2 state_dict: expected keys {sorted(PARAM_SHAPES)}, got {got}")
+    for key, shape in PARAM_SHAPES.items():
         if tuple(sd[key].shape) != shape:
             raise BadInput(f"policy file {path}: {key} has shape {tuple(sd[key].shape)}, expected {shape}")
     return {k: v.detach().to(torch.float64).numpy()[None] for k, v in sd.items()}

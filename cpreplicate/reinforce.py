@@ -40,7 +40,7 @@ from gymnasium.utils import seeding
 from torch import nn
 
 from cpreplicate import physics
-from cpreplicate.backprop import discounted_returns
+from cpreplicate.backprop import PARAM_SHAPES, discounted_returns
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
 from cpreplicate.io import write_bytes_atomic, write_csv_atomic, write_json_atomic
@@ -53,7 +53,7 @@ EPS = float(np.finfo(np.float32).eps)  # the PyTorch example's eps in (G - mean)
 # The flat per-learner parameter vector: [W1 (128*4) | b1 (128) | W2 (2*128) | b2 (2) | pad].
 # The pad (zeros, zero gradient, so Adam never moves it) makes each learner's row a
 # multiple of 16 floats: vectorised kernels then treat every learner's slice alike.
-_LAYOUT = (("0.weight", (HIDDEN, 4)), ("0.bias", (HIDDEN,)), ("2.weight", (2, HIDDEN)), ("2.bias", (2,)))
+_LAYOUT = tuple(PARAM_SHAPES.items())  # state_dict keys and shapes, in Sequential order
 _N_PARAMS = sum(math.prod(s) for _, s in _LAYOUT)  # 898
 ROW = -(-_N_PARAMS // 16) * 16  # 912
 

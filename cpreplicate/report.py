@@ -37,6 +37,7 @@ from cpreplicate.config import (
     Params,
     ReportParams,
     TrainParams,
+    gamma_dirname,
     load_params,
 )
 from cpreplicate.errors import BadInput
@@ -49,11 +50,6 @@ NOT_RUN = "not run"
 # =========================================================================================
 # Reading the data tree
 # =========================================================================================
-
-
-def gamma_dirname(gamma: float) -> str:
-    """`gamma-<G>` with G as Python's repr of the float (gamma-1.0, gamma-0.99, gamma-0.1)."""
-    return f"gamma-{float(gamma)!r}"
 
 
 def _parse_gamma(name: str, suffix: str = "") -> float | None:

@@ -9,7 +9,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cpreplicate import __version__
-from cpreplicate.cli import app, gamma_dir_name, parse_seeds
+from cpreplicate.cli import app, parse_seeds
+from cpreplicate.config import gamma_dirname
 from cpreplicate.errors import BadInput
 
 runner = CliRunner()
@@ -45,7 +46,7 @@ def test_parse_seeds():
 
 
 def test_gamma_dir_names_follow_params_spelling():
-    assert [gamma_dir_name(g) for g in (1, 1.0, 0.99, 0.25, 0.1)] == [
+    assert [gamma_dirname(g) for g in (1, 1.0, 0.99, 0.25, 0.1)] == [
         "gamma-1.0", "gamma-1.0", "gamma-0.99", "gamma-0.25", "gamma-0.1",
     ]  # fmt: skip
 
