@@ -18,15 +18,13 @@ from typing import Any, Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
+from cpreplicate.cartpole import ENV_ID, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import CONTROLLER_NAMES
 from cpreplicate.controllers import get_controller
 from cpreplicate.errors import BadInput
-from cpreplicate.io import write_csv_atomic, write_json_atomic
+from cpreplicate.files import write_csv_atomic, write_json_atomic
 from cpreplicate.stats import describe
 
-ENV_ID = "CartPole-v0"
-MAX_RETURN = 200  # CartPole-v0's episode cap
-SOLVED_THRESHOLD = 195.0  # Gym's rule: average reward >= 195 over 100 trials
 GYM_ERROR_DIVISOR = 9.0  # Gym's old "error" = std / (sqrt(100) - 1)
 
 ENV_SEED_DERIVATION = (
@@ -95,9 +93,9 @@ def metrics_from_returns(controller: str, trials: int, seed: int, returns: Seque
         "std": d["std"],
         "min": d["min"],
         "max": d["max"],
-        "perfect_fraction": float(np.mean(np.asarray(returns) == MAX_RETURN)),
+        "perfect_fraction": float(np.mean(np.asarray(returns) == MAX_STEPS)),
         "gym_error": d["std"] / GYM_ERROR_DIVISOR,
-        "solved": bool(d["mean"] >= SOLVED_THRESHOLD),
+        "solved": bool(d["mean"] >= SOLVE_THRESHOLD),
     }
 
 

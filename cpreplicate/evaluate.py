@@ -23,8 +23,9 @@ import torch
 from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.baseline import run_episodes
 from cpreplicate.errors import BadInput
-from cpreplicate.io import write_json_atomic
-from cpreplicate.reinforce import MAX_STEPS, logit_gap
+from cpreplicate.files import write_json_atomic
+from cpreplicate.cartpole import MAX_STEPS
+from cpreplicate.reinforce import logit_gap
 from cpreplicate.stats import across_seeds, describe
 
 MODES = ("sample", "greedy")

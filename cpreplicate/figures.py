@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from cpreplicate.config import CONTROLLER_NAMES, gamma_dirname  # noqa: E402
 from cpreplicate.errors import BadInput  # noqa: E402
-from cpreplicate.io import write_bytes_atomic, write_csv_atomic  # noqa: E402
+from cpreplicate.files import write_bytes_atomic, write_csv_atomic  # noqa: E402
 from cpreplicate.report import (  # noqa: E402
     RunData,
     episodes_to_solve,

@@ -24,12 +24,12 @@ from typing import Any
 import numpy as np
 
 from cpreplicate import backprop
+from cpreplicate.cartpole import ENV_ID
 from cpreplicate.errors import BadInput
 
 GAMMA = 0.99
 FD_EPS = 1e-6
 TOLERANCE = 1e-10
-ENV_ID = "CartPole-v0"
 _TINY = np.finfo(np.float64).tiny
 
 

@@ -41,12 +41,11 @@ from torch import nn
 
 from cpreplicate import physics
 from cpreplicate.backprop import PARAM_SHAPES, discounted_returns
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
-from cpreplicate.io import write_bytes_atomic, write_csv_atomic, write_json_atomic
+from cpreplicate.files import write_bytes_atomic, write_csv_atomic, write_json_atomic
 
-MAX_STEPS = 200  # CartPole-v0's TimeLimit
-SOLVE_THRESHOLD = 195.0  # CartPole-v0's reward_threshold
 HIDDEN = 128
 EPS = float(np.finfo(np.float32).eps)  # the PyTorch example's eps in (G - mean) / (std + eps)
 
@@ -346,9 +345,9 @@ def make_optimizer(name: str, param: torch.Tensor, lr: float) -> torch.optim.Opt
 def gym_solved_at(steps: list[int] | np.ndarray, threshold: float = SOLVE_THRESHOLD) -> int | None:
     """Gym's old "episodes before solve": the first 0-based i with mean(steps[i:i+100]) >= 195."""
     arr = np.asarray(steps, dtype=np.float64)
-    if arr.size < 100:
+    if arr.size < GYM_WINDOW:
         return None
-    window = np.convolve(arr, np.ones(100), mode="valid") / 100.0
+    window = np.convolve(arr, np.ones(GYM_WINDOW), mode="valid") / GYM_WINDOW
     hits = np.flatnonzero(window >= threshold - 1e-9)
     return int(hits[0]) if hits.size else None
 
@@ -384,7 +383,7 @@ class Learner:
         self.running = 0.05 * length + 0.95 * self.running
         if stop == "ema" and self.running > SOLVE_THRESHOLD:
             self.stopped = "ema"
-        elif stop == "gym" and len(self.steps) >= 100 and sum(self.steps[-100:]) >= 100 * SOLVE_THRESHOLD:
+        elif stop == "gym" and len(self.steps) >= GYM_WINDOW and sum(self.steps[-GYM_WINDOW:]) >= GYM_WINDOW * SOLVE_THRESHOLD:
             self.stopped = "gym"
 
 

@@ -41,7 +41,7 @@ from cpreplicate.config import (
     load_params,
 )
 from cpreplicate.errors import BadInput
-from cpreplicate.io import read_json, write_text_atomic
+from cpreplicate.files import read_json, write_text_atomic
 from cpreplicate.stats import bootstrap_ci, iqm
 
 EVAL_MODES = ("sample", "greedy")

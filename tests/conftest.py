@@ -9,7 +9,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 import pytest
 
-from cpreplicate.io import write_csv_atomic, write_json_atomic
+from cpreplicate.files import write_csv_atomic, write_json_atomic
 from cpreplicate.stats import across_seeds, describe
 
 REPO = Path(__file__).resolve().parents[1]

@@ -136,3 +136,13 @@ def test_push_right_accelerates_cart_right_and_pole_left() -> None:
     # Upright at rest: +10 N moves the cart towards +x and tips the pole towards -theta.
     assert physics.x_acc(0.0, 0.0, 10.0) > 0
     assert physics.theta_acc(0.0, 0.0, 10.0) < 0
+
+
+def test_cartpole_task_constants_match_gymnasium_registry():
+    import gymnasium
+
+    from cpreplicate import cartpole
+
+    spec = gymnasium.spec(cartpole.ENV_ID)
+    assert spec.max_episode_steps == cartpole.MAX_STEPS
+    assert spec.reward_threshold == cartpole.SOLVE_THRESHOLD
