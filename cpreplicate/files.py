@@ -1,19 +1,38 @@
-"""Atomic, deterministic file output shared by every stage.
+"""Atomic, deterministic file output shared by every stage, and the checks that find an
+unusable output path before any work is done.
 
 Every file is written to a temporary sibling and renamed into place, so an interrupted run
-never leaves a truncated file behind. JSON is written with sorted keys and a trailing
-newline so the same data always gives the same bytes.
+never leaves a truncated file behind; a set of files that belongs together (a training
+run's directory) is staged in a temporary sibling directory and renamed into place whole.
+Files and directories get the permissions the umask allows (results are for reading), not
+the 0600/0700 of `tempfile`. JSON is written with sorted keys and a trailing newline so
+the same data always gives the same bytes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Iterator, Sequence
+
+from cpreplicate.errors import BadInput
+
+# Temporary siblings add a prefix and suffix to a name (".NAME.<random>.tmp", ".NAME.ckpt");
+# a name must leave this much room below the file system's limit.
+NAME_MARGIN = 24
+
+
+def default_mode(directory: bool = False) -> int:
+    """0666 (files) or 0777 (directories) less the process umask, as open() and mkdir() do."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return (0o777 if directory else 0o666) & ~mask
 
 
 def write_bytes_atomic(path: Path | str, data: bytes) -> Path:
@@ -25,6 +44,7 @@ def write_bytes_atomic(path: Path | str, data: bytes) -> Path:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
+            os.fchmod(fh.fileno(), default_mode())
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
@@ -56,3 +76,94 @@ def write_csv_atomic(path: Path | str, header: Sequence[str], rows: Iterable[Seq
 def read_json(path: Path | str) -> Any:
     with open(path, encoding="utf-8") as fh:
         return json.load(fh)
+
+
+@contextlib.contextmanager
+def staged_dir(dst: Path | str) -> Iterator[Path]:
+    """Yield an empty temporary sibling directory of `dst` to write a whole set of files
+    into. When the block ends normally the sibling replaces `dst` (which then holds exactly
+    what was written); when it raises, the sibling is removed and `dst` is untouched."""
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp"))
+    try:
+        yield tmp
+        os.chmod(tmp, default_mode(directory=True))
+        replace_dir(tmp, dst)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def replace_dir(src: Path, dst: Path) -> None:
+    """Rename directory `src` to `dst`, replacing whatever `dst` was. rename(2) cannot
+    replace a non-empty directory, so the old one is first renamed aside, then removed."""
+    if not (dst.exists() or dst.is_symlink()):
+        os.rename(src, dst)
+        return
+    old = Path(tempfile.mkdtemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".old"))
+    os.rename(dst, old / "x")
+    try:
+        os.rename(src, dst)
+    except BaseException:
+        os.rename(old / "x", dst)  # put the old one back
+        old.rmdir()
+        raise
+    shutil.rmtree(old)
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path
+    while not (p.exists() or p.is_symlink()) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _check_names(path: Path, option: str) -> None:
+    base = _nearest_existing(path.parent if path.name else path)
+    try:
+        name_max = os.pathconf(base if base.is_dir() else base.parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    for part in path.parts:
+        if len(os.fsencode(part)) + NAME_MARGIN > name_max:
+            raise BadInput(
+                f"{option} {path}: the name {part[:40]!r}... is {len(os.fsencode(part))} bytes; "
+                f"names may have at most {name_max - NAME_MARGIN} bytes here"
+            )
+
+
+def _check_parent_writable(path: Path, option: str) -> None:
+    """The nearest existing ancestor of `path` must be a directory we can create files in:
+    tried for real (a temporary file, removed at once), since permission bits do not say
+    what root may do on a read-only file system."""
+    base = _nearest_existing(path.parent)
+    if not base.is_dir():
+        raise BadInput(f"{option} {path}: {base} is not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(dir=base, prefix=".cpreplicate-probe.")
+    except OSError as exc:
+        raise BadInput(f"{option} {path}: cannot create files in {base} ({exc.strerror})") from exc
+    os.close(fd)
+    os.unlink(probe)
+
+
+def check_output_dir(path: Path | str, option: str = "--out") -> Path:
+    """Raise BadInput (one line naming the path) unless `path` can become an output
+    directory: not an existing file, a short enough name, a writable place."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise BadInput(f"{option} {path} is an existing file; give a directory path")
+    _check_names(path, option)
+    _check_parent_writable(path / "x" if path.is_dir() else path, option)
+    return path
+
+
+def check_output_file(path: Path | str, option: str = "--out") -> Path:
+    """Raise BadInput (one line naming the path) unless `path` can be written as a file."""
+    path = Path(path)
+    if path.is_dir():
+        raise BadInput(f"{option} {path} is an existing directory; give a file path")
+    _check_names(path, option)
+    _check_parent_writable(path, option)
+    return path
