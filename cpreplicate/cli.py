@@ -17,7 +17,7 @@ from typing import Callable, Optional
 import typer
 
 from cpreplicate import __version__
-from cpreplicate.config import gamma_dirname
+from cpreplicate.config import check_gamma, gamma_dirname
 from cpreplicate.errors import BadInput
 
 app = typer.Typer(
@@ -158,8 +158,7 @@ def train(
     """Train REINFORCE (Algorithm 2) for one gamma over many seeds at once."""
     from cpreplicate.config import TrainParams, load_params, validate_block
 
-    if not 0.0 <= gamma <= 1.0:
-        raise BadInput(f"--gamma {gamma} is outside [0, 1]; gamma must be a number in [0, 1]")
+    check_gamma(gamma, "--gamma")
     if seeds is not None and seed is not None:
         raise BadInput("give --seeds or --seed, not both")
     if seed is not None and seed < 0:

@@ -17,6 +17,13 @@ from cpreplicate.errors import BadInput
 CONTROLLER_NAMES = ("paper", "pole-and-cart", "lqr")
 
 
+def check_gamma(gamma: float, what: str = "gamma") -> float:
+    """The one rule for a discount factor: a finite number in [0, 1]. Raises BadInput."""
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 <= gamma <= 1.0:
+        raise BadInput(f"{what} {gamma!r} is outside [0, 1]; gamma must be a number in [0, 1]")
+    return float(gamma)
+
+
 def gamma_dirname(gamma: float) -> str:
     """`gamma-1.0`, `gamma-0.99`: the float as Python writes it, as in params.yaml."""
     return f"gamma-{float(gamma)!r}"
@@ -71,8 +78,10 @@ class TrainParams(_Block):
     @classmethod
     def _gammas_in_range(cls, v: list[float]) -> list[float]:
         for g in v:
-            if not 0.0 <= g <= 1.0:
-                raise ValueError(f"gamma {g} is outside [0, 1]")
+            try:
+                check_gamma(g)
+            except BadInput as exc:
+                raise ValueError(str(exc)) from None
         return v
 
     @field_validator("seeds")
