@@ -2,30 +2,23 @@
 # Each stage lists the code it runs (the CLI wrapper included) and the params it reads.
 stages:
   baseline:
-    cmd:
-      - cpreplicate baseline --controller paper
-      - cpreplicate baseline --controller pole-and-cart
-      - cpreplicate baseline --controller lqr
-    deps:
-      - cpreplicate/cli.py
-      - cpreplicate/config.py
-      - cpreplicate/baseline.py
-      - cpreplicate/controllers.py
-      - cpreplicate/physics.py
-    params:
-      - baseline.trials
-      - baseline.seed
-    metrics:
-      - data/baseline/paper/metrics.json:
-          cache: false
-      - data/baseline/pole-and-cart/metrics.json:
-          cache: false
-      - data/baseline/lqr/metrics.json:
-          cache: false
-    outs:
-      - data/baseline/paper/returns.csv
-      - data/baseline/pole-and-cart/returns.csv
-      - data/baseline/lqr/returns.csv
+    foreach: ${baseline.controllers}
+    do:
+      cmd: cpreplicate baseline --controller ${item}
+      deps:
+        - cpreplicate/cli.py
+        - cpreplicate/config.py
+        - cpreplicate/baseline.py
+        - cpreplicate/controllers.py
+        - cpreplicate/physics.py
+      params:
+        - baseline.trials
+        - baseline.seed
+      metrics:
+        - data/baseline/${item}/metrics.json:
+            cache: false
+      outs:
+        - data/baseline/${item}/returns.csv
 
   train:
     foreach: ${train.gammas}

@@ -22,7 +22,7 @@ from cpreplicate.cartpole import ENV_ID, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import CONTROLLER_NAMES
 from cpreplicate.controllers import get_controller
 from cpreplicate.errors import BadInput
-from cpreplicate.files import write_csv_atomic, write_json_atomic
+from cpreplicate.files import check_output_dir, write_csv_atomic, write_json_atomic
 from cpreplicate.stats import describe
 
 GYM_ERROR_DIVISOR = 9.0  # Gym's old "error" = std / (sqrt(100) - 1)
@@ -110,7 +110,7 @@ def run_baseline(controller: str, trials: int = 100, seed: int = 0, out: Path | 
     episodes), gym_error (std / 9, Gym's std / (sqrt(100) - 1)) and solved (mean >= 195)."""
     _validate(controller, trials, seed)
     act = get_controller(controller)
-    out = Path("data/baseline") / controller if out is None else Path(out)
+    out = check_output_dir(Path("data/baseline") / controller if out is None else Path(out))
 
     env_seeds = [derive_env_seed(seed, i) for i in range(trials)]
     returns = run_episodes(act, env_seeds)

@@ -9,39 +9,106 @@ inside the commands so that `--help` stays fast.
 from __future__ import annotations
 
 import functools
+import inspect
+import re
 import sys
 import time
+import typing
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Any, Callable, Literal, Optional
 
 import typer
+from typer.core import TyperGroup
 
 from cpreplicate import __version__
-from cpreplicate.config import check_gamma, gamma_dirname
+from cpreplicate.config import (
+    CONTROLLER_NAMES,
+    BaselineParams,
+    EvaluateParams,
+    FiguresParams,
+    TrainParams,
+    check_gamma,
+    check_seeds,
+    gamma_dirname,
+)
 from cpreplicate.errors import BadInput
 
+
+class _OneLineErrors(TyperGroup):
+    """Usage errors (a mistyped option, a missing value, a non-number) as one line on
+    stderr naming the problem, exit code 2, instead of a usage block in a rich box."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except typer.TyperException as exc:  # typer's click usage errors (BadParameter, NoSuchOption, ...)
+            ctx = getattr(exc, "ctx", None)
+            hint = f" ({ctx.command_path} --help lists the options)" if ctx is not None else ""
+            message = " ".join(exc.format_message().split()).replace("Value error, ", "")
+            typer.echo(f"Error: {message}{hint}", err=True)
+            sys.exit(getattr(exc, "exit_code", 2))
+        except typer.Abort:
+            typer.echo("Aborted.", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
 app = typer.Typer(
+    cls=_OneLineErrors,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     help="Replicate 'Using the REINFORCE Algorithm to Solve the Cartpole Problem', one stage per command.",
 )
 
-PARAMS_OPTION = typer.Option(Path("params.yaml"), "--params", help="params.yaml to read defaults from.")
+
+# Numbers on the command line are ASCII: Python's int() and float() also take '٣'
+# (Arabic-Indic three), '²' fails inside them, and '1_000' passes; no one means those.
+_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
+_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:inf|infinity|nan)", re.ASCII | re.I)
 
 
-def fail(message: str) -> None:
+def ascii_int(text: str | int) -> int:
+    if isinstance(text, int):  # a default, not typed by anyone
+        return text
+    if not _INT.fullmatch(text.strip()):
+        raise typer.BadParameter(f"{text!r} is not an integer (ASCII digits only)")
+    return int(text)
+
+
+def ascii_float(text: str | float) -> float:
+    if isinstance(text, (int, float)):
+        return float(text)
+    if not _FLOAT.fullmatch(text.strip()):
+        raise typer.BadParameter(f"{text!r} is not a number (ASCII digits only)")
+    return float(text)
+
+
+PARAMS_OPTION = typer.Option(
+    None, "--params", help="params file to read defaults from [default: ./params.yaml if there is one, else built-in defaults]."
+)
+
+
+def fail(message: str, code: int = 2) -> None:
     typer.echo(f"Error: {message}", err=True)
-    raise typer.Exit(2)
+    raise typer.Exit(code)
 
 
 def handles_bad_input(fn: Callable) -> Callable:
+    """BadInput -> one line, exit 2 (nothing was written). An OSError during the work (disk
+    full, a file system turned read-only) -> one line naming the path, exit 1."""
+
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except BadInput as exc:
             fail(str(exc))
+        except OSError as exc:
+            where = exc.filename if exc.filename is not None else "output"
+            fail(f"{where}: {exc.strerror or exc}", code=1)
 
     return wrapper
 
@@ -59,41 +126,94 @@ def main(
     """Replicate the paper: baseline -> train -> evaluate -> figures -> report (`dvc repro` runs them all)."""
 
 
+_SEED_PART = re.compile(r"([0-9]+)(?:-([0-9]+))?", re.ASCII)
+
+
 def parse_seeds(spec: str) -> list[int]:
-    """'0-9' -> 0..9, '0,3,7' -> [0, 3, 7], '0-2,5' -> [0, 1, 2, 5] (sorted, no repeats)."""
-    seeds: set[int] = set()
-    allowed = "a list like '0-9', '0,3,7' or '0-2,5' of integers >= 0"
+    """'0-9' -> 0..9, '0,3,7' -> [0, 3, 7], '0-2,5' -> [0, 1, 2, 5] (sorted). A seed may
+    appear once (`config.check_seeds`, the rule params.yaml follows too)."""
+    allowed = "a list like '0-9', '0,3,7' or '0-2,5' of integers >= 0, each once"
+    seeds: list[int] = []
     for part in spec.split(","):
-        part = part.strip()
-        lo, sep, hi = part.partition("-")
-        if not (lo.isdigit() and (not sep or hi.isdigit())):
+        m = _SEED_PART.fullmatch(part.strip())
+        if not m:
             raise BadInput(f"--seeds {spec!r} is malformed; expected {allowed}")
-        a, b = int(lo), int(hi) if sep else int(lo)
+        a = int(m.group(1))
+        b = int(m.group(2)) if m.group(2) is not None else a
         if b < a:
-            raise BadInput(f"--seeds {spec!r} has a descending range {part!r}; expected {allowed}")
-        seeds.update(range(a, b + 1))
-    return sorted(seeds)
+            raise BadInput(f"--seeds {spec!r} has a descending range {part.strip()!r}; expected {allowed}")
+        seeds.extend(range(a, b + 1))
+    return sorted(check_seeds(seeds, f"--seeds {spec!r}"))
+
+
+def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
+    """Give a command one option per field of a params block (pydantic model): the type,
+    the allowed values and the help text all come from the model, so `--help` lists every
+    choice of params.yaml. The command receives the options that were given as
+    `overrides: dict` (field name -> value)."""
+    fields = {n: f for n, f in model.model_fields.items() if n not in skip}
+
+    def option(name: str, field) -> inspect.Parameter:
+        flag = "--" + name.replace("_", "-")
+        doc = " ".join((field.description or "").split())
+        ann, kw = field.annotation, {}
+        if typing.get_origin(ann) is typing.Literal:
+            doc = f"{' | '.join(map(str, typing.get_args(ann)))}: {doc}"
+        elif ann is bool:
+            flag = f"{flag}/--no-{flag[2:]}"
+        else:
+            kw["parser"] = ascii_int if ann is int else ascii_float
+        default = f"{field.default!r}".lower() if ann is bool else f"{field.default}"
+        opt = typer.Option(None, flag, help=f"{doc} [default: params.yaml's value, built in {default}]", show_default=False, **kw)
+        return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=opt, annotation=Optional[ann])
+
+    def decorate(fn: Callable) -> Callable:
+        sig = inspect.signature(fn)
+        own = [p for p in sig.parameters.values() if p.name != "overrides"]
+
+        @functools.wraps(fn)
+        def wrapper(**kwargs):
+            overrides = {n: kwargs.pop(n) for n in fields}
+            return fn(**kwargs, overrides={k: v for k, v in overrides.items() if v is not None})
+
+        wrapper.__signature__ = sig.replace(parameters=own + [option(n, f) for n, f in fields.items()])
+        return wrapper
+
+    return decorate
+
+
+def resolve_params(params_path: Path | None, block: str, overrides: dict):
+    """The params: the params file's values (or the defaults), with the options given on
+    the command line over `block`'s; a bad value names the option it came from, or the key."""
+    from cpreplicate.config import load_params, validate_block
+
+    params = load_params(params_path)
+    values = getattr(params, block)
+    new = validate_block(type(values), {**values.model_dump(), **overrides}, block, options=overrides)
+    return params.model_copy(update={block: new})
 
 
 # ---------------------------------------------------------------------------- baseline
 @app.command()
 @handles_bad_input
+@with_params_options(BaselineParams, skip=("controllers",))
 def baseline(
-    controller: str = typer.Option("paper", "--controller", help="paper | pole-and-cart | lqr"),
-    trials: Optional[int] = typer.Option(None, "--trials", help="Episodes to run (>= 1) [default: baseline.trials, 100]."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Base seed; trial i resets with a seed derived from (seed, i) [default: baseline.seed, 0]."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output directory [default: data/baseline/CONTROLLER]."),
-    params_path: Path = PARAMS_OPTION,
+    controller: Optional[Literal[CONTROLLER_NAMES]] = typer.Option(
+        None, "--controller",
+        help=f"{' | '.join(CONTROLLER_NAMES)} [default: every one of baseline.controllers].",
+    ),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output directory, with --controller [default: data/baseline/CONTROLLER]."),
+    params_path: Optional[Path] = PARAMS_OPTION,
+    overrides: dict = {},
 ) -> None:
-    """Run a physics controller on CartPole-v0 (the paper's Section 3.1 baseline and stronger ones)."""
+    """Run physics controllers on CartPole-v0 (the paper's Section 3.1 baseline and stronger ones)."""
     from cpreplicate.baseline import run_baseline, summary_line
-    from cpreplicate.config import load_params
 
-    p = load_params(params_path).baseline
-    trials = p.trials if trials is None else trials
-    seed = p.seed if seed is None else seed
-    metrics = run_baseline(controller, trials=trials, seed=seed, out=out)
-    typer.echo(summary_line(metrics))
+    p = resolve_params(params_path, "baseline", overrides).baseline
+    if controller is None and out is not None:
+        raise BadInput("--out needs --controller: without it each controller writes data/baseline/NAME")
+    for name in [controller] if controller is not None else p.controllers:
+        typer.echo(summary_line(run_baseline(name, trials=p.trials, seed=p.seed, out=out)))
 
 
 # ------------------------------------------------------------------------------- train
@@ -137,95 +257,93 @@ class _Reporter:
 
 @app.command()
 @handles_bad_input
+@with_params_options(TrainParams, skip=("gammas", "seeds"))
 def train(
-    gamma: float = typer.Option(..., "--gamma", help="Discount factor gamma in [0, 1]."),
-    seeds: Optional[str] = typer.Option(None, "--seeds", help="Seeds like '0-9' or '0,3,7' [default: train.seeds]."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="A single seed (instead of --seeds)."),
+    gamma: float = typer.Option(..., "--gamma", parser=ascii_float, help="Discount factor gamma in [0, 1]."),
+    seeds: Optional[str] = typer.Option(None, "--seeds", help="Seeds like '0-9' or '0,3,7', each once [default: train.seeds]."),
+    seed: Optional[int] = typer.Option(None, "--seed", parser=ascii_int, help="A single seed (instead of --seeds)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory [default: data/train/gamma-G]."),
-    params_path: Path = PARAMS_OPTION,
-    optimizer: Optional[str] = typer.Option(None, "--optimizer", help="adam | sgd"),
-    lr: Optional[float] = typer.Option(None, "--lr", help="Learning rate (> 0)."),
-    normalize_returns: Optional[bool] = typer.Option(None, "--normalize-returns/--no-normalize-returns"),
-    dropout: Optional[float] = typer.Option(None, "--dropout", help="Dropout after the hidden layer, in [0, 1)."),
-    max_episodes: Optional[int] = typer.Option(None, "--max-episodes", help="Episode budget per seed (>= 1)."),
-    stop: Optional[str] = typer.Option(None, "--stop", help="gym | ema | none"),
-    threads: Optional[int] = typer.Option(None, "--threads", help="torch threads (>= 1)."),
-    checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="Episodes between checkpoints."),
-    backend: Optional[str] = typer.Option(None, "--backend", help="torch | numpy (hand-written backprop)."),
-    dtype: Optional[str] = typer.Option(None, "--dtype", help="float32 | float64"),
-    resume: bool = typer.Option(True, "--resume/--no-resume", help="Resume from a matching checkpoint."),
+    params_path: Optional[Path] = PARAMS_OPTION,
+    resume: bool = typer.Option(True, "--resume/--no-resume", help="Resume from the checkpoint of an interrupted run of the same command."),
+    fresh: bool = typer.Option(False, "--fresh", help="Discard an existing checkpoint (of any configuration) and start over."),
+    overrides: dict = {},
 ) -> None:
     """Train REINFORCE (Algorithm 2) for one gamma over many seeds at once."""
-    from cpreplicate.config import TrainParams, load_params, validate_block
+    # SIGINT/SIGTERM become a flag before torch and numba load: a signal during their
+    # start-up must not land inside C++ code, and training saves a checkpoint on it.
+    from cpreplicate.signals import InterruptFlag
 
-    check_gamma(gamma, "--gamma")
-    if seeds is not None and seed is not None:
-        raise BadInput("give --seeds or --seed, not both")
-    if seed is not None and seed < 0:
-        raise BadInput(f"--seed {seed} is not allowed; seeds are integers >= 0")
-    base = load_params(params_path).train.model_dump()
-    overrides = {
-        "optimizer": optimizer, "lr": lr, "normalize_returns": normalize_returns, "dropout": dropout,
-        "max_episodes": max_episodes, "stop": stop, "threads": threads, "checkpoint_every": checkpoint_every,
-        "backend": backend, "dtype": dtype,
-    }  # fmt: skip
-    base.update({k: v for k, v in overrides.items() if v is not None})
-    params = validate_block(TrainParams, base, "train")
-    seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else list(params.seeds)
-    out = out or Path("data/train") / gamma_dirname(gamma)
+    with InterruptFlag() as interrupt:
+        check_gamma(gamma, "--gamma")
+        if seeds is not None and seed is not None:
+            raise BadInput("give --seeds or --seed, not both")
+        if seed is not None:
+            check_seeds([seed], "--seed")
+        params = resolve_params(params_path, "train", overrides).train
+        seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else list(params.seeds)
+        out = out or Path("data/train") / gamma_dirname(gamma)
 
-    from cpreplicate.reinforce import Interrupted, train as run_train
+        from cpreplicate.reinforce import Interrupted, train as run_train
 
-    label = f"gamma={gamma} x{len(seed_list)} seeds"
-    started = time.perf_counter()
-    try:
-        with _Reporter(label, params.max_episodes) as reporter:
-            summary = run_train(gamma, seed_list, params, out, progress=reporter, resume=resume)
-    except Interrupted as exc:
-        typer.echo(f"{exc}. Run the same command again to resume.", err=True)
-        raise typer.Exit(130)
-    solved = sorted(v["solved_gym"] for v in summary["seeds"].values() if v["solved_gym"] is not None)
+        label = f"gamma={gamma} x{len(seed_list)} seeds"
+        started = time.perf_counter()
+        try:
+            with _Reporter(label, params.max_episodes) as reporter:
+                summary = run_train(gamma, seed_list, params, out, progress=reporter, resume=resume, fresh=fresh,
+                                    interrupt=interrupt)
+        except Interrupted as exc:
+            typer.echo(f"{exc}. Run the same command again to resume.", err=True)
+            raise typer.Exit(128 + exc.signum)
+    runs = summary["seeds"].values()
+    solved = sorted(v["solved_gym"] for v in runs if v["solved_gym"] is not None)
     when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""
+    diverged = sum(v["stopped"] == "diverged" for v in runs)
     typer.echo(
-        f"gamma={gamma}: {len(solved)}/{len(summary['seeds'])} seeds met Gym's rule{when}; "
-        f"{time.perf_counter() - started:.1f} s; wrote {out}"
+        f"gamma={gamma}: {len(solved)}/{len(runs)} seeds met Gym's rule{when}"
+        + (f"; {diverged} diverged (non-finite parameters)" if diverged else "")
+        + f"; {time.perf_counter() - started:.1f} s; wrote {out}"
     )
 
 
 # ---------------------------------------------------------------------------- evaluate
 @app.command()
 @handles_bad_input
+@with_params_options(EvaluateParams)
 def evaluate(
-    gamma: Optional[float] = typer.Option(None, "--gamma", help="Evaluate data/train/gamma-G."),
+    gamma: Optional[float] = typer.Option(None, "--gamma", parser=ascii_float, help="Evaluate data/train/gamma-G."),
     policy: Optional[Path] = typer.Option(None, "--policy", help="Evaluate one policy.pt instead."),
-    trials: Optional[int] = typer.Option(None, "--trials", help="Episodes per seed and mode [default: evaluate.trials]."),
-    mode: Optional[str] = typer.Option(None, "--mode", help="sample | greedy | both [default: evaluate.mode]."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Evaluation seed [default: evaluate.seed]."),
     train_dir: Optional[Path] = typer.Option(None, "--train-dir", help="[default: data/train/gamma-G]"),
-    out: Optional[Path] = typer.Option(None, "--out", help="[default: data/eval/gamma-G.json]"),
-    params_path: Path = PARAMS_OPTION,
+    out: Optional[Path] = typer.Option(None, "--out", help="Output JSON file [default: data/eval/gamma-G.json; none with --policy]."),
+    params_path: Optional[Path] = PARAMS_OPTION,
+    overrides: dict = {},
 ) -> None:
     """100-trial evaluation of trained policies, sampled and greedy."""
-    from cpreplicate.config import load_params
-    from cpreplicate.evaluate import evaluate_run, evaluate_single
+    from cpreplicate.files import check_output_file
 
-    p = load_params(params_path)
-    trials = p.evaluate.trials if trials is None else trials
-    mode = p.evaluate.mode if mode is None else mode
-    seed = p.evaluate.seed if seed is None else seed
+    params = resolve_params(params_path, "evaluate", overrides)
+    p = params.evaluate
     if (gamma is None) == (policy is None):
         raise BadInput("give exactly one of --gamma G or --policy PATH")
     if policy is not None:
-        result = evaluate_single(policy, trials=trials, mode=mode, seed=seed, out=out)
+        if out is not None:
+            check_output_file(out)
+        from cpreplicate.evaluate import evaluate_single
+
+        result = evaluate_single(policy, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
         for m, r in result["modes"].items():
-            typer.echo(f"{policy} [{m}]: {r['mean']:.2f} ± {r['std']:.2f} over {trials} trials (perfect {r['perfect_fraction']:.0%})")
+            typer.echo(f"{policy} [{m}]: {r['mean']:.2f} ± {r['std']:.2f} over {p.trials} trials (perfect {r['perfect_fraction']:.0%})")
         return
+    check_gamma(gamma, "--gamma")
     name = gamma_dirname(gamma)
     train_dir = train_dir or Path("data/train") / name
-    if not train_dir.exists() and float(gamma) not in [float(g) for g in p.train.gammas]:
-        allowed = ", ".join(repr(float(g)) for g in p.train.gammas)
+    gammas = params.train.gammas
+    if not train_dir.exists() and float(gamma) not in gammas:
+        allowed = ", ".join(repr(float(g)) for g in gammas)
         raise BadInput(f"--gamma {gamma} is not in train.gammas ({allowed}) and {train_dir} does not exist")
-    result = evaluate_run(train_dir, gamma, trials=trials, mode=mode, seed=seed, out=out or Path("data/eval") / f"{name}.json")
+    out = check_output_file(out or Path("data/eval") / f"{name}.json")
+    from cpreplicate.evaluate import evaluate_run
+
+    result = evaluate_run(train_dir, gamma, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
     for m, r in result["modes"].items():
         a = r["across_seeds"]
         typer.echo(
@@ -236,16 +354,20 @@ def evaluate(
 # ------------------------------------------------------------------------ figures/report
 @app.command()
 @handles_bad_input
+@with_params_options(FiguresParams)
 def figures(
     data_dir: Path = typer.Option(Path("data"), "--data-dir"),
     out_dir: Path = typer.Option(Path("paper/figures"), "--out-dir"),
-    params_path: Path = PARAMS_OPTION,
+    params_path: Optional[Path] = PARAMS_OPTION,
+    overrides: dict = {},
 ) -> None:
     """Render the paper's Figures 4 and 5 and the extra figures (PNG and PDF)."""
-    from cpreplicate.config import load_params
+    from cpreplicate.files import check_output_dir
+
+    p = resolve_params(params_path, "figures", overrides)
+    check_output_dir(out_dir, "--out-dir")
     from cpreplicate.figures import render_figures
 
-    p = load_params(params_path)
     paths = render_figures(data_dir=data_dir, out_dir=out_dir, window=p.figures.window, gammas=list(p.train.gammas))
     typer.echo(f"wrote {len(paths)} figure files to {out_dir}")
 
@@ -255,12 +377,16 @@ def figures(
 def report(
     data_dir: Path = typer.Option(Path("data"), "--data-dir"),
     paper_dir: Path = typer.Option(Path("paper"), "--paper-dir"),
-    params_path: Path = PARAMS_OPTION,
+    params_path: Optional[Path] = PARAMS_OPTION,
 ) -> None:
     """Render paper/report.md and paper/report.tex: published vs reproduced, with verdicts."""
+    from cpreplicate.config import resolve_params_path
+    from cpreplicate.files import check_output_dir
+
+    check_output_dir(paper_dir, "--paper-dir")
     from cpreplicate.report import render_report
 
-    for path in render_report(data_dir=data_dir, paper_dir=paper_dir, params_path=params_path):
+    for path in render_report(data_dir=data_dir, paper_dir=paper_dir, params_path=resolve_params_path(params_path)):
         typer.echo(f"wrote {path}")
 
 
@@ -268,8 +394,8 @@ def report(
 @app.command()
 @handles_bad_input
 def gradcheck(
-    episodes: int = typer.Option(3, "--episodes", help="Episodes to record with a random policy (>= 1)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the network, the environment and the actions."),
+    episodes: int = typer.Option(3, "--episodes", parser=ascii_int, help="Episodes to record with a random policy (>= 1)."),
+    seed: int = typer.Option(0, "--seed", parser=ascii_int, help="Seed of the network, the environment and the actions."),
 ) -> None:
     """Check the hand-written backprop (Algorithm 1) against autograd and finite differences."""
     from cpreplicate.gradcheck import format_table, run_gradcheck

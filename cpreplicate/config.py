@@ -1,13 +1,17 @@
 """params.yaml: one block per pipeline stage, validated with pydantic.
 
-Unknown keys are rejected and every error names the offending key, so a typo in
-params.yaml fails loudly instead of silently falling back to a default.
+Unknown keys are rejected, types are strict (`true` is not the integer 1, "10" is not a
+number) and floats must be finite, and every error names the offending key, so a typo in
+params.yaml fails loudly instead of silently falling back to a default. Each field's
+docstring is its documentation: `--help`, the report's table of choices and this file all
+show the same text.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
-from typing import Literal
+from typing import Collection, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -15,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from cpreplicate.errors import BadInput
 
 CONTROLLER_NAMES = ("paper", "pole-and-cart", "lqr")
+DEFAULT_PARAMS = Path("params.yaml")
 
 
 def check_gamma(gamma: float, what: str = "gamma") -> float:
@@ -24,13 +29,26 @@ def check_gamma(gamma: float, what: str = "gamma") -> float:
     return float(gamma)
 
 
+def check_seeds(seeds: list[int], what: str = "seeds") -> list[int]:
+    """The one rule for a seed list (params.yaml and --seeds alike): integers >= 0, each once."""
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+            raise BadInput(f"{what}: seed {s!r} is not allowed; seeds are integers >= 0")
+    seen: set[int] = set()
+    repeated = sorted({s for s in seeds if s in seen or seen.add(s)})
+    if repeated:
+        raise BadInput(f"{what}: seed {', '.join(map(str, repeated))} repeated; each seed may appear once")
+    return list(seeds)
+
+
 def gamma_dirname(gamma: float) -> str:
     """`gamma-1.0`, `gamma-0.99`: the float as Python writes it, as in params.yaml."""
     return f"gamma-{float(gamma)!r}"
 
 
 class _Block(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=False, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False,
+                              use_attribute_docstrings=True)
 
 
 class BaselineParams(_Block):
@@ -86,11 +104,11 @@ class TrainParams(_Block):
 
     @field_validator("seeds")
     @classmethod
-    def _seeds_non_negative(cls, v: list[int]) -> list[int]:
-        for s in v:
-            if s < 0:
-                raise ValueError(f"seed {s} is negative; seeds are integers >= 0")
-        return v
+    def _seeds_once_each(cls, v: list[int]) -> list[int]:
+        try:
+            return check_seeds(v)
+        except BadInput as exc:
+            raise ValueError(str(exc).removeprefix("seeds: ")) from None
 
 
 class EvaluateParams(_Block):
@@ -126,21 +144,63 @@ class Params(_Block):
     report: ReportParams = ReportParams()
 
 
-def _first_error(err: ValidationError, path: Path) -> str:
+def _first_error(err: ValidationError, prefix: str, options: Collection[str] = ()) -> str:
+    """One line for the first problem: `<prefix>KEY: what is wrong (got VALUE)`; a key in
+    `options` came from the command line and is named as its option (`--max-episodes`)."""
     e = err.errors()[0]
     key = ".".join(str(p) for p in e["loc"])
     if e["type"] == "extra_forbidden":
-        return f"{path}: unknown key '{key}'"
-    return f"{path}: {key}: {e['msg']} (got {e.get('input')!r})"
+        return f"{prefix}unknown key '{key}'"
+    where = "--" + key.replace("_", "-") if e["loc"] and e["loc"][0] in options else f"{prefix}{key}"
+    return f"{where}: {e['msg'].removeprefix('Value error, ')} (got {e.get('input')!r})"
 
 
-def load_params(path: Path | str = "params.yaml") -> Params:
-    """Read and validate params.yaml; a missing file means all defaults."""
+class _Yaml12Loader(yaml.SafeLoader):
+    """PyYAML reads YAML 1.1, where `1e-3` is a string; DVC (`dvc exp run -S train.lr=1e-3`)
+    and YAML 1.2 write such floats without a dot. Read them as floats, as DVC does."""
+
+
+_Yaml12Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _read_yaml(text: str):
+    """yaml.safe_load with the YAML 1.2 float rule (a SafeLoader: no tags that build objects)."""
+    loader = _Yaml12Loader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
+def resolve_params_path(path: Path | str | None) -> Path | None:
+    """The params file to read: `path` if given (it must then exist), else params.yaml when
+    there is one, else None (all defaults)."""
+    if path is None:
+        return DEFAULT_PARAMS if DEFAULT_PARAMS.is_file() else None
     path = Path(path)
     if not path.exists():
+        raise BadInput(f"--params {path} does not exist; give an existing params.yaml")
+    if not path.is_file():
+        raise BadInput(f"--params {path} is not a file; give a params.yaml file")
+    return path
+
+
+def load_params(path: Path | str | None = None) -> Params:
+    """Read and validate a params file (see `resolve_params_path`; None and no params.yaml
+    here means all defaults)."""
+    path = resolve_params_path(path)
+    if path is None:
         return Params()
     try:
-        raw = yaml.safe_load(path.read_text()) or {}
+        raw = _read_yaml(path.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError as exc:
+        raise BadInput(f"{path}: not UTF-8 text (byte {exc.start}); params files are UTF-8 YAML") from exc
+    except OSError as exc:
+        raise BadInput(f"{path}: cannot read ({exc.strerror})") from exc
     except yaml.YAMLError as exc:
         raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
     if not isinstance(raw, dict):
@@ -148,15 +208,13 @@ def load_params(path: Path | str = "params.yaml") -> Params:
     try:
         return Params.model_validate(raw)
     except ValidationError as exc:
-        raise BadInput(_first_error(exc, path)) from exc
+        raise BadInput(_first_error(exc, f"{path}: ")) from exc
 
 
-def validate_block(model: type[_Block], values: dict, where: str) -> _Block:
-    """Validate a block built from params plus CLI overrides, naming the bad key."""
+def validate_block(model: type[_Block], values: dict, where: str, options: Collection[str] = ()) -> _Block:
+    """Validate a block built from params plus command-line overrides (the keys `options`),
+    naming the bad key, or the option a bad value came from."""
     try:
         return model.model_validate(values)
     except ValidationError as exc:
-        e = exc.errors()[0]
-        key = ".".join(str(p) for p in e["loc"])
-        return_msg = f"{where}.{key}: {e['msg']} (got {e.get('input')!r})"
-        raise BadInput(return_msg) from exc
+        raise BadInput(_first_error(exc, f"{where}.", options)) from exc

@@ -39,8 +39,8 @@ def test_help_lists_one_command_per_stage_and_version():
 def test_parse_seeds():
     assert parse_seeds("0-9") == list(range(10))
     assert parse_seeds("0,3,7") == [0, 3, 7]
-    assert parse_seeds("0-2,5,1") == [0, 1, 2, 5]
-    for bad in ("", "a", "1-", "-1", "3-1", "1,,2", "1.5"):
+    assert parse_seeds("5,0-2") == [0, 1, 2, 5]
+    for bad in ("", "a", "1-", "-1", "3-1", "1,,2", "1.5", "0-2,5,1", "1_0", "\u00b2", "\u0663"):
         with pytest.raises(BadInput, match="--seeds"):
             parse_seeds(bad)
 
@@ -54,19 +54,36 @@ def test_gamma_dir_names_follow_params_spelling():
 @pytest.mark.parametrize(
     "args, needles",
     [
-        (["baseline", "--trials", "0"], ["--trials 0", ">= 1"]),
-        (["baseline", "--seed", "-1"], ["--seed -1", ">= 0"]),
-        (["baseline", "--controller", "pid"], ["'pid'", "paper, pole-and-cart, lqr"]),
+        (["baseline", "--trials", "0"], ["--trials", "greater than or equal to 1", "got 0"]),
+        (["baseline", "--seed", "-1"], ["--seed", "greater than or equal to 0", "got -1"]),
+        (["baseline", "--controller", "pid"], ["'pid'", "'paper', 'pole-and-cart', 'lqr'"]),
+        (["baseline", "--out", "x"], ["--out needs --controller"]),
         (["train", "--gamma", "1.5"], ["1.5", "[0, 1]"]),
         (["train", "--gamma", "-0.1"], ["-0.1", "[0, 1]"]),
-        (["train", "--gamma", "1", "--lr", "0"], ["train.lr", "greater than 0"]),
+        (["train", "--gamma", "nan"], ["nan", "[0, 1]"]),
+        (["train", "--gamma", "1", "--lr", "0"], ["--lr", "greater than 0"]),
+        (["train", "--gamma", "1", "--lr", "inf"], ["--lr", "finite number", "inf"]),
+        (["train", "--gamma", "1", "--lr", "nan"], ["--lr", "finite number", "nan"]),
+        (["train", "--gamma", "1", "--dropout", "nan"], ["--dropout", "finite number"]),
         (["train", "--gamma", "1", "--seeds", "0-x"], ["--seeds '0-x'", "'0-9'"]),
-        (["train", "--gamma", "1", "--max-episodes", "0"], ["train.max_episodes", "greater than or equal to 1"]),
-        (["train", "--gamma", "1", "--stop", "never"], ["train.stop", "'gym', 'ema' or 'none'"]),
+        (["train", "--gamma", "1", "--seeds", "0,3,0"], ["--seeds '0,3,0'", "seed 0 repeated"]),
+        (["train", "--gamma", "1", "--seeds", "0-3,2"], ["seed 2 repeated"]),
+        (["train", "--gamma", "1", "--seeds", "\u00b2"], ["--seeds '\u00b2'", "malformed"]),  # superscript two
+        (["train", "--gamma", "1", "--seeds", "\u0663"], ["--seeds '\u0663'", "malformed"]),  # Arabic-Indic three
+        (["train", "--gamma", "\u0661"], ["--gamma", "ASCII"]),
+        (["train", "--gamma", "1", "--seed", "\u0663"], ["--seed", "ASCII"]),
+        (["train", "--gamma", "1", "--max-episodes", "0"], ["--max-episodes", "greater than or equal to 1"]),
+        (["train", "--gamma", "1", "--max-episodes", "1.5"], ["--max-episodes", "'1.5' is not an integer"]),
+        (["train", "--gamma", "1", "--stop", "never"], ["--stop", "'never'", "'gym', 'ema', 'none'"]),
+        (["train", "--gamma", "1", "--params", "nowhere.yaml"], ["--params nowhere.yaml", "does not exist"]),
+        (["train", "--gamma", "1", "--bogus"], ["No such option: --bogus", "train --help lists the options"]),
+        (["train"], ["Missing option '--gamma'"]),
         (["evaluate", "--gamma", "0.33"], ["0.33", "train.gammas"]),
-        (["evaluate", "--gamma", "1.0", "--trials", "0"], ["--trials 0", ">= 1"]),
+        (["evaluate", "--gamma", "1.0", "--trials", "0"], ["--trials", "greater than or equal to 1"]),
+        (["evaluate", "--gamma", "1.0", "--mode", "best"], ["--mode", "'best'", "'sample', 'greedy', 'both'"]),
         (["evaluate", "--policy", "nowhere/policy.pt"], ["nowhere/policy.pt", "does not exist"]),
         (["gradcheck", "--episodes", "0"], ["episodes", ">= 1"]),
+        (["figures", "--window", "0"], ["--window", "greater than or equal to 1"]),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(args, needles, tmp_path, monkeypatch):
@@ -83,6 +100,12 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(args, needles, tmp_path
         ("evaluate:\n  trials: [1, 2]\n", ["evaluate.trials"]),
         ("train:\n  gammas: [1.0, 2.0]\n", ["train.gammas", "2.0"]),
         ("train: [\n", ["not valid YAML"]),
+        ("train:\n  max_episodes: true\n", ["train.max_episodes", "valid integer", "True"]),
+        ("train:\n  lr: '0.1'\n", ["train.lr", "valid number", "'0.1'"]),
+        ("train:\n  lr: .inf\n", ["train.lr", "finite number"]),
+        ("train:\n  seeds: [1, 1, 2]\n", ["train.seeds", "seed 1 repeated"]),
+        ("train:\n  seeds: [0, -3]\n", ["train.seeds", "seed -3"]),
+        ("baseline:\n  trials: 3.0\n", ["baseline.trials", "valid integer"]),
     ],
 )
 def test_bad_params_yaml_is_a_usage_error(yaml_text, needles, tmp_path, monkeypatch):
@@ -119,3 +142,104 @@ def test_malformed_policy_file_names_the_path(tmp_path):
     bad = tmp_path / "policy.pt"
     bad.write_bytes(b"not a torch file")
     assert_usage_error(run("evaluate", "--policy", str(bad)), str(bad), "not a readable")
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["train", "--gamma", "1", "--out", "taken"], ["--out taken", "existing file"]),
+        (["baseline", "--controller", "lqr", "--out", "taken"], ["--out taken", "existing file"]),
+        (["evaluate", "--gamma", "1.0", "--train-dir", "tdir", "--out", "tdir"], ["--out tdir", "existing directory"]),
+        (["evaluate", "--policy", "taken", "--out", "tdir"], ["--out tdir", "existing directory"]),
+        (["figures", "--out-dir", "taken"], ["--out-dir taken", "existing file"]),
+        (["report", "--paper-dir", "taken"], ["--paper-dir taken", "existing file"]),
+        (["train", "--gamma", "1", "--out", "/proc/cpreplicate-test/run"], ["/proc", "cannot create files"]),
+        (["baseline", "--controller", "lqr", "--out", "n" * 250], ["--out", "250 bytes", "at most"]),
+        (["train", "--gamma", "1", "--params", "tdir"], ["--params tdir", "not a file"]),
+        (["train", "--gamma", "1", "--params", "latin1.yaml"], ["latin1.yaml", "not UTF-8"]),
+    ],
+)
+def test_output_and_params_problems_are_found_before_any_work(args, needles, tmp_path, monkeypatch):
+    """Item 10/11: one line, exit 2, nothing written or changed."""
+    monkeypatch.chdir(tmp_path)
+    Path("taken").write_text("a file\n")
+    Path("tdir").mkdir()
+    Path("latin1.yaml").write_bytes("train:\n  lr: 0.01 # \xe9\n".encode("latin-1"))
+    before = _tree(tmp_path)
+    assert_usage_error(run(*args), *needles)
+    assert _tree(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == ["latin1.yaml", "taken", "tdir"]
+
+
+def test_an_explicit_params_file_is_read_and_a_missing_default_means_defaults(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("mine.yaml").write_text("baseline:\n  trials: 2\n")
+    r = run("baseline", "--controller", "lqr", "--params", "mine.yaml", "--out", "b")
+    assert r.exit_code == 0, r.output
+    assert json.loads(Path("b/metrics.json").read_text())["trials"] == 2
+    r = run("baseline", "--controller", "lqr", "--trials", "1", "--out", "c")  # no params.yaml here: defaults
+    assert r.exit_code == 0 and json.loads(Path("c/metrics.json").read_text())["seed"] == 0
+
+
+def test_yaml_floats_without_a_dot_are_floats(tmp_path, monkeypatch):
+    """`dvc exp run -S train.lr=1e-3` writes `lr: 1e-3`, a string to YAML 1.1 readers."""
+    from cpreplicate.config import load_params
+
+    Path(tmp_path / "p.yaml").write_text("train:\n  lr: 1e-3\n  gammas: [1e0, 0.5]\n")
+    p = load_params(tmp_path / "p.yaml").train
+    assert p.lr == 0.001 and p.gammas == [1.0, 0.5]
+
+
+def test_baseline_without_controller_runs_every_listed_controller(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("params.yaml").write_text("baseline:\n  controllers: [lqr, paper]\n  trials: 2\n")
+    r = run("baseline")
+    assert r.exit_code == 0, r.output
+    assert r.stdout.splitlines()[0].startswith("lqr:") and r.stdout.splitlines()[1].startswith("paper:")
+    assert sorted(p.name for p in Path("data/baseline").iterdir()) == ["lqr", "paper"]
+
+
+@pytest.mark.parametrize("umask, file_mode, dir_mode", [(0o022, 0o644, 0o755), (0o077, 0o600, 0o700)])
+def test_outputs_honour_the_umask(umask, file_mode, dir_mode, tmp_path):
+    """Item 16: results are for reading; tempfile's 0600 must not leak into them."""
+    import os
+
+    old = os.umask(umask)
+    try:
+        assert run("baseline", "--controller", "lqr", "--trials", "1", "--out", str(tmp_path / "b")).exit_code == 0
+    finally:
+        os.umask(old)
+    assert (tmp_path / "b").stat().st_mode & 0o777 == dir_mode
+    for name in ("metrics.json", "returns.csv"):
+        assert (tmp_path / "b" / name).stat().st_mode & 0o777 == file_mode
+
+
+def test_an_oserror_mid_run_is_one_line_naming_the_path(tmp_path, monkeypatch):
+    """Item 10: a full disk is reported, not a traceback."""
+    import errno
+
+    from cpreplicate import baseline
+
+    def full(path, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(baseline, "write_csv_atomic", full)
+    r = run("baseline", "--controller", "lqr", "--trials", "1", "--out", str(tmp_path / "b"))
+    assert r.exit_code == 1
+    assert r.stderr.strip().splitlines() == [f"Error: {tmp_path / 'b' / 'returns.csv'}: No space left on device"]
+
+
+def test_help_lists_every_train_choice():
+    """Item 23: the options come from TrainParams, so none is missing from --help."""
+    from cpreplicate.config import TrainParams
+
+    out = " ".join(run("train", "--help").output.split())
+    for name, field in TrainParams.model_fields.items():
+        if name in ("gammas", "seeds"):
+            continue
+        assert "--" + name.replace("_", "-")[:12] in out, name
+    for choice in ("adam", "sgd", "gym", "ema", "none", "torch", "numpy", "float32"):
+        assert choice in out

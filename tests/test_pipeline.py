@@ -65,7 +65,8 @@ def test_pipeline_end_to_end(repo):
     stages = set(yaml.safe_load((repo / "dvc.yaml").read_text())["stages"])
     first = _sh("dvc", "repro", cwd=repo)
     ran = _ran(first)
-    expected = {"baseline"} | {f"{s}@{g}" for s in ("train", "evaluate") for g in ("1.0", "0.5")} | (stages - {"baseline", "train", "evaluate"})
+    baselines = {f"baseline@{c}" for c in TINY["baseline"]["controllers"]}
+    expected = baselines | {f"{s}@{g}" for s in ("train", "evaluate") for g in ("1.0", "0.5")} | (stages - {"baseline", "train", "evaluate"})
     assert ran == expected
     for g in ("1.0", "0.5"):
         assert (repo / f"data/train/gamma-{g}/curves.csv").exists()
@@ -79,13 +80,16 @@ def test_pipeline_end_to_end(repo):
     params["train"]["lr"] = 0.02
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     rerun = _ran(_sh("dvc", "repro", cwd=repo))
-    assert "baseline" not in rerun
-    assert rerun == expected - {"baseline"}
+    assert not rerun & baselines
+    assert rerun == expected - baselines
 
     metrics = _sh("dvc", "metrics", "show", cwd=repo)
     assert "data/eval/gamma-1.0.json" in metrics and "data/baseline/lqr/metrics.json" in metrics
 
     _sh("git", "add", "-A", cwd=repo)
     _sh("git", "commit", "-qm", "tiny pipeline", cwd=repo)
-    exp = _sh("dvc", "exp", "run", "-S", "train.lr=0.005", cwd=repo)
+    # the README's variant command: runs the experiment, leaves the committed results alone
+    before = {p: p.read_bytes() for p in [repo / "params.yaml", *sorted((repo / "data").rglob("*.json"))]}
+    exp = _sh("dvc", "exp", "run", "--temp", "-S", "train.lr=0.005", cwd=repo)
     assert "train@1.0" in _ran(exp)
+    assert {p: p.read_bytes() for p in before} == before

@@ -1,0 +1,108 @@
+"""dvc.yaml against the code: every stage depends on every module its command imports.
+
+A module missing from a stage's deps means an edit there leaves that stage's committed
+outputs stale while `dvc repro` says everything is up to date. The import closure is
+computed from the source (every `import` of a cpreplicate module anywhere in a module,
+including function-level ones, which the CLI uses to keep --help fast), starting from the
+CLI command the stage runs, so it can only over-approximate what runs.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "cpreplicate"
+
+
+def _imports(tree: ast.AST) -> set[str]:
+    """cpreplicate modules imported anywhere in `tree`."""
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.startswith("cpreplicate.")}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "cpreplicate":
+            if node.module == "cpreplicate":  # from cpreplicate import physics
+                found |= {f"cpreplicate.{a.name}" for a in node.names if (PKG / f"{a.name}.py").is_file()}
+            else:
+                found.add(node.module)
+    return found
+
+
+def _path(module: str) -> str:
+    return f"cpreplicate/{module.split('.', 1)[1]}.py"
+
+
+def closure(start: set[str]) -> set[str]:
+    seen: set[str] = set()
+    todo = list(start)
+    while todo:
+        mod = todo.pop()
+        if mod in seen:
+            continue
+        seen.add(mod)
+        todo += _imports(ast.parse((ROOT / _path(mod)).read_text()))
+    return seen
+
+
+def command_closure(command: str) -> set[str]:
+    """Modules `cpreplicate COMMAND` may run: cli.py's module-level imports, those inside
+    the command's function, and everything they import."""
+    tree = ast.parse((PKG / "cli.py").read_text())
+    top = _imports(ast.Module(body=[n for n in tree.body if not isinstance(n, ast.FunctionDef)], type_ignores=[]))
+    helpers = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    fn = helpers[command]
+    start = {"cpreplicate.cli"} | top | _imports(fn)
+    # module-level helpers the command calls (resolve_params, ...) and their imports
+    called = {n.func.id for n in ast.walk(fn) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    for name in called & set(helpers):
+        start |= _imports(helpers[name])
+    # cli.py's own function-level imports of other commands are not this command's:
+    # closure() would walk cli.py whole, so start from its parts instead
+    seen = closure(start - {"cpreplicate.cli"})
+    return seen | {"cpreplicate.cli"}
+
+
+def _stages() -> dict[str, dict]:
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    return {name: st.get("do", st) for name, st in stages.items()}
+
+
+def _commands(stage: dict) -> set[str]:
+    cmds = stage["cmd"] if isinstance(stage["cmd"], list) else [stage["cmd"]]
+    return {re.match(r"cpreplicate (\w+)", c).group(1) for c in cmds}
+
+
+@pytest.mark.parametrize("name", sorted(_stages()))
+def test_stage_deps_list_exactly_the_modules_its_command_imports(name):
+    stage = _stages()[name]
+    need = set().union(*(command_closure(c) for c in _commands(stage)))
+    need_paths = {_path(m) for m in need} - {"cpreplicate/__init__.py"}
+    listed = {d for d in stage.get("deps", []) if isinstance(d, str) and d.startswith("cpreplicate/")}
+    assert not need_paths - listed, f"stage {name}: dvc.yaml deps miss {sorted(need_paths - listed)}"
+    assert not listed - need_paths, f"stage {name}: dvc.yaml deps list modules it never imports: {sorted(listed - need_paths)}"
+
+
+def test_every_params_key_a_stage_reads_exists_and_checkpoints_are_dvcignored():
+    from cpreplicate.config import Params
+
+    fields = {b: set(m.model_fields) for b, m in ((b, type(getattr(Params(), b))) for b in Params.model_fields)}
+    for name, stage in _stages().items():
+        for key in stage.get("params", []):
+            block, _, field = str(key).partition(".")
+            assert block in fields and (not field or field in fields[block]), (name, key)
+    ignored = (ROOT / ".dvcignore").read_text()
+    assert "data/train/.*.ckpt" in ignored and "data/train/.*.tmp" in ignored
+
+
+def test_closure_finds_function_level_imports():
+    """The check itself: evaluate's command imports evaluate.py inside its function, and
+    evaluate.py needs reinforce.py (logit_gap): both must be found."""
+    got = command_closure("evaluate")
+    assert {"cpreplicate.evaluate", "cpreplicate.reinforce", "cpreplicate.config"} <= got
+    assert "cpreplicate.figures" not in command_closure("baseline")
