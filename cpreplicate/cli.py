@@ -408,4 +408,6 @@ def gradcheck(
 
 
 if __name__ == "__main__":  # pragma: no cover
-    app()
+    from cpreplicate.__main__ import main as _main
+
+    _main()
