@@ -1,0 +1,492 @@
+"""The pipeline's file formats, as code: the machine-readable form of docs/formats.md.
+
+One pydantic model per JSON file (and per nested entry), strict (no type coercion, no bools
+for ints, no NaN or infinity) and closed (`extra="forbid"`), plus the headers and value
+rules of the CSV files. Writers validate what they write through these models and readers
+validate what they read, so a file that does not match the contract is one `BadInput`
+naming the file and the offending field, never a silently different number.
+
+Cross-file rules (e.g. that curves.csv holds exactly the episodes summary.json counts) need
+both files and live with the readers in cpreplicate.rundata; the rules that need one file
+only are here.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal, TypeVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
+
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
+from cpreplicate.config import CONTROLLER_NAMES, TrainParams, check_gamma
+from cpreplicate.errors import BadInput
+from cpreplicate.files import write_json_atomic
+
+# --- vocabularies, defined once --------------------------------------------------------
+
+EVAL_MODES = ("sample", "greedy")
+"""Evaluation modes: sample acts as the stochastic policy does (the paper); greedy takes the
+likelier action."""
+EvalMode = Literal["sample", "greedy"]
+
+DIVERGED = "diverged"
+STOPPED = ("gym", "ema", "max_episodes", DIVERGED)
+"""Why a learner stopped: Gym's rule met, the EMA rule met, the episode budget used up, or
+its parameters became non-finite (then policy.pt holds its last finite parameters)."""
+Stopped = Literal["gym", "ema", "max_episodes", "diverged"]
+
+# --- CSV files ---------------------------------------------------------------------------
+
+CURVES_HEADER = ("seed", "episode", "steps")
+RETURNS_HEADER = ("trial", "env_seed", "return")
+PLOTS_HEADER = ("episode", "median_sma", "q25_sma", "q75_sma")
+STEPS_RANGE = (1, MAX_STEPS)  # an episode lasts at least one step and at most the cap
+
+# --- file names --------------------------------------------------------------------------
+
+SUMMARY_NAME = "summary.json"
+TIMING_NAME = "timing.json"
+CURVES_NAME = "curves.csv"
+POLICY_NAME = "policy.pt"
+METRICS_NAME = "metrics.json"
+RETURNS_NAME = "returns.csv"
+MANIFEST_NAME = "manifest.json"
+
+# --- building blocks ---------------------------------------------------------------------
+
+SeedKey = Annotated[str, StringConstraints(pattern=r"^(0|[1-9][0-9]*)$")]  # a seed as JSON writes it: "0", "12"
+NonNegInt = Annotated[int, Field(ge=0)]
+PosInt = Annotated[int, Field(ge=1)]
+Steps = Annotated[int, Field(ge=STEPS_RANGE[0], le=STEPS_RANGE[1])]
+Share = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
+class _Format(BaseModel):
+    # strict: 1 stays 1 and "1" is an error; allow_inf_nan=False: json.load accepts NaN,
+    # the contract does not; docstrings under fields become their descriptions.
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True,
+                              use_attribute_docstrings=True)
+
+
+def _check_gamma(v: float) -> float:
+    try:
+        return check_gamma(v)  # config's one rule for a discount factor
+    except BadInput as exc:
+        raise ValueError(str(exc)) from None
+
+
+# --- data/train/gamma-<G>/ ---------------------------------------------------------------
+
+RUN_PARAM_KEYS = tuple(k for k in TrainParams.model_fields if k not in ("gammas", "seeds"))
+"""The keys of summary.json `params`: the train block minus gammas and seeds."""
+
+
+class TrainSeed(_Format):
+    """summary.json `seeds.<N>`: one learner's outcome."""
+
+    episodes: PosInt
+    """Episodes the learner played (also for a diverged one)."""
+    solved_gym: NonNegInt | None
+    """Gym's "episodes before solve": the first 0-based i with mean(steps[i:i+100]) >= 195; null if never."""
+    solved_ema: PosInt | None
+    """1-based episode at which the running reward 0.05 R + 0.95 running (from 10) first exceeds 195; null if never."""
+    first_perfect: PosInt | None
+    """1-based episode of the first 200-step episode; null if none."""
+    env_steps: NonNegInt
+    """Environment steps over all its episodes: the sum of its curves.csv steps."""
+    stopped: Stopped
+    """Why it stopped: gym, ema, max_episodes or diverged."""
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "TrainSeed":
+        n = self.episodes
+        if self.solved_gym is not None and self.solved_gym + GYM_WINDOW > n:
+            raise ValueError(f"solved_gym {self.solved_gym} needs {self.solved_gym + GYM_WINDOW} episodes, only {n} played")
+        for name in ("solved_ema", "first_perfect"):
+            v = getattr(self, name)
+            if v is not None and v > n:
+                raise ValueError(f"{name} {v} is after the last episode {n}")
+        if not n * STEPS_RANGE[0] <= self.env_steps <= n * STEPS_RANGE[1]:
+            raise ValueError(f"env_steps {self.env_steps} is impossible for {n} episodes of 1..{MAX_STEPS} steps")
+        if self.stopped == "gym" and self.solved_gym is None:
+            raise ValueError("stopped is 'gym' but solved_gym is null")
+        if self.stopped == "ema" and self.solved_ema is None:
+            raise ValueError("stopped is 'ema' but solved_ema is null")
+        return self
+
+
+class TrainSummary(_Format):
+    """data/train/gamma-<G>/summary.json."""
+
+    gamma: float
+    """The discount factor, in [0, 1]."""
+    params: dict[str, Any]
+    """The train block used, without gammas and seeds (validated as params.yaml's train block)."""
+    versions: dict[str, str]
+    """Package versions of the training run (python, cpreplicate, torch, numpy, gymnasium)."""
+    threads: PosInt
+    """torch/BLAS threads during training."""
+    seeds: dict[SeedKey, TrainSeed] = Field(min_length=1)
+    """Learner seed (decimal string) -> its outcome; exactly the seeds of the run."""
+
+    @field_validator("gamma")
+    @classmethod
+    def _gamma(cls, v: float) -> float:
+        return _check_gamma(v)
+
+    @field_validator("params")
+    @classmethod
+    def _params(cls, v: dict[str, Any]) -> dict[str, Any]:
+        missing = sorted(set(RUN_PARAM_KEYS) - set(v))
+        extra = sorted(set(v) - set(RUN_PARAM_KEYS))
+        if missing or extra:
+            raise ValueError(f"keys must be {', '.join(RUN_PARAM_KEYS)}"
+                             + (f"; missing {', '.join(missing)}" if missing else "")
+                             + (f"; unexpected {', '.join(extra)}" if extra else ""))
+        try:
+            TrainParams.model_validate(v)
+        except ValidationError as exc:
+            e = exc.errors()[0]
+            raise ValueError(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}") from None
+        return v
+
+    @model_validator(mode="after")
+    def _budget(self) -> "TrainSummary":
+        budget = self.params["max_episodes"]
+        for k, s in self.seeds.items():
+            if s.episodes > budget:
+                raise ValueError(f"seeds.{k}: {s.episodes} episodes exceed params.max_episodes {budget}")
+            if s.stopped == "max_episodes" and s.episodes != budget:
+                raise ValueError(f"seeds.{k}: stopped is 'max_episodes' after {s.episodes} of {budget} episodes")
+        return self
+
+    def seed_ids(self) -> list[int]:
+        return sorted(int(k) for k in self.seeds)
+
+
+class Timing(_Format):
+    """data/train/gamma-<G>/timing.json: the one file that differs between identical runs."""
+
+    wall_seconds: float = Field(ge=0.0)
+    """Wall time of the whole, batched training run (all seeds of the gamma together)."""
+    threads: PosInt
+    """torch/BLAS threads during training."""
+
+
+# --- data/eval/gamma-<G>.json and evaluate --policy --------------------------------------
+
+
+class PolicyEval(_Format):
+    """One policy's evaluation in one mode (evaluate --policy: `modes.<mode>`)."""
+
+    mean: float
+    """Mean return over the trials."""
+    std: float = Field(ge=0.0)
+    """Population standard deviation (ddof=0) of the returns."""
+    min: float
+    """Smallest return."""
+    max: float
+    """Largest return."""
+    perfect_fraction: Share
+    """Share of trials that reached the 200-step cap."""
+    returns: list[Steps] = Field(min_length=1)
+    """Every trial's return, in trial order."""
+
+
+class SeedEval(PolicyEval):
+    """data/eval/gamma-<G>.json `modes.<mode>.per_seed.<N>`: a learner's evaluation."""
+
+    stopped: Stopped
+    """The learner's training `stopped` (from summary.json); "diverged" marks a learner whose
+    parameters became non-finite (evaluated with its last finite parameters)."""
+
+
+class AcrossSeeds(_Format):
+    """data/eval/gamma-<G>.json `modes.<mode>.across_seeds`: over the per-seed means."""
+
+    n: PosInt
+    """Number of seeds."""
+    mean: float
+    """Mean of the per-seed means."""
+    median: float
+    """Median of the per-seed means."""
+    iqm: float
+    """Interquartile mean of the per-seed means."""
+    ci95: list[float] = Field(min_length=2, max_length=2)
+    """95% percentile bootstrap CI [lo, hi] of the mean (fixed bootstrap seed)."""
+
+
+class ModeEval(_Format):
+    """data/eval/gamma-<G>.json `modes.<mode>`."""
+
+    per_seed: dict[SeedKey, SeedEval] = Field(min_length=1)
+    """Learner seed -> its evaluation."""
+    across_seeds: AcrossSeeds
+    """Summary over the seeds."""
+
+    @model_validator(mode="after")
+    def _n(self) -> "ModeEval":
+        if self.across_seeds.n != len(self.per_seed):
+            raise ValueError(f"across_seeds.n {self.across_seeds.n} != {len(self.per_seed)} seeds in per_seed")
+        return self
+
+
+def _check_trials(trials: int, modes: dict[str, Any], per_seed: bool) -> None:
+    for m, r in modes.items():
+        for k, e in (r.per_seed.items() if per_seed else [("", r)]):
+            if len(e.returns) != trials:
+                where = f"modes.{m}" + (f".per_seed.{k}" if per_seed else "")
+                raise ValueError(f"{where}.returns has {len(e.returns)} values, trials is {trials}")
+
+
+class EvalRun(_Format):
+    """data/eval/gamma-<G>.json: every learner of one training run, per mode."""
+
+    gamma: float
+    """The training run's discount factor."""
+    trials: PosInt
+    """Evaluation episodes per seed and mode."""
+    seed: NonNegInt
+    """Evaluation seed S of the seed derivation."""
+    env_seeds: str
+    """How the environment and sampling seeds derive from (S, learner seed, trial), as text."""
+    modes: dict[EvalMode, ModeEval] = Field(min_length=1)
+    """Mode (sample, greedy) -> its evaluation."""
+
+    @field_validator("gamma")
+    @classmethod
+    def _gamma(cls, v: float) -> float:
+        return _check_gamma(v)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "EvalRun":
+        _check_trials(self.trials, self.modes, per_seed=True)
+        keys = {m: set(r.per_seed) for m, r in self.modes.items()}
+        if len({frozenset(v) for v in keys.values()}) > 1:
+            raise ValueError("modes evaluate different seeds: " + "; ".join(f"{m}: {sorted(v, key=int)}" for m, v in keys.items()))
+        return self
+
+
+class EvalSingle(_Format):
+    """evaluate --policy PATH --out FILE: one policy file's evaluation."""
+
+    policy: str
+    """The policy file evaluated."""
+    trials: PosInt
+    """Evaluation episodes per mode."""
+    seed: NonNegInt
+    """Evaluation seed S (learner seed 0's streams are used)."""
+    env_seeds: str
+    """How the environment and sampling seeds derive, as text."""
+    modes: dict[EvalMode, PolicyEval] = Field(min_length=1)
+    """Mode -> its evaluation."""
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "EvalSingle":
+        _check_trials(self.trials, self.modes, per_seed=False)
+        return self
+
+
+# --- data/baseline/<controller>/ ---------------------------------------------------------
+
+
+class BaselineMetrics(_Format):
+    """data/baseline/<controller>/metrics.json."""
+
+    controller: Literal["paper", "pole-and-cart", "lqr"]
+    """The controller (paper, pole-and-cart, lqr)."""
+    trials: PosInt
+    """Episodes run (rows of returns.csv)."""
+    seed: NonNegInt
+    """Base seed of the trials' environment seeds."""
+    mean: float
+    """Mean return."""
+    std: float = Field(ge=0.0)
+    """Population standard deviation (ddof=0) of the returns."""
+    min: float
+    """Smallest return."""
+    max: float
+    """Largest return."""
+    perfect_fraction: Share
+    """Share of 200-step episodes."""
+    gym_error: float = Field(ge=0.0)
+    """Gym's old error, std / 9."""
+    solved: bool
+    """Whether the mean reaches Gym's threshold of 195."""
+
+
+assert set(CONTROLLER_NAMES) == set(BaselineMetrics.model_fields["controller"].annotation.__args__)  # one list
+
+
+# --- paper/figures/manifest.json ---------------------------------------------------------
+
+FigureName = Annotated[str, StringConstraints(pattern=r"^[a-z0-9][a-z0-9-]*$")]
+
+
+class FigureEntry(_Format):
+    """paper/figures/manifest.json `figures[]`: one rendered figure."""
+
+    name: FigureName
+    """File stem; the figure is <name>.png and <name>.pdf beside the manifest."""
+    title: str
+    """The figure's title."""
+    caption: str
+    """Its caption (what it shows and how)."""
+    png: str
+    """PNG file name, relative to the manifest's directory."""
+    pdf: str
+    """PDF file name, relative to the manifest's directory."""
+    width_fraction: float = Field(gt=0.0, le=1.0)
+    """Its width as a share of a two-panel figure's, so every figure keeps one scale in print."""
+
+    @model_validator(mode="after")
+    def _files(self) -> "FigureEntry":
+        if (self.png, self.pdf) != (f"{self.name}.png", f"{self.name}.pdf"):
+            raise ValueError(f"png/pdf must be {self.name}.png and {self.name}.pdf")
+        return self
+
+
+class FigureSkipped(_Format):
+    """paper/figures/manifest.json `not_rendered[]`: a figure the data did not allow."""
+
+    name: FigureName
+    """File stem it would have had."""
+    reason: str
+    """Why it was not rendered."""
+
+
+class FigureManifest(_Format):
+    """paper/figures/manifest.json, written by the figures stage, read by the report."""
+
+    figures: list[FigureEntry]
+    """The figures written, in display order."""
+    not_rendered: list[FigureSkipped]
+    """The figures of the catalog not written, with the reason."""
+
+
+MODELS: tuple[type[_Format], ...] = (TrainSummary, TrainSeed, Timing, EvalRun, ModeEval, SeedEval, AcrossSeeds,
+                                     EvalSingle, PolicyEval, BaselineMetrics, FigureManifest, FigureEntry,
+                                     FigureSkipped)
+
+# --- reading and writing -----------------------------------------------------------------
+
+M = TypeVar("M", bound=_Format)
+
+
+def _first_error(exc: ValidationError) -> str:
+    e = exc.errors()[0]
+    loc = ".".join(str(p) for p in e["loc"])
+    msg = e["msg"].removeprefix("Value error, ")
+    got = "" if e["type"] in ("missing", "value_error") else f" (got {e.get('input')!r:.60})"
+    return f"{loc + ': ' if loc else ''}{msg}{got}"
+
+
+def validate(model: type[M], data: Any, where: Path | str) -> M:
+    """`data` as a `model`, or BadInput naming `where` and the first offending field."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise BadInput(f"{where}: not a valid {model.__name__} ({_first_error(exc)})") from exc
+
+
+def load(model: type[M], path: Path | str) -> M:
+    """Read and validate a JSON file; one BadInput line for every way it can be wrong."""
+    path = Path(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except FileNotFoundError as exc:
+        raise BadInput(f"{path}: not found") from exc
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise BadInput(f"{path}: cannot read JSON ({exc.__class__.__name__}: {exc})") from exc
+    return validate(model, data, path)
+
+
+def write(path: Path | str, model: _Format) -> Path:
+    """Write a validated model as JSON (sorted keys, via files.write_json_atomic)."""
+    return write_json_atomic(path, model.model_dump(mode="json"))
+
+
+def read_int_csv(path: Path | str, header: tuple[str, ...]) -> np.ndarray:
+    """The rows of a CSV of integers with exactly `header`, as an int64 array (rows x columns).
+
+    Every line, the last included, ends in "\\n" (a file cut inside its last line is caught
+    even when the cut leaves a number); blank lines, spaces and other separators are errors."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError as exc:
+        raise BadInput(f"{path}: not found") from exc
+    except (OSError, ValueError) as exc:
+        raise BadInput(f"{path}: cannot read ({exc.__class__.__name__}: {exc})") from exc
+    lines = text.split("\n")
+    if lines[0] != ",".join(header):
+        raise BadInput(f"{path}: header must be {','.join(header)} (got {lines[0][:60]!r})")
+    if lines[-1] != "":
+        raise BadInput(f"{path}: the last line ({lines[-1][:40]!r}) does not end in a newline; the file is cut")
+    body = lines[1:-1]
+    row = re.compile(r"-?[0-9]+" + r",-?[0-9]+" * (len(header) - 1))
+    for i, line in enumerate(body):
+        if not row.fullmatch(line):
+            raise BadInput(f"{path}: line {i + 2} ({line[:60]!r}) is not {len(header)} comma-separated integers "
+                           f"({','.join(header)})")
+    if not body:
+        return np.empty((0, len(header)), dtype=np.int64)
+    try:
+        return np.array(",".join(body).split(","), dtype=np.int64).reshape(len(body), len(header))
+    except OverflowError as exc:
+        raise BadInput(f"{path}: a value does not fit a 64-bit integer") from exc
+
+
+def _check_steps(path: Path, column: np.ndarray, name: str, first_line: int = 2) -> None:
+    lo, hi = STEPS_RANGE
+    bad = np.flatnonzero((column < lo) | (column > hi))
+    if bad.size:
+        raise BadInput(f"{path}: line {int(bad[0]) + first_line}: {name} {int(column[bad[0]])} is outside {lo}..{hi}")
+
+
+def read_curves(path: Path | str, episodes: dict[int, int]) -> dict[int, np.ndarray]:
+    """curves.csv checked against summary.json's `episodes` per seed: exactly those seeds,
+    each with rows for episodes 1..n in file order, steps integers in 1..200."""
+    path = Path(path)
+    arr = read_int_csv(path, CURVES_HEADER)
+    _check_steps(path, arr[:, 2], "steps")
+    out: dict[int, np.ndarray] = {}
+    present = set(np.unique(arr[:, 0]).tolist())
+    extra = sorted(present - set(episodes))
+    if extra:
+        raise BadInput(f"{path}: seed {extra[0]} is not in summary.json (its seeds: {', '.join(map(str, sorted(episodes)))})")
+    for seed, n in sorted(episodes.items()):
+        rows = arr[arr[:, 0] == seed]
+        if rows.shape[0] != n:
+            raise BadInput(f"{path}: seed {seed} has {rows.shape[0]} episodes, summary.json says {n}")
+        if not np.array_equal(rows[:, 1], np.arange(1, n + 1)):
+            at = int(np.flatnonzero(rows[:, 1] != np.arange(1, n + 1))[0])
+            raise BadInput(f"{path}: seed {seed}: row {at + 1} of the seed is episode {int(rows[at, 1])}, "
+                           f"expected {at + 1} (episodes 1..{n} in order)")
+        out[seed] = rows[:, 2].copy()
+    return out
+
+
+def read_returns(path: Path | str, trials: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """returns.csv: trials 0..n-1 in order, env_seed >= 0, return in 1..200; n = `trials`
+    (metrics.json's) when given. Returns (env_seeds, returns)."""
+    path = Path(path)
+    arr = read_int_csv(path, RETURNS_HEADER)
+    n = arr.shape[0]
+    if n == 0:
+        raise BadInput(f"{path}: no trials")
+    if trials is not None and n != trials:
+        raise BadInput(f"{path}: {n} trials, metrics.json says {trials}")
+    if not np.array_equal(arr[:, 0], np.arange(n)):
+        at = int(np.flatnonzero(arr[:, 0] != np.arange(n))[0])
+        raise BadInput(f"{path}: line {at + 2}: trial {int(arr[at, 0])}, expected {at} (trials 0..{n - 1} in order)")
+    neg = np.flatnonzero(arr[:, 1] < 0)
+    if neg.size:
+        raise BadInput(f"{path}: line {int(neg[0]) + 2}: env_seed {int(arr[neg[0], 1])} is negative")
+    _check_steps(path, arr[:, 2], "return")
+    return arr[:, 1].copy(), arr[:, 2].copy()
