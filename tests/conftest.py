@@ -1,4 +1,5 @@
-"""Shared fixtures: a small, deterministic fake data/ tree in the formats of docs/formats.md."""
+"""Shared fixtures: a small, deterministic fake data/ tree, built through the schema of
+cpreplicate.formats (so it is in the formats docs/formats.md describes, and in nothing else)."""
 
 from __future__ import annotations
 
@@ -9,15 +10,18 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 import pytest
 
-from cpreplicate.files import write_csv_atomic, write_json_atomic
+from cpreplicate import formats as F
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.config import TrainParams, gamma_dirname
+from cpreplicate.files import write_csv_atomic
 from cpreplicate.stats import across_seeds, describe
 
 REPO = Path(__file__).resolve().parents[1]
-CAP = 200  # CartPole-v0's episode cap (the fake curves are clipped to it)
+CAP = MAX_STEPS  # the fake curves are clipped to CartPole-v0's episode cap
 
 # gamma -> (episode around which the fake learner reaches the cap, or None: never learns)
 DEFAULT_LEARN_AT = {1.0: 40, 0.5: 90, 0.1: None}
-DEFAULT_BASELINE = {"paper": 185.0, "pole-and-cart": 199.0, "lqr": 200.0}
+DEFAULT_BASELINE = {"paper": 185.0, "pole-and-cart": 199.0, "lqr": float(MAX_STEPS)}
 
 
 def _curve(rng: np.random.Generator, learn_at: int | None, episodes: int) -> np.ndarray:
@@ -29,23 +33,24 @@ def _curve(rng: np.random.Generator, learn_at: int | None, episodes: int) -> np.
     return np.clip(np.rint(level + noise), 1, CAP).astype(int)
 
 
-def _summary_seed(steps: np.ndarray, max_episodes: int) -> dict:
-    means = [steps[i : i + 100].mean() for i in range(0, max(0, steps.size - 99))]
-    solved_gym = next((i for i, m in enumerate(means) if m >= 195), None)
+def _summary_seed(steps: np.ndarray, stopped: str) -> F.TrainSeed:
+    """The summary.json entry of one fake learner, computed from its steps as the engine does."""
+    means = [steps[i : i + GYM_WINDOW].mean() for i in range(0, max(0, steps.size - GYM_WINDOW + 1))]
+    solved_gym = next((i for i, m in enumerate(means) if m >= SOLVE_THRESHOLD), None)
     running, solved_ema = 10.0, None
     for i, r in enumerate(steps, start=1):
         running = 0.05 * r + 0.95 * running
-        if solved_ema is None and running > 195:
+        if solved_ema is None and running > SOLVE_THRESHOLD:
             solved_ema = i
     perfect = np.flatnonzero(steps >= CAP)
-    return {
-        "episodes": int(steps.size),
-        "solved_gym": solved_gym,
-        "solved_ema": solved_ema,
-        "first_perfect": int(perfect[0]) + 1 if perfect.size else None,
-        "env_steps": int(steps.sum()),
-        "stopped": "max_episodes" if steps.size >= max_episodes else "ema",
-    }
+    return F.TrainSeed(
+        episodes=int(steps.size),
+        solved_gym=solved_gym,
+        solved_ema=solved_ema,
+        first_perfect=int(perfect[0]) + 1 if perfect.size else None,
+        env_steps=int(steps.sum()),
+        stopped=stopped,
+    )
 
 
 def write_synthetic_data(
@@ -57,68 +62,75 @@ def write_synthetic_data(
     baseline_means: Mapping[str, float] = DEFAULT_BASELINE,
     eval_gammas: Sequence[float] | None = None,
     eval_means: Mapping[float, float] | None = None,
+    diverged: Mapping[float, Sequence[int]] | None = None,
     seconds_per_episode: float = 0.05,
-    trials: int = 100,
+    trials: int = GYM_WINDOW,
 ) -> Path:
     """Write <root>/baseline, <root>/train, <root>/eval; return root.
 
     eval_gammas: gammas that get an eval file (default: all that learn); eval_means
-    overrides the evaluation level per gamma (default: the cap for learners)."""
+    overrides the evaluation level per gamma (default: the cap for learners). diverged:
+    gamma -> seeds whose parameters become non-finite halfway to learning (they stop with
+    "diverged" and evaluate badly)."""
     rng = np.random.default_rng(12345)
     root = Path(root)
+    diverged = {float(g): set(s) for g, s in (diverged or {}).items()}
     for ctrl, mean in baseline_means.items():
         ret = np.clip(np.rint(rng.normal(mean, 4.0, size=trials)), 1, CAP).astype(int)
         d = root / "baseline" / ctrl
-        write_csv_atomic(d / "returns.csv", ["trial", "env_seed", "return"],
-                         [[i, 1000 + i, int(r)] for i, r in enumerate(ret)])
+        write_csv_atomic(d / F.RETURNS_NAME, F.RETURNS_HEADER, [[i, 1000 + i, int(r)] for i, r in enumerate(ret)])
         m = describe(ret)
-        write_json_atomic(d / "metrics.json", {
-            "controller": ctrl, "trials": trials, "seed": 0, **m,
-            "perfect_fraction": float(np.mean(ret >= CAP)), "gym_error": m["std"] / 9,
-            "solved": bool(m["mean"] >= 195)})
+        F.write(d / F.METRICS_NAME, F.BaselineMetrics(
+            controller=ctrl, trials=trials, seed=0, **m, perfect_fraction=float(np.mean(ret >= CAP)),
+            gym_error=m["std"] / 9, solved=bool(m["mean"] >= SOLVE_THRESHOLD)))
     if eval_gammas is None:
         eval_gammas = [g for g, a in learn_at.items() if a is not None]
+    stopped_of: dict[float, dict[int, str]] = {}
     for g, at in learn_at.items():
-        d = root / "train" / f"gamma-{float(g)!r}"
-        rows, seeds_info, per_seed_time = [], {}, {}
+        d = root / "train" / gamma_dirname(g)
+        rows, seeds_info, longest = [], {}, 0
         for s in seeds:
             full = _curve(rng, None if at is None else at + 15 * s, episodes)
-            info = _summary_seed(full, episodes)
-            if info["solved_gym"] is not None:  # the "gym" stopping rule
-                full = full[: info["solved_gym"] + 100]
-                info = _summary_seed(full, episodes)
-                info["stopped"] = "gym"
+            info = _summary_seed(full, "max_episodes")
+            if s in diverged.get(float(g), ()):  # stops, non-finite, before it learns
+                full = full[: max(1, (at or episodes) // 2)]
+                info = _summary_seed(full, "diverged")
+            elif info.solved_gym is not None:  # the "gym" stopping rule
+                full = full[: info.solved_gym + GYM_WINDOW]
+                info = _summary_seed(full, "gym")
             seeds_info[str(s)] = info
-            per_seed_time[str(s)] = round(full.size * seconds_per_episode, 3)
+            longest = max(longest, full.size)
             rows += [[s, i + 1, int(v)] for i, v in enumerate(full)]
-        write_csv_atomic(d / "curves.csv", ["seed", "episode", "steps"], rows)
-        write_json_atomic(d / "summary.json", {
-            "gamma": float(g),
-            "params": {"gammas": [float(x) for x in learn_at], "seeds": list(seeds), "optimizer": "adam",
-                       "lr": 0.01, "normalize_returns": True, "dropout": 0.0, "max_episodes": episodes,
-                       "stop": "gym", "threads": 1, "checkpoint_every": 500, "backend": "torch",
-                       "dtype": "float32"},
-            "versions": {"torch": "2.13.0", "numpy": "2.4.6", "gymnasium": "1.4.0"},
-            "threads": 1,
-            "seeds": seeds_info,
-            "timing": {"wall_seconds": round(sum(per_seed_time.values()), 3),
-                       "per_seed_wall_seconds": per_seed_time},
-        })
+        stopped_of[float(g)] = {int(k): v.stopped for k, v in seeds_info.items()}
+        write_csv_atomic(d / F.CURVES_NAME, F.CURVES_HEADER, rows)
+        F.write(d / F.SUMMARY_NAME, F.TrainSummary(
+            gamma=float(g),
+            params=TrainParams(max_episodes=episodes).model_dump(exclude={"gammas", "seeds"}),
+            versions={"python": "3.12.0", "cpreplicate": "0.1.0", "torch": "2.13.0", "numpy": "2.4.6",
+                      "gymnasium": "1.4.0"},
+            threads=1,
+            seeds=seeds_info,
+        ))
+        # the seeds of a gamma train together: the run lasts as long as its longest learner
+        F.write(d / F.TIMING_NAME, F.Timing(wall_seconds=round(longest * seconds_per_episode, 3), threads=1))
     for g in eval_gammas:
         level = (eval_means or {}).get(g, float(CAP))
         modes = {}
-        for mode in ("sample", "greedy"):
+        for mode in F.EVAL_MODES:
             per = {}
             for s in seeds:
-                if level >= CAP:
+                stopped = stopped_of.get(float(g), {}).get(s, "max_episodes")
+                if stopped == "diverged":
+                    ret = rng.integers(8, 16, size=trials)
+                elif level >= CAP:
                     ret = np.full(trials, CAP)
                 else:
                     ret = np.clip(np.rint(rng.normal(level, 5.0, size=trials)), 1, CAP).astype(int)
-                per[str(s)] = {**describe(ret), "perfect_fraction": float(np.mean(ret >= CAP)),
-                               "returns": [int(x) for x in ret]}
-            modes[mode] = {"per_seed": per, "across_seeds": across_seeds([per[str(s)]["mean"] for s in seeds])}
-        write_json_atomic(root / "eval" / f"gamma-{float(g)!r}.json", {
-            "gamma": float(g), "trials": trials, "seed": 0, "env_seeds": "seed * 1000 + trial", "modes": modes})
+                per[str(s)] = F.SeedEval(**describe(ret), perfect_fraction=float(np.mean(ret >= CAP)),
+                                         returns=[int(x) for x in ret], stopped=stopped)
+            modes[mode] = F.ModeEval(per_seed=per, across_seeds=F.AcrossSeeds(**across_seeds([per[str(s)].mean for s in seeds])))
+        F.write(root / "eval" / f"{gamma_dirname(g)}.json", F.EvalRun(
+            gamma=float(g), trials=trials, seed=0, env_seeds="synthetic", modes=modes))
     return root
 
 

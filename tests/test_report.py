@@ -180,14 +180,10 @@ def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
 
 
 def test_wall_time_from_timing_json(synthetic_data, paper_dir, tmp_path):
-    """The train stage may keep timing out of summary.json, in timing.json of the whole run."""
+    """The train stage writes the wall time of the whole batched run to timing.json."""
     import json
 
-    path = synthetic_data / "train" / "gamma-1.0" / "summary.json"
-    summary = json.loads(path.read_text())
-    del summary["timing"]
-    path.write_text(json.dumps(summary))
-    (path.parent / "timing.json").write_text(json.dumps({"wall_seconds": 600.0, "threads": 1}))
+    (synthetic_data / "train" / "gamma-1.0" / "timing.json").write_text(json.dumps({"wall_seconds": 600.0, "threads": 1}))
     headline = {r[0]: r for r in pipe_tables(render(synthetic_data, paper_dir, tmp_path))["Headline numbers"][1:]}
     row = headline[CLAIMS["reinforce-train-minutes"]["what"]]
     assert row[3] == "10.00 minutes (n = 1 run, 3 seeds trained together)"

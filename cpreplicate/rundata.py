@@ -1,0 +1,340 @@
+"""Reading the pipeline's outputs: the one place a data/ tree is read.
+
+`RunData` gives cached access to one data/ tree (layout and formats: docs/formats.md,
+cpreplicate.formats). Every file is validated against its schema when first read, and
+against the files it must agree with: curves.csv and the seed-N/ directories against
+summary.json, an eval file against its training run's summary.json, returns.csv against
+metrics.json. A file that is absent reads as None (the consumer says "not run"); a file
+that is present but wrong is a BadInput naming it, never a silently smaller sample.
+
+The per-seed quantities the figures and the report share (episodes to solve, the
+representative seed, ...) are defined here once.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from cpreplicate import formats as F
+from cpreplicate.config import check_gamma, gamma_dirname
+from cpreplicate.errors import BadInput
+
+# =========================================================================================
+# One training run's directory
+# =========================================================================================
+
+
+def read_summary(train_dir: Path) -> F.TrainSummary:
+    """<train_dir>/summary.json, validated; BadInput if it is missing."""
+    path = Path(train_dir) / F.SUMMARY_NAME
+    if not path.is_file():
+        raise BadInput(f"{path}: not found; a training run's directory holds its summary.json "
+                       f"(which lists its seeds)")
+    return F.load(F.TrainSummary, path)
+
+
+def check_seed_dirs(train_dir: Path, summary: F.TrainSummary, *, require_policies: bool) -> dict[int, Path]:
+    """The seed-N/ directories of a training run must be exactly summary.json's seeds (an
+    older, larger run's leftovers would otherwise be read as part of this one). With
+    `require_policies`, every listed seed needs its seed-N/policy.pt. Returns seed -> policy path."""
+    train_dir = Path(train_dir)
+    expected = {f"seed-{s}": s for s in summary.seed_ids()}
+    listed = ", ".join(map(str, summary.seed_ids()))
+    for p in sorted(train_dir.glob("seed-*")):
+        if p.name not in expected:
+            raise BadInput(f"{p}: not a seed of {train_dir / F.SUMMARY_NAME} (its seeds: {listed}); "
+                           "a leftover of another run? remove it or train again")
+    policies = {}
+    for name, s in expected.items():
+        policy = train_dir / name / F.POLICY_NAME
+        if require_policies and not policy.is_file():
+            raise BadInput(f"{policy}: not found, but {train_dir / F.SUMMARY_NAME} lists seed {s}")
+        policies[s] = policy
+    return policies
+
+
+def _check_gamma_matches(where: Path, stated: float, expected: float) -> None:
+    if stated != expected:
+        raise BadInput(f"{where}: gamma {stated!r} does not match its name ({gamma_dirname(expected)})")
+
+
+# =========================================================================================
+# The data tree
+# =========================================================================================
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """One controller's baseline outputs; either part may be absent (None)."""
+
+    metrics: F.BaselineMetrics | None
+    env_seeds: np.ndarray | None
+    returns: np.ndarray | None
+
+
+def _gamma_of(path: Path, suffix: str) -> float:
+    """The gamma in a `gamma-<G><suffix>` name, which must be written as gamma_dirname writes it."""
+    m = re.fullmatch(r"gamma-(.*)" + re.escape(suffix), path.name)
+    assert m is not None
+    try:
+        value = float(m.group(1))
+    except ValueError:
+        raise BadInput(f"{path}: {m.group(1)!r} is not a gamma; names are {gamma_dirname(1.0)}{suffix}, "
+                       f"{gamma_dirname(0.99)}{suffix}, ...") from None
+    g = check_gamma(value, f"{path}: gamma")
+    if path.name != gamma_dirname(g) + suffix:
+        raise BadInput(f"{path}: gamma written as {m.group(1)!r}; the name must be {gamma_dirname(g)}{suffix}")
+    return g
+
+
+class RunData:
+    """Lazy, cached, validated access to one data/ tree. Absent parts read as None."""
+
+    def __init__(self, data_dir: Path | str):
+        self.root = Path(data_dir)
+        if not self.root.is_dir():
+            raise BadInput(f"{self.root}: data directory not found")
+        self.train_dirs: dict[float, Path] = {}
+        train = self.root / "train"
+        if train.is_dir():
+            for p in sorted(train.glob("gamma-*")):
+                if not p.is_dir():
+                    raise BadInput(f"{p}: expected a training run's directory")
+                self.train_dirs[_gamma_of(p, "")] = p
+        self.eval_files: dict[float, Path] = {}
+        ev = self.root / "eval"
+        if ev.is_dir():
+            for p in sorted(ev.glob("gamma-*.json")):
+                self.eval_files[_gamma_of(p, ".json")] = p
+        self._cache: dict[tuple, Any] = {}
+
+    # ---- paths ----
+    def train_dir(self, gamma: float) -> Path:
+        return self.root / "train" / gamma_dirname(gamma)
+
+    def eval_path(self, gamma: float) -> Path:
+        return self.root / "eval" / f"{gamma_dirname(gamma)}.json"
+
+    def baseline_dir(self, controller: str) -> Path:
+        return self.root / "baseline" / controller
+
+    def gammas(self) -> list[float]:
+        """Every gamma with training or evaluation data, highest first."""
+        return sorted(set(self.train_dirs) | set(self.eval_files), reverse=True)
+
+    def controllers(self) -> list[str]:
+        base = self.root / "baseline"
+        return sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
+
+    def _cached(self, key: tuple, fn: Callable[[], Any]) -> Any:
+        if key not in self._cache:
+            self._cache[key] = fn()
+        return self._cache[key]
+
+    def check_all(self) -> None:
+        """Read (and so validate) every file of the tree, whether or not a consumer needs it:
+        a stage that reports on a tree vouches for all of it, before it writes anything."""
+        for g in self.gammas():
+            self.summary(g), self.curves(g), self.timing(g), self.evaluation(g)
+        for c in self.controllers():
+            self.baseline(c)
+
+    # ---- training ----
+    def summary(self, gamma: float) -> F.TrainSummary | None:
+        """summary.json of gamma's training run, or None if the run is absent. The run's
+        seed-N/ directories must be its seeds."""
+        d = self.train_dir(gamma)
+
+        def load() -> F.TrainSummary | None:
+            if not d.is_dir():
+                return None
+            s = read_summary(d)
+            _check_gamma_matches(d / F.SUMMARY_NAME, s.gamma, float(gamma))
+            check_seed_dirs(d, s, require_policies=False)
+            return s
+
+        return self._cached(("summary", float(gamma)), load)
+
+    def curves(self, gamma: float) -> dict[int, np.ndarray] | None:
+        """seed -> steps of every episode, in episode order; checked against summary.json."""
+        path = self.train_dir(gamma) / F.CURVES_NAME
+
+        def load() -> dict[int, np.ndarray] | None:
+            summary = self.summary(gamma)
+            if summary is None or not path.is_file():
+                return None
+            curves = F.read_curves(path, {int(k): v.episodes for k, v in summary.seeds.items()})
+            for k, v in summary.seeds.items():
+                total = int(curves[int(k)].sum())
+                if total != v.env_steps:
+                    raise BadInput(f"{path}: seed {k}'s steps sum to {total}, summary.json env_steps is {v.env_steps}")
+            return curves
+
+        return self._cached(("curves", float(gamma)), load)
+
+    def timing(self, gamma: float) -> F.Timing | None:
+        """timing.json: wall time of the whole, batched training run."""
+        path = self.train_dir(gamma) / F.TIMING_NAME
+
+        def load() -> F.Timing | None:
+            if self.summary(gamma) is None or not path.is_file():
+                return None
+            return F.load(F.Timing, path)
+
+        return self._cached(("timing", float(gamma)), load)
+
+    # ---- evaluation ----
+    def evaluation(self, gamma: float) -> F.EvalRun | None:
+        """eval/gamma-<G>.json; when the training run is present, its seeds and their
+        `stopped` must be the summary's (an evaluation of an older run is an error)."""
+        path = self.eval_path(gamma)
+
+        def load() -> F.EvalRun | None:
+            if not path.is_file():
+                return None
+            ev = F.load(F.EvalRun, path)
+            _check_gamma_matches(path, ev.gamma, float(gamma))
+            summary = self.summary(gamma)
+            if summary is not None:
+                want = {k: v.stopped for k, v in summary.seeds.items()}
+                for m, r in ev.modes.items():
+                    got = {k: v.stopped for k, v in r.per_seed.items()}
+                    if got != want:
+                        raise BadInput(
+                            f"{path}: modes.{m} evaluates seeds {_seed_list(got)} but "
+                            f"{self.train_dir(gamma) / F.SUMMARY_NAME} lists {_seed_list(want)}"
+                            + (" (same seeds, different stopped)" if set(got) == set(want) else "")
+                            + "; evaluate again")
+            return ev
+
+        return self._cached(("eval", float(gamma)), load)
+
+    # ---- baselines ----
+    def baseline(self, controller: str) -> Baseline | None:
+        """metrics.json and returns.csv of one controller, or None if neither exists."""
+        d = self.baseline_dir(controller)
+
+        def load() -> Baseline | None:
+            mpath, rpath = d / F.METRICS_NAME, d / F.RETURNS_NAME
+            metrics = F.load(F.BaselineMetrics, mpath) if mpath.is_file() else None
+            if metrics is not None and metrics.controller != controller:
+                raise BadInput(f"{mpath}: controller {metrics.controller!r} in the directory of {controller!r}")
+            env_seeds = returns = None
+            if rpath.is_file():
+                env_seeds, returns = F.read_returns(rpath, metrics.trials if metrics is not None else None)
+            if metrics is None and returns is None:
+                return None
+            return Baseline(metrics, env_seeds, returns)
+
+        return self._cached(("baseline", controller), load)
+
+
+def _seed_list(d: Mapping[str, Any]) -> str:
+    return ", ".join(sorted(d, key=int)) or "none"
+
+
+# =========================================================================================
+# Per-seed quantities
+# =========================================================================================
+
+
+def seeds_of(summary: F.TrainSummary | None) -> dict[int, F.TrainSeed]:
+    if summary is None:
+        return {}
+    return {int(k): v for k, v in sorted(summary.seeds.items(), key=lambda kv: int(kv[0]))}
+
+
+def is_solved(seed: F.TrainSeed) -> bool:
+    """Solved by Gym's rule. A diverged learner is a result, and counts as not solved: its
+    policy is whatever its last finite parameters were, whatever it reached before."""
+    return seed.solved_gym is not None and seed.stopped != F.DIVERGED
+
+
+def budget(summary: F.TrainSummary) -> float:
+    """Episode budget of a training run (params.max_episodes)."""
+    return float(summary.params["max_episodes"])
+
+
+def episodes_to_solve(summary: F.TrainSummary | None) -> tuple[dict[int, float], float]:
+    """Per seed, Gym's episodes before solve (solved_gym); an unsolved or diverged seed
+    counts as the budget (censored, larger than any solved value). Returns (values, budget)."""
+    if summary is None:
+        return {}, math.nan
+    b = budget(summary)
+    return {s: (float(v.solved_gym) if is_solved(v) else b) for s, v in seeds_of(summary).items()}, b
+
+
+def solved_map(summary: F.TrainSummary | None) -> dict[int, int | None]:
+    """seed -> solved_gym, None for an unsolved or diverged seed."""
+    return {s: (v.solved_gym if is_solved(v) else None) for s, v in seeds_of(summary).items()}
+
+
+def diverged_seeds(summary: F.TrainSummary | None) -> list[int]:
+    return [s for s, v in seeds_of(summary).items() if v.stopped == F.DIVERGED]
+
+
+def seed_episodes(summary: F.TrainSummary | None) -> list[float]:
+    return [float(v.episodes) for v in seeds_of(summary).values()]
+
+
+def wall_minutes(run: RunData, gamma: float) -> tuple[list[float], str]:
+    """Training wall time in minutes and what it ranges over: timing.json's wall_seconds of
+    the whole run (the seeds of one gamma train together in one batched process, so this
+    bounds one learner's time from above). ([], ...) without timing.json."""
+    timing = run.timing(gamma)
+    n = len(seeds_of(run.summary(gamma)))
+    if timing is None:
+        return [], "runs"
+    return [timing.wall_seconds / 60.0], f"run, {n} seeds trained together"
+
+
+def eval_seed_means(evaluation: F.EvalRun | None, mode: str) -> list[float]:
+    m = evaluation.modes.get(mode) if evaluation is not None else None
+    if m is None:
+        return []
+    return [v.mean for _, v in sorted(m.per_seed.items(), key=lambda kv: int(kv[0]))]
+
+
+def eval_across(evaluation: F.EvalRun | None, mode: str) -> F.AcrossSeeds | None:
+    m = evaluation.modes.get(mode) if evaluation is not None else None
+    return m.across_seeds if m is not None else None
+
+
+def eval_diverged(evaluation: F.EvalRun | None) -> list[int]:
+    """Seeds the eval file marks as diverged in training (the same in every mode)."""
+    if evaluation is None:
+        return []
+    first = next(iter(evaluation.modes.values()))
+    return sorted(int(k) for k, v in first.per_seed.items() if v.stopped == F.DIVERGED)
+
+
+# =========================================================================================
+# The representative seed
+# =========================================================================================
+
+REPRESENTATIVE_RULE = ("seeds sorted by Gym episodes to solve (unsolved or diverged = +inf), ties to the "
+                       "lower seed, the lower median taken")
+
+
+def representative_seed(solved: Mapping[int | str, int | float | None], seeds: Sequence[int] | None = None) -> int:
+    """The median seed by episodes to solve (Gym rule), as REPRESENTATIVE_RULE says: seeds
+    sorted by (solved_gym, seed) with an unsolved seed (None, or absent from `solved`)
+    counted as +inf; the lower median (index (n - 1) // 2), so ties and even counts go to
+    the lower seed. Figures 4 and 5 show it and the report names it."""
+    table = {int(k): v for k, v in solved.items()}
+    pool = sorted(int(s) for s in (seeds if seeds is not None else table))
+    if not pool:
+        raise ValueError("no seeds to choose from")
+
+    def key(s: int) -> tuple[float, int]:
+        v = table.get(s)
+        return (math.inf if v is None else float(v), s)
+
+    ranked = sorted(pool, key=key)
+    return ranked[(len(ranked) - 1) // 2]
