@@ -2,6 +2,10 @@
 
 Deterministic: matplotlib's default style (whatever matplotlibrc says), fixed sizes and
 dpi, and no timestamps or software tags in the files, so the same data give the same bytes.
+Beside the figures, manifest.json (cpreplicate.formats.FigureManifest) lists what was
+written with titles and captions, and what was not and why: the report reads it, so the
+report never imports this module (nor matplotlib). The data are read through
+cpreplicate.rundata, as the report reads them.
 """
 
 from __future__ import annotations
@@ -17,17 +21,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cpreplicate import formats as F  # noqa: E402
+from cpreplicate.cartpole import MAX_STEPS, SOLVE_THRESHOLD  # noqa: E402
 from cpreplicate.config import CONTROLLER_NAMES, gamma_dirname  # noqa: E402
 from cpreplicate.errors import BadInput  # noqa: E402
 from cpreplicate.files import write_bytes_atomic, write_csv_atomic  # noqa: E402
-from cpreplicate.report import (  # noqa: E402
+from cpreplicate.rundata import (  # noqa: E402
+    REPRESENTATIVE_RULE,
     RunData,
     episodes_to_solve,
     representative_seed,
     solved_map,
 )
-from cpreplicate.stats import bootstrap_ci  # noqa: E402
-from cpreplicate.verdicts import trailing_means  # noqa: E402
+from cpreplicate.stats import bootstrap_ci, trailing_means  # noqa: E402
 
 __all__ = ["render_figures", "figure_catalog", "representative_seed", "moving_average", "HIGH_GAMMA"]
 
@@ -38,17 +44,6 @@ PNG_METADATA = {"Software": None}
 PDF_METADATA = {"CreationDate": None, "ModDate": None, "Producer": None, "Creator": None}
 
 
-def _env_limits() -> tuple[int | None, float | None]:
-    """CartPole-v0's episode cap and solved threshold, from gymnasium's registry."""
-    try:
-        import gymnasium
-
-        spec = gymnasium.spec("CartPole-v0")
-        return spec.max_episode_steps, spec.reward_threshold
-    except Exception:  # pragma: no cover - gymnasium is a dependency
-        return None, None
-
-
 def moving_average(steps: Sequence[float], window: int) -> np.ndarray:
     """Simple moving average of the last `window` episodes (fewer for the first ones)."""
     return trailing_means(steps, window)
@@ -56,8 +51,7 @@ def moving_average(steps: Sequence[float], window: int) -> np.ndarray:
 
 def figure_catalog(window: int = 10) -> list[dict]:
     """Names, titles and captions of every figure render_figures may write."""
-    rep = ("One representative seed per gamma: the median seed by Gym episodes to solve "
-           "(unsolved counted as +inf, ties to the lower seed; the lower median for an even count); "
+    rep = (f"One representative seed per gamma, the median seed: {REPRESENTATIVE_RULE}; "
            "the seed is named in each panel's title.")
     band = (f"Median over seeds of the {window}-episode moving average, with the interquartile band; "
             "a seed that stopped training keeps its last moving-average value.")
@@ -72,8 +66,8 @@ def figure_catalog(window: int = 10) -> list[dict]:
         {"name": "figure5-all-seeds", "title": "Learning curves over all seeds, low discount factors",
          "caption": f"Beyond the paper: the panels of the paper's Figure 5 over all seeds. {band}"},
         {"name": "episodes-to-solve", "title": "Episodes to solve against gamma",
-         "caption": "Beyond the paper: Gym episodes before solve per seed (points; unsolved seeds as open "
-                    "triangles at the episode budget) and their median with a 95% bootstrap CI of the median."},
+         "caption": "Beyond the paper: Gym episodes before solve per seed (points; unsolved or diverged seeds as "
+                    "open triangles at the episode budget) and their median with a 95% bootstrap CI of the median."},
         {"name": "baseline-returns", "title": "Baseline controllers' returns",
          "caption": "Beyond the paper: histogram of the returns of every baseline controller's trials."},
     ]
@@ -94,12 +88,20 @@ def _ylim(ax: plt.Axes, cap: int | None) -> None:
         ax.set_ylim(0, cap * 1.025)
 
 
-def _save(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
+def width_fraction(fig: plt.Figure) -> float:
+    """The figure's width as a share of a two-panel figure's, so every figure keeps one
+    scale in print (the report sizes it so)."""
+    return round(max(0.3, min(1.0, float(fig.get_size_inches()[0]) / (2 * PANEL_W))), 4)
+
+
+def _save(fig: plt.Figure, out_dir: Path, name: str, entries: dict[str, F.FigureEntry], catalog: dict[str, dict]) -> list[Path]:
     paths = []
     for ext, meta in (("png", PNG_METADATA), ("pdf", PDF_METADATA)):
         buf = io.BytesIO()
         fig.savefig(buf, format=ext, dpi=DPI, metadata=meta)
         paths.append(write_bytes_atomic(out_dir / f"{name}.{ext}", buf.getvalue()))
+    entries[name] = F.FigureEntry(name=name, title=catalog[name]["title"], caption=catalog[name]["caption"],
+                                  png=f"{name}.png", pdf=f"{name}.pdf", width_fraction=width_fraction(fig))
     plt.close(fig)
     return paths
 
@@ -207,7 +209,7 @@ def _solve_figure(run: RunData, gammas: list[float]) -> plt.Figure:
 
 def _baseline_figure(run: RunData, controllers: list[str], cap: int | None, threshold: float | None) -> plt.Figure:
     fig, axes = _grid(len(controllers))
-    all_returns = [run.baseline(c)["returns"] for c in controllers]
+    all_returns = [run.baseline(c).returns for c in controllers]
     top = cap or max(float(r.max()) for r in all_returns)
     bins = np.linspace(0, top, 21)
     for ax, c, r in zip(axes, controllers, all_returns):
@@ -231,11 +233,12 @@ def render_figures(
     gammas: list[float] | None = None,
     plots_dir: Path | None = None,
 ) -> list[Path]:
-    """Render every figure the data allow into out_dir as <name>.png and <name>.pdf, and
-    the all-seeds learning curves as CSV into plots_dir (default data_dir/plots).
+    """Render every figure the data allow into out_dir as <name>.png and <name>.pdf, list
+    them in out_dir/manifest.json, and write the all-seeds learning curves as CSV into
+    plots_dir (default data_dir/plots).
 
     gammas: restrict to these (each must have data/train/gamma-<G>/curves.csv); default all.
-    Returns the written paths."""
+    Returns the written paths (the manifest last)."""
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     if window < 1:
         raise BadInput(f"window: must be >= 1 (got {window})")
@@ -247,27 +250,40 @@ def render_figures(
                 raise BadInput(f"{data_dir / 'train' / gamma_dirname(g) / 'curves.csv'}: not found")
         have = sorted({float(g) for g in gammas}, reverse=True)
     controllers = [c for c in list(CONTROLLER_NAMES) + sorted(set(run.controllers()) - set(CONTROLLER_NAMES))
-                   if run.baseline(c) is not None and run.baseline(c)["returns"] is not None]
+                   if run.baseline(c) is not None and run.baseline(c).returns is not None]
     if not have and not controllers:
         raise BadInput(f"{data_dir}: no learning curves (train/gamma-*/curves.csv) or baseline returns to plot")
-    cap, threshold = _env_limits()
-    if cap is None:
-        cap = max([int(c.max()) for g in have for c in run.curves(g).values()] or [0]) or None
+    cap, threshold = MAX_STEPS, SOLVE_THRESHOLD
+    catalog = {f["name"]: f for f in figure_catalog(window)}
+    entries: dict[str, F.FigureEntry] = {}
+    skipped: dict[str, str] = {}
 
     written: list[Path] = write_plot_data(run, have, window, Path(plots_dir) if plots_dir else data_dir / "plots")
     high = [g for g in have if g >= HIGH_GAMMA]
     low = [g for g in have if g < HIGH_GAMMA]
     with plt.style.context("default"):
         plt.rcParams["svg.hashsalt"] = "cpreplicate"
-        for name, sel, label in (("figure4", high, "high"), ("figure5", low, "low")):
+        for name, sel, label, rel in (("figure4", high, "high", ">="), ("figure5", low, "low", "<")):
             if not sel:
+                skipped[name] = skipped[f"{name}-all-seeds"] = f"no gamma {rel} {HIGH_GAMMA:g} with learning curves"
                 continue
             written += _save(_curve_panels(run, sel, window, cap, f"REINFORCE learning curves, {label} γ"),
-                             out_dir, name)
+                             out_dir, name, entries, catalog)
             written += _save(_band_panels(run, sel, window, cap, f"REINFORCE learning curves over seeds, {label} γ"),
-                             out_dir, f"{name}-all-seeds")
+                             out_dir, f"{name}-all-seeds", entries, catalog)
         if any(episodes_to_solve(run.summary(g))[0] for g in have):
-            written += _save(_solve_figure(run, [g for g in have if run.summary(g)]), out_dir, "episodes-to-solve")
+            written += _save(_solve_figure(run, [g for g in have if run.summary(g)]), out_dir, "episodes-to-solve",
+                             entries, catalog)
+        else:
+            skipped["episodes-to-solve"] = "no training summaries"
         if controllers:
-            written += _save(_baseline_figure(run, controllers, cap, threshold), out_dir, "baseline-returns")
+            written += _save(_baseline_figure(run, controllers, cap, threshold), out_dir, "baseline-returns",
+                             entries, catalog)
+        else:
+            skipped["baseline-returns"] = "no baseline returns"
+    manifest = F.FigureManifest(
+        figures=[entries[n] for n in catalog if n in entries],
+        not_rendered=[F.FigureSkipped(name=n, reason=skipped[n]) for n in catalog if n in skipped],
+    )
+    written.append(F.write(out_dir / F.MANIFEST_NAME, manifest))
     return written

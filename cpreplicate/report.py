@@ -1,25 +1,22 @@
 """The replication report: paper/report.md and paper/report.tex from one shared context.
 
-`build_context` reads the data tree (formats: docs/formats.md), the published numbers
-(paper/published.yaml), the params and the rendered figures, decides every claim's verdict
-with cpreplicate.verdicts, and returns plain, pre-formatted strings; the two Jinja2
-templates in paper/templates/ only lay them out. No published number is written here.
-
-This module also holds the small readers of the data tree that cpreplicate.figures uses.
+`build_context` reads the data tree (through cpreplicate.rundata; formats:
+docs/formats.md), the published numbers (paper/published.yaml), the params and the figures
+stage's manifest (paper/figures/manifest.json), decides every claim's verdict with
+cpreplicate.verdicts, and returns plain, pre-formatted strings; the two Jinja2 templates in
+paper/templates/ only lay them out. No published number is written here. The report does
+not import cpreplicate.figures (nor matplotlib): what the figures are is the manifest's.
 """
 
 from __future__ import annotations
 
 import ast
-import csv
 import hashlib
 import importlib.metadata
 import inspect
-import math
 import os
 import platform
 import re
-import struct
 import subprocess
 import textwrap
 import unicodedata
@@ -29,7 +26,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from cpreplicate import formats as F
 from cpreplicate import verdicts as V
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import (
     BaselineParams,
     EvaluateParams,
@@ -37,233 +36,22 @@ from cpreplicate.config import (
     Params,
     ReportParams,
     TrainParams,
-    gamma_dirname,
     load_params,
 )
 from cpreplicate.errors import BadInput
-from cpreplicate.files import read_json, write_text_atomic
+from cpreplicate.files import write_text_atomic
+from cpreplicate.rundata import (
+    REPRESENTATIVE_RULE,
+    RunData,
+    diverged_seeds,
+    episodes_to_solve,
+    eval_across,
+    representative_seed,
+    solved_map,
+)
 from cpreplicate.stats import bootstrap_ci, iqm
 
-EVAL_MODES = ("sample", "greedy")
 NOT_RUN = "not run"
-
-# =========================================================================================
-# Reading the data tree
-# =========================================================================================
-
-
-def _parse_gamma(name: str, suffix: str = "") -> float | None:
-    m = re.fullmatch(r"gamma-(.+)" + re.escape(suffix), name)
-    if not m:
-        return None
-    try:
-        return float(m.group(1))
-    except ValueError:
-        return None
-
-
-def _read_json(path: Path) -> Any:
-    try:
-        return read_json(path)
-    except (OSError, ValueError) as exc:
-        raise BadInput(f"{path}: cannot read JSON ({exc.__class__.__name__}: {exc})") from exc
-
-
-def _read_csv_columns(path: Path, header: Sequence[str]) -> list[list[str]]:
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise BadInput(f"{path}: cannot read ({exc})") from exc
-    if not rows or [c.strip() for c in rows[0]] != list(header):
-        raise BadInput(f"{path}: expected header {','.join(header)}")
-    return [r for r in rows[1:] if r]
-
-
-def representative_seed(solved: Mapping[int | str, int | float | None], seeds: Sequence[int] | None = None) -> int:
-    """The median seed by episodes to solve (Gym rule): seeds sorted by (solved_gym, seed)
-    with an unsolved seed (None, or absent from `solved`) counted as +inf; the lower median
-    (index (n - 1) // 2), so ties and even counts go to the lower seed."""
-    table = {int(k): v for k, v in solved.items()}
-    pool = sorted(int(s) for s in (seeds if seeds is not None else table))
-    if not pool:
-        raise ValueError("no seeds to choose from")
-
-    def key(s: int) -> tuple[float, int]:
-        v = table.get(s)
-        return (math.inf if v is None else float(v), s)
-
-    ranked = sorted(pool, key=key)
-    return ranked[(len(ranked) - 1) // 2]
-
-
-class RunData:
-    """Lazy, cached access to one data/ tree. Missing parts read as None."""
-
-    def __init__(self, data_dir: Path | str):
-        self.root = Path(data_dir)
-        if not self.root.is_dir():
-            raise BadInput(f"{self.root}: data directory not found")
-        self.train_dirs: dict[float, Path] = {}
-        train = self.root / "train"
-        if train.is_dir():
-            for p in sorted(train.iterdir()):
-                g = _parse_gamma(p.name)
-                if g is not None and p.is_dir():
-                    self.train_dirs[g] = p
-        self.eval_files: dict[float, Path] = {}
-        ev = self.root / "eval"
-        if ev.is_dir():
-            for p in sorted(ev.iterdir()):
-                g = _parse_gamma(p.name, ".json")
-                if g is not None and p.is_file():
-                    self.eval_files[g] = p
-        self._cache: dict[tuple, Any] = {}
-
-    # ---- paths ----
-    def train_dir(self, gamma: float) -> Path:
-        return self.train_dirs.get(float(gamma), self.root / "train" / gamma_dirname(gamma))
-
-    def eval_path(self, gamma: float) -> Path:
-        return self.eval_files.get(float(gamma), self.root / "eval" / f"{gamma_dirname(gamma)}.json")
-
-    def baseline_dir(self, controller: str) -> Path:
-        return self.root / "baseline" / controller
-
-    def gammas(self) -> list[float]:
-        """Every gamma with training or evaluation data, highest first."""
-        return sorted(set(self.train_dirs) | set(self.eval_files), reverse=True)
-
-    def controllers(self) -> list[str]:
-        base = self.root / "baseline"
-        return sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
-
-    # ---- files ----
-    def _cached(self, key: tuple, fn):
-        if key not in self._cache:
-            self._cache[key] = fn()
-        return self._cache[key]
-
-    def summary(self, gamma: float) -> dict | None:
-        path = self.train_dir(gamma) / "summary.json"
-        return self._cached(("summary", float(gamma)), lambda: _read_json(path) if path.is_file() else None)
-
-    def curves(self, gamma: float) -> dict[int, np.ndarray] | None:
-        """seed -> steps of every episode, in episode order."""
-        path = self.train_dir(gamma) / "curves.csv"
-
-        def load() -> dict[int, np.ndarray] | None:
-            if not path.is_file():
-                return None
-            rows = _read_csv_columns(path, ("seed", "episode", "steps"))
-            try:
-                arr = np.array([[int(a), int(b), int(c)] for a, b, c in rows], dtype=np.int64).reshape(-1, 3)
-            except ValueError as exc:
-                raise BadInput(f"{path}: non-integer value ({exc})") from exc
-            out: dict[int, np.ndarray] = {}
-            for seed in np.unique(arr[:, 0]):
-                sub = arr[arr[:, 0] == seed]
-                sub = sub[np.argsort(sub[:, 1], kind="stable")]
-                out[int(seed)] = sub[:, 2].copy()
-            return out
-
-        return self._cached(("curves", float(gamma)), load)
-
-    def timing(self, gamma: float) -> dict | None:
-        """train/gamma-<G>/timing.json (wall time of the whole, batched training run)."""
-        path = self.train_dir(gamma) / "timing.json"
-        return self._cached(("timing", float(gamma)), lambda: _read_json(path) if path.is_file() else None)
-
-    def evaluation(self, gamma: float) -> dict | None:
-        path = self.eval_path(gamma)
-        return self._cached(("eval", float(gamma)), lambda: _read_json(path) if path.is_file() else None)
-
-    def baseline(self, controller: str) -> dict | None:
-        """{"metrics": dict | None, "returns": np.ndarray | None}, or None if neither exists."""
-        d = self.baseline_dir(controller)
-
-        def load() -> dict | None:
-            metrics = _read_json(d / "metrics.json") if (d / "metrics.json").is_file() else None
-            returns = None
-            if (d / "returns.csv").is_file():
-                rows = _read_csv_columns(d / "returns.csv", ("trial", "env_seed", "return"))
-                try:
-                    returns = np.array([float(r[2]) for r in rows], dtype=np.float64)
-                except (ValueError, IndexError) as exc:
-                    raise BadInput(f"{d / 'returns.csv'}: bad row ({exc})") from exc
-            if metrics is None and returns is None:
-                return None
-            return {"metrics": metrics, "returns": returns}
-
-        return self._cached(("baseline", controller), load)
-
-
-# ---- per-seed quantities from one summary.json / eval file ----
-
-
-def _seeds(summary: dict | None) -> dict[int, dict]:
-    if not summary:
-        return {}
-    return {int(k): v for k, v in sorted(summary.get("seeds", {}).items(), key=lambda kv: int(kv[0]))}
-
-
-def budget(summary: dict) -> float:
-    """Episode budget of a training run: params.max_episodes, else the longest seed."""
-    p = summary.get("params") or {}
-    if isinstance(p.get("max_episodes"), (int, float)):
-        return float(p["max_episodes"])
-    eps = [s.get("episodes", 0) for s in _seeds(summary).values()]
-    return float(max(eps)) if eps else 0.0
-
-
-def episodes_to_solve(summary: dict | None) -> tuple[dict[int, float], float]:
-    """Per seed, Gym's episodes before solve (solved_gym); an unsolved seed counts as the
-    budget (censored, larger than any solved value). Returns (values, budget)."""
-    if not summary:
-        return {}, math.nan
-    b = budget(summary)
-    return {s: (b if v.get("solved_gym") is None else float(v["solved_gym"])) for s, v in _seeds(summary).items()}, b
-
-
-def solved_map(summary: dict | None) -> dict[int, int | None]:
-    return {s: v.get("solved_gym") for s, v in _seeds(summary).items()}
-
-
-def seed_episodes(summary: dict | None) -> list[float]:
-    return [float(v["episodes"]) for v in _seeds(summary).values() if "episodes" in v]
-
-
-def seed_minutes(summary: dict | None) -> list[float]:
-    per = ((summary or {}).get("timing") or {}).get("per_seed_wall_seconds") or {}
-    return [float(v) / 60.0 for _, v in sorted(per.items(), key=lambda kv: int(kv[0]))]
-
-
-def wall_minutes(run: RunData, gamma: float) -> tuple[list[float], str]:
-    """Training wall time in minutes and what the values range over: per seed from
-    summary.json timing.per_seed_wall_seconds if present, else one value for the whole run
-    (summary.json timing.wall_seconds or timing.json wall_seconds; the seeds of one gamma
-    train together in one batched process, so this bounds one learner's time from above)."""
-    summary = run.summary(gamma)
-    per = seed_minutes(summary)
-    if per:
-        return per, "seeds"
-    n = len(_seeds(summary))
-    for t in (((summary or {}).get("timing") or {}), (run.timing(gamma) or {})):
-        if isinstance(t.get("wall_seconds"), (int, float)):
-            return [float(t["wall_seconds"]) / 60.0], f"run, {n} seeds trained together"
-    return [], "seeds"
-
-
-def eval_seed_means(evaluation: dict | None, mode: str) -> list[float]:
-    m = ((evaluation or {}).get("modes") or {}).get(mode) or {}
-    per = m.get("per_seed") or {}
-    return [float(v["mean"]) for _, v in sorted(per.items(), key=lambda kv: int(kv[0]))]
-
-
-def eval_across(evaluation: dict | None, mode: str) -> dict | None:
-    m = ((evaluation or {}).get("modes") or {}).get(mode) or {}
-    return m.get("across_seeds")
-
 
 # =========================================================================================
 # Claims
@@ -271,6 +59,7 @@ def eval_across(evaluation: dict | None, mode: str) -> dict | None:
 
 
 def load_published(path: Path | str) -> dict:
+    """published.yaml, with every claim's required keys and a known kind (verdicts.KINDS)."""
     path = Path(path)
     if not path.is_file():
         raise BadInput(f"{path}: published numbers file not found")
@@ -281,135 +70,21 @@ def load_published(path: Path | str) -> dict:
     if not isinstance(pub, dict) or not isinstance(pub.get("claims"), list):
         raise BadInput(f"{path}: expected a mapping with a 'claims' list")
     for i, c in enumerate(pub["claims"]):
+        if not isinstance(c, dict):
+            raise BadInput(f"{path}: claims[{i}] is not a mapping")
         for key in ("id", "section", "quote", "kind"):
             if key not in c:
                 raise BadInput(f"{path}: claims[{i}] lacks '{key}'")
+        try:
+            V.check_kind(c)
+        except BadInput as exc:
+            raise BadInput(f"{path}: {str(exc).removeprefix('published.yaml: ')}") from None
     return pub
 
 
-def _const(pub: dict, name: str) -> Any:
-    try:
-        return pub["constants"][name]["value"]
-    except (KeyError, TypeError) as exc:
-        raise BadInput(f"published.yaml: constants.{name}.value missing") from exc
-
-
-def _values(run: RunData, subj: Mapping[str, Any]) -> tuple[list[float] | None, str, str]:
-    """(values or None, what they range over, where they come from) for one subject."""
-    src = subj.get("source")
-    if src == "baseline":
-        d = run.baseline_dir(subj["controller"])
-        b = run.baseline(subj["controller"])
-        if b is None or b["returns"] is None:
-            return None, "trials", f"{d / 'returns.csv'} missing"
-        return list(b["returns"]), "trials", str(d / "returns.csv")
-    g = subj.get("gamma")
-    if src == "eval":
-        path = run.eval_path(g)
-        vals = eval_seed_means(run.evaluation(g), subj.get("mode", "sample"))
-        if not vals:
-            return None, "seeds", f"{path} missing or without mode {subj.get('mode', 'sample')!r}"
-        return vals, "seeds", str(path)
-    path = run.train_dir(g) / "summary.json"
-    summary = run.summary(g)
-    if src == "train_episodes":
-        vals = seed_episodes(summary)
-    elif src == "train_minutes":
-        vals, over = wall_minutes(run, g)
-        if summary is not None and not vals:
-            return None, "seeds", f"{path}: no timing, and no {run.train_dir(g) / 'timing.json'}"
-        if vals:
-            return vals, over, str(path)
-    else:
-        raise BadInput(f"published.yaml: unknown subject source {src!r}")
-    if not vals:
-        return None, "seeds", f"{path} missing"
-    return vals, "seeds", str(path)
-
-
 def evaluate_claim(claim: Mapping[str, Any], pub: dict, run: RunData, confidence: float) -> V.Verdict:
-    """Gather the reproduced data a claim's `subject` names and apply its kind's check."""
-    kind = claim["kind"]
-    subj = claim.get("subject") or {}
-    unit = claim.get("unit", "")
-    if kind == "mean_in_ci":
-        vals, over, where = _values(run, subj)
-        if vals is None:
-            return V.not_run(where)
-        ci = None
-        if subj.get("source") == "eval" and abs(confidence - 0.95) < 1e-12:
-            acr = eval_across(run.evaluation(subj["gamma"]), subj.get("mode", "sample"))
-            if acr and acr.get("ci95") and acr.get("n") == len(vals):
-                ci = acr["ci95"]  # the eval stage's own interval, so the report matches the file
-        return V.check_mean_in_ci(float(claim["value"]), vals, confidence=confidence, over=over, unit=unit,
-                                  spread=claim.get("spread"), ci=ci)
-    if kind == "below_threshold":
-        vals, over, where = _values(run, subj)
-        if vals is None:
-            return V.not_run(where)
-        return V.check_below_threshold(float(claim["threshold"]), vals, confidence=confidence, over=over, unit=unit)
-    if kind == "wall_time":
-        vals, over, where = _values(run, subj)
-        if vals is None:
-            return V.not_run(where)
-        return V.check_wall_time(float(claim["value"]), vals, confidence=confidence, unit=unit, over=over)
-    if kind == "external":
-        return V.check_external(float(claim["value"]), unit)
-    if kind == "ratio":
-        vals, over, where = _values(run, subj)
-        if vals is None:
-            return V.not_run(where)
-        by_id = {c["id"]: c for c in pub["claims"]}
-        ref = by_id[claim["reference"]]
-        paper = by_id.get(claim.get("paper_reproduced", ""), {}).get("value")
-        return V.check_ratio(float(claim["value"]), vals, float(ref["value"]), relation=claim["relation"],
-                             form=claim["form"], confidence=confidence,
-                             paper_value=None if paper is None else float(paper), over=over)
-    if kind in ("never_perfect", "never_balances"):
-        g = subj["gamma"]
-        curves = run.curves(g)
-        if not curves:
-            return V.not_run(f"{run.train_dir(g) / 'curves.csv'} missing")
-        if kind == "never_perfect":
-            return V.check_never_perfect(int(claim["value"]), curves, int(_const(pub, "episode_cap")))
-        return V.check_never_balances(curves, int(_const(pub, "gym_trials")))
-    if kind == "monotone":
-        metric = claim["metric"]
-        per: dict[float, list[float]] = {}
-        censor = None
-        if metric == "episodes_to_solve":
-            budgets = []
-            for g in run.gammas():
-                vals, b = episodes_to_solve(run.summary(g))
-                if vals:
-                    per[g] = list(vals.values())
-                    budgets.append(b)
-            censor = min(budgets) if budgets else None
-            lower_better, statistic, label = True, "median", "episodes to solve"
-        elif metric == "eval_mean":
-            for g in run.gammas():
-                vals = eval_seed_means(run.evaluation(g), subj.get("mode", "sample"))
-                if vals:
-                    per[g] = vals
-            lower_better, statistic, label = False, "mean", "evaluation return"
-        else:
-            raise BadInput(f"published.yaml: claim {claim['id']}: unknown metric {metric!r}")
-        return V.check_monotone(per, direction=claim["direction"], best_gamma=float(claim["best_gamma"]),
-                                lower_is_better=lower_better, statistic=statistic, confidence=confidence,
-                                censor=censor, label=label)
-    if kind == "outperforms":
-        b_vals, b_over, b_where = _values(run, claim["better"])
-        w_vals, w_over, w_where = _values(run, claim["worse"])
-        if b_vals is None or w_vals is None:
-            return V.not_run(b_where if b_vals is None else w_where)
-        refs = []
-        for r in claim.get("references", []):
-            vals, over, _ = _values(run, r)
-            refs.append((r.get("label", r.get("controller", "reference")), vals, over))
-        return V.check_outperforms(b_vals, w_vals, better_label=claim["better"].get("label", "better"),
-                                   worse_label=claim["worse"].get("label", "worse"), confidence=confidence,
-                                   better_over=b_over, worse_over=w_over, references=refs)
-    raise BadInput(f"published.yaml: claim {claim['id']}: unknown kind {kind!r}")
+    """A claim's verdict, decided by its kind's entry of verdicts.KINDS."""
+    return V.decide(claim, pub, run, confidence)
 
 
 # =========================================================================================
@@ -432,36 +107,32 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
     for g in gammas:
         summary = run.summary(g)
         if summary is None:
-            train_rows.append({"gamma": _g(g), "seeds": NOT_RUN, "solved": NOT_RUN, "median": NOT_RUN,
-                               "iqm": NOT_RUN, "ci": NOT_RUN, "rep_seed": NOT_RUN, "budget": NOT_RUN})
+            train_rows.append({"gamma": _g(g), "seeds": NOT_RUN, "solved": NOT_RUN, "diverged": NOT_RUN,
+                               "median": NOT_RUN, "iqm": NOT_RUN, "ci": NOT_RUN, "rep_seed": NOT_RUN,
+                               "budget": NOT_RUN})
         else:
             vals, b = episodes_to_solve(summary)
             sm = solved_map(summary)
             n = len(vals)
             k = sum(v is not None for v in sm.values())
-            if n:
-                arr = list(vals.values())
+            arr = list(vals.values())
 
-                def show(x: float) -> str:  # a censored value: unsolved within the budget
-                    return "unsolved" if x >= b else V.fmt(x, 1)
+            def show(x: float) -> str:  # a censored value: unsolved (or diverged) within the budget
+                return "unsolved" if x >= b else V.fmt(x, 1)
 
-                med = float(np.median(arr))
-                lo, hi = bootstrap_ci(arr, "median", confidence)
-                row = {"median": show(med), "iqm": show(iqm(arr)), "ci": f"[{show(lo)}, {show(hi)}]",
-                       "rep_seed": str(representative_seed(sm, list(vals)))}
-            else:
-                row = {"median": "n/a", "iqm": "n/a", "ci": "n/a", "rep_seed": "n/a"}
+            med = float(np.median(arr))
+            lo, hi = bootstrap_ci(arr, "median", confidence)
             train_rows.append({"gamma": _g(g), "seeds": str(n), "budget": f"{b:g}",
-                               "solved": f"{k}/{n} ({(k / n if n else 0):.0%})", **row})
+                               "solved": f"{k}/{n} ({k / n:.0%})", "diverged": f"{len(diverged_seeds(summary))}/{n}",
+                               "median": show(med), "iqm": show(iqm(arr)), "ci": f"[{show(lo)}, {show(hi)}]",
+                               "rep_seed": str(representative_seed(sm, list(vals)))})
         ev = run.evaluation(g)
-        erow = {"gamma": _g(g), "trials": NOT_RUN}
-        if ev is not None:
-            erow["trials"] = str(ev.get("trials", "n/a"))
-        for mode in EVAL_MODES:
+        erow = {"gamma": _g(g), "trials": NOT_RUN if ev is None else str(ev.trials)}
+        for mode in F.EVAL_MODES:
             acr = eval_across(ev, mode)
-            if acr:
-                erow[mode] = (f"{V.fmt(acr['mean'])} {V.fmt_ci(acr['ci95'])}; median {V.fmt(acr['median'])}, "
-                              f"IQM {V.fmt(acr['iqm'])} (n = {acr['n']})")
+            if acr is not None:
+                erow[mode] = (f"{V.fmt(acr.mean)} {V.fmt_ci(acr.ci95)}; median {V.fmt(acr.median)}, "
+                              f"IQM {V.fmt(acr.iqm)} (n = {acr.n})")
             else:
                 erow[mode] = NOT_RUN
         eval_rows.append(erow)
@@ -512,7 +183,8 @@ def choice_rows(params: Params, run: RunData | None = None) -> list[dict]:
     used: dict[str, set[str]] = {}
     if run is not None:
         for g in run.gammas():
-            for k, v in ((run.summary(g) or {}).get("params") or {}).items():
+            summary = run.summary(g)
+            for k, v in (summary.params if summary is not None else {}).items():
                 used.setdefault(k, set()).add(_show_value(v))
     rows = []
     for block, model in BLOCKS:
@@ -550,27 +222,59 @@ def load_errata(path: Path) -> list[dict] | None:
     return out
 
 
-def _git_commit() -> str:
+CODE_PATHS = ("cpreplicate", "params.yaml", "dvc.yaml")
+"""What produces the results: a change here that is not committed means the report's
+numbers may not come from the commit it names."""
+
+
+def _git(args: Sequence[str], cwd: Path) -> str | None:
+    """git's stdout, or None when git is missing, fails or this is not a checkout."""
     try:
-        r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        r = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    out = r.stdout.strip()
-    return out if r.returncode == 0 and re.fullmatch(r"[0-9a-f]{40}", out) else "unknown"
+        return None
+    return r.stdout if r.returncode == 0 else None
+
+
+def code_state(repo_dir: Path | str | None = None) -> dict:
+    """The commit of the code that produced the results, and whether the working tree has
+    uncommitted changes under CODE_PATHS, at report time.
+
+    The commit is the last one that changed CODE_PATHS (not HEAD): committing the report
+    and dvc.lock afterwards does not change it, so `dvc repro` on a clean checkout writes
+    the committed report again byte for byte. Without git: "unknown"."""
+    cwd = Path(repo_dir) if repo_dir is not None else Path.cwd()
+    top = _git(["rev-parse", "--show-toplevel"], cwd)
+    log = _git(["log", "-1", "--format=%H", "--", *CODE_PATHS], Path(top.strip())) if top else None
+    status = _git(["status", "--porcelain", "--untracked-files=all", "--", *CODE_PATHS], Path(top.strip())) if top else None
+    commit = log.strip() if log and re.fullmatch(r"[0-9a-f]{40}", log.strip()) else None
+    paths = "cpreplicate/, params.yaml, dvc.yaml"
+    if commit is None or status is None:
+        return {"commit": "unknown", "dirty": None, "changed": [], "warning": "",
+                "note": f"unknown: no git, or no commit changing {paths}"}
+    changed = sorted({line[3:].strip() for line in status.splitlines() if line.strip()})
+    if not changed:
+        return {"commit": commit, "dirty": False, "changed": [], "warning": "",
+                "note": f"the last commit changing {paths}; no uncommitted changes there"}
+    shown = ", ".join(changed[:5]) + (f" and {len(changed) - 5} more" if len(changed) > 5 else "")
+    return {"commit": commit, "dirty": True, "changed": changed,
+            "warning": f"dirty: results may not match commit {commit}",
+            "note": f"the last commit changing {paths}; dirty: results may not match it, uncommitted changes: {shown}"}
 
 
 _LIBS = ("cpreplicate", "torch", "numpy", "gymnasium", "matplotlib", "jinja2", "pyyaml", "pydantic")
 
 
-def provenance(run: RunData, params_path: Path | None) -> dict:
+def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | None = None) -> dict:
     data_versions: dict[str, set[str]] = {}
     threads: set[str] = set()
     for g in run.gammas():
-        s = run.summary(g) or {}
-        for k, v in (s.get("versions") or {}).items():
+        s = run.summary(g)
+        if s is None:
+            continue
+        for k, v in s.versions.items():
             data_versions.setdefault(str(k), set()).add(str(v))
-        if "threads" in s:
-            threads.add(str(s["threads"]))
+        threads.add(str(s.threads))
     names = list(_LIBS) + sorted(set(data_versions) - set(_LIBS))
     versions = []
     for n in names:
@@ -586,8 +290,11 @@ def provenance(run: RunData, params_path: Path | None) -> dict:
     else:
         sha = "absent (all defaults)"
         params_file = str(params_path) if params_path is not None else "not given"
+    code = code_state(repo_dir)
     return {
-        "commit": _git_commit(),
+        "commit": code["commit"],
+        "code_note": code["note"],
+        "dirty": code["warning"],
         "params_file": params_file,
         "params_sha256": sha,
         "versions": versions,
@@ -597,13 +304,23 @@ def provenance(run: RunData, params_path: Path | None) -> dict:
     }
 
 
-def _width_fraction(png: Path, dpi: float, full_inches: float) -> float:
-    """The PNG's width as a share of a two-panel figure's, so every figure keeps one scale."""
-    head = png.read_bytes()[:24]
-    if head[:8] != b"\x89PNG\r\n\x1a\n":
-        return 1.0
-    width_px = struct.unpack(">I", head[16:20])[0]
-    return max(0.3, min(1.0, width_px / (dpi * full_inches)))
+def figure_rows(figures_dir: Path, paper_dir: Path) -> tuple[list[dict], str]:
+    """The figures of <figures_dir>/manifest.json (written by the figures stage) with paths
+    relative to paper_dir, and a sentence on what is not rendered ("" if nothing)."""
+    manifest_path = figures_dir / F.MANIFEST_NAME
+    if not manifest_path.is_file():
+        return [], f"No figures: {manifest_path} not found (run `cpreplicate figures`)."
+    manifest = F.load(F.FigureManifest, manifest_path)
+    rel = Path(os.path.relpath(figures_dir, paper_dir)).as_posix()
+    rows = []
+    for f in manifest.figures:
+        for name in (f.png, f.pdf):
+            if not (figures_dir / name).is_file():
+                raise BadInput(f"{manifest_path}: lists {name}, but {figures_dir / name} does not exist")
+        rows.append({"name": f.name, "title": f.title, "caption": f.caption, "png": f"{rel}/{f.png}",
+                     "pdf": f"{rel}/{f.pdf}", "tex_width": RawLatex(f"{f.width_fraction:.2f}\\textwidth")})
+    missing = "; ".join(f"{m.name} ({m.reason})" for m in manifest.not_rendered)
+    return rows, f"Not rendered: {missing}." if missing else ""
 
 
 # =========================================================================================
@@ -620,12 +337,15 @@ def build_context(
     params_path: Path | str | None = None,
     paper_dir: Path | str | None = None,
     errata_path: Path | str | None = None,
+    repo_dir: Path | str | None = None,
 ) -> dict:
     """Everything both report templates show, as pre-formatted strings.
 
     paper_dir (default: published_path's folder) is where the report is written; figure
-    paths are relative to it. errata_path defaults to <paper_dir>/errata.yaml."""
+    paths are relative to it. errata_path defaults to <paper_dir>/errata.yaml. repo_dir
+    (default: the working directory) is the git checkout whose code state is reported."""
     run = RunData(data_dir)
+    run.check_all()
     published_path = Path(published_path)
     pub = load_published(published_path)
     paper_dir = Path(paper_dir) if paper_dir is not None else published_path.parent
@@ -648,25 +368,15 @@ def build_context(
     gammas = sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True)
     sweep_train, sweep_eval = sweep_rows(run, gammas, confidence)
 
-    from cpreplicate import figures as F  # matplotlib only when a report is built
-
-    figs, missing = [], []
-    for f in F.figure_catalog(params.figures.window):
-        png, pdf = figures_dir / f"{f['name']}.png", figures_dir / f"{f['name']}.pdf"
-        if png.is_file() and pdf.is_file():
-            rel = Path(os.path.relpath(figures_dir, paper_dir)).as_posix()
-            figs.append({**f, "png": f"{rel}/{f['name']}.png", "pdf": f"{rel}/{f['name']}.pdf",
-                         "tex_width": RawLatex(f"{_width_fraction(png, F.DPI, 2 * F.PANEL_W):.2f}\\textwidth")})
-        else:
-            missing.append(f["name"])
+    figs, figures_missing = figure_rows(figures_dir, paper_dir)
 
     rules = [{"kind": k, "threshold": t, "rule": r} for k, t, r in V.RULES]
     rules.append({"kind": "representative seed", "threshold": "lower median",
-                  "rule": "Figures 4 and 5 show one seed per gamma: seeds sorted by Gym episodes to solve "
-                          "(unsolved = +inf), ties to the lower seed, the lower median taken"})
+                  "rule": f"Figures 4 and 5 show one seed per gamma: {REPRESENTATIVE_RULE}"})
     rules.append({"kind": "episodes to solve", "threshold": "unsolved = budget",
                   "rule": "Gym's episodes before solve (summary.json solved_gym); an unsolved seed counts "
-                          "as the episode budget in medians, IQMs and CIs"})
+                          "as the episode budget in medians, IQMs and CIs, and so does a diverged one "
+                          "(parameters became non-finite; a result, counted as not solved)"})
 
     return {
         "paper": pub.get("paper", ""),
@@ -682,11 +392,12 @@ def build_context(
         "choices": choice_rows(params, run),
         "rules": rules,
         "errata": load_errata(errata_path),
-        "provenance": provenance(run, Path(params_path) if params_path is not None else None),
+        "provenance": provenance(run, Path(params_path) if params_path is not None else None, repo_dir),
         "figures": figs,
-        "figures_missing": missing,
+        "figures_missing": figures_missing,
         "window": params.figures.window,
-        "constants": {k: v.get("value") for k, v in (pub.get("constants") or {}).items()},
+        # the task's numbers, from cartpole.py (published.yaml's constants state the same)
+        "task": {"episode_cap": MAX_STEPS, "gym_threshold": SOLVE_THRESHOLD, "gym_trials": GYM_WINDOW},
     }
 
 

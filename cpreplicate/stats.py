@@ -70,3 +70,14 @@ def across_seeds(values: Sequence[float]) -> dict[str, float | list[float]]:
         "iqm": iqm(values),
         "ci95": [lo, hi],
     }
+
+
+def trailing_means(steps: Sequence[float], window: int) -> np.ndarray:
+    """Mean of the last `window` episodes at every episode (fewer at the start)."""
+    arr = np.asarray(steps, dtype=np.float64)
+    if arr.size == 0:
+        return arr
+    c = np.concatenate([[0.0], np.cumsum(arr)])
+    idx = np.arange(1, arr.size + 1)
+    start = np.maximum(idx - window, 0)
+    return (c[idx] - c[start]) / (idx - start)

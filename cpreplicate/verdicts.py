@@ -1,21 +1,26 @@
-"""Verdicts: one pure function per claim `kind` of paper/published.yaml.
+"""Verdicts: one check per claim `kind` of paper/published.yaml, dispatched through `KINDS`.
 
-Each function takes the published value(s) and already-loaded reproduced data (plain
-numbers and sequences; no file access) and returns a `Verdict`. The published numbers
-themselves live only in paper/published.yaml; the report reads them from there and calls
-these functions. Every threshold a verdict depends on is a named constant below, and
-`RULES` describes them for the report.
+The `check_*` functions are pure: they take the published value(s) and already-loaded
+reproduced data (plain numbers and sequences; no file access) and return a `Verdict`.
+`KINDS` maps every kind to the function that gathers what a claim's `subject` names from a
+`cpreplicate.rundata.RunData` and calls its check; `decide` is the one entry point, and an
+unknown kind is a BadInput naming the allowed ones. The published numbers themselves live
+only in paper/published.yaml. Every threshold a verdict depends on is a named constant
+below (the task's own: cpreplicate.cartpole), and `RULES` describes them for the report.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from cpreplicate.stats import bootstrap_ci
+from cpreplicate import rundata as R
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
+from cpreplicate.errors import BadInput
+from cpreplicate.stats import bootstrap_ci, trailing_means
 
 REPRODUCED = "reproduced"
 NOT_REPRODUCED = "not reproduced"
@@ -47,7 +52,7 @@ _EPS = 1e-9
 RULES: tuple[tuple[str, str, str], ...] = (
     ("mean_in_ci", "published mean inside the bootstrap CI", "reproduced if the published mean lies inside the bootstrap CI of the reproduced mean (over seeds, or over trials for the baseline), else not reproduced"),
     ("below_threshold", "whole CI below the threshold", "reproduced if the CI's upper end is below the threshold, not reproduced if its lower end is at or above it, else inconclusive"),
-    ("wall_time", f"factor {WALL_TIME_FACTOR:g}", "reproduced if the published time lies inside the CI of the per-seed wall time; inconclusive if outside but within the factor (different hardware); else not reproduced"),
+    ("wall_time", f"factor {WALL_TIME_FACTOR:g}", "reproduced if the published time lies inside the CI of the reproduced wall times (one per training run: the seeds of a gamma train together); inconclusive if outside but within the factor (different hardware); else not reproduced"),
     ("ratio", f"factor {WALL_TIME_FACTOR:g} / whole CI", "approx: as wall_time, on the share; lt: reproduced if the whole CI of the share is below the published bound, not reproduced if entirely at or above, else inconclusive"),
     ("never_perfect", "no cap-step episode", "reproduced if no seed plays a cap-step episode within the stated number of episodes and every seed trained that long; not reproduced if any seed does; inconclusive if the runs were shorter"),
     ("never_balances", f"{NEVER_BALANCES_MAX_MEAN:g} steps", "reproduced if no seed's trailing mean over the Gym window ever exceeds this (a random policy lasts about 22 steps), else not reproduced"),
@@ -225,9 +230,9 @@ def check_wall_time(
     unit: str = "minutes",
     over: str = "seeds",
 ) -> Verdict:
-    """Training wall time (one value per seed, same unit as `published`)."""
+    """Training wall time (one value per training run, same unit as `published`)."""
     if len(values) == 0:
-        return not_run("no per-seed wall times in summary.json timing")
+        return not_run("no wall times (timing.json)")
     mean, (lo, hi) = _mean_ci(values, confidence)
     verdict, how = _factor_verdict(published, mean, lo, hi)
     return Verdict(
@@ -340,17 +345,6 @@ def check_never_perfect(episodes: int, curves: Mapping[int, Sequence[int]], cap:
         "n/a",
         f"None of {n} seeds played a {cap}-step episode within {episodes} episodes.",
     )
-
-
-def trailing_means(steps: Sequence[float], window: int) -> np.ndarray:
-    """Mean of the last `window` episodes at every episode (fewer at the start)."""
-    arr = np.asarray(steps, dtype=np.float64)
-    if arr.size == 0:
-        return arr
-    c = np.concatenate([[0.0], np.cumsum(arr)])
-    idx = np.arange(1, arr.size + 1)
-    start = np.maximum(idx - window, 0)
-    return (c[idx] - c[start]) / (idx - start)
 
 
 def check_never_balances(
@@ -487,3 +481,233 @@ def check_outperforms(
         f"{bm - wm:+.2f}",
         evidence,
     )
+
+
+# =========================================================================================
+# The claim kinds: gather what a claim's subject names, then decide
+# =========================================================================================
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of published.yaml with everything its kind needs."""
+
+    claim: Mapping[str, Any]
+    published: Mapping[str, Any]  # the whole published.yaml (claims refer to each other)
+    run: R.RunData
+    confidence: float
+
+
+@dataclass(frozen=True)
+class Gathered:
+    """The reproduced values a subject names: None if absent (`where` says what is missing)."""
+
+    values: list[float] | None
+    over: str  # what the values range over: "seeds", "trials", "run, 10 seeds trained together"
+    where: str
+    diverged: tuple[tuple[float, tuple[int, ...]], ...] = ()  # (gamma, diverged seeds) among the values
+
+
+def _div(gamma: float, seeds: Sequence[int]) -> tuple[tuple[float, tuple[int, ...]], ...]:
+    return ((float(gamma), tuple(seeds)),) if seeds else ()
+
+
+def gather(run: R.RunData, subj: Mapping[str, Any]) -> Gathered:
+    """The values of one subject ({source: baseline|eval|train_episodes|train_minutes, ...})."""
+    src = subj.get("source")
+    if src == "baseline":
+        d = run.baseline_dir(subj["controller"])
+        b = run.baseline(subj["controller"])
+        if b is None or b.returns is None:
+            return Gathered(None, "trials", f"{d / 'returns.csv'} missing")
+        return Gathered([float(x) for x in b.returns], "trials", str(d / "returns.csv"))
+    g = subj.get("gamma")
+    if src == "eval":
+        path, mode = run.eval_path(g), subj.get("mode", "sample")
+        ev = run.evaluation(g)
+        vals = R.eval_seed_means(ev, mode)
+        if not vals:
+            return Gathered(None, "seeds", f"{path} missing or without mode {mode!r}")
+        return Gathered(vals, "seeds", str(path), _div(g, R.eval_diverged(ev)))
+    path = run.train_dir(g) / "summary.json"
+    summary = run.summary(g)
+    if summary is None:
+        return Gathered(None, "seeds", f"{path} missing")
+    div = _div(g, R.diverged_seeds(summary))
+    if src == "train_episodes":
+        return Gathered(R.seed_episodes(summary), "seeds", str(path), div)
+    if src == "train_minutes":
+        vals, over = R.wall_minutes(run, g)
+        timing = run.train_dir(g) / "timing.json"
+        if not vals:
+            return Gathered(None, "runs", f"{timing} missing")
+        return Gathered(vals, over, str(timing), div)
+    raise BadInput(f"published.yaml: unknown subject source {src!r}; allowed: baseline, eval, train_episodes, "
+                   "train_minutes")
+
+
+def diverged_note(diverged: Sequence[tuple[float, Sequence[int]]]) -> str:
+    """A sentence naming the diverged seeds among a verdict's values, or ""."""
+    groups = [(g, sorted(set(s))) for g, s in sorted(diverged, reverse=True) if s]
+    if not groups:
+        return ""
+    n = sum(len(s) for _, s in groups)
+    listing = "; ".join(f"gamma {g!r}: seed{'s' if len(s) > 1 else ''} {', '.join(map(str, s))}" for g, s in groups)
+    return (f" The values include {n} diverged seed{'s' if n > 1 else ''} (parameters became non-finite in "
+            f"training; counted as not solved, evaluated with the last finite parameters): {listing}.")
+
+
+def _with(v: Verdict, *gathered: Gathered) -> Verdict:
+    if v.reproduced == "not run":
+        return v
+    note = diverged_note([d for g in gathered for d in g.diverged])
+    return replace(v, evidence=v.evidence + note) if note else v
+
+
+def _kind_mean_in_ci(c: Claim) -> Verdict:
+    subj = c.claim.get("subject") or {}
+    got = gather(c.run, subj)
+    if got.values is None:
+        return not_run(got.where)
+    ci = None
+    if subj.get("source") == "eval" and abs(c.confidence - 0.95) < 1e-12:
+        acr = R.eval_across(c.run.evaluation(subj["gamma"]), subj.get("mode", "sample"))
+        if acr is not None and acr.n == len(got.values):
+            ci = acr.ci95  # the eval stage's own interval, so the report matches the file
+    v = check_mean_in_ci(float(c.claim["value"]), got.values, confidence=c.confidence, over=got.over,
+                         unit=c.claim.get("unit", ""), spread=c.claim.get("spread"), ci=ci)
+    return _with(v, got)
+
+
+def _kind_below_threshold(c: Claim) -> Verdict:
+    got = gather(c.run, c.claim.get("subject") or {})
+    if got.values is None:
+        return not_run(got.where)
+    return _with(check_below_threshold(float(c.claim["threshold"]), got.values, confidence=c.confidence,
+                                       over=got.over, unit=c.claim.get("unit", "")), got)
+
+
+def _kind_wall_time(c: Claim) -> Verdict:
+    got = gather(c.run, c.claim.get("subject") or {})
+    if got.values is None:
+        return not_run(got.where)
+    return _with(check_wall_time(float(c.claim["value"]), got.values, confidence=c.confidence,
+                                 unit=c.claim.get("unit", ""), over=got.over), got)
+
+
+def _kind_external(c: Claim) -> Verdict:
+    return check_external(float(c.claim["value"]), c.claim.get("unit", ""))
+
+
+def _kind_ratio(c: Claim) -> Verdict:
+    got = gather(c.run, c.claim.get("subject") or {})
+    if got.values is None:
+        return not_run(got.where)
+    by_id = {x["id"]: x for x in c.published["claims"]}
+    ref = by_id.get(c.claim["reference"])
+    if ref is None or "value" not in ref:
+        raise BadInput(f"published.yaml: claim {c.claim['id']}: reference {c.claim['reference']!r} is not a claim "
+                       "with a value")
+    paper = by_id.get(c.claim.get("paper_reproduced", ""), {}).get("value")
+    v = check_ratio(float(c.claim["value"]), got.values, float(ref["value"]), relation=c.claim["relation"],
+                    form=c.claim["form"], confidence=c.confidence,
+                    paper_value=None if paper is None else float(paper), over=got.over)
+    return _with(v, got)
+
+
+def _curves(c: Claim) -> tuple[dict[int, np.ndarray] | None, str, Gathered]:
+    g = c.claim["subject"]["gamma"]
+    curves = c.run.curves(g)
+    div = Gathered(None, "seeds", "", _div(g, R.diverged_seeds(c.run.summary(g))))
+    return curves, f"{c.run.train_dir(g) / 'curves.csv'} missing", div
+
+
+def _kind_never_perfect(c: Claim) -> Verdict:
+    curves, missing, div = _curves(c)
+    if not curves:
+        return not_run(missing)
+    return _with(check_never_perfect(int(c.claim["value"]), curves, MAX_STEPS), div)
+
+
+def _kind_never_balances(c: Claim) -> Verdict:
+    curves, missing, div = _curves(c)
+    if not curves:
+        return not_run(missing)
+    return _with(check_never_balances(curves, GYM_WINDOW), div)
+
+
+def _kind_monotone(c: Claim) -> Verdict:
+    metric, run = c.claim.get("metric"), c.run
+    per: dict[float, list[float]] = {}
+    diverged: list[tuple[float, tuple[int, ...]]] = []
+    censor = None
+    if metric == "episodes_to_solve":
+        budgets = []
+        for g in run.gammas():
+            summary = run.summary(g)
+            vals, b = R.episodes_to_solve(summary)
+            if vals:
+                per[g] = list(vals.values())
+                budgets.append(b)
+                diverged += _div(g, R.diverged_seeds(summary))
+        censor = min(budgets) if budgets else None
+        lower_better, statistic, label = True, "median", "episodes to solve"
+    elif metric == "eval_mean":
+        mode = (c.claim.get("subject") or {}).get("mode", "sample")
+        for g in run.gammas():
+            ev = run.evaluation(g)
+            vals = R.eval_seed_means(ev, mode)
+            if vals:
+                per[g] = vals
+                diverged += _div(g, R.eval_diverged(ev))
+        lower_better, statistic, label = False, "mean", "evaluation return"
+    else:
+        raise BadInput(f"published.yaml: claim {c.claim['id']}: unknown metric {metric!r}; allowed: "
+                       "episodes_to_solve, eval_mean")
+    v = check_monotone(per, direction=c.claim["direction"], best_gamma=float(c.claim["best_gamma"]),
+                       lower_is_better=lower_better, statistic=statistic, confidence=c.confidence,
+                       censor=censor, label=label)
+    return _with(v, Gathered(None, "seeds", "", tuple(diverged)))
+
+
+def _kind_outperforms(c: Claim) -> Verdict:
+    better, worse = gather(c.run, c.claim["better"]), gather(c.run, c.claim["worse"])
+    if better.values is None or worse.values is None:
+        return not_run(better.where if better.values is None else worse.where)
+    refs = []
+    for r in c.claim.get("references", []):
+        got = gather(c.run, r)
+        refs.append((r.get("label", r.get("controller", "reference")), got.values, got.over))
+    v = check_outperforms(better.values, worse.values, better_label=c.claim["better"].get("label", "better"),
+                          worse_label=c.claim["worse"].get("label", "worse"), confidence=c.confidence,
+                          better_over=better.over, worse_over=worse.over, references=refs)
+    return _with(v, better, worse)
+
+
+KINDS: dict[str, Callable[[Claim], Verdict]] = {
+    "mean_in_ci": _kind_mean_in_ci,
+    "below_threshold": _kind_below_threshold,
+    "wall_time": _kind_wall_time,
+    "external": _kind_external,
+    "ratio": _kind_ratio,
+    "never_perfect": _kind_never_perfect,
+    "never_balances": _kind_never_balances,
+    "monotone": _kind_monotone,
+    "outperforms": _kind_outperforms,
+}
+"""Every claim kind published.yaml may use -> the function that gathers its data and decides."""
+
+
+def check_kind(claim: Mapping[str, Any]) -> Callable[[Claim], Verdict]:
+    """The function of a claim's kind, or BadInput naming the kind and the allowed ones."""
+    kind = claim.get("kind")
+    fn = KINDS.get(kind) if isinstance(kind, str) else None
+    if fn is None:
+        raise BadInput(f"published.yaml: claim {claim.get('id', '?')}: unknown kind {kind!r}; allowed: "
+                       f"{', '.join(KINDS)}")
+    return fn
+
+
+def decide(claim: Mapping[str, Any], published: Mapping[str, Any], run: R.RunData, confidence: float) -> Verdict:
+    """Gather the reproduced data a claim's `subject` names and apply its kind's check."""
+    return check_kind(claim)(Claim(claim, published, run, confidence))

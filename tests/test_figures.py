@@ -7,7 +7,7 @@ import json
 import pytest
 
 from cpreplicate.errors import BadInput
-from cpreplicate.report import RunData
+from cpreplicate.rundata import RunData
 from cpreplicate.figures import figure_catalog, moving_average, render_figures, representative_seed
 
 
@@ -15,8 +15,9 @@ def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
     a = render_figures(synthetic_data, tmp_path / "a", window=10)
     b = render_figures(synthetic_data, tmp_path / "b", window=10)
     csvs = [p for p in a if p.suffix == ".csv"]
-    a = [p for p in a if p.suffix != ".csv"]
-    b = [p for p in b if p.suffix != ".csv"]
+    assert a[-1].name == b[-1].name == "manifest.json" and a[-1].read_bytes() == b[-1].read_bytes()
+    a = [p for p in a if p.suffix not in (".csv", ".json")]
+    b = [p for p in b if p.suffix not in (".csv", ".json")]
     names = sorted(p.name for p in a)
     # the DVC plots data: one all-seeds learning curve per gamma
     assert sorted(p.name for p in csvs) == sorted({f"gamma-{g!r}.csv" for g in RunData(synthetic_data).gammas()})
@@ -69,3 +70,20 @@ def test_representative_seed_in_fixture_matches_summary(synthetic_data):
 
 def test_moving_average():
     assert list(moving_average([10, 20, 30, 40], 2)) == [10, 15, 25, 35]
+
+
+def test_manifest_lists_what_was_written_and_why_not(make_data, tmp_path):
+    from cpreplicate import formats as F
+
+    data = make_data(learn_at={1.0: 40, 0.99: 50}, diverged={0.99: [2]})
+    out = render_figures(data, tmp_path / "figs")
+    manifest = F.load(F.FigureManifest, tmp_path / "figs" / "manifest.json")
+    catalog = {f["name"]: f for f in figure_catalog()}
+    names = [f.name for f in manifest.figures]
+    assert names == ["figure4", "figure4-all-seeds", "episodes-to-solve", "baseline-returns"]
+    assert {p.name for p in out} >= {f"{n}.{ext}" for n in names for ext in ("png", "pdf")}
+    for f in manifest.figures:
+        assert (f.title, f.caption) == (catalog[f.name]["title"], catalog[f.name]["caption"])
+        assert 0 < f.width_fraction <= 1
+    assert {s.name: s.reason for s in manifest.not_rendered} == {
+        "figure5": "no gamma < 0.5 with learning curves", "figure5-all-seeds": "no gamma < 0.5 with learning curves"}

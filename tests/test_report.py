@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -194,3 +197,143 @@ def test_rendering_twice_gives_identical_files(synthetic_data, paper_dir, tmp_pa
     first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, tmp_path / "params.yaml")]
     second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, tmp_path / "params.yaml")]
     assert first == second and all(len(b) > 1000 for b in first)
+
+
+# --- diverged learners (item 5) ----------------------------------------------------------
+
+
+def test_diverged_seeds_are_counted_and_named(make_data, paper_dir, tmp_path):
+    data = make_data(diverged={1.0: [1]})
+    md = render(data, paper_dir, tmp_path)
+    train = pipe_tables(md)["Training"]
+    head = train[0]
+    row = {r[0]: r for r in train[1:]}["1.0"]
+    assert row[head.index("diverged")] == "1/3"
+    assert row[head.index("solved (Gym rule)")] == "2/3 (67%)"  # a diverged run counts as not solved
+    assert {r[0]: r for r in train[1:]}["0.5"][head.index("diverged")] == "0/3"
+    claims = {re.match(r"`([^`]+)`", r[0]).group(1): r for r in pipe_tables(md)["Claims checklist"][1:]}
+    for cid in ("reinforce-eval-gamma1", "reinforce-train-episodes", "gamma-ordering-episodes"):
+        assert "1 diverged seed" in claims[cid][-1] and "gamma 1.0: seed 1" in claims[cid][-1], cid
+    assert "diverged" not in claims["baseline-mean"][-1]
+
+
+# --- provenance (item 22) ----------------------------------------------------------------
+
+
+def _git(repo: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=repo, check=True, capture_output=True, text=True).stdout.strip()
+
+
+@pytest.fixture
+def code_repo(tmp_path) -> Path:
+    repo = tmp_path / "repo"
+    (repo / "cpreplicate").mkdir(parents=True)
+    (repo / "cpreplicate" / "x.py").write_text("x = 1\n")
+    (repo / "params.yaml").write_text("{}\n")
+    _git(repo, "init", "-q")
+    _git(repo, "-c", "user.email=t@example.invalid", "-c", "user.name=t", "add", ".")
+    _git(repo, "-c", "user.email=t@example.invalid", "-c", "user.name=t", "commit", "-qm", "code")
+    return repo
+
+
+def test_report_names_the_code_commit_and_flags_a_dirty_tree(synthetic_data, paper_dir, tmp_path, code_repo,
+                                                            monkeypatch):
+    monkeypatch.chdir(code_repo)
+    code = _git(code_repo, "rev-parse", "HEAD")
+    clean = render(synthetic_data, paper_dir, tmp_path)
+    assert f"code commit: `{code}`" in clean and "dirty" not in clean
+    # committing outputs (not code) keeps the named commit: a clean re-run gives the same bytes
+    (code_repo / "report.md").write_text(clean)
+    _git(code_repo, "-c", "user.email=t@example.invalid", "-c", "user.name=t", "add", "report.md")
+    _git(code_repo, "-c", "user.email=t@example.invalid", "-c", "user.name=t", "commit", "-qm", "outputs")
+    assert render(synthetic_data, paper_dir, tmp_path) == clean
+    (code_repo / "cpreplicate" / "x.py").write_text("x = 2\n")
+    dirty = render(synthetic_data, paper_dir, tmp_path)
+    assert f"**Warning, dirty: results may not match commit {code}:**" in dirty
+    assert "uncommitted changes: cpreplicate/x.py" in dirty
+    tex = (paper_dir / "report.tex").read_text()
+    assert f"Warning, dirty: results may not match commit {code}" in tex
+
+
+def test_provenance_without_git_says_unknown(synthetic_data, paper_dir, tmp_path, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path / "no-bin"))
+    md = render(synthetic_data, paper_dir, tmp_path)
+    assert "code commit: `unknown` (unknown: no git" in md and "Warning" not in md
+
+
+# --- structure (item 23) -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("module, forbidden", [
+    ("cpreplicate.report", ("cpreplicate.figures", "matplotlib")),
+    ("cpreplicate.figures", ("cpreplicate.report", "jinja2")),
+])
+def test_report_and_figures_do_not_import_each_other(module, forbidden):
+    code = f"import sys, {module}; print([m for m in {list(forbidden)!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": str(REPO)}).stdout.strip()
+    assert out == "[]", out
+
+
+def test_report_reads_the_figures_manifest(synthetic_data, paper_dir, tmp_path):
+    render_figures(synthetic_data, paper_dir / "figures")
+    manifest = json.loads((paper_dir / "figures" / "manifest.json").read_text())
+    md = render(synthetic_data, paper_dir, tmp_path)
+    for f in manifest["figures"]:
+        assert f"### {f['title']}" in md and f"*{f['caption']}*" in md and f"(figures/{f['png']})" in md
+    manifest["figures"][0]["title"] = "A title only the manifest knows"
+    (paper_dir / "figures" / "manifest.json").write_text(json.dumps(manifest))
+    assert "### A title only the manifest knows" in render(synthetic_data, paper_dir, tmp_path)
+    (paper_dir / "figures" / "figure4.pdf").unlink()
+    with pytest.raises(BadInput, match=r"manifest\.json: lists figure4\.pdf, but .* does not exist"):
+        render(synthetic_data, paper_dir, tmp_path)
+    (paper_dir / "figures" / "manifest.json").unlink()
+    assert "No figures: " in render(synthetic_data, paper_dir, tmp_path)
+
+
+def test_unknown_claim_kind_names_the_allowed_ones(synthetic_data, paper_dir, tmp_path):
+    from cpreplicate import verdicts as V
+
+    pub = yaml.safe_load((paper_dir / "published.yaml").read_text())
+    pub["claims"][0]["kind"] = "vibes"
+    (paper_dir / "published.yaml").write_text(yaml.safe_dump(pub))
+    with pytest.raises(BadInput, match=r"unknown kind 'vibes'; allowed: mean_in_ci, below_threshold, .*outperforms"):
+        render(synthetic_data, paper_dir, tmp_path)
+    assert set(V.KINDS) == {c["kind"] for c in PUBLISHED["claims"]} and callable(V.KINDS["monotone"])
+
+
+def test_task_numbers_come_from_cartpole_only():
+    """No literal 200, 195 or (Gym's window) 100 in the data/report code or the fixtures;
+    a percentage's * 100 is not the window."""
+    import io
+    import tokenize
+
+    files = [REPO / "cpreplicate" / f"{m}.py" for m in
+             ("report", "figures", "verdicts", "evaluate", "stats", "rundata", "formats")] + [REPO / "tests" / "conftest.py"]
+    for path in files:
+        toks = list(tokenize.generate_tokens(io.StringIO(path.read_text()).readline))
+        for prev, tok in zip([None] + toks, toks):
+            if tok.type != tokenize.NUMBER:
+                continue
+            value = float(tok.string.replace("_", ""))
+            if value in (195.0, 200.0, 99.0) or (value == 100.0 and not (prev and prev.string == "*")):
+                raise AssertionError(f"{path.name}:{tok.start[0]}: literal {tok.string}")
+
+
+def test_published_constants_are_cartpoles():
+    from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+
+    c = PUBLISHED["constants"]
+    assert (c["episode_cap"]["value"], c["gym_threshold"]["value"], c["gym_trials"]["value"]) == (
+        MAX_STEPS, SOLVE_THRESHOLD, GYM_WINDOW)
+
+
+def test_modes_and_median_rule_are_defined_once():
+    import cpreplicate.evaluate as E
+    import cpreplicate.figures as Fig
+    import cpreplicate.report as Rep
+    from cpreplicate import formats, rundata
+
+    assert E.MODES is formats.EVAL_MODES and not hasattr(Rep, "EVAL_MODES")
+    assert Fig.representative_seed is rundata.representative_seed is Rep.representative_seed
+    assert rundata.REPRESENTATIVE_RULE in Fig.figure_catalog()[0]["caption"]

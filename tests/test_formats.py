@@ -1,0 +1,188 @@
+"""The schema (cpreplicate.formats), its documentation, and the readers that apply it."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+
+import pytest
+
+from conftest import REPO
+from cpreplicate.errors import BadInput
+
+DOCS = (REPO / "docs" / "formats.md").read_text()
+
+
+def _doc_tables() -> dict[str, set[str]]:
+    """Model name -> the field names of the first table under a heading naming it (`Model`)."""
+    out: dict[str, set[str]] = {}
+    model, rows = None, None
+    for line in DOCS.splitlines() + [""]:
+        m = re.match(r"#+ .*\(`(\w+)`\)\s*$", line)
+        if m:
+            model, rows = m.group(1), None
+            continue
+        if model and line.startswith("|"):
+            rows = [] if rows is None else rows
+            rows.append(line)
+        elif model and rows is not None:
+            out[model] = {re.match(r"\|\s*`([^`]+)`", r).group(1) for r in rows[2:]}
+            model, rows = None, None
+    return out
+
+
+def test_docs_describe_exactly_the_schema():
+    from cpreplicate import formats as F
+
+    tables = _doc_tables()
+    for model in F.MODELS:
+        assert model.__name__ in tables, f"docs/formats.md has no table for {model.__name__}"
+        assert tables[model.__name__] == set(model.model_fields), model.__name__
+        for name, field in model.model_fields.items():
+            assert field.description, f"{model.__name__}.{name} has no docstring"
+    assert set(tables) == {m.__name__ for m in F.MODELS}
+    for header in (F.CURVES_HEADER, F.RETURNS_HEADER, F.PLOTS_HEADER):
+        assert f"`{','.join(header)}`" in DOCS
+    for value in F.STOPPED:
+        assert f'"{value}"' in DOCS
+    assert "formats.py" in DOCS
+
+
+def test_models_are_strict_and_closed():
+    from pydantic import ValidationError
+
+    from cpreplicate import formats as F
+
+    good = {"episodes": 120, "solved_gym": 3, "solved_ema": None, "first_perfect": 90, "env_steps": 9000,
+            "stopped": "gym"}
+    F.TrainSeed.model_validate(good)
+    F.TrainSeed.model_validate({**good, "stopped": "diverged"})
+    for bad in ({**good, "episodes": True}, {**good, "episodes": "120"}, {**good, "stopped": "nan"},
+                {**good, "extra": 1}, {k: v for k, v in good.items() if k != "solved_ema"},
+                {**good, "solved_gym": 50},  # 50 + 100 > 120 episodes
+                {**good, "env_steps": 120 * 201}, {**good, "stopped": "gym", "solved_gym": None}):
+        with pytest.raises(ValidationError):
+            F.TrainSeed.model_validate(bad)
+    with pytest.raises(ValidationError):
+        F.Timing.model_validate({"wall_seconds": float("nan"), "threads": 1})
+    with pytest.raises(ValidationError):
+        F.Timing.model_validate({"wall_seconds": 3.0, "threads": 1, "per_seed_wall_seconds": {}})
+
+
+def test_synthetic_tree_reads_back(synthetic_data):
+    from cpreplicate.rundata import RunData
+
+    run = RunData(synthetic_data)
+    assert run.gammas() == [1.0, 0.5, 0.1]
+    for g in run.gammas():
+        assert sorted(run.curves(g)) == run.summary(g).seed_ids() == [0, 1, 2]
+        assert run.timing(g).threads == 1
+    assert run.evaluation(0.1) is None and run.evaluation(1.0).trials == 100
+    assert run.baseline("paper").returns.size == run.baseline("paper").metrics.trials
+
+
+def _summary(data, g="gamma-1.0"):
+    path = data / "train" / g / "summary.json"
+    return path, json.loads(path.read_text())
+
+
+def test_summary_with_a_field_the_engine_never_writes_is_an_error(synthetic_data):
+    """The old fixture wrote summary.json `timing`; the engine writes timing.json instead."""
+    from cpreplicate.rundata import RunData
+
+    path, s = _summary(synthetic_data)
+    s["timing"] = {"wall_seconds": 1.0, "per_seed_wall_seconds": {"0": 1.0}}
+    path.write_text(json.dumps(s))
+    with pytest.raises(BadInput, match=r"summary\.json.*timing"):
+        RunData(synthetic_data).summary(1.0)
+
+
+@pytest.mark.parametrize("cut", ["line", "inside-line"])
+def test_cut_curves_csv_is_an_error_not_fewer_seeds(make_data, cut):
+    """A curves.csv cut at a line boundary used to read as fewer seeds (5 instead of 10)."""
+    from cpreplicate.rundata import RunData
+
+    data = make_data(seeds=tuple(range(10)), learn_at={1.0: 40})
+    path = data / "train" / "gamma-1.0" / "curves.csv"
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    if cut == "line":
+        path.write_text("".join(lines[: len(lines) // 2]))
+        match = r"curves\.csv: seed \d has \d+ episodes, summary\.json says \d+"
+    else:
+        path.write_text(text[:-2])  # "...,200\n" -> "...,20": still a number, but no newline
+        match = r"curves\.csv: the last line .* does not end in a newline"
+    with pytest.raises(BadInput, match=match):
+        RunData(data).curves(1.0)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda rows: rows[:1] + [rows[2], rows[1]] + rows[3:], "expected 1"),  # episodes out of order
+    (lambda rows: rows[:1] + ["0,1,201"] + rows[2:], "steps 201 is outside 1..200"),
+    (lambda rows: rows[:1] + ["0,1,0"] + rows[2:], "steps 0 is outside 1..200"),
+    (lambda rows: rows[:1] + ["0,1,5.0"] + rows[2:], "not 3 comma-separated integers"),
+    (lambda rows: ["seed,episode,return"] + rows[1:], "header must be seed,episode,steps"),
+    (lambda rows: rows + ["9,1,10"], "seed 9 is not in summary.json"),
+    (lambda rows: rows[:1] + ["0,1,13"] + rows[2:] if rows[1] != "0,1,13" else rows[:1] + ["0,1,14"] + rows[2:],
+     "steps sum to"),
+])
+def test_curves_csv_rules(synthetic_data, edit, match):
+    from cpreplicate.rundata import RunData
+
+    path = synthetic_data / "train" / "gamma-1.0" / "curves.csv"
+    path.write_text("\n".join(edit(path.read_text().splitlines())) + "\n")
+    with pytest.raises(BadInput, match=match):
+        RunData(synthetic_data).curves(1.0)
+
+
+def test_returns_csv_checked_against_metrics(synthetic_data):
+    from cpreplicate.rundata import RunData
+
+    path = synthetic_data / "baseline" / "paper" / "returns.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:51]))
+    with pytest.raises(BadInput, match=r"returns\.csv: 50 trials, metrics\.json says 100"):
+        RunData(synthetic_data).baseline("paper")
+
+
+def test_eval_file_checked_against_its_run(synthetic_data):
+    """An eval file of another (older, larger) run of the gamma is an error, not data."""
+    from cpreplicate.rundata import RunData
+
+    path = synthetic_data / "eval" / "gamma-1.0.json"
+    ev = json.loads(path.read_text())
+    for mode in ev["modes"].values():
+        mode["per_seed"]["7"] = mode["per_seed"]["0"]
+        mode["across_seeds"]["n"] = 4
+    path.write_text(json.dumps(ev))
+    with pytest.raises(BadInput, match=r"gamma-1\.0\.json: modes\.\w+ evaluates seeds 0, 1, 2, 7 but .*lists 0, 1, 2"):
+        RunData(synthetic_data).evaluation(1.0)
+    del ev["modes"]["sample"]["per_seed"]["0"]["stopped"]
+    path.write_text(json.dumps(ev))
+    with pytest.raises(BadInput, match=r"gamma-1\.0\.json: not a valid EvalRun .*stopped: Field required"):
+        RunData(synthetic_data).evaluation(1.0)
+
+
+def test_names_of_the_tree_are_checked(synthetic_data):
+    from cpreplicate.rundata import RunData
+
+    shutil.copytree(synthetic_data / "train" / "gamma-1.0", synthetic_data / "train" / "gamma-1")
+    with pytest.raises(BadInput, match=r"gamma-1: .*must be gamma-1\.0"):
+        RunData(synthetic_data)
+    shutil.rmtree(synthetic_data / "train" / "gamma-1")
+    (synthetic_data / "train" / "gamma-1.0" / "seed-5").mkdir()
+    with pytest.raises(BadInput, match=r"seed-5: not a seed of .*summary\.json \(its seeds: 0, 1, 2\)"):
+        RunData(synthetic_data).summary(1.0)
+
+
+def test_report_refuses_a_cut_curves_file(make_data, paper_dir, tmp_path):
+    from cpreplicate.report import render_report
+
+    data = make_data(seeds=tuple(range(10)))
+    path = data / "train" / "gamma-0.5" / "curves.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[: len(lines) // 2]))
+    with pytest.raises(BadInput, match=r"gamma-0\.5/curves\.csv: seed"):
+        render_report(data, paper_dir, tmp_path / "params.yaml")
+    assert not (paper_dir / "report.md").exists()
