@@ -22,7 +22,8 @@ from cpreplicate.cartpole import ENV_ID, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import CONTROLLER_NAMES
 from cpreplicate.controllers import get_controller
 from cpreplicate.errors import BadInput
-from cpreplicate.files import check_output_dir, write_csv_atomic, write_json_atomic
+from cpreplicate import formats as F
+from cpreplicate.files import check_output_dir, staged_dir, write_csv_atomic
 from cpreplicate.stats import describe
 
 GYM_ERROR_DIVISOR = 9.0  # Gym's old "error" = std / (sqrt(100) - 1)
@@ -115,13 +116,11 @@ def run_baseline(controller: str, trials: int = 100, seed: int = 0, out: Path | 
     env_seeds = [derive_env_seed(seed, i) for i in range(trials)]
     returns = run_episodes(act, env_seeds)
     metrics = metrics_from_returns(controller, trials, seed, returns)
+    checked = F.validate(F.BaselineMetrics, metrics, out / F.METRICS_NAME)
 
-    write_csv_atomic(
-        out / "returns.csv",
-        ["trial", "env_seed", "return"],
-        [(i, s, r) for i, (s, r) in enumerate(zip(env_seeds, returns))],
-    )
-    write_json_atomic(out / "metrics.json", metrics)
+    with staged_dir(out) as tmp:  # both files replace the old ones together
+        write_csv_atomic(tmp / F.RETURNS_NAME, F.RETURNS_HEADER, [(i, s, r) for i, (s, r) in enumerate(zip(env_seeds, returns))])
+        F.write(tmp / F.METRICS_NAME, checked)
     return metrics
 
 

@@ -19,6 +19,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from cpreplicate.errors import BadInput
 
 CONTROLLER_NAMES = ("paper", "pole-and-cart", "lqr")
+EVAL_MODES = ("sample", "greedy")
+"""Evaluation modes: sample acts as the stochastic policy does (the paper); greedy takes the
+likelier action."""
 DEFAULT_PARAMS = Path("params.yaml")
 
 
@@ -54,7 +57,7 @@ class _Block(BaseModel):
 class BaselineParams(_Block):
     """`baseline:` block."""
 
-    controllers: list[Literal["paper", "pole-and-cart", "lqr"]] = list(CONTROLLER_NAMES)
+    controllers: list[Literal[CONTROLLER_NAMES]] = list(CONTROLLER_NAMES)
     """Controllers the baseline stage evaluates."""
     trials: int = Field(100, ge=1)
     """Episodes per controller (the paper used 100)."""
@@ -116,7 +119,7 @@ class EvaluateParams(_Block):
 
     trials: int = Field(100, ge=1)
     """Evaluation episodes per seed and mode (the paper's 100 trials)."""
-    mode: Literal["sample", "greedy", "both"] = "both"
+    mode: Literal[(*EVAL_MODES, "both")] = "both"
     """sample: act as the stochastic policy does (the paper); greedy: the likelier action."""
     seed: int = Field(0, ge=0)
     """Base seed of the evaluation environments (disjoint from every training stream)."""

@@ -22,16 +22,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
-from cpreplicate.config import CONTROLLER_NAMES, TrainParams, check_gamma
+from cpreplicate.config import CONTROLLER_NAMES, EVAL_MODES, TrainParams, check_gamma
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_json_atomic
 
 # --- vocabularies, defined once --------------------------------------------------------
 
-EVAL_MODES = ("sample", "greedy")
-"""Evaluation modes: sample acts as the stochastic policy does (the paper); greedy takes the
-likelier action."""
-EvalMode = Literal["sample", "greedy"]
+EvalMode = Literal[EVAL_MODES]
 
 DIVERGED = "diverged"
 STOPPED = ("gym", "ema", "max_episodes", DIVERGED)
@@ -297,7 +294,7 @@ class EvalSingle(_Format):
 class BaselineMetrics(_Format):
     """data/baseline/<controller>/metrics.json."""
 
-    controller: Literal["paper", "pole-and-cart", "lqr"]
+    controller: Literal[CONTROLLER_NAMES]
     """The controller (paper, pole-and-cart, lqr)."""
     trials: PosInt
     """Episodes run (rows of returns.csv)."""
@@ -317,9 +314,6 @@ class BaselineMetrics(_Format):
     """Gym's old error, std / 9."""
     solved: bool
     """Whether the mean reaches Gym's threshold of 195."""
-
-
-assert set(CONTROLLER_NAMES) == set(BaselineMetrics.model_fields["controller"].annotation.__args__)  # one list
 
 
 # --- paper/figures/manifest.json ---------------------------------------------------------

@@ -469,7 +469,7 @@ def _environments(templates_dir: Path):
 def render_report(
     data_dir: Path | str = Path("data"),
     paper_dir: Path | str = Path("paper"),
-    params_path: Path | str = Path("params.yaml"),
+    params_path: Path | str | None = None,
 ) -> list[Path]:
     """Write <paper_dir>/report.md and <paper_dir>/report.tex from <paper_dir>/templates/,
     with the published numbers of <paper_dir>/published.yaml and the figures of

@@ -46,7 +46,8 @@ def pipe_tables(md: str) -> dict[str, list[list[str]]]:
 
 
 def render(data: Path, paper: Path, tmp_path: Path) -> str:
-    md, tex = render_report(data, paper, tmp_path / "params.yaml")
+    params = tmp_path / "params.yaml"
+    md, tex = render_report(data, paper, params if params.exists() else None)
     assert md == paper / "report.md" and tex == paper / "report.tex"
     return md.read_text()
 
@@ -142,7 +143,7 @@ def test_errata_section(synthetic_data, paper_dir, tmp_path):
 
 def test_missing_inputs_raise_badinput(synthetic_data, paper_dir, tmp_path):
     with pytest.raises(BadInput, match="no-such-data"):
-        render_report(tmp_path / "no-such-data", paper_dir, tmp_path / "params.yaml")
+        render_report(tmp_path / "no-such-data", paper_dir, None)
     with pytest.raises(BadInput, match="published.yaml"):
         build_context(synthetic_data, Params(), tmp_path / "nope" / "published.yaml", tmp_path / "figs")
 
@@ -171,7 +172,7 @@ def test_no_published_number_is_restated_in_code_or_templates():
 def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     (paper_dir / "errata.yaml").write_text("- {where: 'Sec. 4', printed: '50% & #1', corrected: 'x_1', why: '~ test {a}'}\n")
     render_figures(synthetic_data, paper_dir / "figures")
-    render_report(synthetic_data, paper_dir, tmp_path / "params.yaml")
+    render_report(synthetic_data, paper_dir, None)
     tex = (paper_dir / "report.tex").read_text()
     assert tex.count(r"\includegraphics") == 6
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
@@ -194,8 +195,8 @@ def test_wall_time_from_timing_json(synthetic_data, paper_dir, tmp_path):
 
 
 def test_rendering_twice_gives_identical_files(synthetic_data, paper_dir, tmp_path):
-    first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, tmp_path / "params.yaml")]
-    second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, tmp_path / "params.yaml")]
+    first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
+    second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
     assert first == second and all(len(b) > 1000 for b in first)
 
 
