@@ -1,0 +1,47 @@
+"""SIGINT/SIGTERM as a flag that long-running loops poll, instead of an exception.
+
+Python runs a signal handler between bytecodes, wherever the main thread is. The default
+SIGINT handler raises KeyboardInterrupt there, which may be inside a torch or numba
+callback (C++ then aborts with `pybind11::error_already_set`) or halfway through a file
+write. `InterruptFlag` only records the signal; the training loop checks it between
+episodes, saves a checkpoint and stops cleanly.
+
+This module imports nothing heavy, so the CLI can install the flag first thing, before
+torch and numba take their ~0.6 s to import, and hand it to `reinforce.train`.
+"""
+
+from __future__ import annotations
+
+import signal
+from types import FrameType
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class InterruptFlag:
+    """Context manager: while active, SIGINT/SIGTERM set `signum` (the last signal
+    received) instead of interrupting. The previous handlers come back on exit."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, object] = {}
+
+    def __enter__(self) -> "InterruptFlag":
+        for sig in SIGNALS:
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: signals go to the main thread anyway
+                pass
+        return self
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:  # noqa: ARG002
+        self.signum = signum
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)  # type: ignore[arg-type]
+        self._old.clear()
+
+    @property
+    def raised(self) -> bool:
+        return self.signum is not None
