@@ -183,6 +183,9 @@ class Episodes:
     mask: np.ndarray  # (N, 200) bool
     drop: np.ndarray | None  # (N, 200, 128) dropout scale (0 or 1/(1-p)) or None
     lengths: np.ndarray  # (N,) steps = return of each episode
+    # (N, 200) float64: step t took action 1 iff logit_gap > threshold[n, t]; kept so a
+    # test can check the compiled policy against the differentiated one (not needed to learn)
+    threshold: np.ndarray | None = None
 
     def select(self, which: np.ndarray | slice, t: int) -> "Episodes":
         """Learners `which`, steps 0..t-1 only (t >= their lengths loses nothing)."""
@@ -255,7 +258,7 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
     c = np.ascontiguousarray
     _play(c(params["0.weight"]), c(params["0.bias"]), c(params["2.weight"]), c(params["2.bias"]), state0, threshold, drop, obs, actions, lengths)
     mask = np.arange(MAX_STEPS) < lengths[:, None]
-    return Episodes(obs.astype(dtype), actions, mask, drop if dropout > 0 else None, lengths)
+    return Episodes(obs.astype(dtype), actions, mask, drop if dropout > 0 else None, lengths, threshold)
 
 
 # --------------------------------------------------------------------------------------
@@ -270,13 +273,14 @@ def episode_returns(mask: np.ndarray, gamma: float, normalize: bool) -> np.ndarr
     g[:, :t] = discounted_returns(mask[:, :t].astype(np.float64), gamma, mask[:, :t])
     if not normalize:
         return g
-    # Sums over time run on the (T, N) transpose: numpy then accumulates step by step in
-    # order, so trailing padding (exact zeros) cannot regroup a learner's sum.
-    gt, mt = np.ascontiguousarray(g.T), np.ascontiguousarray(mask.T)
-    n = mt.sum(axis=0)
-    mean = gt.sum(axis=0) / n
-    dev = (gt - mean) * mt
-    std = np.sqrt((dev * dev).sum(axis=0) / np.maximum(n - 1, 1))
+    # Sums over time are the last entry of a cumulative sum: that adds step after step in
+    # order whatever the batch size. (`sum` does not: numpy sums pairwise when the summed
+    # axis is its inner loop, which it is for a batch of one, so a learner alone and in a
+    # batch would get different float64 returns.) Trailing padding adds exact zeros.
+    n = mask.sum(axis=1)
+    mean = np.cumsum(g, axis=1)[:, -1] / n
+    dev = (g - mean[:, None]) * mask
+    std = np.sqrt(np.cumsum(dev * dev, axis=1)[:, -1] / np.maximum(n - 1, 1))
     return np.where(mask, (g - mean[:, None]) / (std[:, None] + EPS), 0.0)
 
 
