@@ -6,7 +6,8 @@ Reads top to bottom:
      parameter matrix, so one numpy/torch call serves all learners
   3. `rollout`: one CartPole-v0 episode for every active learner (compiled `_play`)
   4. `update`: Eq. 3 returns, Eq. 23 loss, one optimizer step per learner per episode
-  5. `train`: the loop, stop rules, checkpoints, and the output files
+  5. `train`: stop rules (and divergence), the input checks, checkpoints, memory-bounded
+     chunks of seeds, and the output directory, written whole
 
 Why it is fast: the per-step loop (policy forward, sampling, CartPole physics) is one
 compiled function over all learners (numba), so a step costs well under a microsecond per
@@ -17,18 +18,27 @@ Why a learner does not depend on its batch-mates: every per-learner array has a 
 that depends on that learner alone (its episode padded to one of PAD_LENGTHS, its
 parameters padded to a multiple of 16 floats), each learner draws a fixed number of random
 numbers per episode from its own generators, and batched matmuls and element-wise
-kernels compute each learner's slice with the same arithmetic whatever N is (with
-threads=1; tests/test_reinforce.py pins solo == batch, benchmarks/agreement.py checks a
-whole 10,000-episode run).
+kernels compute each learner's slice with the same arithmetic whatever N is, and sums
+over a learner's steps run in one fixed order (with threads=1; the tests pin solo == batch
+for every dtype and backend, benchmarks/agreement.py checks a whole 10,000-episode run).
+That is also why a large seed set can be trained chunk after chunk with the same results.
 """
 
 from __future__ import annotations
 
+import contextlib
+import csv
 import ctypes
+import functools
+import hashlib
+import io
+import itertools
 import math
+import numbers
+import os
 import platform
-import signal
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -44,7 +54,8 @@ from cpreplicate.backprop import PARAM_SHAPES, discounted_returns
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
-from cpreplicate.files import write_bytes_atomic, write_csv_atomic, write_json_atomic
+from cpreplicate.files import check_output_dir, staged_dir, write_bytes_atomic, write_json_atomic
+from cpreplicate.signals import InterruptFlag
 
 HIDDEN = 128
 EPS = float(np.finfo(np.float32).eps)  # the PyTorch example's eps in (G - mean) / (std + eps)
@@ -331,8 +342,11 @@ def _gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarra
 
     np_rows = rows.detach().numpy()
     if ep.drop is not None:
-        raise BadInput("backend 'numpy' supports dropout 0 only; use backend 'torch' for dropout > 0")
-    return pack(backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns.astype(np_rows.dtype), ep.mask))
+        raise BadInput(_NUMPY_NO_DROPOUT)
+    # A diverging learner overflows (exp, matmul); that is found after the step, per learner
+    with np.errstate(over="ignore", invalid="ignore"):
+        grads = backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns.astype(np_rows.dtype), ep.mask)
+    return pack(grads)
 
 
 def make_optimizer(name: str, param: torch.Tensor, lr: float) -> torch.optim.Optimizer:
@@ -380,7 +394,7 @@ class Learner:
     streams: Streams
     steps: list[int] = field(default_factory=list)
     running: float = 10.0
-    stopped: str | None = None  # "ema", "gym" or "max_episodes"
+    stopped: str | None = None  # "ema", "gym", "max_episodes" or "diverged"
 
     def record(self, length: int, stop: str) -> None:
         self.steps.append(length)
@@ -392,23 +406,116 @@ class Learner:
 
 
 @dataclass
+class Finished:
+    """What the output files need of a learner that has stopped learning."""
+
+    seed: int
+    steps: np.ndarray  # int16: the length of every episode it played
+    stopped: str
+    running: float
+    row: torch.Tensor  # (ROW,) its final parameters
+
+
+@dataclass
 class Progress:
     episode: int
     max_episodes: int
     active: int
     solved: int
     total: int
-    recent_mean: float  # mean over learners of the running reward 0.05 R + 0.95 running
+    recent_mean: float  # mean of the running reward 0.05 R + 0.95 running over the learners so far
+    chunk: int = 0  # the batch of seeds under way (0-based), when a seed set is split (MEMORY_BUDGET)
+    chunks: int = 1
 
 
 class Interrupted(Exception):
-    """Raised after a checkpoint was saved because of SIGINT/SIGTERM."""
+    """SIGINT/SIGTERM stopped training. `checkpoint` holds the run so far (None: no
+    episode had been played and nothing was saved); `signum` is the signal, so a CLI can
+    exit with the shell's code for it, `exit_code` = 128 + signum."""
 
-    def __init__(self, checkpoint: Path, episode: int, signum: int):
-        super().__init__(f"interrupted at episode {episode}; checkpoint saved to {checkpoint}")
-        self.checkpoint, self.episode, self.signum = checkpoint, episode, signum
+    def __init__(self, checkpoint: Path | None, episode: int, signum: int, chunk: int = 0, chunks: int = 1):
+        where = f"at episode {episode}" + (f" of seed batch {chunk + 1}/{chunks}" if chunks > 1 else "")
+        if checkpoint is None:
+            msg = f"interrupted by signal {signum} before training started; nothing was saved"
+        else:
+            msg = f"interrupted {where}; checkpoint saved to {checkpoint}"
+        super().__init__(msg)
+        self.checkpoint, self.episode, self.signum, self.chunk = checkpoint, episode, signum, chunk
+        self.exit_code = 128 + signum
 
 
+# --------------------------------------------------------------------------------------
+# Inputs, and how many learners train at once
+# --------------------------------------------------------------------------------------
+# A run's seeds are trained in batches ("chunks") of as many learners as fit MEMORY_BUDGET
+# bytes of working memory. A learner's run depends on its seed and the settings alone
+# (solo == batch), so the split changes no result, only the peak memory; the budget is a
+# fixed constant so that a run never depends on the machine.
+MEMORY_BUDGET = 1 << 30
+# The finished learners' curves and final parameters stay in memory until the output is
+# written (and go into each checkpoint), and a run writes one directory per seed: this
+# bounds both.
+MAX_SEEDS = 10_000
+
+_NUMPY_NO_DROPOUT = "backend 'numpy' supports dropout 0 only; use backend 'torch' for dropout > 0"
+
+
+def bytes_per_learner(params: TrainParams) -> int:
+    """An upper estimate of what one learner adds to the peak memory of a batch (measured
+    peaks are about half of it): the update's activations and their gradients for a
+    200-step episode, dropout's per-step uniforms, parameter copies and Adam's moments,
+    the episode buffers, its curve and its Python objects."""
+    item = np.dtype(params.dtype).itemsize
+    activations = 8 * MAX_STEPS * HIDDEN * item  # hidden layer in autograd/backprop.py, forward and backward
+    dropout = 3 * MAX_STEPS * HIDDEN * 8 if params.dropout > 0 else 0  # uniforms (float64), mask, scale
+    rows = 8 * ROW * item  # param, grad, Adam moments, final and pre-step rows, compaction copies
+    episode = MAX_STEPS * (4 * 4 + 4 * item + 8 + 8 * 8)  # obs, actions, thresholds, returns
+    curve = 8 * params.max_episodes  # the list of episode lengths
+    return activations + dropout + rows + episode + curve + 4096
+
+
+def plan_chunks(n_seeds: int, params: TrainParams) -> list[int]:
+    """Sizes of the successive batches that `n_seeds` learners train in."""
+    size = max(1, MEMORY_BUDGET // bytes_per_learner(params))
+    return [min(size, n_seeds - start) for start in range(0, n_seeds, size)]
+
+
+def check_seeds(seeds) -> list[int]:
+    """The run's seeds in increasing order; BadInput (one line) for a set that cannot be
+    trained. A repeated seed would train the same learner twice."""
+    if hasattr(seeds, "__len__") and len(seeds) > MAX_SEEDS:  # before a huge list exists
+        raise BadInput(f"{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
+    seeds = list(seeds)
+    if not seeds:
+        raise BadInput("no seeds given; give at least one seed (an integer >= 0)")
+    if len(seeds) > MAX_SEEDS:
+        raise BadInput(f"{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0:
+            raise BadInput(f"seed {s!r} is not allowed; seeds are integers >= 0")
+    repeated = sorted(s for s, count in Counter(int(s) for s in seeds).items() if count > 1)
+    if repeated:
+        shown = ", ".join(map(str, repeated[:10])) + (", ..." if len(repeated) > 10 else "")
+        raise BadInput(f"seeds given more than once: {shown}; each seed may appear once")
+    return sorted(int(s) for s in seeds)
+
+
+def check_inputs(gamma: float, seeds, params: TrainParams) -> list[int]:
+    """Everything `train` can refuse without touching a file; returns the sorted seeds."""
+    if not 0.0 <= gamma <= 1.0:
+        raise BadInput(f"gamma {gamma} is outside [0, 1]")
+    # summary.json records lr, and strict JSON has no inf or nan. (A finite lr may still
+    # take a learner to non-finite parameters: that learner stops as "diverged".)
+    if not (math.isfinite(params.lr) and params.lr > 0):
+        raise BadInput(f"lr {params.lr} is not allowed; the learning rate must be a finite number > 0")
+    if params.backend == "numpy" and params.dropout > 0:
+        raise BadInput(_NUMPY_NO_DROPOUT)
+    return check_seeds(seeds)
+
+
+# --------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------
 def checkpoint_path(out: Path) -> Path:
     """Next to, not inside, the output directory: `dvc repro` deletes a stage's outputs
     before running it, and the checkpoint must survive that to resume."""
@@ -420,27 +527,194 @@ def _config_key(gamma: float, seeds: list[int], p: TrainParams) -> dict:
     return {"gamma": gamma, "seeds": list(seeds), **cfg}
 
 
-class _SignalFlag:
-    """Turns SIGINT/SIGTERM into a flag the loop checks between episodes."""
+# The file is this line, the SHA-256 (hex) of the payload and a newline, then the payload:
+# torch.save of plain data (tensors, dicts, lists, numbers, strings, None), which
+# torch.load(weights_only=True) reads without running any code the file could name.
+CHECKPOINT_MAGIC = b"cpreplicate checkpoint 2\n"
+_CHECKPOINT_KEYS = {"config", "plan", "chunk", "finished", "batch"}
 
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._old: dict[int, object] = {}
 
-    def __enter__(self) -> "_SignalFlag":
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._old[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread: leave signals alone
-                pass
-        return self
+def write_checkpoint(path: Path, blob: dict) -> None:
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    payload = buf.getvalue()
+    write_bytes_atomic(path, CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload)
 
-    def _handle(self, signum, frame) -> None:  # noqa: ARG002
-        self.signum = signum
 
-    def __exit__(self, *exc) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
+def _corrupt(path: Path, reason: str) -> BadInput:
+    return BadInput(f"checkpoint {path} is corrupt ({reason}); rerun with --fresh to discard it and start over")
+
+
+def read_checkpoint(path: Path) -> dict:
+    """The blob `write_checkpoint` saved; BadInput (one line, naming the file) if the file
+    is not exactly that: a flipped bit or a cut-off file must not resume into another run."""
+    corrupt = functools.partial(_corrupt, path)
+
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise corrupt(f"unreadable: {exc.strerror}") from exc
+    start = len(CHECKPOINT_MAGIC) + 65  # magic, 64 hex digits, newline
+    if not data:
+        raise corrupt("empty file")
+    if not data.startswith(CHECKPOINT_MAGIC):
+        raise corrupt("truncated header" if CHECKPOINT_MAGIC.startswith(data) else "not a cpreplicate checkpoint")
+    if len(data) < start or data[start - 1 : start] != b"\n":
+        raise corrupt("truncated header")
+    payload = data[start:]
+    if hashlib.sha256(payload).hexdigest().encode() != data[len(CHECKPOINT_MAGIC) : start - 1]:
+        raise corrupt("checksum mismatch: truncated or altered")
+    try:
+        blob = torch.load(io.BytesIO(payload), weights_only=True)
+    except Exception as exc:  # whatever the safe unpickler refuses; its advice to unpickle unsafely is not repeated
+        raise corrupt(f"not plain data: {type(exc).__name__}") from exc
+    if not isinstance(blob, dict) or not _CHECKPOINT_KEYS <= blob.keys():
+        raise corrupt("unexpected contents")
+    return blob
+
+
+def resumable_checkpoint(ckpt: Path, key: dict, resume: bool, fresh: bool) -> dict | None:
+    """The checkpoint to resume from, or None to start over. A checkpoint is an
+    interrupted run's only copy, so one that cannot be resumed stops the run (BadInput)
+    rather than being overwritten, unless `fresh` says to discard it."""
+    if fresh or not (ckpt.exists() or ckpt.is_symlink()):
+        return None
+    if not resume:
+        raise BadInput(
+            f"resuming was declined but a checkpoint exists at {ckpt}; resume it (drop --no-resume), "
+            "or delete it / pass --fresh to start over"
+        )
+    saved = read_checkpoint(ckpt)
+    if saved["config"] != key:
+        raise BadInput(
+            f"a checkpoint of another configuration exists at {ckpt}; resume with the same settings, "
+            "or delete it / pass --fresh to start over"
+        )
+    if sum(saved["plan"]) != len(key["seeds"]) or not 0 <= saved["chunk"] <= len(saved["plan"]):
+        raise _corrupt(ckpt, "its seed batches do not match its seeds")
+    return saved
+
+
+def _pack_curves(curves: list) -> dict:
+    """Episode lengths of many learners as two tensors (compact, and plain data)."""
+    lengths = torch.tensor([len(c) for c in curves], dtype=torch.int64)
+    flat = np.concatenate([np.asarray(c, dtype=np.int16) for c in curves]) if curves else np.zeros(0, np.int16)
+    return {"lengths": lengths, "steps": torch.from_numpy(flat)}
+
+
+def _unpack_curves(packed: dict) -> list[np.ndarray]:
+    return np.split(packed["steps"].numpy(), np.cumsum(packed["lengths"].numpy())[:-1]) if len(packed["lengths"]) else []
+
+
+def _pack_finished(finished: list[Finished], dtype: torch.dtype) -> dict:
+    return {
+        "seeds": [f.seed for f in finished],
+        "stopped": [f.stopped for f in finished],
+        "running": [f.running for f in finished],
+        "rows": torch.stack([f.row for f in finished]) if finished else torch.zeros((0, ROW), dtype=dtype),
+        **_pack_curves([f.steps for f in finished]),
+    }
+
+
+def _unpack_finished(packed: dict) -> list[Finished]:
+    curves = _unpack_curves(packed)
+    return [
+        Finished(seed, steps, stopped, running, row)
+        for seed, steps, stopped, running, row in zip(packed["seeds"], curves, packed["stopped"], packed["running"], packed["rows"])
+    ]
+
+
+# --------------------------------------------------------------------------------------
+# One batch of learners
+# --------------------------------------------------------------------------------------
+class Batch:
+    """The learners of one chunk of seeds. Each active learner's parameters are one row
+    of `param` (in `active` order), with one optimizer over the matrix; a learner that
+    stops leaves both, its final parameters kept in `final_rows`."""
+
+    def __init__(self, learners: list[Learner], final_rows: torch.Tensor, param: torch.Tensor, opt, active: list[int], episode: int):
+        self.learners, self.final_rows, self.param, self.opt = learners, final_rows, param, opt
+        self.active, self.episode = active, episode
+
+    @classmethod
+    def start(cls, seeds: list[int], params: TrainParams) -> "Batch":
+        learners = [Learner(s, Streams.for_seed(s)) for s in seeds]
+        rows = torch.stack([initial_row(l.streams.init_seed) for l in learners]).to(getattr(torch, params.dtype))
+        param = rows.clone()
+        return cls(learners, rows, param, make_optimizer(params.optimizer, param, params.lr), list(range(len(seeds))), 0)
+
+    @classmethod
+    def restore(cls, state: dict, seeds: list[int], params: TrainParams) -> "Batch":
+        learners = [Learner(s, Streams.for_seed(s)) for s in seeds]
+        for l, st, steps in zip(learners, state["learners"], _unpack_curves(state["curves"])):
+            l.steps, l.running, l.stopped = steps.tolist(), st["running"], st["stopped"]
+            l.streams.restore(st["streams"])
+        param = state["param"].clone()
+        opt = make_optimizer(params.optimizer, param, params.lr)
+        opt.load_state_dict(state["optimizer"])
+        return cls(learners, state["final_rows"], param, opt, list(state["active"]), state["episode"])
+
+    def state(self) -> dict:
+        return {
+            "episode": self.episode,
+            "active": self.active,
+            "final_rows": self.final_rows,
+            "param": self.param.detach(),
+            "optimizer": self.opt.state_dict(),
+            "learners": [{"running": l.running, "stopped": l.stopped, "streams": l.streams.state()} for l in self.learners],
+            "curves": _pack_curves([l.steps for l in self.learners]),
+        }
+
+    def learning(self, params: TrainParams) -> bool:
+        return bool(self.active) and self.episode < params.max_episodes
+
+    def play_and_learn(self, gamma: float, params: TrainParams) -> None:
+        """Algorithm 2's loop body for every active learner: play one episode, update once."""
+        batch = [self.learners[i] for i in self.active]
+        with torch.no_grad():
+            ep = rollout(self.param.detach().numpy(), [l.streams for l in batch], params.dropout, np.dtype(params.dtype))
+        returns = episode_returns(ep.mask, gamma, params.normalize_returns)
+        before = self.param.detach().clone()  # the last finite parameters, should this step diverge
+        self.param.grad = compute_gradient(params.backend, self.param, ep, returns)
+        self.opt.step()
+        self.episode += 1
+        # A learner whose update left a non-finite parameter has diverged: it can learn no
+        # more, and it keeps the parameters it played its last episode with. The test is
+        # per row, so the other learners go on exactly as they would have alone.
+        diverged = (~np.isfinite(self.param.detach().numpy()).all(axis=1)).tolist()  # numpy: ~10x faster here
+        for l, length, bad in zip(batch, ep.lengths.tolist(), diverged):
+            l.record(int(length), params.stop)
+            if bad:
+                l.stopped = "diverged"
+            elif l.stopped is None and self.episode >= params.max_episodes:
+                l.stopped = "max_episodes"
+        done = [j for j, l in enumerate(batch) if l.stopped is not None]
+        if done:
+            with torch.no_grad():
+                for j in done:
+                    self.final_rows[self.active[j]] = before[j] if diverged[j] else self.param[j].detach()
+            keep = [j for j in range(len(batch)) if batch[j].stopped is None]
+            self.active = [self.active[j] for j in keep]
+            self.param, self.opt = _compact(self.param, self.opt, keep, params)
+
+    def finished(self) -> list[Finished]:
+        return [
+            Finished(l.seed, np.asarray(l.steps, dtype=np.int16), l.stopped, l.running, self.final_rows[i])
+            for i, l in enumerate(self.learners)
+        ]
+
+
+def _compact(param: torch.Tensor, opt: torch.optim.Optimizer, keep: list[int], params: TrainParams):
+    """Drop stopped learners' rows from the parameter matrix and the optimizer state."""
+    new = param.detach()[keep].clone()
+    new_opt = make_optimizer(params.optimizer, new, params.lr)
+    old_state = opt.state.get(param, {})
+    if old_state:
+        new_opt.state[new] = {
+            k: (v[keep].clone() if torch.is_tensor(v) and v.ndim > 0 else v.clone() if torch.is_tensor(v) else v)
+            for k, v in old_state.items()
+        }
+    return new, new_opt
 
 
 def keep_freed_memory() -> None:
@@ -468,6 +742,9 @@ def versions() -> dict[str, str]:
     return out
 
 
+# --------------------------------------------------------------------------------------
+# The run
+# --------------------------------------------------------------------------------------
 def train(
     gamma: float,
     seeds: list[int],
@@ -475,147 +752,136 @@ def train(
     out: Path,
     progress: Callable[[Progress], None] | None = None,
     resume: bool = True,
+    fresh: bool = False,
+    interrupt: InterruptFlag | None = None,
 ) -> dict:
     """Train one learner per seed for discount factor `gamma`; write policy.pt per seed,
-    curves.csv, summary.json and timing.json under `out`. Returns the summary dict.
+    curves.csv, summary.json and timing.json as the whole content of `out`. Returns the
+    summary dict.
 
-    Resumes from `checkpoint_path(out)` when it holds a run of the same configuration.
+    A checkpoint (`checkpoint_path(out)`) of the same configuration is resumed; one that
+    cannot be (another configuration, `resume=False`, corrupt) is a BadInput unless
+    `fresh`, which discards it and starts over. SIGINT/SIGTERM (recorded by `interrupt`,
+    or by a flag installed here) save a checkpoint and raise `Interrupted`.
     """
-    if not 0.0 <= gamma <= 1.0:
-        raise BadInput(f"gamma {gamma} is outside [0, 1]")
     started = time.perf_counter()
-    torch.set_num_threads(params.threads)
-    keep_freed_memory()
-    np_dtype = np.dtype(params.dtype)
-    t_dtype = {"float32": torch.float32, "float64": torch.float64}[params.dtype]
-    seeds = list(seeds)
-    learners = [Learner(s, Streams.for_seed(s)) for s in seeds]
-    rows = torch.stack([initial_row(l.streams.init_seed) for l in learners]).to(t_dtype)
-    final_rows = rows.clone()  # each learner's parameters when it stopped
-    param = rows.clone()  # active learners only, in `active` order
-    active = list(range(len(learners)))
-    opt = make_optimizer(params.optimizer, param, params.lr)
-    episode = 0
-    key = _config_key(gamma, seeds, params)
+    seeds = check_inputs(gamma, seeds, params)
+    out = check_output_dir(Path(out))
     ckpt = checkpoint_path(out)
+    key = _config_key(gamma, seeds, params)
+    saved = resumable_checkpoint(ckpt, key, resume, fresh)
 
-    if resume and ckpt.exists():
-        saved = torch.load(ckpt, weights_only=False)
-        if saved["config"] == key:
-            episode, active = saved["episode"], saved["active"]
-            final_rows = saved["final_rows"]
-            param = saved["param"].clone()
-            opt = make_optimizer(params.optimizer, param, params.lr)
-            opt.load_state_dict(saved["optimizer"])
-            for l, st in zip(learners, saved["learners"]):
-                l.steps, l.running, l.stopped = list(st["steps"]), st["running"], st["stopped"]
-                l.streams.restore(st["streams"])
+    with contextlib.ExitStack() as stack:
+        flag = interrupt if interrupt is not None else stack.enter_context(InterruptFlag())
+        if flag.signum is not None:  # a signal came before any work: nothing to save or discard
+            raise Interrupted(ckpt if saved is not None else None, 0, flag.signum)
+        if fresh:
+            ckpt.unlink(missing_ok=True)
+        torch.set_num_threads(params.threads)
+        keep_freed_memory()
 
-    def save_checkpoint() -> None:
-        blob = {
-            "config": key,
-            "episode": episode,
-            "active": active,
-            "final_rows": final_rows,
-            "param": param.detach(),
-            "optimizer": opt.state_dict(),
-            "learners": [
-                {"steps": l.steps, "running": l.running, "stopped": l.stopped, "streams": l.streams.state()}
-                for l in learners
-            ],
-        }
-        import io as _io
+        plan = saved["plan"] if saved is not None else plan_chunks(len(seeds), params)
+        bounds = np.cumsum([0, *plan]).tolist()  # chunk c trains seeds[bounds[c] : bounds[c + 1]]
+        chunk = saved["chunk"] if saved is not None else 0
+        finished = _unpack_finished(saved["finished"]) if saved is not None else []
+        batch = None
+        if saved is not None and saved["batch"] is not None:
+            batch = Batch.restore(saved["batch"], seeds[bounds[chunk] : bounds[chunk + 1]], params)
+        unsaved = False  # episodes played since the checkpoint on disk
 
-        buf = _io.BytesIO()
-        torch.save(blob, buf)
-        write_bytes_atomic(ckpt, buf.getvalue())
+        def save() -> None:
+            nonlocal unsaved
+            state = None if batch is None else batch.state()
+            blob = {"config": key, "plan": plan, "chunk": chunk, "finished": _pack_finished(finished, getattr(torch, params.dtype)), "batch": state}
+            write_checkpoint(ckpt, blob)
+            unsaved = False
 
-    with _SignalFlag() as flag:
-        while active and episode < params.max_episodes:
-            if flag.signum is not None:
-                save_checkpoint()
-                raise Interrupted(ckpt, episode, flag.signum)
-            batch = [learners[i] for i in active]
-            with torch.no_grad():
-                ep = rollout(param.detach().numpy(), [l.streams for l in batch], params.dropout, np_dtype)
-            returns = episode_returns(ep.mask, gamma, params.normalize_returns)
-            param.grad = compute_gradient(params.backend, param, ep, returns)
-            opt.step()
-            episode += 1
-            for l, length in zip(batch, ep.lengths.tolist()):
-                l.record(int(length), params.stop)
-                if l.stopped is None and episode >= params.max_episodes:
-                    l.stopped = "max_episodes"
-            done = [j for j, l in enumerate(batch) if l.stopped is not None]
-            if done:
-                with torch.no_grad():
-                    for j in done:
-                        final_rows[active[j]] = param[j].detach()
-                keep = [j for j in range(len(batch)) if batch[j].stopped is None]
-                active = [active[j] for j in keep]
-                param, opt = _compact(param, opt, keep, params)
-            if episode % params.checkpoint_every == 0 and active:
-                save_checkpoint()
-            if progress is not None:
-                progress(
-                    Progress(
-                        episode=episode,
-                        max_episodes=params.max_episodes,
-                        active=len(active),
-                        solved=sum(l.stopped in ("ema", "gym") for l in learners),
-                        total=len(learners),
-                        recent_mean=sum(l.running for l in learners) / len(learners),
-                    )
+        def report() -> None:
+            ours = batch.learners
+            progress(
+                Progress(
+                    episode=batch.episode,
+                    max_episodes=params.max_episodes,
+                    active=len(batch.active),
+                    solved=earlier_solved + sum(l.stopped in ("ema", "gym") for l in ours),
+                    total=len(seeds),
+                    recent_mean=(earlier_running + sum(l.running for l in ours)) / (len(finished) + len(ours)),
+                    chunk=chunk,
+                    chunks=len(plan),
                 )
+            )
 
-    summary = write_outputs(gamma, learners, final_rows, params, out)
-    write_json_atomic(out / "timing.json", {"wall_seconds": time.perf_counter() - started, "threads": params.threads})
-    ckpt.unlink(missing_ok=True)
+        while chunk < len(plan):
+            if batch is None:  # a chunk's learners exist only while it trains
+                batch = Batch.start(seeds[bounds[chunk] : bounds[chunk + 1]], params)
+            earlier_solved = sum(f.stopped in ("ema", "gym") for f in finished)  # for `report`
+            earlier_running = sum(f.running for f in finished)
+            while batch.learning(params):
+                if flag.signum is not None:
+                    if unsaved:
+                        save()
+                    raise Interrupted(ckpt if ckpt.exists() else None, batch.episode, flag.signum, chunk, len(plan))
+                batch.play_and_learn(gamma, params)
+                unsaved = True
+                if batch.episode % params.checkpoint_every == 0 and batch.active:
+                    save()
+                if progress is not None:
+                    report()
+            finished += batch.finished()
+            chunk, batch = chunk + 1, None
+            # A finished chunk is saved before the next starts, and the finished run before
+            # its outputs are written: if writing them fails, a rerun only writes them.
+            if unsaved:
+                save()
+
+    with staged_dir(out) as staging:
+        summary = write_outputs(gamma, finished, params, staging)
+        write_json_atomic(staging / "timing.json", {"wall_seconds": time.perf_counter() - started, "threads": params.threads})
+    ckpt.unlink(missing_ok=True)  # the outputs are in place: only now is the checkpoint of no use
     return summary
 
 
-def _compact(param: torch.Tensor, opt: torch.optim.Optimizer, keep: list[int], params: TrainParams):
-    """Drop stopped learners' rows from the parameter matrix and the optimizer state."""
-    new = param.detach()[keep].clone()
-    new_opt = make_optimizer(params.optimizer, new, params.lr)
-    old_state = opt.state.get(param, {})
-    if old_state:
-        new_opt.state[new] = {
-            k: (v[keep].clone() if torch.is_tensor(v) and v.ndim > 0 else v.clone() if torch.is_tensor(v) else v)
-            for k, v in old_state.items()
-        }
-    return new, new_opt
+def write_policy(path: Path, row: torch.Tensor) -> None:
+    buf = io.BytesIO()
+    torch.save(state_dict_of(row), buf)
+    write_bytes_atomic(path, buf.getvalue())
 
 
-def write_outputs(gamma: float, learners: list[Learner], final_rows: torch.Tensor, params: TrainParams, out: Path) -> dict:
+def write_curves(path: Path, finished: list[Finished]) -> None:
+    """curves.csv streamed learner by learner (csv.writer, as write_csv_atomic writes it):
+    up to MAX_SEEDS x max_episodes rows need not be one string in memory. The file is
+    inside a staging directory, which is what makes it appear whole or not at all."""
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(["seed", "episode", "steps"])
+        for f in finished:
+            writer.writerows(zip(itertools.repeat(f.seed), range(1, len(f.steps) + 1), f.steps.tolist()))
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def write_outputs(gamma: float, finished: list[Finished], params: TrainParams, out: Path) -> dict:
     """policy.pt per seed, curves.csv, summary.json — everything bit-reproducible."""
-    import io as _io
-
-    for l, row in zip(learners, final_rows):
-        buf = _io.BytesIO()
-        torch.save(state_dict_of(row), buf)
-        write_bytes_atomic(out / f"seed-{l.seed}" / "policy.pt", buf.getvalue())
-    write_csv_atomic(
-        out / "curves.csv",
-        ["seed", "episode", "steps"],
-        ((l.seed, i, s) for l in learners for i, s in enumerate(l.steps, start=1)),
-    )
+    for f in finished:
+        write_policy(out / f"seed-{f.seed}" / "policy.pt", f.row)
+    write_curves(out / "curves.csv", finished)
     summary = {
         "gamma": gamma,
         "params": params.model_dump(exclude={"gammas", "seeds"}),
         "versions": versions(),
         "threads": params.threads,
-        "seeds": {
-            str(l.seed): {
-                "episodes": len(l.steps),
-                "solved_gym": gym_solved_at(l.steps),
-                "solved_ema": ema_solved_at(l.steps),
-                "first_perfect": first_perfect(l.steps),
-                "env_steps": int(sum(l.steps)),
-                "stopped": l.stopped,
-            }
-            for l in learners
-        },
+        "seeds": {str(f.seed): _seed_summary(f.steps.tolist(), f.stopped) for f in finished},
     }
     write_json_atomic(out / "summary.json", summary)
     return summary
+
+
+def _seed_summary(steps: list[int], stopped: str) -> dict:
+    return {
+        "episodes": len(steps),
+        "solved_gym": gym_solved_at(steps),
+        "solved_ema": ema_solved_at(steps),
+        "first_perfect": first_perfect(steps),
+        "env_steps": int(sum(steps)),
+        "stopped": stopped,
+    }

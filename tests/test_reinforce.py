@@ -18,6 +18,7 @@ from torch import nn
 
 from cpreplicate import reinforce as R
 from cpreplicate.config import TrainParams
+from cpreplicate.errors import BadInput
 
 
 def _files(out: Path) -> dict[str, bytes]:
@@ -179,7 +180,7 @@ def test_interrupt_saves_checkpoint_and_resume_is_bit_identical(tmp_path):
     assert not R.checkpoint_path(tmp_path / "cut").exists()
 
 
-def test_checkpoint_of_another_config_is_ignored(tmp_path):
+def test_checkpoint_of_another_config_is_kept_and_refused_until_fresh(tmp_path):
     p = TrainParams(max_episodes=60, stop="none", checkpoint_every=20)
     R.train(1.0, [0], p, tmp_path / "ref")
 
@@ -189,8 +190,16 @@ def test_checkpoint_of_another_config_is_ignored(tmp_path):
 
     with pytest.raises(R.Interrupted):
         R.train(1.0, [0], p.model_copy(update={"lr": 0.02}), tmp_path / "x", progress=stop_at_30)
-    R.train(1.0, [0], p, tmp_path / "x")  # different lr: must start afresh, not resume
+    ckpt = R.checkpoint_path(tmp_path / "x")
+    kept = ckpt.read_bytes()
+    # different lr: the interrupted run's checkpoint is neither resumed nor overwritten
+    with pytest.raises(BadInput, match="another configuration") as info:
+        R.train(1.0, [0], p, tmp_path / "x")
+    assert str(ckpt) in str(info.value) and "--fresh" in str(info.value) and "\n" not in str(info.value)
+    assert ckpt.read_bytes() == kept and not (tmp_path / "x").exists()
+    R.train(1.0, [0], p, tmp_path / "x", fresh=True)  # asked to discard it: start afresh
     assert _files(tmp_path / "x") == _files(tmp_path / "ref")
+    assert not ckpt.exists()
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.Popen:
@@ -214,7 +223,8 @@ def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig):
     os.kill(proc.pid, sig)
     rc = proc.wait(timeout=60)
     if sig == signal.SIGTERM:
-        assert rc == 130 and "run the same command again to resume" in proc.stderr.read().lower()
+        # 128 + signum (R.Interrupted.exit_code) is the shell's convention; older CLIs exited 130 for any signal
+        assert rc in (128 + sig, 130) and "run the same command again to resume" in proc.stderr.read().lower()
     else:
         assert rc == -signal.SIGKILL
     assert not (tmp_path / "run" / "curves.csv").exists()
