@@ -1,0 +1,165 @@
+"""A run's output directory: exactly that run, whole or not at all; inputs refused before any work;
+big seed sets trained in memory-bounded chunks with the same results."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from cpreplicate import reinforce as R
+from cpreplicate.config import TrainParams
+from cpreplicate.errors import BadInput
+
+P = TrainParams(max_episodes=30, stop="none")
+
+
+def _all_files(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {k: v for k, v in _all_files(out).items() if not k.endswith("timing.json")}
+
+
+def _no_progress(prog: R.Progress) -> None:
+    raise AssertionError("trained although the input should have been refused first")
+
+
+# ------------------------------------------------------------------ items 3 & 7: the directory is the run, as a set
+def test_retraining_with_fewer_seeds_leaves_only_those_seeds(tmp_path):
+    out = tmp_path / "run"
+    R.train(1.0, [0, 1, 2, 3], P, out)
+    R.train(1.0, [0, 1], P, out)
+    assert sorted(p.name for p in out.iterdir()) == ["curves.csv", "seed-0", "seed-1", "summary.json", "timing.json"]
+    R.train(1.0, [0, 1], P, tmp_path / "alone")
+    assert _files(out) == _files(tmp_path / "alone")
+
+
+def test_failure_while_writing_outputs_leaves_the_previous_run_whole(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    R.train(1.0, [0, 1, 2, 3], P, out)
+    before = _all_files(out)  # timing.json included: nothing of it may change
+    real, calls = torch.save, []
+
+    def failing_save(*args, **kwargs):  # the 3rd torch.save: a policy.pt of the new run
+        calls.append(1)
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device")
+        return real(*args, **kwargs)
+
+    new = P.model_copy(update={"lr": 0.02})
+    monkeypatch.setattr(torch, "save", failing_save)
+    with pytest.raises(OSError):
+        R.train(1.0, [0, 1, 2, 3], new, out)
+    monkeypatch.undo()
+    assert _all_files(out) == before
+    ckpt = R.checkpoint_path(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([ckpt.name, "run"])  # no temporary siblings
+    R.train(1.0, [0, 1, 2, 3], new, out)  # resumes from the kept checkpoint and finishes
+    R.train(1.0, [0, 1, 2, 3], new, tmp_path / "ref")
+    assert _files(out) == _files(tmp_path / "ref") and not ckpt.exists()
+
+
+# ------------------------------------------------------------------ item 4 and other refused inputs
+@pytest.mark.parametrize(
+    "seeds, needles",
+    [
+        ([1, 1, 2], ["more than once: 1;", "each seed may appear once"]),
+        ([3, 0, 3, 0, 5], ["more than once: 0, 3;"]),
+        ([], ["no seeds"]),
+        ([-1], ["seed -1", ">= 0"]),
+        ([1.5], ["seed 1.5", "integers"]),
+        (range(1_000_001), ["1000001 seeds", "at most 10000 seeds per run"]),  # R.MAX_SEEDS
+    ],
+)
+def test_bad_seed_sets_are_refused_before_any_work(tmp_path, seeds, needles):
+    started = time.perf_counter()
+    with pytest.raises(BadInput) as info:
+        R.train(1.0, seeds, P, tmp_path / "run", progress=_no_progress)
+    assert time.perf_counter() - started < 5  # nothing allocated per seed
+    msg = str(info.value)
+    assert "\n" not in msg and all(n in msg for n in needles), msg
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_output_path_problems_are_found_before_any_work(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(BadInput) as info:
+        R.train(1.0, [0], P, tmp_path / "file", progress=_no_progress)
+    assert str(tmp_path / "file") in str(info.value) and "\n" not in str(info.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # no checkpoint, no staging directory
+
+
+def test_nonfinite_learning_rate_is_refused_before_any_work(tmp_path):
+    for lr in (float("inf"), float("nan"), 0.0):
+        with pytest.raises(BadInput, match="lr"):
+            R.train(1.0, [0], P.model_copy(update={"lr": lr}), tmp_path / "run", progress=_no_progress)
+    with pytest.raises(BadInput, match="numpy"):
+        R.train(1.0, [0], P.model_copy(update={"backend": "numpy", "dropout": 0.2}), tmp_path / "run", progress=_no_progress)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_seeds_in_any_order_give_the_sorted_run(tmp_path):
+    R.train(1.0, [2, 0, 1], P, tmp_path / "shuffled")
+    R.train(1.0, [0, 1, 2], P, tmp_path / "sorted")
+    assert _files(tmp_path / "shuffled") == _files(tmp_path / "sorted")
+
+
+# ------------------------------------------------------------------ item 9: memory-bounded chunks
+def _chunks_of(monkeypatch, size: int, params: TrainParams) -> None:
+    monkeypatch.setattr(R, "MEMORY_BUDGET", size * R.bytes_per_learner(params))
+    assert set(R.plan_chunks(6, params)[:-1]) == {size}
+
+
+@pytest.fixture(scope="module")
+def one_batch(tmp_path_factory) -> dict[str, bytes]:
+    out = tmp_path_factory.mktemp("one") / "run"
+    R.train(0.99, range(6), TrainParams(max_episodes=40, stop="none", checkpoint_every=10), out)
+    return _files(out)
+
+
+def test_chunks_give_the_files_of_one_batch_and_exist_one_at_a_time(tmp_path, monkeypatch, one_batch):
+    p = TrainParams(max_episodes=40, stop="none", checkpoint_every=10)
+    _chunks_of(monkeypatch, 2, p)
+    made, batches = [], []
+    real_streams, real_rollout = R.Streams.for_seed, R.rollout
+    monkeypatch.setattr(R.Streams, "for_seed", classmethod(lambda cls, s: made.append(s) or real_streams(s)))
+    monkeypatch.setattr(R, "rollout", lambda rows, streams, *a: batches.append((len(streams), len(made))) or real_rollout(rows, streams, *a))
+    progress = []
+    R.train(0.99, range(6), p, tmp_path / "run", progress=progress.append)
+    assert _files(tmp_path / "run") == one_batch
+    assert max(n for n, _ in batches) == 2  # never more than a chunk at once
+    # a chunk's learners are made when it starts: the 3rd chunk's not before the 2nd chunk is done
+    assert [made_so_far for _, made_so_far in batches][::40] == [2, 4, 6]
+    assert [(q.chunk, q.chunks, q.total) for q in progress][::40] == [(0, 3, 6), (1, 3, 6), (2, 3, 6)]
+
+
+def test_interrupted_chunked_run_resumes_to_the_files_of_one_batch(tmp_path, monkeypatch, one_batch):
+    p = TrainParams(max_episodes=40, stop="none", checkpoint_every=10)
+    _chunks_of(monkeypatch, 2, p)
+
+    def stop_in_second_chunk(prog: R.Progress) -> None:
+        if prog.chunk == 1 and prog.episode == 25:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(R.Interrupted) as info:
+        R.train(0.99, range(6), p, tmp_path / "run", progress=stop_in_second_chunk)
+    assert (info.value.chunk, info.value.episode) == (1, 25) and "seed batch 2/3" in str(info.value)
+    saved = R.read_checkpoint(R.checkpoint_path(tmp_path / "run"))
+    assert saved["chunk"] == 1 and saved["finished"]["seeds"] == [0, 1]
+    monkeypatch.setattr(R, "MEMORY_BUDGET", 1 << 40)  # the resumed run keeps the plan it started with
+    R.train(0.99, range(6), p, tmp_path / "run")
+    assert _files(tmp_path / "run") == one_batch
+
+
+def test_chunk_plan_bounds_the_batch_for_the_largest_seed_set():
+    for params in (TrainParams(), TrainParams(dtype="float64", dropout=0.5, max_episodes=100_000)):
+        plan = R.plan_chunks(R.MAX_SEEDS, params)
+        assert sum(plan) == R.MAX_SEEDS and len(plan) > 1
+        assert max(plan) * R.bytes_per_learner(params) <= R.MEMORY_BUDGET
+    assert R.plan_chunks(10, TrainParams()) == [10]  # the paper's run is one batch, as before
+    assert R.plan_chunks(3, TrainParams(max_episodes=10**12)) == [1, 1, 1]  # curves alone exceed the budget
