@@ -6,11 +6,17 @@ stages:
     do:
       cmd: cpreplicate baseline --controller ${item}
       deps:
+        - cpreplicate/__main__.py
         - cpreplicate/cli.py
         - cpreplicate/config.py
-        - cpreplicate/baseline.py
-        - cpreplicate/controllers.py
+        - cpreplicate/errors.py
+        - cpreplicate/files.py
+        - cpreplicate/cartpole.py
+        - cpreplicate/formats.py
         - cpreplicate/physics.py
+        - cpreplicate/controllers.py
+        - cpreplicate/baseline.py
+        - cpreplicate/stats.py
       params:
         - baseline.trials
         - baseline.seed
@@ -25,11 +31,17 @@ stages:
     do:
       cmd: cpreplicate train --gamma ${item}
       deps:
+        - cpreplicate/__main__.py
         - cpreplicate/cli.py
         - cpreplicate/config.py
-        - cpreplicate/reinforce.py
-        - cpreplicate/backprop.py
+        - cpreplicate/errors.py
+        - cpreplicate/files.py
+        - cpreplicate/cartpole.py
+        - cpreplicate/formats.py
         - cpreplicate/physics.py
+        - cpreplicate/signals.py
+        - cpreplicate/backprop.py
+        - cpreplicate/reinforce.py
       params:
         - train.seeds
         - train.optimizer
@@ -49,11 +61,22 @@ stages:
     do:
       cmd: cpreplicate evaluate --gamma ${item}
       deps:
+        - cpreplicate/__main__.py
         - cpreplicate/cli.py
         - cpreplicate/config.py
-        - cpreplicate/evaluate.py
+        - cpreplicate/errors.py
+        - cpreplicate/files.py
+        - cpreplicate/cartpole.py
+        - cpreplicate/formats.py
+        - cpreplicate/physics.py
+        - cpreplicate/controllers.py
         - cpreplicate/baseline.py
+        - cpreplicate/signals.py
+        - cpreplicate/backprop.py
+        - cpreplicate/reinforce.py
         - cpreplicate/stats.py
+        - cpreplicate/rundata.py
+        - cpreplicate/evaluate.py
         - data/train/gamma-${item}
       params:
         - evaluate.trials
@@ -66,9 +89,16 @@ stages:
   figures:
     cmd: cpreplicate figures
     deps:
+      - cpreplicate/__main__.py
       - cpreplicate/cli.py
+      - cpreplicate/config.py
+      - cpreplicate/errors.py
+      - cpreplicate/files.py
+      - cpreplicate/cartpole.py
+      - cpreplicate/formats.py
+      - cpreplicate/stats.py
+      - cpreplicate/rundata.py
       - cpreplicate/figures.py
-      - cpreplicate/report.py
       - data/train
       - data/baseline
     params:
@@ -88,10 +118,17 @@ stages:
   report:
     cmd: cpreplicate report
     deps:
+      - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/report.py
-      - cpreplicate/verdicts.py
+      - cpreplicate/config.py
+      - cpreplicate/errors.py
+      - cpreplicate/files.py
+      - cpreplicate/cartpole.py
+      - cpreplicate/formats.py
       - cpreplicate/stats.py
+      - cpreplicate/rundata.py
+      - cpreplicate/verdicts.py
+      - cpreplicate/report.py
       - paper/published.yaml
       - paper/errata.yaml
       - paper/templates

@@ -23,6 +23,7 @@ from typer.core import TyperGroup
 from cpreplicate import __version__
 from cpreplicate.config import (
     CONTROLLER_NAMES,
+    MAX_SEEDS,
     BaselineParams,
     EvaluateParams,
     FiguresParams,
@@ -133,7 +134,7 @@ def parse_seeds(spec: str) -> list[int]:
     """'0-9' -> 0..9, '0,3,7' -> [0, 3, 7], '0-2,5' -> [0, 1, 2, 5] (sorted). A seed may
     appear once (`config.check_seeds`, the rule params.yaml follows too)."""
     allowed = "a list like '0-9', '0,3,7' or '0-2,5' of integers >= 0, each once"
-    seeds: list[int] = []
+    ranges: list[range] = []
     for part in spec.split(","):
         m = _SEED_PART.fullmatch(part.strip())
         if not m:
@@ -142,8 +143,11 @@ def parse_seeds(spec: str) -> list[int]:
         b = int(m.group(2)) if m.group(2) is not None else a
         if b < a:
             raise BadInput(f"--seeds {spec!r} has a descending range {part.strip()!r}; expected {allowed}")
-        seeds.extend(range(a, b + 1))
-    return sorted(check_seeds(seeds, f"--seeds {spec!r}"))
+        ranges.append(range(a, b + 1))
+    what = f"--seeds {spec!r}"
+    if sum(map(len, ranges)) > MAX_SEEDS:  # '0-10000000000' must not become a list first
+        check_seeds(range(sum(map(len, ranges))), what)
+    return check_seeds([s for r in ranges for s in r], what)
 
 
 def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:

@@ -9,9 +9,11 @@ show the same text.
 
 from __future__ import annotations
 
+import numbers
 import re
+from collections import Counter
 from pathlib import Path
-from typing import Collection, Literal
+from typing import Collection, Iterable, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -32,16 +34,32 @@ def check_gamma(gamma: float, what: str = "gamma") -> float:
     return float(gamma)
 
 
-def check_seeds(seeds: list[int], what: str = "seeds") -> list[int]:
-    """The one rule for a seed list (params.yaml and --seeds alike): integers >= 0, each once."""
+# A training run keeps its finished learners' curves and final parameters in memory until
+# its outputs are written, and writes one directory per seed (cpreplicate.reinforce): this
+# bounds both. Larger studies split their seeds over several runs.
+MAX_SEEDS = 10_000
+
+
+def check_seeds(seeds: Iterable[int], what: str = "") -> list[int]:
+    """The one rule for a run's seeds (params.yaml, --seeds and `reinforce.train` alike):
+    1 to MAX_SEEDS integers >= 0, each once. Returns them sorted; BadInput (one line,
+    prefixed by `what`) otherwise. A repeated seed would train the same learner twice."""
+    pre = f"{what}: " if what else ""
+    if hasattr(seeds, "__len__") and len(seeds) > MAX_SEEDS:  # before a huge list exists
+        raise BadInput(f"{pre}{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
+    seeds = list(seeds)
+    if not seeds:
+        raise BadInput(f"{pre}no seeds given; give at least one seed (an integer >= 0)")
+    if len(seeds) > MAX_SEEDS:
+        raise BadInput(f"{pre}{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
     for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
-            raise BadInput(f"{what}: seed {s!r} is not allowed; seeds are integers >= 0")
-    seen: set[int] = set()
-    repeated = sorted({s for s in seeds if s in seen or seen.add(s)})
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0:
+            raise BadInput(f"{pre}seed {s!r} is not allowed; seeds are integers >= 0")
+    repeated = sorted(s for s, count in Counter(int(s) for s in seeds).items() if count > 1)
     if repeated:
-        raise BadInput(f"{what}: seed {', '.join(map(str, repeated))} repeated; each seed may appear once")
-    return list(seeds)
+        shown = ", ".join(map(str, repeated[:10])) + (", ..." if len(repeated) > 10 else "")
+        raise BadInput(f"{pre}seeds given more than once: {shown}; each seed may appear once")
+    return sorted(int(s) for s in seeds)
 
 
 def gamma_dirname(gamma: float) -> str:
@@ -109,9 +127,10 @@ class TrainParams(_Block):
     @classmethod
     def _seeds_once_each(cls, v: list[int]) -> list[int]:
         try:
-            return check_seeds(v)
+            check_seeds(v)  # params keep their order; a run trains them sorted
         except BadInput as exc:
-            raise ValueError(str(exc).removeprefix("seeds: ")) from None
+            raise ValueError(str(exc)) from None
+        return v
 
 
 class EvaluateParams(_Block):

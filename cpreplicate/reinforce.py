@@ -34,11 +34,9 @@ import hashlib
 import io
 import itertools
 import math
-import numbers
 import os
 import platform
 import time
-from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -52,7 +50,8 @@ from torch import nn
 from cpreplicate import physics
 from cpreplicate.backprop import PARAM_SHAPES, discounted_returns
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
-from cpreplicate.config import TrainParams
+from cpreplicate import formats as F
+from cpreplicate.config import TrainParams, check_gamma, check_seeds
 from cpreplicate.errors import BadInput
 from cpreplicate.files import check_output_dir, staged_dir, write_bytes_atomic, write_json_atomic
 from cpreplicate.signals import InterruptFlag
@@ -452,11 +451,6 @@ class Interrupted(Exception):
 # (solo == batch), so the split changes no result, only the peak memory; the budget is a
 # fixed constant so that a run never depends on the machine.
 MEMORY_BUDGET = 1 << 30
-# The finished learners' curves and final parameters stay in memory until the output is
-# written (and go into each checkpoint), and a run writes one directory per seed: this
-# bounds both.
-MAX_SEEDS = 10_000
-
 _NUMPY_NO_DROPOUT = "backend 'numpy' supports dropout 0 only; use backend 'torch' for dropout > 0"
 
 
@@ -480,30 +474,9 @@ def plan_chunks(n_seeds: int, params: TrainParams) -> list[int]:
     return [min(size, n_seeds - start) for start in range(0, n_seeds, size)]
 
 
-def check_seeds(seeds) -> list[int]:
-    """The run's seeds in increasing order; BadInput (one line) for a set that cannot be
-    trained. A repeated seed would train the same learner twice."""
-    if hasattr(seeds, "__len__") and len(seeds) > MAX_SEEDS:  # before a huge list exists
-        raise BadInput(f"{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
-    seeds = list(seeds)
-    if not seeds:
-        raise BadInput("no seeds given; give at least one seed (an integer >= 0)")
-    if len(seeds) > MAX_SEEDS:
-        raise BadInput(f"{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
-    for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0:
-            raise BadInput(f"seed {s!r} is not allowed; seeds are integers >= 0")
-    repeated = sorted(s for s, count in Counter(int(s) for s in seeds).items() if count > 1)
-    if repeated:
-        shown = ", ".join(map(str, repeated[:10])) + (", ..." if len(repeated) > 10 else "")
-        raise BadInput(f"seeds given more than once: {shown}; each seed may appear once")
-    return sorted(int(s) for s in seeds)
-
-
 def check_inputs(gamma: float, seeds, params: TrainParams) -> list[int]:
     """Everything `train` can refuse without touching a file; returns the sorted seeds."""
-    if not 0.0 <= gamma <= 1.0:
-        raise BadInput(f"gamma {gamma} is outside [0, 1]")
+    check_gamma(gamma)
     # summary.json records lr, and strict JSON has no inf or nan. (A finite lr may still
     # take a learner to non-finite parameters: that learner stops as "diverged".)
     if not (math.isfinite(params.lr) and params.lr > 0):
@@ -836,7 +809,8 @@ def train(
 
     with staged_dir(out) as staging:
         summary = write_outputs(gamma, finished, params, staging)
-        write_json_atomic(staging / "timing.json", {"wall_seconds": time.perf_counter() - started, "threads": params.threads})
+        timing = {"wall_seconds": time.perf_counter() - started, "threads": params.threads}
+        F.write(staging / F.TIMING_NAME, F.validate(F.Timing, timing, out / F.TIMING_NAME))
     ckpt.unlink(missing_ok=True)  # the outputs are in place: only now is the checkpoint of no use
     return summary
 
@@ -862,9 +836,6 @@ def write_curves(path: Path, finished: list[Finished]) -> None:
 
 def write_outputs(gamma: float, finished: list[Finished], params: TrainParams, out: Path) -> dict:
     """policy.pt per seed, curves.csv, summary.json — everything bit-reproducible."""
-    for f in finished:
-        write_policy(out / f"seed-{f.seed}" / "policy.pt", f.row)
-    write_curves(out / "curves.csv", finished)
     summary = {
         "gamma": gamma,
         "params": params.model_dump(exclude={"gammas", "seeds"}),
@@ -872,7 +843,11 @@ def write_outputs(gamma: float, finished: list[Finished], params: TrainParams, o
         "threads": params.threads,
         "seeds": {str(f.seed): _seed_summary(f.steps.tolist(), f.stopped) for f in finished},
     }
-    write_json_atomic(out / "summary.json", summary)
+    checked = F.validate(F.TrainSummary, summary, out / F.SUMMARY_NAME)  # the schema readers hold it to
+    for f in finished:
+        write_policy(out / f"seed-{f.seed}" / F.POLICY_NAME, f.row)
+    write_curves(out / F.CURVES_NAME, finished)
+    F.write(out / F.SUMMARY_NAME, checked)
     return summary
 
 

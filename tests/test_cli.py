@@ -66,8 +66,9 @@ def test_gamma_dir_names_follow_params_spelling():
         (["train", "--gamma", "1", "--lr", "nan"], ["--lr", "finite number", "nan"]),
         (["train", "--gamma", "1", "--dropout", "nan"], ["--dropout", "finite number"]),
         (["train", "--gamma", "1", "--seeds", "0-x"], ["--seeds '0-x'", "'0-9'"]),
-        (["train", "--gamma", "1", "--seeds", "0,3,0"], ["--seeds '0,3,0'", "seed 0 repeated"]),
-        (["train", "--gamma", "1", "--seeds", "0-3,2"], ["seed 2 repeated"]),
+        (["train", "--gamma", "1", "--seeds", "0,3,0"], ["--seeds '0,3,0'", "more than once: 0;"]),
+        (["train", "--gamma", "1", "--seeds", "0-3,2"], ["more than once: 2;"]),
+        (["train", "--gamma", "1", "--seeds", "0-99999999999"], ["100000000000 seeds", "at most 10000"]),
         (["train", "--gamma", "1", "--seeds", "\u00b2"], ["--seeds '\u00b2'", "malformed"]),  # superscript two
         (["train", "--gamma", "1", "--seeds", "\u0663"], ["--seeds '\u0663'", "malformed"]),  # Arabic-Indic three
         (["train", "--gamma", "\u0661"], ["--gamma", "ASCII"]),
@@ -103,7 +104,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(args, needles, tmp_path
         ("train:\n  max_episodes: true\n", ["train.max_episodes", "valid integer", "True"]),
         ("train:\n  lr: '0.1'\n", ["train.lr", "valid number", "'0.1'"]),
         ("train:\n  lr: .inf\n", ["train.lr", "finite number"]),
-        ("train:\n  seeds: [1, 1, 2]\n", ["train.seeds", "seed 1 repeated"]),
+        ("train:\n  seeds: [1, 1, 2]\n", ["train.seeds", "more than once: 1;"]),
         ("train:\n  seeds: [0, -3]\n", ["train.seeds", "seed -3"]),
         ("baseline:\n  trials: 3.0\n", ["baseline.trials", "valid integer"]),
     ],
@@ -229,7 +230,9 @@ def test_an_oserror_mid_run_is_one_line_naming_the_path(tmp_path, monkeypatch):
     monkeypatch.setattr(baseline, "write_csv_atomic", full)
     r = run("baseline", "--controller", "lqr", "--trials", "1", "--out", str(tmp_path / "b"))
     assert r.exit_code == 1
-    assert r.stderr.strip().splitlines() == [f"Error: {tmp_path / 'b' / 'returns.csv'}: No space left on device"]
+    [line] = r.stderr.strip().splitlines()
+    assert line.startswith(f"Error: {tmp_path}/") and line.endswith("returns.csv: No space left on device")
+    assert list(tmp_path.iterdir()) == []  # the staging directory went with the failure
 
 
 def test_help_lists_every_train_choice():

@@ -38,8 +38,11 @@ def _path(module: str) -> str:
     return f"cpreplicate/{module.split('.', 1)[1]}.py"
 
 
+ENTRY = {"cpreplicate.cli", "cpreplicate.__main__"}  # the console script: walked per command, below
+
+
 def closure(start: set[str]) -> set[str]:
-    seen: set[str] = set()
+    seen: set[str] = set(ENTRY)
     todo = list(start)
     while todo:
         mod = todo.pop()
@@ -51,21 +54,21 @@ def closure(start: set[str]) -> set[str]:
 
 
 def command_closure(command: str) -> set[str]:
-    """Modules `cpreplicate COMMAND` may run: cli.py's module-level imports, those inside
-    the command's function, and everything they import."""
+    """Modules `cpreplicate COMMAND` may run: the console script (__main__.py, cli.py),
+    cli.py's module-level imports, those inside the command's function and the helpers it
+    calls, and everything they import."""
     tree = ast.parse((PKG / "cli.py").read_text())
-    top = _imports(ast.Module(body=[n for n in tree.body if not isinstance(n, ast.FunctionDef)], type_ignores=[]))
+    top = _imports(ast.Module(body=[n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))], type_ignores=[]))
     helpers = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
     fn = helpers[command]
-    start = {"cpreplicate.cli"} | top | _imports(fn)
+    start = top | _imports(fn)
     # module-level helpers the command calls (resolve_params, ...) and their imports
     called = {n.func.id for n in ast.walk(fn) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
     for name in called & set(helpers):
         start |= _imports(helpers[name])
-    # cli.py's own function-level imports of other commands are not this command's:
-    # closure() would walk cli.py whole, so start from its parts instead
-    seen = closure(start - {"cpreplicate.cli"})
-    return seen | {"cpreplicate.cli"}
+    # cli.py's function-level imports for other commands are not this command's, so
+    # closure() starts from the parts of cli.py this command uses, never from cli.py whole
+    return closure(start - ENTRY)
 
 
 def _stages() -> dict[str, dict]:

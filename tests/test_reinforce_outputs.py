@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import signal
 import time
+import tracemalloc
 from pathlib import Path
 
 import pytest
 import torch
 
 from cpreplicate import reinforce as R
-from cpreplicate.config import TrainParams
+from cpreplicate.config import MAX_SEEDS, TrainParams
 from cpreplicate.errors import BadInput
 
 P = TrainParams(max_episodes=30, stop="none")
@@ -73,14 +74,18 @@ def test_failure_while_writing_outputs_leaves_the_previous_run_whole(tmp_path, m
         ([], ["no seeds"]),
         ([-1], ["seed -1", ">= 0"]),
         ([1.5], ["seed 1.5", "integers"]),
-        (range(1_000_001), ["1000001 seeds", "at most 10000 seeds per run"]),  # R.MAX_SEEDS
+        (range(1_000_001), ["1000001 seeds", "at most 10000 seeds per run"]),  # MAX_SEEDS
     ],
 )
 def test_bad_seed_sets_are_refused_before_any_work(tmp_path, seeds, needles):
-    started = time.perf_counter()
-    with pytest.raises(BadInput) as info:
-        R.train(1.0, seeds, P, tmp_path / "run", progress=_no_progress)
-    assert time.perf_counter() - started < 5  # nothing allocated per seed
+    tracemalloc.start()
+    try:
+        with pytest.raises(BadInput) as info:
+            R.train(1.0, seeds, P, tmp_path / "run", progress=_no_progress)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 * 2**20  # nothing allocated per seed (a million-seed list alone is ~40 MB)
     msg = str(info.value)
     assert "\n" not in msg and all(n in msg for n in needles), msg
     assert list(tmp_path.iterdir()) == []
@@ -158,8 +163,8 @@ def test_interrupted_chunked_run_resumes_to_the_files_of_one_batch(tmp_path, mon
 
 def test_chunk_plan_bounds_the_batch_for_the_largest_seed_set():
     for params in (TrainParams(), TrainParams(dtype="float64", dropout=0.5, max_episodes=100_000)):
-        plan = R.plan_chunks(R.MAX_SEEDS, params)
-        assert sum(plan) == R.MAX_SEEDS and len(plan) > 1
+        plan = R.plan_chunks(MAX_SEEDS, params)
+        assert sum(plan) == MAX_SEEDS and len(plan) > 1
         assert max(plan) * R.bytes_per_learner(params) <= R.MEMORY_BUDGET
     assert R.plan_chunks(10, TrainParams()) == [10]  # the paper's run is one batch, as before
     assert R.plan_chunks(3, TrainParams(max_episodes=10**12)) == [1, 1, 1]  # curves alone exceed the budget
