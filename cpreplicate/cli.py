@@ -297,7 +297,7 @@ def train(
                                     interrupt=interrupt)
         except Interrupted as exc:
             typer.echo(f"{exc}. Run the same command again to resume.", err=True)
-            raise typer.Exit(128 + exc.signum)
+            raise typer.Exit(exc.exit_code)
     runs = summary["seeds"].values()
     solved = sorted(v["solved_gym"] for v in runs if v["solved_gym"] is not None)
     when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""

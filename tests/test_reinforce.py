@@ -223,8 +223,7 @@ def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig):
     os.kill(proc.pid, sig)
     rc = proc.wait(timeout=60)
     if sig == signal.SIGTERM:
-        # 128 + signum (R.Interrupted.exit_code) is the shell's convention; older CLIs exited 130 for any signal
-        assert rc in (128 + sig, 130) and "run the same command again to resume" in proc.stderr.read().lower()
+        assert rc == 128 + sig and "run the same command again to resume" in proc.stderr.read().lower()
     else:
         assert rc == -signal.SIGKILL
     assert not (tmp_path / "run" / "curves.csv").exists()
