@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
 from cpreplicate.config import CONTROLLER_NAMES, EVAL_MODES, TrainParams, check_gamma
@@ -76,6 +76,9 @@ def _check_gamma(v: float) -> float:
         raise ValueError(str(exc)) from None
 
 
+Gamma = Annotated[float, AfterValidator(_check_gamma)]
+
+
 # --- data/train/gamma-<G>/ ---------------------------------------------------------------
 
 RUN_PARAM_KEYS = tuple(k for k in TrainParams.model_fields if k not in ("gammas", "seeds"))
@@ -119,7 +122,7 @@ class TrainSeed(_Format):
 class TrainSummary(_Format):
     """data/train/gamma-<G>/summary.json."""
 
-    gamma: float
+    gamma: Gamma
     """The discount factor, in [0, 1]."""
     params: dict[str, Any]
     """The train block used, without gammas and seeds (validated as params.yaml's train block)."""
@@ -129,11 +132,6 @@ class TrainSummary(_Format):
     """torch/BLAS threads during training."""
     seeds: dict[SeedKey, TrainSeed] = Field(min_length=1)
     """Learner seed (decimal string) -> its outcome; exactly the seeds of the run."""
-
-    @field_validator("gamma")
-    @classmethod
-    def _gamma(cls, v: float) -> float:
-        return _check_gamma(v)
 
     @field_validator("params")
     @classmethod
@@ -243,7 +241,7 @@ def _check_trials(trials: int, modes: dict[str, Any], per_seed: bool) -> None:
 class EvalRun(_Format):
     """data/eval/gamma-<G>.json: every learner of one training run, per mode."""
 
-    gamma: float
+    gamma: Gamma
     """The training run's discount factor."""
     trials: PosInt
     """Evaluation episodes per seed and mode."""
@@ -253,11 +251,6 @@ class EvalRun(_Format):
     """How the environment and sampling seeds derive from (S, learner seed, trial), as text."""
     modes: dict[EvalMode, ModeEval] = Field(min_length=1)
     """Mode (sample, greedy) -> its evaluation."""
-
-    @field_validator("gamma")
-    @classmethod
-    def _gamma(cls, v: float) -> float:
-        return _check_gamma(v)
 
     @model_validator(mode="after")
     def _consistent(self) -> "EvalRun":

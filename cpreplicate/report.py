@@ -10,15 +10,12 @@ not import cpreplicate.figures (nor matplotlib): what the figures are is the man
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import importlib.metadata
-import inspect
 import os
 import platform
 import re
 import subprocess
-import textwrap
 import unicodedata
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -140,22 +137,9 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
 
 
 def field_docs(model: type) -> dict[str, str]:
-    """Attribute docstrings (a string literal right after an annotated field) of a class."""
-    try:
-        src = textwrap.dedent(inspect.getsource(model))
-        tree = ast.parse(src)
-    except (OSError, TypeError, SyntaxError):
-        return {}
-    cls = next((n for n in tree.body if isinstance(n, ast.ClassDef)), None)
-    out: dict[str, str] = {}
-    if cls is None:
-        return out
-    body = cls.body
-    for node, nxt in zip(body, body[1:]):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr)
-                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)):
-            out[node.target.id] = " ".join(nxt.value.value.split())
-    return out
+    """Each field's docstring (pydantic's `use_attribute_docstrings` makes it the field's
+    description), on one line: the text `--help` shows too."""
+    return {name: " ".join((f.description or "").split()) for name, f in model.model_fields.items()}
 
 
 def _show_value(v: Any) -> str:
