@@ -30,7 +30,8 @@ def _run(cmd: list[str], **kw) -> int:
 
 
 def ensure_env() -> None:
-    """Create .venv and install the package with its test extra, once per pyproject.toml."""
+    """Create .venv and install the package with its test and cluster extras (the tests
+    exercise the Ray executor), once per pyproject.toml."""
     if sys.version_info < (3, 11):
         sys.exit(f"Python >= 3.11 is required, this is {sys.version.split()[0]}")
     want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
@@ -40,7 +41,7 @@ def ensure_env() -> None:
         venv.create(VENV, with_pip=True)
     # torch is pinned to 2.13.0 in pyproject.toml: that CPU build is what pip finds on the
     # project's machines; an unpinned request could pull a multi-GB CUDA build.
-    rc = _run([str(BIN / "python"), "-m", "pip", "install", "--quiet", "-e", ".[test]"])
+    rc = _run([str(BIN / "python"), "-m", "pip", "install", "--quiet", "-e", ".[test,cluster]"])
     if rc:
         sys.exit(rc)
     STAMP.write_text(want)
