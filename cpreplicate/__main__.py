@@ -8,7 +8,6 @@ being imported."""
 from __future__ import annotations
 
 import signal
-import sys
 
 
 def _exit(signum: int, frame) -> None:  # noqa: ARG001

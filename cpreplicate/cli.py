@@ -15,7 +15,7 @@ import sys
 import time
 import typing
 from pathlib import Path
-from typing import Any, Callable, Literal, Optional
+from typing import Callable, Literal, Optional
 
 import typer
 from typer.core import TyperGroup
