@@ -7,7 +7,8 @@ baseline:
 
 train:
   gammas: [1.0, 0.99, 0.95, 0.9, 0.75, 0.5, 0.25, 0.1]
-  seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+  seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19]
+  gamma1_seeds: 40
   optimizer: adam
   lr: 0.01
   normalize_returns: true
@@ -29,3 +30,4 @@ figures:
 
 report:
   confidence: 0.95
+  reference_timing: paper/reference_timing.json

@@ -264,7 +264,7 @@ class _Reporter:
 @with_params_options(TrainParams, skip=("gammas", "seeds"))
 def train(
     gamma: float = typer.Option(..., "--gamma", parser=ascii_float, help="Discount factor gamma in [0, 1]."),
-    seeds: Optional[str] = typer.Option(None, "--seeds", help="Seeds like '0-9' or '0,3,7', each once [default: train.seeds]."),
+    seeds: Optional[str] = typer.Option(None, "--seeds", help="Seeds like '0-9' or '0,3,7', each once [default: train.seeds; at gamma = 1 up to train.gamma1_seeds]."),
     seed: Optional[int] = typer.Option(None, "--seed", parser=ascii_int, help="A single seed (instead of --seeds)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory [default: data/train/gamma-G]."),
     params_path: Optional[Path] = PARAMS_OPTION,
@@ -284,7 +284,7 @@ def train(
         if seed is not None:
             check_seeds([seed], "--seed")
         params = resolve_params(params_path, "train", overrides).train
-        seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else list(params.seeds)
+        seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else params.seeds_for(gamma)
         out = out or Path("data/train") / gamma_dirname(gamma)
 
         from cpreplicate.reinforce import Interrupted, train as run_train

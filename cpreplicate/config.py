@@ -88,8 +88,14 @@ class TrainParams(_Block):
 
     gammas: list[float] = [1.0, 0.99, 0.95, 0.9, 0.75, 0.5, 0.25, 0.1]
     """Discount factors the pipeline trains (Figure 4's high gammas, Figure 5's 0.25, 0.1)."""
-    seeds: list[int] = list(range(10))
-    """Learner seeds; each seed fixes its initial network, reset and sampling streams."""
+    seeds: list[int] = list(range(20))
+    """Learner seeds every gamma trains; each seed fixes its initial network, reset and
+    sampling streams, so seed s is the same initial network at every gamma (paired)."""
+    gamma1_seeds: int = Field(40, ge=1, le=MAX_SEEDS)
+    """Seeds at gamma = 1 (the paper's headline run, whose single-run claims need a
+    distribution-free 95% prediction interval: n >= 39): train.seeds plus the next unused
+    integers above them, so they are a superset of every other gamma's (a value below
+    len(train.seeds) means train.seeds only)."""
     optimizer: Literal["adam", "sgd"] = "adam"
     """Optimizer (the PyTorch example the paper's network matches used Adam)."""
     lr: float = Field(1e-2, gt=0)
@@ -132,6 +138,18 @@ class TrainParams(_Block):
             raise ValueError(str(exc)) from None
         return v
 
+    def seeds_for(self, gamma: float) -> list[int]:
+        """The seeds `cpreplicate train --gamma G` trains by default, sorted: train.seeds, and
+        at gamma = 1 as many more (the next unused integers above them) as gamma1_seeds asks."""
+        own = sorted(self.seeds)
+        if float(gamma) != 1.0 or self.gamma1_seeds <= len(own):
+            return own
+        extra, s = [], own[-1] + 1
+        while len(own) + len(extra) < self.gamma1_seeds:
+            extra.append(s)
+            s += 1
+        return own + extra
+
 
 class EvaluateParams(_Block):
     """`evaluate:` block."""
@@ -155,7 +173,10 @@ class ReportParams(_Block):
     """`report:` block."""
 
     confidence: float = Field(0.95, gt=0, lt=1)
-    """Confidence level of the bootstrap intervals the verdicts use."""
+    """Confidence level of every interval the verdicts use; 1 - confidence is their tests' alpha."""
+    reference_timing: str = "paper/reference_timing.json"
+    """The paper-style reference loop's time per step on this machine (written by
+    benchmarks/reference_timing.py), which normalises the paper's wall time."""
 
 
 class Params(_Block):
