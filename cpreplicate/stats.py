@@ -1,10 +1,19 @@
-"""Summary statistics shared by the baseline, evaluation and report stages."""
+"""Summary statistics shared by the baseline, evaluation and report stages.
+
+Everything here is deterministic (fixed resampling seeds) and built on scipy.stats; the
+helpers only adapt its results to the report's needs: exact order-statistic intervals for
+medians, Clopper-Pearson intervals for yes/no outcomes, Kaplan-Meier for right-censored
+times, and how many samples a test would need to decide.
+"""
 
 from __future__ import annotations
 
-from typing import Sequence
+import math
+import warnings
+from typing import Callable, Sequence
 
 import numpy as np
+from scipy import stats as st
 
 BOOTSTRAP_SEED = 20190501  # fixed so every file that holds a CI is deterministic
 BOOTSTRAP_RESAMPLES = 10_000
@@ -22,12 +31,13 @@ def describe(values: Sequence[float]) -> dict[str, float]:
 
 
 def iqm(values: Sequence[float]) -> float:
-    """Interquartile mean: the mean of the middle 50% (scipy's trim_mean(x, 0.25))."""
-    arr = np.sort(np.asarray(values, dtype=np.float64))
-    n = arr.size
-    cut = int(np.floor(0.25 * n))
-    middle = arr[cut : n - cut] if n - 2 * cut > 0 else arr
-    return float(middle.mean())
+    """Interquartile mean: the mean of the middle 50% (scipy's trim_mean(x, 0.25), as rliable's
+    aggregate_iqm)."""
+    return float(st.trim_mean(np.asarray(values, dtype=np.float64), 0.25))
+
+
+def _iqm_axis(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return st.trim_mean(x, 0.25, axis=axis)
 
 
 def bootstrap_ci(
@@ -37,27 +47,147 @@ def bootstrap_ci(
     resamples: int = BOOTSTRAP_RESAMPLES,
     seed: int = BOOTSTRAP_SEED,
 ) -> tuple[float, float]:
-    """Percentile bootstrap confidence interval of the mean, median or IQM of `values`.
+    """Percentile bootstrap confidence interval of the mean, median or IQM of `values`
+    (scipy.stats.bootstrap, method "percentile").
 
-    Deterministic: the resampling generator has a fixed seed. With one value the interval
-    collapses to that value (nothing to resample)."""
+    Deterministic: the resampling generator has a fixed seed. With one value, or values all
+    equal, the interval collapses to that value (nothing to resample). For a median prefer
+    `median_ci` (exact, distribution-free): a percentile bootstrap of the median of 10
+    values covers about 89%, not 95%."""
     arr = np.asarray(values, dtype=np.float64)
     if arr.size == 0:
         raise ValueError("bootstrap_ci needs at least one value")
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, arr.size, size=(resamples, arr.size))
-    samples = arr[idx]
-    if statistic == "mean":
-        stats = samples.mean(axis=1)
-    elif statistic == "median":
-        stats = np.median(samples, axis=1)
-    elif statistic == "iqm":
-        stats = np.apply_along_axis(iqm, 1, samples)
-    else:
+    funcs = {"mean": np.mean, "median": np.median, "iqm": _iqm_axis}
+    if statistic not in funcs:
         raise ValueError(f"unknown statistic {statistic!r}; allowed: mean, median, iqm")
+    if arr.size == 1 or np.all(arr == arr[0]):
+        return float(arr[0]), float(arr[0])
+    res = st.bootstrap((arr,), funcs[statistic], n_resamples=resamples, method="percentile",
+                       confidence_level=confidence, vectorized=True, rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def bootstrap_diff_ci(
+    a: Sequence[float],
+    b: Sequence[float],
+    confidence: float = 0.95,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+) -> tuple[float, float]:
+    """Percentile bootstrap CI of mean(a) - mean(b), two independent samples."""
+    x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if np.all(x == x[0]) and np.all(y == y[0]):
+        d = float(x[0] - y[0])
+        return d, d
+    res = st.bootstrap((x, y), lambda u, v, axis=-1: np.mean(u, axis=axis) - np.mean(v, axis=axis),
+                       n_resamples=resamples, method="percentile", confidence_level=confidence,
+                       vectorized=True, rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+# --- distribution-free intervals -----------------------------------------------------------
+
+
+def quantile_ci(values: Sequence[float], q: float = 0.5, confidence: float = 0.95) -> tuple[float, float, float]:
+    """Exact distribution-free CI of the q-quantile from order statistics: [x_(r), x_(s)]
+    with r, s chosen from Binomial(n, q) quantiles so that the coverage is at least
+    `confidence`. Returns (lo, hi, coverage); an end beyond the sample is -inf / +inf.
+    Values may be +inf (a right-censored run: only its rank matters)."""
+    x = np.sort(np.asarray(values, dtype=np.float64))
+    n = x.size
+    if n == 0:
+        raise ValueError("quantile_ci needs at least one value")
     alpha = (1.0 - confidence) / 2.0
-    lo, hi = np.quantile(stats, [alpha, 1.0 - alpha])
-    return float(lo), float(hi)
+    # largest r with P(B <= r - 1) <= alpha: x_(r) is below the quantile with prob >= 1 - alpha
+    r = int(st.binom.ppf(alpha, n, q))  # smallest k with cdf(k) >= alpha
+    if st.binom.cdf(r, n, q) > alpha:
+        r -= 1
+    r += 1  # 1-based order statistic
+    s = int(st.binom.ppf(1.0 - alpha, n, q)) + 1  # smallest k with cdf(k - 1) >= 1 - alpha
+    lo = float(x[r - 1]) if r >= 1 else -math.inf
+    hi = float(x[s - 1]) if s <= n else math.inf
+    cover = float(st.binom.cdf(min(s, n + 1) - 1, n, q) - (st.binom.cdf(r - 1, n, q) if r >= 1 else 0.0))
+    return lo, hi, cover
+
+
+def median_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float]:
+    """Exact order-statistic CI of the median (see `quantile_ci`)."""
+    lo, hi, _ = quantile_ci(values, 0.5, confidence)
+    return lo, hi
+
+
+def proportion_ci(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Clopper-Pearson (exact) interval of a proportion k / n (scipy.stats.binomtest)."""
+    ci = st.binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="exact")
+    return float(ci.low), float(ci.high)
+
+
+def km_survival(times: Sequence[float], events: Sequence[bool], at: float,
+                confidence: float = 0.95) -> tuple[float, float, float]:
+    """Kaplan-Meier estimate of P(T > at) with its pointwise CI (scipy.stats.ecdf on
+    CensoredData; "log-log" interval). `events[i]` False: run i is right-censored at times[i]
+    (it had not happened by then). Returns (S, lo, hi)."""
+    t = np.asarray(times, dtype=np.float64)
+    e = np.asarray(events, dtype=bool)
+    if not e.any():  # no event: S = 1 up to the censoring times
+        return 1.0, 1.0, 1.0
+    data = st.CensoredData(uncensored=t[e], right=t[~e])
+    res = st.ecdf(data)
+    s = float(res.sf.evaluate(at))
+    with warnings.catch_warnings():  # undefined where S is 0 or 1: the estimate itself is used there
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ci = res.sf.confidence_interval(confidence_level=confidence, method="log-log")
+    lo, hi = float(ci.low.evaluate(at)), float(ci.high.evaluate(at))
+    lo = s if math.isnan(lo) else lo
+    hi = s if math.isnan(hi) else hi
+    return s, lo, hi
+
+
+def rank_pvalues(x: float, lower: Sequence[float], upper: Sequence[float]) -> tuple[float, float]:
+    """Two-sided distribution-free (conformal) p-value of a new draw `x` exchangeable with n
+    runs whose values are only known to lie in [lower[i], upper[i]] (a run censored at c:
+    [c, inf]). Returns (p, p_best): p counts every run that might be on x's side (valid
+    whatever the censored values are); p_best the smallest p any completion would give.
+    p = min(1, 2 min(#(<= x) + 1, #(>= x) + 1) / (n + 1)), so p <= alpha needs n >= 2 / alpha - 1."""
+    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    n = lo.size
+    surely_above, surely_below = int(np.sum(lo > x)), int(np.sum(hi < x))
+    maybe_le, maybe_ge = n - surely_above, n - surely_below
+    surely_le, surely_ge = int(np.sum(hi <= x)), int(np.sum(lo >= x))
+
+    def p(le: int, ge: int) -> float:
+        return min(1.0, 2.0 * min(le + 1, ge + 1) / (n + 1))
+
+    return p(maybe_le, maybe_ge), p(surely_le, surely_ge)
+
+
+def min_rank_n(alpha: float) -> int:
+    """Fewest runs for which a draw beyond all of them has a two-sided rank p-value <= alpha."""
+    return int(math.ceil(2.0 / alpha - 1.0 - 1e-12))
+
+
+def seeds_to_decide(decides: Callable[[int], bool], start: int, limit: int = 10_000) -> int | None:
+    """The smallest n in [start, limit] with decides(n) True, assuming decides is (roughly)
+    monotone in n: doubling, then bisection. None if even `limit` does not decide."""
+    if start < 1:
+        start = 1
+    if decides(start):
+        return start
+    lo, hi = start, start
+    while True:
+        hi = min(limit, hi * 2)
+        if decides(hi):
+            break
+        if hi >= limit:
+            return None
+        lo = hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if decides(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 def across_seeds(values: Sequence[float]) -> dict[str, float | list[float]]:

@@ -1,0 +1,76 @@
+"""cpreplicate.stats: exact intervals, censoring, rank p-values, deterministic bootstrap."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats as st
+
+from cpreplicate import stats as S
+
+
+def test_median_ci_is_exact_and_covers():
+    # n = 10: [x_(2), x_(9)], coverage 1 - 2 * P(B <= 1) for B ~ Bin(10, 1/2)
+    lo, hi, cover = S.quantile_ci(np.arange(10.0) * 3, 0.5, 0.95)
+    assert (lo, hi) == (3.0, 24.0)
+    assert cover == pytest.approx(1 - 2 * st.binom.cdf(1, 10, 0.5)) and cover >= 0.95
+    # too few values for a bounded 95% interval
+    assert S.quantile_ci([1.0, 2.0, 3.0, 4.0, 5.0])[:2] == (-math.inf, math.inf)
+    # simulated coverage of the true median is at least nominal (the percentile bootstrap's is not)
+    rng = np.random.default_rng(0)
+    x = rng.exponential(size=(4000, 10))
+    true = math.log(2)
+    hits = [lo <= true <= hi for lo, hi in (S.median_ci(r) for r in x)]
+    assert np.mean(hits) >= 0.95
+
+
+def test_median_ci_ranks_infinite_values():
+    lo, hi = S.median_ci([1, 2, 3, 4, 5, 6, 7, np.inf, np.inf, np.inf])
+    assert lo == 2 and hi == np.inf
+
+
+def test_proportion_ci_is_clopper_pearson():
+    lo, hi = S.proportion_ci(7, 10)
+    assert lo == pytest.approx(st.beta.ppf(0.025, 7, 4)) and hi == pytest.approx(st.beta.ppf(0.975, 8, 3))
+    assert S.proportion_ci(0, 72)[1] < 0.05 < S.proportion_ci(0, 71)[1]
+
+
+def test_km_survival_uncensored_is_the_empirical_tail_and_censoring_matters():
+    t = [1.0, 2.0, 3.0, 4.0]
+    assert S.km_survival(t, [True] * 4, 2.5)[0] == pytest.approx(0.5)
+    s, lo, hi = S.km_survival([1.0, 2.0, 10.0, 10.0], [True, True, False, False], 5.0)
+    assert s == pytest.approx(0.5) and lo < s < hi
+    # the censoring time of unsolved runs beyond the point asked does not matter
+    assert S.km_survival([1.0, 2.0, 20.0, 20.0], [True, True, False, False], 5.0) == (s, lo, hi)
+    assert S.km_survival([5.0, 6.0], [False, False], 1.0) == (1.0, 1.0, 1.0)
+
+
+def test_rank_pvalues():
+    vals = np.arange(1.0, 40.0)  # 39 runs
+    p, best = S.rank_pvalues(100.0, vals, vals)  # beyond all 39
+    assert p == pytest.approx(2 / 40) and best == p
+    assert S.rank_pvalues(20.0, vals, vals)[0] == 1.0
+    # a run censored below x may be on either side: p counts it on x's side, p_best does not
+    lo, hi = np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.0, np.inf])
+    p, best = S.rank_pvalues(5.0, lo, hi)
+    assert p > best
+    assert S.min_rank_n(0.05) == 39 and S.min_rank_n(0.01) == 199
+
+
+def test_seeds_to_decide_finds_the_first_n():
+    assert S.seeds_to_decide(lambda n: n >= 73, 10) == 73
+    assert S.seeds_to_decide(lambda n: n >= 5, 10) == 10
+    assert S.seeds_to_decide(lambda n: False, 10, limit=100) is None
+
+
+def test_bootstrap_ci_deterministic_and_degenerate():
+    x = np.random.default_rng(1).normal(size=30)
+    assert S.bootstrap_ci(x) == S.bootstrap_ci(x)
+    lo, hi = S.bootstrap_ci(x)
+    assert lo < x.mean() < hi
+    assert S.bootstrap_ci([200.0] * 10) == (200.0, 200.0)
+    lo, hi = S.bootstrap_diff_ci(x + 5, x)
+    assert lo < 5 < hi
+    assert S.iqm([1, 2, 3, 4, 100, 5, 6, 7]) == pytest.approx(st.trim_mean([1, 2, 3, 4, 100, 5, 6, 7], 0.25))
