@@ -44,6 +44,7 @@ stages:
         - cpreplicate/reinforce.py
       params:
         - train.seeds
+        - train.gamma1_seeds
         - train.optimizer
         - train.lr
         - train.normalize_returns
@@ -131,6 +132,7 @@ stages:
       - cpreplicate/report.py
       - paper/published.yaml
       - paper/errata.yaml
+      - paper/reference_timing.json
       - paper/templates
       - paper/figures
       - data/train

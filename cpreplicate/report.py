@@ -11,6 +11,7 @@ not import cpreplicate.figures (nor matplotlib): what the figures are is the man
 from __future__ import annotations
 
 import hashlib
+import math
 import importlib.metadata
 import os
 import platform
@@ -41,12 +42,13 @@ from cpreplicate.rundata import (
     REPRESENTATIVE_RULE,
     RunData,
     diverged_seeds,
-    episodes_to_solve,
+    budget,
     eval_across,
     representative_seed,
+    solve_episodes,
     solved_map,
 )
-from cpreplicate.stats import bootstrap_ci, iqm
+from cpreplicate.stats import bootstrap_ci, iqm, median_ci, min_rank_n, proportion_ci
 
 NOT_RUN = "not run"
 
@@ -56,7 +58,8 @@ NOT_RUN = "not run"
 
 
 def load_published(path: Path | str) -> dict:
-    """published.yaml, with every claim's required keys and a known kind (verdicts.KINDS)."""
+    """published.yaml, with every claim's required keys, a known kind and check
+    (verdicts.CLAIM_KINDS, verdicts.CHECKS) and parents that are claims."""
     path = Path(path)
     if not path.is_file():
         raise BadInput(f"{path}: published numbers file not found")
@@ -66,22 +69,41 @@ def load_published(path: Path | str) -> dict:
         raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
     if not isinstance(pub, dict) or not isinstance(pub.get("claims"), list):
         raise BadInput(f"{path}: expected a mapping with a 'claims' list")
+    ids = [c.get("id") for c in pub["claims"] if isinstance(c, dict)]
     for i, c in enumerate(pub["claims"]):
         if not isinstance(c, dict):
             raise BadInput(f"{path}: claims[{i}] is not a mapping")
-        for key in ("id", "section", "quote", "kind"):
+        for key in ("id", "section", "quote", "kind", "check"):
             if key not in c:
                 raise BadInput(f"{path}: claims[{i}] lacks '{key}'")
         try:
-            V.check_kind(c)
+            V.check_claim(c, ids)
         except BadInput as exc:
             raise BadInput(f"{path}: {str(exc).removeprefix('published.yaml: ')}") from None
     return pub
 
 
-def evaluate_claim(claim: Mapping[str, Any], pub: dict, run: RunData, confidence: float) -> V.Verdict:
-    """A claim's verdict, decided by its kind's entry of verdicts.KINDS."""
-    return V.decide(claim, pub, run, confidence)
+def evaluate_claim(claim: Mapping[str, Any], pub: dict, run: RunData, confidence: float,
+                   reference_timing: Mapping[str, Any] | None = None, reference_timing_path: str = "") -> V.Verdict:
+    """A claim's verdict, decided by its check's entry of verdicts.CHECKS."""
+    return V.decide(claim, pub, run, confidence, reference_timing, reference_timing_path)
+
+
+def load_reference_timing(path: Path | str | None) -> dict | None:
+    """paper/reference_timing.json (written by benchmarks/reference_timing.py): the
+    paper-style loop's time per step on the machine that measured it. None if absent."""
+    if path is None or not Path(path).is_file():
+        return None
+    import json
+
+    try:
+        raw = json.loads(Path(path).read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise BadInput(f"{path}: not valid JSON ({exc.__class__.__name__})") from exc
+    sps = raw.get("seconds_per_step") if isinstance(raw, dict) else None
+    if isinstance(sps, bool) or not isinstance(sps, (int, float)) or not 0 < sps < float("inf"):
+        raise BadInput(f"{path}: expected a mapping with a positive number 'seconds_per_step'")
+    return raw
 
 
 # =========================================================================================
@@ -108,20 +130,25 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
                                "median": NOT_RUN, "iqm": NOT_RUN, "ci": NOT_RUN, "rep_seed": NOT_RUN,
                                "budget": NOT_RUN})
         else:
-            vals, b = episodes_to_solve(summary)
+            vals = solve_episodes(summary)
+            b = budget(summary)
             sm = solved_map(summary)
             n = len(vals)
             k = sum(v is not None for v in sm.values())
-            arr = list(vals.values())
+            arr = list(vals.values())  # +inf: unsolved (or diverged) within the budget
 
-            def show(x: float) -> str:  # a censored value: unsolved (or diverged) within the budget
-                return "unsolved" if x >= b else V.fmt(x, 1)
+            def show(x: float) -> str:
+                return "unsolved" if math.isinf(x) else V.fmt(x, 1)
 
             med = float(np.median(arr))
-            lo, hi = bootstrap_ci(arr, "median", confidence)
+            lo, hi = median_ci(arr, confidence)
+            q = iqm(arr) if n else math.nan
+            klo, khi = proportion_ci(k, n, confidence)
             train_rows.append({"gamma": _g(g), "seeds": str(n), "budget": f"{b:g}",
-                               "solved": f"{k}/{n} ({k / n:.0%})", "diverged": f"{len(diverged_seeds(summary))}/{n}",
-                               "median": show(med), "iqm": show(iqm(arr)), "ci": f"[{show(lo)}, {show(hi)}]",
+                               "solved": f"{k}/{n} ({k / n:.0%}) [{klo:.2f}, {khi:.2f}]",
+                               "diverged": f"{len(diverged_seeds(summary))}/{n}",
+                               "median": show(med), "iqm": "unsolved in the middle half" if math.isinf(q) else V.fmt(q, 1),
+                               "ci": "n/a (too few seeds)" if lo == -math.inf else f"[{show(lo)}, {show(hi)}]",
                                "rep_seed": str(representative_seed(sm, list(vals)))})
         ev = run.evaluation(g)
         erow = {"gamma": _g(g), "trials": NOT_RUN if ev is None else str(ev.trials)}
@@ -307,6 +334,50 @@ def figure_rows(figures_dir: Path, paper_dir: Path) -> tuple[list[dict], str]:
     return rows, f"Not rendered: {missing}." if missing else ""
 
 
+def _max_cp_width(n: int, confidence: float) -> float:
+    lo, hi = proportion_ci(n // 2, n, confidence)
+    return hi - lo
+
+
+def collapse_rows(run: RunData, gammas: Sequence[float], confidence: float) -> list[dict]:
+    """Per gamma: seeds whose final policy lasts under COLLAPSE_STEPS steps, split into those
+    that balanced earlier (collapsed) and those that never did, each with its CP interval."""
+    rows = []
+    for g in gammas:
+        seeds = V.seed_rows(run, g)
+        shares = V.fate_shares(seeds, confidence)
+        k_c, n, ci_c = shares["collapsed"]
+        k_n, _, ci_n = shares["never learned"]
+        if not n:
+            rows.append({"gamma": _g(g), "evaluated": NOT_RUN, "collapsed": NOT_RUN, "never": NOT_RUN, "seeds": ""})
+            continue
+        rows.append({"gamma": _g(g), "evaluated": str(n),
+                     "collapsed": f"{k_c}/{n} [{ci_c[0]:.2f}, {ci_c[1]:.2f}]",
+                     "never": f"{k_n}/{n} [{ci_n[0]:.2f}, {ci_n[1]:.2f}]",
+                     "seeds": ", ".join(str(r.seed) for r in seeds if r.fate == "collapsed") or "none"})
+    return rows
+
+
+def appendix_tables(run: RunData, gammas: Sequence[float]) -> list[dict]:
+    """Per gamma, one row per seed: what it did in training and how its final policy evaluates."""
+    out = []
+    for g in gammas:
+        rows = V.seed_rows(run, g)
+        if not rows:
+            continue
+
+        def opt(x: float | None, digits: int = 2) -> str:
+            return "not evaluated" if x is None else V.fmt(x, digits)
+
+        out.append({"gamma": _g(g), "rows": [
+            {"seed": str(r.seed), "episodes": str(r.episodes),
+             "solved": "unsolved" if r.solved_gym is None else str(r.solved_gym),
+             "first_perfect": "none" if r.first_perfect is None else str(r.first_perfect),
+             "max_trailing": V.fmt(r.max_trailing, 1), "sample": opt(r.final_sample), "greedy": opt(r.final_greedy),
+             "stopped": r.stopped, "fate": r.fate} for r in rows]})
+    return out
+
+
 # =========================================================================================
 # The context
 # =========================================================================================
@@ -322,12 +393,15 @@ def build_context(
     paper_dir: Path | str | None = None,
     errata_path: Path | str | None = None,
     repo_dir: Path | str | None = None,
+    reference_timing: Path | str | None = None,
 ) -> dict:
     """Everything both report templates show, as pre-formatted strings.
 
     paper_dir (default: published_path's folder) is where the report is written; figure
     paths are relative to it. errata_path defaults to <paper_dir>/errata.yaml. repo_dir
-    (default: the working directory) is the git checkout whose code state is reported."""
+    (default: the working directory) is the git checkout whose code state is reported.
+    reference_timing is the reference loop's measured time per step (hardware claims);
+    None or absent: those claims say "not run"."""
     run = RunData(data_dir)
     run.check_all()
     published_path = Path(published_path)
@@ -337,30 +411,58 @@ def build_context(
     errata_path = Path(errata_path) if errata_path is not None else paper_dir / "errata.yaml"
     confidence = params.report.confidence
 
+    timing_path = Path(reference_timing) if reference_timing is not None else None
+    ref_timing = load_reference_timing(timing_path)
+
     claims, headline = [], []
     for c in pub["claims"]:
-        v = evaluate_claim(c, pub, run, confidence)
+        v = evaluate_claim(c, pub, run, confidence, ref_timing, str(timing_path) if timing_path else "")
         row = {"id": c["id"], "section": str(c["section"]), "what": c.get("what", c["id"]),
-               "quote": " ".join(str(c["quote"]).split()), "kind": c["kind"], "verdict": v.verdict,
+               "quote": " ".join(str(c["quote"]).split()), "kind": c["kind"], "check": c["check"],
+               "parents": ", ".join(c.get("parents", [])) or "none",
+               "testable": c["kind"] in V.TESTABLE, "verdict": v.verdict,
                "reproduced": v.reproduced, "difference": v.difference, "evidence": v.evidence,
+               "sensitivity": "; ".join(f"{t}: {r}" for t, r in v.sensitivity) or "n/a",
                "published": str(c.get("printed", c.get("value", "")))}
         claims.append(row)
         if "value" in c:
             headline.append(row)
-    counts = {k: sum(c["verdict"] == k for c in claims) for k in V.VERDICTS}
+    tested = [c for c in claims if c["testable"]]
+    counts = {k: sum(c["verdict"] == k for c in tested) for k in V.VERDICTS}
+    others = {k: sum(c["verdict"] == k for c in claims if not c["testable"]) for k in V.OTHER_OUTCOMES}
+    kinds_count = {k: sum(c["kind"] == k for c in claims) for k in V.CLAIM_KINDS}
 
     gammas = sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True)
     sweep_train, sweep_eval = sweep_rows(run, gammas, confidence)
+    collapse, appendix = collapse_rows(run, gammas, confidence), appendix_tables(run, gammas)
 
     figs, figures_missing = figure_rows(figures_dir, paper_dir)
 
     rules = [{"kind": k, "threshold": t, "rule": r} for k, t, r in V.RULES]
     rules.append({"kind": "representative seed", "threshold": "lower median",
                   "rule": f"Figures 4 and 5 show one seed per gamma: {REPRESENTATIVE_RULE}"})
-    rules.append({"kind": "episodes to solve", "threshold": "unsolved = budget",
-                  "rule": "Gym's episodes before solve (summary.json solved_gym); an unsolved seed counts "
-                          "as the episode budget in medians, IQMs and CIs, and so does a diverged one "
-                          "(parameters became non-finite; a result, counted as not solved)"})
+    rules.append({"kind": "episodes to solve", "threshold": "unsolved = censored",
+                  "rule": "Gym's episodes before solve (summary.json solved_gym); an unsolved or diverged seed "
+                          "(parameters became non-finite; a result, counted as not solved) is right-censored: "
+                          "it ranks after every solved seed and no number stands in for it, so medians, their "
+                          "exact CIs and every test are the same whatever the budget placeholder"})
+    rules.append({"kind": "collapse", "threshold": f"{V.COLLAPSE_STEPS:g} steps",
+                  "rule": f"a seed whose final policy (evaluation mean, sample mode) lasts under {V.COLLAPSE_STEPS:g} "
+                          f"steps: collapsed if its trailing {GYM_WINDOW}-episode mean once exceeded "
+                          f"{V.NEVER_BALANCES_MAX_MEAN:g} steps, never learned otherwise"})
+
+    alpha = 1.0 - confidence
+    seeds_note = (
+        f"Seeds per gamma are params (train.seeds, train.gamma1_seeds); the data have "
+        + ", ".join(f"{r['seeds']} at gamma {r['gamma']}" for r in sweep_train if r["seeds"] != NOT_RUN)
+        + f". Why: a single published run is judged by its rank among ours, and a two-sided distribution-free "
+        f"rank test at alpha {alpha:g} can reject only with n >= {min_rank_n(alpha)} runs (2 / (n + 1) <= alpha), "
+        f"hence {params.train.gamma1_seeds} seeds at gamma = 1, whose run the paper reports in most detail. "
+        f"At {len(params.train.seeds)} seeds a Clopper-Pearson interval of a share is at most "
+        f"{_max_cp_width(len(params.train.seeds), confidence):.2f} wide (at a share of one half), narrow enough for "
+        f"the yes/no outcomes and the paired gamma comparisons that are not borderline; the claims that stay "
+        f"inconclusive say how many seeds would decide."
+    )
 
     return {
         "paper": pub.get("paper", ""),
@@ -369,6 +471,13 @@ def build_context(
         "counts": counts,
         "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items()),
         "n_claims": len(claims),
+        "n_tested": len(tested),
+        "others_text": ", ".join(f"{n} {k}" for k, n in others.items()),
+        "kinds": [{"kind": k, "meaning": m, "claims": str(kinds_count[k]), "tested": "yes" if k in V.TESTABLE else "no"}
+                  for k, m in V.CLAIM_KINDS.items()],
+        "collapse": collapse,
+        "appendix": appendix,
+        "seeds_note": seeds_note,
         "headline": headline,
         "claims": claims,
         "sweep_train": sweep_train,
@@ -454,10 +563,12 @@ def render_report(
     data_dir: Path | str = Path("data"),
     paper_dir: Path | str = Path("paper"),
     params_path: Path | str | None = None,
+    reference_timing: Path | str | None = None,
 ) -> list[Path]:
     """Write <paper_dir>/report.md and <paper_dir>/report.tex from <paper_dir>/templates/,
     with the published numbers of <paper_dir>/published.yaml and the figures of
-    <paper_dir>/figures/. Returns the two paths."""
+    <paper_dir>/figures/, and the reference loop's timing `reference_timing` (default:
+    params report.reference_timing). Returns the two paths."""
     paper_dir = Path(paper_dir)
     templates = paper_dir / "templates"
     for name in ("report.md.j2", "report.tex.j2"):
@@ -465,7 +576,9 @@ def render_report(
             raise BadInput(f"{templates / name}: report template not found")
     params = load_params(params_path)
     ctx = build_context(data_dir, params, paper_dir / "published.yaml", paper_dir / "figures",
-                        params_path=params_path, paper_dir=paper_dir)
+                        params_path=params_path, paper_dir=paper_dir,
+                        reference_timing=reference_timing if reference_timing is not None
+                        else params.report.reference_timing)
     md_env, tex_env = _environments(templates)
     md_text = md_env.get_template("report.md.j2").render(**ctx)
     tex_text = tex_env.get_template("report.tex.j2").render(**ctx)

@@ -22,6 +22,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from cpreplicate import formats as F
+from cpreplicate.cartpole import GYM_WINDOW
 from cpreplicate.config import check_gamma, gamma_dirname
 from cpreplicate.errors import BadInput
 
@@ -338,3 +339,45 @@ def representative_seed(solved: Mapping[int | str, int | float | None], seeds: S
 
     ranked = sorted(pool, key=key)
     return ranked[(len(ranked) - 1) // 2]
+
+
+# =========================================================================================
+# Times to solve, with censoring (no placeholder for unsolved runs)
+# =========================================================================================
+
+
+def solve_episodes(summary: F.TrainSummary | None) -> dict[int, float]:
+    """seed -> Gym's episodes before solve; +inf for an unsolved or diverged seed (only its
+    rank is used: it is later than every solved one). Unlike `episodes_to_solve`, no budget
+    stands in for the unknown value."""
+    return {s: (float(v.solved_gym) if is_solved(v) else math.inf) for s, v in seeds_of(summary).items()}
+
+
+def time_to_solve(summary: F.TrainSummary | None) -> dict[int, tuple[float, bool]]:
+    """seed -> (episodes trained until Gym's rule is met, True), or (the budget, False) for a
+    seed that did not meet it within the budget: right-censored there (a diverged seed never
+    will; it is censored at the budget too)."""
+    if summary is None:
+        return {}
+    b = budget(summary)
+    return {s: ((float(v.solved_gym + GYM_WINDOW), True) if is_solved(v) else (b, False))
+            for s, v in seeds_of(summary).items()}
+
+
+def max_trailing_mean(steps: Sequence[float], window: int = GYM_WINDOW, horizon: int | None = None) -> float:
+    """The highest trailing mean over `window` episodes among the first `horizon` episodes
+    (fewer at the start, as figures' moving averages)."""
+    arr = np.asarray(steps, dtype=np.float64)[:horizon]
+    if arr.size == 0:
+        return math.nan
+    c = np.concatenate([[0.0], np.cumsum(arr)])
+    idx = np.arange(1, arr.size + 1)
+    start = np.maximum(idx - window, 0)
+    return float(np.max((c[idx] - c[start]) / (idx - start)))
+
+
+def eval_per_seed(evaluation: F.EvalRun | None, mode: str) -> dict[int, F.SeedEval]:
+    m = evaluation.modes.get(mode) if evaluation is not None else None
+    if m is None:
+        return {}
+    return {int(k): v for k, v in sorted(m.per_seed.items(), key=lambda kv: int(kv[0]))}

@@ -1,77 +1,126 @@
-"""Verdicts: one check per claim `kind` of paper/published.yaml, dispatched through `KINDS`.
+"""Verdicts fit for a one-run paper.
 
-The `check_*` functions are pure: they take the published value(s) and already-loaded
-reproduced data (plain numbers and sequences; no file access) and return a `Verdict`.
-`KINDS` maps every kind to the function that gathers what a claim's `subject` names from a
-`cpreplicate.rundata.RunData` and calls its check; `decide` is the one entry point, and an
-unknown kind is a BadInput naming the allowed ones. The published numbers themselves live
-only in paper/published.yaml. Every threshold a verdict depends on is a named constant
-below (the task's own: cpreplicate.cartpole), and `RULES` describes them for the report.
+The paper reports one training run per gamma. So every claim of paper/published.yaml has a
+`kind` saying what sort of statement it is (CLAIM_KINDS), and a `check` naming the rule that
+decides it (CHECKS):
+
+- single-run: one published run (its episodes, its evaluation, the gamma = 0.25 / 0.1
+  outcomes). The question is "is the paper's run a plausible draw under this
+  configuration?": the published value is placed among our single runs (a distribution-free
+  rank p-value, Kaplan-Meier for censored times; the fraction of seeds with the paper's
+  yes/no outcome and its Clopper-Pearson interval).
+- population: a statement about the method ("higher gamma learns faster"): tests across
+  seeds, paired by seed across gammas.
+- arithmetic: the paper's own numbers checked against each other.
+- external: another algorithm's number, not re-run.
+- hardware: wall time, normalised by the paper-style reference loop timed on this machine.
+
+Only single-run and population claims are tests (TESTABLE); the others get outcome labels
+of their own (consistent / inconsistent / not tested) and are not counted in the tally. A
+claim that is a function of others names them as `parents`.
+
+The `check_*` functions are pure (numbers in, `Verdict` out); `CHECKS` maps each check name
+to the function that gathers what a claim's `subject` names from a RunData and calls it.
+Every threshold is a named constant below, and `RULES` states them for the report. Unsolved
+runs are right-censored (their rank is known, their value is not): no verdict uses a value
+standing in for them, so none changes when that value (the budget) changes.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+from scipy import stats as st
 
 from cpreplicate import rundata as R
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.errors import BadInput
-from cpreplicate.stats import bootstrap_ci, trailing_means
+from cpreplicate.stats import (
+    bootstrap_ci,
+    bootstrap_diff_ci,
+    km_survival,
+    median_ci,
+    min_rank_n,
+    proportion_ci,
+    rank_pvalues,
+    seeds_to_decide,
+    trailing_means,  # noqa: F401  (re-exported: tests and callers use verdicts.trailing_means)
+)
 
+# --- labels ---------------------------------------------------------------------------------
 REPRODUCED = "reproduced"
 NOT_REPRODUCED = "not reproduced"
 INCONCLUSIVE = "inconclusive"
 VERDICTS = (REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE)
+"""The verdicts of a test (single-run and population claims)."""
+CONSISTENT = "consistent"
+INCONSISTENT = "inconsistent"
+NOT_TESTED = "not tested"
+OTHER_OUTCOMES = (CONSISTENT, INCONSISTENT, NOT_TESTED)
+"""What an arithmetic, hardware or external claim gets instead (not a test of the method)."""
 
-# --- thresholds ---------------------------------------------------------------------------
-# Ordering claims ("higher gamma learns in fewer episodes"): Spearman's rank correlation
-# between gamma and the per-gamma statistic, signed so that the claimed direction is
-# positive. At least MONOTONE_RHO_REPRODUCED (and the claimed best gamma best or tied
-# within CI) -> reproduced; below MONOTONE_RHO_CONTRADICTED (no clear trend, or the
-# opposite one) -> not reproduced; in between -> inconclusive.
-MONOTONE_RHO_REPRODUCED = 0.8
-MONOTONE_RHO_CONTRADICTED = 0.4
-# A rank correlation over fewer gammas than this says nothing.
-MONOTONE_MIN_GAMMAS = 3
-# Wall times (and shares built from them) depend on the machine, which is not the paper's.
-# Outside the CI but within this factor of the reproduced mean -> inconclusive (hardware can
-# explain it); beyond it -> not reproduced.
-WALL_TIME_FACTOR = 2.0
-# "Never balances for more than a few steps": no seed's trailing mean over the Gym window
-# (published.yaml constants.gym_trials) may exceed this many steps. A uniformly random
-# policy lasts about 22 steps on CartPole, so this is "no better than chance".
+CLAIM_KINDS: dict[str, str] = {
+    "single-run": "one published run; judged by where it falls among our single runs",
+    "population": "a statement about the method; judged across seeds (paired across gammas)",
+    "arithmetic": "the paper's own numbers checked against each other",
+    "external": "another algorithm's number, not re-run here",
+    "hardware": "a wall time; normalised by a straightforward loop timed on this machine",
+}
+TESTABLE = ("single-run", "population")
+
+# --- thresholds -----------------------------------------------------------------------------
+# A yes/no outcome seen in fewer than this share of runs makes the paper's run an implausible
+# draw: not reproduced if the Clopper-Pearson interval of the share lies below it, reproduced
+# if it lies at or above it, inconclusive if it straddles it.
+PLAUSIBLE_SHARE = 0.05
+# "A beats a fixed reference": more than this share of A's runs beat it (CP interval above).
+BEATS_SHARE = 0.5
+# "Fails to balance even for a few steps": the trailing mean over the Gym window never
+# exceeds this many steps (a uniformly random policy lasts about 22 steps).
 NEVER_BALANCES_MAX_MEAN = 30.0
-# Relative slack when testing whether a published value lies in an interval, so that e.g.
-# 200.0 counts as inside the collapsed interval [200.0, 200.0].
+NEVER_BALANCES_SENSITIVITY = (25.0, 30.0, 40.0)
+# A run whose final policy (evaluation mean, sample mode) lasts under this many steps.
+COLLAPSE_STEPS = 20.0
+# The paper's time per episode is "consistent with a straightforward loop" if it equals the
+# reference loop's time on this machine over the same episode-length mix times a factor k
+# within this range (the paper's machine between 2x faster and 10x slower than this one).
+HARDWARE_FACTOR = (0.5, 10.0)
+# Significance levels shown beside each test's verdict (the verdict uses 1 - confidence).
+ALPHA_SENSITIVITY = (0.10, 0.05, 0.01)
+# Searches for "how many seeds would decide" stop here (config.MAX_SEEDS).
+DECIDE_LIMIT = 10_000
 _EPS = 1e-9
 
 RULES: tuple[tuple[str, str, str], ...] = (
-    ("mean_in_ci", "published mean inside the bootstrap CI", "reproduced if the published mean lies inside the bootstrap CI of the reproduced mean (over seeds, or over trials for the baseline), else not reproduced"),
-    ("below_threshold", "whole CI below the threshold", "reproduced if the CI's upper end is below the threshold, not reproduced if its lower end is at or above it, else inconclusive"),
-    ("wall_time", f"factor {WALL_TIME_FACTOR:g}", "reproduced if the published time lies inside the CI of the reproduced wall times (one per training run: the seeds of a gamma train together); inconclusive if outside but within the factor (different hardware); else not reproduced"),
-    ("ratio", f"factor {WALL_TIME_FACTOR:g} / whole CI", "approx: as wall_time, on the share; lt: reproduced if the whole CI of the share is below the published bound, not reproduced if entirely at or above, else inconclusive"),
-    ("never_perfect", "no cap-step episode", "reproduced if no seed plays a cap-step episode within the stated number of episodes and every seed trained that long; not reproduced if any seed does; inconclusive if the runs were shorter"),
-    ("never_balances", f"{NEVER_BALANCES_MAX_MEAN:g} steps", "reproduced if no seed's trailing mean over the Gym window ever exceeds this (a random policy lasts about 22 steps), else not reproduced"),
-    ("monotone", f"rho >= {MONOTONE_RHO_REPRODUCED:g} / < {MONOTONE_RHO_CONTRADICTED:g}", f"Spearman rank correlation of gamma and the per-gamma statistic (signed so the claimed direction is positive, at least {MONOTONE_MIN_GAMMAS} gammas): reproduced if >= the first value and the claimed best gamma is best or its CI overlaps the best one's; not reproduced if below the second value or the best gamma is beaten; else inconclusive"),
-    ("outperforms", "disjoint CIs", "reproduced if the better population's CI lies entirely above the other's; not reproduced if its CI's upper end is at or below the other's lower end; else inconclusive"),
-    ("external", "not re-run", "numbers about another algorithm are references only: inconclusive"),
+    ("trial_mean", "two-sided alpha", "single-run, 100 trials each side: Welch's t-test of our trials' mean against the published mean and spread (scipy ttest_ind_from_stats); reproduced if p > alpha, else not reproduced. The published mean has a sampling error of its own, which 'inside our CI' ignores"),
+    ("below_threshold", "whole CI below", "reproduced if the bootstrap CI of the mean lies below the threshold, not reproduced if at or above it, else inconclusive (with the number of trials that would decide at the observed mean and spread)"),
+    ("outcome_share", f"share {PLAUSIBLE_SHARE:g}", f"single-run yes/no outcome: the share of seeds with the paper's outcome and its Clopper-Pearson interval; reproduced if the interval lies at or above {PLAUSIBLE_SHARE:g} (the paper's outcome is not rare here), not reproduced if below, else inconclusive (with the seeds that would decide at the observed share)"),
+    ("single_run_time", "two-sided alpha", f"single-run time to solve: Kaplan-Meier with unsolved runs censored at the budget gives P(T > published); the distribution-free rank p-value of the published value among our runs decides: not reproduced if p <= alpha; inconclusive if the value lies beyond every run but there are too few runs for p <= alpha ({min_rank_n(0.05)} at alpha 0.05), or if censored runs hide its rank; else reproduced"),
+    ("trend", "one-sided alpha", "population: Page's trend test (scipy page_trend_test) on the seeds x gammas table, paired by seed, ranks within a seed (so unsolved runs need no value); reproduced if the claimed order is significant, not reproduced if the opposite order is, else inconclusive"),
+    ("fastest", "one-sided alpha, Bonferroni", "population: for every other gamma of the range, an exact paired sign test (binomtest on the seeds where the two differ; ranks only, so no value stands in for unsolved runs); reproduced if the claimed gamma is faster than each, not reproduced if some gamma is faster than it, else inconclusive. Shown: the probability that it wins when each gamma gets one draw, as the paper had"),
+    ("low_fails", "one-sided alpha, Bonferroni", "population: Fisher's exact test (scipy fisher_exact) of each low gamma's solved share against the moderate gamma's; reproduced if every low gamma solves less often, not reproduced if one solves more often, else inconclusive"),
+    ("beats_reference", f"share {BEATS_SHARE:g}", f"population: the share of seeds whose evaluation mean beats the reference's mean, Clopper-Pearson interval; reproduced if above {BEATS_SHARE:g}, not reproduced if below, else inconclusive"),
+    ("outperforms", "CI of the difference", "population: percentile bootstrap CI of the difference of means (scipy bootstrap); reproduced if above 0, not reproduced if at or below 0, else inconclusive"),
+    ("hardware", f"factor {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}", "hardware: the paper's time per episode against the paper-style reference loop (cpreplicate/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix: consistent if it equals that loop on a machine k times slower than this one with k in the range, else inconsistent. Not a test"),
+    ("arithmetic", "printed precision", "arithmetic: the paper's own numbers give the printed value (to its printed precision, or the printed bound holds): consistent, else inconsistent. Not a test"),
+    ("external", "not re-run", "external: another algorithm's number, used as a reference only: not tested"),
 )
 
 
 @dataclass(frozen=True)
 class Verdict:
-    verdict: str  # one of VERDICTS
+    verdict: str  # one of VERDICTS, or OTHER_OUTCOMES for claims that are not tests
     reproduced: str  # the reproduced value, as text
     difference: str  # reproduced minus published, as text ("n/a" when meaningless)
     evidence: str  # one or two sentences saying why
+    sensitivity: tuple[tuple[str, str], ...] = field(default=())  # (threshold, verdict there)
 
     def __post_init__(self) -> None:
-        if self.verdict not in VERDICTS:
-            raise ValueError(f"verdict {self.verdict!r} is not one of {VERDICTS}")
+        if self.verdict not in VERDICTS + OTHER_OUTCOMES:
+            raise ValueError(f"verdict {self.verdict!r} is not one of {VERDICTS + OTHER_OUTCOMES}")
 
 
 def not_run(reason: str) -> Verdict:
@@ -101,449 +150,490 @@ def fmt_ci(ci: Sequence[float], digits: int = 2) -> str:
     return f"[{fmt(ci[0], digits)}, {fmt(ci[1], digits)}]"
 
 
-def _spread_text(ci: Sequence[float], n: int, over: str, confidence: float, pct_fmt: bool = False) -> str:
-    """"95% CI [lo, hi], n = 3 seeds", or just "n = 1 run" when there is nothing to resample."""
-    if n == 1:
-        return f"n = 1 {over}"
-    inner = f"[{ci[0]:.1%}, {ci[1]:.1%}]" if pct_fmt else fmt_ci(ci)
-    return f"{pct(confidence)} CI {inner}, n = {n} {over}"
+def fmt_p(p: float) -> str:
+    return f"{p:.3g}" if p >= 1e-3 else f"{p:.1e}"
 
 
-def _inside(x: float, lo: float, hi: float) -> bool:
-    tol = _EPS * max(1.0, abs(x), abs(lo), abs(hi))
-    return lo - tol <= x <= hi + tol
+def _unsolved(x: float, digits: int = 1, budget: float | None = None) -> str:
+    if math.isinf(x):
+        return "unsolved" if budget is None else f"unsolved (> {budget:g})"
+    return fmt(x, digits)
 
 
-def _mean_ci(values: Sequence[float], confidence: float, ci: Sequence[float] | None = None) -> tuple[float, tuple[float, float]]:
+def _decide_text(n: int | None, unit: str = "seeds", now: int | None = None) -> str:
+    if n is None:
+        return f"no number of {unit} up to {DECIDE_LIMIT:,} would decide at the observed rate"
+    return f"about {n} {unit} would decide at the observed rate" + (f" (now {now})" if now is not None else "")
+
+
+def _alphas(confidence: float) -> list[float]:
+    a = round(1.0 - confidence, 12)
+    return sorted(set(ALPHA_SENSITIVITY) | {a}, reverse=True)
+
+
+def _sens(fn: Callable[[float], Verdict], confidence: float, label: str = "alpha") -> tuple[tuple[str, str], ...]:
+    return tuple((f"{label} {a:g}", fn(a).verdict) for a in _alphas(confidence))
+
+
+# =========================================================================================
+# Single-run checks
+# =========================================================================================
+
+
+def check_trial_mean(published: float, values: Sequence[float], *, spread: float | None, n_published: int,
+                     alpha: float = 0.05, unit: str = "", over: str = "trials") -> Verdict:
+    """The published mean of `n_published` trials (± `spread`, its standard deviation) against
+    our trials: Welch's two-sample t-test from summary statistics. reproduced if p > alpha."""
+    if len(values) == 0:
+        return not_run(f"no reproduced values over {over}")
     arr = np.asarray(values, dtype=np.float64)
-    lo, hi = ci if ci is not None else bootstrap_ci(arr, "mean", confidence)
-    return float(arr.mean()), (float(lo), float(hi))
+    m, sd, n = float(arr.mean()), float(arr.std(ddof=0)), arr.size
+    u = f" {unit}" if unit else ""
+    if spread is None or n < 2:
+        p = float(st.ttest_1samp(arr, published).pvalue) if n > 1 and sd > 0 else (1.0 if abs(m - published) < _EPS else 0.0)
+        how = "one-sample t-test (no published spread)"
+        se = sd / math.sqrt(max(n, 1))
+    else:
+        p = float(st.ttest_ind_from_stats(m, float(arr.std(ddof=1)), n, published, float(spread), int(n_published),
+                                          equal_var=False).pvalue)
+        how = f"Welch's t-test against the published {published:g} ± {spread:g} over {n_published} trials"
+        se = math.sqrt(arr.var(ddof=1) / n + float(spread) ** 2 / n_published)
+    lo, hi = bootstrap_ci(arr, "mean", 1.0 - alpha)
+    verdict = REPRODUCED if p > alpha else NOT_REPRODUCED
+    return Verdict(
+        verdict,
+        f"{fmt(m)} ± {fmt(sd)}{u} ({pct(1 - alpha)} CI of the mean {fmt_ci((lo, hi))}, n = {n} {over})",
+        f"{m - published:+.2f}{u} (standard error of the difference {fmt(se)})",
+        f"{how}: p = {fmt_p(p)} ({'above' if p > alpha else 'at or below'} alpha {alpha:g}). The difference "
+        f"{m - published:+.2f} is {abs(m - published) / se if se > 0 else 0:.2f} standard errors of the difference; "
+        "both means carry sampling error, so agreement to the second decimal is luck, not precision.",
+        tuple((f"alpha {a:g}", REPRODUCED if p > a else NOT_REPRODUCED) for a in _alphas(1 - alpha)),
+    )
 
 
-def _ranks(x: Sequence[float]) -> np.ndarray:
-    """Ranks 1..n, ties get their average rank."""
-    arr = np.asarray(x, dtype=np.float64)
-    order = np.argsort(arr, kind="stable")
-    ranks = np.empty(arr.size, dtype=np.float64)
-    i = 0
-    while i < arr.size:
-        j = i
-        while j + 1 < arr.size and arr[order[j + 1]] == arr[order[i]]:
-            j += 1
-        ranks[order[i : j + 1]] = (i + j) / 2.0 + 1.0
-        i = j + 1
-    return ranks
-
-
-def spearman(x: Sequence[float], y: Sequence[float]) -> float:
-    """Spearman's rank correlation (average ranks for ties); nan if either side is constant.
-    Infinite values rank above every finite one."""
-    rx, ry = _ranks(x), _ranks(y)
-    if rx.size < 2 or np.all(rx == rx[0]) or np.all(ry == ry[0]):
-        return float("nan")
-    return float(np.corrcoef(rx, ry)[0, 1])
-
-
-# --- one function per kind ----------------------------------------------------------------
-
-
-def check_mean_in_ci(
-    published: float,
-    values: Sequence[float],
-    *,
-    confidence: float = 0.95,
-    over: str = "seeds",
-    unit: str = "",
-    spread: float | None = None,
-    ci: Sequence[float] | None = None,
-) -> Verdict:
-    """Published mean inside the bootstrap CI of the mean of `values` -> reproduced.
-
-    `ci` may pass an interval computed elsewhere (e.g. an eval file's across_seeds.ci95)."""
+def check_below_threshold(threshold: float, values: Sequence[float], *, confidence: float = 0.95,
+                          over: str = "trials", unit: str = "") -> Verdict:
+    """The claim "the mean does not reach `threshold`": whole bootstrap CI below ->
+    reproduced; whole CI at or above -> not reproduced; straddling -> inconclusive, with
+    about how many values would decide (normal approximation at the observed mean and sd)."""
     if len(values) == 0:
         return not_run(f"no reproduced values over {over}")
-    mean, (lo, hi) = _mean_ci(values, confidence, ci)
-    std = float(np.std(np.asarray(values, dtype=np.float64), ddof=0))
-    n = len(values)
+    arr = np.asarray(values, dtype=np.float64)
+    mean = float(arr.mean())
     u = f" {unit}" if unit else ""
-    inside = _inside(published, lo, hi)
-    text = f"{fmt(mean)} ± {fmt(std)}{u} ({_spread_text((lo, hi), n, over, confidence)})"
-    evidence = (
-        f"The published {published:g} lies {'inside' if inside else 'outside'} the "
-        f"{pct(confidence)} bootstrap CI {fmt_ci((lo, hi))} of the mean over {n} {over}."
-    )
-    if spread is not None:
-        evidence += f" Published spread ± {fmt(spread)}; reproduced std {fmt(std)}."
-    if n > 1:
-        # the paper reports one run: say where its number falls among ours, not only the mean
-        arr = np.asarray(values, dtype=np.float64)
-        evidence += (
-            f" Per {over.rstrip('s')}: min {fmt(arr.min())}, median {fmt(float(np.median(arr)))}, max {fmt(arr.max())};"
-            f" {int(np.sum(arr >= published - _EPS))} of {n} at or above the published value."
-        )
-    if n == 1:
-        evidence += " With a single value the interval is that value."
-    return Verdict(REPRODUCED if inside else NOT_REPRODUCED, text, f"{mean - published:+.2f}{u}", evidence)
+
+    def decide(conf: float) -> tuple[str, str, tuple[float, float]]:
+        lo, hi = bootstrap_ci(arr, "mean", conf)
+        if hi < threshold:
+            return REPRODUCED, "lies entirely below", (lo, hi)
+        if lo >= threshold:
+            return NOT_REPRODUCED, "lies entirely at or above", (lo, hi)
+        return INCONCLUSIVE, "straddles", (lo, hi)
+
+    verdict, how, (lo, hi) = decide(confidence)
+    evidence = f"The {pct(confidence)} bootstrap CI {fmt_ci((lo, hi))} of the mean over {arr.size} {over} {how} the threshold {threshold:g}."
+    if verdict == INCONCLUSIVE:
+        d, sd = abs(mean - threshold), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+        z = st.norm.isf((1 - confidence) / 2)
+        need = int(math.ceil((z * sd / d) ** 2)) if d > 0 and sd > 0 else None
+        evidence += f" {_decide_text(need, over, arr.size).capitalize()}."
+    return Verdict(verdict, f"{fmt(mean)}{u} ({pct(confidence)} CI {fmt_ci((lo, hi))}, n = {arr.size} {over})",
+                   f"{mean - threshold:+.2f}{u}", evidence,
+                   tuple((f"alpha {a:g}", decide(1 - a)[0]) for a in _alphas(confidence)))
 
 
-def check_below_threshold(
-    threshold: float,
-    values: Sequence[float],
-    *,
-    confidence: float = 0.95,
-    over: str = "trials",
-    unit: str = "",
-) -> Verdict:
-    """The claim "does not reach `threshold`": whole CI below -> reproduced; whole CI at or
-    above -> not reproduced; straddling -> inconclusive."""
-    if len(values) == 0:
-        return not_run(f"no reproduced values over {over}")
-    mean, (lo, hi) = _mean_ci(values, confidence)
-    u = f" {unit}" if unit else ""
-    if hi < threshold:
-        verdict, how = REPRODUCED, "lies entirely below"
-    elif lo >= threshold:
-        verdict, how = NOT_REPRODUCED, "lies entirely at or above"
-    else:
-        verdict, how = INCONCLUSIVE, "straddles"
+def check_outcome_share(outcomes: Sequence[bool | None], *, outcome: str, confidence: float = 0.95,
+                        sensitivity: Sequence[tuple[str, Sequence[bool | None]]] = ()) -> Verdict:
+    """A yes/no single-run outcome. outcomes[i]: whether seed i shows the paper's outcome
+    (None: cannot tell, not counted). The share k/n and its Clopper-Pearson interval against
+    PLAUSIBLE_SHARE. `sensitivity`: (threshold label, outcomes under that threshold)."""
+    known = [o for o in outcomes if o is not None]
+    if not known:
+        return not_run("no seed's outcome can be told")
+
+    def decide(k: int, n: int, conf: float) -> tuple[str, tuple[float, float]]:
+        lo, hi = proportion_ci(k, n, conf)
+        if hi < PLAUSIBLE_SHARE:
+            return NOT_REPRODUCED, (lo, hi)
+        if lo >= PLAUSIBLE_SHARE:
+            return REPRODUCED, (lo, hi)
+        return INCONCLUSIVE, (lo, hi)
+
+    k, n = int(sum(known)), len(known)
+    verdict, (lo, hi) = decide(k, n, confidence)
+    unknown = len(outcomes) - n
+    evidence = (f"{k} of {n} seeds {outcome} ({k / n:.0%}); the paper's run is a plausible draw unless this "
+                f"outcome is rarer than {PLAUSIBLE_SHARE:.0%} of runs: the {pct(confidence)} Clopper-Pearson interval "
+                f"{fmt_ci((lo, hi), 3)} lies {'at or above' if verdict == REPRODUCED else 'below' if verdict == NOT_REPRODUCED else 'across'} "
+                f"{PLAUSIBLE_SHARE:g}.")
+    if unknown:
+        evidence += f" {unknown} seed{'s' if unknown > 1 else ''} not counted (the data cannot tell)."
+    if verdict == INCONCLUSIVE:
+        rate = k / n
+        need = seeds_to_decide(lambda m: decide(int(round(rate * m)), m, confidence)[0] != INCONCLUSIVE, n, DECIDE_LIMIT)
+        evidence += f" {_decide_text(need, 'seeds', n).capitalize()}."
+    sens = []
+    for label, outs in sensitivity:
+        kn = [o for o in outs if o is not None]
+        if kn:
+            v, _ = decide(int(sum(kn)), len(kn), confidence)
+            sens.append((label, f"{int(sum(kn))}/{len(kn)}: {v}"))
+    return Verdict(verdict, f"{k} of {n} seeds {outcome} ({pct(confidence)} CI {fmt_ci((lo, hi), 3)})", "n/a",
+                   evidence, tuple(sens))
+
+
+def check_single_run_time(published: float, times: Sequence[float], solved: Sequence[bool], *,
+                          confidence: float = 0.95, unit: str = "episodes") -> Verdict:
+    """The published time to solve of one run among ours: times[i] is run i's time if
+    solved[i], else the time it is censored at (not solved by then). Kaplan-Meier gives
+    P(T > published); the distribution-free rank p-value decides (see RULES)."""
+    if len(times) == 0:
+        return not_run("no training runs")
+    t = np.asarray(times, dtype=np.float64)
+    e = np.asarray(solved, dtype=bool)
+    n = t.size
+    upper = np.where(e, t, np.inf)
+    p, p_best = rank_pvalues(published, t, upper)
+    s, s_lo, s_hi = km_survival(t, e, published, confidence)
+    beyond = bool(np.all(upper < published) or np.all(t > published))
+    censored = t[~e]
+
+    def decide(alpha: float) -> tuple[str, str]:
+        if p <= alpha:
+            return NOT_REPRODUCED, f"rank p = {fmt_p(p)} <= {alpha:g}: the published value is an implausible single run here"
+        if p_best <= alpha:
+            return INCONCLUSIVE, (f"censored runs (at {fmt(float(censored.min()), 0)}) hide its rank; a budget above "
+                                  f"{published:g} would decide")
+        if beyond:
+            return INCONCLUSIVE, (f"it lies beyond every one of the {n} runs, but a rank p-value can reach {alpha:g} only "
+                                  f"with {min_rank_n(alpha)} or more runs; {min_rank_n(alpha)} seeds would decide")
+        return REPRODUCED, f"rank p = {fmt_p(p)} > {alpha:g}: a plausible single run"
+
+    verdict, why = decide(1 - confidence)
+    solved_t = t[e]
+    med = median_ci(np.where(e, t, np.inf), confidence)
     return Verdict(
         verdict,
-        f"{fmt(mean)}{u} ({_spread_text((lo, hi), len(values), over, confidence)})",
-        f"{mean - threshold:+.2f}{u}",
-        f"The {pct(confidence)} CI {fmt_ci((lo, hi))} of the mean over {len(values)} {over} {how} the threshold {threshold:g}.",
-    )
-
-
-def _factor_verdict(published: float, mean: float, lo: float, hi: float) -> tuple[str, str]:
-    if _inside(published, lo, hi):
-        return REPRODUCED, "inside"
-    if mean > 0 and published > 0 and 1.0 / WALL_TIME_FACTOR <= published / mean <= WALL_TIME_FACTOR:
-        return INCONCLUSIVE, f"outside the CI but within a factor {WALL_TIME_FACTOR:g} of"
-    return NOT_REPRODUCED, f"more than a factor {WALL_TIME_FACTOR:g} away from"
-
-
-def check_wall_time(
-    published: float,
-    values: Sequence[float],
-    *,
-    confidence: float = 0.95,
-    unit: str = "minutes",
-    over: str = "seeds",
-) -> Verdict:
-    """Training wall time (one value per training run, same unit as `published`)."""
-    if len(values) == 0:
-        return not_run("no wall times (timing.json)")
-    mean, (lo, hi) = _mean_ci(values, confidence)
-    verdict, how = _factor_verdict(published, mean, lo, hi)
-    return Verdict(
-        verdict,
-        f"{fmt(mean)} {unit} ({_spread_text((lo, hi), len(values), over, confidence)})",
-        f"{mean - published:+.2f} {unit}",
-        f"The published {published:g} {unit} is {how} the reproduced mean wall time (over {len(values)} {over}); "
-        "the machine differs from the paper's, so only the order of magnitude is comparable.",
-    )
-
-
-def check_ratio(
-    published: float,
-    values: Sequence[float],
-    reference: float,
-    *,
-    relation: str,
-    form: str,
-    confidence: float = 0.95,
-    paper_value: float | None = None,
-    over: str = "seeds",
-) -> Verdict:
-    """A share between a reproduced quantity (`values`, per seed) and an external reference.
-
-    form: "reproduced/reference" or "reference/reproduced"; the share is computed from the
-    mean of `values` and its CI (the map is monotone, so the CI's ends map to the share's).
-    relation: "approx" (the share itself; hardware tolerance as for wall times) or "lt"
-    (the share is below `published`). `paper_value` is the paper's own reproduced-side
-    number, reported as an arithmetic check of the published share."""
-    if len(values) == 0:
-        return not_run("no reproduced values for the share")
-    if form not in ("reproduced/reference", "reference/reproduced"):
-        raise ValueError(f"unknown ratio form {form!r}")
-    mean, (lo, hi) = _mean_ci(values, confidence)
-
-    def share(v: float) -> float:
-        if form == "reproduced/reference":
-            return v / reference
-        return reference / v if v > 0 else float("inf")
-
-    s = share(mean)
-    s_lo, s_hi = sorted((share(lo), share(hi)))
-    if relation == "approx":
-        verdict, how = _factor_verdict(published, s, s_lo, s_hi)
-        why = f"The published share {published:.0%} is {how} the reproduced share."
-    elif relation == "lt":
-        if s_hi < published:
-            verdict, how = REPRODUCED, "lies entirely below"
-        elif s_lo >= published:
-            verdict, how = NOT_REPRODUCED, "lies entirely at or above"
-        else:
-            verdict, how = INCONCLUSIVE, "straddles"
-        why = f"The {pct(confidence)} CI of the reproduced share {how} the published bound {published:.0%}."
-    else:
-        raise ValueError(f"unknown ratio relation {relation!r}")
-    if paper_value is not None:
-        why += f" The paper's own numbers give {share(paper_value):.1%}."
-    return Verdict(
-        verdict,
-        f"{s:.1%} ({_spread_text((s_lo, s_hi), len(values), over, confidence, pct_fmt=True)})",
-        f"{(s - published) * 100:+.1f} points",
-        why,
-    )
-
-
-def check_external(published: float, unit: str = "") -> Verdict:
-    """A number about another algorithm (the Gym leaderboard entry); not re-run."""
-    return Verdict(
-        INCONCLUSIVE,
-        "not re-run",
+        (f"P(T > {published:g}) = {s:.2f}, {pct(confidence)} CI [{s_lo:.2f}, {s_hi:.2f}] (Kaplan-Meier, n = {n} seeds, "
+         f"{int((~e).sum())} unsolved, censored); rank p = {fmt_p(p)}"),
         "n/a",
-        f"An external leaderboard number ({published:g}{' ' + unit if unit else ''}); this project "
-        "does not re-run that algorithm and uses the number only as the reference of the share claims.",
+        (f"{int(e.sum())} of {n} seeds solved (from {fmt(float(solved_t.min()), 0) if solved_t.size else 'n/a'} to "
+         f"{fmt(float(solved_t.max()), 0) if solved_t.size else 'n/a'} {unit}); median {_unsolved(float(np.median(np.where(e, t, np.inf))), 1)} "
+         f"with exact {pct(confidence)} CI [{_unsolved(med[0], 1)}, {_unsolved(med[1], 1)}]. {why}."),
+        tuple((f"alpha {a:g}", decide(a)[0]) for a in _alphas(confidence)),
     )
 
 
-def check_never_perfect(episodes: int, curves: Mapping[int, Sequence[int]], cap: int) -> Verdict:
-    """"Never a perfect (cap-step) episode within `episodes` episodes": reproduced iff no
-    seed's curve has an episode of `cap` steps among its first `episodes` episodes (and every
-    seed trained that long); any such episode -> not reproduced; shorter runs -> inconclusive."""
-    if not curves:
-        return not_run("no learning curves")
-    first: dict[int, int] = {}
-    for seed, steps in curves.items():
-        arr = np.asarray(steps)[:episodes]
-        hit = np.flatnonzero(arr >= cap)
-        if hit.size:
-            first[seed] = int(hit[0]) + 1  # 1-based episode
-    n = len(curves)
-    lengths = [len(s) for s in curves.values()]
-    if first:
-        s0 = min(first, key=lambda k: (first[k], k))
-        return Verdict(
-            NOT_REPRODUCED,
-            f"{len(first)} of {n} seeds perfect; first at episode {first[s0]} (seed {s0})",
-            f"{first[s0] - episodes:+d} episodes",
-            f"{len(first)} of {n} seeds played a {cap}-step episode within {episodes} episodes.",
-        )
-    if min(lengths) < episodes:
-        return Verdict(
-            INCONCLUSIVE,
-            f"no perfect episode in {min(lengths)}-{max(lengths)} episodes ({n} seeds)",
-            "n/a",
-            f"No seed played a {cap}-step episode, but the runs lasted {min(lengths)}-{max(lengths)} "
-            f"episodes, fewer than the {episodes} the claim covers.",
-        )
-    return Verdict(
-        REPRODUCED,
-        f"no perfect episode in {episodes} episodes ({n} seeds)",
-        "n/a",
-        f"None of {n} seeds played a {cap}-step episode within {episodes} episodes.",
-    )
+# =========================================================================================
+# Population checks
+# =========================================================================================
 
 
-def check_never_balances(
-    curves: Mapping[int, Sequence[int]], window: int, max_mean: float = NEVER_BALANCES_MAX_MEAN
-) -> Verdict:
-    """"Never balances for more than a few steps": reproduced iff no seed's trailing
-    `window`-episode mean exceeds `max_mean` steps at any point of training."""
-    if not curves:
-        return not_run("no learning curves")
-    peaks = {seed: float(trailing_means(s, window).max()) for seed, s in curves.items() if len(s)}
-    if not peaks:
-        return not_run("empty learning curves")
-    top = max(peaks, key=lambda k: (peaks[k], -k))
-    over = [s for s, p in peaks.items() if p > max_mean]
-    verdict = NOT_REPRODUCED if over else REPRODUCED
-    return Verdict(
-        verdict,
-        f"highest {window}-episode mean {fmt(peaks[top], 1)} steps (seed {top}, {len(peaks)} seeds)",
-        f"{peaks[top] - max_mean:+.1f} steps vs the {max_mean:g}-step level",
-        f"{len(over)} of {len(peaks)} seeds' trailing {window}-episode mean exceeded {max_mean:g} steps "
-        "(a random policy lasts about 22).",
-    )
+def _scale_n(n: int, p: float, alpha: float) -> int | None:
+    """About how many units a test with one-sided p at n units needs for p <= alpha, if the
+    effect stays what it is (z grows with sqrt(n))."""
+    z = st.norm.isf(p)
+    if not np.isfinite(z) or z <= 0:
+        return None
+    return int(math.ceil(n * (st.norm.isf(alpha) / z) ** 2))
 
 
-def check_monotone(
-    per_gamma: Mapping[float, Sequence[float]],
-    *,
-    direction: str,
-    best_gamma: float,
-    lower_is_better: bool,
-    statistic: str = "median",
-    confidence: float = 0.95,
-    censor: float | None = None,
-    label: str = "statistic",
-) -> Verdict:
-    """The per-gamma `statistic` (median or mean of per-seed values) is monotone in gamma.
+def check_trend(table: Sequence[Sequence[float]], gammas: Sequence[float], *, claimed: str,
+                confidence: float = 0.95, label: str = "statistic") -> Verdict:
+    """Page's trend test on a seeds x gammas table (rows: seeds present at every gamma).
+    claimed: "increasing" or "decreasing" (the statistic against gamma). Ranks within a row,
+    so +inf (unsolved) works as a value."""
+    if claimed not in ("increasing", "decreasing"):
+        raise ValueError(f"unknown direction {claimed!r}")
+    data = np.asarray(table, dtype=np.float64)
+    g = np.asarray(gammas, dtype=np.float64)
+    if data.ndim != 2 or data.shape[1] < 3 or data.shape[0] < 2:
+        return not_run("the trend needs at least 3 gammas and 2 seeds present at all of them")
+    order = np.argsort(g) if claimed == "increasing" else np.argsort(-g)  # values expected to increase
+    ranked = st.rankdata(data, axis=1)  # +inf (unsolved) ties above every solved value
+    fwd = st.page_trend_test(ranked[:, order], ranked=True)
+    rev = st.page_trend_test(ranked[:, order[::-1]], ranked=True)
+    n = data.shape[0]
 
-    direction: "increasing" or "decreasing" (the claimed relation of the statistic to gamma).
-    lower_is_better: whether a lower statistic is better (episodes to solve) or worse (reward).
-    `censor`: per-seed values at or above it are unsolved runs; shown as such."""
-    if direction not in ("increasing", "decreasing"):
-        raise ValueError(f"unknown direction {direction!r}")
-    data = {float(g): list(v) for g, v in per_gamma.items() if len(v)}
-    if len(data) < MONOTONE_MIN_GAMMAS:
-        return not_run(f"only {len(data)} gamma(s) with data; the ordering needs at least {MONOTONE_MIN_GAMMAS}")
-    gammas = sorted(data)
-    reduce = np.median if statistic == "median" else np.mean
-    stat = {g: float(reduce(np.asarray(data[g], dtype=np.float64))) for g in gammas}
-    cis = {g: bootstrap_ci(data[g], statistic, confidence) for g in gammas}
-    rho = spearman(gammas, [stat[g] for g in gammas])
+    def decide(alpha: float) -> str:
+        if fwd.pvalue <= alpha:
+            return REPRODUCED
+        if rev.pvalue <= alpha:
+            return NOT_REPRODUCED
+        return INCONCLUSIVE
 
-    def show(g: float) -> str:
-        if censor is not None and stat[g] >= censor:
-            return f"gamma {g!r}: unsolved"
-        return f"gamma {g!r}: {fmt(stat[g], 1)} {fmt_ci(cis[g], 1)}"
-
-    listing = "; ".join(show(g) for g in reversed(gammas))
-    if math.isnan(rho):
-        return Verdict(INCONCLUSIVE, f"{label} constant across gammas", "n/a", f"No ordering to test: {listing}.")
-    signed = rho if direction == "increasing" else -rho
-    best_val = min(stat.values()) if lower_is_better else max(stat.values())
-    best_all = [g for g in gammas if stat[g] == best_val]
-    if best_gamma not in stat:
-        best_ok, best_text = None, f"gamma {best_gamma!r} not run"
-    elif best_gamma in best_all:
-        best_ok, best_text = True, f"gamma {best_gamma!r} best"
-    else:
-        champ = max(best_all)
-        blo, bhi = cis[best_gamma]
-        clo, chi = cis[champ]
-        overlap = blo <= chi and clo <= bhi
-        best_ok = overlap
-        best_text = f"gamma {champ!r} best, gamma {best_gamma!r} {'tied within CI' if overlap else 'worse'}"
-    if best_ok is None:
-        verdict = INCONCLUSIVE
-    elif signed >= MONOTONE_RHO_REPRODUCED and best_ok:
-        verdict = REPRODUCED
-    elif signed < MONOTONE_RHO_CONTRADICTED or not best_ok:
-        verdict = NOT_REPRODUCED
-    else:
-        verdict = INCONCLUSIVE
-    return Verdict(
-        verdict,
-        f"Spearman rho {rho:+.2f} over {len(gammas)} gammas; {best_text}",
-        "n/a",
-        f"Rank correlation of gamma and the {statistic} {label} is {rho:+.2f} (claimed {direction}; "
-        f"reproduced needs {'<= -' if direction == 'decreasing' else '>= +'}{MONOTONE_RHO_REPRODUCED:g}). "
-        f"{statistic.capitalize()}s with {pct(confidence)} CIs: {listing}.",
-    )
+    alpha = 1 - confidence
+    verdict = decide(alpha)
+    ev = (f"Page's L = {fwd.statistic:g} over {n} seeds x {data.shape[1]} gammas, one-sided p = {fmt_p(fwd.pvalue)} for "
+          f"the claimed order ({label} {claimed} in gamma), {fmt_p(rev.pvalue)} for the opposite.")
+    if verdict == INCONCLUSIVE:
+        ev += f" {_decide_text(_scale_n(n, min(fwd.pvalue, rev.pvalue), alpha), 'seeds', n).capitalize()}."
+    return Verdict(verdict, f"Page p = {fmt_p(fwd.pvalue)} (n = {n} seeds, {data.shape[1]} gammas)", "n/a", ev,
+                   tuple((f"alpha {a:g}", decide(a)) for a in _alphas(confidence)))
 
 
-def check_outperforms(
-    better: Sequence[float],
-    worse: Sequence[float],
-    *,
-    better_label: str,
-    worse_label: str,
-    confidence: float = 0.95,
-    better_over: str = "seeds",
-    worse_over: str = "trials",
-    references: Sequence[tuple[str, Sequence[float] | None, str]] = (),
-) -> Verdict:
-    """`better` outperforms `worse`: the CI of its mean lies entirely above the other's ->
-    reproduced; its CI's upper end at or below the other's lower end -> not reproduced;
-    overlapping -> inconclusive. `references` (label, values or None, over) are described in
-    the evidence only."""
+def win_probability(best: Sequence[float], others: Sequence[Sequence[float]]) -> float:
+    """P(one draw of `best` is lower than one independent draw of every other sample), from
+    the empirical distributions; a tie counts half. +inf works (ranks only)."""
+    b = np.asarray(best, dtype=np.float64)
+    prob = np.ones(b.size)
+    for o in others:
+        arr = np.asarray(o, dtype=np.float64)[None, :]
+        prob *= np.mean(arr > b[:, None], axis=1) + 0.5 * np.mean(arr == b[:, None], axis=1)
+    return float(prob.mean())
+
+
+def check_fastest(per_gamma: Mapping[float, Mapping[int, float]], *, best_gamma: float, among: Sequence[float],
+                  confidence: float = 0.95, label: str = "episodes to solve") -> Verdict:
+    """`best_gamma` learns fastest among the gammas `among`: per seed (+inf = unsolved),
+    exact paired sign tests against each other gamma, Bonferroni over them."""
+    if best_gamma not in per_gamma or not per_gamma[best_gamma]:
+        return not_run(f"gamma {best_gamma!r} not run")
+    others = [float(g) for g in among if float(g) != best_gamma and per_gamma.get(float(g))]
+    if not others:
+        return not_run("no other gamma of the range was run")
+    best = per_gamma[best_gamma]
+    m = len(others)
+    rows = []
+    for g in others:
+        common = sorted(set(best) & set(per_gamma[g]))
+        d = [(best[s], per_gamma[g][s]) for s in common]
+        wins = sum(a < b for a, b in d)
+        losses = sum(a > b for a, b in d)
+        k = wins + losses
+        pg = st.binomtest(wins, k, 0.5, alternative="greater").pvalue if k else 1.0
+        pl = st.binomtest(wins, k, 0.5, alternative="less").pvalue if k else 1.0
+        rows.append((g, wins, losses, len(common), float(pg), float(pl)))
+
+    def decide(alpha: float) -> tuple[str, str]:
+        beaten = [r for r in rows if r[5] * m <= alpha]
+        if beaten:
+            return NOT_REPRODUCED, "gamma " + ", ".join(repr(r[0]) for r in beaten) + f" faster than gamma {best_gamma!r}"
+        if all(r[4] * m <= alpha for r in rows):
+            return REPRODUCED, f"gamma {best_gamma!r} faster than each"
+        return INCONCLUSIVE, "no ordering significant"
+
+    alpha = 1 - confidence
+    verdict, short = decide(alpha)
+    win = win_probability(list(best.values()), [list(per_gamma[g].values()) for g in others])
+    listing = "; ".join(f"vs gamma {g!r}: {w} wins, {lo} losses of {n} seeds (p = {fmt_p(pg)} faster, {fmt_p(pl)} slower)"
+                        for g, w, lo, n, pg, pl in rows)
+    ev = (f"Paired sign tests on {label} (Bonferroni over {m} gammas, alpha {alpha:g}): {listing}. With one draw per "
+          f"gamma, as the paper had, gamma {best_gamma!r} is fastest with probability {win:.2f} "
+          f"(chance: {1 / (m + 1):.2f}).")
+    if verdict == INCONCLUSIVE:
+        needs = []
+        for g, w, lo, n, pg, pl in rows:
+            if w + lo == 0:
+                needs.append(None)
+                continue
+            rate, dec = w / (w + lo), (w + lo) / n
+            def ok(N: int, rate=rate, dec=dec) -> bool:
+                kk = int(round(N * dec))
+                ww = int(round(rate * kk))
+                if kk == 0:
+                    return False
+                pgr = st.binomtest(ww, kk, 0.5, alternative="greater").pvalue
+                pls = st.binomtest(ww, kk, 0.5, alternative="less").pvalue
+                return min(pgr, pls) * m <= alpha
+            needs.append(seeds_to_decide(ok, n, DECIDE_LIMIT))
+        # decided once one other gamma is significantly faster (not reproduced), or once best_gamma
+        # is significantly faster than every other (reproduced)
+        toward_not = [x for x, r in zip(needs, rows) if r[1] < r[2] and x is not None]
+        toward_rep = [x for x, r in zip(needs, rows) if r[4] * m > alpha]
+        rep = None if any(r[1] <= r[2] for r in rows) or any(x is None for x in toward_rep) else max(toward_rep, default=None)
+        cands = [x for x in (min(toward_not, default=None), rep) if x is not None]
+        need = min(cands) if cands else None
+        ev += f" {_decide_text(need, 'seeds', rows[0][3]).capitalize()}."
+    return Verdict(verdict, f"{short}; P(gamma {best_gamma!r} fastest with one draw each) = {win:.2f}", "n/a", ev,
+                   tuple((f"alpha {a:g}", decide(a)[0]) for a in _alphas(confidence)))
+
+
+def check_low_fails(solved: Mapping[float, tuple[int, int]], *, low: Sequence[float], moderate: float,
+                    confidence: float = 0.95) -> Verdict:
+    """Each low gamma solves less often than the moderate gamma: Fisher's exact test of the
+    solved shares ((k, n) per gamma), one-sided, Bonferroni over the low gammas."""
+    if moderate not in solved:
+        return not_run(f"gamma {moderate!r} not run")
+    lows = [float(g) for g in low if float(g) in solved]
+    if not lows:
+        return not_run("no low gamma was run")
+    km_, nm = solved[moderate]
+    m = len(lows)
+    rows = []
+    for g in lows:
+        k, n = solved[g]
+        table = [[k, n - k], [km_, nm - km_]]
+        pl = float(st.fisher_exact(table, alternative="less").pvalue)
+        pg = float(st.fisher_exact(table, alternative="greater").pvalue)
+        rows.append((g, k, n, pl, pg))
+
+    def decide(alpha: float) -> str:
+        if any(r[4] * m <= alpha for r in rows):
+            return NOT_REPRODUCED
+        if all(r[3] * m <= alpha for r in rows):
+            return REPRODUCED
+        return INCONCLUSIVE
+
+    alpha = 1 - confidence
+    verdict = decide(alpha)
+    ci_m = proportion_ci(km_, nm, confidence)
+    listing = "; ".join(f"gamma {g!r}: {k}/{n} solved {fmt_ci(proportion_ci(k, n, confidence), 2)}, p = {fmt_p(pl)}"
+                        for g, k, n, pl, _ in rows)
+    ev = (f"Fisher's exact test (one-sided, Bonferroni over {m}) against gamma {moderate!r}: {km_}/{nm} solved "
+          f"{fmt_ci(ci_m, 2)}. {listing}.")
+    if verdict == INCONCLUSIVE:
+        def ok(N: int) -> bool:
+            kk = int(round(km_ / nm * N))
+            res = []
+            for g, k, n, _, _ in rows:
+                kl = int(round(k / n * N))
+                t = [[kl, N - kl], [kk, N - kk]]
+                res.append(min(st.fisher_exact(t, alternative="less").pvalue,
+                               st.fisher_exact(t, alternative="greater").pvalue) * m <= alpha)
+            return all(res)
+        ev += f" {_decide_text(seeds_to_decide(ok, nm, 2000), 'seeds per gamma', nm).capitalize()}."
+    return Verdict(verdict, "; ".join(f"gamma {g!r}: {k}/{n}" for g, k, n, _, _ in rows) + f" vs gamma {moderate!r}: {km_}/{nm} solved",
+                   "n/a", ev, tuple((f"alpha {a:g}", decide(a)) for a in _alphas(confidence)))
+
+
+def check_beats_reference(values: Sequence[float], reference: float, *, label: str, reference_label: str,
+                          confidence: float = 0.95, over: str = "seeds") -> Verdict:
+    """Most of `values` (per-seed scores) beat a fixed `reference` score: the share above it
+    and its Clopper-Pearson interval against BEATS_SHARE."""
+    if len(values) == 0:
+        return not_run(f"no data for {label}")
+    arr = np.asarray(values, dtype=np.float64)
+    k, n = int(np.sum(arr > reference)), arr.size
+
+    def decide(kk: int, nn: int, conf: float) -> tuple[str, tuple[float, float]]:
+        lo, hi = proportion_ci(kk, nn, conf)
+        if lo > BEATS_SHARE:
+            return REPRODUCED, (lo, hi)
+        if hi < BEATS_SHARE:
+            return NOT_REPRODUCED, (lo, hi)
+        return INCONCLUSIVE, (lo, hi)
+
+    verdict, (lo, hi) = decide(k, n, confidence)
+    mlo, mhi = bootstrap_ci(arr, "mean", confidence)
+    ev = (f"{k} of {n} {over} of {label} beat {reference_label}'s mean {fmt(reference)}: share {k / n:.0%}, "
+          f"{pct(confidence)} Clopper-Pearson {fmt_ci((lo, hi), 3)} against {BEATS_SHARE:g}. Mean over {over} "
+          f"{fmt(float(arr.mean()))} {fmt_ci((mlo, mhi))}, median {fmt(float(np.median(arr)))}.")
+    if verdict == INCONCLUSIVE:
+        rate = k / n
+        need = seeds_to_decide(lambda N: decide(int(round(rate * N)), N, confidence)[0] != INCONCLUSIVE, n, DECIDE_LIMIT)
+        ev += f" {_decide_text(need, over, n).capitalize()}."
+    return Verdict(verdict, f"{k} of {n} {over} above {fmt(reference)}", f"{float(arr.mean()) - reference:+.2f} (means)", ev,
+                   tuple((f"alpha {a:g}", decide(k, n, 1 - a)[0]) for a in _alphas(confidence)))
+
+
+def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better_label: str, worse_label: str,
+                      confidence: float = 0.95, better_over: str = "trials", worse_over: str = "trials",
+                      references: Sequence[tuple[str, Sequence[float] | None, str]] = ()) -> Verdict:
+    """`better` has the higher mean: percentile bootstrap CI of the difference of means."""
     if len(better) == 0 or len(worse) == 0:
-        missing = better_label if len(better) == 0 else worse_label
-        return not_run(f"no data for {missing}")
-    bm, (blo, bhi) = _mean_ci(better, confidence)
-    wm, (wlo, whi) = _mean_ci(worse, confidence)
-    if blo > whi:
-        verdict, how = REPRODUCED, "lies entirely above"
-    elif bhi <= wlo:
-        verdict, how = NOT_REPRODUCED, "is not above"
-    else:
-        verdict, how = INCONCLUSIVE, "overlaps"
-    evidence = (
-        f"The {pct(confidence)} CI of {better_label}'s mean {fmt_ci((blo, bhi))} (n = {len(better)} {better_over}) "
-        f"{how} that of {worse_label} {fmt_ci((wlo, whi))} (n = {len(worse)} {worse_over})."
-    )
+        return not_run(f"no data for {better_label if len(better) == 0 else worse_label}")
+    b, w = np.asarray(better, dtype=np.float64), np.asarray(worse, dtype=np.float64)
+    diff = float(b.mean() - w.mean())
+
+    def decide(conf: float) -> tuple[str, tuple[float, float]]:
+        lo, hi = bootstrap_diff_ci(b, w, conf)
+        if lo > 0:
+            return REPRODUCED, (lo, hi)
+        if hi <= 0:
+            return NOT_REPRODUCED, (lo, hi)
+        return INCONCLUSIVE, (lo, hi)
+
+    verdict, (lo, hi) = decide(confidence)
+    ev = (f"Difference of means {better_label} - {worse_label}: {diff:+.2f}, {pct(confidence)} bootstrap CI "
+          f"{fmt_ci((lo, hi))} (n = {b.size} {better_over} and {w.size} {worse_over}).")
+    if verdict == INCONCLUSIVE and abs(diff) > 0:
+        need = int(math.ceil(max(b.size, w.size) * ((hi - lo) / 2 / abs(diff)) ** 2))
+        ev += f" About {need} {worse_over} each would decide at the observed difference."
     refs = []
     for label, values, over in references:
         if values is None or len(values) == 0:
             refs.append(f"{label}: not run")
         else:
-            m, ci = _mean_ci(values, confidence)
-            refs.append(f"{label}: {fmt(m)} {fmt_ci(ci)} (n = {len(values)} {over})")
+            refs.append(f"{label}: {fmt(float(np.mean(values)))} {fmt_ci(bootstrap_ci(values, 'mean', confidence))} "
+                        f"(n = {len(values)} {over})")
     if refs:
-        evidence += " For reference: " + "; ".join(refs) + "."
-    return Verdict(
-        verdict,
-        f"{fmt(bm)} vs {fmt(wm)}",
-        f"{bm - wm:+.2f}",
-        evidence,
-    )
+        ev += " For reference: " + "; ".join(refs) + "."
+    return Verdict(verdict, f"{fmt(float(b.mean()))} vs {fmt(float(w.mean()))}", f"{diff:+.2f}", ev,
+                   tuple((f"alpha {a:g}", decide(1 - a)[0]) for a in _alphas(confidence)))
 
 
 # =========================================================================================
-# The claim kinds: gather what a claim's subject names, then decide
+# Arithmetic, hardware, external
+# =========================================================================================
+
+
+def check_arithmetic(printed: float, computed: float, *, relation: str, digits: int, what: str) -> Verdict:
+    """The paper's own numbers: `computed` rounds to `printed` at `digits` decimals
+    (relation "approx"), or is below it ("lt")."""
+    if relation == "approx":
+        ok = round(computed, digits) == round(printed, digits)
+        text = f"{what} = {computed:.4g}, which {'rounds' if ok else 'does not round'} to the printed {printed:g}"
+    elif relation == "lt":
+        ok = computed < printed
+        text = f"{what} = {computed:.4g}, {'below' if ok else 'not below'} the printed bound {printed:g}"
+    else:
+        raise ValueError(f"unknown arithmetic relation {relation!r}")
+    return Verdict(CONSISTENT if ok else INCONSISTENT, f"{computed:.4g} (the paper's own numbers)", "n/a", text + ".")
+
+
+def check_hardware(published_minutes: float, published_episodes: float, steps_per_episode: Sequence[float],
+                   reference_seconds_per_step: float | None, *, engine_seconds_per_episode: float | None = None,
+                   where: str = "") -> Verdict:
+    """The paper's time per episode against the reference loop on this machine over our
+    episode-length mix (the median over seeds of each run's mean steps per episode)."""
+    if reference_seconds_per_step is None:
+        return Verdict(INCONCLUSIVE, "not run", "n/a", f"No reference-loop timing: {where} missing "
+                       "(python benchmarks/reference_timing.py writes it).")
+    if len(steps_per_episode) == 0:
+        return not_run("no gamma = 1 learning curves for the episode-length mix")
+    mix = float(np.median(steps_per_episode))
+    paper = published_minutes * 60.0 / published_episodes
+    ours = reference_seconds_per_step * mix
+    k = paper / ours
+    ok = HARDWARE_FACTOR[0] <= k <= HARDWARE_FACTOR[1]
+    ev = (f"The paper: {published_minutes:g} min / {published_episodes:g} episodes = {paper * 1000:.1f} ms per episode. "
+          f"The paper-style loop (cpreplicate/reference.py) here: {reference_seconds_per_step * 1e3:.3f} ms per step x "
+          f"{mix:.1f} steps per episode (median over our gamma = 1 runs) = {ours * 1000:.1f} ms per episode. So the "
+          f"paper's time is that loop on a machine k = {k:.2f} times slower than this one; "
+          f"{'consistent' if ok else 'inconsistent'} with a straightforward loop (k in {HARDWARE_FACTOR[0]:g} to "
+          f"{HARDWARE_FACTOR[1]:g}).")
+    if engine_seconds_per_episode is not None:
+        ev += f" This project's batched engine took {engine_seconds_per_episode * 1000:.2f} ms per learner-episode."
+    return Verdict(CONSISTENT if ok else INCONSISTENT, f"k = {k:.2f} (reference loop, this machine)", "n/a", ev)
+
+
+def check_external(published: float, unit: str = "") -> Verdict:
+    """A number about another algorithm (the Gym leaderboard entry); not re-run."""
+    return Verdict(NOT_TESTED, "not re-run", "n/a",
+                   f"An external leaderboard number ({published:g}{' ' + unit if unit else ''}); this project does not "
+                   "re-run that algorithm and uses the number only as a reference of the arithmetic claims.")
+
+
+# =========================================================================================
+# Gathering: what a claim's subject names, from a RunData
 # =========================================================================================
 
 
 @dataclass(frozen=True)
 class Claim:
-    """One claim of published.yaml with everything its kind needs."""
+    """One claim of published.yaml with everything its check needs."""
 
     claim: Mapping[str, Any]
     published: Mapping[str, Any]  # the whole published.yaml (claims refer to each other)
     run: R.RunData
     confidence: float
-
-
-@dataclass(frozen=True)
-class Gathered:
-    """The reproduced values a subject names: None if absent (`where` says what is missing)."""
-
-    values: list[float] | None
-    over: str  # what the values range over: "seeds", "trials", "run, 10 seeds trained together"
-    where: str
-    diverged: tuple[tuple[float, tuple[int, ...]], ...] = ()  # (gamma, diverged seeds) among the values
+    reference_timing: Mapping[str, Any] | None = None  # paper/reference_timing.json, read by the report
+    reference_timing_path: str = ""
 
 
 def _div(gamma: float, seeds: Sequence[int]) -> tuple[tuple[float, tuple[int, ...]], ...]:
     return ((float(gamma), tuple(seeds)),) if seeds else ()
-
-
-def gather(run: R.RunData, subj: Mapping[str, Any]) -> Gathered:
-    """The values of one subject ({source: baseline|eval|train_episodes|train_minutes, ...})."""
-    src = subj.get("source")
-    if src == "baseline":
-        d = run.baseline_dir(subj["controller"])
-        b = run.baseline(subj["controller"])
-        if b is None or b.returns is None:
-            return Gathered(None, "trials", f"{d / 'returns.csv'} missing")
-        return Gathered([float(x) for x in b.returns], "trials", str(d / "returns.csv"))
-    g = subj.get("gamma")
-    if src == "eval":
-        path, mode = run.eval_path(g), subj.get("mode", "sample")
-        ev = run.evaluation(g)
-        vals = R.eval_seed_means(ev, mode)
-        if not vals:
-            return Gathered(None, "seeds", f"{path} missing or without mode {mode!r}")
-        return Gathered(vals, "seeds", str(path), _div(g, R.eval_diverged(ev)))
-    path = run.train_dir(g) / "summary.json"
-    summary = run.summary(g)
-    if summary is None:
-        return Gathered(None, "seeds", f"{path} missing")
-    div = _div(g, R.diverged_seeds(summary))
-    if src == "train_episodes":
-        return Gathered(R.seed_episodes(summary), "seeds", str(path), div)
-    if src == "train_minutes":
-        vals, over = R.wall_minutes(run, g)
-        timing = run.train_dir(g) / "timing.json"
-        if not vals:
-            return Gathered(None, "runs", f"{timing} missing")
-        return Gathered(vals, over, str(timing), div)
-    raise BadInput(f"published.yaml: unknown subject source {src!r}; allowed: baseline, eval, train_episodes, "
-                   "train_minutes")
 
 
 def diverged_note(diverged: Sequence[tuple[float, Sequence[int]]]) -> str:
@@ -557,157 +647,376 @@ def diverged_note(diverged: Sequence[tuple[float, Sequence[int]]]) -> str:
             f"training; counted as not solved, evaluated with the last finite parameters): {listing}.")
 
 
-def _with(v: Verdict, *gathered: Gathered) -> Verdict:
+def _with(v: Verdict, diverged: Sequence[tuple[float, Sequence[int]]]) -> Verdict:
     if v.reproduced == "not run":
         return v
-    note = diverged_note([d for g in gathered for d in g.diverged])
+    note = diverged_note(diverged)
     return replace(v, evidence=v.evidence + note) if note else v
 
 
-def _kind_mean_in_ci(c: Claim) -> Verdict:
-    subj = c.claim.get("subject") or {}
-    got = gather(c.run, subj)
-    if got.values is None:
-        return not_run(got.where)
-    ci = None
-    if subj.get("source") == "eval" and abs(c.confidence - 0.95) < 1e-12:
-        acr = R.eval_across(c.run.evaluation(subj["gamma"]), subj.get("mode", "sample"))
-        if acr is not None and acr.n == len(got.values):
-            ci = acr.ci95  # the eval stage's own interval, so the report matches the file
-    v = check_mean_in_ci(float(c.claim["value"]), got.values, confidence=c.confidence, over=got.over,
-                         unit=c.claim.get("unit", ""), spread=c.claim.get("spread"), ci=ci)
-    return _with(v, got)
+def _baseline_returns(run: R.RunData, controller: str) -> tuple[list[float] | None, str]:
+    d = run.baseline_dir(controller)
+    b = run.baseline(controller)
+    if b is None or b.returns is None:
+        return None, f"{d / 'returns.csv'} missing"
+    return [float(x) for x in b.returns], str(d / "returns.csv")
 
 
-def _kind_below_threshold(c: Claim) -> Verdict:
-    got = gather(c.run, c.claim.get("subject") or {})
-    if got.values is None:
-        return not_run(got.where)
-    return _with(check_below_threshold(float(c.claim["threshold"]), got.values, confidence=c.confidence,
-                                       over=got.over, unit=c.claim.get("unit", "")), got)
+def _eval_means(run: R.RunData, gamma: float, mode: str) -> tuple[list[float] | None, str]:
+    vals = R.eval_seed_means(run.evaluation(gamma), mode)
+    return (vals or None), f"{run.eval_path(gamma)} missing or without mode {mode!r}"
 
 
-def _kind_wall_time(c: Claim) -> Verdict:
-    got = gather(c.run, c.claim.get("subject") or {})
-    if got.values is None:
-        return not_run(got.where)
-    return _with(check_wall_time(float(c.claim["value"]), got.values, confidence=c.confidence,
-                                 unit=c.claim.get("unit", ""), over=got.over), got)
+def _by_id(c: Claim) -> dict[str, Mapping[str, Any]]:
+    return {x["id"]: x for x in c.published["claims"]}
 
 
-def _kind_external(c: Claim) -> Verdict:
+def _alpha(c: Claim) -> float:
+    return 1.0 - c.confidence
+
+
+def _chk_trial_mean(c: Claim) -> Verdict:
+    subj = c.claim["subject"]
+    vals, where = _baseline_returns(c.run, subj["controller"])
+    if vals is None:
+        return not_run(where)
+    return check_trial_mean(float(c.claim["value"]), vals, spread=c.claim.get("spread"),
+                            n_published=int(c.claim.get("trials", len(vals))), alpha=_alpha(c),
+                            unit=c.claim.get("unit", ""))
+
+
+def _chk_below_threshold(c: Claim) -> Verdict:
+    vals, where = _baseline_returns(c.run, c.claim["subject"]["controller"])
+    if vals is None:
+        return not_run(where)
+    return check_below_threshold(float(c.claim["threshold"]), vals, confidence=c.confidence,
+                                 unit=c.claim.get("unit", ""))
+
+
+def perfect_eval_outcomes(run: R.RunData, gamma: float, mode: str) -> dict[str, list[bool]]:
+    """Per seed, under each reading of "200.0 ± 0.0": every trial at the cap; mean at least
+    one step short of it; Gym's solved threshold."""
+    per = R.eval_per_seed(run.evaluation(gamma), mode)
+    return {
+        f"all trials at {MAX_STEPS}": [v.perfect_fraction >= 1.0 for v in per.values()],
+        f"mean >= {MAX_STEPS - 1}": [v.mean >= MAX_STEPS - 1 for v in per.values()],
+        f"mean >= {SOLVE_THRESHOLD:g}": [v.mean >= SOLVE_THRESHOLD for v in per.values()],
+    }
+
+
+def never_perfect_outcomes(curves: Mapping[int, Sequence[int]], summary, horizon: int, level: float) -> list[bool | None]:
+    """Per seed: True if no episode of at least `level` steps among its first `horizon`;
+    None if it stopped earlier without one for a reason other than divergence (cannot tell)."""
+    seeds = R.seeds_of(summary)
+    out: list[bool | None] = []
+    for s, steps in sorted(curves.items()):
+        arr = np.asarray(steps)[:horizon]
+        if np.any(arr >= level):
+            out.append(False)
+        elif len(steps) >= horizon or seeds[s].stopped == "diverged":
+            out.append(True)
+        else:
+            out.append(None)
+    return out
+
+
+def never_balances_outcomes(curves: Mapping[int, Sequence[int]], level: float) -> list[bool]:
+    return [R.max_trailing_mean(steps, GYM_WINDOW) <= level for _, steps in sorted(curves.items())]
+
+
+def _chk_outcome_share(c: Claim) -> Verdict:
+    subj, outcome = c.claim["subject"], c.claim["outcome"]
+    g = float(subj["gamma"])
+    div = _div(g, R.diverged_seeds(c.run.summary(g)))
+    if outcome == "perfect_eval":
+        mode = subj.get("mode", "sample")
+        if not R.eval_per_seed(c.run.evaluation(g), mode):
+            return not_run(f"{c.run.eval_path(g)} missing or without mode {mode!r}")
+        sens = perfect_eval_outcomes(c.run, g, mode)
+        first = next(iter(sens))
+        v = check_outcome_share(sens[first], outcome=f"evaluate perfectly ({first}, {mode} mode)",
+                                confidence=c.confidence, sensitivity=list(sens.items()))
+        return _with(v, div)
+    curves = c.run.curves(g)
+    if not curves:
+        return not_run(f"{c.run.train_dir(g) / 'curves.csv'} missing")
+    summary = c.run.summary(g)
+    if outcome == "never_perfect":
+        horizon = int(c.claim["value"])
+        levels = (float(MAX_STEPS), SOLVE_THRESHOLD, 150.0)
+        sens = [(f"perfect = {lv:g} steps", never_perfect_outcomes(curves, summary, horizon, lv)) for lv in levels]
+        v = check_outcome_share(sens[0][1], outcome=f"never play a {MAX_STEPS}-step episode within {horizon:,} episodes",
+                                confidence=c.confidence, sensitivity=sens)
+        return _with(v, div)
+    if outcome == "never_balances":
+        sens = [(f"{lv:g} steps", never_balances_outcomes(curves, lv)) for lv in NEVER_BALANCES_SENSITIVITY]
+        v = check_outcome_share(never_balances_outcomes(curves, NEVER_BALANCES_MAX_MEAN),
+                                outcome=f"never exceed a trailing {GYM_WINDOW}-episode mean of {NEVER_BALANCES_MAX_MEAN:g} steps",
+                                confidence=c.confidence, sensitivity=sens)
+        return _with(v, div)
+    raise BadInput(f"published.yaml: claim {c.claim['id']}: unknown outcome {outcome!r}; allowed: perfect_eval, "
+                   "never_perfect, never_balances")
+
+
+def _chk_single_run_time(c: Claim) -> Verdict:
+    g = float(c.claim["subject"]["gamma"])
+    summary = c.run.summary(g)
+    if summary is None:
+        return not_run(f"{c.run.train_dir(g) / 'summary.json'} missing")
+    tt = R.time_to_solve(summary)
+    v = check_single_run_time(float(c.claim["value"]), [t for t, _ in tt.values()], [e for _, e in tt.values()],
+                              confidence=c.confidence, unit=c.claim.get("unit", "episodes"))
+    return _with(v, _div(g, R.diverged_seeds(summary)))
+
+
+def _paired_table(per: Mapping[float, Mapping[int, float]], gammas: Sequence[float]) -> tuple[list[list[float]], list[int]]:
+    common = sorted(set.intersection(*(set(per[g]) for g in gammas))) if gammas else []
+    return [[per[g][s] for g in gammas] for s in common], common
+
+
+def _per_gamma_metric(c: Claim, metric: str) -> tuple[dict[float, dict[int, float]], list]:
+    per: dict[float, dict[int, float]] = {}
+    diverged: list = []
+    for g in c.run.gammas():
+        if metric == "episodes_to_solve":
+            summary = c.run.summary(g)
+            if summary is None:
+                continue
+            per[g] = R.solve_episodes(summary)
+            diverged += _div(g, R.diverged_seeds(summary))
+        elif metric == "eval_mean":
+            mode = (c.claim.get("subject") or {}).get("mode", "sample")
+            ev = c.run.evaluation(g)
+            vals = R.eval_per_seed(ev, mode)
+            if vals:
+                per[g] = {s: v.mean for s, v in vals.items()}
+                diverged += _div(g, R.eval_diverged(ev))
+        else:
+            raise BadInput(f"published.yaml: claim {c.claim['id']}: unknown metric {metric!r}; allowed: "
+                           "episodes_to_solve, eval_mean")
+    return per, diverged
+
+
+def _medians_text(per: Mapping[float, Mapping[int, float]], confidence: float, digits: int = 1) -> str:
+    parts = []
+    for g in sorted(per, reverse=True):
+        vals = list(per[g].values())
+        lo, hi = median_ci(vals, confidence)
+        parts.append(f"gamma {g!r}: {_unsolved(float(np.median(vals)), digits)} [{_unsolved(lo, digits)}, {_unsolved(hi, digits)}]")
+    return "; ".join(parts)
+
+
+def _chk_trend(c: Claim) -> Verdict:
+    metric = c.claim["metric"]
+    per, diverged = _per_gamma_metric(c, metric)
+    gammas = sorted(per)
+    table, seeds = _paired_table(per, gammas)
+    label = "episodes to solve" if metric == "episodes_to_solve" else "evaluation mean"
+    v = check_trend(table, gammas, claimed=c.claim["direction"], confidence=c.confidence, label=label)
+    if v.reproduced == "not run":
+        return v
+    extra = ""
+    sub = [g for g in gammas if g >= float(c.claim.get("also_from", 2.0))]
+    if len(sub) >= 3:
+        t2, _ = _paired_table(per, sub)
+        v2 = check_trend(t2, sub, claimed=c.claim["direction"], confidence=c.confidence, label=label)
+        extra = f" Among gamma >= {float(c.claim['also_from']):g} only: {v2.reproduced}, {v2.verdict}."
+    ev = (v.evidence + extra + f" Medians with exact (order-statistic) {pct(c.confidence)} CIs: "
+          + _medians_text(per, c.confidence) + ".")
+    return _with(replace(v, evidence=ev), diverged)
+
+
+def _chk_fastest(c: Claim) -> Verdict:
+    per, diverged = _per_gamma_metric(c, "episodes_to_solve")
+    lo = float(c.claim["among_from"])
+    among = [g for g in per if g >= lo]
+    v = check_fastest(per, best_gamma=float(c.claim["best_gamma"]), among=among, confidence=c.confidence)
+    return _with(v, diverged)
+
+
+def _chk_low_fails(c: Claim) -> Verdict:
+    solved: dict[float, tuple[int, int]] = {}
+    diverged: list = []
+    for g in c.run.gammas():
+        summary = c.run.summary(g)
+        if summary is None:
+            continue
+        sm = R.solved_map(summary)
+        solved[g] = (sum(v is not None for v in sm.values()), len(sm))
+        diverged += _div(g, R.diverged_seeds(summary))
+    v = check_low_fails(solved, low=[float(x) for x in c.claim["low"]], moderate=float(c.claim["moderate"]),
+                        confidence=c.confidence)
+    return _with(v, diverged)
+
+
+def _chk_beats_reference(c: Claim) -> Verdict:
+    b, w = c.claim["better"], c.claim["worse"]
+    vals, where = _eval_means(c.run, float(b["gamma"]), b.get("mode", "sample"))
+    if vals is None:
+        return not_run(where)
+    ref, rwhere = _baseline_returns(c.run, w["controller"])
+    if ref is None:
+        return not_run(rwhere)
+    v = check_beats_reference(vals, float(np.mean(ref)), label=b.get("label", "better"),
+                              reference_label=w.get("label", "reference"), confidence=c.confidence)
+    return _with(v, _div(float(b["gamma"]), R.eval_diverged(c.run.evaluation(float(b["gamma"])))))
+
+
+def _gather_scores(run: R.RunData, subj: Mapping[str, Any]) -> tuple[list[float] | None, str]:
+    if subj.get("source") == "baseline":
+        vals, where = _baseline_returns(run, subj["controller"])
+        return vals, "trials" if vals is not None else where
+    vals, where = _eval_means(run, float(subj["gamma"]), subj.get("mode", "sample"))
+    return vals, "seeds" if vals is not None else where
+
+
+def _chk_outperforms(c: Claim) -> Verdict:
+    b, bo = _gather_scores(c.run, c.claim["better"])
+    w, wo = _gather_scores(c.run, c.claim["worse"])
+    if b is None or w is None:
+        return not_run(bo if b is None else wo)
+    refs = []
+    for r in c.claim.get("references", []):
+        vals, over = _gather_scores(c.run, r)
+        refs.append((r.get("label", r.get("controller", "reference")), vals, over))
+    return check_outperforms(b, w, better_label=c.claim["better"].get("label", "better"),
+                             worse_label=c.claim["worse"].get("label", "worse"), confidence=c.confidence,
+                             better_over=bo, worse_over=wo, references=refs)
+
+
+def _chk_hardware(c: Claim) -> Verdict:
+    g = float(c.claim["subject"]["gamma"])
+    by_id = _by_id(c)
+    episodes = float(by_id[c.claim["episodes_from"]]["value"])
+    curves = c.run.curves(g) or {}
+    mix = [float(np.mean(s)) for s in curves.values() if len(s)]
+    timing, summary = c.run.timing(g), c.run.summary(g)
+    engine = None
+    if timing is not None and summary is not None:
+        total = sum(v.episodes for v in R.seeds_of(summary).values())
+        engine = timing.wall_seconds / total if total else None
+    ref = c.reference_timing
+    return check_hardware(float(c.claim["value"]), episodes, mix,
+                          None if ref is None else float(ref["seconds_per_step"]),
+                          engine_seconds_per_episode=engine, where=c.reference_timing_path or "the reference timing")
+
+
+def _chk_arithmetic(c: Claim) -> Verdict:
+    by_id = _by_id(c)
+    num, den = (float(by_id[i]["value"]) for i in c.claim["of"])
+    a, b = c.claim["of"]
+    return check_arithmetic(float(c.claim["value"]), num / den, relation=c.claim["relation"],
+                            digits=int(c.claim.get("digits", 2)), what=f"{a} / {b} = {num:g} / {den:g}")
+
+
+def _chk_external(c: Claim) -> Verdict:
     return check_external(float(c.claim["value"]), c.claim.get("unit", ""))
 
 
-def _kind_ratio(c: Claim) -> Verdict:
-    got = gather(c.run, c.claim.get("subject") or {})
-    if got.values is None:
-        return not_run(got.where)
-    by_id = {x["id"]: x for x in c.published["claims"]}
-    ref = by_id.get(c.claim["reference"])
-    if ref is None or "value" not in ref:
-        raise BadInput(f"published.yaml: claim {c.claim['id']}: reference {c.claim['reference']!r} is not a claim "
-                       "with a value")
-    paper = by_id.get(c.claim.get("paper_reproduced", ""), {}).get("value")
-    v = check_ratio(float(c.claim["value"]), got.values, float(ref["value"]), relation=c.claim["relation"],
-                    form=c.claim["form"], confidence=c.confidence,
-                    paper_value=None if paper is None else float(paper), over=got.over)
-    return _with(v, got)
-
-
-def _curves(c: Claim) -> tuple[dict[int, np.ndarray] | None, str, Gathered]:
-    g = c.claim["subject"]["gamma"]
-    curves = c.run.curves(g)
-    div = Gathered(None, "seeds", "", _div(g, R.diverged_seeds(c.run.summary(g))))
-    return curves, f"{c.run.train_dir(g) / 'curves.csv'} missing", div
-
-
-def _kind_never_perfect(c: Claim) -> Verdict:
-    curves, missing, div = _curves(c)
-    if not curves:
-        return not_run(missing)
-    return _with(check_never_perfect(int(c.claim["value"]), curves, MAX_STEPS), div)
-
-
-def _kind_never_balances(c: Claim) -> Verdict:
-    curves, missing, div = _curves(c)
-    if not curves:
-        return not_run(missing)
-    return _with(check_never_balances(curves, GYM_WINDOW), div)
-
-
-def _kind_monotone(c: Claim) -> Verdict:
-    metric, run = c.claim.get("metric"), c.run
-    per: dict[float, list[float]] = {}
-    diverged: list[tuple[float, tuple[int, ...]]] = []
-    censor = None
-    if metric == "episodes_to_solve":
-        budgets = []
-        for g in run.gammas():
-            summary = run.summary(g)
-            vals, b = R.episodes_to_solve(summary)
-            if vals:
-                per[g] = list(vals.values())
-                budgets.append(b)
-                diverged += _div(g, R.diverged_seeds(summary))
-        censor = min(budgets) if budgets else None
-        lower_better, statistic, label = True, "median", "episodes to solve"
-    elif metric == "eval_mean":
-        mode = (c.claim.get("subject") or {}).get("mode", "sample")
-        for g in run.gammas():
-            ev = run.evaluation(g)
-            vals = R.eval_seed_means(ev, mode)
-            if vals:
-                per[g] = vals
-                diverged += _div(g, R.eval_diverged(ev))
-        lower_better, statistic, label = False, "mean", "evaluation return"
-    else:
-        raise BadInput(f"published.yaml: claim {c.claim['id']}: unknown metric {metric!r}; allowed: "
-                       "episodes_to_solve, eval_mean")
-    v = check_monotone(per, direction=c.claim["direction"], best_gamma=float(c.claim["best_gamma"]),
-                       lower_is_better=lower_better, statistic=statistic, confidence=c.confidence,
-                       censor=censor, label=label)
-    return _with(v, Gathered(None, "seeds", "", tuple(diverged)))
-
-
-def _kind_outperforms(c: Claim) -> Verdict:
-    better, worse = gather(c.run, c.claim["better"]), gather(c.run, c.claim["worse"])
-    if better.values is None or worse.values is None:
-        return not_run(better.where if better.values is None else worse.where)
-    refs = []
-    for r in c.claim.get("references", []):
-        got = gather(c.run, r)
-        refs.append((r.get("label", r.get("controller", "reference")), got.values, got.over))
-    v = check_outperforms(better.values, worse.values, better_label=c.claim["better"].get("label", "better"),
-                          worse_label=c.claim["worse"].get("label", "worse"), confidence=c.confidence,
-                          better_over=better.over, worse_over=worse.over, references=refs)
-    return _with(v, better, worse)
-
-
-KINDS: dict[str, Callable[[Claim], Verdict]] = {
-    "mean_in_ci": _kind_mean_in_ci,
-    "below_threshold": _kind_below_threshold,
-    "wall_time": _kind_wall_time,
-    "external": _kind_external,
-    "ratio": _kind_ratio,
-    "never_perfect": _kind_never_perfect,
-    "never_balances": _kind_never_balances,
-    "monotone": _kind_monotone,
-    "outperforms": _kind_outperforms,
+CHECKS: dict[str, Callable[[Claim], Verdict]] = {
+    "trial_mean": _chk_trial_mean,
+    "below_threshold": _chk_below_threshold,
+    "outcome_share": _chk_outcome_share,
+    "single_run_time": _chk_single_run_time,
+    "trend": _chk_trend,
+    "fastest": _chk_fastest,
+    "low_fails": _chk_low_fails,
+    "beats_reference": _chk_beats_reference,
+    "outperforms": _chk_outperforms,
+    "hardware": _chk_hardware,
+    "arithmetic": _chk_arithmetic,
+    "external": _chk_external,
 }
-"""Every claim kind published.yaml may use -> the function that gathers its data and decides."""
+"""Every check published.yaml may name -> the function that gathers its data and decides."""
+
+# which claim kinds a check may decide (a single-run claim needs a single-run test)
+CHECK_KINDS: dict[str, tuple[str, ...]] = {
+    "trial_mean": ("single-run",), "below_threshold": ("population",), "outcome_share": ("single-run",),
+    "single_run_time": ("single-run",), "trend": ("population",), "fastest": ("population",),
+    "low_fails": ("population",), "beats_reference": ("population",), "outperforms": ("population",),
+    "hardware": ("hardware",), "arithmetic": ("arithmetic",), "external": ("external",),
+}
 
 
-def check_kind(claim: Mapping[str, Any]) -> Callable[[Claim], Verdict]:
-    """The function of a claim's kind, or BadInput naming the kind and the allowed ones."""
-    kind = claim.get("kind")
-    fn = KINDS.get(kind) if isinstance(kind, str) else None
+def check_claim(claim: Mapping[str, Any], ids: Sequence[str] = ()) -> Callable[[Claim], Verdict]:
+    """The check of a claim, after its kind, check and parents are validated (BadInput
+    naming the claim and the allowed values)."""
+    cid = claim.get("id", "?")
+    kind, check = claim.get("kind"), claim.get("check")
+    if kind not in CLAIM_KINDS:
+        raise BadInput(f"published.yaml: claim {cid}: unknown kind {kind!r}; allowed: {', '.join(CLAIM_KINDS)}")
+    fn = CHECKS.get(check) if isinstance(check, str) else None
     if fn is None:
-        raise BadInput(f"published.yaml: claim {claim.get('id', '?')}: unknown kind {kind!r}; allowed: "
-                       f"{', '.join(KINDS)}")
+        raise BadInput(f"published.yaml: claim {cid}: unknown check {check!r}; allowed: {', '.join(CHECKS)}")
+    if kind not in CHECK_KINDS[check]:
+        raise BadInput(f"published.yaml: claim {cid}: check {check!r} cannot decide a {kind} claim; it decides "
+                       f"{', '.join(CHECK_KINDS[check])} claims")
+    for p in claim.get("parents", []):
+        if ids and p not in ids:
+            raise BadInput(f"published.yaml: claim {cid}: parent {p!r} is not a claim")
     return fn
 
 
-def decide(claim: Mapping[str, Any], published: Mapping[str, Any], run: R.RunData, confidence: float) -> Verdict:
-    """Gather the reproduced data a claim's `subject` names and apply its kind's check."""
-    return check_kind(claim)(Claim(claim, published, run, confidence))
+def decide(claim: Mapping[str, Any], published: Mapping[str, Any], run: R.RunData, confidence: float,
+           reference_timing: Mapping[str, Any] | None = None, reference_timing_path: str = "") -> Verdict:
+    """Gather the reproduced data a claim's subject names and apply its check."""
+    ids = [c["id"] for c in published["claims"]]
+    return check_claim(claim, ids)(Claim(claim, published, run, confidence, reference_timing, reference_timing_path))
+
+
+# =========================================================================================
+# Per-gamma tables the report shows beside the verdicts
+# =========================================================================================
+
+
+@dataclass(frozen=True)
+class SeedRow:
+    seed: int
+    episodes: int
+    solved_gym: int | None
+    first_perfect: int | None
+    max_trailing: float
+    final_sample: float | None
+    final_greedy: float | None
+    stopped: str
+    fate: str  # learned / collapsed / never learned / not evaluated
+
+
+def seed_fate(final: float | None, max_trailing: float) -> str:
+    """collapsed: the final policy lasts under COLLAPSE_STEPS steps although the trailing
+    Gym-window mean once exceeded NEVER_BALANCES_MAX_MEAN; never learned: under it and never
+    above; learned otherwise."""
+    if final is None:
+        return "not evaluated"
+    if final < COLLAPSE_STEPS:
+        return "collapsed" if max_trailing > NEVER_BALANCES_MAX_MEAN else "never learned"
+    return "learned"
+
+
+def seed_rows(run: R.RunData, gamma: float) -> list[SeedRow]:
+    summary = run.summary(gamma)
+    if summary is None:
+        return []
+    curves = run.curves(gamma) or {}
+    ev = run.evaluation(gamma)
+    sample, greedy = R.eval_per_seed(ev, "sample"), R.eval_per_seed(ev, "greedy")
+    rows = []
+    for s, v in R.seeds_of(summary).items():
+        mt = R.max_trailing_mean(curves[s]) if s in curves else math.nan
+        fs = sample[s].mean if s in sample else None
+        fg = greedy[s].mean if s in greedy else None
+        rows.append(SeedRow(s, v.episodes, v.solved_gym if R.is_solved(v) else None, v.first_perfect, mt, fs, fg,
+                            v.stopped, seed_fate(fs, mt)))
+    return rows
+
+
+def fate_shares(rows: Sequence[SeedRow], confidence: float) -> dict[str, tuple[int, int, tuple[float, float]]]:
+    """fate -> (k, n, Clopper-Pearson CI) over the evaluated seeds."""
+    known = [r for r in rows if r.fate != "not evaluated"]
+    n = len(known)
+    out = {}
+    for fate in ("collapsed", "never learned"):
+        k = sum(r.fate == fate for r in known)
+        out[fate] = (k, n, proportion_ci(k, n, confidence) if n else (math.nan, math.nan))
+    return out
+

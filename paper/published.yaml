@@ -9,16 +9,16 @@
 #   section   where the text comes from
 #   quote     the paper's words (verbatim, LaTeX markup of the extracted text replaced by Unicode)
 #   what      a short label for tables
-#   kind      which check in cpreplicate/verdicts.py decides the verdict:
-#               mean_in_ci       published mean inside the bootstrap CI of the reproduced mean
-#               below_threshold  reproduced mean (with its CI) lies below `threshold`
-#               wall_time        training wall time; hardware differs, so a tolerance applies
-#               external         a number about another algorithm; not re-run here
-#               ratio            a ratio between a reproduced quantity and an external reference
-#               never_perfect    no seed plays a `cap`-step episode within `value` episodes
-#               never_balances   no seed's trailing mean rises above a "few steps" level
-#               monotone         a per-gamma statistic is monotone in gamma, `best_gamma` best
-#               outperforms      one reproduced population is better than another
+#   kind      what sort of statement it is (cpreplicate/verdicts.py CLAIM_KINDS):
+#               single-run   one published run (the paper ran one per gamma): judged by where it
+#                            falls among our single runs
+#               population   a statement about the method: judged across seeds, paired by seed
+#               arithmetic   the paper's own numbers checked against each other
+#               external     another algorithm's number, not re-run
+#               hardware     a wall time, normalised by the reference loop timed on this machine
+#             Only single-run and population claims are tests; the tally counts only them.
+#   check     the rule of cpreplicate/verdicts.py (CHECKS) that decides it; RULES states each
+#   parents   the claims it is a function of (arithmetic on them, or a claim split into parts)
 #   printed   the number as the paper prints it (shown in the headline table)
 #   value     the published number (claims with a value get a row in the headline table)
 #   subject   which reproduced data the check reads (see cpreplicate/report.py)
@@ -50,9 +50,11 @@ claims:
     printed: "193.17 ± 12.90"
     what: "Physics baseline (minimise next angular velocity), mean return over 100 trials"
     quote: "The physical approach to the cartpole problem which minimized the angular velocity of the cartpole pendulum achieved an average reward of 193.17 ± 12.90."
-    kind: mean_in_ci
+    kind: single-run          # one published evaluation run of 100 trials
+    check: trial_mean
     value: 193.17
     spread: 12.90
+    trials: 100
     unit: steps
     subject: {source: baseline, controller: paper}
 
@@ -61,7 +63,9 @@ claims:
     printed: "mean below 195.0"
     what: "Physics baseline does not meet Gym's solved threshold"
     quote: "A priori physical solutions do not appear to solve the cartpole problem to OpenAI Gym's standards."
-    kind: below_threshold
+    kind: population          # about the controller: its expected return is below the threshold
+    check: below_threshold
+    parents: [baseline-mean]
     value: 195.0
     threshold: 195.0
     unit: steps
@@ -70,9 +74,11 @@ claims:
   - id: reinforce-eval-gamma1
     section: "4"
     printed: "200.0 ± 0.0"
-    what: "REINFORCE (gamma = 1), mean return over 100 evaluation trials"
+    what: "REINFORCE (gamma = 1), 100 evaluation trials all perfect"
     quote: "The REINFORCE algorithm achieved an average reward of 200.0 ± 0.0 after training for 6,579 episodes."
-    kind: mean_in_ci
+    kind: single-run
+    check: outcome_share
+    outcome: perfect_eval     # the seed's evaluation: every trial at the 200-step cap
     value: 200.0
     spread: 0.0
     unit: steps
@@ -83,20 +89,24 @@ claims:
     printed: "6,579 episodes"
     what: "Episodes REINFORCE (gamma = 1) trained for"
     quote: "The REINFORCE algorithm achieved an average reward of 200.0 ± 0.0 after training for 6,579 episodes."
-    kind: mean_in_ci
+    kind: single-run
+    check: single_run_time    # episodes until Gym's rule is met; unsolved runs censored at the budget
     value: 6579
     unit: episodes
-    subject: {source: train_episodes, gamma: 1.0}
+    subject: {source: train, gamma: 1.0}
 
   - id: reinforce-train-minutes
     section: "4"
     printed: "8.86 minutes"
     what: "REINFORCE (gamma = 1) training wall time"
     quote: "It took the REINFORCE algorithm 8.86 minutes to train."
-    kind: wall_time
+    kind: hardware
+    check: hardware
+    parents: [reinforce-train-episodes]
+    episodes_from: reinforce-train-episodes
     value: 8.86
     unit: minutes
-    subject: {source: train_minutes, gamma: 1.0}
+    subject: {source: train, gamma: 1.0}
 
   - id: leaderboard-episodes
     section: "4.2"
@@ -104,6 +114,7 @@ claims:
     what: "Leading Gym-leaderboard algorithm: episodes before solve"
     quote: "The leading algorithm for the cartpole problem on OpenAI Gym achieved an average reward of 200.00 ± 0.00 after 306 episodes."
     kind: external
+    check: external
     value: 306
     reward: 200.0
     unit: episodes
@@ -114,6 +125,7 @@ claims:
     what: "Leading Gym-leaderboard algorithm: training time"
     quote: "This algorithm took 12 minutes to train."
     kind: external
+    check: external
     value: 12
     unit: minutes
 
@@ -122,35 +134,36 @@ claims:
     printed: "74%"
     what: "REINFORCE training time as a share of the leader's"
     quote: "The REINFORCE algorithm competes well with the leading algorithm in terms of average reward, and takes only 74% of the time to train."
-    kind: ratio
+    kind: arithmetic
+    check: arithmetic
+    parents: [reinforce-train-minutes, leaderboard-minutes]
+    of: [reinforce-train-minutes, leaderboard-minutes]   # numerator, denominator
+    relation: approx          # rounds to the printed share
+    digits: 2
     value: 0.74
     unit: share
-    relation: approx          # the share itself, within the wall-time tolerance
-    form: reproduced/reference
-    reference: leaderboard-minutes
-    paper_reproduced: reinforce-train-minutes   # the paper's own numerator, for an arithmetic check
-    subject: {source: train_minutes, gamma: 1.0}
 
   - id: episode-share-leader
     section: "4.2"
     printed: "less than 5%"
     what: "Leader's episodes as a share of REINFORCE's"
     quote: "Still, the leading algorithm takes less than 5% of the training episodes of REINFORCE to achieve the perfect average reward."
-    kind: ratio
+    kind: arithmetic
+    check: arithmetic
+    parents: [leaderboard-episodes, reinforce-train-episodes]
+    of: [leaderboard-episodes, reinforce-train-episodes]
+    relation: lt              # below the printed bound
     value: 0.05
     unit: share
-    relation: lt              # the share is below `value`
-    form: reference/reproduced
-    reference: leaderboard-episodes
-    paper_reproduced: reinforce-train-episodes
-    subject: {source: train_episodes, gamma: 1.0}
 
   - id: gamma025-never-perfect
     section: "Figure 5 caption"
     printed: "no perfect score after 10,000 episodes"
     what: "gamma = 0.25: no perfect (200-step) episode within 10,000 episodes"
     quote: "For γ = .25, the REINFORCE algorithm does not achieve a perfect score even after 10,000 training episodes."
-    kind: never_perfect
+    kind: single-run
+    check: outcome_share
+    outcome: never_perfect
     value: 10000
     unit: episodes
     subject: {source: curves, gamma: 0.25}
@@ -159,34 +172,61 @@ claims:
     section: "4.1, Figure 5 caption"
     what: "gamma = 0.1 never balances the pole for more than a few steps"
     quote: "When γ = 0.1, the REINFORCE algorithm fails to stabilize the pendulum even for a few time steps."
-    kind: never_balances
+    kind: single-run
+    check: outcome_share
+    outcome: never_balances
     subject: {source: curves, gamma: 0.1}
 
   - id: gamma-ordering-episodes
     section: "4.1, Figure 4 caption, abstract"
-    what: "Higher gamma learns in fewer episodes; gamma = 1 best"
+    what: "Higher gamma learns in fewer episodes (monotone form)"
     quote: "The higher discount factors achieve a higher number of steps over fewer episodes of training. [...] Lower discount factors result in the REINFORCE algorithm taking more training episodes to achieve near perfect rewards (200 steps). [...] Performance was best when using a discount factor of one, and worse with lower discount factors."
-    kind: monotone
-    metric: episodes_to_solve   # Gym's episodes before solve per seed; unsolved = the budget
+    kind: population
+    check: trend
+    metric: episodes_to_solve   # Gym's episodes before solve per seed; unsolved: ranked last, no value
     direction: decreasing
+    also_from: 0.5              # the evidence repeats the test among gamma >= 0.5
+    subject: {source: train}
+
+  - id: gamma1-fastest
+    section: "4.1, Figure 4 caption, abstract"
+    what: "gamma = 1 learns fastest among gamma >= 0.5"
+    quote: "Performance was best when using a discount factor of one, and worse with lower discount factors."
+    kind: population
+    check: fastest
+    parents: [gamma-ordering-episodes]
     best_gamma: 1.0
-    subject: {source: train_summary}
+    among_from: 0.5
+    subject: {source: train}
+
+  - id: low-gamma-fails
+    section: "4.1, Figure 5 caption"
+    what: "Low gamma (<= 0.25) fails where moderate gamma (0.5) learns"
+    quote: "Lower discount factors result in the REINFORCE algorithm taking more training episodes to achieve near perfect rewards (200 steps)."
+    kind: population
+    check: low_fails
+    parents: [gamma-ordering-episodes]
+    low: [0.25, 0.1]
+    moderate: 0.5
+    subject: {source: train}
 
   - id: gamma-ordering-reward
     section: "5"
-    what: "Higher gamma gives higher average reward; gamma = 1 perfect"
+    what: "Higher gamma gives higher average reward"
     quote: "It was found that higher discount factors lead to higher average rewards, with a discount factor of one yielding the perfect average reward."
-    kind: monotone
+    kind: population
+    check: trend
     metric: eval_mean           # mean evaluation return per seed (sample mode)
     direction: increasing
-    best_gamma: 1.0
+    also_from: 0.5
     subject: {source: eval, mode: sample}
 
   - id: reinforce-beats-physics
     section: "abstract, 5"
     what: "REINFORCE greatly outperforms the physics solution"
     quote: "The REINFORCE algorithm greatly outperformed the physical solution and was competitive with other reinforcement learning algorithms. [...] Solutions found through reinforcement learning can achieve better average rewards than an algorithm which solely aims to minimize the angular velocity of the cartpole pendulum."
-    kind: outperforms
+    kind: population
+    check: beats_reference
     better: {source: eval, gamma: 1.0, mode: sample, label: "REINFORCE (gamma = 1)"}
     worse: {source: baseline, controller: paper, label: "physics baseline"}
 
@@ -194,7 +234,8 @@ claims:
     section: "5"
     what: "A rule that also damps cart velocity is a more competitive benchmark"
     quote: "A physical solution which aims to minimize both the angular velocity of the pole and the velocity of the cart should be used as a more competitive benchmark in future research."
-    kind: outperforms
+    kind: population
+    check: outperforms
     better: {source: baseline, controller: pole-and-cart, label: "pole-and-cart rule"}
     worse: {source: baseline, controller: paper, label: "physics baseline"}
     references:

@@ -74,10 +74,15 @@ def test_tables_are_well_formed(synthetic_data, paper_dir, tmp_path):
     headline = tables["Headline numbers"]
     numbers = [c for c in PUBLISHED["claims"] if "value" in c]
     assert len(headline) - 1 == len(numbers)
-    assert [r[2] for r in headline[1:]] == [str(c["printed"]) for c in numbers]
+    assert [r[3] for r in headline[1:]] == [str(c["printed"]) for c in numbers]
+    assert [r[2] for r in headline[1:]] == [c["kind"] for c in numbers]
     assert len(tables["Claims checklist"]) - 1 == len(PUBLISHED["claims"])
-    for r in headline[1:]:
-        assert r[-1] in ("reproduced", "not reproduced", "inconclusive")
+    testable = ("reproduced", "not reproduced", "inconclusive")
+    for r, c in zip(headline[1:], numbers):
+        if c["kind"] in ("single-run", "population"):
+            assert r[-1] in testable, r
+        else:
+            assert r[-1] in testable + ("consistent", "inconsistent", "not tested"), r
 
 
 def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
@@ -87,35 +92,91 @@ def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
     assert ev["1.0"][2].startswith("200.00")
     train = {r[0]: r for r in pipe_tables(md)["Training"][1:]}
     assert train["0.25"][1] == "not run"  # in params' default gammas, not in the data
-    assert train["1.0"][2] == "3/3 (100%)" and train["0.1"][2] == "0/3 (0%)"
+    assert train["1.0"][2].startswith("3/3 (100%) [") and train["0.1"][2].startswith("0/3 (0%) [")
     assert verdicts_of(md)["gamma025-never-perfect"] == "inconclusive"
     assert "## Errata" not in md
 
 
 def test_verdicts_follow_the_data(make_data, paper_dir, tmp_path):
-    base = make_data("base")
+    ten = tuple(range(10))
+    base = make_data("base", seeds=ten)
     v = verdicts_of(render(base, paper_dir, tmp_path))
-    assert v["baseline-mean"] == "not reproduced"  # fixture's baseline mean 185
+    assert v["baseline-mean"] == "not reproduced"  # fixture's baseline mean 185, sd 4: Welch p tiny
     assert v["baseline-below-gym"] == "reproduced"
-    assert v["reinforce-eval-gamma1"] == "reproduced"
-    assert v["gamma01-never-balances"] == "reproduced"
-    assert v["gamma-ordering-episodes"] == "reproduced"
-    assert v["reinforce-beats-physics"] == "reproduced"
+    assert v["reinforce-eval-gamma1"] == "reproduced"  # 10 of 10 perfect
+    assert v["gamma01-never-balances"] == "reproduced"  # 10 of 10 never above 30 steps
+    assert v["gamma-ordering-episodes"] == "reproduced"  # every seed: 1.0 before 0.5 before 0.1
+    assert v["reinforce-beats-physics"] == "reproduced"  # 10 of 10 seeds above 185
     assert v["cart-velocity-benchmark"] == "reproduced"
+    assert v["low-gamma-fails"] == "reproduced"  # 0/10 solved at gamma 0.1, most seeds at 0.5
 
     flipped = make_data(
         "flipped",
+        seeds=ten,
         baseline_means={"paper": CLAIMS["baseline-mean"]["value"], "pole-and-cart": 150.0, "lqr": 200.0},
-        learn_at={1.0: 40, 0.5: 90, 0.1: 30},  # now gamma 0.1 learns, faster than 0.5
+        learn_at={1.0: 40, 0.5: 250, 0.1: 30},  # now gamma 0.1 learns, and gamma 0.5 does not
         eval_means={1.0: 150.0},
     )
-    v2 = verdicts_of(render(flipped, paper_dir, tmp_path))
+    md = render(flipped, paper_dir, tmp_path)
+    v2 = verdicts_of(md)
     assert v2["baseline-mean"] == "reproduced"
-    assert v2["reinforce-eval-gamma1"] == "not reproduced"
-    assert v2["gamma01-never-balances"] == "not reproduced"
-    assert v2["gamma-ordering-episodes"] == "not reproduced"  # gamma 0.1 now beats 0.5
+    # 0 of 10 perfect / never balancing: rare, but 10 seeds cannot show it is rarer than 5%
+    assert v2["reinforce-eval-gamma1"] == "inconclusive"
+    assert v2["gamma01-never-balances"] == "inconclusive"
+    ev = evidence_of(md)
+    assert "About 72 seeds would decide" in ev["reinforce-eval-gamma1"]
+    assert v2["gamma-ordering-episodes"] == "not reproduced"  # gamma 0.1 now learns fastest
+    assert v2["low-gamma-fails"] == "not reproduced"  # 10/10 solved at 0.1, 0/10 at 0.5
     assert v2["reinforce-beats-physics"] == "not reproduced"
     assert v2["cart-velocity-benchmark"] == "not reproduced"
+
+
+def evidence_of(md: str) -> dict[str, str]:
+    rows = pipe_tables(md)["Claims checklist"]
+    head = rows[0]
+    return {re.match(r"`([^`]+)`", r[0]).group(1): r[head.index("Evidence")] for r in rows[1:]}
+
+
+def test_tally_counts_testable_claims_only(synthetic_data, paper_dir, tmp_path):
+    md = render(synthetic_data, paper_dir, tmp_path)
+    testable = [c for c in PUBLISHED["claims"] if c["kind"] in ("single-run", "population")]
+    m = re.search(r"\*\*Verdicts over the (\d+) testable claims\*\*.*?: (\d+) reproduced, (\d+) not reproduced, "
+                  r"(\d+) inconclusive\.", md, re.S)
+    assert m and int(m.group(1)) == len(testable) < len(PUBLISHED["claims"])
+    assert sum(int(m.group(i)) for i in (2, 3, 4)) == len(testable)
+    v = verdicts_of(md)
+    assert int(m.group(2)) == sum(v[c["id"]] == "reproduced" for c in testable)
+    kinds = {r[0]: r for r in pipe_tables(md)["Claim kinds"][1:]}
+    assert kinds["external"][3] == "no" and kinds["single-run"][3] == "yes"
+    assert int(kinds["external"][2]) == sum(c["kind"] == "external" for c in PUBLISHED["claims"])
+
+
+def test_no_verdict_changes_with_the_budget_placeholder(make_data, paper_dir, tmp_path, monkeypatch):
+    """Unsolved runs are censored: doubling the number that would stand in for them (the
+    budget) changes no verdict. (The data have unsolved seeds at gamma 0.5 and 0.1.)"""
+    import cpreplicate.rundata as R
+
+    data = make_data(seeds=tuple(range(6)), learn_at={1.0: 40, 0.5: 150, 0.25: None, 0.1: None})
+    first = verdicts_of(render(data, paper_dir, tmp_path))
+    real = R.budget
+    monkeypatch.setattr(R, "budget", lambda summary: 2 * real(summary))
+    second = verdicts_of(render(data, paper_dir, tmp_path))
+    assert second == first
+    assert "unsolved" in (paper_dir / "report.md").read_text()
+
+
+def test_collapse_and_appendix(make_data, paper_dir, tmp_path):
+    data = make_data(eval_means={1.0: 12.0, 0.5: 200.0})  # gamma 1 learned in training, evaluates at 12 steps
+    md = render(data, paper_dir, tmp_path)
+    rows = {r[0]: r for r in pipe_tables(md)["Collapse"][1:]}
+    assert rows["1.0"][2].startswith("3/3 [") and rows["1.0"][3].startswith("0/3")
+    assert rows["0.5"][2].startswith("0/3") and rows["0.1"][1] == "not run"
+    tables = pipe_tables(md)
+    for g in ("1.0", "0.5", "0.1"):
+        t = tables[f"gamma = {g}"]
+        assert [r[0] for r in t[1:]] == ["0", "1", "2"]
+    assert {r[-1] for r in tables["gamma = 1.0"][1:]} == {"collapsed"}
+    assert {r[-1] for r in tables["gamma = 0.1"][1:]} == {"not evaluated"}
 
 
 def test_choices_come_from_params_and_docstrings(synthetic_data, paper_dir, tmp_path):
@@ -183,15 +244,28 @@ def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     assert used <= {"booktabs", "graphicx"}
 
 
-def test_wall_time_from_timing_json(synthetic_data, paper_dir, tmp_path):
-    """The train stage writes the wall time of the whole batched run to timing.json."""
-    import json
+def test_hardware_claim_reads_the_reference_timing(synthetic_data, paper_dir, tmp_path):
+    """The paper's time per episode against the reference loop's measured time per step over
+    the gamma = 1 runs' episode-length mix."""
+    import numpy as np
 
-    (synthetic_data / "train" / "gamma-1.0" / "timing.json").write_text(json.dumps({"wall_seconds": 600.0, "threads": 1}))
-    headline = {r[0]: r for r in pipe_tables(render(synthetic_data, paper_dir, tmp_path))["Headline numbers"][1:]}
+    from cpreplicate.rundata import RunData
+
+    timing = tmp_path / "timing.json"
+    timing.write_text(json.dumps({"seconds_per_step": 2e-4}))
+    render_report(synthetic_data, paper_dir, None, reference_timing=timing)
+    headline = {r[0]: r for r in pipe_tables((paper_dir / "report.md").read_text())["Headline numbers"][1:]}
     row = headline[CLAIMS["reinforce-train-minutes"]["what"]]
-    assert row[3] == "10.00 minutes (n = 1 run, 3 seeds trained together)"
-    assert row[5] == "inconclusive"  # not the published time, but within the hardware factor
+    mix = np.median([np.mean(c) for c in RunData(synthetic_data).curves(1.0).values()])
+    k = CLAIMS["reinforce-train-minutes"]["value"] * 60 / CLAIMS["reinforce-train-episodes"]["value"] / (mix * 2e-4)
+    assert row[4] == f"k = {k:.2f} (reference loop, this machine)"
+    assert row[-1] == ("consistent" if 0.5 <= k <= 10 else "inconsistent")
+    render_report(synthetic_data, paper_dir, None, reference_timing=tmp_path / "absent.json")
+    headline = {r[0]: r for r in pipe_tables((paper_dir / "report.md").read_text())["Headline numbers"][1:]}
+    assert headline[CLAIMS["reinforce-train-minutes"]["what"]][4] == "not run"
+    timing.write_text(json.dumps({"seconds_per_step": "fast"}))
+    with pytest.raises(BadInput, match="seconds_per_step"):
+        render_report(synthetic_data, paper_dir, None, reference_timing=timing)
 
 
 def test_rendering_twice_gives_identical_files(synthetic_data, paper_dir, tmp_path):
@@ -210,12 +284,12 @@ def test_diverged_seeds_are_counted_and_named(make_data, paper_dir, tmp_path):
     head = train[0]
     row = {r[0]: r for r in train[1:]}["1.0"]
     assert row[head.index("diverged")] == "1/3"
-    assert row[head.index("solved (Gym rule)")] == "2/3 (67%)"  # a diverged run counts as not solved
+    assert row[head.index("solved (Gym rule)")].startswith("2/3 (67%) [")  # a diverged run counts as not solved
     assert {r[0]: r for r in train[1:]}["0.5"][head.index("diverged")] == "0/3"
-    claims = {re.match(r"`([^`]+)`", r[0]).group(1): r for r in pipe_tables(md)["Claims checklist"][1:]}
-    for cid in ("reinforce-eval-gamma1", "reinforce-train-episodes", "gamma-ordering-episodes"):
-        assert "1 diverged seed" in claims[cid][-1] and "gamma 1.0: seed 1" in claims[cid][-1], cid
-    assert "diverged" not in claims["baseline-mean"][-1]
+    ev = evidence_of(md)
+    for cid in ("reinforce-eval-gamma1", "reinforce-train-episodes", "gamma-ordering-episodes", "gamma1-fastest"):
+        assert "1 diverged seed" in ev[cid] and "gamma 1.0: seed 1" in ev[cid], cid
+    assert "diverged" not in ev["baseline-mean"]
 
 
 # --- provenance (item 22) ----------------------------------------------------------------
@@ -298,9 +372,19 @@ def test_unknown_claim_kind_names_the_allowed_ones(synthetic_data, paper_dir, tm
     pub = yaml.safe_load((paper_dir / "published.yaml").read_text())
     pub["claims"][0]["kind"] = "vibes"
     (paper_dir / "published.yaml").write_text(yaml.safe_dump(pub))
-    with pytest.raises(BadInput, match=r"unknown kind 'vibes'; allowed: mean_in_ci, below_threshold, .*outperforms"):
+    with pytest.raises(BadInput, match=r"unknown kind 'vibes'; allowed: single-run, population, arithmetic, external, hardware"):
         render(synthetic_data, paper_dir, tmp_path)
-    assert set(V.KINDS) == {c["kind"] for c in PUBLISHED["claims"]} and callable(V.KINDS["monotone"])
+    pub["claims"][0]["kind"] = "single-run"
+    pub["claims"][0]["check"] = "mean_in_ci"
+    (paper_dir / "published.yaml").write_text(yaml.safe_dump(pub))
+    with pytest.raises(BadInput, match=r"unknown check 'mean_in_ci'; allowed: trial_mean, .*external"):
+        render(synthetic_data, paper_dir, tmp_path)
+    assert {c["check"] for c in PUBLISHED["claims"]} <= set(V.CHECKS) and callable(V.CHECKS["trend"])
+    ids = {c["id"] for c in PUBLISHED["claims"]}
+    assert all(set(c.get("parents", [])) <= ids for c in PUBLISHED["claims"])
+    # every single-run claim is judged by a single-run check
+    for c in PUBLISHED["claims"]:
+        assert c["kind"] in V.CHECK_KINDS[c["check"]], c["id"]
 
 
 def test_task_numbers_come_from_cartpole_only():

@@ -1,206 +1,258 @@
-"""Each claim kind's check on small synthetic inputs."""
+"""Each verdict rule on synthetic data, and where the old rule (the published number inside
+a bootstrap CI of our mean, extremes over all seeds) and the new one disagree."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
 
 from cpreplicate import verdicts as V
-from cpreplicate.verdicts import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
+from cpreplicate.cartpole import MAX_STEPS
+from cpreplicate.errors import BadInput
+from cpreplicate.stats import bootstrap_ci, proportion_ci
+from cpreplicate.verdicts import CONSISTENT, INCONCLUSIVE, INCONSISTENT, NOT_REPRODUCED, NOT_TESTED, REPRODUCED
+
+
+def old_mean_in_ci(published: float, values) -> bool:
+    """The rule this issue replaces: reproduced iff the published value is inside the 95%
+    percentile bootstrap CI of our mean over seeds."""
+    lo, hi = bootstrap_ci(values, "mean")
+    return lo - 1e-9 <= published <= hi + 1e-9
 
 
 def test_verdict_rejects_unknown_label():
     with pytest.raises(ValueError):
         V.Verdict("maybe", "", "", "")
+    assert V.Verdict(CONSISTENT, "", "", "").verdict == CONSISTENT
 
 
-# --- mean_in_ci -----------------------------------------------------------------------
+# --- trial_mean (single-run, 100 trials) ------------------------------------------------
 
 
-def test_mean_in_ci_inside_and_outside():
-    vals = np.random.default_rng(0).normal(190.0, 5.0, size=100)
-    lo, hi = V.bootstrap_ci(vals, "mean")
-    inside = V.check_mean_in_ci((lo + hi) / 2, vals, over="trials")
-    outside = V.check_mean_in_ci(hi + 1.0, vals, over="trials")
-    assert inside.verdict == REPRODUCED
-    assert outside.verdict == NOT_REPRODUCED
-    assert "outside" in outside.evidence and "100 trials" in outside.reproduced
+def test_trial_mean_counts_the_published_runs_own_error():
+    vals = np.random.default_rng(0).normal(190.0, 12.0, size=100)
+    lo, hi = bootstrap_ci(vals, "mean")
+    just_out = hi + 0.5
+    assert not old_mean_in_ci(just_out, vals)  # old rule: not reproduced
+    v = V.check_trial_mean(just_out, vals, spread=12.0, n_published=100)
+    assert v.verdict == REPRODUCED  # the published mean's own standard error is 1.2 steps
+    far = V.check_trial_mean(hi + 8.0, vals, spread=12.0, n_published=100)
+    assert far.verdict == NOT_REPRODUCED and "p = " in far.evidence
+    assert [s[0] for s in far.sensitivity] == ["alpha 0.1", "alpha 0.05", "alpha 0.01"]
+    assert V.check_trial_mean(1.0, [], spread=1.0, n_published=100).reproduced == "not run"
 
 
-def test_mean_in_ci_collapsed_interval_and_given_ci():
-    assert V.check_mean_in_ci(200.0, [200.0] * 5).verdict == REPRODUCED
-    assert V.check_mean_in_ci(200.0, [199.0] * 5).verdict == NOT_REPRODUCED
-    # an interval computed elsewhere is used as given
-    assert V.check_mean_in_ci(10.0, [1.0, 2.0], ci=(0.0, 11.0)).verdict == REPRODUCED
-
-
-def test_mean_in_ci_without_data_is_not_run():
-    v = V.check_mean_in_ci(1.0, [])
-    assert v.verdict == INCONCLUSIVE and v.reproduced == "not run"
-
-
-# --- below_threshold ------------------------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    "level, expected",
-    [(180.0, REPRODUCED), (210.0, NOT_REPRODUCED), (195.0, INCONCLUSIVE)],
-)
+@pytest.mark.parametrize("level, expected", [(180.0, REPRODUCED), (210.0, NOT_REPRODUCED), (195.0, INCONCLUSIVE)])
 def test_below_threshold(level, expected):
     vals = np.random.default_rng(1).normal(level, 3.0, size=100)
-    assert V.check_below_threshold(195.0, vals).verdict == expected
+    v = V.check_below_threshold(195.0, vals)
+    assert v.verdict == expected
+    if expected == INCONCLUSIVE:
+        assert re.search(r"About \d+ trials would decide", v.evidence)
 
 
-# --- wall_time ------------------------------------------------------------------------
+# --- outcome_share (single-run yes/no) ------------------------------------------------------
 
 
-def test_wall_time_inside_factor_and_far():
-    vals = [8.0, 9.0, 10.0, 9.5, 8.5]
-    assert V.check_wall_time(9.0, vals).verdict == REPRODUCED
-    assert V.check_wall_time(15.0, vals).verdict == INCONCLUSIVE  # outside CI, within factor 2
-    assert V.check_wall_time(40.0, vals).verdict == NOT_REPRODUCED
-    assert V.check_wall_time(1.0, []).reproduced == "not run"
+def _evals(perfect: int, n: int) -> list[float]:
+    return [float(MAX_STEPS)] * perfect + [9.4] * (n - perfect)
 
 
-# --- ratio ----------------------------------------------------------------------------
+@pytest.mark.parametrize("perfect, n", [(7, 10), (6, 10), (28, 40)])
+def test_perfect_evaluation_share_is_stable_where_the_old_rule_flips(perfect, n):
+    """7 of 10 perfect: the old rule says reproduced only because the CI's upper end sits at
+    the cap; 6 of 10, or the same 70% over 40 seeds, and it flips. The share does not."""
+    vals = _evals(perfect, n)
+    old = old_mean_in_ci(float(MAX_STEPS), vals)
+    assert old == (perfect == 7 and n == 10)
+    v = V.check_outcome_share([x >= MAX_STEPS for x in vals], outcome="evaluate perfectly")
+    assert v.verdict == REPRODUCED
+    assert f"{perfect} of {n} seeds" in v.reproduced
 
 
-def test_ratio_lt():
-    # reference / reproduced < published bound
-    big = [7000.0, 6500.0, 6800.0]
-    small = [100.0, 120.0, 90.0]
-    kw = dict(relation="lt", form="reference/reproduced")
-    assert V.check_ratio(0.05, big, 306.0, **kw).verdict == REPRODUCED
-    assert V.check_ratio(0.05, small, 306.0, **kw).verdict == NOT_REPRODUCED
-    v = V.check_ratio(0.05, [6000.0, 6200.0, 6100.0], 306.0, **kw, paper_value=6579)
-    assert v.verdict == INCONCLUSIVE  # the share's CI straddles 5%
-    assert "4.7%" in v.evidence  # the paper's own arithmetic: 306 / 6579
+def test_outcome_share_rare_and_undecided():
+    none = V.check_outcome_share([False] * 80, outcome="x")
+    assert none.verdict == NOT_REPRODUCED
+    few = V.check_outcome_share([False] * 10, outcome="x")
+    assert few.verdict == INCONCLUSIVE
+    n = int(re.search(r"About (\d+) seeds would decide", few.evidence).group(1))
+    assert proportion_ci(0, n)[1] < V.PLAUSIBLE_SHARE <= proportion_ci(0, n - 1)[1]
+    assert V.check_outcome_share([None, None], outcome="x").reproduced == "not run"
+    unknown = V.check_outcome_share([True, None, True, True], outcome="x")
+    assert "1 seed not counted" in unknown.evidence and "3 of 3" in unknown.reproduced
 
 
-def test_ratio_approx():
-    kw = dict(relation="approx", form="reproduced/reference")
-    assert V.check_ratio(0.74, [8.8, 8.9, 8.85], 12.0, **kw).verdict == REPRODUCED
-    assert V.check_ratio(0.74, [5.0, 5.2, 5.1], 12.0, **kw).verdict == INCONCLUSIVE
-    assert V.check_ratio(0.74, [0.5, 0.6, 0.55], 12.0, **kw).verdict == NOT_REPRODUCED
+def test_never_balances_one_of_40_briefly_above():
+    """1 of 40 seeds' trailing mean briefly above the level: the old rule (no seed may
+    exceed it) says not reproduced; 39 of 40 with the paper's outcome is reproduced."""
+    curves = {s: [10] * 500 for s in range(39)}
+    curves[39] = [10] * 200 + [60] * 100 + [10] * 200
+    outs = V.never_balances_outcomes(curves, V.NEVER_BALANCES_MAX_MEAN)
+    old = all(outs)
+    assert not old
+    sens = [(f"{lv:g} steps", V.never_balances_outcomes(curves, lv)) for lv in V.NEVER_BALANCES_SENSITIVITY]
+    v = V.check_outcome_share(outs, outcome="never balance", sensitivity=sens)
+    assert v.verdict == REPRODUCED and "39 of 40" in v.reproduced
+    assert [s[0] for s in v.sensitivity] == ["25 steps", "30 steps", "40 steps"]
+    # a level above the blip: all 40 never exceed it
+    assert v.sensitivity[-1][1].startswith("39/40") and all(V.never_balances_outcomes(curves, 61.0))
 
 
-def test_ratio_rejects_unknown_relation():
-    with pytest.raises(ValueError):
-        V.check_ratio(0.5, [1.0], 2.0, relation="about", form="reproduced/reference")
+def test_never_perfect_outcomes():
+    class S:  # the summary's seeds, as never_perfect_outcomes reads them
+        def __init__(self, stopped):
+            self.stopped = stopped
+
+    import cpreplicate.rundata as R
+
+    curves = {0: [20] * 50, 1: [30] * 10 + [MAX_STEPS] + [30] * 39, 2: [20] * 10, 3: [20] * 10}
+    seeds = {0: S("max_episodes"), 1: S("max_episodes"), 2: S("diverged"), 3: S("gym")}
+    orig = R.seeds_of
+    R.seeds_of = lambda summary: seeds
+    try:
+        assert V.never_perfect_outcomes(curves, None, 50, MAX_STEPS) == [True, False, True, None]
+        # a perfect episode after the horizon does not count
+        assert V.never_perfect_outcomes(curves, None, 10, MAX_STEPS)[1] is True
+    finally:
+        R.seeds_of = orig
 
 
-# --- external -------------------------------------------------------------------------
+# --- single_run_time --------------------------------------------------------------------
+
+SOLVED_T = [331.0, 420.0, 470.0, 560.0, 640.0, 811.0, 990.0, 1400.0, 1916.0]
 
 
-def test_external_is_inconclusive():
-    v = V.check_external(306, "episodes")
-    assert v.verdict == INCONCLUSIVE and v.reproduced == "not re-run"
+@pytest.mark.parametrize("placeholder", [10_000.0, 20_000.0])
+def test_single_run_time_does_not_hinge_on_the_budget_placeholder(placeholder):
+    times = SOLVED_T + [placeholder]
+    solved = [True] * 9 + [False]
+    v = V.check_single_run_time(6579.0, times, solved)
+    assert v.verdict == REPRODUCED  # 1 of 10 runs lasts longer: a plausible single run
+    assert "P(T > 6579) = 0.10" in v.reproduced
 
 
-# --- never_perfect --------------------------------------------------------------------
+def test_the_old_rule_flips_with_the_placeholder():
+    assert not old_mean_in_ci(6579.0, SOLVED_T + [10_000.0])
+    assert old_mean_in_ci(6579.0, SOLVED_T + [20_000.0])
 
 
-def test_never_perfect():
-    flat = {0: [20] * 50, 1: [30] * 50}
-    assert V.check_never_perfect(50, flat, cap=200).verdict == REPRODUCED
-    hit = {0: [20] * 50, 1: [30] * 10 + [200] + [30] * 39}
-    v = V.check_never_perfect(50, hit, cap=200)
-    assert v.verdict == NOT_REPRODUCED and "episode 11" in v.reproduced
-    # a perfect episode after the stated horizon does not count
-    late = {0: [20] * 50 + [200]}
-    assert V.check_never_perfect(50, late, cap=200).verdict == REPRODUCED
-    # runs shorter than the horizon cannot show "never within N"
-    assert V.check_never_perfect(100, flat, cap=200).verdict == INCONCLUSIVE
-    assert V.check_never_perfect(100, {}, cap=200).reproduced == "not run"
+def test_single_run_time_extremes():
+    few = V.check_single_run_time(5000.0, SOLVED_T, [True] * 9)
+    assert few.verdict == INCONCLUSIVE and "39 seeds would decide" in few.evidence
+    many = list(np.linspace(300, 2000, 40))
+    assert V.check_single_run_time(5000.0, many, [True] * 40).verdict == NOT_REPRODUCED
+    assert V.check_single_run_time(1000.0, many, [True] * 40).verdict == REPRODUCED
+    # censored at 300 < 5000: the rank is hidden, a larger budget would decide
+    hidden = V.check_single_run_time(5000.0, many[:20] + [300.0] * 20, [True] * 20 + [False] * 20)
+    assert hidden.verdict == INCONCLUSIVE and "budget above 5000" in hidden.evidence
 
 
-# --- never_balances -------------------------------------------------------------------
+# --- population: trend, fastest, low_fails ------------------------------------------------------
 
 
-def test_never_balances():
-    low = {0: [10] * 300, 1: [12] * 300}
-    assert V.check_never_balances(low, window=100).verdict == REPRODUCED
-    learns = {0: [10] * 300, 1: [10] * 150 + [150] * 150}
-    v = V.check_never_balances(learns, window=100)
-    assert v.verdict == NOT_REPRODUCED and "seed 1" in v.reproduced
-    # a single long episode does not lift a 100-episode mean above the level
-    blip = {0: [10] * 99 + [200] + [10] * 100}
-    assert V.check_never_balances(blip, window=100).verdict == REPRODUCED
+def test_trend_page():
+    rng = np.random.default_rng(3)
+    gammas = [0.1, 0.5, 0.9, 1.0]
+    base = rng.uniform(100, 3000, size=(20, 1))
+    table = base * np.array([4.0, 3.0, 2.0, 1.0])  # fewer episodes at higher gamma, every seed
+    table[:, 0] = np.inf  # gamma 0.1 never solves: ranks only
+    assert V.check_trend(table, gammas, claimed="decreasing").verdict == REPRODUCED
+    assert V.check_trend(table[:, ::-1], gammas, claimed="decreasing").verdict == NOT_REPRODUCED
+    noise = rng.permuted(np.tile([1.0, 2.0, 3.0, 4.0], (20, 1)), axis=1)
+    v = V.check_trend(noise, gammas, claimed="decreasing")
+    assert v.verdict in (INCONCLUSIVE, NOT_REPRODUCED) and "Page's L" in v.evidence
+    assert V.check_trend(table[:, :2], gammas[:2], claimed="decreasing").reproduced == "not run"
+
+
+def test_fastest_paired_beats_overlapping_intervals():
+    """gamma 1 is 5 episodes faster than gamma 0.9 in every seed, with a wide spread between
+    seeds: independent per-gamma intervals overlap (the old comparison), the paired test decides."""
+    base = np.linspace(100, 5000, 20)
+    per = {1.0: dict(enumerate(base)), 0.9: dict(enumerate(base + 5)), 0.75: dict(enumerate(base + 7))}
+    b1, b9 = bootstrap_ci(list(per[1.0].values())), bootstrap_ci(list(per[0.9].values()))
+    assert b1[1] > b9[0]  # overlapping: the old rule could not tell
+    v = V.check_fastest(per, best_gamma=1.0, among=[1.0, 0.9, 0.75])
+    assert v.verdict == REPRODUCED
+    per[0.9] = dict(enumerate(base - 5))
+    v = V.check_fastest(per, best_gamma=1.0, among=[1.0, 0.9, 0.75])
+    assert v.verdict == NOT_REPRODUCED and "gamma 0.9 faster" in v.reproduced
+    # unsolved (+inf) at gamma 1 loses to any solved value, whatever number would stand in for it
+    per[1.0] = {s: np.inf for s in range(20)}
+    assert V.check_fastest(per, best_gamma=1.0, among=[1.0, 0.9, 0.75]).verdict == NOT_REPRODUCED
+
+
+def test_win_probability():
+    assert V.win_probability([1, 2], [[3, 4]]) == 1.0
+    assert V.win_probability([1, 2], [[3, 4], [0, 5]]) == pytest.approx(0.5)
+    assert V.win_probability([np.inf], [[np.inf]]) == 0.5
+
+
+def test_low_fails_fisher():
+    assert V.check_low_fails({0.1: (0, 20), 0.25: (1, 20), 0.5: (18, 20)}, low=[0.25, 0.1], moderate=0.5).verdict == REPRODUCED
+    assert V.check_low_fails({0.1: (20, 20), 0.5: (2, 20)}, low=[0.1], moderate=0.5).verdict == NOT_REPRODUCED
+    even = V.check_low_fails({0.1: (10, 20), 0.5: (10, 20)}, low=[0.1], moderate=0.5)
+    assert even.verdict == INCONCLUSIVE and "No number of seeds per gamma" in even.evidence
+    assert V.check_low_fails({0.1: (0, 2)}, low=[0.1], moderate=0.5).reproduced == "not run"
+
+
+def test_beats_reference_and_outperforms():
+    assert V.check_beats_reference([200.0] * 20, 193.0, label="A", reference_label="B").verdict == REPRODUCED
+    assert V.check_beats_reference([150.0] * 20, 193.0, label="A", reference_label="B").verdict == NOT_REPRODUCED
+    mid = V.check_beats_reference([200.0] * 8 + [9.0] * 2, 193.0, label="A", reference_label="B")
+    assert mid.verdict == INCONCLUSIVE and re.search(r"About \d+ seeds would decide", mid.evidence)
+    rng = np.random.default_rng(2)
+    high, low = rng.normal(199, 1, 100), rng.normal(185, 3, 100)
+    v = V.check_outperforms(high, low, better_label="A", worse_label="B", references=[("LQR", [200.0] * 10, "trials")])
+    assert v.verdict == REPRODUCED and "LQR: 200.00" in v.evidence
+    assert V.check_outperforms(low, high, better_label="A", worse_label="B").verdict == NOT_REPRODUCED
+    same = V.check_outperforms(rng.normal(190, 5, 50), rng.normal(190, 5, 50), better_label="A", worse_label="B")
+    assert same.verdict == INCONCLUSIVE
+
+
+# --- arithmetic, hardware, external -------------------------------------------------------------
+
+
+def test_arithmetic():
+    assert V.check_arithmetic(0.74, 8.86 / 12, relation="approx", digits=2, what="a/b").verdict == CONSISTENT
+    assert V.check_arithmetic(0.70, 8.86 / 12, relation="approx", digits=2, what="a/b").verdict == INCONSISTENT
+    assert V.check_arithmetic(0.05, 306 / 6579, relation="lt", digits=2, what="a/b").verdict == CONSISTENT
+    assert V.check_arithmetic(0.04, 306 / 6579, relation="lt", digits=2, what="a/b").verdict == INCONSISTENT
+
+
+def test_hardware_factor():
+    # paper: 8.86 min / 6579 episodes = 80.8 ms per episode; here 100 steps x 0.1 ms = 10 ms
+    v = V.check_hardware(8.86, 6579, [90.0, 100.0, 120.0], 1e-4)
+    k = 8.86 * 60 / 6579 / (100.0 * 1e-4)
+    assert v.verdict == CONSISTENT and f"k = {k:.2f}" in v.reproduced
+    assert V.check_hardware(8.86, 6579, [100.0], 1e-6).verdict == INCONSISTENT  # k = 808
+    assert V.check_hardware(8.86, 6579, [100.0], None).reproduced == "not run"
+    assert V.check_external(306, "episodes").verdict == NOT_TESTED
+
+
+# --- claims: kinds and checks -------------------------------------------------------------------
+
+
+def test_check_claim_validates_kind_check_and_parents():
+    ok = {"id": "a", "kind": "single-run", "check": "outcome_share"}
+    assert V.check_claim(ok, ["a"]) is V.CHECKS["outcome_share"]
+    with pytest.raises(BadInput, match="unknown kind 'vibes'; allowed: single-run, population"):
+        V.check_claim({**ok, "kind": "vibes"})
+    with pytest.raises(BadInput, match="unknown check 'mean_in_ci'"):
+        V.check_claim({**ok, "check": "mean_in_ci"})
+    with pytest.raises(BadInput, match="check 'trend' cannot decide a single-run claim"):
+        V.check_claim({**ok, "check": "trend"})
+    with pytest.raises(BadInput, match="parent 'b' is not a claim"):
+        V.check_claim({**ok, "parents": ["b"]}, ["a"])
 
 
 def test_trailing_means_partial_window():
     np.testing.assert_allclose(V.trailing_means([2, 4, 6, 8], 2), [2, 3, 5, 7])
 
 
-# --- monotone -------------------------------------------------------------------------
-
-
-def _eps(med: float) -> list[float]:
-    return [med - 10, med, med + 10]
-
-
-def test_monotone_decreasing_reproduced():
-    per = {1.0: _eps(100), 0.9: _eps(200), 0.5: _eps(400), 0.1: [1000.0] * 3}
-    v = V.check_monotone(per, direction="decreasing", best_gamma=1.0, lower_is_better=True, censor=1000.0)
-    assert v.verdict == REPRODUCED
-    assert "unsolved" in v.evidence
-
-
-def test_monotone_wrong_direction_not_reproduced():
-    per = {1.0: _eps(400), 0.9: _eps(200), 0.5: _eps(100)}
-    v = V.check_monotone(per, direction="decreasing", best_gamma=1.0, lower_is_better=True)
-    assert v.verdict == NOT_REPRODUCED
-
-
-def test_monotone_best_gamma_tied_within_ci():
-    # gamma 0.9 is best by median but gamma 1's CI overlaps it: still reproduced
-    per = {1.0: [90.0, 110.0, 130.0], 0.9: [80.0, 100.0, 120.0], 0.5: _eps(300), 0.25: _eps(500), 0.1: _eps(700)}
-    v = V.check_monotone(per, direction="decreasing", best_gamma=1.0, lower_is_better=True)
-    assert v.verdict == REPRODUCED and "tied within CI" in v.reproduced
-    # clearly beaten: not reproduced, however strong the trend
-    per[0.9] = [10.0, 11.0, 12.0]
-    v = V.check_monotone(per, direction="decreasing", best_gamma=1.0, lower_is_better=True)
-    assert v.verdict == NOT_REPRODUCED
-
-
-def test_monotone_weak_trend_inconclusive_and_too_few_gammas():
-    # rho = -0.77: between the two thresholds, gamma 1 best
-    per = {1.0: _eps(100), 0.9: _eps(300), 0.75: _eps(200), 0.5: _eps(500), 0.25: _eps(600), 0.1: _eps(400)}
-    rho = V.spearman(sorted(per), [np.median(per[g]) for g in sorted(per)])
-    assert -V.MONOTONE_RHO_REPRODUCED < rho <= -V.MONOTONE_RHO_CONTRADICTED
-    v = V.check_monotone(per, direction="decreasing", best_gamma=1.0, lower_is_better=True)
-    assert v.verdict == INCONCLUSIVE
-    few = {1.0: _eps(100), 0.5: _eps(200)}
-    assert V.check_monotone(few, direction="decreasing", best_gamma=1.0, lower_is_better=True).reproduced == "not run"
-
-
-def test_monotone_increasing_reward():
-    per = {1.0: [200.0] * 3, 0.5: [150.0, 160.0, 170.0], 0.1: [10.0, 11.0, 12.0]}
-    v = V.check_monotone(per, direction="increasing", best_gamma=1.0, lower_is_better=False, statistic="mean")
-    assert v.verdict == REPRODUCED
-    const = {1.0: [200.0] * 3, 0.5: [200.0] * 3, 0.1: [200.0] * 3}
-    v = V.check_monotone(const, direction="increasing", best_gamma=1.0, lower_is_better=False, statistic="mean")
-    assert v.verdict == INCONCLUSIVE
-
-
-def test_spearman_ties_and_infinity():
-    assert V.spearman([1, 2, 3], [3, 2, 1]) == pytest.approx(-1.0)
-    assert V.spearman([1, 2, 3], [np.inf, np.inf, 5]) == pytest.approx(-np.sqrt(3) / 2)
-    assert np.isnan(V.spearman([1, 2, 3], [4, 4, 4]))
-
-
-# --- outperforms ----------------------------------------------------------------------
-
-
-def test_outperforms():
-    rng = np.random.default_rng(2)
-    high, low = rng.normal(199, 1, 100), rng.normal(185, 3, 100)
-    v = V.check_outperforms(high, low, better_label="A", worse_label="B",
-                            references=[("LQR", [200.0] * 10, "trials"), ("none", None, "trials")])
-    assert v.verdict == REPRODUCED and "LQR: 200.00" in v.evidence and "none: not run" in v.evidence
-    assert V.check_outperforms(low, high, better_label="A", worse_label="B").verdict == NOT_REPRODUCED
-    # equal performance is not outperformance
-    assert V.check_outperforms([200.0] * 3, [200.0] * 100, better_label="A", worse_label="B").verdict == NOT_REPRODUCED
-    assert V.check_outperforms(rng.normal(190, 5, 10), rng.normal(190, 5, 10), better_label="A",
-                               worse_label="B").verdict == INCONCLUSIVE
-    assert V.check_outperforms([], low, better_label="A", worse_label="B").reproduced == "not run"
+def test_seed_fate():
+    assert V.seed_fate(9.4, 150.0) == "collapsed"
+    assert V.seed_fate(9.4, 20.0) == "never learned"
+    assert V.seed_fate(200.0, 199.0) == "learned"
+    assert V.seed_fate(None, 10.0) == "not evaluated"
