@@ -468,6 +468,7 @@ def build_context(
         "paper": pub.get("paper", ""),
         "data_dir": str(data_dir),
         "confidence": V.pct(confidence),
+        "alpha": f"{1.0 - confidence:.3g}",
         "counts": counts,
         "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items()),
         "n_claims": len(claims),

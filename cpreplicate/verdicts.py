@@ -584,7 +584,7 @@ def check_arithmetic(printed: float, computed: float, *, relation: str, digits: 
 
 def check_hardware(published_minutes: float, published_episodes: float, steps_per_episode: Sequence[float],
                    reference_seconds_per_step: float | None, *, engine_seconds_per_episode: float | None = None,
-                   where: str = "") -> Verdict:
+                   where: str = "", measured: str = "") -> Verdict:
     """The paper's time per episode against the reference loop on this machine over our
     episode-length mix (the median over seeds of each run's mean steps per episode)."""
     if reference_seconds_per_step is None:
@@ -598,7 +598,8 @@ def check_hardware(published_minutes: float, published_episodes: float, steps_pe
     k = paper / ours
     ok = HARDWARE_FACTOR[0] <= k <= HARDWARE_FACTOR[1]
     ev = (f"The paper: {published_minutes:g} min / {published_episodes:g} episodes = {paper * 1000:.1f} ms per episode. "
-          f"The paper-style loop (cpreplicate/reference.py) here: {reference_seconds_per_step * 1e3:.3f} ms per step x "
+          f"The paper-style loop (cpreplicate/reference.py) here{' (' + measured + ')' if measured else ''}: "
+          f"{reference_seconds_per_step * 1e3:.3f} ms per step x "
           f"{mix:.1f} steps per episode (median over our gamma = 1 runs) = {ours * 1000:.1f} ms per episode. So the "
           f"paper's time is that loop on a machine k = {k:.2f} times slower than this one; "
           f"{'consistent' if ok else 'inconsistent'} with a straightforward loop (k in {HARDWARE_FACTOR[0]:g} to "
@@ -898,7 +899,8 @@ def _chk_hardware(c: Claim) -> Verdict:
     ref = c.reference_timing
     return check_hardware(float(c.claim["value"]), episodes, mix,
                           None if ref is None else float(ref["seconds_per_step"]),
-                          engine_seconds_per_episode=engine, where=c.reference_timing_path or "the reference timing")
+                          engine_seconds_per_episode=engine, where=c.reference_timing_path or "the reference timing",
+                          measured="" if ref is None else ", ".join(str(ref[k]) for k in ("sample", "machine") if k in ref))
 
 
 def _chk_arithmetic(c: Claim) -> Verdict:

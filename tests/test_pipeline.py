@@ -23,7 +23,7 @@ pytestmark = pytest.mark.slow
 TINY = {
     "baseline": {"controllers": ["paper", "pole-and-cart", "lqr"], "trials": 3, "seed": 0},
     "train": {
-        "gammas": [1.0, 0.5], "seeds": [0, 1], "optimizer": "adam", "lr": 0.01, "normalize_returns": True,
+        "gammas": [1.0, 0.5], "seeds": [0, 1], "gamma1_seeds": 2, "optimizer": "adam", "lr": 0.01, "normalize_returns": True,
         "dropout": 0.0, "max_episodes": 30, "stop": "gym", "threads": 1, "checkpoint_every": 10,
         "backend": "torch", "dtype": "float32",
     },
