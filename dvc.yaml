@@ -86,6 +86,37 @@ stages:
         - data/eval/gamma-${item}.json:
             cache: false
 
+  leader:
+    cmd: cpreplicate leader
+    deps:
+      - cpreplicate/__main__.py
+      - cpreplicate/cli.py
+      - cpreplicate/config.py
+      - cpreplicate/errors.py
+      - cpreplicate/files.py
+      - cpreplicate/cartpole.py
+      - cpreplicate/formats.py
+      - cpreplicate/physics.py
+      - cpreplicate/controllers.py
+      - cpreplicate/baseline.py
+      - cpreplicate/signals.py
+      - cpreplicate/backprop.py
+      - cpreplicate/reinforce.py
+      - cpreplicate/stats.py
+      - cpreplicate/rundata.py
+      - cpreplicate/evaluate.py
+      - cpreplicate/reference.py
+      - cpreplicate/leaderdata.py
+      - cpreplicate/leader.py
+    params:
+      - leader
+      - train.seeds
+      - train.lr
+      - evaluate.trials
+      - evaluate.seed
+    outs:
+      - data/leader
+
   figures:
     cmd: cpreplicate figures
     deps:
@@ -98,9 +129,11 @@ stages:
       - cpreplicate/formats.py
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
+      - cpreplicate/leaderdata.py
       - cpreplicate/figures.py
       - data/train
       - data/baseline
+      - data/leader
     params:
       - train.gammas
       - figures.window

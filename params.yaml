@@ -29,3 +29,57 @@ figures:
 
 report:
   confidence: 0.95
+
+# The Gym leaderboard's DQN, zoo's DQN and PPO beside REINFORCE (issue 13; docs in
+# cpreplicate/config.py: LeaderParams, DQNConfig, PPOConfig). Budgets: zoo's n_timesteps
+# (DQN 5e4, PPO 1e5; DLR-RM/rl-baselines3-zoo hyperparams/{dqn,ppo}.yml, CartPole-v1, commit 22e3ff2).
+leader:
+  configs: [leaderboard, zoo, ppo]
+  n_seeds: 10
+  workers: 2
+  reference_seeds: 3
+  reference_max_episodes: 3000
+  leaderboard:  # published: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1000; the rest chosen
+    total_timesteps: 50000
+    net_arch: [16, 16]
+    learning_rate: 0.001
+    buffer_size: 1000
+    learning_starts: 100
+    batch_size: 32
+    tau: 1.0
+    gamma: 0.99
+    train_freq: 4
+    gradient_steps: 1
+    target_update_interval: 100
+    exploration_fraction: 0.1
+    exploration_initial_eps: 1.0
+    exploration_final_eps: 0.05
+    max_grad_norm: 10.0
+  zoo:  # rl-baselines3-zoo hyperparams/dqn.yml CartPole-v1 at commit 22e3ff2450fd92033f7f032915e1f64894a09584
+    total_timesteps: 50000
+    net_arch: [256, 256]
+    learning_rate: 0.0023
+    buffer_size: 100000
+    learning_starts: 1000
+    batch_size: 64
+    tau: 1.0
+    gamma: 0.99
+    train_freq: 256
+    gradient_steps: 128
+    target_update_interval: 10
+    exploration_fraction: 0.16
+    exploration_initial_eps: 1.0
+    exploration_final_eps: 0.04
+    max_grad_norm: 10.0
+  ppo:  # stable-baselines3 2.x PPO defaults
+    total_timesteps: 100000
+    learning_rate: 0.0003
+    n_steps: 2048
+    batch_size: 64
+    n_epochs: 10
+    gamma: 0.99
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5

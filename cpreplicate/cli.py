@@ -27,6 +27,7 @@ from cpreplicate.config import (
     BaselineParams,
     EvaluateParams,
     FiguresParams,
+    LeaderParams,
     TrainParams,
     check_gamma,
     check_seeds,
@@ -353,6 +354,34 @@ def evaluate(
         typer.echo(
             f"gamma={gamma} [{m}]: mean over {a['n']} seeds {a['mean']:.2f} (95% CI {a['ci95'][0]:.2f}-{a['ci95'][1]:.2f}), median {a['median']:.2f}"
         )
+
+
+# ------------------------------------------------------------------------------ leader
+@app.command()
+@handles_bad_input
+@with_params_options(LeaderParams, skip=("configs", "leaderboard", "zoo", "ppo"))
+def leader(
+    configs: Optional[str] = typer.Option(
+        None, "--configs", help="Configurations, comma-separated: leaderboard, zoo, ppo [default: leader.configs]."),
+    steps: Optional[int] = typer.Option(
+        None, "--steps", parser=ascii_int,
+        help="Step budget of every configuration, instead of leader.<config>.total_timesteps (quick runs)."),
+    out: Path = typer.Option(Path("data/leader"), "--out", help="Output directory."),
+    params_path: Optional[Path] = PARAMS_OPTION,
+    overrides: dict = {},
+) -> None:
+    """Train the Gym leaderboard's DQN, zoo's DQN and PPO (stable-baselines3) on REINFORCE's seeds; evaluate them alike."""
+    params = resolve_params(params_path, "leader", overrides)
+    from cpreplicate.leader import parse_configs, run_leader
+
+    names = parse_configs(configs) if configs is not None else None
+    started = time.perf_counter()
+    summaries = run_leader(params, out, configs=names, steps=steps)
+    for name, s in summaries.items():
+        solved = sorted(v["solved_gym"] for v in s["seeds"].values() if v["solved_gym"] is not None)
+        when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""
+        typer.echo(f"{name}: {len(solved)}/{len(s['seeds'])} seeds met Gym's rule{when}")
+    typer.echo(f"{time.perf_counter() - started:.1f} s; wrote {out}")
 
 
 # ------------------------------------------------------------------------ figures/report

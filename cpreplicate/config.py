@@ -13,7 +13,7 @@ import numbers
 import re
 from collections import Counter
 from pathlib import Path
-from typing import Collection, Iterable, Literal
+from typing import Annotated, Collection, Iterable, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -158,12 +158,146 @@ class ReportParams(_Block):
     """Confidence level of the bootstrap intervals the verdicts use."""
 
 
+LEADER_CONFIGS = ("leaderboard", "zoo", "ppo")
+"""The leader stage's configurations: the Gym leaderboard's DQN as far as it is published,
+rl-baselines3-zoo's tuned CartPole DQN, and SB3's PPO with its defaults."""
+ZOO_SOURCE = ("DLR-RM/rl-baselines3-zoo hyperparams/dqn.yml, entry CartPole-v1 (the file has no CartPole-v0 "
+              "entry), at commit 22e3ff2450fd92033f7f032915e1f64894a09584")
+ZOO_PPO_SOURCE = ("DLR-RM/rl-baselines3-zoo hyperparams/ppo.yml, entry CartPole-v1 (n_timesteps only), "
+                  "at commit 22e3ff2450fd92033f7f032915e1f64894a09584")
+
+
+class DQNConfig(_Block):
+    """One stable-baselines3 DQN configuration (`leader.leaderboard:`, `leader.zoo:`); the
+    fields are DQN's constructor arguments of the same name, plus the step budget."""
+
+    total_timesteps: int = Field(50_000, ge=1)
+    """Step budget per seed: a run that has not met Gym's rule after this many environment steps is censored."""
+    net_arch: list[Annotated[int, Field(ge=1)]] = Field([64, 64], min_length=1)
+    """Hidden layer sizes of the Q-network (ReLU, SB3's default activation)."""
+    learning_rate: float = Field(1e-4, gt=0)
+    """Adam's learning rate (Adam is SB3's default optimizer)."""
+    buffer_size: int = Field(1_000_000, ge=1)
+    """Replay memory, in transitions."""
+    learning_starts: int = Field(100, ge=0)
+    """Environment steps before the first gradient step."""
+    batch_size: int = Field(32, ge=1)
+    """Transitions per gradient step."""
+    tau: float = Field(1.0, gt=0, le=1)
+    """Target network update coefficient (1: hard copy)."""
+    gamma: float = Field(0.99, ge=0, le=1)
+    """Discount factor."""
+    train_freq: int = Field(4, ge=1)
+    """Environment steps between rounds of gradient steps."""
+    gradient_steps: int = Field(1, ge=1)
+    """Gradient steps per round."""
+    target_update_interval: int = Field(10_000, ge=1)
+    """Environment steps between target network updates."""
+    exploration_fraction: float = Field(0.1, gt=0, le=1)
+    """Share of total_timesteps over which epsilon falls linearly from its initial to its final value."""
+    exploration_initial_eps: float = Field(1.0, ge=0, le=1)
+    """Epsilon at the start."""
+    exploration_final_eps: float = Field(0.05, ge=0, le=1)
+    """Epsilon after the decay (training episodes, which Gym's rule scores, keep exploring at this rate)."""
+    max_grad_norm: float = Field(10.0, gt=0)
+    """Gradient clipping norm."""
+
+
+class PPOConfig(_Block):
+    """The stable-baselines3 PPO configuration (`leader.ppo:`): PPO's constructor arguments
+    of the same name (defaults: SB3's own), plus the step budget."""
+
+    total_timesteps: int = Field(100_000, ge=1)
+    """Step budget per seed (zoo's CartPole-v1 PPO n_timesteps); a run that has not met Gym's rule by then is censored."""
+    learning_rate: float = Field(3e-4, gt=0)
+    """Adam's learning rate."""
+    n_steps: int = Field(2048, ge=2)
+    """Environment steps per rollout."""
+    batch_size: int = Field(64, ge=2)
+    """Minibatch size."""
+    n_epochs: int = Field(10, ge=1)
+    """Epochs over each rollout."""
+    gamma: float = Field(0.99, ge=0, le=1)
+    """Discount factor."""
+    gae_lambda: float = Field(0.95, ge=0, le=1)
+    """GAE lambda."""
+    clip_range: float = Field(0.2, gt=0)
+    """PPO's clipping parameter."""
+    ent_coef: float = Field(0.0, ge=0)
+    """Entropy coefficient."""
+    vf_coef: float = Field(0.5, ge=0)
+    """Value loss coefficient."""
+    max_grad_norm: float = Field(0.5, gt=0)
+    """Gradient clipping norm."""
+
+
+def _with_defaults(name: str, base: type[_Block], doc: str, **defaults) -> type[_Block]:
+    """A subclass of `base` with other defaults (constraints and docs kept), so that a
+    params.yaml giving only some keys of `leader.zoo:` keeps zoo's values for the others."""
+    from pydantic import create_model
+    from pydantic.fields import FieldInfo
+
+    fields = {k: (base.model_fields[k].annotation, FieldInfo.merge_field_infos(base.model_fields[k], default=v))
+              for k, v in defaults.items()}
+    return create_model(name, __base__=base, __doc__=doc, **fields)
+
+
+# The Gym leaderboard entry (../shared/paper/NOTES.md): 16-16 ReLU, Adam 1e-3, gamma 0.99,
+# replay 1,000. Everything else is unknown: SB3's DQN defaults where they fit a 1,000-step
+# memory (batch 32, learning_starts 100, train_freq 4, epsilon 1 -> 0.05 over 10% of the
+# budget, gradient clipping 10); the target network, which SB3 updates every 10,000 steps
+# by default (ten memories' worth), is copied every 100 steps instead; the budget is
+# zoo's tuned CartPole DQN budget (no budget is published for the entry).
+LeaderboardDQN = _with_defaults(
+    "LeaderboardDQN", DQNConfig, "`leader.leaderboard:` (defaults: the entry's published setup and documented choices).",
+    total_timesteps=50_000, net_arch=[16, 16], learning_rate=1e-3, buffer_size=1_000, learning_starts=100,
+    batch_size=32, gamma=0.99, train_freq=4, gradient_steps=1, target_update_interval=100,
+    exploration_fraction=0.1, exploration_final_eps=0.05)
+# rl-baselines3-zoo's tuned CartPole DQN (ZOO_SOURCE), budget = its n_timesteps.
+ZooDQN = _with_defaults(
+    "ZooDQN", DQNConfig, "`leader.zoo:` (defaults: rl-baselines3-zoo's tuned CartPole DQN).",
+    total_timesteps=50_000, net_arch=[256, 256], learning_rate=2.3e-3, buffer_size=100_000, learning_starts=1_000,
+    batch_size=64, gamma=0.99, train_freq=256, gradient_steps=128, target_update_interval=10,
+    exploration_fraction=0.16, exploration_final_eps=0.04)
+
+
+class LeaderParams(_Block):
+    """`leader:` block: the Gym leaderboard's DQN, zoo's DQN and PPO beside REINFORCE."""
+
+    configs: list[Literal[LEADER_CONFIGS]] = list(LEADER_CONFIGS)
+    """Configurations the leader stage trains (leaderboard, zoo, ppo)."""
+    n_seeds: int = Field(10, ge=1)
+    """Seeds per configuration: the first n_seeds of train.seeds (REINFORCE's seeds)."""
+    workers: int = Field(2, ge=1)
+    """Worker processes (one run each at a time, torch threads 1)."""
+    reference_seeds: int = Field(3, ge=0)
+    """Seeds (the first of train.seeds) of the paper-style REINFORCE loop run to Gym's rule for the wall-time comparison; 0: none."""
+    reference_max_episodes: int = Field(3_000, ge=1)
+    """Episode budget of each reference REINFORCE run (censored there)."""
+    leaderboard: LeaderboardDQN = LeaderboardDQN()
+    """The leaderboard entry's DQN: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1,000; the unknowns are documented choices."""
+    zoo: ZooDQN = ZooDQN()
+    """rl-baselines3-zoo's tuned CartPole DQN hyperparameters."""
+    ppo: PPOConfig = PPOConfig()
+    """SB3's PPO with its defaults."""
+
+    @field_validator("configs")
+    @classmethod
+    def _configs_once_each(cls, v: list[str]) -> list[str]:
+        if not v:
+            raise ValueError("no configurations given; allowed: " + ", ".join(LEADER_CONFIGS))
+        if len(set(v)) != len(v):
+            raise ValueError("a configuration is listed more than once")
+        return v
+
+
 class Params(_Block):
     baseline: BaselineParams = BaselineParams()
     train: TrainParams = TrainParams()
     evaluate: EvaluateParams = EvaluateParams()
     figures: FiguresParams = FiguresParams()
     report: ReportParams = ReportParams()
+    leader: LeaderParams = LeaderParams()
 
 
 def _first_error(err: ValidationError, prefix: str, options: Collection[str] = ()) -> str:

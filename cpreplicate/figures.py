@@ -26,6 +26,7 @@ from cpreplicate.cartpole import MAX_STEPS, SOLVE_THRESHOLD  # noqa: E402
 from cpreplicate.config import CONTROLLER_NAMES, gamma_dirname  # noqa: E402
 from cpreplicate.errors import BadInput  # noqa: E402
 from cpreplicate.files import write_bytes_atomic, write_csv_atomic  # noqa: E402
+from cpreplicate.leaderdata import REFERENCE, LeaderRun, read_leader  # noqa: E402
 from cpreplicate.rundata import (  # noqa: E402
     REPRESENTATIVE_RULE,
     RunData,
@@ -70,6 +71,13 @@ def figure_catalog(window: int = 10) -> list[dict]:
                     "open triangles at the episode budget) and their median with a 95% bootstrap CI of the median."},
         {"name": "baseline-returns", "title": "Baseline controllers' returns",
          "caption": "Beyond the paper: histogram of the returns of every baseline controller's trials."},
+        {"name": "algorithms", "title": "REINFORCE beside the Gym leaderboard's DQN, zoo's DQN and PPO",
+         "caption": f"Section 4.2 re-run. Median over seeds of the {window}-episode moving average of steps per "
+                    "training episode, with the interquartile band, against episodes (left; REINFORCE is the "
+                    "engine's gamma = 1 run) and against wall time on this machine (right; REINFORCE is the "
+                    "paper-style per-step loop run to Gym's rule, the engine trains its seeds batched and has no "
+                    "per-learner time). A run stops at Gym's rule or at its budget and keeps its last value "
+                    "after that; both axes are logarithmic."},
     ]
 
 
@@ -226,6 +234,61 @@ def _baseline_figure(run: RunData, controllers: list[str], cap: int | None, thre
     return fig
 
 
+ALGO_LABELS = {"leaderboard": "DQN, leaderboard setup", "zoo": "DQN, zoo's tuned setup", "ppo": "PPO, SB3 defaults"}
+
+
+def time_bands(curves: dict, wall_ms: dict, window: int, points: int = 300) -> tuple[np.ndarray, ...]:
+    """Seconds (a log-spaced grid from when every seed has finished an episode to the last
+    episode's end) and the 25th/50th/75th percentile over seeds of the `window`-episode
+    moving average at that time: a seed's value is that of its last finished episode, and
+    a seed that stopped keeps its last value."""
+    ends = {s: np.asarray(wall_ms[s], dtype=np.float64) / 1000.0 for s in curves}
+    start = max(max(e[0] for e in ends.values()), 1e-3)
+    stop = max(e[-1] for e in ends.values())
+    grid = np.geomspace(start, max(stop, start * 1.001), points)
+    vals = np.empty((len(curves), points))
+    for i, s in enumerate(sorted(curves)):
+        ma = moving_average(curves[s], window)
+        idx = np.searchsorted(ends[s], grid, side="right") - 1
+        vals[i] = ma[np.clip(idx, 0, ma.size - 1)]
+    q25, q50, q75 = np.percentile(vals, [25, 50, 75], axis=0)
+    return grid, q25, q50, q75
+
+
+def _algorithms_figure(run: RunData, leader: dict[str, LeaderRun], window: int, cap: int) -> plt.Figure:
+    fig, (ax_ep, ax_t) = plt.subplots(1, 2, figsize=(PANEL_W * 2, PANEL_H * 1.3), dpi=DPI)
+    reinforce = run.curves(1.0) if 1.0 in run.gammas() else None
+    series = [("REINFORCE", "C0", reinforce, None)]
+    ref = leader.get(REFERENCE)
+    series_t = [("REINFORCE", "C0", ref.curves, ref.wall)] if ref is not None else []
+    for i, c in enumerate(ALGO_LABELS):
+        if c in leader:
+            series.append((ALGO_LABELS[c], f"C{i + 1}", leader[c].curves, None))
+            series_t.append((ALGO_LABELS[c], f"C{i + 1}", leader[c].curves, leader[c].wall))
+    for label, color, curves, _ in series:
+        if not curves:
+            continue
+        ep, q25, q50, q75 = seed_bands(curves, window)
+        ax_ep.fill_between(ep, q25, q75, color=color, alpha=0.2, linewidth=0)
+        ax_ep.plot(ep, q50, color=color, linewidth=1.2, label=f"{label} ({len(curves)} seed{'s' if len(curves) != 1 else ''})")
+    for label, color, curves, wall in series_t:
+        t, q25, q50, q75 = time_bands(curves, wall, window)
+        ax_t.fill_between(t, q25, q75, color=color, alpha=0.2, linewidth=0)
+        ax_t.plot(t, q50, color=color, linewidth=1.2, label=f"{label} ({len(curves)} seed{'s' if len(curves) != 1 else ''})")
+    for ax, xlabel in ((ax_ep, "training episode"), (ax_t, "wall time since the run started (s)")):
+        ax.set_xscale("log")
+        ax.axhline(SOLVE_THRESHOLD, color="0.6", linestyle="--", linewidth=0.8)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("steps balanced")
+        ax.legend(loc="upper left", fontsize="x-small")
+        _ylim(ax, cap)
+    ax_ep.set_title("against episodes")
+    ax_t.set_title("against wall time")
+    fig.suptitle("REINFORCE beside DQN and PPO (stable-baselines3)")
+    fig.tight_layout()
+    return fig
+
+
 def render_figures(
     data_dir: Path = Path("data"),
     out_dir: Path = Path("paper/figures"),
@@ -281,6 +344,11 @@ def render_figures(
                              entries, catalog)
         else:
             skipped["baseline-returns"] = "no baseline returns"
+        leader = read_leader(data_dir)
+        if any(c in leader for c in ALGO_LABELS):
+            written += _save(_algorithms_figure(run, leader, window, cap), out_dir, "algorithms", entries, catalog)
+        else:
+            skipped["algorithms"] = "no leader runs (data/leader/<config>/)"
     manifest = F.FigureManifest(
         figures=[entries[n] for n in catalog if n in entries],
         not_rendered=[F.FigureSkipped(name=n, reason=skipped[n]) for n in catalog if n in skipped],

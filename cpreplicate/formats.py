@@ -31,16 +31,18 @@ from cpreplicate.files import write_json_atomic
 EvalMode = Literal[EVAL_MODES]
 
 DIVERGED = "diverged"
-STOPPED = ("gym", "ema", "max_episodes", DIVERGED)
+STOPPED = ("gym", "ema", "max_episodes", DIVERGED, "max_steps")
 """Why a learner stopped: Gym's rule met, the EMA rule met, the episode budget used up, or
-its parameters became non-finite (then policy.pt holds its last finite parameters)."""
-Stopped = Literal["gym", "ema", "max_episodes", "diverged"]
+its parameters became non-finite (then policy.pt holds its last finite parameters); or, for
+the leader stage's stable-baselines3 runs only, the environment-step budget used up."""
+Stopped = Literal["gym", "ema", "max_episodes", "diverged", "max_steps"]
 
 # --- CSV files ---------------------------------------------------------------------------
 
 CURVES_HEADER = ("seed", "episode", "steps")
 RETURNS_HEADER = ("trial", "env_seed", "return")
 PLOTS_HEADER = ("episode", "median_sma", "q25_sma", "q75_sma")
+WALL_HEADER = ("seed", "episode", "elapsed_ms")
 STEPS_RANGE = (1, MAX_STEPS)  # an episode lasts at least one step and at most the cap
 
 # --- file names --------------------------------------------------------------------------
@@ -52,6 +54,8 @@ POLICY_NAME = "policy.pt"
 METRICS_NAME = "metrics.json"
 RETURNS_NAME = "returns.csv"
 MANIFEST_NAME = "manifest.json"
+WALL_NAME = "wall.csv"
+EVAL_NAME = "eval.json"
 
 # --- building blocks ---------------------------------------------------------------------
 
@@ -157,6 +161,8 @@ class TrainSummary(_Format):
                 raise ValueError(f"seeds.{k}: {s.episodes} episodes exceed params.max_episodes {budget}")
             if s.stopped == "max_episodes" and s.episodes != budget:
                 raise ValueError(f"seeds.{k}: stopped is 'max_episodes' after {s.episodes} of {budget} episodes")
+            if s.stopped == "max_steps":
+                raise ValueError(f"seeds.{k}: stopped 'max_steps' is the leader stage's; a REINFORCE run's budget is episodes")
         return self
 
     def seed_ids(self) -> list[int]:
@@ -170,6 +176,79 @@ class Timing(_Format):
     """Wall time of the whole, batched training run (all seeds of the gamma together)."""
     threads: PosInt
     """torch/BLAS threads during training."""
+
+
+# --- data/leader/<config>/ ---------------------------------------------------------------
+
+LeaderConfigName = Literal["leaderboard", "zoo", "ppo", "reference"]
+
+
+class LeaderSummary(_Format):
+    """data/leader/<config>/summary.json: one configuration's runs, one per seed."""
+
+    config: LeaderConfigName
+    """The configuration (leaderboard, zoo, ppo; reference: the paper-style REINFORCE loop); also its directory's name."""
+    algorithm: Literal["dqn", "ppo", "reinforce"]
+    """The algorithm (stable-baselines3's DQN or PPO; REINFORCE for the reference loop)."""
+    env_id: Literal["CartPole-v0"]
+    """The environment trained on (gymnasium's, 200-step cap)."""
+    gamma: Gamma
+    """The configuration's discount factor."""
+    hyperparameters: dict[str, Any]
+    """The configuration's params block as used (the algorithm's constructor arguments of the same names, and its budget)."""
+    source: str
+    """Where the hyperparameters come from."""
+    budget: PosInt
+    """Per seed: environment steps (SB3 runs) or episodes (reference) before a run that has not met Gym's rule stops."""
+    budget_unit: Literal["steps", "episodes"]
+    """The unit of budget: steps for the SB3 configurations, episodes for the reference loop."""
+    versions: dict[str, str]
+    """Package versions (python, cpreplicate, torch, numpy, gymnasium, stable-baselines3)."""
+    threads: PosInt
+    """torch threads per run."""
+    seeds: dict[SeedKey, TrainSeed] = Field(min_length=1)
+    """Seed (decimal string) -> its outcome; stopped is gym, or max_steps (SB3) / max_episodes (reference) when censored."""
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "LeaderSummary":
+        sb3 = self.algorithm != "reinforce"
+        if (self.config == "reference") == sb3 or self.budget_unit != ("steps" if sb3 else "episodes"):
+            raise ValueError(f"config {self.config!r}, algorithm {self.algorithm!r} and budget_unit {self.budget_unit!r} do not agree")
+        censored = "max_steps" if sb3 else "max_episodes"
+        for k, s in self.seeds.items():
+            if s.stopped not in ("gym", censored):
+                raise ValueError(f"seeds.{k}: stopped {s.stopped!r}; a {self.config} run stops with gym or {censored}")
+            used = s.env_steps if sb3 else s.episodes
+            if used > self.budget or (s.stopped == censored and not sb3 and used != self.budget):
+                raise ValueError(f"seeds.{k}: {used} {self.budget_unit} do not fit stopped {s.stopped!r} and budget {self.budget}")
+            if s.stopped == "gym" and s.solved_gym + GYM_WINDOW != s.episodes:
+                raise ValueError(f"seeds.{k}: stopped at Gym's rule, so episodes must be solved_gym + {GYM_WINDOW}")
+        return self
+
+    def seed_ids(self) -> list[int]:
+        return sorted(int(k) for k in self.seeds)
+
+
+class LeaderSeedTiming(_Format):
+    """data/leader/<config>/timing.json `per_seed.<N>`."""
+
+    train_seconds: float = Field(ge=0.0)
+    """Wall time of the run: building the model and training until Gym's rule was met or the budget used up."""
+    eval_seconds: float = Field(ge=0.0)
+    """Wall time of its evaluation (0 when not evaluated)."""
+
+
+class LeaderTiming(_Format):
+    """data/leader/<config>/timing.json: wall times, the one file that differs between identical runs."""
+
+    per_seed: dict[SeedKey, LeaderSeedTiming] = Field(min_length=1)
+    """Seed -> its wall times (each run alone in its worker process)."""
+    threads: PosInt
+    """torch threads per run."""
+    workers: PosInt
+    """Worker processes the stage ran its runs in, side by side."""
+    load_average: list[float] = Field(min_length=3, max_length=3)
+    """os.getloadavg() when the stage started: how busy the machine was (timings on a shared machine are noisy)."""
 
 
 # --- data/eval/gamma-<G>.json and evaluate --policy --------------------------------------
@@ -357,7 +436,7 @@ class FigureManifest(_Format):
 
 MODELS: tuple[type[_Format], ...] = (TrainSummary, TrainSeed, Timing, EvalRun, ModeEval, SeedEval, AcrossSeeds,
                                      EvalSingle, PolicyEval, BaselineMetrics, FigureManifest, FigureEntry,
-                                     FigureSkipped)
+                                     FigureSkipped, LeaderSummary, LeaderTiming, LeaderSeedTiming)
 
 # --- reading and writing -----------------------------------------------------------------
 
@@ -477,3 +556,24 @@ def read_returns(path: Path | str, trials: int | None = None) -> tuple[np.ndarra
         raise BadInput(f"{path}: line {int(neg[0]) + 2}: env_seed {int(arr[neg[0], 1])} is negative")
     _check_steps(path, arr[:, 2], "return")
     return arr[:, 1].copy(), arr[:, 2].copy()
+
+
+def read_wall(path: Path | str, episodes: dict[int, int]) -> dict[int, np.ndarray]:
+    """wall.csv (the leader stage's) checked against summary.json's `episodes` per seed, as
+    curves.csv is: exactly those seeds, episodes 1..n in order; elapsed_ms >= 0 and never
+    decreasing within a seed. Returns seed -> elapsed milliseconds per episode."""
+    path = Path(path)
+    arr = read_int_csv(path, WALL_HEADER)
+    out: dict[int, np.ndarray] = {}
+    extra = sorted(set(np.unique(arr[:, 0]).tolist()) - set(episodes))
+    if extra:
+        raise BadInput(f"{path}: seed {extra[0]} is not in summary.json")
+    for seed, n in sorted(episodes.items()):
+        rows = arr[arr[:, 0] == seed]
+        if rows.shape[0] != n or not np.array_equal(rows[:, 1], np.arange(1, n + 1)):
+            raise BadInput(f"{path}: seed {seed} must have rows for episodes 1..{n} in order (summary.json)")
+        ms = rows[:, 2]
+        if ms.size and (ms[0] < 0 or np.any(np.diff(ms) < 0)):
+            raise BadInput(f"{path}: seed {seed}: elapsed_ms must be >= 0 and never decrease")
+        out[seed] = ms.copy()
+    return out

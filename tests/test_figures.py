@@ -23,8 +23,8 @@ def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
     assert sorted(p.name for p in csvs) == sorted({f"gamma-{g!r}.csv" for g in RunData(synthetic_data).gammas()})
     header, first = csvs[0].read_text().splitlines()[:2]
     assert header == "episode,median_sma,q25_sma,q75_sma" and first.startswith("1,")
-    expected = sorted(f"{f['name']}.{ext}" for f in figure_catalog() for ext in ("png", "pdf"))
-    assert names == expected  # the fixture has high and low gammas, summaries and baselines
+    expected = sorted(f"{f['name']}.{ext}" for f in figure_catalog() if f["name"] != "algorithms" for ext in ("png", "pdf"))
+    assert names == expected  # the fixture has high and low gammas, summaries and baselines (no data/leader)
     assert [p.name for p in a] == [p.name for p in b]
     for pa, pb in zip(a, b):
         assert pa.is_file() and pa.stat().st_size > 1000
@@ -86,4 +86,5 @@ def test_manifest_lists_what_was_written_and_why_not(make_data, tmp_path):
         assert (f.title, f.caption) == (catalog[f.name]["title"], catalog[f.name]["caption"])
         assert 0 < f.width_fraction <= 1
     assert {s.name: s.reason for s in manifest.not_rendered} == {
-        "figure5": "no gamma < 0.5 with learning curves", "figure5-all-seeds": "no gamma < 0.5 with learning curves"}
+        "figure5": "no gamma < 0.5 with learning curves", "figure5-all-seeds": "no gamma < 0.5 with learning curves",
+        "algorithms": "no leader runs (data/leader/<config>/)"}

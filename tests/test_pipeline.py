@@ -30,6 +30,13 @@ TINY = {
     "evaluate": {"trials": 3, "mode": "both", "seed": 0},
     "figures": {"window": 10},
     "report": {"confidence": 0.95},
+    # the leader stage: one seed, a few hundred steps per configuration, in this process;
+    # the keys not given keep each configuration's defaults (config.LeaderParams)
+    "leader": {
+        "configs": ["leaderboard", "zoo", "ppo"], "n_seeds": 1, "workers": 1, "reference_seeds": 1,
+        "reference_max_episodes": 5, "leaderboard": {"total_timesteps": 300}, "zoo": {"total_timesteps": 300},
+        "ppo": {"total_timesteps": 300},
+    },
 }  # fmt: skip
 
 

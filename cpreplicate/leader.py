@@ -1,0 +1,355 @@
+"""The leader stage: the Gym leaderboard's DQN (and zoo's DQN, and PPO) beside REINFORCE.
+
+Section 4.2 of the paper compares REINFORCE with "the leading algorithm" of the old Gym
+leaderboard (a DQN, 306 episodes, 12 minutes). This stage runs that comparison on this
+machine with stable-baselines3 (SB3) on gymnasium's CartPole-v0, in the configurations of
+`config.LEADER_CONFIGS` (params block `leader:`):
+
+  leaderboard  DQN, 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1,000; unknowns documented
+               in config.LeaderboardDQN;
+  zoo          DQN with rl-baselines3-zoo's tuned CartPole hyperparameters (config.ZOO_SOURCE);
+  ppo          PPO with SB3's defaults;
+
+each on the first `n_seeds` of REINFORCE's seeds (train.seeds). Per run:
+
+* training episodes are scored as REINFORCE's are: every finished episode's length is
+  recorded (SB3's Monitor), and the run stops at the end of the episode at which the last
+  100 episodes average >= 195 (Gym's rule, `stop: gym`), or when its step budget
+  (`total_timesteps`) is used up (then it is censored, `stopped: max_steps`); the episode
+  that the budget cuts short is not an episode of the curve. Gym's "episodes before solve"
+  is `reinforce.gym_solved_at` of the curve, the function REINFORCE's summaries use;
+* seeds: SB3's `seed=s` (python, numpy and torch generators, the action space), torch
+  threads 1, and the training environment reset with `reinforce.train_env_seed(s)` (even,
+  as REINFORCE's); a run is bit-reproducible (tests/test_leader.py);
+* the evaluation is REINFORCE's 100 trials (evaluate.trials, evaluate.seed), on the same
+  environments: trial i of seed s resets with `evaluate.eval_env_seed(S, s, i)`. Mode
+  greedy only, acting as SB3 does with deterministic=True (DQN: argmax of Q, ties to
+  action 0; PPO: the likelier action);
+* wall time: the run's own (each run alone in a worker process, `workers` of them side by
+  side), and at the end of every episode (wall.csv), for a learning curve on a time axis.
+
+For the time comparison on equal terms, the paper-style REINFORCE loop
+(`reference.reference_until_solved`: per step a torch forward and a gymnasium step, as the
+paper's code and SB3 both are) runs to the same Gym rule on the first `reference_seeds`
+seeds; it writes data/leader/reference/ in the same formats (no evaluation).
+
+Outputs (docs/formats.md, `data/leader/`), written whole into a staging directory and
+renamed into place: per configuration summary.json (formats.LeaderSummary), curves.csv,
+wall.csv, timing.json (formats.LeaderTiming) and eval.json (formats.EvalRun).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import platform
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cpreplicate import formats as F
+from cpreplicate.cartpole import ENV_ID, GYM_WINDOW, SOLVE_THRESHOLD
+from cpreplicate.config import LEADER_CONFIGS, ZOO_PPO_SOURCE, ZOO_SOURCE, LeaderParams, Params, check_seeds
+from cpreplicate.errors import BadInput
+from cpreplicate.files import check_output_dir, staged_dir, write_csv_atomic
+from cpreplicate.leaderdata import REFERENCE
+
+ALGORITHM = {"leaderboard": "dqn", "zoo": "dqn", "ppo": "ppo", REFERENCE: "reinforce"}
+SOURCE = {
+    "leaderboard": ("Gym leaderboard's CartPole-v0 DQN entry (306 episodes; 16-16 ReLU, Adam 1e-3, gamma 0.99, "
+                    "replay 1,000); the unknowns are cpreplicate.config.LeaderboardDQN's documented choices"),
+    "zoo": ZOO_SOURCE + "; total_timesteps = its n_timesteps",
+    "ppo": "stable-baselines3 PPO defaults; total_timesteps = " + ZOO_PPO_SOURCE,
+    REFERENCE: ("the paper-style REINFORCE loop (cpreplicate.reference: PyTorch example, Adam, standardised "
+                "returns, gamma 1, lr = train.lr), run to Gym's rule"),
+}
+THREADS = 1
+STOP_SUM = GYM_WINDOW * SOLVE_THRESHOLD  # Gym's rule as REINFORCE's Learner.record applies it
+
+
+# --------------------------------------------------------------------------------------
+# The jobs: one run of one configuration on one seed, in a worker process
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Job:
+    config: str
+    seed: int
+    hyper: dict  # the config block as a dict (SB3) or {"lr", "gamma", "max_episodes"} (reference)
+    trials: int  # evaluation trials (0: none)
+    eval_seed: int
+
+
+@dataclass
+class RunResult:
+    config: str
+    seed: int
+    steps: list[int]
+    elapsed: list[float]  # seconds since the run started, at the end of each episode
+    stopped: str
+    train_seconds: float
+    eval_returns: list[int]
+    eval_seconds: float
+
+
+def _quiet() -> None:
+    warnings.filterwarnings("ignore", message=".*CartPole-v0 is out of date.*")
+    warnings.filterwarnings("ignore", category=UserWarning, module="stable_baselines3")
+
+
+def make_model(config: str, hyper: dict, seed: int):
+    """The SB3 model of `config` for `seed`, its training environment reset with the even
+    `reinforce.train_env_seed(seed)` (SB3's `seed=` seeds its own generators)."""
+    import gymnasium as gym
+    from stable_baselines3 import DQN, PPO
+
+    from cpreplicate.reinforce import train_env_seed
+
+    _quiet()
+    h = {k: v for k, v in hyper.items() if k != "total_timesteps"}
+    env = gym.make(ENV_ID)
+    if ALGORITHM[config] == "dqn":
+        arch = h.pop("net_arch")
+        model = DQN("MlpPolicy", env, policy_kwargs={"net_arch": list(arch)}, seed=seed, device="cpu", **h)
+    else:
+        model = PPO("MlpPolicy", env, seed=seed, device="cpu", **h)
+    model.env.seed(train_env_seed(seed))  # read at learn()'s first reset
+    return model
+
+
+def _callback(budget: int, started: float):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class GymRule(BaseCallback):
+        """Records every finished episode; stops at Gym's rule or at the step budget."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.steps: list[int] = []
+            self.elapsed: list[float] = []
+            self.window = 0
+            self.solved = False
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                ep = info.get("episode")
+                if ep is None:
+                    continue
+                self.steps.append(int(ep["l"]))
+                self.elapsed.append(time.perf_counter() - started)
+                self.window += self.steps[-1] - (self.steps[-GYM_WINDOW - 1] if len(self.steps) > GYM_WINDOW else 0)
+                if len(self.steps) >= GYM_WINDOW and self.window >= STOP_SUM:
+                    self.solved = True
+                    return False
+            return self.num_timesteps < budget
+
+    return GymRule()
+
+
+def greedy_actor(model):
+    """obs -> action as SB3 acts with deterministic=True, without predict()'s per-call overhead."""
+    import torch
+
+    policy = model.policy
+    policy.set_training_mode(False)
+
+    def act(obs: np.ndarray) -> int:
+        with torch.no_grad():
+            return int(policy._predict(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1), deterministic=True)[0])
+
+    return act
+
+
+def evaluate_model(model, trials: int, eval_seed: int, seed: int) -> list[int]:
+    """REINFORCE's evaluation environments for learner `seed` (evaluate.eval_env_seed)."""
+    from cpreplicate.baseline import run_episodes
+    from cpreplicate.evaluate import eval_env_seed
+
+    return run_episodes(greedy_actor(model), [eval_env_seed(eval_seed, seed, i) for i in range(trials)])
+
+
+def run_job(job: Job) -> RunResult:
+    """One run (in a worker process, or in this one)."""
+    import torch
+
+    torch.set_num_threads(THREADS)
+    _quiet()
+    if job.config == REFERENCE:
+        from cpreplicate.reference import reference_until_solved
+
+        h = job.hyper
+        steps, elapsed, seconds = reference_until_solved(h["max_episodes"], gamma=h["gamma"], seed=job.seed, lr=h["lr"])
+        solved = len(steps) >= GYM_WINDOW and sum(steps[-GYM_WINDOW:]) >= STOP_SUM
+        return RunResult(job.config, job.seed, steps, elapsed, "gym" if solved else "max_episodes", seconds, [], 0.0)
+    import gymnasium  # noqa: F401  imported before the clock starts: a worker's first
+    import stable_baselines3  # noqa: F401  run must not pay for them
+
+    import cpreplicate.reinforce  # noqa: F401
+
+    started = time.perf_counter()
+    model = make_model(job.config, job.hyper, job.seed)
+    cb = _callback(job.hyper["total_timesteps"], started)
+    model.learn(total_timesteps=job.hyper["total_timesteps"], callback=cb)
+    train_seconds = time.perf_counter() - started
+    t = time.perf_counter()
+    returns = evaluate_model(model, job.trials, job.eval_seed, job.seed) if job.trials else []
+    return RunResult(job.config, job.seed, cb.steps, cb.elapsed, "gym" if cb.solved else "max_steps", train_seconds,
+                     returns, time.perf_counter() - t)
+
+
+# --------------------------------------------------------------------------------------
+# Inputs
+# --------------------------------------------------------------------------------------
+def parse_configs(spec: str) -> list[str]:
+    """'leaderboard,zoo' -> ['leaderboard', 'zoo']; BadInput naming an unknown one."""
+    names = [p.strip() for p in spec.split(",")]
+    for n in names:
+        if n not in LEADER_CONFIGS:
+            raise BadInput(f"--configs: unknown configuration {n!r}; allowed: {', '.join(LEADER_CONFIGS)}")
+    if len(set(names)) != len(names):
+        raise BadInput(f"--configs {spec!r}: a configuration is listed more than once")
+    return names
+
+
+def plan(params: Params, configs: list[str] | None = None, steps: int | None = None) -> tuple[list[Job], list[int]]:
+    """The jobs of a stage run, every input checked (BadInput) before any work. `steps`
+    overrides every configuration's total_timesteps (quick runs)."""
+    lp: LeaderParams = params.leader
+    configs = list(lp.configs) if configs is None else configs
+    for c in configs:
+        if c not in LEADER_CONFIGS:
+            raise BadInput(f"unknown configuration {c!r}; allowed: {', '.join(LEADER_CONFIGS)}")
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+        raise BadInput(f"--steps {steps!r} is not allowed; a step budget is an integer >= 1")
+    pool = list(params.train.seeds)
+    if lp.n_seeds > len(pool) or lp.reference_seeds > len(pool):
+        raise BadInput(f"leader.n_seeds {lp.n_seeds} / leader.reference_seeds {lp.reference_seeds}: "
+                       f"train.seeds has only {len(pool)} seeds to take them from")
+    seeds = check_seeds(pool[: lp.n_seeds], "leader seeds")
+    jobs: list[Job] = []
+    ref = {"lr": params.train.lr, "gamma": 1.0, "max_episodes": lp.reference_max_episodes}
+    ref_seeds = check_seeds(pool[: lp.reference_seeds], "leader reference seeds") if lp.reference_seeds else []
+    jobs += [Job(REFERENCE, s, ref, 0, params.evaluate.seed) for s in ref_seeds]
+    for c in configs:
+        hyper = getattr(lp, c).model_dump()
+        if steps is not None:
+            hyper["total_timesteps"] = steps
+        jobs += [Job(c, s, hyper, params.evaluate.trials, params.evaluate.seed) for s in seeds]
+    return jobs, seeds
+
+
+# --------------------------------------------------------------------------------------
+# Outputs
+# --------------------------------------------------------------------------------------
+def versions() -> dict[str, str]:
+    from importlib.metadata import version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("cpreplicate", "torch", "numpy", "gymnasium", "stable-baselines3"):
+        try:
+            out[pkg] = version(pkg)
+        except Exception:  # pragma: no cover - a source tree without metadata
+            out[pkg] = "unknown"
+    return out
+
+
+def _seed_summary(steps: list[int], stopped: str) -> dict:
+    from cpreplicate.reinforce import ema_solved_at, first_perfect, gym_solved_at
+
+    return {"episodes": len(steps), "solved_gym": gym_solved_at(steps), "solved_ema": ema_solved_at(steps),
+            "first_perfect": first_perfect(steps), "env_steps": int(sum(steps)), "stopped": stopped}
+
+
+def build_outputs(config: str, jobs: list[Job], results: list[RunResult], workers: int, load: list[float],
+                  out: Path) -> dict[str, Any]:
+    """The validated models and rows of one configuration's directory (nothing written)."""
+    from cpreplicate.evaluate import ENV_SEED_DERIVATION, per_seed_stats
+    from cpreplicate.stats import across_seeds
+
+    hyper = jobs[0].hyper
+    sb3 = config != REFERENCE
+    empty = [r for r in results if not r.steps]
+    if empty:
+        raise BadInput(f"{config}: seed {empty[0].seed} finished no episode within its budget of "
+                       f"{hyper['total_timesteps']} steps; give a larger budget")
+    summary = {
+        "config": config, "algorithm": ALGORITHM[config], "env_id": ENV_ID, "gamma": float(hyper["gamma"]),
+        "hyperparameters": hyper, "source": SOURCE[config],
+        "budget": hyper["total_timesteps"] if sb3 else hyper["max_episodes"], "budget_unit": "steps" if sb3 else "episodes",
+        "versions": versions(), "threads": THREADS,
+        "seeds": {str(r.seed): _seed_summary(r.steps, r.stopped) for r in results},
+    }
+    timing = {"per_seed": {str(r.seed): {"train_seconds": r.train_seconds, "eval_seconds": r.eval_seconds} for r in results},
+              "threads": THREADS, "workers": workers, "load_average": load}
+    d = out / config
+    models: dict[str, Any] = {
+        F.SUMMARY_NAME: F.validate(F.LeaderSummary, summary, d / F.SUMMARY_NAME),
+        F.TIMING_NAME: F.validate(F.LeaderTiming, timing, d / F.TIMING_NAME),
+    }
+    if sb3 and jobs[0].trials:
+        per = {str(r.seed): {**per_seed_stats(r.eval_returns), "stopped": r.stopped} for r in results}
+        ev = {"gamma": float(hyper["gamma"]), "trials": jobs[0].trials, "seed": jobs[0].eval_seed,
+              "env_seeds": ENV_SEED_DERIVATION,
+              "modes": {"greedy": {"per_seed": per, "across_seeds": across_seeds([v["mean"] for v in per.values()])}}}
+        models[F.EVAL_NAME] = F.validate(F.EvalRun, ev, d / F.EVAL_NAME)
+    curves = [(r.seed, i, s) for r in results for i, s in enumerate(r.steps, start=1)]
+    wall = [(r.seed, i, int(round(e * 1000))) for r in results for i, e in enumerate(r.elapsed, start=1)]
+    return {"models": models, "curves": curves, "wall": wall}
+
+
+def run_jobs(jobs: list[Job], workers: int) -> list[RunResult]:
+    """Every job, `workers` at a time in spawned processes (1: in this process); results in job order."""
+    if workers == 1 or len(jobs) == 1:
+        return [run_job(j) for j in jobs]
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+        futures = [pool.submit(run_job, j) for j in jobs]
+        try:
+            return [f.result() for f in futures]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
+def _longest_first(jobs: list[Job]) -> list[int]:
+    """Submission order: the reference loop, then DQN, then PPO (a rough longest-first
+    schedule, so two workers finish close together); results are put back in plan order."""
+    rank = {REFERENCE: 0, "zoo": 1, "leaderboard": 2, "ppo": 3}
+    return sorted(range(len(jobs)), key=lambda i: (rank[jobs[i].config], i))
+
+
+def run_leader(params: Params, out: Path = Path("data/leader"), configs: list[str] | None = None,
+               steps: int | None = None, workers: int | None = None) -> dict[str, dict]:
+    """Run the stage: train and evaluate every (configuration, seed), the reference loop
+    on its seeds, and write `out` whole. Returns config -> summary dict."""
+    jobs, _ = plan(params, configs, steps)
+    out = check_output_dir(Path(out))
+    workers = params.leader.workers if workers is None else workers
+    if workers < 1:
+        raise BadInput(f"--workers {workers} is not allowed; workers must be an integer >= 1")
+    load = [round(x, 2) for x in os.getloadavg()]
+    order = _longest_first(jobs)
+    done = run_jobs([jobs[i] for i in order], workers)
+    results: list[RunResult] = [None] * len(jobs)  # type: ignore[list-item]
+    for i, r in zip(order, done):
+        results[i] = r
+    by_config: dict[str, tuple[list[Job], list[RunResult]]] = {}
+    for j, r in zip(jobs, results):
+        js, rs = by_config.setdefault(j.config, ([], []))
+        js.append(j)
+        rs.append(r)
+    built = {c: build_outputs(c, js, sorted(rs, key=lambda r: r.seed), workers, load, out) for c, (js, rs) in by_config.items()}
+    with staged_dir(out) as staging:
+        for c, b in built.items():
+            d = staging / c
+            for name, model in b["models"].items():
+                F.write(d / name, model)
+            write_csv_atomic(d / F.CURVES_NAME, F.CURVES_HEADER, b["curves"])
+            write_csv_atomic(d / F.WALL_NAME, F.WALL_HEADER, b["wall"])
+    return {c: b["models"][F.SUMMARY_NAME].model_dump(mode="json") for c, b in built.items()}
+

@@ -1,0 +1,68 @@
+"""Reading data/leader/ back: one configuration's directory, validated across its files.
+
+Kept apart from cpreplicate.leader (which trains) so that a reader (the figures, the
+report) depends on the formats alone, not on stable-baselines3 or the training code.
+Layout and formats: docs/formats.md, `data/leader/`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cpreplicate import formats as F
+from cpreplicate.config import LEADER_CONFIGS
+from cpreplicate.errors import BadInput
+
+REFERENCE = "reference"
+DIRS = (*LEADER_CONFIGS, REFERENCE)
+
+
+@dataclass(frozen=True)
+class LeaderRun:
+    """One configuration's directory, validated across its files."""
+
+    summary: F.LeaderSummary
+    curves: dict[int, np.ndarray]  # seed -> steps per episode
+    wall: dict[int, np.ndarray]  # seed -> elapsed ms at the end of each episode
+    timing: F.LeaderTiming | None
+    evaluation: F.EvalRun | None
+
+
+def read_config_dir(d: Path) -> LeaderRun:
+    d = Path(d)
+    summary = F.load(F.LeaderSummary, d / F.SUMMARY_NAME)
+    if summary.config != d.name:
+        raise BadInput(f"{d / F.SUMMARY_NAME}: config {summary.config!r} in the directory {d.name!r}")
+    episodes = {int(k): v.episodes for k, v in summary.seeds.items()}
+    curves = F.read_curves(d / F.CURVES_NAME, episodes)
+    for k, v in summary.seeds.items():
+        if int(curves[int(k)].sum()) != v.env_steps:
+            raise BadInput(f"{d / F.CURVES_NAME}: seed {k}'s steps do not sum to summary.json's env_steps {v.env_steps}")
+    wall = F.read_wall(d / F.WALL_NAME, episodes)
+    timing = F.load(F.LeaderTiming, d / F.TIMING_NAME) if (d / F.TIMING_NAME).is_file() else None
+    if timing is not None and set(timing.per_seed) != set(summary.seeds):
+        raise BadInput(f"{d / F.TIMING_NAME}: its seeds are not summary.json's")
+    evaluation = F.load(F.EvalRun, d / F.EVAL_NAME) if (d / F.EVAL_NAME).is_file() else None
+    if evaluation is not None:
+        for m, r in evaluation.modes.items():
+            if {k: v.stopped for k, v in r.per_seed.items()} != {k: v.stopped for k, v in summary.seeds.items()}:
+                raise BadInput(f"{d / F.EVAL_NAME}: modes.{m} does not evaluate summary.json's seeds")
+    return LeaderRun(summary, curves, wall, timing, evaluation)
+
+
+def read_leader(data_dir: Path) -> dict[str, LeaderRun]:
+    """config -> its run, for every directory under data_dir/leader ({} if none)."""
+    root = Path(data_dir) / "leader"
+    if not root.is_dir():
+        return {}
+    out = {}
+    for p in sorted(root.iterdir()):
+        if p.name.startswith("."):
+            continue
+        if p.name not in DIRS or not p.is_dir():
+            raise BadInput(f"{p}: not a leader configuration's directory ({', '.join(DIRS)})")
+        out[p.name] = read_config_dir(p)
+    return out

@@ -1,0 +1,183 @@
+"""The leader stage (SB3 DQN/PPO beside REINFORCE): determinism, Gym's rule, formats, bad input.
+
+Tiny step budgets throughout; the stage's real budgets are params.yaml's."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cpreplicate import formats as F
+from cpreplicate.cartpole import GYM_WINDOW
+from cpreplicate.config import Params
+from cpreplicate.errors import BadInput
+from cpreplicate.leader import REFERENCE, Job, _callback, plan, run_job, run_leader
+from cpreplicate.leaderdata import read_leader
+from cpreplicate.reinforce import gym_solved_at
+
+STEPS = 400
+
+
+def tiny_params(**leader) -> Params:
+    """All three configurations, 2 seeds, small enough to learn a little within STEPS:
+    DQN updates from step 100 on, PPO in rollouts of 128 steps."""
+    p = Params()
+    lp = p.leader
+    upd = {
+        "n_seeds": 2, "workers": 1, "reference_seeds": 1, "reference_max_episodes": 8,
+        "leaderboard": lp.leaderboard.model_copy(update={"total_timesteps": STEPS}),
+        "zoo": lp.zoo.model_copy(update={"total_timesteps": STEPS, "learning_starts": 100, "train_freq": 64,
+                                         "gradient_steps": 4}),
+        "ppo": lp.ppo.model_copy(update={"total_timesteps": STEPS, "n_steps": 128, "batch_size": 64, "n_epochs": 2}),
+        **leader,
+    }
+    return p.model_copy(update={"leader": lp.model_copy(update=upd),
+                                "evaluate": p.evaluate.model_copy(update={"trials": 3})})
+
+
+@pytest.fixture(scope="module")
+def stage(tmp_path_factory) -> Path:
+    """One stage run in two spawned worker processes (the stage's own layout)."""
+    out = tmp_path_factory.mktemp("leader") / "data" / "leader"
+    run_leader(tiny_params(workers=2), out)
+    return out
+
+
+def test_stage_outputs_validate_against_the_shared_formats(stage):
+    runs = read_leader(stage.parent)  # every file, validated and checked across files
+    assert sorted(runs) == sorted(["leaderboard", "zoo", "ppo", REFERENCE])
+    for name, r in runs.items():
+        assert r.summary.config == name and r.summary.seed_ids() == ([0] if name == REFERENCE else [0, 1])
+        assert r.timing is not None and r.timing.workers == 2 and r.timing.threads == 1
+        for k, s in r.summary.seeds.items():
+            steps = r.curves[int(k)]
+            # the same summary REINFORCE writes, from the same functions
+            assert s.solved_gym == gym_solved_at(steps) and s.env_steps == int(steps.sum())
+            assert s.stopped == ("max_episodes" if name == REFERENCE else "max_steps")  # tiny budgets: censored
+            if name != REFERENCE:
+                assert s.env_steps <= STEPS
+            assert np.all(np.diff(r.wall[int(k)]) >= 0)
+        if name == REFERENCE:
+            assert r.evaluation is None and r.summary.budget_unit == "episodes"
+        else:
+            ev = r.evaluation
+            assert list(ev.modes) == ["greedy"] and ev.trials == 3 and ev.gamma == r.summary.gamma
+            assert set(ev.modes["greedy"].per_seed) == set(r.summary.seeds)
+    assert runs["leaderboard"].summary.hyperparameters["net_arch"] == [16, 16]
+    assert runs["leaderboard"].summary.hyperparameters["buffer_size"] == 1000
+    assert "22e3ff2450fd92033f7f032915e1f64894a09584" in runs["zoo"].summary.source
+    assert not list(stage.parent.glob(".*.tmp"))  # the staging directory was renamed into place
+
+
+def test_a_short_sb3_run_is_deterministic_for_a_fixed_seed(stage, tmp_path):
+    """The same seeds again, in this process instead of two workers: identical curves,
+    summaries and evaluations (only timing.json and wall.csv may differ)."""
+    again = tmp_path / "leader"
+    run_leader(tiny_params(workers=1), again)
+    for name in ("leaderboard", "zoo", "ppo"):
+        for f in (F.SUMMARY_NAME, F.CURVES_NAME, F.EVAL_NAME):
+            assert (stage / name / f).read_bytes() == (again / name / f).read_bytes(), (name, f)
+    # and a different seed is a different run
+    jobs, _ = plan(tiny_params())
+    job = next(j for j in jobs if j.config == "zoo" and j.seed == 0)
+    other = run_job(Job(job.config, 5, job.hyper, job.trials, job.eval_seed))
+    assert other.steps != run_job(job).steps
+
+
+def test_evaluation_uses_reinforces_environment_seeds(stage):
+    from cpreplicate.evaluate import ENV_SEED_DERIVATION
+
+    ev = json.loads((stage / "zoo" / F.EVAL_NAME).read_text())
+    assert ev["env_seeds"] == ENV_SEED_DERIVATION and ev["seed"] == Params().evaluate.seed
+
+
+def _feed(cb, steps: list[int]) -> list[int]:
+    """Play a crafted curve through the stop callback, as SB3 would call it at each episode's end."""
+    seen = []
+    cb.num_timesteps = 0
+    for s in steps:
+        cb.num_timesteps += s
+        cb.locals = {"infos": [{"episode": {"l": s, "r": float(s), "t": 0.0}}]}
+        seen.append(s)
+        if not cb._on_step():
+            break
+    return seen
+
+
+@pytest.mark.parametrize("curve, solved", [
+    ([10] * 30 + [200] * 100 + [10] * 5, 28),  # window 28: 2 * 10 + 98 * 200 = 19,620
+    ([195] * 100, 0),  # exactly 195 on average meets the rule
+    ([194] * 150, None),
+    ([180] * 50 + [200] * 200, 25),  # window i sums 19,000 + 20 i: exactly 195.0 at i = 25
+    ([10] * 60 + [200] * 96 + [100] * 4 + [200] * 200, 59),  # 10 + 96 * 200 + 3 * 100 = 19,510
+])
+def test_episode_counting_matches_gyms_rule_on_crafted_curves(curve, solved, monkeypatch):
+    assert gym_solved_at(curve) == solved
+    cb = _callback(10**9, 0.0)
+    seen = _feed(cb, curve)
+    # the run stops at the end of the episode that completes the first window >= 195
+    assert cb.solved == (solved is not None)
+    assert len(seen) == (solved + GYM_WINDOW if solved is not None else len(curve))
+    assert gym_solved_at(cb.steps) == solved
+    # the reference REINFORCE loop applies the same rule
+    import cpreplicate.reference as ref
+
+    monkeypatch.setattr(ref, "reference_episodes", lambda *a, **k: (s for s in curve))
+    steps, elapsed, _ = ref.reference_until_solved(max_episodes=len(curve))
+    assert steps == seen and len(elapsed) == len(steps)
+
+
+def test_step_budget_censors_a_run():
+    cb = _callback(250, 0.0)
+    seen = _feed(cb, [100] * 10)
+    assert len(seen) == 3 and not cb.solved
+
+
+runner = CliRunner()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--configs", "dqn"], "unknown configuration 'dqn'"),
+    (["--configs", "zoo,zoo"], "more than once"),
+    (["--steps", "0"], "--steps 0"),
+    (["--steps", "-5"], "--steps -5"),
+    (["--n-seeds", "11"], "train.seeds has only 10"),
+    (["--workers", "0"], "--workers"),
+])
+def test_bad_input_is_one_line_exit_2_and_nothing_written(args, needle, tmp_path, monkeypatch):
+    from cpreplicate.cli import app
+
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["leader", "--out", str(out), *args])
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_bad_budget_in_params_yaml_is_one_line(tmp_path, monkeypatch):
+    from cpreplicate.cli import app
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "params.yaml").write_text("leader:\n  zoo:\n    total_timesteps: 0\n")
+    r = runner.invoke(app, ["leader", "--out", "out"])
+    assert r.exit_code == 2 and "leader.zoo.total_timesteps" in r.stderr and not (tmp_path / "out").exists()
+    with pytest.raises(BadInput, match="unknown configuration"):
+        plan(Params(), configs=["ppo", "a2c"])
+
+
+def test_algorithms_figure_reads_the_stage_outputs(stage, make_data, tmp_path):
+    from cpreplicate.figures import render_figures
+
+    data = make_data(learn_at={1.0: 40})
+    shutil.copytree(stage, data / "leader")
+    render_figures(data, tmp_path / "figs")
+    manifest = F.load(F.FigureManifest, tmp_path / "figs" / F.MANIFEST_NAME)
+    assert "algorithms" in [f.name for f in manifest.figures]
+    assert (tmp_path / "figs" / "algorithms.png").stat().st_size > 1000
