@@ -376,7 +376,12 @@ def leader(
 
     names = parse_configs(configs) if configs is not None else None
     started = time.perf_counter()
-    summaries = run_leader(params, out, configs=names, steps=steps)
+
+    def progress(r, done: int, total: int) -> None:
+        typer.echo(f"leader {done}/{total}: {r.config} seed {r.seed}: {len(r.steps)} episodes, {sum(r.steps)} steps, "
+                   f"stopped {r.stopped}, {r.train_seconds:.1f} s", err=True)
+
+    summaries = run_leader(params, out, configs=names, steps=steps, progress=progress)
     for name, s in summaries.items():
         solved = sorted(v["solved_gym"] for v in s["seeds"].values() if v["solved_gym"] is not None)
         when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""

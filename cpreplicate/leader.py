@@ -48,7 +48,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -301,14 +301,22 @@ def build_outputs(config: str, jobs: list[Job], results: list[RunResult], worker
     return {"models": models, "curves": curves, "wall": wall}
 
 
-def run_jobs(jobs: list[Job], workers: int) -> list[RunResult]:
-    """Every job, `workers` at a time in spawned processes (1: in this process); results in job order."""
+def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, int], None] | None = None) -> list[RunResult]:
+    """Every job, `workers` at a time in spawned processes (1: in this process); results in
+    job order, whatever order they finish in. `progress(result, done, total)` as each ends."""
+    report = progress or (lambda r, i, n: None)
     if workers == 1 or len(jobs) == 1:
-        return [run_job(j) for j in jobs]
+        out = []
+        for j in jobs:
+            out.append(run_job(j))
+            report(out[-1], len(out), len(jobs))
+        return out
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
         futures = [pool.submit(run_job, j) for j in jobs]
         try:
+            for i, f in enumerate(cf.as_completed(futures), start=1):
+                report(f.result(), i, len(jobs))
             return [f.result() for f in futures]
         except BaseException:
             for f in futures:
@@ -324,7 +332,8 @@ def _longest_first(jobs: list[Job]) -> list[int]:
 
 
 def run_leader(params: Params, out: Path = Path("data/leader"), configs: list[str] | None = None,
-               steps: int | None = None, workers: int | None = None) -> dict[str, dict]:
+               steps: int | None = None, workers: int | None = None,
+               progress: Callable[[RunResult, int, int], None] | None = None) -> dict[str, dict]:
     """Run the stage: train and evaluate every (configuration, seed), the reference loop
     on its seeds, and write `out` whole. Returns config -> summary dict."""
     jobs, _ = plan(params, configs, steps)
@@ -334,7 +343,7 @@ def run_leader(params: Params, out: Path = Path("data/leader"), configs: list[st
         raise BadInput(f"--workers {workers} is not allowed; workers must be an integer >= 1")
     load = [round(x, 2) for x in os.getloadavg()]
     order = _longest_first(jobs)
-    done = run_jobs([jobs[i] for i in order], workers)
+    done = run_jobs([jobs[i] for i in order], workers, progress)
     results: list[RunResult] = [None] * len(jobs)  # type: ignore[list-item]
     for i, r in zip(order, done):
         results[i] = r
