@@ -42,6 +42,7 @@ stages:
         - cpreplicate/signals.py
         - cpreplicate/backprop.py
         - cpreplicate/reinforce.py
+        - cpreplicate/executors.py
       params:
         - train.seeds
         - train.optimizer
@@ -74,6 +75,7 @@ stages:
         - cpreplicate/signals.py
         - cpreplicate/backprop.py
         - cpreplicate/reinforce.py
+        - cpreplicate/executors.py
         - cpreplicate/stats.py
         - cpreplicate/rundata.py
         - cpreplicate/evaluate.py

@@ -13,6 +13,7 @@ import inspect
 import re
 import sys
 import time
+import types
 import typing
 from pathlib import Path
 from typing import Any, Callable, Literal, Optional
@@ -150,6 +151,16 @@ def parse_seeds(spec: str) -> list[int]:
     return check_seeds([s for r in ranges for s in r], what)
 
 
+def _optional_base(ann):
+    """`int | None` (Optional[int]) -> int; any other annotation as it is. On the command
+    line an optional field is simply an option that was not given."""
+    if typing.get_origin(ann) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(ann) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+    return ann
+
+
 def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
     """Give a command one option per field of a params block (pydantic model): the type,
     the allowed values and the help text all come from the model, so `--help` lists every
@@ -160,14 +171,18 @@ def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
     def option(name: str, field) -> inspect.Parameter:
         flag = "--" + name.replace("_", "-")
         doc = " ".join((field.description or "").split())
-        ann, kw = field.annotation, {}
+        ann, kw = _optional_base(field.annotation), {}
         if typing.get_origin(ann) is typing.Literal:
             doc = f"{' | '.join(map(str, typing.get_args(ann)))}: {doc}"
         elif ann is bool:
             flag = f"{flag}/--no-{flag[2:]}"
-        else:
-            kw["parser"] = ascii_int if ann is int else ascii_float
-        default = f"{field.default!r}".lower() if ann is bool else f"{field.default}"
+        elif ann is int:
+            kw["parser"] = ascii_int
+        elif ann is float:
+            kw["parser"] = ascii_float
+        elif ann is not str:
+            raise TypeError(f"{model.__name__}.{name}: no command-line parser for {ann!r}")
+        default = "unset" if field.default is None else f"{field.default!r}".lower() if ann is bool else f"{field.default}"
         opt = typer.Option(None, flag, help=f"{doc} [default: params.yaml's value, built in {default}]", show_default=False, **kw)
         return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=opt, annotation=Optional[ann])
 

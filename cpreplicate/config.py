@@ -112,6 +112,14 @@ class TrainParams(_Block):
     """Gradient of Eq. 23: torch autograd, or the hand-written backprop of Algorithm 1."""
     dtype: Literal["float32", "float64"] = "float32"
     """Floating point type of the policy (float32 is PyTorch's default)."""
+    executor: Literal["local", "ray"] = "local"
+    """Where the learners train, in shards of seeds whose results are exactly the
+    one-process results: local (worker processes on this machine's available cores, one
+    process when there is one core) or ray (Ray tasks on the cluster RAY_ADDRESS names, or
+    a local Ray instance when it is unset; needs the cluster extra). Never changes a result."""
+    workers: int | None = Field(None, ge=1)
+    """Processes (local) or concurrent Ray tasks (ray) at most; unset: every available core
+    (local) or every CPU of the Ray cluster, divided by threads. Never changes a result."""
 
     @field_validator("gammas")
     @classmethod

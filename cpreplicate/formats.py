@@ -81,8 +81,10 @@ Gamma = Annotated[float, AfterValidator(_check_gamma)]
 
 # --- data/train/gamma-<G>/ ---------------------------------------------------------------
 
-RUN_PARAM_KEYS = tuple(k for k in TrainParams.model_fields if k not in ("gammas", "seeds"))
-"""The keys of summary.json `params`: the train block minus gammas and seeds."""
+EXECUTION_KEYS = ("executor", "workers")
+"""Train keys that say where a run executes, never what it computes: not in summary.json."""
+RUN_PARAM_KEYS = tuple(k for k in TrainParams.model_fields if k not in ("gammas", "seeds", *EXECUTION_KEYS))
+"""The keys of summary.json `params`: the train block minus gammas, seeds, executor and workers."""
 
 
 class TrainSeed(_Format):

@@ -474,6 +474,27 @@ def plan_chunks(n_seeds: int, params: TrainParams) -> list[int]:
     return [min(size, n_seeds - start) for start in range(0, n_seeds, size)]
 
 
+# Shards: with W > 1 workers (processes, Ray tasks) a run's seeds split into contiguous
+# shards pulled from a queue, so a worker that drew short-lived learners takes the next
+# shard while another still trains learners that run to the budget. Small shards balance
+# better; large ones batch better (a step of 100 learners together costs ~3x less per
+# learner than of 10), so: about SHARDS_PER_WORKER shards per worker, but no shard below
+# MIN_SHARD learners unless that would leave a worker without one.
+SHARDS_PER_WORKER = 4
+MIN_SHARD = 25
+
+
+def plan_shards(n_seeds: int, params: TrainParams, workers: int) -> list[int]:
+    """Sizes of the shards `n_seeds` learners train in with `workers` workers at once (each
+    within its share of MEMORY_BUDGET); with one worker, the chunks of `plan_chunks`."""
+    if workers <= 1:
+        return plan_chunks(n_seeds, params)
+    cap = max(1, MEMORY_BUDGET // workers // bytes_per_learner(params))
+    size = max(-(-n_seeds // (SHARDS_PER_WORKER * workers)), min(MIN_SHARD, -(-n_seeds // workers)))
+    size = max(1, min(size, cap))
+    return [min(size, n_seeds - start) for start in range(0, n_seeds, size)]
+
+
 def check_inputs(gamma: float, seeds, params: TrainParams) -> list[int]:
     """Everything `train` can refuse without touching a file; returns the sorted seeds."""
     check_gamma(gamma)
@@ -495,8 +516,21 @@ def checkpoint_path(out: Path) -> Path:
     return out.parent / f".{out.name}.ckpt"
 
 
+def shard_dir(out: Path) -> Path:
+    """Beside the run's checkpoint: the checkpoints of the shards that worker processes or
+    Ray tasks train (`shard-K.ckpt`, one per shard K of the run's plan). The name ends in
+    .ckpt, so the same .dvcignore/.gitignore pattern hides it."""
+    return out.parent / f".{out.name}.shards.ckpt"
+
+
+def shard_path(sdir: Path, k: int) -> Path:
+    return sdir / f"shard-{k}.ckpt"
+
+
 def _config_key(gamma: float, seeds: list[int], p: TrainParams) -> dict:
-    cfg = p.model_dump(exclude={"gammas", "seeds", "threads", "checkpoint_every"})
+    # where a run executes (executor, workers) and how often it saves never change a
+    # result: a run resumed under another executor or worker count is the same run
+    cfg = p.model_dump(exclude={"gammas", "seeds", "threads", "checkpoint_every", "executor", "workers"})
     return {"gamma": gamma, "seeds": list(seeds), **cfg}
 
 
@@ -505,28 +539,38 @@ def _config_key(gamma: float, seeds: list[int], p: TrainParams) -> dict:
 # torch.load(weights_only=True) reads without running any code the file could name.
 CHECKPOINT_MAGIC = b"cpreplicate checkpoint 2\n"
 _CHECKPOINT_KEYS = {"config", "plan", "chunk", "finished", "batch"}
+_SHARD_KEYS = {"config", "shard", "seeds", "batch"}  # a shard checkpoint (shard_path)
 
 
-def write_checkpoint(path: Path, blob: dict) -> None:
+def checkpoint_bytes(blob: dict) -> bytes:
+    """The checkpoint file's bytes for `blob`: header, checksum, torch.save payload."""
     buf = io.BytesIO()
     torch.save(blob, buf)
     payload = buf.getvalue()
-    write_bytes_atomic(path, CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload)
+    return CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
+
+
+def write_checkpoint(path: Path, blob: dict) -> None:
+    write_bytes_atomic(path, checkpoint_bytes(blob))
 
 
 def _corrupt(path: Path, reason: str) -> BadInput:
     return BadInput(f"checkpoint {path} is corrupt ({reason}); rerun with --fresh to discard it and start over")
 
 
-def read_checkpoint(path: Path) -> dict:
+def read_checkpoint(path: Path, keys: set[str] = _CHECKPOINT_KEYS) -> dict:
     """The blob `write_checkpoint` saved; BadInput (one line, naming the file) if the file
     is not exactly that: a flipped bit or a cut-off file must not resume into another run."""
-    corrupt = functools.partial(_corrupt, path)
-
     try:
         data = path.read_bytes()
     except OSError as exc:
-        raise corrupt(f"unreadable: {exc.strerror}") from exc
+        raise _corrupt(path, f"unreadable: {exc.strerror}") from exc
+    return parse_checkpoint(path, data, keys)
+
+
+def parse_checkpoint(path: Path, data: bytes, keys: set[str] = _CHECKPOINT_KEYS) -> dict:
+    """`read_checkpoint` of bytes already read (`path` names them in messages)."""
+    corrupt = functools.partial(_corrupt, path)
     start = len(CHECKPOINT_MAGIC) + 65  # magic, 64 hex digits, newline
     if not data:
         raise corrupt("empty file")
@@ -541,7 +585,7 @@ def read_checkpoint(path: Path) -> dict:
         blob = torch.load(io.BytesIO(payload), weights_only=True)
     except Exception as exc:  # whatever the safe unpickler refuses; its advice to unpickle unsafely is not repeated
         raise corrupt(f"not plain data: {type(exc).__name__}") from exc
-    if not isinstance(blob, dict) or not _CHECKPOINT_KEYS <= blob.keys():
+    if not isinstance(blob, dict) or not keys <= blob.keys():
         raise corrupt("unexpected contents")
     return blob
 
@@ -566,6 +610,61 @@ def resumable_checkpoint(ckpt: Path, key: dict, resume: bool, fresh: bool) -> di
     if sum(saved["plan"]) != len(key["seeds"]) or not 0 <= saved["chunk"] <= len(saved["plan"]):
         raise _corrupt(ckpt, "its seed batches do not match its seeds")
     return saved
+
+
+def check_shard_dir(sdir: Path, ckpt: Path, saved: dict | None, fresh: bool) -> None:
+    """Shard checkpoints belong to the run checkpoint beside them: without it they are
+    another run's leftovers, which are neither resumed nor deleted unasked."""
+    if saved is None and not fresh and (sdir.exists() or sdir.is_symlink()):
+        raise BadInput(
+            f"shard checkpoints of an interrupted run exist at {sdir} without its checkpoint {ckpt}; "
+            "delete them or pass --fresh to start over"
+        )
+
+
+def shard_states(sdir: Path, key: dict, plan: list[int], seeds: list[int]) -> dict[int, dict]:
+    """The saved batch state of every shard that has a checkpoint in `sdir`, by shard index;
+    BadInput (corrupt) for a file that is not exactly one of this run's shards."""
+    if not sdir.is_dir():
+        return {}
+    bounds = np.cumsum([0, *plan]).tolist()
+    states = {}
+    for path in sorted(sdir.glob("shard-*.ckpt")):
+        blob = read_checkpoint(path, _SHARD_KEYS)
+        k = blob["shard"]
+        if blob["config"] != key or not isinstance(k, int) or not 0 <= k < len(plan) or path != shard_path(sdir, k) \
+                or blob["seeds"] != seeds[bounds[k] : bounds[k + 1]]:
+            raise _corrupt(path, "it is not a shard of the run checkpoint beside it")
+        states[k] = blob["batch"]
+    return states
+
+
+def newest_state(*states: dict | None) -> dict | None:
+    """Of saved states of one shard (the same deterministic run at different episodes),
+    the one furthest along."""
+    found = [s for s in states if s is not None]
+    return max(found, key=lambda s: s["episode"]) if found else None
+
+
+def run_shard(gamma: float, seeds: list[int], params: TrainParams, state: dict | None, save, report, should_stop):
+    """Train one shard (a Batch) to its end, as a worker does. `state`: where to resume (None:
+    from scratch); `save(state)` stores a checkpoint (every checkpoint_every episodes);
+    `report(batch)` after each episode; `should_stop()` polled before each episode: then
+    the shard is saved and None returned. Returns `_pack_finished` of its learners."""
+    batch = Batch.restore(state, seeds, params) if state is not None else Batch.start(seeds, params)
+    unsaved = False
+    while batch.learning(params):
+        if should_stop():
+            if unsaved:
+                save(batch.state())
+            return None
+        batch.play_and_learn(gamma, params)
+        unsaved = True
+        if batch.episode % params.checkpoint_every == 0 and batch.active:
+            save(batch.state())
+            unsaved = False
+        report(batch)
+    return _pack_finished(batch.finished(), getattr(torch, params.dtype))
 
 
 def _pack_curves(curves: list) -> dict:
@@ -727,6 +826,7 @@ def train(
     resume: bool = True,
     fresh: bool = False,
     interrupt: InterruptFlag | None = None,
+    stats: dict | None = None,
 ) -> dict:
     """Train one learner per seed for discount factor `gamma`; write policy.pt per seed,
     curves.csv, summary.json and timing.json as the whole content of `out`. Returns the
@@ -736,83 +836,145 @@ def train(
     cannot be (another configuration, `resume=False`, corrupt) is a BadInput unless
     `fresh`, which discards it and starts over. SIGINT/SIGTERM (recorded by `interrupt`,
     or by a flag installed here) save a checkpoint and raise `Interrupted`.
+
+    `params.executor` and `params.workers` say where the shards of seeds train (this
+    process, worker processes, Ray tasks: cpreplicate.executors); the files are the same
+    whichever. `stats`, if given, receives how the run was executed (workers, shards, busy
+    and wall seconds, shard restarts).
     """
     started = time.perf_counter()
     seeds = check_inputs(gamma, seeds, params)
     out = check_output_dir(Path(out))
-    ckpt = checkpoint_path(out)
+    ckpt, sdir = checkpoint_path(out), shard_dir(out)
     key = _config_key(gamma, seeds, params)
     saved = resumable_checkpoint(ckpt, key, resume, fresh)
+    check_shard_dir(sdir, ckpt, saved, fresh)
+    plan = saved["plan"] if saved is not None else None
+    states = shard_states(sdir, key, plan, seeds) if saved is not None else {}
+
+    from cpreplicate import executors
 
     with contextlib.ExitStack() as stack:
         flag = interrupt if interrupt is not None else stack.enter_context(InterruptFlag())
         if flag.signum is not None:  # a signal came before any work: nothing to save or discard
             raise Interrupted(ckpt if saved is not None else None, 0, flag.signum)
+        # where the shards run (BadInput for an unusable executor: before anything is written)
+        executor = stack.enter_context(executors.open_executor(params))
         if fresh:
             ckpt.unlink(missing_ok=True)
+            executors.remove_shards(sdir)
         torch.set_num_threads(params.threads)
         keep_freed_memory()
-
-        plan = saved["plan"] if saved is not None else plan_chunks(len(seeds), params)
-        bounds = np.cumsum([0, *plan]).tolist()  # chunk c trains seeds[bounds[c] : bounds[c + 1]]
-        chunk = saved["chunk"] if saved is not None else 0
+        if plan is None:
+            plan = plan_shards(len(seeds), params, executor.workers)
         finished = _unpack_finished(saved["finished"]) if saved is not None else []
-        batch = None
-        if saved is not None and saved["batch"] is not None:
-            batch = Batch.restore(saved["batch"], seeds[bounds[chunk] : bounds[chunk + 1]], params)
-        unsaved = False  # episodes played since the checkpoint on disk
-
-        def save() -> None:
-            nonlocal unsaved
-            state = None if batch is None else batch.state()
-            blob = {"config": key, "plan": plan, "chunk": chunk, "finished": _pack_finished(finished, getattr(torch, params.dtype)), "batch": state}
-            write_checkpoint(ckpt, blob)
-            unsaved = False
-
-        def report() -> None:
-            ours = batch.learners
-            progress(
-                Progress(
-                    episode=batch.episode,
-                    max_episodes=params.max_episodes,
-                    active=len(batch.active),
-                    solved=earlier_solved + sum(l.stopped in ("ema", "gym") for l in ours),
-                    total=len(seeds),
-                    recent_mean=(earlier_running + sum(l.running for l in ours)) / (len(finished) + len(ours)),
-                    chunk=chunk,
-                    chunks=len(plan),
-                )
-            )
-
-        while chunk < len(plan):
-            if batch is None:  # a chunk's learners exist only while it trains
-                batch = Batch.start(seeds[bounds[chunk] : bounds[chunk + 1]], params)
-            earlier_solved = sum(f.stopped in ("ema", "gym") for f in finished)  # for `report`
-            earlier_running = sum(f.running for f in finished)
-            while batch.learning(params):
-                if flag.signum is not None:
-                    if unsaved:
-                        save()
-                    raise Interrupted(ckpt if ckpt.exists() else None, batch.episode, flag.signum, chunk, len(plan))
-                batch.play_and_learn(gamma, params)
-                unsaved = True
-                if batch.episode % params.checkpoint_every == 0 and batch.active:
-                    save()
-                if progress is not None:
-                    report()
-            finished += batch.finished()
-            chunk, batch = chunk + 1, None
-            # A finished chunk is saved before the next starts, and the finished run before
-            # its outputs are written: if writing them fails, a rerun only writes them.
-            if unsaved:
-                save()
+        job = RunJob(gamma, seeds, params, key, plan, ckpt, sdir)
+        if executor.in_process(job.todo(finished)):
+            t0 = time.perf_counter()
+            finished = _train_here(job, saved, states, finished, flag, progress)
+            if stats is not None:
+                stats.update(executor="here", workers=1, shards=len(plan), wall=time.perf_counter() - t0,
+                             busy=[time.perf_counter() - t0], starts={})
+        else:
+            finished = executor.run(job, saved, states, finished, flag, progress, stats)
+    finished.sort(key=lambda f: f.seed)
 
     with staged_dir(out) as staging:
         summary = write_outputs(gamma, finished, params, staging)
         timing = {"wall_seconds": time.perf_counter() - started, "threads": params.threads}
         F.write(staging / F.TIMING_NAME, F.validate(F.Timing, timing, out / F.TIMING_NAME))
-    ckpt.unlink(missing_ok=True)  # the outputs are in place: only now is the checkpoint of no use
+    # the outputs are in place: only now are the checkpoints of no use (shards first: a
+    # run checkpoint without shards is still a whole run's state)
+    executors.remove_shards(sdir)
+    ckpt.unlink(missing_ok=True)
     return summary
+
+
+@dataclass
+class RunJob:
+    """What every shard of a run shares, and the run's checkpoint paths."""
+
+    gamma: float
+    seeds: list[int]
+    params: TrainParams
+    key: dict
+    plan: list[int]
+    ckpt: Path
+    sdir: Path
+
+    def bounds(self) -> list[int]:
+        return np.cumsum([0, *self.plan]).tolist()
+
+    def shard_seeds(self, k: int) -> list[int]:
+        b = self.bounds()
+        return self.seeds[b[k] : b[k + 1]]
+
+    def todo(self, finished: list[Finished]) -> list[int]:
+        """The shards not all of whose learners are finished, in order."""
+        done = {f.seed for f in finished}
+        return [k for k in range(len(self.plan)) if not set(self.shard_seeds(k)) <= done]
+
+    def save(self, finished: list[Finished], chunk: int, batch: "Batch | None" = None) -> None:
+        blob = {"config": self.key, "plan": self.plan, "chunk": chunk,
+                "finished": _pack_finished(finished, getattr(torch, self.params.dtype)),
+                "batch": None if batch is None else batch.state()}
+        write_checkpoint(self.ckpt, blob)
+
+    def shard_blob(self, k: int, state: dict) -> dict:
+        return {"config": self.key, "shard": k, "seeds": self.shard_seeds(k), "batch": state}
+
+
+def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Finished], flag, progress) -> list[Finished]:
+    """Every shard in this process, one after another (one worker, or one shard left)."""
+    params, plan = job.params, job.plan
+    batch, chunk = None, 0
+    unsaved = False  # episodes played since the checkpoint on disk
+
+    def report() -> None:
+        ours = batch.learners
+        progress(
+            Progress(
+                episode=batch.episode,
+                max_episodes=params.max_episodes,
+                active=len(batch.active),
+                solved=earlier_solved + sum(l.stopped in ("ema", "gym") for l in ours),
+                total=len(job.seeds),
+                recent_mean=(earlier_running + sum(l.running for l in ours)) / (len(finished) + len(ours)),
+                chunk=chunk,
+                chunks=len(plan),
+            )
+        )
+
+    for chunk in job.todo(finished):
+        # a chunk's learners exist only while it trains; it resumes from the furthest of
+        # its saved states (this run checkpoint's, or a worker's shard checkpoint)
+        ours = saved["batch"] if saved is not None and saved["chunk"] == chunk else None
+        state = newest_state(ours, states.get(chunk))
+        seeds = job.shard_seeds(chunk)
+        batch = Batch.restore(state, seeds, params) if state is not None else Batch.start(seeds, params)
+        unsaved = state is not None and state is not ours  # a shard checkpoint's state is not in the run's yet
+        earlier_solved = sum(f.stopped in ("ema", "gym") for f in finished)  # for `report`
+        earlier_running = sum(f.running for f in finished)
+        while batch.learning(params):
+            if flag.signum is not None:
+                if unsaved:
+                    job.save(finished, chunk, batch)
+                raise Interrupted(job.ckpt if job.ckpt.exists() else None, batch.episode, flag.signum, chunk, len(plan))
+            batch.play_and_learn(job.gamma, params)
+            unsaved = True
+            if batch.episode % params.checkpoint_every == 0 and batch.active:
+                job.save(finished, chunk, batch)
+                unsaved = False
+            if progress is not None:
+                report()
+        finished += batch.finished()
+        batch = None
+        # A finished chunk is saved before the next starts, and the finished run before
+        # its outputs are written: if writing them fails, a rerun only writes them.
+        if unsaved:
+            job.save(finished, chunk + 1)
+            unsaved = False
+    return finished
 
 
 def write_policy(path: Path, row: torch.Tensor) -> None:
@@ -838,7 +1000,7 @@ def write_outputs(gamma: float, finished: list[Finished], params: TrainParams, o
     """policy.pt per seed, curves.csv, summary.json — everything bit-reproducible."""
     summary = {
         "gamma": gamma,
-        "params": params.model_dump(exclude={"gammas", "seeds"}),
+        "params": params.model_dump(exclude={"gammas", "seeds", *F.EXECUTION_KEYS}),  # not executor, workers: never a result
         "versions": versions(),
         "threads": params.threads,
         "seeds": {str(f.seed): _seed_summary(f.steps.tolist(), f.stopped) for f in finished},

@@ -105,7 +105,7 @@ def write_synthetic_data(
         write_csv_atomic(d / F.CURVES_NAME, F.CURVES_HEADER, rows)
         F.write(d / F.SUMMARY_NAME, F.TrainSummary(
             gamma=float(g),
-            params=TrainParams(max_episodes=episodes).model_dump(exclude={"gammas", "seeds"}),
+            params=TrainParams(max_episodes=episodes).model_dump(exclude={"gammas", "seeds", "executor", "workers"}),
             versions={"python": "3.12.0", "cpreplicate": "0.1.0", "torch": "2.13.0", "numpy": "2.4.6",
                       "gymnasium": "1.4.0"},
             threads=1,

@@ -102,7 +102,7 @@ def test_rollout_replays_gymnasium_cartpole_v0_exactly():
 
 # ------------------------------------------------------------------ interchange format
 def test_policy_pt_loads_into_plain_sequential_and_acts_like_the_engine(tmp_path):
-    p = TrainParams(max_episodes=5, stop="none", dropout=0.2)  # dropout must not shift keys
+    p = TrainParams(workers=1, max_episodes=5, stop="none", dropout=0.2)  # dropout must not shift keys
     R.train(1.0, [0, 1], p, tmp_path)
     sd = torch.load(tmp_path / "seed-1" / "policy.pt", weights_only=True)
     net = nn.Sequential(nn.Linear(4, 128), nn.ReLU(), nn.Linear(128, 2))
@@ -117,7 +117,7 @@ def test_policy_pt_loads_into_plain_sequential_and_acts_like_the_engine(tmp_path
 
 # ------------------------------------------------------------------ determinism & independence
 def test_same_command_twice_gives_identical_files(tmp_path):
-    p = TrainParams(max_episodes=60, stop="none")
+    p = TrainParams(workers=1, max_episodes=60, stop="none")
     R.train(0.99, [0, 1, 2], p, tmp_path / "a")
     R.train(0.99, [0, 1, 2], p, tmp_path / "b")
     a, b = _files(tmp_path / "a"), _files(tmp_path / "b")
@@ -126,7 +126,7 @@ def test_same_command_twice_gives_identical_files(tmp_path):
 
 
 def test_seed_alone_equals_seed_inside_batch_over_300_episodes(tmp_path):
-    p = TrainParams(max_episodes=300, stop="none")
+    p = TrainParams(workers=1, max_episodes=300, stop="none")
     R.train(1.0, [3], p, tmp_path / "solo")
     R.train(1.0, list(range(10)), p, tmp_path / "batch")
     assert _curve(tmp_path / "solo", 3) == _curve(tmp_path / "batch", 3)
@@ -136,7 +136,7 @@ def test_seed_alone_equals_seed_inside_batch_over_300_episodes(tmp_path):
 
 
 def test_stopped_learners_freeze_and_leave_the_batch(tmp_path):
-    p = TrainParams(max_episodes=400, stop="ema")
+    p = TrainParams(workers=1, max_episodes=400, stop="ema")
     summary = R.train(1.0, list(range(6)), p, tmp_path)
     stopped = {s: v for s, v in summary["seeds"].items() if v["stopped"] == "ema"}
     assert stopped, "expected some seed to meet the ema rule within 400 episodes"
@@ -164,7 +164,7 @@ def test_solve_rules():
 
 # ------------------------------------------------------------------ resume
 def test_interrupt_saves_checkpoint_and_resume_is_bit_identical(tmp_path):
-    p = TrainParams(max_episodes=150, stop="none", checkpoint_every=40)
+    p = TrainParams(workers=1, max_episodes=150, stop="none", checkpoint_every=40)
     R.train(0.95, [0, 1, 2], p, tmp_path / "full")
 
     def interrupt_at_70(prog: R.Progress) -> None:
@@ -181,7 +181,7 @@ def test_interrupt_saves_checkpoint_and_resume_is_bit_identical(tmp_path):
 
 
 def test_checkpoint_of_another_config_is_kept_and_refused_until_fresh(tmp_path):
-    p = TrainParams(max_episodes=60, stop="none", checkpoint_every=20)
+    p = TrainParams(workers=1, max_episodes=60, stop="none", checkpoint_every=20)
     R.train(1.0, [0], p, tmp_path / "ref")
 
     def stop_at_30(prog):
@@ -250,7 +250,7 @@ def test_numpy_backend_update_matches_torch_in_float64():
 
 
 def test_numpy_backend_short_run_gives_the_same_curve(tmp_path):
-    p = TrainParams(max_episodes=80, stop="none", dtype="float64")
+    p = TrainParams(workers=1, max_episodes=80, stop="none", dtype="float64")
     R.train(0.99, [0, 1], p, tmp_path / "torch")
     R.train(0.99, [0, 1], p.model_copy(update={"backend": "numpy"}), tmp_path / "numpy")
     assert (tmp_path / "torch/curves.csv").read_bytes() == (tmp_path / "numpy/curves.csv").read_bytes()

@@ -17,7 +17,7 @@ from cpreplicate import reinforce as R
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
 
-P = TrainParams(max_episodes=60, stop="none", checkpoint_every=20)
+P = TrainParams(workers=1, max_episodes=60, stop="none", checkpoint_every=20)
 SEEDS = [0, 1, 2]
 
 
@@ -189,7 +189,7 @@ def test_failing_checkpoint_write_keeps_the_previous_checkpoint(tmp_path, monkey
 
 def test_a_run_shorter_than_checkpoint_every_is_saved_before_its_outputs(tmp_path, monkeypatch):
     """If writing the outputs fails, the finished run is not lost: a rerun only writes them."""
-    p = TrainParams(max_episodes=30, stop="none")  # checkpoint_every 500: no periodic checkpoint
+    p = TrainParams(workers=1, max_episodes=30, stop="none")  # checkpoint_every 500: no periodic checkpoint
     R.train(0.99, SEEDS, p, tmp_path / "ref")
     out, real, calls = tmp_path / "run", torch.save, []
 
@@ -283,7 +283,7 @@ with InterruptFlag() as flag:
     from cpreplicate import reinforce as R
     from cpreplicate.config import TrainParams
     try:
-        R.train(1.0, [0], TrainParams(max_episodes=5), {str(tmp_path / 'run')!r}, interrupt=flag)
+        R.train(1.0, [0], TrainParams(workers=1, max_episodes=5), {str(tmp_path / 'run')!r}, interrupt=flag)
     except R.Interrupted as exc:
         print(exc, file=sys.stderr)
         sys.exit(exc.exit_code)

@@ -26,7 +26,7 @@ def _policy(out: Path, seed: int) -> dict[str, torch.Tensor]:
 
 # ------------------------------------------------------------------ item 5: divergence
 def test_absurd_learning_rate_diverges_and_keeps_the_last_finite_policy(tmp_path):
-    p = TrainParams(max_episodes=20, stop="none", lr=1e300)  # lr * step = inf in float32
+    p = TrainParams(workers=1, max_episodes=20, stop="none", lr=1e300)  # lr * step = inf in float32
     summary = R.train(1.0, [0, 1], p, tmp_path)
     for s in (0, 1):
         info = summary["seeds"][str(s)]
@@ -41,7 +41,7 @@ def test_absurd_learning_rate_diverges_and_keeps_the_last_finite_policy(tmp_path
 @pytest.fixture(scope="module")
 def sgd_raw(tmp_path_factory):
     """SGD on raw returns with a huge lr: some learners overflow at their 2nd update, some never."""
-    p = TrainParams(max_episodes=30, stop="none", optimizer="sgd", normalize_returns=False, lr=1e34)
+    p = TrainParams(workers=1, max_episodes=30, stop="none", optimizer="sgd", normalize_returns=False, lr=1e34)
     out = tmp_path_factory.mktemp("sgd") / "batch"
     return p, out, R.train(1.0, list(range(8)), p, out)
 
@@ -69,7 +69,7 @@ def test_diverged_learners_leave_the_batch_and_the_others_are_unaffected(tmp_pat
 @pytest.mark.parametrize("backend, dtype", [("torch", "float32"), ("numpy", "float64")])
 def test_an_infinite_step_is_divergence_not_a_crash(backend, dtype):
     """train() refuses lr=inf (it cannot be recorded in summary.json); the update itself copes."""
-    p = TrainParams(max_episodes=5, stop="none", backend=backend, dtype=dtype).model_copy(update={"lr": float("inf")})
+    p = TrainParams(workers=1, max_episodes=5, stop="none", backend=backend, dtype=dtype).model_copy(update={"lr": float("inf")})
     batch = R.Batch.start([0, 1], p)
     with np.errstate(all="raise"):  # nor may it warn
         batch.play_and_learn(1.0, p)
@@ -113,7 +113,7 @@ def test_parameters_alone_equal_parameters_in_a_batch_bit_for_bit(gamma, dtype, 
 
 @pytest.mark.parametrize("gamma, dtype, backend", COMBOS)
 def test_seed_alone_equals_seed_in_a_batch_for_every_dtype_and_backend(tmp_path, gamma, dtype, backend):
-    p = TrainParams(max_episodes=60, stop="none", dtype=dtype, backend=backend)
+    p = TrainParams(workers=1, max_episodes=60, stop="none", dtype=dtype, backend=backend)
     R.train(gamma, [3], p, tmp_path / "solo")
     R.train(gamma, list(range(5)), p, tmp_path / "batch")
     assert _curve(tmp_path / "solo", 3) == _curve(tmp_path / "batch", 3)
@@ -190,10 +190,10 @@ def test_gym_rule_agrees_with_gym_solved_at_on_random_curves():
 
 def test_a_learner_stops_the_episode_it_meets_gyms_rule(tmp_path):
     # with the default settings, seed 3 meets the rule within 400 episodes at gamma = 1
-    summary = R.train(1.0, [3], TrainParams(max_episodes=400, stop="gym"), tmp_path / "gym")
+    summary = R.train(1.0, [3], TrainParams(workers=1, max_episodes=400, stop="gym"), tmp_path / "gym")
     info = summary["seeds"]["3"]
     assert info["stopped"] == "gym" and info["episodes"] == info["solved_gym"] + R.GYM_WINDOW < 400
     assert len(_curve(tmp_path / "gym", 3)) == info["episodes"]
     # the rule only stops the run: the curve so far is the one of a run that does not stop
-    R.train(1.0, [3], TrainParams(max_episodes=info["episodes"], stop="none"), tmp_path / "none")
+    R.train(1.0, [3], TrainParams(workers=1, max_episodes=info["episodes"], stop="none"), tmp_path / "none")
     assert _curve(tmp_path / "none", 3) == _curve(tmp_path / "gym", 3)

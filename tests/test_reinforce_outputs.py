@@ -15,7 +15,7 @@ from cpreplicate import reinforce as R
 from cpreplicate.config import MAX_SEEDS, TrainParams
 from cpreplicate.errors import BadInput
 
-P = TrainParams(max_episodes=30, stop="none")
+P = TrainParams(workers=1, max_episodes=30, stop="none")
 
 
 def _all_files(out: Path) -> dict[str, bytes]:
@@ -123,12 +123,12 @@ def _chunks_of(monkeypatch, size: int, params: TrainParams) -> None:
 @pytest.fixture(scope="module")
 def one_batch(tmp_path_factory) -> dict[str, bytes]:
     out = tmp_path_factory.mktemp("one") / "run"
-    R.train(0.99, range(6), TrainParams(max_episodes=40, stop="none", checkpoint_every=10), out)
+    R.train(0.99, range(6), TrainParams(workers=1, max_episodes=40, stop="none", checkpoint_every=10), out)
     return _files(out)
 
 
 def test_chunks_give_the_files_of_one_batch_and_exist_one_at_a_time(tmp_path, monkeypatch, one_batch):
-    p = TrainParams(max_episodes=40, stop="none", checkpoint_every=10)
+    p = TrainParams(workers=1, max_episodes=40, stop="none", checkpoint_every=10)
     _chunks_of(monkeypatch, 2, p)
     made, batches = [], []
     real_streams, real_rollout = R.Streams.for_seed, R.rollout
@@ -144,7 +144,7 @@ def test_chunks_give_the_files_of_one_batch_and_exist_one_at_a_time(tmp_path, mo
 
 
 def test_interrupted_chunked_run_resumes_to_the_files_of_one_batch(tmp_path, monkeypatch, one_batch):
-    p = TrainParams(max_episodes=40, stop="none", checkpoint_every=10)
+    p = TrainParams(workers=1, max_episodes=40, stop="none", checkpoint_every=10)
     _chunks_of(monkeypatch, 2, p)
 
     def stop_in_second_chunk(prog: R.Progress) -> None:
@@ -162,9 +162,9 @@ def test_interrupted_chunked_run_resumes_to_the_files_of_one_batch(tmp_path, mon
 
 
 def test_chunk_plan_bounds_the_batch_for_the_largest_seed_set():
-    for params in (TrainParams(), TrainParams(dtype="float64", dropout=0.5, max_episodes=100_000)):
+    for params in (TrainParams(workers=1), TrainParams(workers=1, dtype="float64", dropout=0.5, max_episodes=100_000)):
         plan = R.plan_chunks(MAX_SEEDS, params)
         assert sum(plan) == MAX_SEEDS and len(plan) > 1
         assert max(plan) * R.bytes_per_learner(params) <= R.MEMORY_BUDGET
-    assert R.plan_chunks(10, TrainParams()) == [10]  # the paper's run is one batch, as before
-    assert R.plan_chunks(3, TrainParams(max_episodes=10**12)) == [1, 1, 1]  # curves alone exceed the budget
+    assert R.plan_chunks(10, TrainParams(workers=1)) == [10]  # the paper's run is one batch, as before
+    assert R.plan_chunks(3, TrainParams(workers=1, max_episodes=10**12)) == [1, 1, 1]  # curves alone exceed the budget

@@ -1,0 +1,550 @@
+"""Where a run's shards of seeds train: this process, local worker processes, or Ray tasks.
+
+A learner's run depends only on (gamma, its seed, the settings): `reinforce` pins solo ==
+batch bit for bit. So a run's seeds split into shards (`reinforce.plan_shards`, contiguous
+ranges of the sorted seeds) that train anywhere, and their learners merge into exactly the
+files one process writes. The executor and the worker count are not part of a run's
+configuration (summary.json, the checkpoint's key): a run resumed elsewhere is the same run.
+
+    local  worker processes on this machine's available cores (`train.workers` caps them);
+           one process, no workers, when there is one core or one shard left
+    ray    one Ray task per shard on the cluster RAY_ADDRESS names (`ray start --head`,
+           `ray start --address=...`), or on a local Ray instance when it is unset
+
+Faults. Each shard saves its own checkpoint (`reinforce.shard_path`, beside the run's) every
+`checkpoint_every` episodes; the run's checkpoint holds the plan and every finished shard's
+learners. A worker process that dies is replaced and its shard re-submitted; a Ray task
+whose worker or node dies is retried by Ray. Either resumes from the shard's checkpoint, so
+a fault costs only that shard's episodes since it, and the files do not change. Ray tasks
+write their checkpoints through an actor on the driver's node: the cluster needs no shared
+file system.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import ctypes
+import hashlib
+import multiprocessing
+import multiprocessing.connection
+import os
+import pickle
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from cpreplicate import reinforce as R
+from cpreplicate.config import TrainParams
+from cpreplicate.errors import BadInput
+from cpreplicate.files import write_bytes_atomic
+
+RETRIES = 3  # re-submissions of one shard after its worker died, before the run gives up
+REPORT_SECONDS = 0.25  # a worker reports its progress at most this often
+_RAY_MISSING = ("train.executor 'ray' needs Ray, which is not installed; install the cluster extra "
+                "(pip install 'cpreplicate[cluster]') or use --executor local")
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its affinity mask, which taskset and cgroup cpusets set)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def remove_shards(sdir: Path) -> None:
+    """Delete a run's shard checkpoints (and temporaries of their writes), then the directory."""
+    if not sdir.is_dir():
+        return
+    for path in sdir.iterdir():
+        if path.name.startswith(("shard-", ".shard-")):
+            path.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):  # someone else's file in it: leave the directory
+        sdir.rmdir()
+
+
+def code_fingerprint() -> str:
+    """What a shard's arithmetic depends on besides its inputs: the engine's source and the
+    numeric packages' versions. A Ray worker checks it against the driver's."""
+    h = hashlib.sha256()
+    for mod in ("reinforce", "backprop", "physics", "cartpole", "config", "executors"):
+        h.update((Path(__file__).parent / f"{mod}.py").read_bytes())
+    h.update(repr(R.versions()).encode())
+    return h.hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------------------
+# The executors
+# --------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def open_executor(params: TrainParams):
+    """The executor `params` name, ready to run shards. BadInput (before any work) if it
+    cannot be used: Ray not installed, RAY_ADDRESS unreachable."""
+    if params.executor == "local":
+        yield LocalExecutor(params.workers or max(1, available_cores() // params.threads))
+    elif params.executor == "ray":
+        with _ray_session() as ray:
+            cpus = int(ray.cluster_resources().get("CPU", 1))
+            yield RayExecutor(ray, params.workers or max(1, cpus // params.threads))
+    else:  # TrainParams allows no other value
+        raise BadInput(f"train.executor {params.executor!r} is unknown; use local or ray")
+
+
+class _Sharded:
+    """What the local and Ray executors share: the run checkpoint, progress, statistics."""
+
+    name = ""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+
+    def in_process(self, todo: list[int]) -> bool:
+        return False
+
+    def run(self, job: R.RunJob, saved, states, finished, flag, progress, stats) -> list[R.Finished]:
+        run = _Run(job, saved, states, finished, flag, progress)
+        started = time.perf_counter()
+        try:
+            self._run(run)
+        finally:
+            if stats is not None:
+                stats.update(executor=self.name, workers=min(self.workers, max(1, len(run.todo_at_start))),
+                             shards=len(job.plan), wall=time.perf_counter() - started, busy=run.busy,
+                             starts=dict(run.starts))
+        return run.finished
+
+    def _run(self, run: "_Run") -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class _Run:
+    """The driver's side of a sharded run: which shards are left, the run checkpoint, the
+    progress of the shards under way."""
+
+    def __init__(self, job: R.RunJob, saved, states, finished, flag, progress):
+        self.job, self.finished, self.flag, self.progress = job, list(finished), flag, progress
+        self.todo_at_start = job.todo(self.finished)
+        # A state of the run checkpoint's own (trained in-process) moves to its shard file,
+        # unless that holds one further along; then the run checkpoint holds no batch.
+        if saved is not None and saved["batch"] is not None and saved["chunk"] in self.todo_at_start:
+            k = saved["chunk"]
+            if R.newest_state(saved["batch"], states.get(k)) is saved["batch"]:
+                R.write_checkpoint(R.shard_path(job.sdir, k), job.shard_blob(k, saved["batch"]))
+        self.save()  # the plan, before any shard starts: a resumed run keeps it
+        self.live: dict[int, tuple] = {}  # shard -> (episode, active, solved, running sum, learners)
+        self.busy: list[float] = []
+        self.starts: dict[int, list[int]] = collections.defaultdict(list)  # shard -> episode it (re)started at
+
+    def save(self) -> None:
+        todo = self.job.todo(self.finished)
+        self.job.save(self.finished, todo[0] if todo else len(self.job.plan))
+
+    def done(self, k: int, packed: dict) -> None:
+        self.finished += R._unpack_finished(packed)
+        self.live.pop(k, None)
+        self.save()
+        R.shard_path(self.job.sdir, k).unlink(missing_ok=True)  # its learners are in the run checkpoint
+
+    def report(self, k: int, prog: tuple) -> None:
+        self.live[k] = prog
+        if self.progress is None:
+            return
+        fin, live = self.finished, self.live.values()
+        n = len(fin) + sum(p[4] for p in live)
+        self.progress(R.Progress(
+            episode=min(p[0] for p in live),
+            max_episodes=self.job.params.max_episodes,
+            active=sum(p[1] for p in live),
+            solved=sum(f.stopped in ("ema", "gym") for f in fin) + sum(p[2] for p in live),
+            total=len(self.job.seeds),
+            recent_mean=(sum(f.running for f in fin) + sum(p[3] for p in live)) / n,
+            chunk=len(self.job.plan) - len(self.job.todo(fin)),
+            chunks=len(self.job.plan),
+        ))
+
+    def interrupted(self) -> R.Interrupted:
+        ckpt = self.job.ckpt
+        episode = min((p[0] for p in self.live.values()), default=0)
+        return R.Interrupted(ckpt if ckpt.exists() else None, episode, self.flag.signum)
+
+
+def _progress_of(k: int, batch: R.Batch) -> tuple:
+    ours = batch.learners
+    return (batch.episode, len(batch.active), sum(l.stopped in ("ema", "gym") for l in ours),
+            sum(l.running for l in ours), len(ours))
+
+
+def _shard_state(job: R.RunJob, k: int, data: bytes | None) -> dict | None:
+    """The batch state of shard k's checkpoint bytes (checked as the driver checks them)."""
+    if data is None:
+        return None
+    path = R.shard_path(job.sdir, k)
+    blob = R.parse_checkpoint(path, data, R._SHARD_KEYS)
+    if blob["config"] != job.key or blob["shard"] != k or blob["seeds"] != job.shard_seeds(k):
+        raise R._corrupt(path, "it is not a shard of the run checkpoint beside it")
+    return blob["batch"]
+
+
+# --------------------------------------------------------------------------------------
+# local: worker processes
+# --------------------------------------------------------------------------------------
+class LocalExecutor(_Sharded):
+    """Shards pulled from a queue by up to `workers` worker processes. Each is a fresh
+    interpreter (`python -c`, importing the same cpreplicate as the driver; not a fork of
+    a process that may hold threads, nor a re-run of the caller's main module, as
+    multiprocessing's spawn would do) in a session of its own, so a terminal's Ctrl-C
+    reaches only the driver, which stops the workers in order. Each talks to the driver
+    over its own socket, so one that dies takes no shared lock or queue with it."""
+
+    name = "local"
+
+    def in_process(self, todo: list[int]) -> bool:
+        return self.workers <= 1 or len(todo) <= 1
+
+    def _run(self, run: _Run) -> None:
+        queue = collections.deque(run.job.todo(run.finished))
+        retries = collections.Counter()
+        workers: list[_Worker] = []
+        stopping, deaths = False, 0
+        try:
+            workers = [_Worker.start(run.job) for _ in range(min(self.workers, len(queue)))]
+            while workers:
+                if run.flag.signum is not None and not stopping:
+                    stopping = True
+                    queue.clear()
+                    for w in workers:
+                        w.send(("stop",))
+                if not stopping:
+                    for w in workers:
+                        if w.shard is None and queue:
+                            w.shard = queue.popleft()
+                            w.send(("run", w.shard))
+                ready = multiprocessing.connection.wait([w.conn for w in workers], timeout=0.2)
+                error = None
+                for w in [w for w in workers if w.conn in ready]:
+                    dead = False
+                    try:
+                        while w.conn.poll():
+                            msg = _recv(w.conn)
+                            kind, k = msg[0], msg[1]
+                            if kind == "start":
+                                run.starts[k].append(msg[2])
+                            elif kind == "progress":
+                                run.report(k, msg[2])
+                            elif kind == "done":
+                                run.done(k, msg[2])
+                                run.busy.append(msg[3])
+                                w.shard = None
+                                if stopping or not queue:
+                                    w.send(("stop",))
+                            elif kind == "stopped":
+                                run.busy.append(msg[2])
+                                w.shard = None
+                            elif kind == "error":
+                                error, w.shard = msg[2], None
+                    except (EOFError, OSError):
+                        dead = True  # it exited, or died
+                    if not dead:
+                        continue
+                    w.close()
+                    workers.remove(w)
+                    if w.shard is not None and not stopping:  # died under a shard: run it again
+                        retries[w.shard] += 1
+                        if retries[w.shard] > RETRIES:
+                            raise RuntimeError(f"the worker training shard {w.shard} died {retries[w.shard]} times "
+                                               f"(exit code {w.proc.returncode}); see its messages above")
+                        queue.appendleft(w.shard)
+                    busy = sum(v.shard is not None for v in workers)
+                    if not stopping and error is None and len(workers) < min(self.workers, busy + len(queue)):
+                        deaths += 1
+                        if deaths > RETRIES * (len(run.job.plan) + self.workers):  # pragma: no cover
+                            raise RuntimeError("worker processes keep dying; see their messages above")
+                        workers.append(_Worker.start(run.job))
+                if error is not None:
+                    raise error
+            if stopping:
+                raise run.interrupted()
+        finally:
+            for w in workers:  # an error or an exception here: no worker outlives the run
+                w.proc.kill()
+                w.close()
+
+
+class _Worker:
+    """One worker process and the driver's end of its socket."""
+
+    def __init__(self, proc: subprocess.Popen, conn):
+        self.proc, self.conn, self.shard = proc, conn, None
+
+    @classmethod
+    def start(cls, job: R.RunJob) -> "_Worker":
+        ours, theirs = socket.socketpair()
+        root = str(Path(__file__).resolve().parent.parent)  # the driver's cpreplicate, whatever sys.path says
+        code = f"import sys; sys.path.insert(0, {root!r}); from cpreplicate.executors import _worker_main; _worker_main()"
+        proc = subprocess.Popen([sys.executable, "-c", code, str(theirs.fileno()), str(os.getpid())],
+                                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, start_new_session=True)
+        theirs.close()
+        conn = multiprocessing.connection.Connection(ours.detach())
+        w = cls(proc, conn)
+        w.send(("job", job))
+        return w
+
+    def send(self, msg) -> None:
+        with contextlib.suppress(OSError):  # it died: the loop sees it
+            _send(self.conn, msg)
+
+    def close(self) -> None:
+        self.conn.close()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=30)
+
+
+def _send(conn, msg) -> None:
+    """Plain pickle: multiprocessing's pickler would hand tensors over as shared-memory
+    file descriptors, which need a process tree multiprocessing made."""
+    conn.send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _recv(conn):
+    return pickle.loads(conn.recv_bytes())
+
+
+def _die_with_parent(parent: int) -> None:
+    """A worker must not outlive a driver that was killed (SIGKILL): it would go on writing
+    its shard's checkpoint beside the resumed run's."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # it died before that took effect
+        os._exit(1)
+
+
+def _worker_main() -> None:  # pragma: no cover - runs in a worker process
+    fd, driver = int(sys.argv[1]), int(sys.argv[2])
+    _die_with_parent(driver)
+    conn = multiprocessing.connection.Connection(fd)
+    _, job = _recv(conn)
+    torch.set_num_threads(job.params.threads)
+    R.keep_freed_memory()
+    while True:
+        try:
+            msg = _recv(conn)
+        except EOFError:
+            return
+        if msg[0] == "stop":
+            return
+        k = msg[1]
+        started = time.perf_counter()
+        path = R.shard_path(job.sdir, k)
+        try:
+            state = _shard_state(job, k, path.read_bytes() if path.exists() else None)
+            _send(conn, ("start", k, 0 if state is None else state["episode"]))
+            last = [0.0]
+            stop = [False]
+
+            def save(st: dict) -> None:
+                R.write_checkpoint(path, job.shard_blob(k, st))
+
+            def report(batch: R.Batch) -> None:
+                now = time.perf_counter()
+                if now - last[0] >= REPORT_SECONDS or not batch.learning(job.params):
+                    last[0] = now
+                    _send(conn, ("progress", k, _progress_of(k, batch)))
+
+            def should_stop() -> bool:
+                while not stop[0] and conn.poll():
+                    stop[0] = _recv(conn)[0] == "stop"
+                return stop[0]
+
+            result = R.run_shard(job.gamma, job.shard_seeds(k), job.params, state, save, report, should_stop)
+        except BaseException as exc:  # noqa: BLE001 - the driver re-raises it
+            _send(conn, ("error", k, exc if _picklable(exc) else RuntimeError(f"{type(exc).__name__}: {exc}")))
+            return
+        if result is None:
+            _send(conn, ("stopped", k, time.perf_counter() - started))
+            return
+        _send(conn, ("done", k, result, time.perf_counter() - started))
+
+
+def _picklable(exc: BaseException) -> bool:
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return True
+    except Exception:  # noqa: BLE001
+        return False
+
+
+# --------------------------------------------------------------------------------------
+# ray: one task per shard
+# --------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def _ray_session():
+    """Ray, connected to RAY_ADDRESS's cluster (or a local instance); disconnected after."""
+    try:
+        import ray
+    except ImportError:
+        raise BadInput(_RAY_MISSING) from None
+    if ray.is_initialized():  # the caller connected (a notebook, a test): use that
+        yield ray
+        return
+    address = os.environ.get("RAY_ADDRESS") or None
+    if address is not None:
+        _check_reachable(address)
+    try:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+                 configure_logging=True)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        where = f"RAY_ADDRESS={address}" if address else "a local Ray instance"
+        detail = " ".join(str(exc).split())[:200]
+        raise BadInput(f"cannot connect to {where} ({detail}); start the cluster (ray start --head) "
+                       "and set RAY_ADDRESS to its address, or unset RAY_ADDRESS for a local instance") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _check_reachable(address: str) -> None:
+    """A host:port RAY_ADDRESS must accept a connection now (Ray itself retries for a long time)."""
+    hostport = address.removeprefix("ray://")
+    if hostport in ("auto", "local") or ":" not in hostport:
+        return
+    host, _, port = hostport.rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=3):
+            pass
+    except (OSError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise BadInput(f"RAY_ADDRESS={address} is unreachable ({reason}); start the cluster there "
+                       "(ray start --head) or unset RAY_ADDRESS to use a local Ray instance") from None
+
+
+class ShardStore:
+    """A Ray actor on the driver's node: the shards' checkpoints (files beside the run's),
+    their progress, and the driver's request to stop."""
+
+    def __init__(self, sdir: str):
+        self.sdir, self.progress, self.stop, self.starts = Path(sdir), {}, False, []
+
+    def load(self, k: int) -> bytes | None:
+        path = R.shard_path(self.sdir, k)
+        return path.read_bytes() if path.exists() else None
+
+    def save(self, k: int, data: bytes) -> bool:
+        write_bytes_atomic(R.shard_path(self.sdir, k), data)
+        return self.stop
+
+    def started(self, k: int, episode: int) -> None:
+        self.starts.append((k, episode))
+
+    def report(self, k: int, prog: tuple) -> bool:
+        self.progress[k] = prog
+        return self.stop
+
+    def poll(self) -> tuple[dict, list]:
+        return dict(self.progress), list(self.starts)
+
+    def request_stop(self) -> None:
+        self.stop = True
+
+
+def _ray_shard(job: R.RunJob, k: int, store, fingerprint: str):  # pragma: no cover - runs in a Ray worker
+    """One shard as a Ray task: resumes from the shard's latest checkpoint (so a retry after
+    its worker or node died loses only the episodes since), saves through `store`."""
+    import ray
+
+    if code_fingerprint() != fingerprint:
+        raise BadInput(f"the Ray worker on {socket.gethostname()} runs other cpreplicate code or package versions "
+                       "than the driver; install the same cpreplicate (and torch, numpy, numba) on every node")
+    torch.set_num_threads(job.params.threads)
+    R.keep_freed_memory()
+    started = time.perf_counter()
+    state = _shard_state(job, k, ray.get(store.load.remote(k)))
+    ray.get(store.started.remote(k, 0 if state is None else state["episode"]))
+    flags = {"stop": False, "last": 0.0}
+
+    def save(st: dict) -> None:
+        flags["stop"] |= ray.get(store.save.remote(k, R.checkpoint_bytes(job.shard_blob(k, st))))
+
+    def report(batch: R.Batch) -> None:
+        now = time.perf_counter()
+        if now - flags["last"] >= REPORT_SECONDS:
+            flags["last"] = now
+            flags["stop"] |= ray.get(store.report.remote(k, _progress_of(k, batch)))
+
+    result = R.run_shard(job.gamma, job.shard_seeds(k), job.params, state, save, report, lambda: flags["stop"])
+    return k, result, time.perf_counter() - started
+
+
+class RayExecutor(_Sharded):
+    name = "ray"
+
+    def __init__(self, ray, workers: int):
+        super().__init__(workers)
+        self.ray = ray
+
+    def _run(self, run: _Run) -> None:
+        ray = self.ray
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
+        store = ray.remote(num_cpus=0)(ShardStore).options(scheduling_strategy=here).remote(str(run.job.sdir))
+        task = ray.remote(_ray_shard).options(num_cpus=run.job.params.threads, max_retries=RETRIES, retry_exceptions=False)
+        queue = collections.deque(run.job.todo(run.finished))
+        inflight: dict = {}
+        fingerprint, stopping, polled = code_fingerprint(), False, 0.0
+        try:
+            while queue or inflight:
+                if run.flag.signum is not None and not stopping:
+                    stopping = True
+                    queue.clear()
+                    ray.get(store.request_stop.remote())
+                while queue and len(inflight) < self.workers:
+                    k = queue.popleft()
+                    inflight[task.remote(run.job, k, store, fingerprint)] = k
+                ready, _ = ray.wait(list(inflight), num_returns=1, timeout=0.2)
+                for ref in ready:
+                    k = inflight.pop(ref)
+                    try:
+                        _, result, busy = ray.get(ref)
+                    except ray.exceptions.RayTaskError as exc:
+                        cause = exc.as_instanceof_cause()
+                        if isinstance(cause, BadInput):
+                            raise BadInput(str(cause).splitlines()[-1].split(": ", 1)[-1]) from None
+                        raise RuntimeError(f"shard {k} failed on the Ray cluster: {' '.join(str(exc).split())[:300]}") from None
+                    except ray.exceptions.RayError as exc:  # its worker or node died RETRIES + 1 times
+                        raise RuntimeError(f"shard {k} failed on the Ray cluster after {RETRIES} retries: {type(exc).__name__}") from None
+                    run.busy.append(busy)
+                    if result is not None:
+                        run.done(k, result)
+                if time.perf_counter() - polled >= REPORT_SECONDS:
+                    polled = time.perf_counter()
+                    progress, starts = ray.get(store.poll.remote())
+                    run.starts.clear()
+                    for k, episode in starts:
+                        run.starts[k].append(episode)
+                    for k, prog in progress.items():
+                        if any(v == k for v in inflight.values()):
+                            run.report(k, prog)
+            if stopping:
+                raise run.interrupted()
+        finally:
+            with contextlib.suppress(Exception):
+                _, starts = ray.get(store.poll.remote(), timeout=10)
+                run.starts.clear()
+                for k, episode in starts:
+                    run.starts[k].append(episode)
+            for ref in inflight:
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref, force=True)
+            with contextlib.suppress(Exception):
+                ray.kill(store)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("cpreplicate.executors is a library; run `cpreplicate train`")

@@ -1,0 +1,186 @@
+"""Executors: the files of one process whatever runs the shards (1 or 2 local workers, a
+two-node Ray cluster), faults (a killed worker process, a killed Ray node) that cost only
+that shard's episodes since its checkpoint, and bad input in one line."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cpreplicate import executors as X
+from cpreplicate import reinforce as R
+from cpreplicate.cli import app
+from cpreplicate.config import TrainParams
+from cpreplicate.errors import BadInput
+
+# stop "gym" over 130 episodes: some learners solve and leave their shard, some run to the budget
+P = TrainParams(max_episodes=130, stop="gym", checkpoint_every=10)
+SEEDS = list(range(6))
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != "timing.json"}
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory) -> dict[str, bytes]:
+    out = tmp_path_factory.mktemp("one") / "run"
+    stats: dict = {}
+    R.train(1.0, SEEDS, P.model_copy(update={"workers": 1}), out, stats=stats)
+    assert stats["executor"] == "here" and stats["shards"] == 1
+    return _files(out)
+
+
+@pytest.fixture
+def small_shards(monkeypatch):
+    """Shards of one learner: more shards than workers, pulled from the queue."""
+    monkeypatch.setattr(R, "MIN_SHARD", 1)
+    monkeypatch.setattr(R, "SHARDS_PER_WORKER", 3)
+
+
+def _our_workers() -> list[int]:
+    """Pids of this process's local worker processes."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+                cmd = (d / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == os.getpid() and b"_worker_main" in cmd:
+                pids.append(int(d.name))
+    return pids
+
+
+def test_plan_shards_balances_and_batches():
+    p = TrainParams()
+    assert R.plan_shards(10, p, 1) == [10]  # one worker: the chunks of one process
+    assert R.plan_shards(10, p, 2) == [5, 5]  # few learners: one shard per worker
+    assert R.plan_shards(100, p, 2) == [25] * 4  # never below MIN_SHARD while every worker has one
+    assert R.plan_shards(2_000, p, 2) == [250] * 8  # SHARDS_PER_WORKER shards per worker
+    cap = R.MEMORY_BUDGET // 2 // R.bytes_per_learner(p)  # each of the 2 workers holds a shard at once
+    assert max(R.plan_shards(10_000, p, 2)) == cap < 1250
+    assert sum(R.plan_shards(9_999, p, 7)) == 9_999
+    big = TrainParams(max_episodes=10**7)  # memory: each of W workers holds a shard at once
+    assert max(R.plan_shards(1000, big, 4)) * R.bytes_per_learner(big) <= R.MEMORY_BUDGET // 4
+
+
+def test_two_local_workers_write_the_files_of_one_process(tmp_path, one_process, small_shards):
+    stats: dict = {}
+    R.train(1.0, SEEDS, P.model_copy(update={"workers": 2}), tmp_path / "run", stats=stats)
+    assert stats["executor"] == "local" and stats["workers"] == 2 and stats["shards"] == 6
+    assert _files(tmp_path / "run") == one_process
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no checkpoint, no shard directory left
+
+
+def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path, one_process):
+    killed: list[int] = []
+    shards = R.shard_dir(tmp_path / "run")
+
+    def kill_one(prog: R.Progress) -> None:  # once both shards have saved a checkpoint
+        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2:
+            pid = _our_workers()[0]
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    stats: dict = {}
+    R.train(1.0, SEEDS, P.model_copy(update={"workers": 2}), tmp_path / "run", progress=kill_one, stats=stats)
+    assert killed and _files(tmp_path / "run") == one_process
+    starts = stats["starts"]  # shard -> the episodes it started at
+    assert sorted(len(v) for v in starts.values()) == [1, 2], starts  # one shard re-submitted, once
+    (again,) = [v for v in starts.values() if len(v) == 2]
+    assert again[0] == 0 and again[1] >= 10  # from its last checkpoint, not from scratch
+
+
+def test_interrupted_sharded_run_resumes_in_one_process_to_the_same_files(tmp_path, one_process, small_shards):
+    out = tmp_path / "run"
+
+    def stop(prog: R.Progress) -> None:
+        if prog.episode >= 30:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(R.Interrupted) as info:
+        R.train(1.0, SEEDS, P.model_copy(update={"workers": 2}), out, progress=stop)
+    assert info.value.checkpoint == R.checkpoint_path(out) and not out.exists()
+    assert R.read_checkpoint(R.checkpoint_path(out))["plan"] == [1] * 6
+    assert list(R.shard_dir(out).glob("shard-*.ckpt"))  # the shards under way saved their own
+    # a run resumed under another executor (here: one process) is the same run
+    R.train(1.0, SEEDS, P.model_copy(update={"workers": 1}), out)
+    assert _files(out) == one_process
+    assert not R.checkpoint_path(out).exists() and not R.shard_dir(out).exists()
+
+
+def test_leftover_shards_without_their_run_checkpoint_are_refused(tmp_path):
+    out = tmp_path / "run"
+    R.shard_dir(out).mkdir()
+    (R.shard_dir(out) / "shard-0.ckpt").write_bytes(b"x")
+    with pytest.raises(BadInput, match="shard checkpoints") as info:
+        R.train(1.0, [0], P.model_copy(update={"workers": 1}), out)
+    assert "--fresh" in str(info.value) and "\n" not in str(info.value) and not out.exists()
+    R.train(1.0, [0], P.model_copy(update={"workers": 1, "max_episodes": 3}), out, fresh=True)
+    assert not R.shard_dir(out).exists()
+
+
+def test_executor_and_workers_are_not_part_of_the_results(tmp_path):
+    R.train(1.0, [0], TrainParams(max_episodes=3, workers=1), tmp_path / "run")
+    text = (tmp_path / "run" / "summary.json").read_text()
+    assert '"executor"' not in text and '"workers"' not in text
+    assert R._config_key(1.0, [0], TrainParams(executor="ray", workers=7)) == R._config_key(1.0, [0], TrainParams())
+
+
+def test_local_default_uses_every_available_core_and_one_process_on_one_core(monkeypatch):
+    monkeypatch.setattr(X, "available_cores", lambda: 1)
+    with X.open_executor(TrainParams()) as ex:
+        assert ex.workers == 1 and ex.in_process([0, 1, 2])
+    monkeypatch.setattr(X, "available_cores", lambda: 4)
+    with X.open_executor(TrainParams(threads=2)) as ex:
+        assert ex.workers == 2 and not ex.in_process([0, 1])
+
+
+# ------------------------------------------------------------------ bad input: one line, exit 2, nothing written
+runner = CliRunner()
+
+
+def _one_line_exit_2(result, *needles: str) -> None:
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--workers", "0"], ["--workers", "greater than or equal to 1"]),
+    (["--executor", "spark"], ["--executor", "local", "ray"]),
+    (["--workers", "two"], ["two", "not an integer"]),
+])  # fmt: skip
+def test_bad_executor_options_are_one_line(tmp_path, args, needles):
+    result = runner.invoke(app, ["train", "--gamma", "1.0", "--seed", "0", "--out", str(tmp_path / "run"), *args])
+    _one_line_exit_2(result, *needles)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_executor_in_params_yaml_is_one_line(tmp_path):
+    (tmp_path / "params.yaml").write_text("train:\n  workers: 0\n")
+    result = runner.invoke(app, ["train", "--gamma", "1.0", "--params", str(tmp_path / "params.yaml"), "--out", str(tmp_path / "run")])
+    _one_line_exit_2(result, "train.workers")
+
+
+def test_ray_not_installed_is_one_line(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    result = runner.invoke(app, ["train", "--gamma", "1.0", "--seed", "0", "--executor", "ray", "--out", str(tmp_path / "run")])
+    _one_line_exit_2(result, "Ray", "not installed", "pip install 'cpreplicate[cluster]'", "--executor local")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unreachable_ray_address_is_one_line(tmp_path, monkeypatch):
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9")  # discard port: nothing listens
+    result = runner.invoke(app, ["train", "--gamma", "1.0", "--seed", "0", "--executor", "ray", "--out", str(tmp_path / "run")])
+    _one_line_exit_2(result, "RAY_ADDRESS=127.0.0.1:9", "unreachable", "ray start --head")
+    assert list(tmp_path.iterdir()) == []
