@@ -1,0 +1,82 @@
+"""The Ray executor on a two-node `ray.cluster_utils.Cluster` (standing for a real cluster):
+the files of one process, and a killed node that costs only its shard's episodes since
+that shard's checkpoint (Ray retries the task; the checkpoints live on the driver's node)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from cpreplicate import reinforce as R
+from cpreplicate.config import TrainParams
+
+ray = pytest.importorskip("ray")
+from ray.cluster_utils import Cluster  # noqa: E402
+
+P = TrainParams(max_episodes=130, stop="gym", checkpoint_every=10, executor="ray")
+SEEDS = list(range(4))
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != "timing.json"}
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    # a head and a worker node of one CPU each; fast failure detection for the killed node
+    c = Cluster(initialize_head=True, head_node_args={
+        "num_cpus": 1, "include_dashboard": False,
+        "_system_config": {"health_check_period_ms": 500, "health_check_failure_threshold": 3,
+                           "health_check_initial_delay_ms": 0},
+    })  # fmt: skip
+    c.add_node(num_cpus=1)
+    c.wait_for_nodes()
+    yield c
+    c.shutdown()
+
+
+@pytest.fixture
+def on_cluster(cluster, monkeypatch):
+    monkeypatch.setenv("RAY_ADDRESS", cluster.address)
+    return cluster
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory) -> dict[str, bytes]:
+    out = tmp_path_factory.mktemp("one") / "run"
+    R.train(1.0, SEEDS, P.model_copy(update={"executor": "local", "workers": 1}), out)
+    return _files(out)
+
+
+def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, on_cluster, one_process):
+    stats: dict = {}
+    R.train(1.0, SEEDS, P, tmp_path / "run", stats=stats)
+    assert stats["executor"] == "ray" and stats["workers"] == 2 and stats["shards"] == 2
+    assert _files(tmp_path / "run") == one_process
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert not ray.is_initialized()  # the run connected, and disconnected
+
+
+def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_cluster, one_process):
+    cluster = on_cluster
+    (worker_node,) = [n for n in cluster.worker_nodes]
+    shards = R.shard_dir(tmp_path / "run")
+    killed: list[bool] = []
+
+    def kill_node(prog: R.Progress) -> None:  # once both shards have saved a checkpoint
+        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2:
+            cluster.remove_node(worker_node, allow_graceful=False)
+            killed.append(True)
+            cluster.add_node(num_cpus=1)  # a node to retry on (and for later tests)
+
+    stats: dict = {}
+    started = time.perf_counter()
+    R.train(1.0, SEEDS, P, tmp_path / "run", progress=kill_node, stats=stats)
+    assert killed, f"no node was killed ({time.perf_counter() - started:.0f} s)"
+    assert _files(tmp_path / "run") == one_process
+    starts = stats["starts"]  # shard -> the episodes it (re)started at
+    assert sorted(len(v) for v in starts.values()) == [1, 2], starts
+    (again,) = [v for v in starts.values() if len(v) == 2]
+    assert again[0] == 0 and again[1] >= 10  # Ray's retry resumed from the shard's checkpoint
