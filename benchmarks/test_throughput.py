@@ -36,7 +36,7 @@ def test_reference_loop(benchmark):
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
 @pytest.mark.parametrize("learners", [1, 10, 100])
 def test_engine(benchmark, tmp_path, learners, backend):
-    params = TrainParams(max_episodes=EPISODES, stop="none", backend=backend)
+    params = TrainParams(max_episodes=EPISODES, stop="none", backend=backend, workers=1)  # one core
 
     def run():
         return train(1.0, list(range(learners)), params, tmp_path)
@@ -48,7 +48,57 @@ def test_engine(benchmark, tmp_path, learners, backend):
 def test_engine_100_learners_two_threads(benchmark, tmp_path):
     """The same 100-learner run with `threads: 2` (torch's intra-op threads for the update,
     which dominates at this size; the curves are identical to threads: 1)."""
-    params = TrainParams(max_episodes=EPISODES, stop="none", threads=2)
+    params = TrainParams(max_episodes=EPISODES, stop="none", threads=2, workers=1)
     summary = benchmark.pedantic(lambda: train(1.0, list(range(100)), params, tmp_path), rounds=ROUNDS, iterations=1)
     _record("engine torch x100 2thr", benchmark, sum(v["env_steps"] for v in summary["seeds"].values()))
     torch.set_num_threads(1)
+
+
+# Workers: a longer run, so that starting the worker processes (a fresh interpreter each,
+# ~1.5 s to import torch and numba) weighs as it does in a real run, which it is included in.
+# stop "none" keeps every shard equally long; `idle` is the workers' idle share of the wall time.
+WORKER_LEARNERS, WORKER_EPISODES = 200, 300
+
+
+def _record_workers(name: str, benchmark, summary: dict, stats: dict) -> None:
+    _record(name, benchmark, sum(v["env_steps"] for v in summary["seeds"].values()))
+    idle = 1 - sum(stats["busy"]) / (stats["workers"] * stats["wall"])
+    benchmark.extra_info.update(workers=stats["workers"], shards=stats["shards"], idle_share=idle)
+    print(f"\n{name}: {stats['workers']} workers, {stats['shards']} shards, idle share {idle:.1%}")
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_local_workers(benchmark, tmp_path, workers):
+    params = TrainParams(max_episodes=WORKER_EPISODES, stop="none", workers=workers)
+    stats: dict = {}
+
+    def run():
+        return train(1.0, list(range(WORKER_LEARNERS)), params, tmp_path, stats=stats)
+
+    summary = benchmark.pedantic(run, rounds=2, iterations=1)
+    _record_workers(f"local {workers} worker{'s' * (workers > 1)} x{WORKER_LEARNERS}", benchmark, summary, stats)
+
+
+@pytest.mark.parametrize("nodes", [1, 2])
+def test_ray_nodes(benchmark, tmp_path, nodes, monkeypatch):
+    """Ray tasks on a `ray.cluster_utils.Cluster` of `nodes` one-CPU nodes on this machine
+    (connecting to it is part of every run, starting it is not)."""
+    pytest.importorskip("ray")
+    from ray.cluster_utils import Cluster
+
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+    try:
+        for _ in range(nodes - 1):
+            cluster.add_node(num_cpus=1)
+        cluster.wait_for_nodes()
+        monkeypatch.setenv("RAY_ADDRESS", cluster.address)
+        params = TrainParams(max_episodes=WORKER_EPISODES, stop="none", executor="ray")
+        stats: dict = {}
+
+        def run():
+            return train(1.0, list(range(WORKER_LEARNERS)), params, tmp_path, stats=stats)
+
+        summary = benchmark.pedantic(run, rounds=2, iterations=1)
+        _record_workers(f"ray {nodes} node{'s' * (nodes > 1)} x{WORKER_LEARNERS}", benchmark, summary, stats)
+    finally:
+        cluster.shutdown()

@@ -477,11 +477,13 @@ def plan_chunks(n_seeds: int, params: TrainParams) -> list[int]:
 # Shards: with W > 1 workers (processes, Ray tasks) a run's seeds split into contiguous
 # shards pulled from a queue, so a worker that drew short-lived learners takes the next
 # shard while another still trains learners that run to the budget. Small shards balance
-# better; large ones batch better (a step of 100 learners together costs ~3x less per
-# learner than of 10), so: about SHARDS_PER_WORKER shards per worker, but no shard below
-# MIN_SHARD learners unless that would leave a worker without one.
+# better; large ones batch better: a batch step costs about 1.6 us per learner plus 22 us
+# per batch (benchmarks/results.md: 10 learners together 3x cheaper per learner than 1,
+# 100 another 2x), so 25 learners run at 64% of the asymptotic speed, 50 at 78%, 100 at
+# 88%. Hence about SHARDS_PER_WORKER shards per worker for balance, but none below
+# MIN_SHARD learners unless that would leave a worker without a shard.
 SHARDS_PER_WORKER = 4
-MIN_SHARD = 25
+MIN_SHARD = 100
 
 
 def plan_shards(n_seeds: int, params: TrainParams, workers: int) -> list[int]:

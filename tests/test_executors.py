@@ -62,7 +62,8 @@ def test_plan_shards_balances_and_batches():
     p = TrainParams()
     assert R.plan_shards(10, p, 1) == [10]  # one worker: the chunks of one process
     assert R.plan_shards(10, p, 2) == [5, 5]  # few learners: one shard per worker
-    assert R.plan_shards(100, p, 2) == [25] * 4  # never below MIN_SHARD while every worker has one
+    assert R.plan_shards(100, p, 2) == [50, 50]
+    assert R.plan_shards(400, p, 2) == [100] * 4  # never below MIN_SHARD while every worker has one
     assert R.plan_shards(2_000, p, 2) == [250] * 8  # SHARDS_PER_WORKER shards per worker
     cap = R.MEMORY_BUDGET // 2 // R.bytes_per_learner(p)  # each of the 2 workers holds a shard at once
     assert max(R.plan_shards(10_000, p, 2)) == cap < 1250
