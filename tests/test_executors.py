@@ -80,40 +80,44 @@ def test_two_local_workers_write_the_files_of_one_process(tmp_path, one_process,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no checkpoint, no shard directory left
 
 
-def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path, one_process):
+def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path):
+    p = P.model_copy(update={"max_episodes": 400})  # shards long enough to be killed under way
+    R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
     killed: list[int] = []
     shards = R.shard_dir(tmp_path / "run")
 
-    def kill_one(prog: R.Progress) -> None:  # once both shards have saved a checkpoint
-        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2:
+    def kill_one(prog: R.Progress) -> None:  # once both shards have saved a checkpoint, well before their end
+        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2 and prog.episode < 300:
             pid = _our_workers()[0]
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
 
     stats: dict = {}
-    R.train(1.0, SEEDS, P.model_copy(update={"workers": 2}), tmp_path / "run", progress=kill_one, stats=stats)
-    assert killed and _files(tmp_path / "run") == one_process
+    R.train(1.0, SEEDS, p.model_copy(update={"workers": 2}), tmp_path / "run", progress=kill_one, stats=stats)
+    assert killed and _files(tmp_path / "run") == _files(tmp_path / "one")
     starts = stats["starts"]  # shard -> the episodes it started at
     assert sorted(len(v) for v in starts.values()) == [1, 2], starts  # one shard re-submitted, once
     (again,) = [v for v in starts.values() if len(v) == 2]
     assert again[0] == 0 and again[1] >= 10  # from its last checkpoint, not from scratch
 
 
-def test_interrupted_sharded_run_resumes_in_one_process_to_the_same_files(tmp_path, one_process, small_shards):
+def test_interrupted_sharded_run_resumes_in_one_process_to_the_same_files(tmp_path):
+    p = P.model_copy(update={"max_episodes": 400})  # shards long enough to be stopped under way
+    R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
     out = tmp_path / "run"
 
-    def stop(prog: R.Progress) -> None:
-        if prog.episode >= 30:
+    def stop(prog: R.Progress) -> None:  # once a shard under way has saved a checkpoint
+        if prog.episode >= 30 and list(R.shard_dir(out).glob("shard-*.ckpt")):
             signal.raise_signal(signal.SIGINT)
 
     with pytest.raises(R.Interrupted) as info:
-        R.train(1.0, SEEDS, P.model_copy(update={"workers": 2}), out, progress=stop)
+        R.train(1.0, SEEDS, p.model_copy(update={"workers": 2}), out, progress=stop)
     assert info.value.checkpoint == R.checkpoint_path(out) and not out.exists()
-    assert R.read_checkpoint(R.checkpoint_path(out))["plan"] == [1] * 6
+    assert R.read_checkpoint(R.checkpoint_path(out))["plan"] == [3, 3]
     assert list(R.shard_dir(out).glob("shard-*.ckpt"))  # the shards under way saved their own
     # a run resumed under another executor (here: one process) is the same run
-    R.train(1.0, SEEDS, P.model_copy(update={"workers": 1}), out)
-    assert _files(out) == one_process
+    R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), out)
+    assert _files(out) == _files(tmp_path / "one")
     assert not R.checkpoint_path(out).exists() and not R.shard_dir(out).exists()
 
 

@@ -59,24 +59,27 @@ def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, on_cluster, one_
     assert not ray.is_initialized()  # the run connected, and disconnected
 
 
-def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_cluster, one_process):
+def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_cluster):
+    # longer shards, saved often: both are surely under way, with a checkpoint, at once
+    p = P.model_copy(update={"max_episodes": 400, "checkpoint_every": 5})
+    R.train(1.0, SEEDS, p.model_copy(update={"executor": "local", "workers": 1}), tmp_path / "one")
     cluster = on_cluster
     (worker_node,) = [n for n in cluster.worker_nodes]
     shards = R.shard_dir(tmp_path / "run")
     killed: list[bool] = []
 
     def kill_node(prog: R.Progress) -> None:  # once both shards have saved a checkpoint
-        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2:
+        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2 and prog.episode < 200:
             cluster.remove_node(worker_node, allow_graceful=False)
             killed.append(True)
             cluster.add_node(num_cpus=1)  # a node to retry on (and for later tests)
 
     stats: dict = {}
     started = time.perf_counter()
-    R.train(1.0, SEEDS, P, tmp_path / "run", progress=kill_node, stats=stats)
+    R.train(1.0, SEEDS, p, tmp_path / "run", progress=kill_node, stats=stats)
     assert killed, f"no node was killed ({time.perf_counter() - started:.0f} s)"
-    assert _files(tmp_path / "run") == one_process
+    assert _files(tmp_path / "run") == _files(tmp_path / "one")
     starts = stats["starts"]  # shard -> the episodes it (re)started at
     assert sorted(len(v) for v in starts.values()) == [1, 2], starts
     (again,) = [v for v in starts.values() if len(v) == 2]
-    assert again[0] == 0 and again[1] >= 10  # Ray's retry resumed from the shard's checkpoint
+    assert again[0] == 0 and again[1] >= 5  # Ray's retry resumed from the shard's checkpoint
