@@ -103,6 +103,9 @@ class _Sharded:
 
     def __init__(self, workers: int):
         self.workers = workers
+        # shards in one machine's memory at once (reinforce.plan_shards): all of them for
+        # local workers; a Ray task may have a node to itself, and Ray schedules by memory
+        self.per_machine = workers if self.name == "local" else 1
 
     def in_process(self, todo: list[int]) -> bool:
         return False

@@ -486,12 +486,13 @@ SHARDS_PER_WORKER = 4
 MIN_SHARD = 100
 
 
-def plan_shards(n_seeds: int, params: TrainParams, workers: int) -> list[int]:
-    """Sizes of the shards `n_seeds` learners train in with `workers` workers at once (each
-    within its share of MEMORY_BUDGET); with one worker, the chunks of `plan_chunks`."""
+def plan_shards(n_seeds: int, params: TrainParams, workers: int, per_machine: int | None = None) -> list[int]:
+    """Sizes of the shards `n_seeds` learners train in with `workers` workers at once, of
+    which `per_machine` (default: all) share one machine's MEMORY_BUDGET; with one worker,
+    the chunks of `plan_chunks`."""
     if workers <= 1:
         return plan_chunks(n_seeds, params)
-    cap = max(1, MEMORY_BUDGET // workers // bytes_per_learner(params))
+    cap = max(1, MEMORY_BUDGET // (per_machine or workers) // bytes_per_learner(params))
     size = max(-(-n_seeds // (SHARDS_PER_WORKER * workers)), min(MIN_SHARD, -(-n_seeds // workers)))
     size = max(1, min(size, cap))
     return [min(size, n_seeds - start) for start in range(0, n_seeds, size)]
@@ -868,7 +869,7 @@ def train(
         torch.set_num_threads(params.threads)
         keep_freed_memory()
         if plan is None:
-            plan = plan_shards(len(seeds), params, executor.workers)
+            plan = plan_shards(len(seeds), params, executor.workers, executor.per_machine)
         finished = _unpack_finished(saved["finished"]) if saved is not None else []
         job = RunJob(gamma, seeds, params, key, plan, ckpt, sdir)
         if executor.in_process(job.todo(finished)):

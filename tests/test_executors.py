@@ -68,6 +68,7 @@ def test_plan_shards_balances_and_batches():
     cap = R.MEMORY_BUDGET // 2 // R.bytes_per_learner(p)  # each of the 2 workers holds a shard at once
     assert max(R.plan_shards(10_000, p, 2)) == cap < 1250
     assert sum(R.plan_shards(9_999, p, 7)) == 9_999
+    assert R.plan_shards(10_000, p, 80, per_machine=1) == [100] * 100  # a cluster: batches of 100 still
     big = TrainParams(max_episodes=10**7)  # memory: each of W workers holds a shard at once
     assert max(R.plan_shards(1000, big, 4)) * R.bytes_per_learner(big) <= R.MEMORY_BUDGET // 4
 
