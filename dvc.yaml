@@ -42,6 +42,7 @@ stages:
         - cpreplicate/signals.py
         - cpreplicate/backprop.py
         - cpreplicate/reinforce.py
+        - cpreplicate/executors.py
       params:
         - train.seeds
         - train.gamma1_seeds
@@ -75,6 +76,7 @@ stages:
         - cpreplicate/signals.py
         - cpreplicate/backprop.py
         - cpreplicate/reinforce.py
+        - cpreplicate/executors.py
         - cpreplicate/stats.py
         - cpreplicate/rundata.py
         - cpreplicate/evaluate.py
