@@ -104,6 +104,7 @@ stages:
       - cpreplicate/baseline.py
       - cpreplicate/signals.py
       - cpreplicate/backprop.py
+      - cpreplicate/executors.py
       - cpreplicate/reinforce.py
       - cpreplicate/stats.py
       - cpreplicate/rundata.py

@@ -19,6 +19,8 @@ train:
   checkpoint_every: 500
   backend: torch
   dtype: float32
+  executor: local
+  workers: null  # every available core; never changes a result
 
 evaluate:
   trials: 100
