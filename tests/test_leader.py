@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from cpreplicate import formats as F
 from cpreplicate.cartpole import GYM_WINDOW
-from cpreplicate.config import Params
+from cpreplicate.config import Params, TrainParams
 from cpreplicate.errors import BadInput
 from cpreplicate.leader import REFERENCE, Job, _callback, plan, run_job, run_leader
 from cpreplicate.leaderdata import read_leader
@@ -139,6 +139,7 @@ def test_step_budget_censors_a_run():
 
 
 runner = CliRunner()
+POOL = len(TrainParams().seeds)  # the default train.seeds the leader takes its seeds from
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -146,7 +147,7 @@ runner = CliRunner()
     (["--configs", "zoo,zoo"], "more than once"),
     (["--steps", "0"], "--steps 0"),
     (["--steps", "-5"], "--steps -5"),
-    (["--n-seeds", "11"], "train.seeds has only 10"),
+    (["--n-seeds", str(POOL + 1)], f"train.seeds has only {POOL}"),
     (["--workers", "0"], "--workers"),
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(args, needle, tmp_path, monkeypatch):
