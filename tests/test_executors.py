@@ -82,13 +82,16 @@ def test_two_local_workers_write_the_files_of_one_process(tmp_path, one_process,
 
 
 def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path):
-    p = P.model_copy(update={"max_episodes": 400})  # shards long enough to be killed under way
+    # stop "none": every learner runs the whole budget, so both shards are still under way
+    # long after their first checkpoints (with "gym" and 400 episodes a loaded machine could
+    # finish them before the kill, and the test then killed nothing)
+    p = P.model_copy(update={"max_episodes": 1500, "stop": "none"})
     R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
     killed: list[int] = []
     shards = R.shard_dir(tmp_path / "run")
 
     def kill_one(prog: R.Progress) -> None:  # once both shards have saved a checkpoint, well before their end
-        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2 and prog.episode < 300:
+        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2 and prog.episode < 1000:
             pid = _our_workers()[0]
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
