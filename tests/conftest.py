@@ -160,3 +160,12 @@ def paper_dir(tmp_path: Path) -> Path:
     for t in (REPO / "paper" / "templates").glob("*.j2"):
         shutil.copy(t, d / "templates" / t.name)
     return d
+
+
+def assert_usage_error(result, *needles: str) -> None:
+    """A CLI result is bad input as promised: exit 2 and one line on stderr naming each needle."""
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])

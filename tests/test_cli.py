@@ -13,19 +13,13 @@ from cpreplicate.cli import app, parse_seeds
 from cpreplicate.config import gamma_dirname
 from cpreplicate.errors import BadInput
 
+from conftest import assert_usage_error
+
 runner = CliRunner()
 
 
 def run(*args: str):
     return runner.invoke(app, list(args))
-
-
-def assert_usage_error(result, *needles: str) -> None:
-    assert result.exit_code == 2, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
 
 
 def test_help_lists_one_command_per_stage_and_version():

@@ -18,6 +18,8 @@ from cpreplicate.cli import app
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
 
+from conftest import assert_usage_error
+
 # stop "gym" over 130 episodes: some learners solve and leave their shard, some run to the budget
 P = TrainParams(max_episodes=130, stop="gym", checkpoint_every=10)
 SEEDS = list(range(6))
@@ -156,14 +158,6 @@ def test_local_default_uses_every_available_core_and_one_process_on_one_core(mon
 runner = CliRunner()
 
 
-def _one_line_exit_2(result, *needles: str) -> None:
-    assert result.exit_code == 2, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
-
-
 @pytest.mark.parametrize("args, needles", [
     (["--workers", "0"], ["--workers", "greater than or equal to 1"]),
     (["--executor", "spark"], ["--executor", "local", "ray"]),
@@ -171,25 +165,25 @@ def _one_line_exit_2(result, *needles: str) -> None:
 ])  # fmt: skip
 def test_bad_executor_options_are_one_line(tmp_path, args, needles):
     result = runner.invoke(app, ["train", "--gamma", "1.0", "--seed", "0", "--out", str(tmp_path / "run"), *args])
-    _one_line_exit_2(result, *needles)
+    assert_usage_error(result, *needles)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_bad_executor_in_params_yaml_is_one_line(tmp_path):
     (tmp_path / "params.yaml").write_text("train:\n  workers: 0\n")
     result = runner.invoke(app, ["train", "--gamma", "1.0", "--params", str(tmp_path / "params.yaml"), "--out", str(tmp_path / "run")])
-    _one_line_exit_2(result, "train.workers")
+    assert_usage_error(result, "train.workers")
 
 
 def test_ray_not_installed_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
     result = runner.invoke(app, ["train", "--gamma", "1.0", "--seed", "0", "--executor", "ray", "--out", str(tmp_path / "run")])
-    _one_line_exit_2(result, "Ray", "not installed", "pip install 'cpreplicate[cluster]'", "--executor local")
+    assert_usage_error(result, "Ray", "not installed", "pip install 'cpreplicate[cluster]'", "--executor local")
     assert list(tmp_path.iterdir()) == []
 
 
 def test_unreachable_ray_address_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9")  # discard port: nothing listens
     result = runner.invoke(app, ["train", "--gamma", "1.0", "--seed", "0", "--executor", "ray", "--out", str(tmp_path / "run")])
-    _one_line_exit_2(result, "RAY_ADDRESS=127.0.0.1:9", "unreachable", "ray start --head")
+    assert_usage_error(result, "RAY_ADDRESS=127.0.0.1:9", "unreachable", "ray start --head")
     assert list(tmp_path.iterdir()) == []

@@ -4,7 +4,6 @@ big seed sets trained in memory-bounded chunks with the same results."""
 from __future__ import annotations
 
 import signal
-import time
 import tracemalloc
 from pathlib import Path
 
