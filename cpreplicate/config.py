@@ -67,6 +67,11 @@ def gamma_dirname(gamma: float) -> str:
     return f"gamma-{float(gamma)!r}"
 
 
+STOP_RULES = ("gym", "ema", "ema-2017", "perfect-100")
+"""The stop rules a learner's run records (reinforce.RuleState): the first episode at which
+each fires, and with stop none or all a snapshot of the policy then."""
+
+
 class _Block(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False,
                               use_attribute_docstrings=True)
@@ -106,10 +111,16 @@ class TrainParams(_Block):
     """Dropout after the hidden layer; 0 as in the paper."""
     max_episodes: int = Field(10_000, ge=1)
     """Episode budget per learner (the length of the paper's Figure 5 runs)."""
-    stop: Literal["gym", "ema", "none"] = "gym"
+    discount_weights: bool = False
+    """Weight step t's term of Eq. 23 by gamma^t, as the policy-gradient theorem has it
+    (the PyTorch example, and so the default, leave it out)."""
+    stop: Literal[(*STOP_RULES, "none", "all")] = "gym"
     """When a learner stops learning: gym (trailing 100-episode mean >= 195, the rule the
     paper cites as "solved"), ema (running reward 0.05 R + 0.95 running, from 10, > 195; the
-    PyTorch example's rule), none (always the full max_episodes)."""
+    PyTorch example's rule in February 2019), ema-2017 (running = 0.99 running + 0.01 t with
+    t = steps - 1, from 10, > 195; the example's rule from 2017), perfect-100 (100
+    consecutive 200-step episodes); none (always the full max_episodes) and all (once every
+    one of those rules has fired) also save each rule's policy when it first fires."""
     threads: int = Field(1, ge=1)
     """torch/BLAS threads. 1 is fastest for a 4-128-2 network and keeps results bit-stable."""
     checkpoint_every: int = Field(500, ge=1)

@@ -1,6 +1,6 @@
 """Where a run's shards of seeds train: this process, local worker processes, or Ray tasks.
 
-A learner's run depends only on (gamma, its seed, the settings): `reinforce` pins solo ==
+A learner's run depends only on its seed and its settings (gamma among them): `reinforce` pins solo ==
 batch bit for bit. So a run's seeds split into shards (`reinforce.plan_shards`, contiguous
 ranges of the sorted seeds) that train anywhere, and their learners merge into exactly the
 files one process writes. The executor and the worker count are not part of a run's
@@ -164,8 +164,8 @@ class _Run:
             episode=min(p[0] for p in live),
             max_episodes=self.job.params.max_episodes,
             active=sum(p[1] for p in live),
-            solved=sum(f.stopped in ("ema", "gym") for f in fin) + sum(p[2] for p in live),
-            total=len(self.job.seeds),
+            solved=sum(f.stopped in R.SOLVED_STOPS for f in fin) + sum(p[2] for p in live),
+            total=len(self.job.specs),
             recent_mean=(sum(f.running for f in fin) + sum(p[3] for p in live)) / n,
             chunk=len(self.job.plan) - len(self.job.todo(fin)),
             chunks=len(self.job.plan),
@@ -179,7 +179,7 @@ class _Run:
 
 def _progress_of(k: int, batch: R.Batch) -> tuple:
     ours = batch.learners
-    return (batch.episode, len(batch.active), sum(l.stopped in ("ema", "gym") for l in ours),
+    return (batch.episode, len(batch.active), sum(l.stopped in R.SOLVED_STOPS for l in ours),
             sum(l.running for l in ours), len(ours))
 
 
@@ -189,7 +189,7 @@ def _shard_state(job: R.RunJob, k: int, data: bytes | None) -> dict | None:
         return None
     path = R.shard_path(job.sdir, k)
     blob = R.parse_checkpoint(path, data, R._SHARD_KEYS)
-    if blob["config"] != job.key or blob["shard"] != k or blob["seeds"] != job.shard_seeds(k):
+    if blob["config"] != job.key or blob["shard"] != k or blob["learners"] != job.shard_blob(k, None)["learners"]:
         raise R._corrupt(path, "it is not a shard of the run checkpoint beside it")
     return blob["batch"]
 
@@ -364,7 +364,7 @@ def _worker_main() -> None:  # pragma: no cover - runs in a worker process
                     stop[0] = _recv(conn)[0] == "stop"
                 return stop[0]
 
-            result = R.run_shard(job.gamma, job.shard_seeds(k), job.params, state, save, report, should_stop)
+            result = R.run_shard(job.shard_specs(k), job.params, state, save, report, should_stop, job.bounds()[k])
         except BaseException as exc:  # noqa: BLE001 - the driver re-raises it
             _send(conn, ("error", k, exc if _picklable(exc) else RuntimeError(f"{type(exc).__name__}: {exc}")))
             return
@@ -480,7 +480,7 @@ def _ray_shard(job: R.RunJob, k: int, store, fingerprint: str):  # pragma: no co
             flags["last"] = now
             flags["stop"] |= ray.get(store.report.remote(k, _progress_of(k, batch)))
 
-    result = R.run_shard(job.gamma, job.shard_seeds(k), job.params, state, save, report, lambda: flags["stop"])
+    result = R.run_shard(job.shard_specs(k), job.params, state, save, report, lambda: flags["stop"], job.bounds()[k])
     return k, result, time.perf_counter() - started
 
 

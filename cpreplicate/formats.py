@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
-from cpreplicate.config import CONTROLLER_NAMES, EVAL_MODES, TrainParams, check_gamma
+from cpreplicate.config import CONTROLLER_NAMES, EVAL_MODES, STOP_RULES, TrainParams, check_gamma
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_json_atomic
 
@@ -31,11 +31,13 @@ from cpreplicate.files import write_json_atomic
 EvalMode = Literal[EVAL_MODES]
 
 DIVERGED = "diverged"
-STOPPED = ("gym", "ema", "max_episodes", DIVERGED, "max_steps")
-"""Why a learner stopped: Gym's rule met, the EMA rule met, the episode budget used up, or
-its parameters became non-finite (then policy.pt holds its last finite parameters); or, for
-the leader stage's stable-baselines3 runs only, the environment-step budget used up."""
-Stopped = Literal["gym", "ema", "max_episodes", "diverged", "max_steps"]
+STOPPED = (*STOP_RULES, "all", "max_episodes", DIVERGED, "max_steps")
+"""Why a learner stopped: its stop rule met (config.STOP_RULES), every rule met (stop all),
+the episode budget used up, or its parameters became non-finite (then policy.pt holds its
+last finite parameters); or, for the leader stage's stable-baselines3 runs only, the
+environment-step budget used up."""
+Stopped = Literal[STOPPED]
+StopRule = Literal[STOP_RULES]
 
 # --- CSV files ---------------------------------------------------------------------------
 
@@ -51,6 +53,13 @@ SUMMARY_NAME = "summary.json"
 TIMING_NAME = "timing.json"
 CURVES_NAME = "curves.csv"
 POLICY_NAME = "policy.pt"
+
+
+def snapshot_name(rule: str) -> str:
+    """seed-<N>/policy-<rule>.pt: the policy when stop rule `rule` first fired (stop none or all)."""
+    return f"policy-{rule}.pt"
+
+
 METRICS_NAME = "metrics.json"
 RETURNS_NAME = "returns.csv"
 MANIFEST_NAME = "manifest.json"
@@ -105,7 +114,9 @@ class TrainSeed(_Format):
     env_steps: NonNegInt
     """Environment steps over all its episodes: the sum of its curves.csv steps."""
     stopped: Stopped
-    """Why it stopped: gym, ema, max_episodes or diverged."""
+    """Why it stopped: a stop rule (gym, ema, ema-2017, perfect-100), all, max_episodes or diverged."""
+    stops: dict[StopRule, PosInt | None]
+    """Per stop rule, the 1-based episode after which it first held; null if never."""
 
     @model_validator(mode="after")
     def _consistent(self) -> "TrainSeed":
@@ -120,8 +131,19 @@ class TrainSeed(_Format):
             raise ValueError(f"env_steps {self.env_steps} is impossible for {n} episodes of 1..{MAX_STEPS} steps")
         if self.stopped == "gym" and self.solved_gym is None:
             raise ValueError("stopped is 'gym' but solved_gym is null")
-        if self.stopped == "ema" and self.solved_ema is None:
-            raise ValueError("stopped is 'ema' but solved_ema is null")
+        if set(self.stops) != set(STOP_RULES):
+            raise ValueError(f"stops must have exactly the keys {', '.join(STOP_RULES)}")
+        for rule, at in self.stops.items():
+            if at is not None and at > n:
+                raise ValueError(f"stops.{rule} {at} is after the last episode {n}")
+        if self.stops["gym"] != (None if self.solved_gym is None else self.solved_gym + GYM_WINDOW):
+            raise ValueError(f"stops.gym {self.stops['gym']} disagrees with solved_gym {self.solved_gym}")
+        if self.stops["ema"] != self.solved_ema:
+            raise ValueError(f"stops.ema {self.stops['ema']} disagrees with solved_ema {self.solved_ema}")
+        if self.stopped in STOP_RULES and self.stops[self.stopped] != n:
+            raise ValueError(f"stopped is {self.stopped!r} but stops.{self.stopped} is not the last episode {n}")
+        if self.stopped == "all" and (None in self.stops.values() or max(self.stops.values()) != n):
+            raise ValueError("stopped is 'all' but not every rule fired by the last episode")
         return self
 
 

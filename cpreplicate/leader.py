@@ -258,10 +258,11 @@ def versions() -> dict[str, str]:
 
 
 def _seed_summary(steps: list[int], stopped: str) -> dict:
-    from cpreplicate.reinforce import ema_solved_at, first_perfect, gym_solved_at
+    from cpreplicate.reinforce import ema_solved_at, first_perfect, gym_solved_at, stop_episodes
 
     return {"episodes": len(steps), "solved_gym": gym_solved_at(steps), "solved_ema": ema_solved_at(steps),
-            "first_perfect": first_perfect(steps), "env_steps": int(sum(steps)), "stopped": stopped}
+            "first_perfect": first_perfect(steps), "env_steps": int(sum(steps)), "stopped": stopped,
+            "stops": stop_episodes(steps)}
 
 
 def build_outputs(config: str, jobs: list[Job], results: list[RunResult], workers: int, load: list[float],

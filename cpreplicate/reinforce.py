@@ -33,6 +33,7 @@ import functools
 import hashlib
 import io
 import itertools
+import json
 import math
 import os
 import platform
@@ -51,9 +52,9 @@ from cpreplicate import physics
 from cpreplicate.backprop import PARAM_SHAPES, discounted_returns
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate import formats as F
-from cpreplicate.config import TrainParams, check_gamma, check_seeds
+from cpreplicate.config import STOP_RULES, TrainParams, check_gamma, check_seeds
 from cpreplicate.errors import BadInput
-from cpreplicate.files import check_output_dir, staged_dir, write_bytes_atomic, write_json_atomic
+from cpreplicate.files import check_output_dir, staged_dir, write_bytes_atomic
 from cpreplicate.signals import InterruptFlag
 
 HIDDEN = 128
@@ -274,24 +275,41 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
 # --------------------------------------------------------------------------------------
 # 4. Update: Eq. 3 returns, Eq. 23 loss, one optimizer step per learner
 # --------------------------------------------------------------------------------------
-def episode_returns(mask: np.ndarray, gamma: float, normalize: bool) -> np.ndarray:
+def episode_returns(mask: np.ndarray, gamma: float, normalize: bool, discount_weights: bool = False) -> np.ndarray:
     """G_t of Eq. 3 for reward 1 on every real step (float64, zero on padding), optionally
     standardised per episode as the PyTorch example does: (G - mean) / (std + eps) with
-    the unbiased std (std := 0 for a one-step episode)."""
+    the unbiased std (std := 0 for a one-step episode), and optionally weighted by gamma^t,
+    the factor the policy-gradient theorem puts before step t's term of Eq. 23."""
     t = int(mask.sum(axis=1).max())  # the recursion need not run over the padding
     g = np.zeros(mask.shape)
     g[:, :t] = discounted_returns(mask[:, :t].astype(np.float64), gamma, mask[:, :t])
-    if not normalize:
-        return g
-    # Sums over time are the last entry of a cumulative sum: that adds step after step in
-    # order whatever the batch size. (`sum` does not: numpy sums pairwise when the summed
-    # axis is its inner loop, which it is for a batch of one, so a learner alone and in a
-    # batch would get different float64 returns.) Trailing padding adds exact zeros.
-    n = mask.sum(axis=1)
-    mean = np.cumsum(g, axis=1)[:, -1] / n
-    dev = (g - mean[:, None]) * mask
-    std = np.sqrt(np.cumsum(dev * dev, axis=1)[:, -1] / np.maximum(n - 1, 1))
-    return np.where(mask, (g - mean[:, None]) / (std[:, None] + EPS), 0.0)
+    if normalize:
+        # Sums over time are the last entry of a cumulative sum: that adds step after step in
+        # order whatever the batch size. (`sum` does not: numpy sums pairwise when the summed
+        # axis is its inner loop, which it is for a batch of one, so a learner alone and in a
+        # batch would get different float64 returns.) Trailing padding adds exact zeros.
+        n = mask.sum(axis=1)
+        mean = np.cumsum(g, axis=1)[:, -1] / n
+        dev = (g - mean[:, None]) * mask
+        std = np.sqrt(np.cumsum(dev * dev, axis=1)[:, -1] / np.maximum(n - 1, 1))
+        g = np.where(mask, (g - mean[:, None]) / (std[:, None] + EPS), 0.0)
+    if discount_weights:
+        g = g * np.float64(gamma) ** np.arange(mask.shape[1])
+    return g
+
+
+def batch_returns(mask: np.ndarray, choices: list["Choices"]) -> np.ndarray:
+    """`episode_returns` of each learner under its own choices (gamma, standardisation,
+    gamma^t), computed per group of learners that share them: each row depends on its own
+    episode alone, so the grouping changes no bit."""
+    kinds = [(c.gamma, c.normalize_returns, c.discount_weights) for c in choices]
+    if len(set(kinds)) == 1:
+        return episode_returns(mask, *kinds[0])
+    out = np.zeros(mask.shape)
+    for kind in dict.fromkeys(kinds):
+        rows = np.flatnonzero([k == kind for k in kinds])
+        out[rows] = episode_returns(mask[rows], *kind)
+    return out
 
 
 def loss_torch(rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
@@ -385,34 +403,123 @@ def first_perfect(steps: list[int] | np.ndarray) -> int | None:
     return int(hits[0]) + 1 if hits.size else None
 
 
+PERFECT_RUN = 100  # perfect-100: this many 200-step episodes in a row
+
+
+@dataclass
+class RuleState:
+    """The stop rules (config.STOP_RULES) over one learner's episodes so far: their running
+    statistics and, per rule, the 1-based episode after which it first held (its update
+    done). One implementation serves training and `stop_episodes`."""
+
+    running: float = 10.0  # ema: 0.05 R + 0.95 running, from 10
+    running_2017: float = 10.0  # ema-2017: 0.99 running + 0.01 t, t = R - 1 (the last step's index)
+    window: int = 0  # gym: the sum of the last GYM_WINDOW episode lengths (exact integers)
+    perfect_run: int = 0  # perfect-100: 200-step episodes in a row, to the latest
+    fired: dict[str, int] = field(default_factory=dict)
+
+    def update(self, steps: list[int]) -> list[str]:
+        """Account for the latest episode, `steps[-1]`; returns the rules that first fire now."""
+        length, n = steps[-1], len(steps)
+        self.running = 0.05 * length + 0.95 * self.running
+        self.running_2017 = 0.99 * self.running_2017 + 0.01 * (length - 1)
+        self.window += length - (steps[-1 - GYM_WINDOW] if n > GYM_WINDOW else 0)
+        self.perfect_run = self.perfect_run + 1 if length >= MAX_STEPS else 0
+        holds = {
+            "gym": n >= GYM_WINDOW and self.window >= GYM_WINDOW * SOLVE_THRESHOLD,
+            "ema": self.running > SOLVE_THRESHOLD,
+            "ema-2017": self.running_2017 > SOLVE_THRESHOLD,
+            "perfect-100": self.perfect_run >= PERFECT_RUN,
+        }
+        new = [r for r in STOP_RULES if holds[r] and r not in self.fired]
+        for r in new:
+            self.fired[r] = n
+        return new
+
+    def state(self) -> dict:
+        return {"running": self.running, "running_2017": self.running_2017, "window": self.window,
+                "perfect_run": self.perfect_run, "fired": dict(self.fired)}
+
+
+def stop_episodes(steps: list[int] | np.ndarray) -> dict[str, int | None]:
+    """Per stop rule, the 1-based episode of `steps` after which it first holds (None: never)."""
+    rules, seen = RuleState(), []
+    for length in np.asarray(steps).tolist():
+        seen.append(int(length))
+        rules.update(seen)
+    return {r: rules.fired.get(r) for r in STOP_RULES}
+
+
+@dataclass(frozen=True)
+class Choices:
+    """The train choices that may differ between the learners of one batch. The rest of
+    TrainParams (dtype, dropout, backend, stop, max_episodes) is the batch's own."""
+
+    gamma: float
+    optimizer: str
+    lr: float
+    normalize_returns: bool
+    discount_weights: bool
+
+    @classmethod
+    def of(cls, gamma: float, p: TrainParams) -> "Choices":
+        return cls(float(gamma), p.optimizer, p.lr, p.normalize_returns, p.discount_weights)
+
+    def plain(self) -> list:
+        return [self.gamma, self.optimizer, self.lr, self.normalize_returns, self.discount_weights]
+
+
+CHOICE_KEYS = ("optimizer", "lr", "normalize_returns", "discount_weights")  # TrainParams fields in Choices
+Spec = tuple[int, Choices]  # one learner: its seed and its choices
+
+
+def specs_of(gamma: float, seeds: list[int], params: TrainParams) -> list[Spec]:
+    """The learners of `train(gamma, seeds, params, ...)`."""
+    return [(int(s), Choices.of(gamma, params)) for s in seeds]
+
+
 @dataclass
 class Learner:
-    """Book-keeping of one seed: its curve, its running reward, whether it still learns."""
+    """Book-keeping of one seed: its curve, its stop rules, whether it still learns."""
 
     seed: int
     streams: Streams
+    choices: Choices
     steps: list[int] = field(default_factory=list)
-    running: float = 10.0
-    stopped: str | None = None  # "ema", "gym", "max_episodes" or "diverged"
+    rules: RuleState = field(default_factory=RuleState)
+    stopped: str | None = None  # a stop rule, "all", "max_episodes" or "diverged"
 
-    def record(self, length: int, stop: str) -> None:
+    @property
+    def running(self) -> float:
+        return self.rules.running
+
+    def record(self, length: int, stop: str) -> list[str]:
+        """Account for an episode of `length` steps; returns the rules that first fired."""
         self.steps.append(length)
-        self.running = 0.05 * length + 0.95 * self.running
-        if stop == "ema" and self.running > SOLVE_THRESHOLD:
-            self.stopped = "ema"
-        elif stop == "gym" and len(self.steps) >= GYM_WINDOW and sum(self.steps[-GYM_WINDOW:]) >= GYM_WINDOW * SOLVE_THRESHOLD:
-            self.stopped = "gym"
+        new = self.rules.update(self.steps)
+        if stop in self.rules.fired:
+            self.stopped = stop
+        elif stop == "all" and len(self.rules.fired) == len(STOP_RULES):
+            self.stopped = "all"
+        return new
+
+
+SOLVED_STOPS = (*STOP_RULES, "all")  # stops that mean a learner met its rule (for progress)
+SNAPSHOT_STOPS = ("none", "all")  # stops under which every rule's firing saves the policy
 
 
 @dataclass
 class Finished:
     """What the output files need of a learner that has stopped learning."""
 
+    index: int  # its place in the run's learners (seeds repeat when runs train together)
     seed: int
     steps: np.ndarray  # int16: the length of every episode it played
     stopped: str
     running: float
     row: torch.Tensor  # (ROW,) its final parameters
+    fired: dict[str, int] = field(default_factory=dict)  # rule -> 1-based episode it first fired
+    snapshots: dict[str, torch.Tensor] = field(default_factory=dict)  # rule -> parameters then (stop none/all)
 
 
 @dataclass
@@ -542,7 +649,7 @@ def _config_key(gamma: float, seeds: list[int], p: TrainParams) -> dict:
 # torch.load(weights_only=True) reads without running any code the file could name.
 CHECKPOINT_MAGIC = b"cpreplicate checkpoint 2\n"
 _CHECKPOINT_KEYS = {"config", "plan", "chunk", "finished", "batch"}
-_SHARD_KEYS = {"config", "shard", "seeds", "batch"}  # a shard checkpoint (shard_path)
+_SHARD_KEYS = {"config", "shard", "learners", "batch"}  # a shard checkpoint (shard_path)
 
 
 def checkpoint_bytes(blob: dict) -> bytes:
@@ -593,7 +700,7 @@ def parse_checkpoint(path: Path, data: bytes, keys: set[str] = _CHECKPOINT_KEYS)
     return blob
 
 
-def resumable_checkpoint(ckpt: Path, key: dict, resume: bool, fresh: bool) -> dict | None:
+def resumable_checkpoint(ckpt: Path, key: dict, resume: bool, fresh: bool, n_learners: int) -> dict | None:
     """The checkpoint to resume from, or None to start over. A checkpoint is an
     interrupted run's only copy, so one that cannot be resumed stops the run (BadInput)
     rather than being overwritten, unless `fresh` says to discard it."""
@@ -610,7 +717,7 @@ def resumable_checkpoint(ckpt: Path, key: dict, resume: bool, fresh: bool) -> di
             f"a checkpoint of another configuration exists at {ckpt}; resume with the same settings, "
             "or delete it / pass --fresh to start over"
         )
-    if sum(saved["plan"]) != len(key["seeds"]) or not 0 <= saved["chunk"] <= len(saved["plan"]):
+    if sum(saved["plan"]) != n_learners or not 0 <= saved["chunk"] <= len(saved["plan"]):
         raise _corrupt(ckpt, "its seed batches do not match its seeds")
     return saved
 
@@ -625,7 +732,7 @@ def check_shard_dir(sdir: Path, ckpt: Path, saved: dict | None, fresh: bool) -> 
         )
 
 
-def shard_states(sdir: Path, key: dict, plan: list[int], seeds: list[int]) -> dict[int, dict]:
+def shard_states(sdir: Path, key: dict, plan: list[int], learners: list[list]) -> dict[int, dict]:
     """The saved batch state of every shard that has a checkpoint in `sdir`, by shard index;
     BadInput (corrupt) for a file that is not exactly one of this run's shards."""
     if not sdir.is_dir():
@@ -636,7 +743,7 @@ def shard_states(sdir: Path, key: dict, plan: list[int], seeds: list[int]) -> di
         blob = read_checkpoint(path, _SHARD_KEYS)
         k = blob["shard"]
         if blob["config"] != key or not isinstance(k, int) or not 0 <= k < len(plan) or path != shard_path(sdir, k) \
-                or blob["seeds"] != seeds[bounds[k] : bounds[k + 1]]:
+                or blob["learners"] != learners[bounds[k] : bounds[k + 1]]:
             raise _corrupt(path, "it is not a shard of the run checkpoint beside it")
         states[k] = blob["batch"]
     return states
@@ -649,25 +756,44 @@ def newest_state(*states: dict | None) -> dict | None:
     return max(found, key=lambda s: s["episode"]) if found else None
 
 
-def run_shard(gamma: float, seeds: list[int], params: TrainParams, state: dict | None, save, report, should_stop):
+def run_shard(specs: list[Spec], params: TrainParams, state: dict | None, save, report, should_stop, offset: int = 0):
     """Train one shard (a Batch) to its end, as a worker does. `state`: where to resume (None:
     from scratch); `save(state)` stores a checkpoint (every checkpoint_every episodes);
     `report(batch)` after each episode; `should_stop()` polled before each episode: then
-    the shard is saved and None returned. Returns `_pack_finished` of its learners."""
-    batch = Batch.restore(state, seeds, params) if state is not None else Batch.start(seeds, params)
+    the shard is saved and None returned. Returns `_pack_finished` of its learners, whose
+    indices in the run start at `offset`."""
+    batch = Batch.restore(state, specs, params) if state is not None else Batch.start(specs, params)
     unsaved = False
     while batch.learning(params):
         if should_stop():
             if unsaved:
                 save(batch.state())
             return None
-        batch.play_and_learn(gamma, params)
+        batch.play_and_learn(params)
         unsaved = True
         if batch.episode % params.checkpoint_every == 0 and batch.active:
             save(batch.state())
             unsaved = False
         report(batch)
-    return _pack_finished(batch.finished(), getattr(torch, params.dtype))
+    return _pack_finished(batch.finished(offset), getattr(torch, params.dtype))
+
+
+def _pack_rows(rows: list[torch.Tensor], dtype: torch.dtype) -> torch.Tensor:
+    return torch.stack(rows) if rows else torch.zeros((0, ROW), dtype=dtype)
+
+
+def _pack_snapshots(owners: list[int], snapshots: list[dict[str, torch.Tensor]], dtype: torch.dtype) -> dict:
+    """Rule snapshots of many learners as plain data: owner, rule and row per snapshot."""
+    flat = [(o, r, row) for o, snap in zip(owners, snapshots) for r, row in snap.items()]
+    return {"owner": [o for o, _, _ in flat], "rule": [r for _, r, _ in flat],
+            "rows": _pack_rows([row for _, _, row in flat], dtype)}
+
+
+def _unpack_snapshots(packed: dict) -> dict[int, dict[str, torch.Tensor]]:
+    out: dict[int, dict[str, torch.Tensor]] = {}
+    for o, r, row in zip(packed["owner"], packed["rule"], packed["rows"]):
+        out.setdefault(o, {})[r] = row
+    return out
 
 
 def _pack_curves(curves: list) -> dict:
@@ -683,113 +809,166 @@ def _unpack_curves(packed: dict) -> list[np.ndarray]:
 
 def _pack_finished(finished: list[Finished], dtype: torch.dtype) -> dict:
     return {
+        "index": [f.index for f in finished],
         "seeds": [f.seed for f in finished],
         "stopped": [f.stopped for f in finished],
         "running": [f.running for f in finished],
-        "rows": torch.stack([f.row for f in finished]) if finished else torch.zeros((0, ROW), dtype=dtype),
+        "fired": [dict(f.fired) for f in finished],
+        "rows": _pack_rows([f.row for f in finished], dtype),
+        "snapshots": _pack_snapshots([f.index for f in finished], [f.snapshots for f in finished], dtype),
         **_pack_curves([f.steps for f in finished]),
     }
 
 
 def _unpack_finished(packed: dict) -> list[Finished]:
-    curves = _unpack_curves(packed)
+    curves, snaps = _unpack_curves(packed), _unpack_snapshots(packed["snapshots"])
     return [
-        Finished(seed, steps, stopped, running, row)
-        for seed, steps, stopped, running, row in zip(packed["seeds"], curves, packed["stopped"], packed["running"], packed["rows"])
+        Finished(i, seed, steps, stopped, running, row, fired, snaps.get(i, {}))
+        for i, seed, steps, stopped, running, row, fired in zip(
+            packed["index"], packed["seeds"], curves, packed["stopped"], packed["running"], packed["rows"], packed["fired"])
     ]
 
 
 # --------------------------------------------------------------------------------------
 # One batch of learners
 # --------------------------------------------------------------------------------------
-class Batch:
-    """The learners of one chunk of seeds. Each active learner's parameters are one row
-    of `param` (in `active` order), with one optimizer over the matrix; a learner that
-    stops leaves both, its final parameters kept in `final_rows`."""
+@dataclass
+class Group:
+    """The active learners of a batch that share an optimizer and step size: their rows of
+    one parameter matrix (in `active` order) and one optimizer over it."""
 
-    def __init__(self, learners: list[Learner], final_rows: torch.Tensor, param: torch.Tensor, opt, active: list[int], episode: int):
-        self.learners, self.final_rows, self.param, self.opt = learners, final_rows, param, opt
-        self.active, self.episode = active, episode
+    optimizer: str
+    lr: float
+    param: torch.Tensor
+    opt: torch.optim.Optimizer
+    active: list[int]  # learner indices, row by row
 
     @classmethod
-    def start(cls, seeds: list[int], params: TrainParams) -> "Batch":
-        learners = [Learner(s, Streams.for_seed(s)) for s in seeds]
-        rows = torch.stack([initial_row(l.streams.init_seed) for l in learners]).to(getattr(torch, params.dtype))
+    def start(cls, optimizer: str, lr: float, rows: torch.Tensor, active: list[int]) -> "Group":
         param = rows.clone()
-        return cls(learners, rows, param, make_optimizer(params.optimizer, param, params.lr), list(range(len(seeds))), 0)
-
-    @classmethod
-    def restore(cls, state: dict, seeds: list[int], params: TrainParams) -> "Batch":
-        learners = [Learner(s, Streams.for_seed(s)) for s in seeds]
-        for l, st, steps in zip(learners, state["learners"], _unpack_curves(state["curves"])):
-            l.steps, l.running, l.stopped = steps.tolist(), st["running"], st["stopped"]
-            l.streams.restore(st["streams"])
-        param = state["param"].clone()
-        opt = make_optimizer(params.optimizer, param, params.lr)
-        opt.load_state_dict(state["optimizer"])
-        return cls(learners, state["final_rows"], param, opt, list(state["active"]), state["episode"])
+        return cls(optimizer, lr, param, make_optimizer(optimizer, param, lr), active)
 
     def state(self) -> dict:
+        return {"optimizer": self.optimizer, "lr": self.lr, "active": list(self.active),
+                "param": self.param.detach(), "state": self.opt.state_dict()}
+
+    @classmethod
+    def restore(cls, st: dict) -> "Group":
+        param = st["param"].clone()
+        opt = make_optimizer(st["optimizer"], param, st["lr"])
+        opt.load_state_dict(st["state"])
+        return cls(st["optimizer"], st["lr"], param, opt, list(st["active"]))
+
+    def compact(self, keep: list[int]) -> None:
+        """Keep rows `keep` only (stopped learners leave the matrix and the optimizer state)."""
+        new = self.param.detach()[keep].clone()
+        new_opt = make_optimizer(self.optimizer, new, self.lr)
+        old_state = self.opt.state.get(self.param, {})
+        if old_state:
+            new_opt.state[new] = {
+                k: (v[keep].clone() if torch.is_tensor(v) and v.ndim > 0 else v.clone() if torch.is_tensor(v) else v)
+                for k, v in old_state.items()
+            }
+        self.param, self.opt = new, new_opt
+        self.active = [self.active[j] for j in keep]
+
+
+class Batch:
+    """The learners of one shard. Learners that differ in their Choices train together:
+    one rollout and one gradient for all, then each Group's optimizer steps its rows (a
+    learner's result never depends on its batch-mates: see the module docstring). A
+    learner that stops leaves its group, its final parameters kept in `final_rows`."""
+
+    def __init__(self, learners: list[Learner], final_rows: torch.Tensor, groups: list[Group], episode: int,
+                 snapshots: dict[int, dict[str, torch.Tensor]] | None = None):
+        self.learners, self.final_rows, self.groups, self.episode = learners, final_rows, groups, episode
+        self.snapshots = snapshots if snapshots is not None else {}  # learner -> rule -> parameters when it fired
+
+    @property
+    def active(self) -> list[int]:
+        return [i for g in self.groups for i in g.active]
+
+    @classmethod
+    def start(cls, specs: list[Spec], params: TrainParams) -> "Batch":
+        learners = [Learner(s, Streams.for_seed(s), c) for s, c in specs]
+        rows = torch.stack([initial_row(l.streams.init_seed) for l in learners]).to(getattr(torch, params.dtype))
+        members: dict[tuple[str, float], list[int]] = {}
+        for i, l in enumerate(learners):
+            members.setdefault((l.choices.optimizer, l.choices.lr), []).append(i)
+        groups = [Group.start(opt, lr, rows[idx], idx) for (opt, lr), idx in members.items()]
+        return cls(learners, rows, groups, 0)
+
+    @classmethod
+    def restore(cls, state: dict, specs: list[Spec], params: TrainParams) -> "Batch":
+        learners = [Learner(s, Streams.for_seed(s), c) for s, c in specs]
+        for l, st, steps in zip(learners, state["learners"], _unpack_curves(state["curves"])):
+            l.steps, l.stopped = steps.tolist(), st["stopped"]
+            l.rules = RuleState(**st["rules"])
+            l.streams.restore(st["streams"])
+        groups = [Group.restore(g) for g in state["groups"]]
+        return cls(learners, state["final_rows"], groups, state["episode"], _unpack_snapshots(state["snapshots"]))
+
+    def state(self) -> dict:
+        owners = sorted(self.snapshots)
         return {
             "episode": self.episode,
-            "active": self.active,
             "final_rows": self.final_rows,
-            "param": self.param.detach(),
-            "optimizer": self.opt.state_dict(),
-            "learners": [{"running": l.running, "stopped": l.stopped, "streams": l.streams.state()} for l in self.learners],
+            "groups": [g.state() for g in self.groups],
+            "learners": [{"rules": l.rules.state(), "stopped": l.stopped, "streams": l.streams.state()} for l in self.learners],
             "curves": _pack_curves([l.steps for l in self.learners]),
+            "snapshots": _pack_snapshots(owners, [self.snapshots[o] for o in owners], self.final_rows.dtype),
         }
 
     def learning(self, params: TrainParams) -> bool:
         return bool(self.active) and self.episode < params.max_episodes
 
-    def play_and_learn(self, gamma: float, params: TrainParams) -> None:
+    def play_and_learn(self, params: TrainParams) -> None:
         """Algorithm 2's loop body for every active learner: play one episode, update once."""
-        batch = [self.learners[i] for i in self.active]
+        active = self.active
+        batch = [self.learners[i] for i in active]
+        rows = self.groups[0].param.detach() if len(self.groups) == 1 else torch.cat([g.param.detach() for g in self.groups])
         with torch.no_grad():
-            ep = rollout(self.param.detach().numpy(), [l.streams for l in batch], params.dropout, np.dtype(params.dtype))
-        returns = episode_returns(ep.mask, gamma, params.normalize_returns)
-        before = self.param.detach().clone()  # the last finite parameters, should this step diverge
-        self.param.grad = compute_gradient(params.backend, self.param, ep, returns)
-        self.opt.step()
+            ep = rollout(rows.numpy(), [l.streams for l in batch], params.dropout, np.dtype(params.dtype))
+        returns = batch_returns(ep.mask, [l.choices for l in batch])
+        before = rows.clone()  # the last finite parameters, should this step diverge
+        grad = compute_gradient(params.backend, rows, ep, returns)
+        start = 0
+        for g in self.groups:
+            g.param.grad = grad[start : start + len(g.active)]
+            g.opt.step()
+            start += len(g.active)
         self.episode += 1
+        after = self.groups[0].param.detach() if len(self.groups) == 1 else torch.cat([g.param.detach() for g in self.groups])
         # A learner whose update left a non-finite parameter has diverged: it can learn no
         # more, and it keeps the parameters it played its last episode with. The test is
         # per row, so the other learners go on exactly as they would have alone.
-        diverged = (~np.isfinite(self.param.detach().numpy()).all(axis=1)).tolist()  # numpy: ~10x faster here
-        for l, length, bad in zip(batch, ep.lengths.tolist(), diverged):
-            l.record(int(length), params.stop)
+        diverged = (~np.isfinite(after.numpy()).all(axis=1)).tolist()  # numpy: ~10x faster here
+        snapshot = params.stop in SNAPSHOT_STOPS
+        for j, (i, l, length, bad) in enumerate(zip(active, batch, ep.lengths.tolist(), diverged)):
+            fired = l.record(int(length), params.stop)
             if bad:
                 l.stopped = "diverged"
             elif l.stopped is None and self.episode >= params.max_episodes:
                 l.stopped = "max_episodes"
-        done = [j for j, l in enumerate(batch) if l.stopped is not None]
-        if done:
-            with torch.no_grad():
-                for j in done:
-                    self.final_rows[self.active[j]] = before[j] if diverged[j] else self.param[j].detach()
-            keep = [j for j in range(len(batch)) if batch[j].stopped is None]
-            self.active = [self.active[j] for j in keep]
-            self.param, self.opt = _compact(self.param, self.opt, keep, params)
+            if snapshot and fired:
+                row = (before if bad else after)[j].clone()
+                self.snapshots.setdefault(i, {}).update({r: row for r in fired})
+            if l.stopped is not None:
+                self.final_rows[i] = (before if bad else after)[j]
+        if any(l.stopped is not None for l in batch):
+            for g in self.groups:
+                keep = [j for j, i in enumerate(g.active) if self.learners[i].stopped is None]
+                if len(keep) < len(g.active):
+                    g.compact(keep)
+            self.groups = [g for g in self.groups if g.active]
 
-    def finished(self) -> list[Finished]:
+    def finished(self, offset: int = 0) -> list[Finished]:
+        """Every learner, as Finished; `offset`: the index of this batch's first learner in its run."""
         return [
-            Finished(l.seed, np.asarray(l.steps, dtype=np.int16), l.stopped, l.running, self.final_rows[i])
+            Finished(offset + i, l.seed, np.asarray(l.steps, dtype=np.int16), l.stopped, l.running, self.final_rows[i],
+                     dict(l.rules.fired), self.snapshots.get(i, {}))
             for i, l in enumerate(self.learners)
         ]
-
-
-def _compact(param: torch.Tensor, opt: torch.optim.Optimizer, keep: list[int], params: TrainParams):
-    """Drop stopped learners' rows from the parameter matrix and the optimizer state."""
-    new = param.detach()[keep].clone()
-    new_opt = make_optimizer(params.optimizer, new, params.lr)
-    old_state = opt.state.get(param, {})
-    if old_state:
-        new_opt.state[new] = {
-            k: (v[keep].clone() if torch.is_tensor(v) and v.ndim > 0 else v.clone() if torch.is_tensor(v) else v)
-            for k, v in old_state.items()
-        }
-    return new, new_opt
 
 
 def keep_freed_memory() -> None:
@@ -831,9 +1010,9 @@ def train(
     interrupt: InterruptFlag | None = None,
     stats: dict | None = None,
 ) -> dict:
-    """Train one learner per seed for discount factor `gamma`; write policy.pt per seed,
-    curves.csv, summary.json and timing.json as the whole content of `out`. Returns the
-    summary dict.
+    """Train one learner per seed for discount factor `gamma`; write policy.pt per seed
+    (and policy-<rule>.pt per rule that fired, with stop none or all), curves.csv,
+    summary.json and timing.json as the whole content of `out`. Returns the summary dict.
 
     A checkpoint (`checkpoint_path(out)`) of the same configuration is resumed; one that
     cannot be (another configuration, `resume=False`, corrupt) is a BadInput unless
@@ -848,12 +1027,78 @@ def train(
     started = time.perf_counter()
     seeds = check_inputs(gamma, seeds, params)
     out = check_output_dir(Path(out))
-    ckpt, sdir = checkpoint_path(out), shard_dir(out)
-    key = _config_key(gamma, seeds, params)
-    saved = resumable_checkpoint(ckpt, key, resume, fresh)
+    specs = specs_of(gamma, seeds, params)
+    finished = _execute(specs, params, _config_key(gamma, seeds, params), checkpoint_path(out), shard_dir(out),
+                        progress, resume, fresh, interrupt, stats)
+    summary = write_run(gamma, finished, params, out, started)
+    _discard_checkpoints(checkpoint_path(out), shard_dir(out))
+    return summary
+
+
+@dataclass(frozen=True)
+class Run:
+    """One `train` run's arguments, for `train_many`."""
+
+    gamma: float
+    seeds: list[int]
+    params: TrainParams
+    out: Path
+
+
+def train_many(
+    runs: list[Run],
+    ckpt: Path,
+    progress: Callable[[Progress], None] | None = None,
+    resume: bool = True,
+    fresh: bool = False,
+    interrupt: InterruptFlag | None = None,
+) -> list[dict]:
+    """Train the learners of several runs as one: runs may differ in gamma and in the
+    Choices fields of their params (optimizer, lr, normalize_returns, discount_weights),
+    and must agree on the rest. Each run's output directory is byte for byte what
+    `train(run.gamma, run.seeds, run.params, run.out)` writes (timing.json aside), because
+    a learner does not depend on its batch-mates. One checkpoint, `ckpt`, holds them all
+    (shard checkpoints beside it, `ckpt` with .shards); the rules are `train`'s."""
+    started = time.perf_counter()
+    if not runs:
+        raise BadInput("train_many needs at least one run")
+    shared = {json_key(r.params.model_dump(exclude={"gammas", "seeds", "gamma1_seeds", *CHOICE_KEYS})) for r in runs}
+    if len(shared) > 1:
+        raise BadInput("runs trained together must agree on every train setting but " + ", ".join(CHOICE_KEYS))
+    params = runs[0].params
+    specs, keys, outs = [], [], []
+    for r in runs:
+        seeds = check_inputs(r.gamma, r.seeds, r.params)
+        outs.append(check_output_dir(Path(r.out)))
+        specs += specs_of(r.gamma, seeds, r.params)
+        keys.append(_config_key(r.gamma, seeds, r.params))
+    if len(set(map(str, outs))) < len(outs):
+        raise BadInput("runs trained together need one output directory each")
+    ckpt = Path(ckpt)
+    sdir = ckpt.parent / f"{ckpt.name}.shards"
+    finished = _execute(specs, params, {"runs": keys}, ckpt, sdir, progress, resume, fresh, interrupt, None)
+    summaries, start = [], 0
+    for r, out, key in zip(runs, outs, keys):
+        n = len(key["seeds"])
+        summaries.append(write_run(r.gamma, finished[start : start + n], r.params, out, started))
+        start += n
+    _discard_checkpoints(ckpt, sdir)
+    return summaries
+
+
+def json_key(obj) -> str:
+    return json.dumps(obj, sort_keys=True)
+
+
+def _execute(specs: list[Spec], params: TrainParams, key: dict, ckpt: Path, sdir: Path, progress, resume: bool,
+             fresh: bool, interrupt: InterruptFlag | None, stats: dict | None) -> list[Finished]:
+    """Train every learner of `specs` (resuming `ckpt` if it is this job's) to its end;
+    returns them as Finished in `specs` order."""
+    saved = resumable_checkpoint(ckpt, key, resume, fresh, len(specs))
     check_shard_dir(sdir, ckpt, saved, fresh)
     plan = saved["plan"] if saved is not None else None
-    states = shard_states(sdir, key, plan, seeds) if saved is not None else {}
+    plain = [[s, *c.plain()] for s, c in specs]
+    states = shard_states(sdir, key, plan, plain) if saved is not None else {}
 
     from cpreplicate import executors
 
@@ -869,9 +1114,9 @@ def train(
         torch.set_num_threads(params.threads)
         keep_freed_memory()
         if plan is None:
-            plan = plan_shards(len(seeds), params, executor.workers, executor.per_machine)
+            plan = plan_shards(len(specs), params, executor.workers, executor.per_machine)
         finished = _unpack_finished(saved["finished"]) if saved is not None else []
-        job = RunJob(gamma, seeds, params, key, plan, ckpt, sdir)
+        job = RunJob(specs, plain, params, key, plan, ckpt, sdir)
         if executor.in_process(job.todo(finished)):
             t0 = time.perf_counter()
             finished = _train_here(job, saved, states, finished, flag, progress)
@@ -880,25 +1125,33 @@ def train(
                              busy=[time.perf_counter() - t0], starts={})
         else:
             finished = executor.run(job, saved, states, finished, flag, progress, stats)
-    finished.sort(key=lambda f: f.seed)
+    return sorted(finished, key=lambda f: f.index)
 
+
+def write_run(gamma: float, finished: list[Finished], params: TrainParams, out: Path, started: float) -> dict:
+    """A run's whole output directory, written into a staging directory renamed into place."""
     with staged_dir(out) as staging:
         summary = write_outputs(gamma, finished, params, staging)
         timing = {"wall_seconds": time.perf_counter() - started, "threads": params.threads}
         F.write(staging / F.TIMING_NAME, F.validate(F.Timing, timing, out / F.TIMING_NAME))
-    # the outputs are in place: only now are the checkpoints of no use (shards first: a
-    # run checkpoint without shards is still a whole run's state)
+    return summary
+
+
+def _discard_checkpoints(ckpt: Path, sdir: Path) -> None:
+    """The outputs are in place: only now are the checkpoints of no use (shards first: a
+    run checkpoint without shards is still a whole run's state)."""
+    from cpreplicate import executors
+
     executors.remove_shards(sdir)
     ckpt.unlink(missing_ok=True)
-    return summary
 
 
 @dataclass
 class RunJob:
     """What every shard of a run shares, and the run's checkpoint paths."""
 
-    gamma: float
-    seeds: list[int]
+    specs: list[Spec]
+    plain: list[list]  # specs as plain data (seed and Choices.plain()), as checkpoints hold them
     params: TrainParams
     key: dict
     plan: list[int]
@@ -908,14 +1161,14 @@ class RunJob:
     def bounds(self) -> list[int]:
         return np.cumsum([0, *self.plan]).tolist()
 
-    def shard_seeds(self, k: int) -> list[int]:
+    def shard_specs(self, k: int) -> list[Spec]:
         b = self.bounds()
-        return self.seeds[b[k] : b[k + 1]]
+        return self.specs[b[k] : b[k + 1]]
 
     def todo(self, finished: list[Finished]) -> list[int]:
         """The shards not all of whose learners are finished, in order."""
-        done = {f.seed for f in finished}
-        return [k for k in range(len(self.plan)) if not set(self.shard_seeds(k)) <= done]
+        done, b = {f.index for f in finished}, self.bounds()
+        return [k for k in range(len(self.plan)) if not set(range(b[k], b[k + 1])) <= done]
 
     def save(self, finished: list[Finished], chunk: int, batch: "Batch | None" = None) -> None:
         blob = {"config": self.key, "plan": self.plan, "chunk": chunk,
@@ -924,7 +1177,8 @@ class RunJob:
         write_checkpoint(self.ckpt, blob)
 
     def shard_blob(self, k: int, state: dict) -> dict:
-        return {"config": self.key, "shard": k, "seeds": self.shard_seeds(k), "batch": state}
+        b = self.bounds()
+        return {"config": self.key, "shard": k, "learners": self.plain[b[k] : b[k + 1]], "batch": state}
 
 
 def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Finished], flag, progress) -> list[Finished]:
@@ -940,8 +1194,8 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
                 episode=batch.episode,
                 max_episodes=params.max_episodes,
                 active=len(batch.active),
-                solved=earlier_solved + sum(l.stopped in ("ema", "gym") for l in ours),
-                total=len(job.seeds),
+                solved=earlier_solved + sum(l.stopped in SOLVED_STOPS for l in ours),
+                total=len(job.specs),
                 recent_mean=(earlier_running + sum(l.running for l in ours)) / (len(finished) + len(ours)),
                 chunk=chunk,
                 chunks=len(plan),
@@ -953,24 +1207,24 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
         # its saved states (this run checkpoint's, or a worker's shard checkpoint)
         ours = saved["batch"] if saved is not None and saved["chunk"] == chunk else None
         state = newest_state(ours, states.get(chunk))
-        seeds = job.shard_seeds(chunk)
-        batch = Batch.restore(state, seeds, params) if state is not None else Batch.start(seeds, params)
+        specs = job.shard_specs(chunk)
+        batch = Batch.restore(state, specs, params) if state is not None else Batch.start(specs, params)
         unsaved = state is not None and state is not ours  # a shard checkpoint's state is not in the run's yet
-        earlier_solved = sum(f.stopped in ("ema", "gym") for f in finished)  # for `report`
+        earlier_solved = sum(f.stopped in SOLVED_STOPS for f in finished)  # for `report`
         earlier_running = sum(f.running for f in finished)
         while batch.learning(params):
             if flag.signum is not None:
                 if unsaved:
                     job.save(finished, chunk, batch)
                 raise Interrupted(job.ckpt if job.ckpt.exists() else None, batch.episode, flag.signum, chunk, len(plan))
-            batch.play_and_learn(job.gamma, params)
+            batch.play_and_learn(params)
             unsaved = True
             if batch.episode % params.checkpoint_every == 0 and batch.active:
                 job.save(finished, chunk, batch)
                 unsaved = False
             if progress is not None:
                 report()
-        finished += batch.finished()
+        finished += batch.finished(job.bounds()[chunk])
         batch = None
         # A finished chunk is saved before the next starts, and the finished run before
         # its outputs are written: if writing them fails, a rerun only writes them.
@@ -1000,28 +1254,33 @@ def write_curves(path: Path, finished: list[Finished]) -> None:
 
 
 def write_outputs(gamma: float, finished: list[Finished], params: TrainParams, out: Path) -> dict:
-    """policy.pt per seed, curves.csv, summary.json — everything bit-reproducible."""
+    """policy.pt per seed (policy-<rule>.pt per fired rule with stop none or all),
+    curves.csv, summary.json — everything bit-reproducible."""
     summary = {
         "gamma": gamma,
         "params": params.model_dump(exclude={"gammas", "seeds", *F.EXECUTION_KEYS}),  # not executor, workers: never a result
         "versions": versions(),
         "threads": params.threads,
-        "seeds": {str(f.seed): _seed_summary(f.steps.tolist(), f.stopped) for f in finished},
+        "seeds": {str(f.seed): _seed_summary(f) for f in finished},
     }
     checked = F.validate(F.TrainSummary, summary, out / F.SUMMARY_NAME)  # the schema readers hold it to
     for f in finished:
         write_policy(out / f"seed-{f.seed}" / F.POLICY_NAME, f.row)
+        for rule, row in sorted(f.snapshots.items()):
+            write_policy(out / f"seed-{f.seed}" / F.snapshot_name(rule), row)
     write_curves(out / F.CURVES_NAME, finished)
     F.write(out / F.SUMMARY_NAME, checked)
     return summary
 
 
-def _seed_summary(steps: list[int], stopped: str) -> dict:
+def _seed_summary(f: Finished) -> dict:
+    steps = f.steps.tolist()
     return {
         "episodes": len(steps),
         "solved_gym": gym_solved_at(steps),
         "solved_ema": ema_solved_at(steps),
         "first_perfect": first_perfect(steps),
         "env_steps": int(sum(steps)),
-        "stopped": stopped,
+        "stopped": f.stopped,
+        "stops": {r: f.fired.get(r) for r in STOP_RULES},
     }

@@ -14,6 +14,7 @@ from cpreplicate import formats as F
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import TrainParams, gamma_dirname
 from cpreplicate.files import write_csv_atomic
+from cpreplicate.reinforce import stop_episodes
 from cpreplicate.stats import across_seeds, describe
 
 REPO = Path(__file__).resolve().parents[1]
@@ -50,6 +51,7 @@ def _summary_seed(steps: np.ndarray, stopped: str) -> F.TrainSeed:
         first_perfect=int(perfect[0]) + 1 if perfect.size else None,
         env_steps=int(steps.sum()),
         stopped=stopped,
+        stops=stop_episodes(steps),
     )
 
 

@@ -69,7 +69,7 @@ def test_gamma_dir_names_follow_params_spelling():
         (["train", "--gamma", "1", "--seed", "\u0663"], ["--seed", "ASCII"]),
         (["train", "--gamma", "1", "--max-episodes", "0"], ["--max-episodes", "greater than or equal to 1"]),
         (["train", "--gamma", "1", "--max-episodes", "1.5"], ["--max-episodes", "'1.5' is not an integer"]),
-        (["train", "--gamma", "1", "--stop", "never"], ["--stop", "'never'", "'gym', 'ema', 'none'"]),
+        (["train", "--gamma", "1", "--stop", "never"], ["--stop", "'never'", "'gym', 'ema', 'ema-2017', 'perfect-100', 'none', 'all'"]),
         (["train", "--gamma", "1", "--params", "nowhere.yaml"], ["--params nowhere.yaml", "does not exist"]),
         (["train", "--gamma", "1", "--bogus"], ["No such option: --bogus", "train --help lists the options"]),
         (["train"], ["Missing option '--gamma'"]),

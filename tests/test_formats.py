@@ -54,10 +54,21 @@ def test_models_are_strict_and_closed():
 
     from cpreplicate import formats as F
 
-    good = {"episodes": 120, "solved_gym": 3, "solved_ema": None, "first_perfect": 90, "env_steps": 9000,
-            "stopped": "gym"}
+    stops = {"gym": 103, "ema": None, "ema-2017": None, "perfect-100": None}
+    good = {"episodes": 103, "solved_gym": 3, "solved_ema": None, "first_perfect": 90, "env_steps": 9000,
+            "stopped": "gym", "stops": stops}
     F.TrainSeed.model_validate(good)
     F.TrainSeed.model_validate({**good, "stopped": "diverged"})
+    for bad_stops in ({**stops, "gym": 102},  # must be solved_gym + 100
+                      {**stops, "ema": 50},  # must equal solved_ema
+                      {**stops, "perfect-100": 104},  # after the last episode
+                      {k: v for k, v in stops.items() if k != "ema-2017"}, {**stops, "other": 1}):
+        with pytest.raises(ValidationError):
+            F.TrainSeed.model_validate({**good, "stops": bad_stops})
+    with pytest.raises(ValidationError):  # stopped by a rule that fired earlier than the last episode
+        F.TrainSeed.model_validate({**good, "episodes": 120})
+    with pytest.raises(ValidationError):  # stopped "all" before every rule fired
+        F.TrainSeed.model_validate({**good, "stopped": "all"})
     for bad in ({**good, "episodes": True}, {**good, "episodes": "120"}, {**good, "stopped": "nan"},
                 {**good, "extra": 1}, {k: v for k, v in good.items() if k != "solved_ema"},
                 {**good, "solved_gym": 50},  # 50 + 100 > 120 episodes

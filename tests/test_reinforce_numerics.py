@@ -70,9 +70,9 @@ def test_diverged_learners_leave_the_batch_and_the_others_are_unaffected(tmp_pat
 def test_an_infinite_step_is_divergence_not_a_crash(backend, dtype):
     """train() refuses lr=inf (it cannot be recorded in summary.json); the update itself copes."""
     p = TrainParams(workers=1, max_episodes=5, stop="none", backend=backend, dtype=dtype).model_copy(update={"lr": float("inf")})
-    batch = R.Batch.start([0, 1], p)
+    batch = R.Batch.start(R.specs_of(1.0, [0, 1], p), p)
     with np.errstate(all="raise"):  # nor may it warn
-        batch.play_and_learn(1.0, p)
+        batch.play_and_learn(p)
     assert [l.stopped for l in batch.learners] == ["diverged", "diverged"] and not batch.active
     assert torch.isfinite(batch.final_rows).all()
 
@@ -159,7 +159,7 @@ def test_rollout_actions_are_the_torch_networks_decisions(dropout):
     ],
 )
 def test_gym_rule_fires_on_the_first_episode_with_a_trailing_mean_of_195(steps, fires_at):
-    learner = R.Learner(0, R.Streams.for_seed(0))
+    learner = R.Learner(0, R.Streams.for_seed(0), R.Choices.of(1.0, TrainParams()))
     fired = None
     for i, length in enumerate(steps, start=1):
         learner.record(length, "gym")
@@ -177,7 +177,7 @@ def test_gym_rule_agrees_with_gym_solved_at_on_random_curves():
     rng = np.random.default_rng(1)
     for _ in range(200):
         steps = np.clip(rng.integers(150, 260, size=400), 1, 200).tolist()
-        learner = R.Learner(0, R.Streams.for_seed(0))
+        learner = R.Learner(0, R.Streams.for_seed(0), R.Choices.of(1.0, TrainParams()))
         for i, length in enumerate(steps, start=1):
             learner.record(length, "gym")
             if learner.stopped:
