@@ -579,3 +579,197 @@ def read_wall(path: Path | str, episodes: dict[int, int]) -> dict[int, np.ndarra
             raise BadInput(f"{path}: seed {seed}: elapsed_ms must be >= 0 and never decrease")
         out[seed] = ms.copy()
     return out
+
+
+# --- data/sensitivity/scores.json ----------------------------------------------------------
+# Written by the sensitivity study (cpreplicate.study.score_study), read by the report and the
+# figures stage. Kept at the end of this file and added to MODELS here.
+
+SENSITIVITY_DIR = "sensitivity"
+SCORES_NAME = "scores.json"
+SCORE_VERDICTS = ("reproduced", "not reproduced", "inconclusive", "consistent", "inconsistent", "not run")
+"""verdicts.VERDICTS, the hardware claim's consistent / inconsistent, and "not run" (the cell
+lacks the data, e.g. a gamma ordering in a cell trained at gamma = 1 only)."""
+ScoreVerdict = Literal["reproduced", "not reproduced", "inconclusive", "consistent", "inconsistent", "not run"]
+StopRule = Literal["gym", "ema", "ema-2017", "perfect-100"]
+Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
+Choice = str | int | float | bool | None
+
+
+class ScoreVerdictRow(_Format):
+    """scores.json `cells[].rules[].verdicts[]`: one claim under one (cell, stop rule)."""
+
+    claim: str
+    """The claim's id in paper/published.yaml."""
+    verdict: ScoreVerdict
+    """Its verdict under this cell and rule."""
+    reproduced: str
+    """The reproduced value, as text (verdicts.Verdict.reproduced)."""
+    evidence: str
+    """Why, in a sentence or two."""
+
+
+class ScoreTerms(_Format):
+    """scores.json `cells[].rules[].terms`: the log-probabilities of the paper's single-run
+    outcomes under the cell, smoothed as (k + 0.5) / (n + 1); null where the cell lacks the gammas."""
+
+    stop_near_published: float
+    """(a) log Kaplan-Meier mass of the rule's gamma-1 stop within the episode band around the paper's count."""
+    perfect_eval: float
+    """(b) log share of gamma-1 seeds whose rule snapshot scores the cap on every trial."""
+    gamma025_never_perfect: float | None
+    """(c) log share of gamma-0.25 seeds never playing a perfect episode within the claim's horizon."""
+    gamma01_never_balances: float | None
+    """(d) log share of gamma-0.1 seeds that never balance (verdicts.NEVER_BALANCES_MAX_MEAN)."""
+    gamma1_fastest: float | None
+    """(e) log probability that gamma = 1 stops first with one draw per gamma (verdicts.win_probability)."""
+
+
+class RuleScore(_Format):
+    """scores.json `cells[].rules[]`: one (cell, stop rule)."""
+
+    rule: StopRule
+    """The stop rule."""
+    verdicts: list[ScoreVerdictRow]
+    """One row per claim, in the order of `claims`."""
+    km_cdf: Share | None
+    """Kaplan-Meier P(T <= the paper's episodes) at gamma = 1 (T censored at the budget); x 100 is the paper's percentile."""
+    km_cdf_ci: Interval | None
+    """Its pointwise confidence interval."""
+    win_probability: Share | None
+    """P(gamma = 1 stops first, one draw per gamma among the claim's range); null when not swept."""
+    terms: ScoreTerms
+    """The score's log-probability terms."""
+    gamma1_score: float
+    """Consistency score at gamma = 1: terms (a) + (b); comparable across every cell."""
+    gamma1_ci: Interval
+    """Percentile bootstrap interval of the gamma-1 score (seeds resampled, `confidence`)."""
+    full_score: float | None
+    """Sum of all five terms (swept cells only)."""
+    full_ci: Interval | None
+    """Its bootstrap interval (swept cells only)."""
+    top_share: Share
+    """Share of bootstrap resamples in which this (cell, rule) has the top gamma-1 score (ties share)."""
+
+
+class CellScore(_Format):
+    """scores.json `cells[]`: one cell of the study."""
+
+    name: str
+    """The cell's name."""
+    describe: str
+    """One line: what differs from the default cell."""
+    choices: dict[str, Choice]
+    """Its training choices (key -> value; non-scalar values as text)."""
+    gammas: list[float]
+    """The gammas it was trained at, descending."""
+    seeds_gamma1: NonNegInt
+    """Seeds trained at gamma = 1."""
+    swept: bool
+    """Whether it has every gamma the full score needs."""
+    rules: list[RuleScore]
+    """One entry per stop rule, in the order of `rules`."""
+
+
+class ClaimHolds(_Format):
+    """scores.json `holds[]`: whether a claim holds across cells."""
+
+    claim: str
+    """The claim's id."""
+    rules: list[StopRule]
+    """The rules under which it holds (reproduced, or consistent) in every cell where it was run."""
+    cells_run: NonNegInt
+    """Cells in which it was run under some rule."""
+    everywhere: bool
+    """It holds under every rule with data and every cell where run."""
+
+
+class ScoreHinge(_Format):
+    """scores.json `hinges[]`: a verdict that one choice changes."""
+
+    claim: str
+    """The claim's id."""
+    rule: StopRule
+    """The stop rule."""
+    cell: str
+    """The cell differing from the default cell in one choice."""
+    choice: str
+    """That choice's key."""
+    default_verdict: ScoreVerdict
+    """The verdict under the default cell."""
+    cell_verdict: ScoreVerdict
+    """The verdict under `cell`."""
+
+
+class OrderingEntry(_Format):
+    """scores.json `ordering.*[]`: one (cell, rule) with a gamma1-fastest verdict."""
+
+    cell: str
+    """The cell."""
+    rule: StopRule
+    """The stop rule."""
+    win_probability: Share | None
+    """P(gamma = 1 stops first with one draw per gamma)."""
+
+
+class ScoreOrdering(_Format):
+    """scores.json `ordering`: where gamma1-fastest is reproduced, not reproduced or inconclusive."""
+
+    reproduced: list[OrderingEntry]
+    """(cell, rule) pairs where it is reproduced."""
+    not_reproduced: list[OrderingEntry]
+    """Where it is not reproduced."""
+    inconclusive: list[OrderingEntry]
+    """Where it is inconclusive."""
+
+
+class SensitivityScores(_Format):
+    """data/sensitivity/scores.json: every (cell, stop rule) of the sensitivity study scored
+    against the paper (cpreplicate.study.score_study)."""
+
+    confidence: float = Field(gt=0.0, lt=1.0)
+    """Confidence level of the tests and intervals."""
+    resamples: PosInt
+    """Bootstrap resamples of the seeds."""
+    episode_band: float = Field(gt=1.0)
+    """Ratio band of term (a): the paper's episodes divided and multiplied by it."""
+    published_episodes: float = Field(gt=0.0)
+    """The paper's episode count (published.yaml reinforce-train-episodes)."""
+    claims: list[str]
+    """The claims scored, in column order."""
+    rules: list[StopRule]
+    """The stop rules, in order."""
+    default: str
+    """The default cell's name."""
+    study_best: str | None
+    """The cell the study swept as best at gamma = 1, as the loader recorded it."""
+    best: str
+    """The cell whose best rule has the top gamma-1 score here (study.best_cell)."""
+    cells: list[CellScore]
+    """Every cell, in study order."""
+    holds: list[ClaimHolds]
+    """Per claim: where it holds across cells."""
+    hinges: list[ScoreHinge]
+    """Verdicts that change with one choice from the default cell."""
+    ordering: ScoreOrdering
+    """The gamma1-fastest verdicts across (cell, rule)."""
+
+    @model_validator(mode="after")
+    def _shape(self) -> "SensitivityScores":
+        names = [c.name for c in self.cells]
+        if len(set(names)) != len(names):
+            raise ValueError("cells: names must be unique")
+        for name in (self.default, self.best):
+            if name not in names:
+                raise ValueError(f"{name!r} is not a cell")
+        for c in self.cells:
+            if [r.rule for r in c.rules] != self.rules:
+                raise ValueError(f"cells.{c.name}: rules must be {', '.join(self.rules)} in order")
+            for r in c.rules:
+                if [v.claim for v in r.verdicts] != self.claims:
+                    raise ValueError(f"cells.{c.name}.{r.rule}: verdicts must follow `claims`")
+        return self
+
+
+MODELS = MODELS + (SensitivityScores, CellScore, RuleScore, ScoreVerdictRow, ScoreTerms, ClaimHolds, ScoreHinge,
+                   ScoreOrdering, OrderingEntry)

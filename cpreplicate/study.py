@@ -1,0 +1,537 @@
+"""Which training choices explain the paper: scoring a sensitivity study against its claims.
+
+The study trains a grid of named cells (each a full set of REINFORCE choices) over many
+seeds. From one run per learner it records, for each stop rule of RULES, the episode at
+which the rule first fired and a 100-trial evaluation of the policy then. This module turns
+that into
+
+- a verdict per (cell, stop rule, claim), decided by the same single-run and population
+  checks of cpreplicate/verdicts.py that judge the main run;
+- a consistency score per (cell, rule): the summed log-probability, under the cell, of the
+  paper's single-run outcomes (stopping near its episode count, a perfect evaluation, and
+  for cells swept over every gamma the low-gamma outcomes and gamma = 1 being fastest),
+  with a seed bootstrap giving its interval and how often the (cell, rule) comes out on top;
+- which claims hold under every cell and which hinge on one choice.
+
+The loader (the other half of the study) fills the dataclasses below; `score_study`
+returns a JSON-able dict whose schema is formats.SensitivityScores (data/sensitivity/
+scores.json); `explain_paragraph` says in words what it found. No published number is
+written here: they come from paper/published.yaml.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from cpreplicate import formats as F
+from cpreplicate import verdicts as V
+from cpreplicate.cartpole import MAX_STEPS
+from cpreplicate.stats import BOOTSTRAP_SEED, km_survival
+
+RULES = ("gym", "ema", "ema-2017", "perfect-100")
+"""The stop rules whose firing episodes the study records (names are the loader's contract)."""
+
+# The claims scored per (cell, rule), in the column order of the tables and the heat map.
+CLAIMS = (
+    "reinforce-train-episodes",
+    "reinforce-eval-gamma1",
+    "reinforce-train-minutes",
+    "gamma025-never-perfect",
+    "gamma01-never-balances",
+    "gamma-ordering-episodes",
+    "gamma1-fastest",
+    "low-gamma-fails",
+)
+NOT_RUN = "not run"
+HOLDS = (V.REPRODUCED, V.CONSISTENT)  # a claim "holds" in a cell: reproduced (or, hardware, consistent)
+
+# "Stopping near the paper's episode count": the paper's run is one draw, so the score uses the
+# probability of a band around it, not of the exact episode. A ratio band, because firing
+# episodes spread multiplicatively between seeds; 1.25 tells ~6,500 from ~600 or from the
+# budget, yet at 20 seeds a plausible cell still has several seeds inside it.
+EPISODE_BAND = 1.25
+BOOTSTRAP_B = 1000
+TERMS = ("stop_near_published", "perfect_eval", "gamma025_never_perfect", "gamma01_never_balances",
+         "gamma1_fastest")
+"""The log-probabilities summed into the consistency score: (a), (b) at gamma = 1; (c)-(e) swept cells only."""
+GAMMA1_TERMS = TERMS[:2]
+
+
+# =========================================================================================
+# The contract with the loader
+# =========================================================================================
+
+
+@dataclass(frozen=True)
+class CellRun:
+    """One cell at one gamma."""
+
+    gamma: float
+    budget: int  # max episodes
+    stops: dict[str, dict[int, int | None]]  # rule -> seed -> 1-based firing episode (None: never)
+    curves: dict[int, np.ndarray]  # seed -> episode lengths (int), as trained
+    diverged: tuple[int, ...]  # seeds whose parameters went non-finite
+    evals: dict[str, dict[int, list[int]]]  # rule -> seed -> 100 returns of that rule's snapshot (absent: never fired)
+
+
+@dataclass(frozen=True)
+class Cell:
+    name: str
+    describe: str  # one line: what differs from default
+    choices: dict[str, object]  # e.g. {"optimizer": "sgd", "lr": 1e-4, "normalize_returns": False, ...}
+    runs: dict[float, CellRun]  # gamma -> run
+
+
+@dataclass(frozen=True)
+class Study:
+    cells: dict[str, Cell]
+    default: str  # name of the default cell
+    best: str | None  # the best cell at gamma = 1 (chosen by `best_cell`)
+
+
+# =========================================================================================
+# Per-seed outcomes, gathered once (the bootstrap resamples them)
+# =========================================================================================
+
+
+@dataclass(frozen=True)
+class RuleData:
+    """What the checks and the score need of one (cell, rule), per seed."""
+
+    seeds: tuple[int, ...]  # every seed of the cell at any gamma: the bootstrap's pool
+    budget: int
+    episodes: dict[float, dict[int, float]]  # gamma -> seed -> firing episode (+inf: never fired)
+    perfect: dict[int, bool]  # gamma = 1: the rule's snapshot scored the cap on every trial
+    never_perfect: dict[int, bool | None]  # gamma of gamma025-never-perfect (rule-independent)
+    never_balances: dict[int, bool]  # gamma of gamma01-never-balances (rule-independent)
+    mix: dict[int, float]  # gamma = 1: mean steps per episode over the first T_rule episodes
+
+
+def _claims(published: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
+    return {c["id"]: c for c in published["claims"]}
+
+
+def _gamma_of(claim: Mapping[str, Any]) -> float:
+    return float(claim["subject"]["gamma"])
+
+
+def never_perfect(run: CellRun, horizon: int, level: float) -> dict[int, bool | None]:
+    """verdicts.never_perfect_outcomes on a CellRun: True if no episode of `level` steps
+    among the first `horizon`; None if the run stopped earlier, other than by diverging."""
+    out: dict[int, bool | None] = {}
+    for s, steps in sorted(run.curves.items()):
+        arr = np.asarray(steps)[:horizon]
+        if np.any(arr >= level):
+            out[s] = False
+        else:
+            out[s] = True if len(steps) >= horizon or s in run.diverged else None
+    return out
+
+
+def gather(cell: Cell, rule: str, published: Mapping[str, Any]) -> RuleData:
+    claims = _claims(published)
+    g1 = _gamma_of(claims["reinforce-train-episodes"])
+    episodes = {g: {s: math.inf if t is None else float(t) for s, t in sorted(run.stops.get(rule, {}).items())}
+                for g, run in cell.runs.items()}
+    run1 = cell.runs.get(g1)
+    perfect, mix = {}, {}
+    if run1 is not None:
+        evals = run1.evals.get(rule, {})
+        perfect = {s: s in evals and len(evals[s]) > 0 and all(r >= MAX_STEPS for r in evals[s])
+                   for s in episodes.get(g1, {})}
+        for s, steps in sorted(run1.curves.items()):
+            t = episodes[g1].get(s, math.inf)
+            head = np.asarray(steps)[: (len(steps) if math.isinf(t) else int(t))]
+            if head.size:
+                mix[s] = float(head.mean())
+    np_claim, nb_claim = claims["gamma025-never-perfect"], claims["gamma01-never-balances"]
+    run_np, run_nb = cell.runs.get(_gamma_of(np_claim)), cell.runs.get(_gamma_of(nb_claim))
+    nperf = never_perfect(run_np, int(np_claim["value"]), float(MAX_STEPS)) if run_np else {}
+    nbal = (dict(zip(sorted(run_nb.curves), V.never_balances_outcomes(run_nb.curves, V.NEVER_BALANCES_MAX_MEAN)))
+            if run_nb else {})
+    seeds = tuple(sorted({s for e in episodes.values() for s in e}))
+    budget = max((r.budget for r in cell.runs.values()), default=0)
+    return RuleData(seeds, budget, episodes, perfect, nperf, nbal, mix)
+
+
+# =========================================================================================
+# Verdicts per (cell, rule): the checks of verdicts.py
+# =========================================================================================
+
+
+def _label(v: V.Verdict) -> str:
+    return NOT_RUN if v.reproduced == "not run" else v.verdict
+
+
+def _row(claim: str, v: V.Verdict) -> dict:
+    return {"claim": claim, "verdict": _label(v), "reproduced": v.reproduced, "evidence": v.evidence}
+
+
+def km_cdf(d: RuleData, at: float, gamma: float, confidence: float) -> tuple[float, float, float] | None:
+    """Kaplan-Meier P(T <= at) with its CI, T the rule's firing episode, censored at the budget."""
+    times = d.episodes.get(gamma, {})
+    if not times:
+        return None
+    t = [d.budget if math.isinf(x) else x for x in times.values()]
+    e = [not math.isinf(x) for x in times.values()]
+    s, lo, hi = km_survival(t, e, at, confidence)
+    return 1.0 - s, 1.0 - hi, 1.0 - lo
+
+
+def verdicts(d: RuleData, published: Mapping[str, Any], reference_timing: Mapping[str, Any] | None,
+             confidence: float) -> list[dict]:
+    """One row per claim of CLAIMS, in that order."""
+    c = _claims(published)
+    out = []
+    ep = c["reinforce-train-episodes"]
+    times = d.episodes.get(_gamma_of(ep), {})
+    out.append(_row(ep["id"], V.check_single_run_time(
+        float(ep["value"]), [d.budget if math.isinf(x) else x for x in times.values()],
+        [not math.isinf(x) for x in times.values()], confidence=confidence, unit=ep.get("unit", "episodes"))))
+    out.append(_row("reinforce-eval-gamma1", V.check_outcome_share(
+        list(d.perfect.values()), outcome=f"evaluate perfectly (all trials at {MAX_STEPS})", confidence=confidence)
+        if d.perfect else V.not_run("no gamma = 1 evaluations")))
+    hw = c["reinforce-train-minutes"]
+    out.append(_row(hw["id"], V.check_hardware(
+        float(hw["value"]), float(c[hw["episodes_from"]]["value"]), list(d.mix.values()),
+        None if reference_timing is None else float(reference_timing["seconds_per_step"]),
+        where="the reference timing")))
+    horizon = int(c["gamma025-never-perfect"]["value"])
+    out.append(_row("gamma025-never-perfect", V.check_outcome_share(
+        list(d.never_perfect.values()), outcome=f"never play a {MAX_STEPS}-step episode within {horizon:,} episodes",
+        confidence=confidence) if d.never_perfect else V.not_run("gamma not run in this cell")))
+    out.append(_row("gamma01-never-balances", V.check_outcome_share(
+        list(d.never_balances.values()), outcome=f"never exceed a trailing mean of {V.NEVER_BALANCES_MAX_MEAN:g} steps",
+        confidence=confidence) if d.never_balances else V.not_run("gamma not run in this cell")))
+    tr = c["gamma-ordering-episodes"]
+    gammas = sorted(d.episodes)
+    common = sorted(set.intersection(*(set(d.episodes[g]) for g in gammas))) if gammas else []
+    table = [[d.episodes[g][s] for g in gammas] for s in common]
+    out.append(_row(tr["id"], V.check_trend(table, gammas, claimed=tr["direction"], confidence=confidence,
+                                            label="episodes to the rule's stop")))
+    fa = c["gamma1-fastest"]
+    among = [g for g in gammas if g >= float(fa["among_from"])]
+    out.append(_row(fa["id"], V.check_fastest(d.episodes, best_gamma=float(fa["best_gamma"]), among=among,
+                                              confidence=confidence, label="episodes to the rule's stop")
+                    if len(among) > 1 else V.not_run("the cell was not swept over gamma")))
+    lf = c["low-gamma-fails"]
+    solved = {g: (sum(not math.isinf(x) for x in e.values()), len(e)) for g, e in d.episodes.items()}
+    out.append(_row(lf["id"], V.check_low_fails(solved, low=[float(x) for x in lf["low"]],
+                                                moderate=float(lf["moderate"]), confidence=confidence)))
+    return out
+
+
+# =========================================================================================
+# Consistency score
+# =========================================================================================
+
+
+def smoothed(k: float, n: int) -> float:
+    """(k + 0.5) / (n + 1): a share that an unseen outcome (k = 0) does not make 0, so its
+    log stays finite and a cell is not ruled out by a handful of seeds."""
+    return (k + 0.5) / (n + 1)
+
+
+def _km_mass(times: Sequence[float], events: Sequence[bool], lo: float, hi: float) -> float:
+    """Kaplan-Meier P(lo < T <= hi). When no run is censored before hi (the usual case: only
+    at the budget), Kaplan-Meier is the empirical distribution there, so the share is exact
+    and much cheaper than scipy's ecdf (the bootstrap calls this thousands of times)."""
+    t, e = np.asarray(times, dtype=np.float64), np.asarray(events, dtype=bool)
+    if t.size == 0:
+        return 0.0
+    if np.all(t[~e] >= hi):
+        return float(np.mean(e & (t > lo) & (t <= hi)))
+    return km_survival(t, e, lo)[0] - km_survival(t, e, hi)[0]
+
+
+def terms(d: RuleData, published: Mapping[str, Any], sample: Sequence[int]) -> dict[str, float | None]:
+    """The log-probabilities of TERMS over the seeds `sample` (with repeats, for the
+    bootstrap; paired across gammas since a seed number stands for all its gammas). None:
+    the cell lacks the gammas the term needs."""
+    c = _claims(published)
+    ep = c["reinforce-train-episodes"]
+    g1, value = _gamma_of(ep), float(ep["value"])
+    at1 = [d.episodes.get(g1, {})[s] for s in sample if s in d.episodes.get(g1, {})]
+    out: dict[str, float | None] = dict.fromkeys(TERMS)
+    n = len(at1)
+    mass = _km_mass([d.budget if math.isinf(x) else x for x in at1], [not math.isinf(x) for x in at1],
+                    value / EPISODE_BAND, value * EPISODE_BAND)
+    out["stop_near_published"] = math.log(smoothed(mass * n, n))
+    perf = [d.perfect[s] for s in sample if s in d.perfect]
+    out["perfect_eval"] = math.log(smoothed(sum(perf), len(perf)))
+    if d.never_perfect:
+        known = [d.never_perfect[s] for s in sample if d.never_perfect.get(s) is not None]
+        out["gamma025_never_perfect"] = math.log(smoothed(sum(known), len(known)))
+    if d.never_balances:
+        nb = [d.never_balances[s] for s in sample if s in d.never_balances]
+        out["gamma01_never_balances"] = math.log(smoothed(sum(nb), len(nb)))
+    fa = c["gamma1-fastest"]
+    best = float(fa["best_gamma"])
+    others = [g for g in d.episodes if g >= float(fa["among_from"]) and g != best]
+    if best in d.episodes and others:
+        b = [d.episodes[best][s] for s in sample if s in d.episodes[best]]
+        rest = [[d.episodes[g][s] for s in sample if s in d.episodes[g]] for g in sorted(others)]
+        if b and all(rest):
+            out["gamma1_fastest"] = math.log(smoothed(V.win_probability(b, rest) * len(b), len(b)))
+    return out
+
+
+def totals(t: Mapping[str, float | None]) -> tuple[float, float | None]:
+    """(gamma-1 score, full score); the full score only when every term is there."""
+    g1 = sum(t[k] for k in GAMMA1_TERMS)
+    full = None if any(t[k] is None for k in TERMS) else sum(t[k] for k in TERMS)
+    return g1, full
+
+
+def _interval(x: np.ndarray, confidence: float) -> list[float]:
+    q = 100 * (1 - confidence) / 2
+    lo, hi = np.percentile(x, [q, 100 - q])
+    return [float(lo), float(hi)]
+
+
+def bootstrap(data: Mapping[tuple[str, str], RuleData], published: Mapping[str, Any],
+              b: int = BOOTSTRAP_B) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray | None]]:
+    """Per (cell, rule): `b` resampled gamma-1 and full scores. Seed numbers are resampled
+    with replacement within each cell (the same draw for all its rules and gammas, so gammas
+    stay paired); one Generator seeded with stats.BOOTSTRAP_SEED, cells in study order."""
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    draws: dict[str, np.ndarray] = {}
+    out = {}
+    for (cell, rule), d in data.items():
+        if cell not in draws:
+            pool = np.asarray(d.seeds)
+            draws[cell] = pool[rng.integers(0, pool.size, size=(b, pool.size))] if pool.size else np.zeros((b, 0), int)
+        g1, full = np.empty(b), np.empty(b)
+        has_full = True
+        for i, sample in enumerate(draws[cell]):
+            g1[i], f = totals(terms(d, published, sample.tolist()))
+            has_full = has_full and f is not None
+            full[i] = f if f is not None else np.nan
+        out[(cell, rule)] = (g1, full if has_full else None)
+    return out
+
+
+def top_shares(g1: Mapping[tuple[str, str], np.ndarray]) -> dict[tuple[str, str], float]:
+    """Share of resamples in which each (cell, rule) has the top gamma-1 score (a tie shares)."""
+    keys = list(g1)
+    m = np.vstack([g1[k] for k in keys])
+    top = m == m.max(axis=0, keepdims=True)
+    share = (top / top.sum(axis=0, keepdims=True)).mean(axis=1)
+    return {k: float(s) for k, s in zip(keys, share)}
+
+
+# =========================================================================================
+# Across cells: what holds everywhere, what hinges on one choice
+# =========================================================================================
+
+
+def differing(a: Mapping[str, object], b: Mapping[str, object]) -> list[str]:
+    """The choices two cells differ in."""
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
+def holds_everywhere(cells: Sequence[dict]) -> list[dict]:
+    """Per claim: the rules under which it holds in every cell where it was run (and the number
+    of such cells); `everywhere` if that is every rule with data."""
+    out = []
+    for i, claim in enumerate(CLAIMS):
+        held, run_cells, rules_run = [], set(), []
+        for rule in RULES:
+            got = [(c["name"], r["verdicts"][i]["verdict"]) for c in cells for r in c["rules"] if r["rule"] == rule]
+            got = [(n, v) for n, v in got if v != NOT_RUN]
+            if not got:
+                continue
+            rules_run.append(rule)
+            run_cells |= {n for n, _ in got}
+            if all(v in HOLDS for _, v in got):
+                held.append(rule)
+        out.append({"claim": claim, "rules": held, "cells_run": len(run_cells),
+                    "everywhere": bool(rules_run) and held == rules_run})
+    return out
+
+
+def hinges(cells: Sequence[dict], default: str) -> list[dict]:
+    """(claim, rule) whose verdict under the default cell differs from that under a cell
+    that differs from default in one choice; both run."""
+    by = {c["name"]: c for c in cells}
+    if default not in by:
+        return []
+    base = by[default]
+    out = []
+    for c in cells:
+        diff = differing(base["choices"], c["choices"])
+        if c["name"] == default or len(diff) != 1:
+            continue
+        for rb, rc in zip(base["rules"], c["rules"]):
+            for vb, vc in zip(rb["verdicts"], rc["verdicts"]):
+                if NOT_RUN not in (vb["verdict"], vc["verdict"]) and vb["verdict"] != vc["verdict"]:
+                    out.append({"claim": vb["claim"], "rule": rb["rule"], "cell": c["name"], "choice": diff[0],
+                                "default_verdict": vb["verdict"], "cell_verdict": vc["verdict"]})
+    return out
+
+
+def ordering(cells: Sequence[dict]) -> dict[str, list[dict]]:
+    """The cells and rules in which gamma1-fastest is reproduced / not / inconclusive."""
+    i = CLAIMS.index("gamma1-fastest")
+    out: dict[str, list[dict]] = {"reproduced": [], "not_reproduced": [], "inconclusive": []}
+    key = {V.REPRODUCED: "reproduced", V.NOT_REPRODUCED: "not_reproduced", V.INCONCLUSIVE: "inconclusive"}
+    for c in cells:
+        for r in c["rules"]:
+            v = r["verdicts"][i]["verdict"]
+            if v in key:
+                out[key[v]].append({"cell": c["name"], "rule": r["rule"], "win_probability": r["win_probability"]})
+    return out
+
+
+# =========================================================================================
+# The whole study
+# =========================================================================================
+
+
+def _jsonable(v: object) -> object:
+    return v if v is None or isinstance(v, (str, bool, int, float)) else str(v)
+
+
+def score_study(study: Study, published: dict, reference_timing: dict | None, confidence: float = 0.95,
+                *, resamples: int = BOOTSTRAP_B) -> dict:
+    """Every (cell, rule) scored against the paper (schema: formats.SensitivityScores)."""
+    c = _claims(published)
+    ep = c["reinforce-train-episodes"]
+    g1, value = _gamma_of(ep), float(ep["value"])
+    data = {(name, rule): gather(cell, rule, published) for name, cell in study.cells.items() for rule in RULES}
+    boot = bootstrap(data, published, resamples)
+    tops = top_shares({k: v[0] for k, v in boot.items()})
+    fa = c["gamma1-fastest"]
+    cells = []
+    for name, cell in study.cells.items():
+        rules = []
+        for rule in RULES:
+            d = data[(name, rule)]
+            t = terms(d, published, list(d.seeds))
+            g1_score, full = totals(t)
+            cdf = km_cdf(d, value, g1, confidence)
+            samples_g1, samples_full = boot[(name, rule)]
+            others = [g for g in d.episodes if g >= float(fa["among_from"]) and g != float(fa["best_gamma"])]
+            win = (V.win_probability(list(d.episodes[float(fa["best_gamma"])].values()),
+                                     [list(d.episodes[g].values()) for g in sorted(others)])
+                   if others and float(fa["best_gamma"]) in d.episodes else None)
+            rules.append({
+                "rule": rule,
+                "verdicts": verdicts(d, published, reference_timing, confidence),
+                "km_cdf": None if cdf is None else cdf[0],
+                "km_cdf_ci": None if cdf is None else [cdf[1], cdf[2]],
+                "win_probability": win,
+                "terms": {k: t[k] for k in TERMS},
+                "gamma1_score": g1_score,
+                "gamma1_ci": _interval(samples_g1, confidence),
+                "full_score": full,
+                "full_ci": None if samples_full is None or full is None else _interval(samples_full, confidence),
+                "top_share": tops[(name, rule)],
+            })
+        run1 = cell.runs.get(g1)
+        cells.append({"name": name, "describe": cell.describe,
+                      "choices": {k: _jsonable(v) for k, v in sorted(cell.choices.items())},
+                      "gammas": sorted(cell.runs, reverse=True),
+                      "seeds_gamma1": 0 if run1 is None else len(run1.curves),
+                      "swept": all(r["full_score"] is not None for r in rules), "rules": rules})
+    scores = {"confidence": confidence, "resamples": resamples, "episode_band": EPISODE_BAND,
+              "published_episodes": value, "claims": list(CLAIMS), "rules": list(RULES), "default": study.default,
+              "study_best": study.best, "cells": cells, "holds": holds_everywhere(cells),
+              "hinges": hinges(cells, study.default), "ordering": ordering(cells)}
+    scores["best"] = best_cell(scores)
+    return F.validate(F.SensitivityScores, scores, "sensitivity scores").model_dump(mode="json")
+
+
+def best_cell(study_or_scores: Study | Mapping[str, Any], published: Mapping[str, Any] | None = None) -> str:
+    """The cell whose best rule has the highest gamma-1 consistency score (ties: the earlier
+    cell). On a Study (as after training gamma = 1 only) the scores are computed here, without
+    the bootstrap; published defaults to paper/published.yaml."""
+    if isinstance(study_or_scores, Study):
+        if published is None:
+            from cpreplicate.report import load_published  # the report imports this module
+
+            published = load_published(Path(__file__).resolve().parents[1] / "paper" / "published.yaml")
+        scored = {}
+        for name, cell in study_or_scores.cells.items():
+            scored[name] = max(totals(terms(d, published, list(d.seeds)))[0]
+                               for d in (gather(cell, rule, published) for rule in RULES))
+    else:
+        scored = {c["name"]: max(r["gamma1_score"] for r in c["rules"]) for c in study_or_scores["cells"]}
+    if not scored:
+        raise ValueError("best_cell: the study has no cells")
+    top = max(scored.values())
+    return next(n for n, s in scored.items() if s == top)
+
+
+def write_scores(path: Path | str, scores: Mapping[str, Any]) -> Path:
+    """data/sensitivity/scores.json, validated."""
+    return F.write(path, F.validate(F.SensitivityScores, scores, path))
+
+
+# =========================================================================================
+# In words
+# =========================================================================================
+
+
+def ranked(scores: Mapping[str, Any]) -> list[tuple[dict, dict]]:
+    """Each cell with its most consistent rule, by gamma-1 score, best first (ties: study
+    order, then RULES order)."""
+    pairs = [(c, max(c["rules"], key=lambda r: r["gamma1_score"])) for c in scores["cells"]]
+    return sorted(pairs, key=lambda p: -p[1]["gamma1_score"])
+
+
+def _score_text(r: Mapping[str, Any], conf: str) -> str:
+    lo, hi = r["gamma1_ci"]
+    return (f"{r['gamma1_score']:.2f} ({conf} bootstrap interval {lo:.2f} to {hi:.2f}; this cell and rule top in "
+            f"{r['top_share']:.0%} of resamples)")
+
+
+def _join(items: Sequence[str]) -> str:
+    items = list(items)
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def explain_paragraph(scores: Mapping[str, Any], top: int = 3) -> str:
+    """One plain-English paragraph: which choices make the paper's numbers plausible and which
+    claims survive every cell. Every number and direction comes from `scores`."""
+    conf = f"{scores['confidence']:.0%}"
+    best = ranked(scores)[:top]
+    c0, r0 = best[0]
+    lead = (f"Of {len(scores['cells'])} training cells and {len(scores['rules'])} stop rules, the paper's single run "
+            f"(stopping within a factor {scores['episode_band']:g} of {scores['published_episodes']:,.0f} episodes and "
+            f"then evaluating perfectly at gamma = 1) is most plausible under the {c0['name']} cell ({c0['describe']}) "
+            f"with the {r0['rule']} rule, whose gamma-1 consistency score (a summed log-probability; 0 would be certain) is "
+            f"{_score_text(r0, conf)}")
+    rest = [f"{c['name']} with {r['rule']} at {_score_text(r, conf)}" for c, r in best[1:]]
+    text = lead + (f"; next come {_join(rest)}." if rest else ".")
+    default = next((c for c in scores["cells"] if c["name"] == scores["default"]), None)
+    if default is not None and default is not c0:
+        dr = max(default["rules"], key=lambda r: r["gamma1_score"])
+        text += f" The default cell's best rule, {dr['rule']}, scores {_score_text(dr, conf)}."
+    swept = [(c, r) for c in scores["cells"] for r in c["rules"] if r["full_score"] is not None]
+    if swept:
+        fs = max(swept, key=lambda p: p[1]["full_score"])
+        lo, hi = fs[1]["full_ci"]
+        text += (f" Adding the low-gamma outcomes and gamma = 1 being fastest, the most consistent swept cell is "
+                 f"{fs[0]['name']} with {fs[1]['rule']} ({fs[1]['full_score']:.2f}, interval {lo:.2f} to {hi:.2f}).")
+    held = [f"{h['claim']} ({h['cells_run']} cell{'s' if h['cells_run'] != 1 else ''})"
+            for h in scores["holds"] if h["everywhere"]]
+    text += (f" Claims that hold under every cell and rule where they were run (cells run): {_join(held)}." if held
+             else " No claim holds under every cell and rule where it was run.")
+    hinge = scores["hinges"]
+    if hinge:
+        shown = sorted({(h["claim"], h["cell"], h["choice"]) for h in hinge})
+        text += " Claims that hinge on one choice: " + _join(
+            [f"{cl} (changing {ch}, cell {ce})" for cl, ce, ch in shown]) + "."
+    od = scores["ordering"]
+    parts = [f"{len(od[k])} {k.replace('_', ' ')}" for k in ("reproduced", "not_reproduced", "inconclusive") if od[k]]
+    if parts:
+        rep_cells = sorted({x["cell"] for x in od["reproduced"]})
+        text += (f" Gamma = 1 learning fastest is, over the swept cells' (cell, rule) pairs, {_join(parts)}"
+                 + (f" (reproduced in {_join(rep_cells)})." if rep_cells else "."))
+    return text

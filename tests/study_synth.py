@@ -1,0 +1,51 @@
+"""Synthetic sensitivity studies for the tests: cells whose answer is known."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cpreplicate.study import RULES, Cell, CellRun, Study
+
+GAMMAS = (1.0, 0.99, 0.95, 0.9, 0.75, 0.5, 0.25, 0.1)
+BUDGET = 10_000
+
+
+def cell_run(gamma: float, stops: dict[int, int | None], perfect: bool = True, budget: int = BUDGET,
+             low_steps: int | None = None) -> CellRun:
+    """Every rule fires at `stops[seed]` (None: never); a seed that fires evaluates at the cap
+    if `perfect`. Curves: `low_steps` every episode if given, else 20 steps then 200 from the stop."""
+    curves = {}
+    for s, t in stops.items():
+        if low_steps is not None:
+            curves[s] = np.full(budget, low_steps, dtype=np.int64)
+        else:
+            c = np.full(budget, 20, dtype=np.int64)
+            if t is not None:
+                c[t - 1:] = 200
+            curves[s] = c
+    evals = {r: {s: [200 if perfect else 150] * 100 for s, t in stops.items() if t is not None} for r in RULES}
+    return CellRun(gamma, budget, {r: dict(stops) for r in RULES}, curves, (), evals)
+
+
+def cell(name: str, choices: dict, g1_stop: int | None, *, seeds: int = 20, perfect: bool = True,
+         swept: bool = False, step: int = 300, swept_seeds: int = 10) -> Cell:
+    """gamma-1 seeds stop at g1_stop + 10 * seed; swept cells also get every gamma of GAMMAS,
+    with stops growing by `step` per gamma below 1 down to 0.5, and 0.25 / 0.1 never learning."""
+    jitter = lambda s: None if g1_stop is None else g1_stop + 10 * s  # noqa: E731
+    runs = {1.0: cell_run(1.0, {s: jitter(s) for s in range(seeds)}, perfect)}
+    if swept:
+        for i, g in enumerate(GAMMAS[1:], start=1):
+            if g >= 0.5:
+                base = {s: None if jitter(s) is None else jitter(s) + step * i for s in range(swept_seeds)}
+                runs[g] = cell_run(g, base, perfect)
+            else:
+                runs[g] = cell_run(g, dict.fromkeys(range(swept_seeds)), perfect,
+                                   low_steps=10 if g < 0.2 else 60)
+    return Cell(name, f"synthetic {name}", choices, runs)
+
+
+DEFAULT = {"optimizer": "adam", "lr": 1e-2, "normalize_returns": True}
+
+
+def study(**cells: Cell) -> Study:
+    return Study(dict(cells), default=next(iter(cells)), best=None)
