@@ -78,6 +78,10 @@ def figure_catalog(window: int = 10) -> list[dict]:
                     "paper-style per-step loop run to Gym's rule, the engine trains its seeds batched and has no "
                     "per-learner time). A run stops at Gym's rule or at its budget and keeps its last value "
                     "after that; both axes are logarithmic."},
+        {"name": "sensitivity", "title": "Which choices explain the paper: verdicts per cell and stop rule",
+         "caption": "The sensitivity study (data/sensitivity/scores.json): one row per training cell and stop rule, "
+                    "one column per claim of the paper; the colour is the claim's verdict under that cell and rule "
+                    "(not run: the cell was not trained at the gammas the claim needs)."},
     ]
 
 
@@ -289,6 +293,35 @@ def _algorithms_figure(run: RunData, leader: dict[str, LeaderRun], window: int, 
     return fig
 
 
+# one colour per verdict, colour-blind safe (Okabe-Ito) and in the order of F.SCORE_VERDICTS
+VERDICT_COLORS = {"reproduced": "#009E73", "not reproduced": "#D55E00", "inconclusive": "#F0E442",
+                  "consistent": "#56B4E9", "inconsistent": "#CC79A7", "not run": "#DDDDDD"}
+
+
+def _sensitivity_figure(scores: F.SensitivityScores) -> plt.Figure:
+    """Heat map: rows cell / rule, columns claims, colour the verdict."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    rows = [(c.name, r) for c in scores.cells for r in c.rules]
+    codes = np.array([[F.SCORE_VERDICTS.index(v.verdict) for v in r.verdicts] for _, r in rows])
+    fig, ax = plt.subplots(figsize=(PANEL_W * 2, 1.6 + 0.22 * len(rows)), dpi=DPI)
+    ax.imshow(codes, cmap=ListedColormap([VERDICT_COLORS[v] for v in F.SCORE_VERDICTS]),
+              vmin=-0.5, vmax=len(F.SCORE_VERDICTS) - 0.5, aspect="auto", interpolation="nearest")
+    ax.set_xticks(range(len(scores.claims)), scores.claims, rotation=30, ha="right", fontsize="small")
+    ax.set_yticks(range(len(rows)), [f"{n} / {r.rule}" for n, r in rows], fontsize="small")
+    # a line between cells, so each cell's rules read as one block
+    for i in range(1, len(rows)):
+        if rows[i][0] != rows[i - 1][0]:
+            ax.axhline(i - 0.5, color="white", linewidth=2)
+    used = [v for v in F.SCORE_VERDICTS if (codes == F.SCORE_VERDICTS.index(v)).any()]
+    ax.legend(handles=[Patch(facecolor=VERDICT_COLORS[v], edgecolor="0.5", label=v) for v in used],
+              loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", title="verdict")
+    ax.set_title("Verdicts per training cell and stop rule")
+    fig.tight_layout()
+    return fig
+
+
 def render_figures(
     data_dir: Path = Path("data"),
     out_dir: Path = Path("paper/figures"),
@@ -349,6 +382,11 @@ def render_figures(
             written += _save(_algorithms_figure(run, leader, window, cap), out_dir, "algorithms", entries, catalog)
         else:
             skipped["algorithms"] = "no leader runs (data/leader/<config>/)"
+        # the sensitivity study is optional: without its scores the heat map is simply not part of the figures
+        scores_path = data_dir / F.SENSITIVITY_DIR / F.SCORES_NAME
+        if scores_path.is_file():
+            written += _save(_sensitivity_figure(F.load(F.SensitivityScores, scores_path)), out_dir, "sensitivity",
+                             entries, catalog)
     manifest = F.FigureManifest(
         figures=[entries[n] for n in catalog if n in entries],
         not_rendered=[F.FigureSkipped(name=n, reason=skipped[n]) for n in catalog if n in skipped],

@@ -23,7 +23,7 @@ def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
     assert sorted(p.name for p in csvs) == sorted({f"gamma-{g!r}.csv" for g in RunData(synthetic_data).gammas()})
     header, first = csvs[0].read_text().splitlines()[:2]
     assert header == "episode,median_sma,q25_sma,q75_sma" and first.startswith("1,")
-    expected = sorted(f"{f['name']}.{ext}" for f in figure_catalog() if f["name"] != "algorithms" for ext in ("png", "pdf"))
+    expected = sorted(f"{f['name']}.{ext}" for f in figure_catalog() if f["name"] not in ("algorithms", "sensitivity") for ext in ("png", "pdf"))
     assert names == expected  # the fixture has high and low gammas, summaries and baselines (no data/leader)
     assert [p.name for p in a] == [p.name for p in b]
     for pa, pb in zip(a, b):
@@ -88,3 +88,25 @@ def test_manifest_lists_what_was_written_and_why_not(make_data, tmp_path):
     assert {s.name: s.reason for s in manifest.not_rendered} == {
         "figure5": "no gamma < 0.5 with learning curves", "figure5-all-seeds": "no gamma < 0.5 with learning curves",
         "algorithms": "no leader runs (data/leader/<config>/)"}
+
+
+def test_sensitivity_heat_map_from_scores(synthetic_data, tmp_path):
+    """Drawn from data/sensitivity/scores.json when present, byte-identical twice; absent: not in the manifest."""
+    from conftest import REPO
+    from cpreplicate import study as S
+    from cpreplicate.report import load_published
+    from study_synth import DEFAULT, cell, study
+
+    out = render_figures(synthetic_data, tmp_path / "none")
+    manifest = json.loads(out[-1].read_text())
+    assert "sensitivity" not in [f["name"] for f in manifest["figures"] + manifest["not_rendered"]]
+    st = study(default=cell("default", DEFAULT, 6000, swept=True), raw=cell("raw", {**DEFAULT, "lr": 1e-3}, 600))
+    scores = S.score_study(st, load_published(REPO / "paper" / "published.yaml"), None, resamples=20)
+    S.write_scores(synthetic_data / "sensitivity" / "scores.json", scores)
+    a = render_figures(synthetic_data, tmp_path / "a")
+    b = render_figures(synthetic_data, tmp_path / "b")
+    names = [f["name"] for f in json.loads(a[-1].read_text())["figures"]]
+    assert names[-1] == "sensitivity"
+    for ext in ("png", "pdf"):
+        pa, pb = tmp_path / "a" / f"sensitivity.{ext}", tmp_path / "b" / f"sensitivity.{ext}"
+        assert pa.stat().st_size > 1000 and pa.read_bytes() == pb.read_bytes()
