@@ -104,7 +104,7 @@ def test_sensitivity_heat_map_from_scores(synthetic_data, tmp_path):
     scores = S.score_study(st, load_published(REPO / "paper" / "published.yaml"), None, resamples=20)
     S.write_scores(synthetic_data / "sensitivity" / "scores.json", scores)
     a = render_figures(synthetic_data, tmp_path / "a")
-    b = render_figures(synthetic_data, tmp_path / "b")
+    render_figures(synthetic_data, tmp_path / "b")
     names = [f["name"] for f in json.loads(a[-1].read_text())["figures"]]
     assert names[-1] == "sensitivity"
     for ext in ("png", "pdf"):
