@@ -138,6 +138,7 @@ stages:
       - data/train
       - data/baseline
       - data/leader
+      - data/sensitivity/scores.json
     params:
       - train.gammas
       - figures.window
@@ -165,6 +166,7 @@ stages:
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
       - cpreplicate/verdicts.py
+      - cpreplicate/study.py
       - cpreplicate/report.py
       - paper/published.yaml
       - paper/errata.yaml
@@ -174,6 +176,7 @@ stages:
       - data/train
       - data/eval
       - data/baseline
+      - data/sensitivity/scores.json
     params:
       - train
       - evaluate

@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 
 from cpreplicate import formats as F
+from cpreplicate import study as S
 from cpreplicate import verdicts as V
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import (
@@ -379,6 +380,60 @@ def appendix_tables(run: RunData, gammas: Sequence[float]) -> list[dict]:
 
 
 # =========================================================================================
+# The sensitivity study (optional: data/sensitivity/scores.json)
+# =========================================================================================
+
+# Short verdict labels, so a cell x claim table fits the page; the report prints the key.
+VERDICT_ABBREV = {V.REPRODUCED: "R", V.NOT_REPRODUCED: "NR", V.INCONCLUSIVE: "I", V.CONSISTENT: "C",
+                  V.INCONSISTENT: "IC", S.NOT_RUN: "-"}
+
+
+def _score(x: float | None, ci: Sequence[float] | None) -> str:
+    return "n/a" if x is None else f"{x:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
+
+
+def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
+    """What the section "Which choices explain the paper" shows, from scores.json (written by
+    the sensitivity study, cpreplicate.study); `ran` False with a sentence when it is absent."""
+    path = Path(data_dir) / F.SENSITIVITY_DIR / F.SCORES_NAME
+    figure = next((f for f in figures if f["name"] == "sensitivity"), None)
+    if not path.is_file():
+        return {"ran": False, "missing": f"The sensitivity study was not run ({path} not found).", "figure": None}
+    scores = F.load(F.SensitivityScores, path).model_dump(mode="json")
+    ranked = S.ranked(scores)
+    top = [{"cell": c["name"], "describe": c["describe"], "rule": r["rule"],
+            "gamma1": _score(r["gamma1_score"], r["gamma1_ci"]), "top_share": f"{r['top_share']:.0%}",
+            "full": _score(r["full_score"], r["full_ci"]),
+            "km": "n/a" if r["km_cdf"] is None else f"{r['km_cdf']:.2f}",
+            "verdicts": [VERDICT_ABBREV[v["verdict"]] for v in r["verdicts"]]} for c, r in ranked]
+    per_rule = [{"cell": c["name"], "scores": [f"{r['gamma1_score']:.2f}" for r in c["rules"]]} for c in scores["cells"]]
+    holds = [{"claim": h["claim"], "text": (f"holds under every rule, in all {h['cells_run']} cells where it was run"
+                                              if h["everywhere"] else
+                                              f"holds in every cell where run under {', '.join(h['rules'])} only"
+                                              if h["rules"] else "under no rule does it hold in every cell")}
+             for h in scores["holds"]]
+    grouped: dict[tuple[str, str, str, str, str], list[str]] = {}  # one line per change, its rules listed
+    for h in scores["hinges"]:
+        key = (h["claim"], h["cell"], h["choice"], h["default_verdict"], h["cell_verdict"])
+        grouped.setdefault(key, []).append(h["rule"])
+    hinges = [f"{claim}: {dv} under {scores['default']}, {cv} under {cell} (changes {choice}; rules {', '.join(rules)})"
+              for (claim, cell, choice, dv, cv), rules in grouped.items()]
+    od = scores["ordering"]
+    ordering = "; ".join(f"{k.replace('_', ' ')} in " + (", ".join(f"{e['cell']}/{e['rule']}" for e in od[k]) or "none")
+                         for k in ("reproduced", "not_reproduced", "inconclusive"))
+    return {
+        "ran": True, "missing": "", "path": str(path), "figure": figure,
+        "confidence": V.pct(scores["confidence"]), "resamples": str(scores["resamples"]),
+        "band": f"{scores['episode_band']:g}", "published_episodes": f"{scores['published_episodes']:,.0f}",
+        "best": scores["best"], "default": scores["default"],
+        "claims": scores["claims"], "rules": scores["rules"],
+        "key": ", ".join(f"{a} {v}" for v, a in VERDICT_ABBREV.items()),
+        "top": top, "per_rule": per_rule, "holds": holds, "hinges": hinges, "ordering": ordering,
+        "paragraph": S.explain_paragraph(scores),
+    }
+
+
+# =========================================================================================
 # The context
 # =========================================================================================
 
@@ -437,6 +492,8 @@ def build_context(
     collapse, appendix = collapse_rows(run, gammas, confidence), appendix_tables(run, gammas)
 
     figs, figures_missing = figure_rows(figures_dir, paper_dir)
+    sensitivity = sensitivity_context(Path(data_dir), figs)
+    figs = [f for f in figs if f["name"] != "sensitivity"]  # shown in its own section
 
     rules = [{"kind": k, "threshold": t, "rule": r} for k, t, r in V.RULES]
     rules.append({"kind": "representative seed", "threshold": "lower median",
@@ -489,6 +546,7 @@ def build_context(
         "provenance": provenance(run, Path(params_path) if params_path is not None else None, repo_dir),
         "figures": figs,
         "figures_missing": figures_missing,
+        "sensitivity": sensitivity,
         "window": params.figures.window,
         # the task's numbers, from cartpole.py (published.yaml's constants state the same)
         "task": {"episode_cap": MAX_STEPS, "gym_threshold": SOLVE_THRESHOLD, "gym_trials": GYM_WINDOW},

@@ -422,3 +422,45 @@ def test_modes_and_median_rule_are_defined_once():
     assert E.MODES is formats.EVAL_MODES and not hasattr(Rep, "EVAL_MODES")
     assert Fig.representative_seed is rundata.representative_seed is Rep.representative_seed
     assert rundata.REPRESENTATIVE_RULE in Fig.figure_catalog()[0]["caption"]
+
+
+def _write_synthetic_scores(data: Path) -> dict:
+    from cpreplicate import study as S
+    from study_synth import DEFAULT, cell, study
+
+    st = study(default=cell("default", DEFAULT, 6000, swept=True),
+               raw=cell("raw", {**DEFAULT, "normalize_returns": False}, 600))
+    scores = S.score_study(st, PUBLISHED, None, resamples=20)
+    S.write_scores(data / "sensitivity" / "scores.json", scores)
+    return scores
+
+
+def test_sensitivity_section_from_scores(synthetic_data, paper_dir, tmp_path):
+    from cpreplicate import study as S
+
+    md = render(synthetic_data, paper_dir, tmp_path)
+    assert "## Which choices explain the paper" in md and "The sensitivity study was not run" in md
+    scores = _write_synthetic_scores(synthetic_data)
+    md = render(synthetic_data, paper_dir, tmp_path)
+    assert "was not run" not in md.split("## Which choices explain the paper")[1].split("\n## ")[0]
+    assert S.explain_paragraph(scores) in md
+    tables = pipe_tables(md)
+    top = tables["Most consistent cells"]
+    assert [r[0] for r in top[1:]] == ["default", "raw"]  # the cell stopping near the paper ranks first
+    assert top[0][7:] == list(S.CLAIMS)
+    assert top[1][top[0].index("gamma1-fastest")] == "R" and top[2][top[0].index("gamma1-fastest")] == "-"
+    per_rule = tables["Score per stop rule"]
+    assert per_rule[0][1:] == list(S.RULES) and len(per_rule) == 3
+    assert "normalize_returns" in md  # the hinge on one choice is named
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
+def test_latex_compiles_with_the_sensitivity_section(synthetic_data, paper_dir, tmp_path):
+    _write_synthetic_scores(synthetic_data)
+    render_figures(synthetic_data, paper_dir / "figures")
+    render_report(synthetic_data, paper_dir, None)
+    tex = (paper_dir / "report.tex").read_text()
+    assert "Which choices explain the paper" in tex and "sensitivity.pdf" in tex
+    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
+                       cwd=paper_dir, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:]
