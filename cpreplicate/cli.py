@@ -29,6 +29,7 @@ from cpreplicate.config import (
     EvaluateParams,
     FiguresParams,
     LeaderParams,
+    SensitivityParams,
     TrainParams,
     check_gamma,
     check_seeds,
@@ -402,6 +403,38 @@ def leader(
         when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""
         typer.echo(f"{name}: {len(solved)}/{len(s['seeds'])} seeds met Gym's rule{when}")
     typer.echo(f"{time.perf_counter() - started:.1f} s; wrote {out}")
+
+
+# --------------------------------------------------------------------------- sensitivity
+@app.command()
+@handles_bad_input
+@with_params_options(SensitivityParams, skip=("cells", "default", "sweep", "pilot"))
+def sensitivity(
+    out: Path = typer.Option(Path("data/sensitivity"), "--out", help="Output directory."),
+    fresh: bool = typer.Option(False, "--fresh", help="Discard the work of an interrupted study and start over."),
+    params_path: Optional[Path] = PARAMS_OPTION,
+    overrides: dict = {},
+) -> None:
+    """Train the grid of sensitivity.cells, evaluate every stop rule's policy, score each cell against the paper."""
+    from cpreplicate.signals import InterruptFlag
+
+    with InterruptFlag() as interrupt:
+        params = resolve_params(params_path, "sensitivity", overrides)
+        from cpreplicate.reinforce import Interrupted
+        from cpreplicate.report import load_published, load_reference_timing
+        from cpreplicate.sensitivity import run_study
+
+        started = time.perf_counter()
+        published = load_published(Path("paper/published.yaml"))
+        timing = load_reference_timing(Path(params.report.reference_timing))
+        try:
+            scores = run_study(params, out, published, timing, params.report.confidence,
+                               progress=lambda msg: typer.echo(f"sensitivity: {msg}", err=True), fresh=fresh,
+                               interrupt=interrupt)
+        except Interrupted as exc:
+            typer.echo(f"{exc}. Run the same command again to resume.", err=True)
+            raise typer.Exit(exc.exit_code)
+    typer.echo(f"best cell at gamma = 1: {scores['best']}; {time.perf_counter() - started:.1f} s; wrote {out}")
 
 
 # ------------------------------------------------------------------------ figures/report

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Annotated, Collection, Iterable, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cpreplicate.errors import BadInput
 
@@ -331,6 +331,89 @@ class LeaderParams(_Block):
         return v
 
 
+class CellParams(_Block):
+    """One cell of `sensitivity.cells`: the train choices it changes (unset: train's own)."""
+
+    describe: str
+    """One line: what this cell changes, and why it is a candidate explanation."""
+    optimizer: Literal["adam", "sgd"] | None = None
+    """adam or sgd (plain gradient ascent, Eq. 7)."""
+    lr: Annotated[float, Field(gt=0)] | Literal["pilot"] | None = None
+    """Step size; "pilot": the largest step of `sensitivity.pilot.lrs` at which no pilot seed diverges."""
+    scale_lr: bool = False
+    """Scale the step at each gamma by 200 / G_max(gamma), G_max = (1 - gamma^200) / (1 - gamma):
+    the same step on returns of the same size at every horizon (1 at gamma = 1)."""
+    normalize_returns: bool | None = None
+    """Standardise each episode's returns (train's default) or use raw G_t as Algorithm 2 writes them."""
+    discount_weights: bool | None = None
+    """The gamma^t factor of Eq. 23."""
+    dtype: Literal["float32", "float64"] | None = None
+    """float64 is a negative control: it should change no conclusion."""
+
+
+class PilotParams(_Block):
+    """`sensitivity.pilot:` the short runs that choose the step of cells with `lr: pilot`."""
+
+    lrs: list[float] = [1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5]
+    """Candidate steps, tried together; the largest at which no seed diverges is chosen."""
+    seeds: list[int] = [100, 101, 102, 103, 104]
+    """Pilot seeds, apart from the study's own so the choice is not fitted to its runs."""
+    episodes: int = Field(300, ge=50)
+    """Episodes per pilot run. A step diverges if a seed's parameters go non-finite or its
+    last 50 episodes average fewer than verdicts.COLLAPSE_STEPS steps (a collapsed policy)."""
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds_once_each(cls, v: list[int]) -> list[int]:
+        try:
+            check_seeds(v)
+        except BadInput as exc:
+            raise ValueError(str(exc)) from None
+        return v
+
+
+DEFAULT_CELLS = {
+    "default": CellParams(describe="the train block's choices (Adam 1e-2, standardised returns)"),
+    "raw": CellParams(describe="raw returns G_t, as Algorithm 2 writes them", normalize_returns=False),
+    "adam-1e-3": CellParams(describe="Adam with a ten times smaller step", lr=1e-3),
+    "sgd": CellParams(describe="plain gradient ascent (Eq. 7) on raw returns, the pilot's step",
+                      optimizer="sgd", lr="pilot", normalize_returns=False),
+    "sgd-scaled": CellParams(describe="sgd with the step scaled by 200 / G_max(gamma)",
+                             optimizer="sgd", lr="pilot", normalize_returns=False, scale_lr=True),
+    "discount-weights": CellParams(describe="the gamma^t factor of Eq. 23", discount_weights=True),
+    "float64": CellParams(describe="negative control: float64 arithmetic", dtype="float64"),
+}
+
+
+class SensitivityParams(_Block):
+    """`sensitivity:` block: the grid of cells over the choices the paper left open."""
+
+    cells: dict[str, CellParams] = DEFAULT_CELLS
+    """Named cells; each trains `seeds` seeds at gamma = 1 (and every gamma if swept)."""
+    default: str = "default"
+    """The cell that is the train block's own choices (the others are compared with it)."""
+    seeds: int = Field(20, ge=2, le=MAX_SEEDS)
+    """Seeds 0..seeds-1 per cell at gamma = 1."""
+    sweep: list[str] = ["default", "sgd", "sgd-scaled"]
+    """Cells trained at every train.gamma (the best cell at gamma = 1 is added)."""
+    sweep_seeds: int = Field(10, ge=2, le=MAX_SEEDS)
+    """Seeds 0..sweep_seeds-1 per swept cell at each gamma (paired across gammas)."""
+    max_episodes: int = Field(10_000, ge=1)
+    """Episode budget per learner; a learner stops earlier once every stop rule has fired."""
+    pilot: PilotParams = PilotParams()
+    """How the step of `lr: pilot` cells is chosen."""
+
+    @model_validator(mode="after")
+    def _names(self) -> "SensitivityParams":
+        for name in self.cells:
+            if not re.fullmatch(r"[a-z0-9][a-z0-9.-]*", name):
+                raise ValueError(f"cell name {name!r} is not allowed; use lower-case letters, digits, '.' and '-'")
+        unknown = [c for c in [self.default, *self.sweep] if c not in self.cells]
+        if unknown:
+            raise ValueError(f"cell {unknown[0]!r} is not in cells ({', '.join(self.cells)})")
+        return self
+
+
 class Params(_Block):
     baseline: BaselineParams = BaselineParams()
     train: TrainParams = TrainParams()
@@ -338,6 +421,7 @@ class Params(_Block):
     figures: FiguresParams = FiguresParams()
     report: ReportParams = ReportParams()
     leader: LeaderParams = LeaderParams()
+    sensitivity: SensitivityParams = SensitivityParams()
 
 
 def _first_error(err: ValidationError, prefix: str, options: Collection[str] = ()) -> str:

@@ -1,0 +1,261 @@
+"""The sensitivity study: why the paper differs, cell by cell (issue 11).
+
+Reads top to bottom:
+  1. the pilot: plain gradient ascent on raw returns at gamma = 1 with every candidate step
+     at once; the largest step at which no pilot seed diverges is the step of `lr: pilot` cells
+  2. the cells (params.yaml `sensitivity.cells`) as train params at each gamma
+  3. training, in two rounds of `reinforce.train_many` (every learner of a round in one job,
+     whatever its cell and gamma): round 1 is every cell at gamma = 1 and the swept cells at
+     every gamma; round 2 sweeps the best cell at gamma = 1 (`study.best_cell`), if it is
+     not swept already. Every learner runs with `stop: all`: it records each stop rule's
+     first firing and a policy snapshot then, and stops once every rule has fired.
+  4. the 100-trial evaluation (sample mode, the paper's reading) of every snapshot
+  5. `study.score_study` against paper/published.yaml -> scores.json
+
+Outputs (`out`, default data/sensitivity/): pilot.json, runs/<cell>/gamma-<G>/ (train's
+files), evals.json and scores.json. Work in progress lives in `work_dir(out)`, beside it:
+a finished round's run directories and an unfinished round's checkpoint, so an interrupted
+study resumes where it stopped (a run directory counts as done only if its summary.json is
+of exactly the configuration asked for).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from cpreplicate import formats as F
+from cpreplicate import reinforce as R
+from cpreplicate.cartpole import MAX_STEPS
+from cpreplicate.config import STOP_RULES, CellParams, Params, TrainParams, gamma_dirname
+from cpreplicate.errors import BadInput
+from cpreplicate.files import check_output_dir, staged_dir, write_json_atomic
+from cpreplicate.rundata import read_summary
+from cpreplicate.signals import InterruptFlag
+
+EVAL_MODE = "sample"  # the paper's policy acts stochastically; published.yaml judges sample mode
+PILOT_TAIL = 50  # a pilot seed has collapsed if its last PILOT_TAIL episodes average < COLLAPSE_STEPS
+
+
+def work_dir(out: Path) -> Path:
+    """Beside `out` (dvc deletes a stage's outputs before it runs; the work must survive
+    that to resume); the .ckpt suffix keeps it out of git and DVC."""
+    return out.parent / f".{out.name}.ckpt"
+
+
+# --------------------------------------------------------------------------------------
+# 1. The pilot
+# --------------------------------------------------------------------------------------
+def pilot_params(p: Params, lr: float) -> TrainParams:
+    return _study_train(p).model_copy(update={"optimizer": "sgd", "normalize_returns": False, "discount_weights": False,
+                                              "lr": lr, "max_episodes": p.sensitivity.pilot.episodes, "stop": "none"})
+
+
+def collapsed(steps: np.ndarray) -> bool:
+    from cpreplicate.verdicts import COLLAPSE_STEPS
+
+    return float(np.mean(steps[-PILOT_TAIL:])) < COLLAPSE_STEPS
+
+
+def run_pilot(p: Params, work: Path, interrupt: InterruptFlag) -> dict:
+    """Every candidate step of the pilot in one job; pilot.json's content."""
+    pilot = p.sensitivity.pilot
+    runs = [R.Run(1.0, pilot.seeds, pilot_params(p, lr), work / "pilot" / f"lr-{lr!r}") for lr in pilot.lrs]
+    done = _train_round(runs, work / "pilot.ckpt", interrupt, None)
+    rows = []
+    for lr, run in zip(pilot.lrs, done):
+        summary, curves = read_summary(run.out), F.read_curves(run.out / F.CURVES_NAME)
+        diverged = sorted(int(k) for k, v in summary.seeds.items() if v.stopped == F.DIVERGED)
+        fell = sorted(s for s, steps in curves.items() if s not in diverged and collapsed(np.asarray(steps)))
+        rows.append({"lr": lr, "diverged": diverged, "collapsed": fell,
+                     "last_mean": {str(s): float(np.mean(steps[-PILOT_TAIL:])) for s, steps in sorted(curves.items())}})
+    ok = [r["lr"] for r in rows if not r["diverged"] and not r["collapsed"]]
+    if not ok:
+        raise BadInput(f"sensitivity.pilot: every step of {pilot.lrs} diverged or collapsed; add smaller steps")
+    return {"gamma": 1.0, "optimizer": "sgd", "normalize_returns": False, "seeds": pilot.seeds,
+            "episodes": pilot.episodes, "rule": f"the largest step at which no seed's parameters become non-finite "
+            f"and none's last {PILOT_TAIL} episodes average fewer than the collapse level", "candidates": rows,
+            "chosen": max(ok)}
+
+
+# --------------------------------------------------------------------------------------
+# 2. Cells as train params
+# --------------------------------------------------------------------------------------
+def _study_train(p: Params) -> TrainParams:
+    """The train block as the study runs it: its budget, stop all (every rule recorded)."""
+    return p.train.model_copy(update={"max_episodes": p.sensitivity.max_episodes, "stop": "all"})
+
+
+def g_max(gamma: float) -> float:
+    """The largest return, of a 200-step episode: (1 - gamma^200) / (1 - gamma)."""
+    return float(MAX_STEPS) if gamma == 1.0 else (1.0 - gamma**MAX_STEPS) / (1.0 - gamma)
+
+
+def cell_params(p: Params, cell: CellParams, gamma: float, pilot_lr: float | None) -> TrainParams:
+    lr = p.train.lr if cell.lr is None else pilot_lr if cell.lr == "pilot" else cell.lr
+    if lr is None:
+        raise ValueError("a pilot cell needs the pilot's step")
+    if cell.scale_lr:
+        lr = lr * MAX_STEPS / g_max(gamma)
+    update = {k: v for k, v in cell.model_dump(include={"optimizer", "normalize_returns", "discount_weights", "dtype"}).items()
+              if v is not None}
+    return _study_train(p).model_copy(update={**update, "lr": lr})
+
+
+def cell_choices(p: Params, cell: CellParams, pilot_lr: float | None) -> dict:
+    """What the cell trains with at gamma = 1, as the report's tables name it."""
+    t = cell_params(p, cell, 1.0, pilot_lr)
+    return {"optimizer": t.optimizer, "lr": t.lr, "normalize_returns": t.normalize_returns,
+            "discount_weights": t.discount_weights, "dtype": t.dtype, "scale_lr": cell.scale_lr}
+
+
+def cell_runs(p: Params, name: str, gammas: list[float], pilot_lr: float | None, root: Path) -> list[R.Run]:
+    s = p.sensitivity
+    out = []
+    for g in gammas:
+        n = s.seeds if g == 1.0 else s.sweep_seeds
+        out.append(R.Run(g, list(range(n)), cell_params(p, s.cells[name], g, pilot_lr), root / name / gamma_dirname(g)))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# 3. Training rounds
+# --------------------------------------------------------------------------------------
+def _is_done(run: R.Run) -> bool:
+    """A run directory of a previous attempt holds exactly this run."""
+    try:
+        summary = read_summary(run.out)
+    except BadInput:
+        return False
+    want = run.params.model_dump(exclude={"gammas", "seeds", *F.EXECUTION_KEYS})
+    return summary.gamma == run.gamma and summary.params == want and summary.seed_ids() == sorted(run.seeds)
+
+
+def _train_round(runs: list[R.Run], ckpt: Path, interrupt: InterruptFlag, progress) -> list[R.Run]:
+    """Train the runs not done yet: one train_many job per dtype (learners of one batch
+    share it). Returns `runs`."""
+    todo = [r for r in runs if not _is_done(r)]
+    for dtype in sorted({r.params.dtype for r in todo}):
+        R.train_many([r for r in todo if r.params.dtype == dtype], ckpt.with_name(f"{ckpt.stem}-{dtype}.ckpt"),
+                     progress=progress, interrupt=interrupt)
+    return runs
+
+
+# --------------------------------------------------------------------------------------
+# 4. Evaluating every snapshot
+# --------------------------------------------------------------------------------------
+def evaluate_snapshots(run_dir: Path, trials: int, eval_seed: int) -> dict[str, dict[str, list[int]]]:
+    """rule -> seed -> the 100-trial returns (sample mode) of that rule's snapshot."""
+    from cpreplicate.evaluate import evaluate_batch, load_policy
+
+    out: dict[str, dict[str, list[int]]] = {}
+    for rule in STOP_RULES:
+        paths = sorted((int(d.name.removeprefix("seed-")), d / F.snapshot_name(rule)) for d in run_dir.glob("seed-*"))
+        paths = [(s, path) for s, path in paths if path.is_file()]
+        if not paths:
+            out[rule] = {}
+            continue
+        policies = [load_policy(path) for _, path in paths]
+        batch = {k: np.concatenate([pol[k] for pol in policies]) for k in policies[0]}
+        returns = evaluate_batch(batch, [s for s, _ in paths], trials, EVAL_MODE, eval_seed)
+        out[rule] = {str(s): [int(x) for x in row] for (s, _), row in zip(paths, returns)}
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# 5. The study as study.Study, and the whole command
+# --------------------------------------------------------------------------------------
+def load_study(root: Path, evals: dict, described: dict[str, dict], default: str, best: str | None):
+    """runs/<cell>/gamma-<G>/ and evals.json's content as a study.Study."""
+    from cpreplicate.study import Cell, CellRun, Study
+
+    cells = {}
+    for name, info in described.items():
+        runs = {}
+        for d in sorted((root / name).glob("gamma-*")):
+            summary, curves = read_summary(d), F.read_curves(d / F.CURVES_NAME)
+            g = summary.gamma
+            runs[g] = CellRun(
+                gamma=g, budget=summary.params["max_episodes"],
+                stops={r: {int(k): v.stops[r] for k, v in summary.seeds.items()} for r in STOP_RULES},
+                curves={s: np.asarray(v) for s, v in curves.items()},
+                diverged=tuple(sorted(int(k) for k, v in summary.seeds.items() if v.stopped == F.DIVERGED)),
+                evals={r: {int(s): v for s, v in evals[name][gamma_dirname(g)][r].items()} for r in STOP_RULES},
+            )
+        cells[name] = Cell(name=name, describe=info["describe"], choices=info["choices"], runs=runs)
+    return Study(cells=cells, default=default, best=best)
+
+
+def run_study(p: Params, out: Path, published: dict, reference_timing: dict | None, confidence: float,
+              progress: Callable[[str], None] = lambda msg: None, fresh: bool = False,
+              interrupt: InterruptFlag | None = None) -> dict:
+    """The whole study into `out`; returns scores.json's content."""
+    from cpreplicate.study import best_cell, score_study, write_scores
+
+    s = p.sensitivity
+    out = check_output_dir(Path(out))
+    work = work_dir(out)
+    if fresh:
+        shutil.rmtree(work, ignore_errors=True)
+    flag = interrupt if interrupt is not None else InterruptFlag().__enter__()
+    try:
+        progress("pilot")
+        pilot = run_pilot(p, work, flag)
+        lr = pilot["chosen"]
+        described = {name: {"describe": c.describe, "choices": cell_choices(p, c, lr)} for name, c in s.cells.items()}
+        gammas = [float(g) for g in p.train.gammas]
+        others = [g for g in gammas if g != 1.0]
+        runs_dir = work / "runs"
+        round1 = [r for name in s.cells for r in cell_runs(p, name, [1.0], lr, runs_dir)]
+        round1 += [r for name in s.sweep for r in cell_runs(p, name, others, lr, runs_dir)]
+        progress(f"round 1: {sum(len(r.seeds) for r in round1)} learners, {len(round1)} runs")
+        _train_round(round1, work / "round1.ckpt", flag, _echo(progress))
+        evals = _evaluate_all(round1, p, s.cells)
+        best = best_cell(load_study(runs_dir, evals, {k: described[k] for k in s.cells}, s.default, None), published)
+        if best not in s.sweep:
+            round2 = cell_runs(p, best, others, lr, runs_dir)
+            progress(f"round 2: sweeping the best cell at gamma = 1, {best}")
+            _train_round(round2, work / "round2.ckpt", flag, _echo(progress))
+            evals = _merge(evals, _evaluate_all(round2, p, s.cells))
+        study = load_study(runs_dir, evals, described, s.default, best)
+        scores = score_study(study, published, reference_timing, confidence)
+    finally:
+        if interrupt is None:
+            flag.__exit__(None, None, None)
+    # the study's files, each whole: runs/ in one rename, then the JSON files
+    with staged_dir(out / "runs") as staging:
+        for cell in sorted(runs_dir.iterdir()):
+            shutil.copytree(cell, staging / cell.name)
+    write_json_atomic(out / "pilot.json", pilot)
+    write_json_atomic(out / "evals.json", {"trials": p.evaluate.trials, "mode": EVAL_MODE, "seed": p.evaluate.seed,
+                                           "cells": evals})
+    write_scores(out / "scores.json", scores)
+    shutil.rmtree(work)
+    return scores
+
+
+def _evaluate_all(runs: list[R.Run], p: Params, cells) -> dict:
+    evals: dict = {}
+    for r in runs:
+        cell, g = r.out.parent.name, r.out.name
+        evals.setdefault(cell, {})[g] = evaluate_snapshots(r.out, p.evaluate.trials, p.evaluate.seed)
+    return evals
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = {k: dict(v) for k, v in a.items()}
+    for cell, per in b.items():
+        out.setdefault(cell, {}).update(per)
+    return out
+
+
+def _echo(progress: Callable[[str], None]):
+    def report(prog: R.Progress) -> None:
+        if prog.episode % 1000 == 0 or prog.active == 0:
+            progress(f"episode {prog.episode}/{prog.max_episodes}, still learning {prog.active} of {prog.total}")
+
+    return report
+
