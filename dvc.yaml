@@ -49,6 +49,7 @@ stages:
         - train.optimizer
         - train.lr
         - train.normalize_returns
+        - train.discount_weights
         - train.dropout
         - train.max_episodes
         - train.stop
@@ -120,6 +121,60 @@ stages:
       - evaluate.seed
     outs:
       - data/leader
+
+  # One stage for the whole grid, not one per cell: its learners train in one batch across
+  # cells and gammas (a cell of 20 learners alone runs about half as fast per learner, see
+  # benchmarks/results.md), and the best cell at gamma = 1, which the second round sweeps,
+  # is only known once every cell has run. An interrupted study resumes from its work in
+  # data/.sensitivity.ckpt, round by round and episode by episode.
+  sensitivity:
+    cmd: cpreplicate sensitivity
+    deps:
+      - cpreplicate/__main__.py
+      - cpreplicate/cli.py
+      - cpreplicate/config.py
+      - cpreplicate/errors.py
+      - cpreplicate/files.py
+      - cpreplicate/cartpole.py
+      - cpreplicate/formats.py
+      - cpreplicate/physics.py
+      - cpreplicate/controllers.py
+      - cpreplicate/baseline.py
+      - cpreplicate/signals.py
+      - cpreplicate/backprop.py
+      - cpreplicate/reinforce.py
+      - cpreplicate/executors.py
+      - cpreplicate/stats.py
+      - cpreplicate/rundata.py
+      - cpreplicate/evaluate.py
+      - cpreplicate/verdicts.py
+      - cpreplicate/study.py
+      - cpreplicate/sensitivity.py
+      - paper/published.yaml
+      - paper/reference_timing.json
+    params:
+      - sensitivity
+      - train.gammas
+      - train.optimizer
+      - train.lr
+      - train.normalize_returns
+      - train.discount_weights
+      - train.dropout
+      - train.threads
+      - train.backend
+      - train.dtype
+      - evaluate.trials
+      - evaluate.seed
+      - report.confidence
+      - report.reference_timing
+    outs:
+      - data/sensitivity/runs
+      - data/sensitivity/pilot.json:
+          cache: false
+      - data/sensitivity/evals.json
+    metrics:
+      - data/sensitivity/scores.json:
+          cache: false
 
   figures:
     cmd: cpreplicate figures

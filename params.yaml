@@ -12,6 +12,7 @@ train:
   optimizer: adam
   lr: 0.01
   normalize_returns: true
+  discount_weights: false
   dropout: 0.0
   max_episodes: 10000
   stop: gym
@@ -21,6 +22,46 @@ train:
   dtype: float32
   executor: local
   workers: null  # every available core; never changes a result
+
+# Why the paper differs (issue 11; docs in cpreplicate/config.py: SensitivityParams, CellParams).
+# Each cell changes the train block's choices named in it; every learner records every stop
+# rule (gym, ema, ema-2017, perfect-100) and its policy then, and stops once all have fired.
+sensitivity:
+  seeds: 20          # seeds 0..19 per cell at gamma = 1
+  sweep_seeds: 10    # seeds 0..9 per swept cell at every train.gamma
+  sweep: [default, sgd, sgd-scaled]  # and the best cell at gamma = 1
+  max_episodes: 10000
+  default: default
+  pilot:
+    lrs: [0.1, 0.03, 0.01, 0.003, 0.001, 0.0003, 0.0001, 0.00003, 0.00001]
+    seeds: [100, 101, 102, 103, 104]
+    episodes: 300
+  cells:
+    default:
+      describe: "the train block's choices (Adam 1e-2, standardised returns)"
+    raw:
+      describe: "raw returns G_t, as Algorithm 2 writes them"
+      normalize_returns: false
+    adam-1e-3:
+      describe: "Adam with a ten times smaller step"
+      lr: 0.001
+    sgd:
+      describe: "plain gradient ascent (Eq. 7) on raw returns, the pilot's step"
+      optimizer: sgd
+      lr: pilot
+      normalize_returns: false
+    sgd-scaled:
+      describe: "sgd with the step scaled by 200 / G_max(gamma)"
+      optimizer: sgd
+      lr: pilot
+      normalize_returns: false
+      scale_lr: true
+    discount-weights:
+      describe: "the gamma^t factor of Eq. 23"
+      discount_weights: true
+    float64:
+      describe: "negative control: float64 arithmetic"
+      dtype: float64
 
 evaluate:
   trials: 100

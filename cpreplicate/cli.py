@@ -421,7 +421,7 @@ def sensitivity(
     with InterruptFlag() as interrupt:
         params = resolve_params(params_path, "sensitivity", overrides)
         from cpreplicate.reinforce import Interrupted
-        from cpreplicate.report import load_published, load_reference_timing
+        from cpreplicate.verdicts import load_published, load_reference_timing
         from cpreplicate.sensitivity import run_study
 
         started = time.perf_counter()

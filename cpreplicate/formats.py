@@ -795,3 +795,67 @@ class SensitivityScores(_Format):
 
 MODELS = MODELS + (SensitivityScores, CellScore, RuleScore, ScoreVerdictRow, ScoreTerms, ClaimHolds, ScoreHinge,
                    ScoreOrdering, OrderingEntry)
+
+
+# --- data/sensitivity/pilot.json and evals.json -------------------------------------------
+
+
+class PilotCandidate(_Format):
+    """pilot.json `candidates[]`: one candidate step."""
+
+    lr: float = Field(gt=0)
+    """The step tried."""
+    diverged: list[NonNegInt]
+    """Pilot seeds whose parameters became non-finite."""
+    collapsed: list[NonNegInt]
+    """Pilot seeds whose last 50 episodes averaged fewer than verdicts.COLLAPSE_STEPS steps."""
+    last_mean: dict[SeedKey, float]
+    """Per pilot seed, the mean steps of its last 50 episodes."""
+
+
+class Pilot(_Format):
+    """data/sensitivity/pilot.json: how the step of `lr: pilot` cells was chosen."""
+
+    gamma: Gamma
+    """The pilot's discount factor (1)."""
+    optimizer: Literal["sgd"]
+    """Plain gradient ascent (Eq. 7)."""
+    normalize_returns: bool
+    """False: raw returns, as Algorithm 2 writes them."""
+    seeds: list[NonNegInt]
+    """Pilot seeds (sensitivity.pilot.seeds)."""
+    episodes: PosInt
+    """Episodes per pilot run."""
+    rule: str
+    """How the step is chosen, in words."""
+    candidates: list[PilotCandidate]
+    """Every candidate, in sensitivity.pilot.lrs order."""
+    chosen: float = Field(gt=0)
+    """The largest candidate with no diverged or collapsed seed."""
+
+
+class SnapshotEvals(_Format):
+    """data/sensitivity/evals.json: the evaluation of every stop rule's policy snapshot."""
+
+    trials: PosInt
+    """Episodes per snapshot (evaluate.trials)."""
+    mode: EvalMode
+    """sample: the policy acts stochastically, as the paper's did."""
+    seed: NonNegInt
+    """Evaluation seed S (streams as in data/eval/: learner seed s, trial i)."""
+    cells: dict[str, dict[str, dict[StopRule, dict[SeedKey, list[Steps]]]]]
+    """cell -> gamma directory name (gamma-1.0) -> stop rule -> seed -> returns, one per trial;
+    a seed is absent under a rule that never fired for it."""
+
+    @model_validator(mode="after")
+    def _trials(self) -> "SnapshotEvals":
+        for cell, per in self.cells.items():
+            for g, rules in per.items():
+                for rule, seeds in rules.items():
+                    for s, returns in seeds.items():
+                        if len(returns) != self.trials:
+                            raise ValueError(f"cells.{cell}.{g}.{rule}.{s}: {len(returns)} returns, not {self.trials}")
+        return self
+
+
+MODELS = MODELS + (Pilot, PilotCandidate, SnapshotEvals)

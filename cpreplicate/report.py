@@ -50,6 +50,7 @@ from cpreplicate.rundata import (
     solved_map,
 )
 from cpreplicate.stats import bootstrap_ci, iqm, median_ci, min_rank_n, proportion_ci
+from cpreplicate.verdicts import load_published, load_reference_timing  # noqa: F401 - the report's inputs, re-exported
 
 NOT_RUN = "not run"
 
@@ -58,53 +59,10 @@ NOT_RUN = "not run"
 # =========================================================================================
 
 
-def load_published(path: Path | str) -> dict:
-    """published.yaml, with every claim's required keys, a known kind and check
-    (verdicts.CLAIM_KINDS, verdicts.CHECKS) and parents that are claims."""
-    path = Path(path)
-    if not path.is_file():
-        raise BadInput(f"{path}: published numbers file not found")
-    try:
-        pub = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
-    if not isinstance(pub, dict) or not isinstance(pub.get("claims"), list):
-        raise BadInput(f"{path}: expected a mapping with a 'claims' list")
-    ids = [c.get("id") for c in pub["claims"] if isinstance(c, dict)]
-    for i, c in enumerate(pub["claims"]):
-        if not isinstance(c, dict):
-            raise BadInput(f"{path}: claims[{i}] is not a mapping")
-        for key in ("id", "section", "quote", "kind", "check"):
-            if key not in c:
-                raise BadInput(f"{path}: claims[{i}] lacks '{key}'")
-        try:
-            V.check_claim(c, ids)
-        except BadInput as exc:
-            raise BadInput(f"{path}: {str(exc).removeprefix('published.yaml: ')}") from None
-    return pub
-
-
 def evaluate_claim(claim: Mapping[str, Any], pub: dict, run: RunData, confidence: float,
                    reference_timing: Mapping[str, Any] | None = None, reference_timing_path: str = "") -> V.Verdict:
     """A claim's verdict, decided by its check's entry of verdicts.CHECKS."""
     return V.decide(claim, pub, run, confidence, reference_timing, reference_timing_path)
-
-
-def load_reference_timing(path: Path | str | None) -> dict | None:
-    """paper/reference_timing.json (written by benchmarks/reference_timing.py): the
-    paper-style loop's time per step on the machine that measured it. None if absent."""
-    if path is None or not Path(path).is_file():
-        return None
-    import json
-
-    try:
-        raw = json.loads(Path(path).read_text(encoding="utf-8"))
-    except ValueError as exc:
-        raise BadInput(f"{path}: not valid JSON ({exc.__class__.__name__})") from exc
-    sps = raw.get("seconds_per_step") if isinstance(raw, dict) else None
-    if isinstance(sps, bool) or not isinstance(sps, (int, float)) or not 0 < sps < float("inf"):
-        raise BadInput(f"{path}: expected a mapping with a positive number 'seconds_per_step'")
-    return raw
 
 
 # =========================================================================================

@@ -21,6 +21,7 @@ of exactly the configuration asked for).
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 from pathlib import Path
 from typing import Callable
@@ -32,11 +33,12 @@ from cpreplicate import reinforce as R
 from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.config import STOP_RULES, CellParams, Params, TrainParams, gamma_dirname
 from cpreplicate.errors import BadInput
-from cpreplicate.files import check_output_dir, staged_dir, write_json_atomic
+from cpreplicate.files import check_output_dir, staged_dir
 from cpreplicate.rundata import read_summary
 from cpreplicate.signals import InterruptFlag
 
 EVAL_MODE = "sample"  # the paper's policy acts stochastically; published.yaml judges sample mode
+PILOT_NAME, EVALS_NAME, SCORES_NAME, RUNS_NAME = "pilot.json", "evals.json", "scores.json", "runs"
 PILOT_TAIL = 50  # a pilot seed has collapsed if its last PILOT_TAIL episodes average < COLLAPSE_STEPS
 
 
@@ -67,7 +69,7 @@ def run_pilot(p: Params, work: Path, interrupt: InterruptFlag) -> dict:
     done = _train_round(runs, work / "pilot.ckpt", interrupt, None)
     rows = []
     for lr, run in zip(pilot.lrs, done):
-        summary, curves = read_summary(run.out), F.read_curves(run.out / F.CURVES_NAME)
+        summary, curves = read_run(run.out)
         diverged = sorted(int(k) for k, v in summary.seeds.items() if v.stopped == F.DIVERGED)
         fell = sorted(s for s, steps in curves.items() if s not in diverged and collapsed(np.asarray(steps)))
         rows.append({"lr": lr, "diverged": diverged, "collapsed": fell,
@@ -75,15 +77,21 @@ def run_pilot(p: Params, work: Path, interrupt: InterruptFlag) -> dict:
     ok = [r["lr"] for r in rows if not r["diverged"] and not r["collapsed"]]
     if not ok:
         raise BadInput(f"sensitivity.pilot: every step of {pilot.lrs} diverged or collapsed; add smaller steps")
-    return {"gamma": 1.0, "optimizer": "sgd", "normalize_returns": False, "seeds": pilot.seeds,
-            "episodes": pilot.episodes, "rule": f"the largest step at which no seed's parameters become non-finite "
-            f"and none's last {PILOT_TAIL} episodes average fewer than the collapse level", "candidates": rows,
-            "chosen": max(ok)}
+    return F.validate(F.Pilot, {
+        "gamma": 1.0, "optimizer": "sgd", "normalize_returns": False, "seeds": pilot.seeds, "episodes": pilot.episodes,
+        "rule": (f"the largest step at which no seed's parameters become non-finite and none's last {PILOT_TAIL} "
+                 "episodes average fewer than the collapse level"),
+        "candidates": rows, "chosen": max(ok)}, work / "pilot.json").model_dump(mode="json")
 
 
 # --------------------------------------------------------------------------------------
 # 2. Cells as train params
 # --------------------------------------------------------------------------------------
+def read_run(run_dir: Path) -> tuple[F.TrainSummary, dict[int, np.ndarray]]:
+    summary = read_summary(run_dir)
+    return summary, F.read_curves(run_dir / F.CURVES_NAME, {int(k): v.episodes for k, v in summary.seeds.items()})
+
+
 def _study_train(p: Params) -> TrainParams:
     """The train block as the study runs it: its budget, stop all (every rule recorded)."""
     return p.train.model_copy(update={"max_episodes": p.sensitivity.max_episodes, "stop": "all"})
@@ -176,7 +184,7 @@ def load_study(root: Path, evals: dict, described: dict[str, dict], default: str
     for name, info in described.items():
         runs = {}
         for d in sorted((root / name).glob("gamma-*")):
-            summary, curves = read_summary(d), F.read_curves(d / F.CURVES_NAME)
+            summary, curves = read_run(d)
             g = summary.gamma
             runs[g] = CellRun(
                 gamma=g, budget=summary.params["max_episodes"],
@@ -200,8 +208,8 @@ def run_study(p: Params, out: Path, published: dict, reference_timing: dict | No
     work = work_dir(out)
     if fresh:
         shutil.rmtree(work, ignore_errors=True)
-    flag = interrupt if interrupt is not None else InterruptFlag().__enter__()
-    try:
+    with contextlib.ExitStack() as stack:
+        flag = interrupt if interrupt is not None else stack.enter_context(InterruptFlag())
         progress("pilot")
         pilot = run_pilot(p, work, flag)
         lr = pilot["chosen"]
@@ -213,31 +221,28 @@ def run_study(p: Params, out: Path, published: dict, reference_timing: dict | No
         round1 += [r for name in s.sweep for r in cell_runs(p, name, others, lr, runs_dir)]
         progress(f"round 1: {sum(len(r.seeds) for r in round1)} learners, {len(round1)} runs")
         _train_round(round1, work / "round1.ckpt", flag, _echo(progress))
-        evals = _evaluate_all(round1, p, s.cells)
-        best = best_cell(load_study(runs_dir, evals, {k: described[k] for k in s.cells}, s.default, None), published)
+        evals = _evaluate_all(round1, p)
+        best = best_cell(load_study(runs_dir, evals, described, s.default, None), published)
         if best not in s.sweep:
             round2 = cell_runs(p, best, others, lr, runs_dir)
             progress(f"round 2: sweeping the best cell at gamma = 1, {best}")
             _train_round(round2, work / "round2.ckpt", flag, _echo(progress))
-            evals = _merge(evals, _evaluate_all(round2, p, s.cells))
+            evals = _merge(evals, _evaluate_all(round2, p))
         study = load_study(runs_dir, evals, described, s.default, best)
         scores = score_study(study, published, reference_timing, confidence)
-    finally:
-        if interrupt is None:
-            flag.__exit__(None, None, None)
     # the study's files, each whole: runs/ in one rename, then the JSON files
-    with staged_dir(out / "runs") as staging:
+    with staged_dir(out / RUNS_NAME) as staging:
         for cell in sorted(runs_dir.iterdir()):
             shutil.copytree(cell, staging / cell.name)
-    write_json_atomic(out / "pilot.json", pilot)
-    write_json_atomic(out / "evals.json", {"trials": p.evaluate.trials, "mode": EVAL_MODE, "seed": p.evaluate.seed,
-                                           "cells": evals})
-    write_scores(out / "scores.json", scores)
+    F.write(out / PILOT_NAME, F.validate(F.Pilot, pilot, out / PILOT_NAME))
+    evals_file = {"trials": p.evaluate.trials, "mode": EVAL_MODE, "seed": p.evaluate.seed, "cells": evals}
+    F.write(out / EVALS_NAME, F.validate(F.SnapshotEvals, evals_file, out / EVALS_NAME))
+    write_scores(out / SCORES_NAME, scores)
     shutil.rmtree(work)
     return scores
 
 
-def _evaluate_all(runs: list[R.Run], p: Params, cells) -> dict:
+def _evaluate_all(runs: list[R.Run], p: Params) -> dict:
     evals: dict = {}
     for r in runs:
         cell, g = r.out.parent.name, r.out.name

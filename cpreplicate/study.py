@@ -453,9 +453,7 @@ def best_cell(study_or_scores: Study | Mapping[str, Any], published: Mapping[str
     the bootstrap; published defaults to paper/published.yaml."""
     if isinstance(study_or_scores, Study):
         if published is None:
-            from cpreplicate.report import load_published  # the report imports this module
-
-            published = load_published(Path(__file__).resolve().parents[1] / "paper" / "published.yaml")
+            published = V.load_published(Path(__file__).resolve().parents[1] / "paper" / "published.yaml")
         scored = {}
         for name, cell in study_or_scores.cells.items():
             scored[name] = max(totals(terms(d, published, list(d.seeds)))[0]

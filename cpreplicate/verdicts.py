@@ -28,11 +28,14 @@ standing in for them, so none changes when that value (the budget) changes.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+import yaml
 from scipy import stats as st
 
 from cpreplicate import rundata as R
@@ -1022,3 +1025,49 @@ def fate_shares(rows: Sequence[SeedRow], confidence: float) -> dict[str, tuple[i
         out[fate] = (k, n, proportion_ci(k, n, confidence) if n else (math.nan, math.nan))
     return out
 
+
+
+# =========================================================================================
+# Inputs: the published claims and the reference-loop timing
+# =========================================================================================
+
+
+def load_published(path: Path | str) -> dict:
+    """published.yaml, with every claim's required keys, a known kind and check
+    (verdicts.CLAIM_KINDS, verdicts.CHECKS) and parents that are claims."""
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput(f"{path}: published numbers file not found")
+    try:
+        pub = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
+    if not isinstance(pub, dict) or not isinstance(pub.get("claims"), list):
+        raise BadInput(f"{path}: expected a mapping with a 'claims' list")
+    ids = [c.get("id") for c in pub["claims"] if isinstance(c, dict)]
+    for i, c in enumerate(pub["claims"]):
+        if not isinstance(c, dict):
+            raise BadInput(f"{path}: claims[{i}] is not a mapping")
+        for key in ("id", "section", "quote", "kind", "check"):
+            if key not in c:
+                raise BadInput(f"{path}: claims[{i}] lacks '{key}'")
+        try:
+            check_claim(c, ids)
+        except BadInput as exc:
+            raise BadInput(f"{path}: {str(exc).removeprefix('published.yaml: ')}") from None
+    return pub
+
+
+def load_reference_timing(path: Path | str | None) -> dict | None:
+    """paper/reference_timing.json (written by benchmarks/reference_timing.py): the
+    paper-style loop's time per step on the machine that measured it. None if absent."""
+    if path is None or not Path(path).is_file():
+        return None
+    try:
+        raw = json.loads(Path(path).read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise BadInput(f"{path}: not valid JSON ({exc.__class__.__name__})") from exc
+    sps = raw.get("seconds_per_step") if isinstance(raw, dict) else None
+    if isinstance(sps, bool) or not isinstance(sps, (int, float)) or not 0 < sps < float("inf"):
+        raise BadInput(f"{path}: expected a mapping with a positive number 'seconds_per_step'")
+    return raw

@@ -1,0 +1,125 @@
+"""The sensitivity study end to end on a tiny grid: its files, its pilot, resuming, bad input."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cpreplicate import formats as F
+from cpreplicate import reinforce as R
+from cpreplicate import sensitivity as SE
+from cpreplicate.cli import app
+from cpreplicate.config import CellParams, Params, PilotParams, SensitivityParams, TrainParams, load_params
+from cpreplicate.verdicts import load_published
+
+from conftest import assert_usage_error
+
+REPO = Path(__file__).resolve().parents[1]
+PUBLISHED = load_published(REPO / "paper" / "published.yaml")
+
+TINY = Params(
+    train=TrainParams(gammas=[1.0, 0.5], workers=1, checkpoint_every=10),
+    sensitivity=SensitivityParams(
+        cells={"default": CellParams(describe="defaults"),
+               "sgd": CellParams(describe="sgd", optimizer="sgd", lr="pilot", normalize_returns=False),
+               "float64": CellParams(describe="control", dtype="float64")},
+        seeds=2, sweep=["default"], sweep_seeds=2, max_episodes=30,
+        pilot=PilotParams(lrs=[10.0, 1e-4], seeds=[100, 101], episodes=60),
+    ),
+)
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file() and p.name != "timing.json"}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("study") / "sensitivity"
+    SE.run_study(TINY, out, PUBLISHED, None, 0.95)
+    return out
+
+
+def test_the_study_writes_its_files_and_leaves_no_work_behind(study):
+    assert sorted(p.name for p in study.iterdir()) == ["evals.json", "pilot.json", "runs", "scores.json"]
+    assert not SE.work_dir(study).exists()
+    pilot = F.load(F.Pilot, study / "pilot.json")
+    # a step of 10 collapses the policy within 60 episodes; 1e-4 does not
+    assert [c.lr for c in pilot.candidates] == [10.0, 1e-4] and pilot.chosen == 1e-4
+    assert pilot.candidates[0].collapsed or pilot.candidates[0].diverged
+    scores = F.load(F.SensitivityScores, study / "scores.json")
+    assert [c.name for c in scores.cells] == ["default", "sgd", "float64"]
+    runs = sorted(str(p.relative_to(study / "runs")) for p in (study / "runs").glob("*/gamma-*"))
+    best = scores.best
+    expected = {"default/gamma-1.0", "default/gamma-0.5", "sgd/gamma-1.0", "float64/gamma-1.0", f"{best}/gamma-0.5"}
+    assert runs == sorted(expected)
+    sgd = F.load(F.TrainSummary, study / "runs/sgd/gamma-1.0/summary.json")
+    assert sgd.params["optimizer"] == "sgd" and sgd.params["lr"] == 1e-4 and sgd.params["stop"] == "all"
+    evals = F.load(F.SnapshotEvals, study / "evals.json")
+    assert set(evals.cells) == {"default", "sgd", "float64"} and evals.mode == "sample"
+
+
+def test_an_interrupted_study_resumes_to_the_same_files(tmp_path, study, monkeypatch):
+    out = tmp_path / "sensitivity"
+    calls = []
+
+    def interrupting(progress):
+        def report(prog: R.Progress) -> None:
+            calls.append(prog.episode)
+            if len(calls) == 15:
+                signal.raise_signal(signal.SIGINT)
+
+        return report
+
+    monkeypatch.setattr(SE, "_echo", interrupting)
+    with pytest.raises(R.Interrupted):
+        SE.run_study(TINY, out, PUBLISHED, None, 0.95)
+    assert SE.work_dir(out).exists() and not out.exists()
+    monkeypatch.undo()
+    SE.run_study(TINY, out, PUBLISHED, None, 0.95)
+    assert _files(out) == _files(study)
+
+
+def test_scale_matched_steps_follow_the_largest_return():
+    p = load_params(None)
+    cell = CellParams(describe="x", optimizer="sgd", lr="pilot", normalize_returns=False, scale_lr=True)
+    assert SE.cell_params(p, cell, 1.0, 1e-4).lr == 1e-4
+    for g in (0.99, 0.5, 0.1):
+        g_max = sum(g**t for t in range(R.MAX_STEPS))
+        assert SE.g_max(g) == pytest.approx(g_max)
+        assert SE.cell_params(p, cell, g, 1e-4).lr == pytest.approx(1e-4 * R.MAX_STEPS / g_max)
+    plain = CellParams(describe="y", optimizer="sgd", lr="pilot", normalize_returns=False)
+    assert SE.cell_params(p, plain, 0.5, 1e-4).lr == 1e-4
+
+
+def test_snapshots_are_evaluated_rule_by_rule(tmp_path):
+    # seed 11 meets the ema and gym rules within 270 episodes at gamma 1 (test_reinforce_mixed)
+    R.train(1.0, [11, 12], TrainParams(workers=1, max_episodes=270, stop="none"), tmp_path / "run")
+    got = SE.evaluate_snapshots(tmp_path / "run", 20, 0)
+    assert set(got["ema"]) == {"11"} and set(got["gym"]) == {"11"} and got["perfect-100"] == {}
+    from cpreplicate.evaluate import evaluate_policy, load_policy
+
+    ref = evaluate_policy(load_policy(tmp_path / "run/seed-11/policy-ema.pt"), 20, "sample", 0, 11)
+    assert got["ema"]["11"] == [int(x) for x in np.asarray(ref)]
+
+
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["sensitivity", "--seeds", "1"], ["--seeds", "greater than or equal to 2"]),
+        (["sensitivity", "--max-episodes", "0"], ["--max-episodes", "greater than or equal to 1"]),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(args, needles, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert_usage_error(CliRunner().invoke(app, args), *needles)
+    assert not (tmp_path / "data").exists()
+
+
+def test_a_sweep_of_an_unknown_cell_is_refused():
+    with pytest.raises(ValueError, match="'nope' is not in cells"):
+        SensitivityParams(sweep=["nope"])
