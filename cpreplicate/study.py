@@ -532,4 +532,23 @@ def explain_paragraph(scores: Mapping[str, Any], top: int = 3) -> str:
         rep_cells = sorted({x["cell"] for x in od["reproduced"]})
         text += (f" Gamma = 1 learning fastest is, over the swept cells' (cell, rule) pairs, {_join(parts)}"
                  + (f" (reproduced in {_join(rep_cells)})." if rep_cells else "."))
+        text += _win_sentence(scores)
     return text
+
+
+def _win_sentence(scores: Mapping[str, Any]) -> str:
+    """How likely gamma = 1 is fastest with one draw per gamma, as the paper had, per swept
+    cell (over its stop rules), with the cell's return treatment: where the ordering lives."""
+    per = []
+    for c in scores["cells"]:
+        wins = [r["win_probability"] for r in c["rules"] if r["win_probability"] is not None]
+        if not wins:
+            continue
+        span = f"{min(wins):.2f}" if min(wins) == max(wins) else f"{min(wins):.2f} to {max(wins):.2f}"
+        returns = c["choices"].get("normalize_returns")
+        treat = "" if returns is None else " (standardised returns)" if returns else " (raw returns)"
+        per.append(f"{span} under {c['name']}{treat}")
+    if not per:
+        return ""
+    return (" With one draw per gamma, as the paper had, gamma = 1 is the fastest of gamma >= 0.5 with probability "
+            + _join(per) + ".")

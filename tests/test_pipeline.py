@@ -24,12 +24,19 @@ TINY = {
     "baseline": {"controllers": ["paper", "pole-and-cart", "lqr"], "trials": 3, "seed": 0},
     "train": {
         "gammas": [1.0, 0.5], "seeds": [0, 1], "gamma1_seeds": 2, "optimizer": "adam", "lr": 0.01, "normalize_returns": True,
-        "dropout": 0.0, "max_episodes": 30, "stop": "gym", "threads": 1, "checkpoint_every": 10,
+        "discount_weights": False, "dropout": 0.0, "max_episodes": 30, "stop": "gym", "threads": 1, "checkpoint_every": 10,
         "backend": "torch", "dtype": "float32",
     },
     "evaluate": {"trials": 3, "mode": "both", "seed": 0},
     "figures": {"window": 10},
-    "report": {"confidence": 0.95},
+    "report": {"confidence": 0.95, "reference_timing": "paper/reference_timing.json"},
+    # the sensitivity study: two cells, two seeds, a few episodes
+    "sensitivity": {
+        "seeds": 2, "sweep_seeds": 2, "sweep": ["default"], "max_episodes": 20, "default": "default",
+        "pilot": {"lrs": [0.0001], "seeds": [100], "episodes": 50},
+        "cells": {"default": {"describe": "defaults"},
+                  "sgd": {"describe": "sgd", "optimizer": "sgd", "lr": "pilot", "normalize_returns": False}},
+    },
     # the leader stage: one seed, a few hundred steps per configuration, in this process;
     # the keys not given keep each configuration's defaults (config.LeaderParams)
     "leader": {
