@@ -31,3 +31,15 @@ def test_readme_variant_command_does_not_touch_committed_results():
     for line in readme.splitlines():
         if "dvc exp run" in line:
             assert "--temp" in line or "--queue" in line, line
+
+
+def test_readme_states_the_sensitivity_studys_conclusion_from_its_data():
+    """The README's paragraph on which choices explain the paper is the one the committed
+    scores.json gives (study.explain_paragraph), word for word (line breaks aside)."""
+    import json
+
+    from cpreplicate.study import explain_paragraph
+
+    scores = json.loads((ROOT / "data" / "sensitivity" / "scores.json").read_text())
+    paragraph = " ".join(explain_paragraph(scores).split())
+    assert paragraph in " ".join((ROOT / "README.md").read_text().split())
