@@ -133,10 +133,16 @@ class RunData:
         base = self.root / "baseline"
         return sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
 
+    def leader_dir(self, config: str) -> Path:
+        """data/leader/<config>/ (the leader stage's; read by cpreplicate.leaderdata)."""
+        return self.root / "leader" / config
+
     def _cached(self, key: tuple, fn: Callable[[], Any]) -> Any:
         if key not in self._cache:
             self._cache[key] = fn()
         return self._cache[key]
+
+    cached = _cached  # for readers of parts this module does not parse (the leader stage's)
 
     def check_all(self) -> None:
         """Read (and so validate) every file of the tree, whether or not a consumer needs it:

@@ -211,3 +211,63 @@ def trailing_means(steps: Sequence[float], window: int) -> np.ndarray:
     idx = np.arange(1, arr.size + 1)
     start = np.maximum(idx - window, 0)
     return (c[idx] - c[start]) / (idx - start)
+
+
+# --- ratios of two independent samples, with censoring ----------------------------------------
+
+
+def mann_whitney_null_cdf(n: int, m: int) -> np.ndarray:
+    """P(U <= u) for u = 0..n*m, U the Mann-Whitney count of (x_i > y_j) pairs between n
+    and m exchangeable draws (no ties): the exact null distribution, by the recursion
+    p(n, m, u) = n/(n+m) p(n-1, m, u-m) + m/(n+m) p(n, m-1, u)."""
+    if n < 0 or m < 0:
+        raise ValueError("sample sizes must be >= 0")
+    # prev[j] is the pmf for (i - 1, j); cur[j] for (i, j); each pmf over u = 0..n*m
+    size = n * m + 1
+    prev = [np.eye(1, size, 0).ravel() for _ in range(m + 1)]  # i = 0: U = 0 surely
+    for i in range(1, n + 1):
+        cur = [np.eye(1, size, 0).ravel()]  # j = 0: U = 0 surely
+        for j in range(1, m + 1):
+            shifted = np.zeros(size)
+            shifted[j:] = prev[j][: size - j]  # x_i is the largest: it beats all j of y
+            cur.append(i / (i + j) * shifted + j / (i + j) * cur[j - 1])
+        prev = cur
+    return np.minimum(np.cumsum(prev[m]), 1.0)
+
+
+def ratio_ci(num_lower: Sequence[float], num_upper: Sequence[float], den_lower: Sequence[float],
+             den_upper: Sequence[float], confidence: float = 0.95) -> dict[str, float]:
+    """Distribution-free CI of the ratio of two positive quantities (say the times of two
+    algorithms), from independent samples whose values may be right-censored: run i is only
+    known to lie in [lower[i], upper[i]] (solved: lower = upper; censored at c: [c, inf]).
+
+    Scale model: num ~ theta * den. The estimate is the median of the n*m pairwise ratios
+    (Hodges-Lehmann on the log scale), the interval Moses' exact one from the Mann-Whitney
+    null distribution: [r_(k), r_(N-k+1)] of the sorted pairwise ratios. Censoring is handled
+    without a stand-in value: the lower end uses every completion that makes ratios smallest
+    (numerators at their lower bound, denominators at +inf), the upper end the opposite, so
+    the interval covers the interval of every possible completion. Returns est_lo/est_hi (the
+    estimate's range over completions), lo, hi and coverage; lo/hi are -inf/+inf (0/inf for
+    ratios) when the samples are too small for the confidence."""
+    nl, nu = np.asarray(num_lower, dtype=np.float64), np.asarray(num_upper, dtype=np.float64)
+    dl, du = np.asarray(den_lower, dtype=np.float64), np.asarray(den_upper, dtype=np.float64)
+    n, m = nl.size, dl.size
+    if n == 0 or m == 0:
+        raise ValueError("ratio_ci needs at least one value on each side")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        low = np.sort((nl[:, None] / du[None, :]).ravel())  # smallest possible pairwise ratios
+        high = np.sort((nu[:, None] / dl[None, :]).ravel())  # largest possible
+    low = np.where(np.isnan(low), 0.0, low)  # inf/inf or 0/0: unknown, so the least favourable end
+    high = np.where(np.isnan(high), math.inf, high)
+    cdf = mann_whitney_null_cdf(n, m)
+    alpha = (1.0 - confidence) / 2.0
+    k = int(np.sum(cdf <= alpha))  # largest k with P(U <= k - 1) <= alpha
+    big_n = n * m
+    lo = float(low[k - 1]) if k >= 1 else 0.0
+    hi = float(high[big_n - k]) if k >= 1 else math.inf
+    cover = 1.0 - 2.0 * float(cdf[k - 1]) if k >= 1 else 1.0
+    def median(x: np.ndarray) -> float:  # of sorted values, +inf allowed (np.median would add inf - inf)
+        return float(x[(x.size - 1) // 2] / 2 + x[x.size // 2] / 2)
+
+    return {"est_lo": median(low), "est_hi": median(high), "lo": lo, "hi": hi,
+            "coverage": cover}

@@ -13,7 +13,14 @@ decides it (CHECKS):
   seeds, paired by seed across gammas.
 - arithmetic: the paper's own numbers checked against each other.
 - external: another algorithm's number, not re-run.
-- hardware: wall time, normalised by the paper-style reference loop timed on this machine.
+- hardware: wall time, normalised by a straightforward loop timed on this machine (the
+  paper-style REINFORCE reference loop; stable-baselines3 for the leaderboard's DQN).
+
+The Section 4.2 claims about the Gym leaderboard's leading algorithm (a DQN) are judged with
+the leader stage's runs (data/leader/, cpreplicate.leaderdata): its 306 episodes as a single
+run among our leaderboard-configuration runs, its 12 minutes as a hardware claim, and the two
+ratios ("74% of the time", "less than 5% of the episodes") as statements comparing the two
+methods on this machine, with a distribution-free interval of the ratio (check_ratio).
 
 Only single-run and population claims are tests (TESTABLE); the others get outcome labels
 of their own (consistent / inconsistent / not tested) and are not counted in the tally. A
@@ -41,6 +48,7 @@ from scipy import stats as st
 from cpreplicate import rundata as R
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.errors import BadInput
+from cpreplicate.leaderdata import LeaderRun, read_config_dir
 from cpreplicate.stats import (
     bootstrap_ci,
     bootstrap_diff_ci,
@@ -49,6 +57,7 @@ from cpreplicate.stats import (
     min_rank_n,
     proportion_ci,
     rank_pvalues,
+    ratio_ci,
     seeds_to_decide,
     trailing_means,  # noqa: F401  (re-exported: tests and callers use verdicts.trailing_means)
 )
@@ -107,7 +116,8 @@ RULES: tuple[tuple[str, str, str], ...] = (
     ("low_fails", "one-sided alpha, Bonferroni", "population: Fisher's exact test (scipy fisher_exact) of each low gamma's solved share against the moderate gamma's; reproduced if every low gamma solves less often, not reproduced if one solves more often, else inconclusive"),
     ("beats_reference", f"share {BEATS_SHARE:g}", f"population: the share of seeds whose evaluation mean beats the reference's mean, Clopper-Pearson interval; reproduced if above {BEATS_SHARE:g}, not reproduced if below, else inconclusive"),
     ("outperforms", "CI of the difference", "population: percentile bootstrap CI of the difference of means (scipy bootstrap); reproduced if above 0, not reproduced if at or below 0, else inconclusive"),
-    ("hardware", f"factor {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}", "hardware: the paper's time per episode against the paper-style reference loop (cpreplicate/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix: consistent if it equals that loop on a machine k times slower than this one with k in the range, else inconsistent. Not a test"),
+    ("ratio", "CI of the ratio against the bound", "two methods compared on this machine (Section 4.2): per run a time or an episode count to Gym's rule, a run that never meets it right-censored (known only to exceed its last value); the ratio numerator / denominator under a scale model, estimated by the median of all pairwise ratios with Moses' exact distribution-free interval (Mann-Whitney null distribution), each end taken at the censored runs' least favourable completion, so no number stands in for them. The claim 'ratio below the bound': reproduced if the whole interval lies below it, not reproduced if at or above it, else inconclusive. A printed ratio of two single runs (74%) is not itself tested: it is one draw per side, taken on two machines; the report says whether it lies in the interval"),
+    ("hardware", f"factor {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}", "hardware: the paper's time per episode against the paper-style reference loop (cpreplicate/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix: consistent if it equals that loop on a machine k times slower than this one with k in the range, else inconsistent. The leaderboard DQN's minutes: against stable-baselines3's DQN time per step measured here over the leader runs, times the steps the paper's run took (our solved runs' median steps to Gym's rule; if none solved, the range the rule allows: at least 100 x 195 steps in the solving window, at most 200 per episode), consistent if k (or part of its range) lies in the range. Not a test"),
     ("arithmetic", "printed precision", "arithmetic: the paper's own numbers give the printed value (to its printed precision, or the printed bound holds): consistent, else inconsistent. Not a test"),
     ("external", "not re-run", "external: another algorithm's number, used as a reference only: not tested"),
 )
@@ -620,6 +630,128 @@ def check_external(published: float, unit: str = "") -> Verdict:
 
 
 # =========================================================================================
+# Section 4.2: REINFORCE against the Gym leaderboard's DQN, both run on this machine
+# =========================================================================================
+
+
+@dataclass(frozen=True)
+class Censored:
+    """Per run, what is known of a time or count to Gym's rule: solved runs lower = upper,
+    a run that never met the rule lower = where it stopped, upper = +inf."""
+
+    label: str  # "leaderboard DQN", "REINFORCE (gamma = 1)"
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    budget: str = ""  # "50,000 steps": what a censored run used up
+    unit: str = "episodes"
+
+    @property
+    def n(self) -> int:
+        return len(self.lower)
+
+    @property
+    def solved(self) -> int:
+        return sum(not math.isinf(u) for u in self.upper)
+
+    def solved_text(self) -> str:
+        """'3 of 10 leaderboard DQN runs meet Gym's rule within 50,000 steps': said plainly,
+        since a configuration that never solves is a result, not a footnote."""
+        within = f" within {self.budget}" if self.budget else ""
+        return f"{self.solved} of {self.n} {self.label} runs meet Gym's rule{within}"
+
+    def median_text(self, confidence: float, digits: int = 1) -> str:
+        """The median with its exact order-statistic interval (censored runs rank last)."""
+        if not self.n:
+            return "no runs"
+        vals = np.sort(np.asarray(self.upper))
+        med = vals[(vals.size - 1) // 2] / 2 + vals[vals.size // 2] / 2
+        lo, hi = median_ci(vals, confidence)
+        ci = "too few runs for its CI" if lo == -math.inf else f"{pct(confidence)} CI [{_unsolved(lo, digits)}, {_unsolved(hi, digits)}]"
+        return f"median {_unsolved(float(med), digits)} {self.unit if not math.isinf(med) else ''}".rstrip() + f", {ci}"
+
+
+def check_ratio(num: Censored, den: Censored, *, bound: float, published: float | None, confidence: float = 0.95,
+                what: str = "ratio", sensitivity: Sequence[tuple[str, Censored, Censored]] = ()) -> Verdict:
+    """The claim "num / den is below `bound`" (REINFORCE takes less time than the leader:
+    bound 1; the leader takes under 5% of REINFORCE's episodes: bound 0.05), from independent
+    runs of both, censored runs without a stand-in value (stats.ratio_ci). `published` is the
+    paper's printed ratio of its two single runs, placed against the interval only (None when
+    the paper prints the bound itself, "less than 5%").
+    `sensitivity`: (label, num, den) alternatives (another configuration), decided alike."""
+    if num.n == 0 or den.n == 0:
+        return not_run(f"no runs of {num.label if num.n == 0 else den.label}")
+
+    def decide(n_: Censored, d_: Censored, conf: float) -> tuple[str, dict[str, float]]:
+        r = ratio_ci(n_.lower, n_.upper, d_.lower, d_.upper, conf)
+        if r["hi"] < bound:
+            return REPRODUCED, r
+        if r["lo"] >= bound:
+            return NOT_REPRODUCED, r
+        return INCONCLUSIVE, r
+
+    verdict, r = decide(num, den, confidence)
+    est = (fmt(r["est_lo"], 3) if r["est_lo"] == r["est_hi"]
+           else f"between {fmt(r['est_lo'], 3)} and {fmt(r['est_hi'], 3)} (censored runs)")
+    where = ("too few runs for an interval at this confidence" if r["coverage"] >= 1.0 and r["hi"] == math.inf
+             and r["lo"] == 0.0 else f"exact coverage {r['coverage']:.3f}")
+    ci = fmt_ci((r["lo"], r["hi"]), 3)
+    inside = published is not None and r["lo"] <= published <= r["hi"]
+    how = {REPRODUCED: "lies entirely below", NOT_REPRODUCED: "lies entirely at or above", INCONCLUSIVE: "straddles"}[verdict]
+    ev = (f"{num.solved_text()} ({num.median_text(confidence)}); {den.solved_text()} ({den.median_text(confidence)}). "
+          f"{what[:1].upper() + what[1:]}: median of the {num.n * den.n} pairwise ratios {est}; Moses' "
+          f"{pct(confidence)} interval {ci} ({where}) {how} {bound:g}.")
+    if published is not None:
+        ev += (f" The paper's printed {published:g} (one run per side) lies {'inside' if inside else 'outside'} "
+               "the interval.")
+    censored = num.solved < num.n or den.solved < den.n
+    if verdict == INCONCLUSIVE and censored:
+        ev += (" Censored runs leave the interval open at the least favourable end; a larger budget "
+               f"({num.budget or 'numerator'}, {den.budget or 'denominator'}) would narrow it.")
+    sens = [(f"alpha {a:g}", decide(num, den, 1 - a)[0]) for a in _alphas(confidence)]
+    for label, n_, d_ in sensitivity:
+        if n_.n and d_.n:
+            v2, r2 = decide(n_, d_, confidence)
+            sens.append((label, v2))
+            changed = "; ".join(x.solved_text() for x, main in ((n_, num), (d_, den)) if x != main)
+            ev += f" With {label}: {changed}; interval {fmt_ci((r2['lo'], r2['hi']), 3)}, {v2}."
+        else:
+            sens.append((label, "not run"))
+    return Verdict(verdict, f"{est} ({pct(confidence)} CI {ci}, {num.n} x {den.n} runs)", "n/a", ev, tuple(sens))
+
+
+def check_leader_hardware(published_minutes: float, published_episodes: float, seconds_per_step: float | None,
+                          solved_steps: Sequence[float], *, label: str, n_runs: int, solved_text: str = "") -> Verdict:
+    """The leaderboard entry's minutes against stable-baselines3's time per step on this
+    machine: k = the paper's time / (our time per step x the steps of its run). Its steps are
+    unknown; they are taken as our solved runs' median steps to Gym's rule, or, with no solved
+    run, bounded by the rule itself: a run solved after `published_episodes` episodes before
+    solve played at least GYM_WINDOW x SOLVE_THRESHOLD steps in its solving window plus one
+    per earlier episode, and at most MAX_STEPS per episode."""
+    if seconds_per_step is None:
+        return not_run(f"no {label} timing.json")
+    paper = published_minutes * 60.0
+    lo_steps = GYM_WINDOW * SOLVE_THRESHOLD + published_episodes
+    hi_steps = (published_episodes + GYM_WINDOW) * MAX_STEPS
+    k_lo, k_hi = paper / (seconds_per_step * hi_steps), paper / (seconds_per_step * lo_steps)
+    ev = (f"{label} here: {seconds_per_step * 1e3:.3f} ms per environment step (training time over steps, all "
+          f"{n_runs} runs). The paper's run took between {lo_steps:,.0f} and {hi_steps:,.0f} steps (Gym's rule after "
+          f"{published_episodes:g} episodes before solve), so its {published_minutes:g} min is {label} on a machine "
+          f"k = {k_lo:.2f} to {k_hi:.2f} times slower than this one.")
+    if solved_steps:
+        steps = float(np.median(solved_steps))
+        k = paper / (seconds_per_step * steps)
+        ok = HARDWARE_FACTOR[0] <= k <= HARDWARE_FACTOR[1]
+        ev += (f" With our solved runs' median {steps:,.0f} steps to Gym's rule ({len(solved_steps)} of {n_runs} runs): "
+               f"k = {k:.2f}, {'consistent' if ok else 'inconsistent'} with a straightforward implementation "
+               f"(k in {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}).")
+        return Verdict(CONSISTENT if ok else INCONSISTENT, f"k = {k:.2f} ({label}, this machine)", "n/a", ev)
+    ok = k_lo <= HARDWARE_FACTOR[1] and k_hi >= HARDWARE_FACTOR[0]
+    ev += (f" {solved_text or 'No run met Gym rule'}, so only the range decides: it "
+           f"{'overlaps' if ok else 'misses'} k = {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}.")
+    return Verdict(CONSISTENT if ok else INCONSISTENT, f"k = {k_lo:.2f} to {k_hi:.2f} ({label}, this machine)", "n/a", ev)
+
+
+# =========================================================================================
 # Gathering: what a claim's subject names, from a RunData
 # =========================================================================================
 
@@ -763,6 +895,8 @@ def _chk_outcome_share(c: Claim) -> Verdict:
 
 
 def _chk_single_run_time(c: Claim) -> Verdict:
+    if c.claim["subject"].get("source") == "leader":
+        return _chk_leader_single_run(c)
     g = float(c.claim["subject"]["gamma"])
     summary = c.run.summary(g)
     if summary is None:
@@ -889,6 +1023,8 @@ def _chk_outperforms(c: Claim) -> Verdict:
 
 
 def _chk_hardware(c: Claim) -> Verdict:
+    if c.claim["subject"].get("source") == "leader":
+        return _chk_leader_hardware(c)
     g = float(c.claim["subject"]["gamma"])
     by_id = _by_id(c)
     episodes = float(by_id[c.claim["episodes_from"]]["value"])
@@ -918,6 +1054,137 @@ def _chk_external(c: Claim) -> Verdict:
     return check_external(float(c.claim["value"]), c.claim.get("unit", ""))
 
 
+# --- Section 4.2: the leader stage's runs ----------------------------------------------------
+
+LEADER_LABELS = {"leaderboard": "leaderboard DQN", "zoo": "zoo DQN", "ppo": "PPO",
+                 "reference": "paper-style REINFORCE loop"}
+MEASURES = ("episodes", "trained_episodes", "seconds")
+"""What a Section 4.2 subject counts until Gym's rule: episodes before solve (Gym's own
+measure, the leaderboard's 306), episodes trained (those plus the 100 of the solving window),
+or training wall seconds (the leader stage's timing.json; per run, each alone in a process)."""
+
+
+def leader_run(run: R.RunData, config: str) -> LeaderRun | None:
+    """data/leader/<config>/, validated across its files (cached); None if absent."""
+    d = run.leader_dir(config)
+    return run.cached(("leader", config), lambda: read_config_dir(d) if d.is_dir() else None)
+
+
+def _bounds(seeds: Mapping[int, Any], measure: str, seconds: Mapping[int, float] | None, label: str,
+            budget: str) -> Censored:
+    """Per seed what is known of `measure` at Gym's rule. A run that stopped without meeting
+    the rule after n episodes had not met it by then: its episodes before solve exceed n - 100
+    (the rule needs a full window), its episodes trained exceed n, its seconds exceed its own."""
+    lower, upper = [], []
+    for s, v in sorted(seeds.items()):
+        solved = R.is_solved(v)
+        if measure == "episodes":
+            x = float(v.solved_gym) if solved else float(max(0, v.episodes - GYM_WINDOW + 1))
+        elif measure == "trained_episodes":
+            x = float(v.solved_gym + GYM_WINDOW) if solved else float(v.episodes + 1)
+        elif measure == "seconds":
+            if seconds is None:
+                raise BadInput(f"{label}: wall seconds per run are not recorded (measure 'seconds')")
+            x = float(seconds[s])
+        else:
+            raise BadInput(f"published.yaml: unknown measure {measure!r}; allowed: {', '.join(MEASURES)}")
+        lower.append(x)
+        upper.append(x if solved else math.inf)
+    return Censored(label, tuple(lower), tuple(upper), budget, "s" if measure == "seconds" else "episodes")
+
+
+def gather_censored(run: R.RunData, subj: Mapping[str, Any], measure: str | None = None) -> tuple[Censored | None, str]:
+    """A Section 4.2 subject: {source: leader, config} or {source: train, gamma}, with its
+    measure. (None, why) when its data are absent."""
+    measure = measure or subj.get("measure", "episodes")
+    if subj.get("source") == "leader":
+        cfg = subj["config"]
+        lr = leader_run(run, cfg)
+        if lr is None:
+            return None, f"{run.leader_dir(cfg)} missing (cpreplicate leader writes it)"
+        secs = None
+        if lr.timing is not None:
+            secs = {int(k): v.train_seconds for k, v in lr.timing.per_seed.items()}
+        elif measure == "seconds":
+            return None, f"{run.leader_dir(cfg) / 'timing.json'} missing"
+        return _bounds(R.seeds_of(lr.summary), measure, secs, subj.get("label", LEADER_LABELS.get(cfg, cfg)),
+                       f"{lr.summary.budget:,} {lr.summary.budget_unit}"), str(run.leader_dir(cfg))
+    if subj.get("source") == "train":
+        g = float(subj["gamma"])
+        summary = run.summary(g)
+        if summary is None:
+            return None, f"{run.train_dir(g) / 'summary.json'} missing"
+        if measure == "seconds":
+            raise BadInput("published.yaml: the engine trains a gamma's seeds together; no per-run seconds "
+                           "(use the leader stage's reference loop)")
+        return _bounds(R.seeds_of(summary), measure, None, subj.get("label", f"REINFORCE (gamma = {g!r})"),
+                       f"{R.budget(summary):,.0f} episodes"), str(run.train_dir(g))
+    raise BadInput(f"published.yaml: unknown source {subj.get('source')!r} for a Section 4.2 check; allowed: leader, train")
+
+
+def _chk_leader_single_run(c: Claim) -> Verdict:
+    """leaderboard-episodes: the published episodes before solve among our runs of the
+    configuration, as check_single_run_time; each `sensitivity` configuration decided alike."""
+    subj = c.claim["subject"]
+
+    def one(cfg: str) -> tuple[Verdict | None, Censored | None, str]:
+        cen, where = gather_censored(c.run, {**subj, "config": cfg}, "episodes")
+        if cen is None:
+            return None, None, where
+        v = check_single_run_time(float(c.claim["value"]), cen.lower, [not math.isinf(u) for u in cen.upper],
+                                  confidence=c.confidence, unit=c.claim.get("unit", "episodes"))
+        return v, cen, where
+
+    v, cen, where = one(subj["config"])
+    if v is None:
+        return not_run(where)
+    ev = (f"{cen.solved_text()}. " + v.evidence + f" A run that never met the rule is censored at its last episode "
+          f"minus {GYM_WINDOW - 1} (it had not solved by then); no number stands in for it.")
+    sens = list(v.sensitivity)
+    for cfg in subj.get("sensitivity", []):
+        v2, cen2, where2 = one(cfg)
+        if v2 is None:
+            sens.append((f"{cfg} config", "not run"))
+            continue
+        sens.append((f"{cfg} config", v2.verdict))
+        ev += f" Sensitivity, {cen2.label}: {cen2.solved_text()}; {v2.reproduced}; {v2.verdict}."
+    return replace(v, evidence=ev, sensitivity=tuple(sens))
+
+
+def _chk_leader_hardware(c: Claim) -> Verdict:
+    cfg = c.claim["subject"]["config"]
+    lr = leader_run(c.run, cfg)
+    if lr is None:
+        return not_run(f"{c.run.leader_dir(cfg)} missing (cpreplicate leader writes it)")
+    if lr.timing is None:
+        return not_run(f"{c.run.leader_dir(cfg) / 'timing.json'} missing")
+    seeds = R.seeds_of(lr.summary)
+    steps = sum(v.env_steps for v in seeds.values())
+    seconds = sum(t.train_seconds for t in lr.timing.per_seed.values())
+    cen, _ = gather_censored(c.run, c.claim["subject"], "episodes")
+    label = LEADER_LABELS.get(cfg, cfg)
+    episodes = float(_by_id(c)[c.claim["episodes_from"]]["value"])
+    return check_leader_hardware(float(c.claim["value"]), episodes, seconds / steps if steps else None,
+                                 [float(v.env_steps) for v in seeds.values() if R.is_solved(v)],
+                                 label=f"stable-baselines3's {label}" if lr.summary.algorithm != "reinforce" else label,
+                                 n_runs=len(seeds), solved_text=cen.solved_text() if cen else "")
+
+
+def _chk_ratio(c: Claim) -> Verdict:
+    num, nwhere = gather_censored(c.run, c.claim["numerator"])
+    den, dwhere = gather_censored(c.run, c.claim["denominator"])
+    if num is None or den is None:
+        return not_run(nwhere if num is None else dwhere)
+    alts = []
+    for alt in c.claim.get("sensitivity", []):
+        n_alt = gather_censored(c.run, {**c.claim["numerator"], **alt.get("numerator", {})})[0]
+        d_alt = gather_censored(c.run, {**c.claim["denominator"], **alt.get("denominator", {})})[0]
+        alts.append((alt["label"], n_alt or Censored(alt["label"], (), ()), d_alt or Censored(alt["label"], (), ())))
+    bound, value = float(c.claim["bound"]), float(c.claim["value"])
+    return check_ratio(num, den, bound=bound, published=None if value == bound else value,
+                       confidence=c.confidence, what=c.claim.get("ratio", "ratio"), sensitivity=alts)
+
+
 CHECKS: dict[str, Callable[[Claim], Verdict]] = {
     "trial_mean": _chk_trial_mean,
     "below_threshold": _chk_below_threshold,
@@ -928,6 +1195,7 @@ CHECKS: dict[str, Callable[[Claim], Verdict]] = {
     "low_fails": _chk_low_fails,
     "beats_reference": _chk_beats_reference,
     "outperforms": _chk_outperforms,
+    "ratio": _chk_ratio,
     "hardware": _chk_hardware,
     "arithmetic": _chk_arithmetic,
     "external": _chk_external,
@@ -939,6 +1207,7 @@ CHECK_KINDS: dict[str, tuple[str, ...]] = {
     "trial_mean": ("single-run",), "below_threshold": ("population",), "outcome_share": ("single-run",),
     "single_run_time": ("single-run",), "trend": ("population",), "fastest": ("population",),
     "low_fails": ("population",), "beats_reference": ("population",), "outperforms": ("population",),
+    "ratio": ("population",),
     "hardware": ("hardware",), "arithmetic": ("arithmetic",), "external": ("external",),
 }
 

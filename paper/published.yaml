@@ -15,13 +15,14 @@
 #               population   a statement about the method: judged across seeds, paired by seed
 #               arithmetic   the paper's own numbers checked against each other
 #               external     another algorithm's number, not re-run
-#               hardware     a wall time, normalised by the reference loop timed on this machine
+#               hardware     a wall time, normalised by a straightforward loop timed on this machine
 #             Only single-run and population claims are tests; the tally counts only them.
 #   check     the rule of cpreplicate/verdicts.py (CHECKS) that decides it; RULES states each
 #   parents   the claims it is a function of (arithmetic on them, or a claim split into parts)
 #   printed   the number as the paper prints it (shown in the headline table)
 #   value     the published number (claims with a value get a row in the headline table)
-#   subject   which reproduced data the check reads (see cpreplicate/report.py)
+#   subject   which reproduced data the check reads (see cpreplicate/verdicts.py); source leader
+#             is the leader stage's data/leader/<config>/ (the Section 4.2 claims)
 
 paper: "Using the REINFORCE Algorithm to Solve the Cartpole Problem"
 
@@ -111,35 +112,42 @@ claims:
   - id: leaderboard-episodes
     section: "4.2"
     printed: "306 episodes (200.00 ± 0.00)"
-    what: "Leading Gym-leaderboard algorithm: episodes before solve"
+    what: "Leading Gym-leaderboard algorithm (DQN): episodes before solve"
     quote: "The leading algorithm for the cartpole problem on OpenAI Gym achieved an average reward of 200.00 ± 0.00 after 306 episodes."
-    kind: external
-    check: external
+    kind: single-run          # one published run of the leaderboard's DQN, re-run by the leader stage
+    check: single_run_time    # Gym's episodes before solve (the leaderboard's measure); unsolved runs censored
     value: 306
     reward: 200.0
     unit: episodes
+    subject: {source: leader, config: leaderboard, sensitivity: [zoo]}
 
   - id: leaderboard-minutes
     section: "4.2"
     printed: "12 minutes"
-    what: "Leading Gym-leaderboard algorithm: training time"
+    what: "Leading Gym-leaderboard algorithm (DQN): training time"
     quote: "This algorithm took 12 minutes to train."
-    kind: external
-    check: external
+    kind: hardware            # normalised by stable-baselines3's DQN timed on this machine
+    check: hardware
+    parents: [leaderboard-episodes]
+    episodes_from: leaderboard-episodes
     value: 12
     unit: minutes
+    subject: {source: leader, config: leaderboard}
 
   - id: time-share-vs-leader
     section: "4.2"
     printed: "74%"
     what: "REINFORCE training time as a share of the leader's"
     quote: "The REINFORCE algorithm competes well with the leading algorithm in terms of average reward, and takes only 74% of the time to train."
-    kind: arithmetic
-    check: arithmetic
+    kind: population          # the two methods on equal terms: both straightforward per-step loops, this machine
+    check: ratio
     parents: [reinforce-train-minutes, leaderboard-minutes]
-    of: [reinforce-train-minutes, leaderboard-minutes]   # numerator, denominator
-    relation: approx          # rounds to the printed share
-    digits: 2
+    ratio: "REINFORCE's wall time to Gym's rule / the leaderboard DQN's"
+    numerator: {source: leader, config: reference, measure: seconds}
+    denominator: {source: leader, config: leaderboard, measure: seconds}
+    bound: 1.0                # the claim's direction: REINFORCE takes less time (the printed 74% is one run per side)
+    sensitivity:
+      - {label: "zoo DQN as the leader", denominator: {config: zoo}}
     value: 0.74
     unit: share
 
@@ -148,11 +156,16 @@ claims:
     printed: "less than 5%"
     what: "Leader's episodes as a share of REINFORCE's"
     quote: "Still, the leading algorithm takes less than 5% of the training episodes of REINFORCE to achieve the perfect average reward."
-    kind: arithmetic
-    check: arithmetic
+    kind: population          # the two methods' episodes to Gym's rule, like with like
+    check: ratio
     parents: [leaderboard-episodes, reinforce-train-episodes]
-    of: [leaderboard-episodes, reinforce-train-episodes]
-    relation: lt              # below the printed bound
+    ratio: "the leaderboard DQN's episodes before solve / REINFORCE's (gamma = 1)"
+    numerator: {source: leader, config: leaderboard, measure: episodes}
+    denominator: {source: train, gamma: 1.0, measure: episodes}
+    bound: 0.05
+    sensitivity:
+      - {label: "zoo DQN as the leader", numerator: {config: zoo}}
+      - {label: "episodes trained (before solve + the 100 of the window)", numerator: {measure: trained_episodes}, denominator: {measure: trained_episodes}}
     value: 0.05
     unit: share
 
