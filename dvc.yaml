@@ -146,6 +146,7 @@ stages:
       - cpreplicate/executors.py
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
+      - cpreplicate/leaderdata.py
       - cpreplicate/evaluate.py
       - cpreplicate/verdicts.py
       - cpreplicate/study.py
@@ -220,6 +221,7 @@ stages:
       - cpreplicate/formats.py
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
+      - cpreplicate/leaderdata.py
       - cpreplicate/verdicts.py
       - cpreplicate/study.py
       - cpreplicate/report.py
@@ -231,6 +233,7 @@ stages:
       - data/train
       - data/eval
       - data/baseline
+      - data/leader
       - data/sensitivity/scores.json
     params:
       - train

@@ -17,10 +17,11 @@ decides it (CHECKS):
   paper-style REINFORCE reference loop; stable-baselines3 for the leaderboard's DQN).
 
 The Section 4.2 claims about the Gym leaderboard's leading algorithm (a DQN) are judged with
-the leader stage's runs (data/leader/, cpreplicate.leaderdata): its 306 episodes as a single
-run among our leaderboard-configuration runs, its 12 minutes as a hardware claim, and the two
-ratios ("74% of the time", "less than 5% of the episodes") as statements comparing the two
-methods on this machine, with a distribution-free interval of the ratio (check_ratio).
+the leader stage's runs (data/leader/, cpreplicate.leaderdata): its episodes before solve as a
+single run among our leaderboard-configuration runs, its minutes as a hardware claim, and the
+two ratios (REINFORCE's share of its time, its share of REINFORCE's episodes) as statements
+comparing the two methods on this machine, with a distribution-free interval of the ratio
+(check_ratio).
 
 Only single-run and population claims are tests (TESTABLE); the others get outcome labels
 of their own (consistent / inconsistent / not tested) and are not counted in the tally. A
@@ -110,13 +111,13 @@ RULES: tuple[tuple[str, str, str], ...] = (
     ("trial_mean", "two-sided alpha", "single-run, 100 trials each side: Welch's t-test of our trials' mean against the published mean and spread (scipy ttest_ind_from_stats); reproduced if p > alpha, else not reproduced. The published mean has a sampling error of its own, which 'inside our CI' ignores"),
     ("below_threshold", "whole CI below", "reproduced if the bootstrap CI of the mean lies below the threshold, not reproduced if at or above it, else inconclusive (with the number of trials that would decide at the observed mean and spread)"),
     ("outcome_share", f"share {PLAUSIBLE_SHARE:g}", f"single-run yes/no outcome: the share of seeds with the paper's outcome and its Clopper-Pearson interval; reproduced if the interval lies at or above {PLAUSIBLE_SHARE:g} (the paper's outcome is not rare here), not reproduced if below, else inconclusive (with the seeds that would decide at the observed share)"),
-    ("single_run_time", "two-sided alpha", f"single-run time to solve: Kaplan-Meier with unsolved runs censored at the budget gives P(T > published); the distribution-free rank p-value of the published value among our runs decides: not reproduced if p <= alpha; inconclusive if the value lies beyond every run but there are too few runs for p <= alpha ({min_rank_n(0.05)} at alpha 0.05), or if censored runs hide its rank; else reproduced"),
+    ("single_run_time", "two-sided alpha", f"single-run time to solve: Kaplan-Meier with unsolved runs censored at the budget gives P(T > published); the distribution-free rank p-value of the published value among our runs decides: not reproduced if p <= alpha; inconclusive if the value lies (or, for all the censored runs show, may lie) beyond every run but there are too few runs for p <= alpha ({min_rank_n(0.05)} at alpha 0.05), or if censored runs hide its rank; else reproduced"),
     ("trend", "one-sided alpha", "population: Page's trend test (scipy page_trend_test) on the seeds x gammas table, paired by seed, ranks within a seed (so unsolved runs need no value); reproduced if the claimed order is significant, not reproduced if the opposite order is, else inconclusive"),
     ("fastest", "one-sided alpha, Bonferroni", "population: for every other gamma of the range, an exact paired sign test (binomtest on the seeds where the two differ; ranks only, so no value stands in for unsolved runs); reproduced if the claimed gamma is faster than each, not reproduced if some gamma is faster than it, else inconclusive. Shown: the probability that it wins when each gamma gets one draw, as the paper had"),
     ("low_fails", "one-sided alpha, Bonferroni", "population: Fisher's exact test (scipy fisher_exact) of each low gamma's solved share against the moderate gamma's; reproduced if every low gamma solves less often, not reproduced if one solves more often, else inconclusive"),
     ("beats_reference", f"share {BEATS_SHARE:g}", f"population: the share of seeds whose evaluation mean beats the reference's mean, Clopper-Pearson interval; reproduced if above {BEATS_SHARE:g}, not reproduced if below, else inconclusive"),
     ("outperforms", "CI of the difference", "population: percentile bootstrap CI of the difference of means (scipy bootstrap); reproduced if above 0, not reproduced if at or below 0, else inconclusive"),
-    ("ratio", "CI of the ratio against the bound", "two methods compared on this machine (Section 4.2): per run a time or an episode count to Gym's rule, a run that never meets it right-censored (known only to exceed its last value); the ratio numerator / denominator under a scale model, estimated by the median of all pairwise ratios with Moses' exact distribution-free interval (Mann-Whitney null distribution), each end taken at the censored runs' least favourable completion, so no number stands in for them. The claim 'ratio below the bound': reproduced if the whole interval lies below it, not reproduced if at or above it, else inconclusive. A printed ratio of two single runs (74%) is not itself tested: it is one draw per side, taken on two machines; the report says whether it lies in the interval"),
+    ("ratio", "CI of the ratio against the bound", "two methods compared on this machine (Section 4.2): per run a time or an episode count to Gym's rule, a run that never meets it right-censored (known only to exceed its last value); the ratio numerator / denominator under a scale model, estimated by the median of all pairwise ratios with Moses' exact distribution-free interval (Mann-Whitney null distribution), each end taken at the censored runs' least favourable completion, so no number stands in for them. The claim 'ratio below the bound': reproduced if the whole interval lies below it, not reproduced if at or above it, else inconclusive. A printed ratio of two single runs (the time share) is not itself tested: it is one draw per side, taken on two machines; the report says whether it lies in the interval"),
     ("hardware", f"factor {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}", "hardware: the paper's time per episode against the paper-style reference loop (cpreplicate/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix: consistent if it equals that loop on a machine k times slower than this one with k in the range, else inconsistent. The leaderboard DQN's minutes: against stable-baselines3's DQN time per step measured here over the leader runs, times the steps the paper's run took (our solved runs' median steps to Gym's rule; if none solved, the range the rule allows: at least 100 x 195 steps in the solving window, at most 200 per episode), consistent if k (or part of its range) lies in the range. Not a test"),
     ("arithmetic", "printed precision", "arithmetic: the paper's own numbers give the printed value (to its printed precision, or the printed bound holds): consistent, else inconsistent. Not a test"),
     ("external", "not re-run", "external: another algorithm's number, used as a reference only: not tested"),
@@ -309,6 +310,10 @@ def check_single_run_time(published: float, times: Sequence[float], solved: Sequ
     p, p_best = rank_pvalues(published, t, upper)
     s, s_lo, s_hi = km_survival(t, e, published, confidence)
     beyond = bool(np.all(upper < published) or np.all(t > published))
+    # censored runs known only to exceed values below `published` may all lie above it: then the
+    # published value would be beyond every run, which too few runs cannot reject, and the
+    # verdict hinges on values nobody saw (e.g. every run censored just short of it)
+    maybe_beyond = bool(np.all(upper > published) or np.all(t < published))
     censored = t[~e]
 
     def decide(alpha: float) -> tuple[str, str]:
@@ -320,6 +325,10 @@ def check_single_run_time(published: float, times: Sequence[float], solved: Sequ
         if beyond:
             return INCONCLUSIVE, (f"it lies beyond every one of the {n} runs, but a rank p-value can reach {alpha:g} only "
                                   f"with {min_rank_n(alpha)} or more runs; {min_rank_n(alpha)} seeds would decide")
+        if maybe_beyond:
+            return INCONCLUSIVE, (f"censored runs hide its rank: it may lie beyond every one of the {n} runs, which a "
+                                  f"rank p-value cannot tell from a plausible run with fewer than {min_rank_n(alpha)} runs; "
+                                  f"a larger budget and {min_rank_n(alpha)} seeds would decide")
         return REPRODUCED, f"rank p = {fmt_p(p)} > {alpha:g}: a plausible single run"
 
     verdict, why = decide(1 - confidence)
@@ -1060,7 +1069,7 @@ LEADER_LABELS = {"leaderboard": "leaderboard DQN", "zoo": "zoo DQN", "ppo": "PPO
                  "reference": "paper-style REINFORCE loop"}
 MEASURES = ("episodes", "trained_episodes", "seconds")
 """What a Section 4.2 subject counts until Gym's rule: episodes before solve (Gym's own
-measure, the leaderboard's 306), episodes trained (those plus the 100 of the solving window),
+measure, the leaderboard entry's), episodes trained (those plus the 100 of the solving window),
 or training wall seconds (the leader stage's timing.json; per run, each alone in a process)."""
 
 

@@ -171,3 +171,47 @@ def assert_usage_error(result, *needles: str) -> None:
     assert len(lines) == 1, result.stderr
     for needle in needles:
         assert needle in lines[0], (needle, lines[0])
+
+
+# --- data/leader/<config>/ -----------------------------------------------------------------
+
+LEADER_ALGORITHM = {"leaderboard": "dqn", "zoo": "dqn", "ppo": "ppo", "reference": "reinforce"}
+
+
+def leader_curve(solved_at: int | None, episodes: int = 0) -> list[int]:
+    """A crafted curve: 10-step episodes, then (solved_at given) perfect ones until Gym's rule
+    holds, which is then after `solved_at` + 100 episodes with solved_gym = solved_at - 2 (two
+    10-step episodes fit into a window averaging >= 195); without it `episodes` 10-step ones."""
+    if solved_at is None:
+        return [10] * episodes
+    return [10] * solved_at + [CAP] * (GYM_WINDOW - 2)
+
+
+def write_leader_config(root: Path, config: str, curves: Mapping[int, Sequence[int]], seconds: Mapping[int, float],
+                        *, budget: int) -> Path:
+    """Write <root>/leader/<config>/ (summary.json, curves.csv, wall.csv, timing.json) in the
+    leader stage's formats: a curve that meets Gym's rule stops there (stopped gym), any other
+    is censored at the budget (max_steps for SB3: `budget` steps; max_episodes for the
+    reference loop: its curve must then be `budget` episodes long)."""
+    sb3 = config != "reference"
+    seeds, rows, wall = {}, [], []
+    for s, steps in sorted(curves.items()):
+        arr = np.asarray(steps)
+        info = _summary_seed(arr, "max_steps" if sb3 else "max_episodes")
+        if info.solved_gym is not None:
+            arr = arr[: info.solved_gym + GYM_WINDOW]
+            info = _summary_seed(arr, "gym")
+        seeds[str(s)] = info
+        rows += [[s, i + 1, int(v)] for i, v in enumerate(arr)]
+        wall += [[s, i + 1, int(round(seconds[s] * 1000 * (i + 1) / arr.size))] for i in range(arr.size)]
+    d = Path(root) / "leader" / config
+    F.write(d / F.SUMMARY_NAME, F.LeaderSummary(
+        config=config, algorithm=LEADER_ALGORITHM[config], env_id="CartPole-v0", gamma=1.0 if not sb3 else 0.99,
+        hyperparameters={}, source="synthetic", budget=budget, budget_unit="steps" if sb3 else "episodes",
+        versions={"python": "3.12.0"}, threads=1, seeds=seeds))
+    F.write(d / F.TIMING_NAME, F.LeaderTiming(
+        per_seed={str(s): F.LeaderSeedTiming(train_seconds=float(seconds[s]), eval_seconds=0.0) for s in curves},
+        threads=1, workers=2, load_average=[0.0, 0.0, 0.0]))
+    write_csv_atomic(d / F.CURVES_NAME, F.CURVES_HEADER, rows)
+    write_csv_atomic(d / F.WALL_NAME, F.WALL_HEADER, wall)
+    return d

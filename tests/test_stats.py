@@ -74,3 +74,40 @@ def test_bootstrap_ci_deterministic_and_degenerate():
     lo, hi = S.bootstrap_diff_ci(x + 5, x)
     assert lo < 5 < hi
     assert S.iqm([1, 2, 3, 4, 100, 5, 6, 7]) == pytest.approx(st.trim_mean([1, 2, 3, 4, 100, 5, 6, 7], 0.25))
+
+
+@pytest.mark.parametrize("n, m", [(3, 10), (5, 7), (1, 4)])
+def test_mann_whitney_null_cdf_is_scipys_exact_distribution(n, m):
+    cdf = S.mann_whitney_null_cdf(n, m)
+    assert cdf.size == n * m + 1 and cdf[-1] == pytest.approx(1.0)
+    x, y = np.arange(n, dtype=float), np.arange(m, dtype=float) + n  # U = 0 for x against y
+    for u in range(min(4, n * m)):
+        xs = x.copy()
+        xs[-1] += u + 0.5 if u else 0.0  # the largest x now beats u of the y
+        want = st.mannwhitneyu(xs, y, alternative="less", method="exact").pvalue
+        assert cdf[u] == pytest.approx(want)
+
+
+def test_ratio_ci_covers_a_scale_model_and_censoring_only_widens_it():
+    rng = np.random.default_rng(7)
+    covered, reps = 0, 300
+    for _ in range(reps):
+        den = rng.lognormal(0.0, 0.5, 7)
+        num = 0.5 * rng.lognormal(0.0, 0.5, 5)
+        r = S.ratio_ci(num, num, den, den)
+        covered += r["lo"] <= 0.5 <= r["hi"]
+        assert r["coverage"] >= 0.95
+    assert covered / reps >= 0.92  # exact >= 0.95 in theory; 300 draws leave some slack
+    den = np.linspace(80, 120, 10)
+    num = np.linspace(40, 60, 10)
+    full = S.ratio_ci(num, num, den, den)
+    assert full["lo"] < 0.5 < full["hi"] < 1 and full["est_lo"] == full["est_hi"]
+    # two denominators censored at 90 (they ran longer than 90): the upper end may only grow
+    up = den.copy()
+    up[-2:] = np.inf
+    lo_ = den.copy()
+    lo_[-2:] = 90.0
+    cens = S.ratio_ci(num, num, lo_, up)
+    assert cens["lo"] <= full["lo"] and cens["hi"] >= full["hi"] and cens["est_lo"] <= cens["est_hi"]
+    tiny = S.ratio_ci([1.0], [1.0], [2.0], [2.0])
+    assert (tiny["lo"], tiny["hi"]) == (0.0, math.inf)  # one run per side: no 95% interval exists

@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 
+from cpreplicate import rundata as R
 from cpreplicate import verdicts as V
 from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.errors import BadInput
@@ -256,3 +257,114 @@ def test_seed_fate():
     assert V.seed_fate(9.4, 20.0) == "never learned"
     assert V.seed_fate(200.0, 199.0) == "learned"
     assert V.seed_fate(None, 10.0) == "not evaluated"
+
+
+# --- Section 4.2: the leader stage's runs ----------------------------------------------------------
+
+
+def _cen(label: str, solved: list[float], censored_at: list[float] = (), budget: str = "50,000 steps") -> V.Censored:
+    return V.Censored(label, tuple(solved) + tuple(censored_at), tuple(solved) + (np.inf,) * len(censored_at), budget)
+
+
+def test_ratio_decides_the_direction_and_places_the_printed_share():
+    reinforce = _cen("REINFORCE", list(np.linspace(40, 60, 10)), budget="3,000 episodes")
+    dqn = _cen("leaderboard DQN", list(np.linspace(80, 120, 10)))
+    v = V.check_ratio(reinforce, dqn, bound=1.0, published=0.74)
+    assert v.verdict == REPRODUCED and "lies entirely below 1" in v.evidence
+    assert "printed 0.74 (one run per side) lies outside the interval" in v.evidence  # the ratio here is about 0.5
+    assert V.check_ratio(dqn, reinforce, bound=1.0, published=0.74).verdict == NOT_REPRODUCED
+    # the same ratio is judged whatever the printed share: only the direction decides
+    assert V.check_ratio(reinforce, dqn, bound=1.0, published=0.5).verdict == REPRODUCED
+    assert "lies inside" in V.check_ratio(reinforce, dqn, bound=1.0, published=0.5).evidence
+
+
+def test_ratio_with_a_leader_that_never_solves_says_so_and_uses_the_censoring():
+    reinforce = _cen("REINFORCE", list(np.linspace(40, 60, 10)), budget="3,000 episodes")
+    early = _cen("leaderboard DQN", [], [30.0] * 10)  # stopped at its budget after 30 s: could be anything above
+    v = V.check_ratio(reinforce, early, bound=1.0, published=0.74)
+    assert v.verdict == INCONCLUSIVE
+    assert "0 of 10 leaderboard DQN runs meet Gym's rule within 50,000 steps" in v.evidence
+    assert "a larger budget" in v.evidence
+    late = _cen("leaderboard DQN", [], [200.0] * 10)  # unsolved after 200 s: already 3x REINFORCE's time
+    assert V.check_ratio(reinforce, late, bound=1.0, published=0.74).verdict == REPRODUCED
+
+
+def test_episode_share_not_reproduced_when_even_censored_leaders_exceed_it():
+    reinforce = _cen("REINFORCE (gamma = 1.0)", list(np.linspace(400, 1400, 40)), [9901.0] * 5, "10,000 episodes")
+    never = _cen("leaderboard DQN", [], [4900.0] * 10)
+    v = V.check_ratio(never, reinforce, bound=0.05, published=None)
+    assert v.verdict == NOT_REPRODUCED and "printed" not in v.evidence
+    fast = _cen("leaderboard DQN", [20.0, 22.0, 25.0, 30.0, 18.0, 21.0, 24.0, 27.0, 19.0, 23.0])
+    assert V.check_ratio(fast, reinforce, bound=0.05, published=None).verdict == REPRODUCED
+    mid = _cen("leaderboard DQN", [30.0, 50.0, 60.0])  # about 5% of a median of 900
+    assert V.check_ratio(mid, reinforce, bound=0.05, published=None).verdict == INCONCLUSIVE
+    one = V.check_ratio(_cen("a", [1.0]), _cen("b", [2.0]), bound=1.0, published=0.74)
+    assert one.verdict == INCONCLUSIVE and "too few runs" in one.evidence
+
+
+def test_leader_hardware_bounds_the_paper_runs_steps():
+    # 12 min over 19,806 to 81,200 steps; at 1 ms per step here, k = 8.87 to 36.4: overlaps 0.5 to 10
+    v = V.check_leader_hardware(12, 306, 1e-3, [], label="DQN", n_runs=10, solved_text="0 of 10 runs meet Gym's rule")
+    assert v.verdict == CONSISTENT and "k = 8.87 to 36.35" in v.reproduced and "0 of 10" in v.evidence
+    assert V.check_leader_hardware(12, 306, 1e-4, [], label="DQN", n_runs=10).verdict == INCONSISTENT
+    assert V.check_leader_hardware(12, 306, 1e-3, [30_000.0], label="DQN", n_runs=10).verdict == INCONSISTENT  # k = 24
+    assert V.check_leader_hardware(12, 306, 1e-2, [30_000.0], label="DQN", n_runs=10).verdict == CONSISTENT  # k = 2.4
+    assert V.check_leader_hardware(12, 306, None, [], label="DQN", n_runs=10).reproduced == "not run"
+
+
+def _leader_tree(make_data, name: str, leader_at: list[int | None], reference_at: list[int | None]):
+    """A synthetic tree (REINFORCE gamma = 1 learns after about 40-175 episodes, 10 seeds) with
+    the leader stage's leaderboard and zoo configurations (solved at `leader_at`, None:
+    censored after 400 10-step episodes) and the reference loop (censored after 300)."""
+    from conftest import leader_curve, write_leader_config
+
+    root = make_data(name, seeds=tuple(range(10)))
+    for cfg in ("leaderboard", "zoo"):
+        curves = {s: leader_curve(a, 400) for s, a in enumerate(leader_at)}
+        write_leader_config(root, cfg, curves, {s: 30.0 + s for s in curves}, budget=50_000)
+    ref = {s: leader_curve(a, 300) for s, a in enumerate(reference_at)}
+    write_leader_config(root, "reference", ref, {s: 10.0 + 5 * s for s in ref}, budget=300)
+    return R.RunData(root)
+
+
+def _decide(run, cid: str) -> V.Verdict:
+    from conftest import REPO
+
+    pub = V.load_published(REPO / "paper" / "published.yaml")
+    claim = next(c for c in pub["claims"] if c["id"] == cid)
+    return V.decide(claim, pub, run, 0.95)
+
+
+def test_section_42_claims_follow_the_leader_data(make_data):
+    # the leader solves around 300 episodes before solve: 306 is a plausible single run;
+    # 300 episodes is far above 5% of REINFORCE's 40-175
+    near = _leader_tree(make_data, "near", [290 + 3 * s for s in range(10)], [50, 60, 70])
+    v = _decide(near, "leaderboard-episodes")
+    assert v.verdict == REPRODUCED and "10 of 10 leaderboard DQN runs meet Gym's rule" in v.evidence
+    assert ("zoo config", REPRODUCED) in v.sensitivity
+    assert _decide(near, "episode-share-leader").verdict == NOT_REPRODUCED
+    # reference loop 10-20 s against DQN 30-39 s, both to Gym's rule on this machine
+    share = _decide(near, "time-share-vs-leader")
+    assert share.verdict == REPRODUCED and ("zoo DQN as the leader", REPRODUCED) in share.sensitivity
+    assert _decide(near, "leaderboard-minutes").verdict in (CONSISTENT, INCONSISTENT)
+
+    # the leader never meets Gym's rule: said plainly; 10 runs cannot reject one run beyond all of them
+    never = _leader_tree(make_data, "never", [None] * 10, [50, 60, None])
+    v = _decide(never, "leaderboard-episodes")
+    assert v.verdict == INCONCLUSIVE
+    assert v.evidence.startswith("0 of 10 leaderboard DQN runs meet Gym's rule within 50,000 steps")
+    assert "k = " in _decide(never, "leaderboard-minutes").reproduced
+    assert _decide(never, "episode-share-leader").verdict == NOT_REPRODUCED  # censored at 301 > 5% of 40-175
+
+    # a fast leader: 0 or 1 episodes before solve are under 5% of REINFORCE's 43-181 (two censored)
+    fast = _leader_tree(make_data, "fast", [2, 3] * 5, [50, 60, 70])
+    assert _decide(fast, "episode-share-leader").verdict == REPRODUCED
+    v = _decide(fast, "leaderboard-episodes")  # 306 beyond all 10 runs: p = 2/11, too few runs to reject
+    assert v.verdict == INCONCLUSIVE and "39 seeds would decide" in v.evidence
+
+
+def test_section_42_claims_without_the_leader_stage_say_not_run(make_data):
+    run = R.RunData(make_data("bare"))
+    for cid in ("leaderboard-episodes", "leaderboard-minutes", "time-share-vs-leader", "episode-share-leader"):
+        v = _decide(run, cid)
+        assert v.reproduced == "not run" and "cpreplicate leader" in v.evidence, cid
