@@ -39,6 +39,7 @@ from cpreplicate.config import (
 )
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_text_atomic
+from cpreplicate.leaderdata import DIRS as LEADER_DIRS
 from cpreplicate.rundata import (
     REPRESENTATIVE_RULE,
     RunData,
@@ -46,6 +47,7 @@ from cpreplicate.rundata import (
     budget,
     eval_across,
     representative_seed,
+    seeds_of,
     solve_episodes,
     solved_map,
 )
@@ -337,6 +339,38 @@ def appendix_tables(run: RunData, gammas: Sequence[float]) -> list[dict]:
     return out
 
 
+def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
+    """Section 4.2's algorithms on this machine (data/leader/, the leader stage): per
+    configuration its runs to Gym's rule, censored runs ranked last, and a sentence when the
+    stage did not run. Every configuration directory is read, so the report vouches for it."""
+    root = run.root / "leader"
+    if not root.is_dir():
+        return [], f"The leader stage was not run ({root} not found): the Section 4.2 claims say not run."
+    rows = []
+    for cfg in LEADER_DIRS:
+        lr = V.leader_run(run, cfg)
+        if lr is None:
+            continue
+        seeds = seeds_of(lr.summary)
+        ep, _ = V.gather_censored(run, {"source": "leader", "config": cfg}, "episodes")
+        secs = V.gather_censored(run, {"source": "leader", "config": cfg}, "seconds")[0] if lr.timing else None
+        k, n = ep.solved, ep.n
+        klo, khi = proportion_ci(k, n, confidence)
+        steps = sum(v.env_steps for v in seeds.values())
+        total = sum(t.train_seconds for t in lr.timing.per_seed.values()) if lr.timing else None
+        greedy = eval_across(lr.evaluation, "greedy")
+        rows.append({
+            "config": cfg, "algorithm": lr.summary.algorithm, "runs": str(n),
+            "budget": f"{lr.summary.budget:,} {lr.summary.budget_unit}",
+            "solved": f"{k}/{n} [{klo:.2f}, {khi:.2f}]",
+            "episodes": ep.median_text(confidence).removeprefix("median "),
+            "seconds": NOT_RUN if secs is None else secs.median_text(confidence).removeprefix("median "),
+            "per_step": NOT_RUN if not total or not steps else f"{total / steps * 1e3:.3f}",
+            "greedy": NOT_RUN if greedy is None else f"{V.fmt(greedy.mean)} {V.fmt_ci(greedy.ci95)} (n = {greedy.n})",
+        })
+    return rows, ""
+
+
 # =========================================================================================
 # The sensitivity study (optional: data/sensitivity/scores.json)
 # =========================================================================================
@@ -448,6 +482,7 @@ def build_context(
     gammas = sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True)
     sweep_train, sweep_eval = sweep_rows(run, gammas, confidence)
     collapse, appendix = collapse_rows(run, gammas, confidence), appendix_tables(run, gammas)
+    leader, leader_missing = leader_rows(run, confidence)
 
     figs, figures_missing = figure_rows(figures_dir, paper_dir)
     sensitivity = sensitivity_context(Path(data_dir), figs)
@@ -468,7 +503,7 @@ def build_context(
 
     alpha = 1.0 - confidence
     seeds_note = (
-        f"Seeds per gamma are params (train.seeds, train.gamma1_seeds); the data have "
+        "Seeds per gamma are params (train.seeds, train.gamma1_seeds); the data have "
         + ", ".join(f"{r['seeds']} at gamma {r['gamma']}" for r in sweep_train if r["seeds"] != NOT_RUN)
         + f". Why: a single published run is judged by its rank among ours, and a two-sided distribution-free "
         f"rank test at alpha {alpha:g} can reject only with n >= {min_rank_n(alpha)} runs (2 / (n + 1) <= alpha), "
@@ -492,6 +527,8 @@ def build_context(
         "kinds": [{"kind": k, "meaning": m, "claims": str(kinds_count[k]), "tested": "yes" if k in V.TESTABLE else "no"}
                   for k, m in V.CLAIM_KINDS.items()],
         "collapse": collapse,
+        "leader": leader,
+        "leader_missing": leader_missing,
         "appendix": appendix,
         "seeds_note": seeds_note,
         "headline": headline,

@@ -464,3 +464,29 @@ def test_latex_compiles_with_the_sensitivity_section(synthetic_data, paper_dir, 
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
                        cwd=paper_dir, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout[-3000:]
+
+
+def test_section_42_table_and_verdicts_from_the_leader_stage(make_data, paper_dir, tmp_path):
+    from conftest import leader_curve, write_leader_config
+
+    data = make_data("leader", seeds=tuple(range(10)))  # REINFORCE gamma 1 solves after 43-181 episodes, 2 censored
+    md = render(data, paper_dir, tmp_path)
+    assert "The leader stage was not run" in md
+    assert verdicts_of(md)["episode-share-leader"] == "inconclusive"  # not run
+    # the leaderboard DQN never meets Gym's rule (400 10-step episodes); the reference loop does, fast
+    write_leader_config(data, "leaderboard", {s: leader_curve(None, 400) for s in range(10)},
+                        {s: 30.0 for s in range(10)}, budget=50_000)
+    write_leader_config(data, "reference", {s: leader_curve(50 + 10 * s) for s in range(3)},
+                        {s: 100.0 + s for s in range(3)}, budget=300)
+    md = render(data, paper_dir, tmp_path)
+    rows = {r[0]: r for r in pipe_tables(md)["Section 4.2: the leading algorithm on this machine"][1:]}
+    assert set(rows) == {"leaderboard", "reference"}
+    assert rows["leaderboard"][4].startswith("0/10 [") and rows["leaderboard"][5].startswith("unsolved")
+    assert rows["reference"][4].startswith("3/3 [") and rows["reference"][7] != "not run"
+    v, ev = verdicts_of(md), evidence_of(md)
+    assert ev["leaderboard-episodes"].startswith("0 of 10 leaderboard DQN runs meet Gym's rule within 50,000 steps")
+    assert v["leaderboard-episodes"] == "inconclusive"  # may lie beyond all 10 runs: too few to reject
+    assert v["episode-share-leader"] == "not reproduced"  # censored at 301 episodes: far above 5% of 43-181
+    # REINFORCE 100-102 s against DQN unsolved after 30 s: the censored DQN could take any time above
+    assert v["time-share-vs-leader"] == "inconclusive"
+    assert v["leaderboard-minutes"] in ("consistent", "inconsistent")
