@@ -339,9 +339,10 @@ def check_single_run_time(published: float, times: Sequence[float], solved: Sequ
         (f"P(T > {published:g}) = {s:.2f}, {pct(confidence)} CI [{s_lo:.2f}, {s_hi:.2f}] (Kaplan-Meier, n = {n} seeds, "
          f"{int((~e).sum())} unsolved, censored); rank p = {fmt_p(p)}"),
         "n/a",
-        (f"{int(e.sum())} of {n} seeds solved (from {fmt(float(solved_t.min()), 0) if solved_t.size else 'n/a'} to "
-         f"{fmt(float(solved_t.max()), 0) if solved_t.size else 'n/a'} {unit}); median {_unsolved(float(np.median(np.where(e, t, np.inf))), 1)} "
-         f"with exact {pct(confidence)} CI [{_unsolved(med[0], 1)}, {_unsolved(med[1], 1)}]. {why}."),
+        (f"{int(e.sum())} of {n} seeds solved"
+         + (f" (from {fmt(float(solved_t.min()), 0)} to {fmt(float(solved_t.max()), 0)} {unit})" if solved_t.size else "")
+         + f"; median {_unsolved(float(np.median(np.where(e, t, np.inf))), 1)} "
+         f"with exact {pct(confidence)} CI [{_unsolved(med[0], 1)}, {_unsolved(med[1], 1)}]. {why[:1].upper() + why[1:]}."),
         tuple((f"alpha {a:g}", decide(a)[0]) for a in _alphas(confidence)),
     )
 
@@ -725,7 +726,8 @@ def check_ratio(num: Censored, den: Censored, *, bound: float, published: float 
             ev += f" With {label}: {changed}; interval {fmt_ci((r2['lo'], r2['hi']), 3)}, {v2}."
         else:
             sens.append((label, "not run"))
-    return Verdict(verdict, f"{est} ({pct(confidence)} CI {ci}, {num.n} x {den.n} runs)", "n/a", ev, tuple(sens))
+    return Verdict(verdict, f"median pairwise ratio {est}; {pct(confidence)} CI {ci} ({num.n} x {den.n} runs)", "n/a", ev,
+                   tuple(sens))
 
 
 def check_leader_hardware(published_minutes: float, published_episodes: float, seconds_per_step: float | None,
