@@ -1192,8 +1192,20 @@ def _chk_ratio(c: Claim) -> Verdict:
         d_alt = gather_censored(c.run, {**c.claim["denominator"], **alt.get("denominator", {})})[0]
         alts.append((alt["label"], n_alt or Censored(alt["label"], (), ()), d_alt or Censored(alt["label"], (), ())))
     bound, value = float(c.claim["bound"]), float(c.claim["value"])
-    return check_ratio(num, den, bound=bound, published=None if value == bound else value,
-                       confidence=c.confidence, what=c.claim.get("ratio", "ratio"), sensitivity=alts)
+    v = check_ratio(num, den, bound=bound, published=None if value == bound else value,
+                    confidence=c.confidence, what=c.claim.get("ratio", "ratio"), sensitivity=alts)
+    sides = (c.claim["numerator"], c.claim["denominator"])
+    if v.reproduced != "not run" and all(x.get("measure") == "seconds" for x in sides):
+        loads: list[str] = []  # one entry per distinct stage run (usually both sides ran in one)
+        for x in sides:
+            lr = leader_run(c.run, x["config"])
+            if lr is not None and lr.timing is not None:
+                text = f"{', '.join(f'{a:g}' for a in lr.timing.load_average)} with {lr.timing.workers} workers"
+                loads += [text] if text not in loads else []
+        v = replace(v, evidence=v.evidence + " Both sides ran on this machine, each run alone in a worker process of the "
+                    "leader stage, so the ratio needs no hardware normalisation (load average when the stage started: "
+                    + "; ".join(loads) + ").")
+    return v
 
 
 CHECKS: dict[str, Callable[[Claim], Verdict]] = {
