@@ -29,7 +29,9 @@ train:
 sensitivity:
   seeds: 20          # seeds 0..19 per cell at gamma = 1
   sweep_seeds: 10    # seeds 0..9 per swept cell at every train.gamma
-  sweep: [default, sgd, sgd-scaled]  # and the best cell at gamma = 1
+  # at gamma = 1, sgd-scaled is sgd and discount-weights is default (200 / G_max = gamma^t = 1):
+  # they differ only at the other gammas, so they are swept
+  sweep: [default, sgd, sgd-scaled, discount-weights]  # and the best cell at gamma = 1
   max_episodes: 10000
   default: default
   pilot:

@@ -394,8 +394,10 @@ class SensitivityParams(_Block):
     """The cell that is the train block's own choices (the others are compared with it)."""
     seeds: int = Field(20, ge=2, le=MAX_SEEDS)
     """Seeds 0..seeds-1 per cell at gamma = 1."""
-    sweep: list[str] = ["default", "sgd", "sgd-scaled"]
-    """Cells trained at every train.gamma (the best cell at gamma = 1 is added)."""
+    sweep: list[str] = ["default", "sgd", "sgd-scaled", "discount-weights"]
+    """Cells trained at every train.gamma (the best cell at gamma = 1 is added). A cell that
+    changes only what gamma = 1 cannot show (the gamma^t factor, the scale-matched step)
+    must be swept to be tested at all."""
     sweep_seeds: int = Field(10, ge=2, le=MAX_SEEDS)
     """Seeds 0..sweep_seeds-1 per swept cell at each gamma (paired across gammas)."""
     max_episodes: int = Field(10_000, ge=1)
