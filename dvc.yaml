@@ -123,8 +123,8 @@ stages:
       - data/leader
 
   # One stage for the whole grid, not one per cell: its learners train in one batch across
-  # cells and gammas (a cell of 20 learners alone runs about half as fast per learner, see
-  # benchmarks/results.md), and the best cell at gamma = 1, which the second round sweeps,
+  # cells and gammas (benchmarks/results.md: 100 learners in a batch run 2.2 times the
+  # per-learner speed of 10), and the best cell at gamma = 1, which the second round sweeps,
   # is only known once every cell has run. An interrupted study resumes from its work in
   # data/.sensitivity.ckpt, round by round and episode by episode.
   sensitivity:
