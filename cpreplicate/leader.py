@@ -41,6 +41,7 @@ wall.csv, timing.json (formats.LeaderTiming) and eval.json (formats.EvalRun).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import importlib
 import multiprocessing
 import os
 import platform
@@ -185,10 +186,9 @@ def run_job(job: Job) -> RunResult:
         steps, elapsed, seconds = reference_until_solved(h["max_episodes"], gamma=h["gamma"], seed=job.seed, lr=h["lr"])
         solved = len(steps) >= GYM_WINDOW and sum(steps[-GYM_WINDOW:]) >= STOP_SUM
         return RunResult(job.config, job.seed, steps, elapsed, "gym" if solved else "max_episodes", seconds, [], 0.0)
-    import gymnasium  # noqa: F401  imported before the clock starts: a worker's first
-    import stable_baselines3  # noqa: F401  run must not pay for them
-
-    import cpreplicate.reinforce  # noqa: F401
+    # imported before the clock starts: a worker's first run must not pay for them
+    for module in ("gymnasium", "stable_baselines3", "cpreplicate.reinforce"):
+        importlib.import_module(module)
 
     started = time.perf_counter()
     model = make_model(job.config, job.hyper, job.seed)

@@ -60,7 +60,6 @@ from cpreplicate.stats import (
     rank_pvalues,
     ratio_ci,
     seeds_to_decide,
-    trailing_means,  # noqa: F401  (re-exported: tests and callers use verdicts.trailing_means)
 )
 
 # --- labels ---------------------------------------------------------------------------------

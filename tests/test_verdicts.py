@@ -10,6 +10,7 @@ import pytest
 
 from cpreplicate import rundata as R
 from cpreplicate import verdicts as V
+from cpreplicate.stats import trailing_means
 from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.errors import BadInput
 from cpreplicate.stats import bootstrap_ci, proportion_ci
@@ -249,7 +250,7 @@ def test_check_claim_validates_kind_check_and_parents():
 
 
 def test_trailing_means_partial_window():
-    np.testing.assert_allclose(V.trailing_means([2, 4, 6, 8], 2), [2, 3, 5, 7])
+    np.testing.assert_allclose(trailing_means([2, 4, 6, 8], 2), [2, 3, 5, 7])
 
 
 def test_seed_fate():
