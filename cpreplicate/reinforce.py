@@ -129,7 +129,10 @@ def initial_row(init_seed: int) -> torch.Tensor:
     """PyTorch's default initialisation of the 4-128-2 network under `init_seed`, as a
     float32 row of the flat layout (independent of the global RNG, which is restored)."""
     with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(init_seed)
+        # The CPU generator is the only one the initialisation draws from. torch.manual_seed
+        # would also seed the (absent) CUDA, XPU and MTIA generators, each by queueing a
+        # lazy call that records a stack trace: a third of a millisecond per learner.
+        torch.default_generator.manual_seed(init_seed)
         net = make_policy()
     return pack({k: v[None] for k, v in net.state_dict().items()})[0]
 
