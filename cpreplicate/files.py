@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
 import io
 import json
 import os
@@ -35,8 +36,10 @@ def default_mode(directory: bool = False) -> int:
     return (0o777 if directory else 0o666) & ~mask
 
 
-def write_bytes_atomic(path: Path | str, data: bytes) -> Path:
-    """Write `data` to `path` via a temporary file in the same directory and a rename."""
+def write_bytes_atomic(path: Path | str, data: bytes, sync: bool = True) -> Path:
+    """Write `data` to `path` via a temporary file in the same directory and a rename.
+    `sync=False` skips the fsync: only for files in a `staged_dir`, which makes them all
+    durable at once before they appear."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -45,7 +48,8 @@ def write_bytes_atomic(path: Path | str, data: bytes) -> Path:
             fh.write(data)
             fh.flush()
             os.fchmod(fh.fileno(), default_mode())
-            os.fsync(fh.fileno())
+            if sync:
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -88,11 +92,42 @@ def staged_dir(dst: Path | str) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp"))
     try:
         yield tmp
+        sync_tree(tmp)  # everything in it is on disk before it replaces dst
         os.chmod(tmp, default_mode(directory=True))
         replace_dir(tmp, dst)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _libc_syncfs():
+    try:
+        return ctypes.CDLL("libc.so.6", use_errno=True).syncfs
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        return None
+
+
+_SYNCFS = _libc_syncfs()
+
+
+def sync_tree(root: Path) -> None:
+    """Make every file under directory `root` durable. On Linux one syncfs(2) of its file
+    system: a single journal commit, where an fsync per file costs one each (~3 ms apiece
+    on this project's machine, a fifth of a short training run that writes 100 policies).
+    Elsewhere (or if syncfs fails), an fsync per file."""
+    fd = os.open(root, os.O_RDONLY)
+    try:
+        if _SYNCFS is not None and _SYNCFS(fd) == 0:
+            return
+    finally:
+        os.close(fd)
+    for dirpath, _, names in os.walk(root):
+        for name in names:
+            fd = os.open(os.path.join(dirpath, name), os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
 
 def replace_dir(src: Path, dst: Path) -> None:

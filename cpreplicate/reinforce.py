@@ -35,7 +35,6 @@ import io
 import itertools
 import json
 import math
-import os
 import platform
 import time
 from dataclasses import dataclass, field
@@ -1237,28 +1236,29 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
     return finished
 
 
-def write_policy(path: Path, row: torch.Tensor) -> None:
+def write_policy(path: Path, row: torch.Tensor, sync: bool = True) -> None:
+    """policy.pt of `row`; `sync=False` inside a staged directory (files.write_bytes_atomic)."""
     buf = io.BytesIO()
     torch.save(state_dict_of(row), buf)
-    write_bytes_atomic(path, buf.getvalue())
+    write_bytes_atomic(path, buf.getvalue(), sync=sync)
 
 
 def write_curves(path: Path, finished: list[Finished]) -> None:
     """curves.csv streamed learner by learner (csv.writer, as write_csv_atomic writes it):
     up to MAX_SEEDS x max_episodes rows need not be one string in memory. The file is
-    inside a staging directory, which is what makes it appear whole or not at all."""
+    inside a staging directory, which is what makes it appear whole or not at all, and
+    durable (files.sync_tree) before it appears."""
     with open(path, "w", encoding="utf-8", newline="") as fh:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(["seed", "episode", "steps"])
         for f in finished:
             writer.writerows(zip(itertools.repeat(f.seed), range(1, len(f.steps) + 1), f.steps.tolist()))
-        fh.flush()
-        os.fsync(fh.fileno())
 
 
 def write_outputs(gamma: float, finished: list[Finished], params: TrainParams, out: Path) -> dict:
     """policy.pt per seed (policy-<rule>.pt per fired rule with stop none or all),
-    curves.csv, summary.json — everything bit-reproducible."""
+    curves.csv, summary.json — everything bit-reproducible. `out` is a staged directory
+    (write_run), made durable as a whole: no fsync per file."""
     summary = {
         "gamma": gamma,
         "params": params.model_dump(exclude={"gammas", "seeds", *F.EXECUTION_KEYS}),  # not executor, workers: never a result
@@ -1268,9 +1268,9 @@ def write_outputs(gamma: float, finished: list[Finished], params: TrainParams, o
     }
     checked = F.validate(F.TrainSummary, summary, out / F.SUMMARY_NAME)  # the schema readers hold it to
     for f in finished:
-        write_policy(out / f"seed-{f.seed}" / F.POLICY_NAME, f.row)
+        write_policy(out / f"seed-{f.seed}" / F.POLICY_NAME, f.row, sync=False)
         for rule, row in sorted(f.snapshots.items()):
-            write_policy(out / f"seed-{f.seed}" / F.snapshot_name(rule), row)
+            write_policy(out / f"seed-{f.seed}" / F.snapshot_name(rule), row, sync=False)
     write_curves(out / F.CURVES_NAME, finished)
     F.write(out / F.SUMMARY_NAME, checked)
     return summary

@@ -170,12 +170,12 @@ def test_failing_checkpoint_write_keeps_the_previous_checkpoint(tmp_path, monkey
     ckpt = R.checkpoint_path(out)
     real, calls = R.write_bytes_atomic, []
 
-    def full_disk(path, data):
+    def full_disk(path, data, **kw):
         if Path(path) == ckpt:
             calls.append(path)
             if len(calls) == 2:  # the checkpoint at episode 40
                 raise OSError(28, "No space left on device")
-        return real(path, data)
+        return real(path, data, **kw)
 
     monkeypatch.setattr(R, "write_bytes_atomic", full_disk)
     with pytest.raises(OSError):

@@ -3,6 +3,7 @@ big seed sets trained in memory-bounded chunks with the same results."""
 
 from __future__ import annotations
 
+import os
 import signal
 import tracemalloc
 from pathlib import Path
@@ -63,6 +64,24 @@ def test_failure_while_writing_outputs_leaves_the_previous_run_whole(tmp_path, m
     R.train(1.0, [0, 1, 2, 3], new, tmp_path / "ref")
     assert _files(out) == _files(tmp_path / "ref") and not ckpt.exists()
 
+
+
+def test_outputs_are_on_disk_before_the_directory_appears_with_one_sync(tmp_path, monkeypatch):
+    """Policies and curves are not fsynced one by one (3 ms each): the staged directory is
+    synced as a whole (files.sync_tree) once everything is in it, before it is renamed."""
+    from cpreplicate import files
+
+    seen, fsyncs, real_sync, real_fsync = [], [], files.sync_tree, os.fsync
+    monkeypatch.setattr(files, "sync_tree", lambda root: (seen.append(sorted(_all_files(root))), real_sync(root)))
+    monkeypatch.setattr(os, "fsync", lambda fd: (fsyncs.append(fd), real_fsync(fd)))
+    out = tmp_path / "run"
+    R.train(1.0, [0, 1, 2], P, out)
+    assert seen == [sorted(_all_files(out))]
+    assert len(fsyncs) == 3  # the run checkpoint, summary.json and timing.json; no policy, no curves.csv
+    monkeypatch.setattr(files, "_SYNCFS", None)  # without syncfs(2): an fsync per file
+    fsyncs.clear()
+    real_sync(out)
+    assert len(fsyncs) == len(_all_files(out))
 
 # ------------------------------------------------------------------ item 4 and other refused inputs
 @pytest.mark.parametrize(
