@@ -54,17 +54,24 @@ def test_engine_100_learners_two_threads(benchmark, tmp_path):
     torch.set_num_threads(1)
 
 
-# Workers: a longer run, so that starting the worker processes (a fresh interpreter each,
-# ~1.5 s to import torch and numba) weighs as it does in a real run, which it is included in.
-# stop "none" keeps every shard equally long; `idle` is the workers' idle share of the wall time.
-WORKER_LEARNERS, WORKER_EPISODES = 200, 300
+# Workers: 200 learners (two shards of 100 with two workers; one batch of 200 with one,
+# which trains in this process) for 2,000 episodes each, one round. Every run includes
+# starting its worker processes (a fresh interpreter each, ~2 s to import torch and numba
+# and load the compiled rollout), as a real run does; the run is long enough that this
+# weighs about as little as in a real one (a train stage runs up to 10,000 episodes), where
+# the 300 episodes this benchmark once ran were ~8 s, a quarter of it start-up. stop "none"
+# keeps every shard equally long. `idle` is the workers' idle share of the wall time,
+# `start-up` the wall time not spent training (wall minus the longest shard).
+WORKER_LEARNERS, WORKER_EPISODES = 200, 2_000
 
 
 def _record_workers(name: str, benchmark, summary: dict, stats: dict) -> None:
     _record(name, benchmark, sum(v["env_steps"] for v in summary["seeds"].values()))
     idle = 1 - sum(stats["busy"]) / (stats["workers"] * stats["wall"])
-    benchmark.extra_info.update(workers=stats["workers"], shards=stats["shards"], idle_share=idle)
-    print(f"\n{name}: {stats['workers']} workers, {stats['shards']} shards, idle share {idle:.1%}")
+    startup = stats["wall"] - max(stats["busy"])
+    benchmark.extra_info.update(workers=stats["workers"], shards=stats["shards"], idle_share=idle, startup_seconds=startup)
+    print(f"\n{name}: {stats['workers']} workers, {stats['shards']} shards, idle share {idle:.1%}, "
+          f"start-up {startup:.1f} s of {stats['wall']:.1f} s")
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -75,7 +82,7 @@ def test_local_workers(benchmark, tmp_path, workers):
     def run():
         return train(1.0, list(range(WORKER_LEARNERS)), params, tmp_path, stats=stats)
 
-    summary = benchmark.pedantic(run, rounds=2, iterations=1)
+    summary = benchmark.pedantic(run, rounds=1, iterations=1)
     _record_workers(f"local {workers} worker{'s' * (workers > 1)} x{WORKER_LEARNERS}", benchmark, summary, stats)
 
 
@@ -98,7 +105,7 @@ def test_ray_nodes(benchmark, tmp_path, nodes, monkeypatch):
         def run():
             return train(1.0, list(range(WORKER_LEARNERS)), params, tmp_path, stats=stats)
 
-        summary = benchmark.pedantic(run, rounds=2, iterations=1)
+        summary = benchmark.pedantic(run, rounds=1, iterations=1)
         _record_workers(f"ray {nodes} node{'s' * (nodes > 1)} x{WORKER_LEARNERS}", benchmark, summary, stats)
     finally:
         cluster.shutdown()
