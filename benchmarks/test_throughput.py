@@ -67,8 +67,8 @@ WORKER_LEARNERS, WORKER_EPISODES = 200, 2_000
 
 def _record_workers(name: str, benchmark, summary: dict, stats: dict) -> None:
     _record(name, benchmark, sum(v["env_steps"] for v in summary["seeds"].values()))
-    idle = 1 - sum(stats["busy"]) / (stats["workers"] * stats["wall"])
-    startup = stats["wall"] - max(stats["busy"])
+    idle = max(0.0, 1 - sum(stats["busy"]) / (stats["workers"] * stats["wall"]))  # in-process: busy is the wall
+    startup = max(0.0, stats["wall"] - max(stats["busy"]))
     benchmark.extra_info.update(workers=stats["workers"], shards=stats["shards"], idle_share=idle, startup_seconds=startup)
     print(f"\n{name}: {stats['workers']} workers, {stats['shards']} shards, idle share {idle:.1%}, "
           f"start-up {startup:.1f} s of {stats['wall']:.1f} s")
