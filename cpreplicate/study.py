@@ -508,7 +508,7 @@ def explain_paragraph(scores: Mapping[str, Any], top: int = 3) -> str:
     rest = [f"{c['name']} with {r['rule']} at {_score_text(r, conf)}" for c, r in best[1:]]
     text = lead + (f"; next come {_join(rest)}." if rest else ".")
     default = next((c for c in scores["cells"] if c["name"] == scores["default"]), None)
-    if default is not None and default is not c0:
+    if default is not None and all(default is not c for c, _ in best):  # not already named above
         dr = max(default["rules"], key=lambda r: r["gamma1_score"])
         text += f" The default cell's best rule, {dr['rule']}, scores {_score_text(dr, conf)}."
     swept = [(c, r) for c in scores["cells"] for r in c["rules"] if r["full_score"] is not None]
