@@ -142,13 +142,27 @@ def _is_done(run: R.Run) -> bool:
     return summary.gamma == run.gamma and summary.params == want and summary.seed_ids() == sorted(run.seeds)
 
 
+def _run_key(run: R.Run) -> str:
+    return R.json_key([run.gamma, sorted(run.seeds), run.params.model_dump()])
+
+
 def _train_round(runs: list[R.Run], ckpt: Path, interrupt: InterruptFlag, progress) -> list[R.Run]:
     """Train the runs not done yet: one train_many job per dtype (learners of one batch
-    share it). Returns `runs`."""
+    share it). A run identical to another (at gamma = 1, sgd-scaled is sgd and
+    discount-weights is default) trains once and is copied. Returns `runs`."""
     todo = [r for r in runs if not _is_done(r)]
-    for dtype in sorted({r.params.dtype for r in todo}):
-        R.train_many([r for r in todo if r.params.dtype == dtype], ckpt.with_name(f"{ckpt.stem}-{dtype}.ckpt"),
+    first: dict[str, R.Run] = {}
+    for r in todo:
+        first.setdefault(_run_key(r), r)
+    unique = list(first.values())
+    for dtype in sorted({r.params.dtype for r in unique}):
+        R.train_many([r for r in unique if r.params.dtype == dtype], ckpt.with_name(f"{ckpt.stem}-{dtype}.ckpt"),
                      progress=progress, interrupt=interrupt)
+    for r in todo:
+        source = first[_run_key(r)]
+        if source is not r:
+            with staged_dir(r.out) as staging:  # whole or not at all, as a trained run
+                shutil.copytree(source.out, staging, dirs_exist_ok=True)
     return runs
 
 

@@ -123,3 +123,23 @@ def test_bad_input_is_one_line_exit_2(args, needles, tmp_path, monkeypatch):
 def test_a_sweep_of_an_unknown_cell_is_refused():
     with pytest.raises(ValueError, match="'nope' is not in cells"):
         SensitivityParams(sweep=["nope"])
+
+
+def test_identical_runs_train_once_and_are_copied(tmp_path, monkeypatch):
+    """At gamma = 1 a scale-matched cell is its unscaled twin: it trains once."""
+    twin = CellParams(describe="scaled", optimizer="sgd", lr="pilot", normalize_returns=False, scale_lr=True)
+    p = TINY.model_copy(update={"sensitivity": TINY.sensitivity.model_copy(
+        update={"cells": {**TINY.sensitivity.cells, "sgd-scaled": twin}, "sweep": ["default", "sgd-scaled"]})})
+    trained = []
+    real = R.train_many
+
+    def counting(runs, *args, **kwargs):
+        trained.extend(f"{r.out.parent.name}/{r.out.name}" for r in runs)
+        return real(runs, *args, **kwargs)
+
+    monkeypatch.setattr(R, "train_many", counting)
+    SE.run_study(p, tmp_path / "s", PUBLISHED, None, 0.95)
+    assert "sgd-scaled/gamma-1.0" not in trained and "sgd/gamma-1.0" in trained
+    assert "sgd-scaled/gamma-0.5" in trained  # the scale differs there
+    runs = tmp_path / "s" / "runs"
+    assert _files(runs / "sgd-scaled/gamma-1.0") == _files(runs / "sgd/gamma-1.0")
