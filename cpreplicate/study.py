@@ -121,16 +121,8 @@ def _gamma_of(claim: Mapping[str, Any]) -> float:
 
 
 def never_perfect(run: CellRun, horizon: int, level: float) -> dict[int, bool | None]:
-    """verdicts.never_perfect_outcomes on a CellRun: True if no episode of `level` steps
-    among the first `horizon`; None if the run stopped earlier, other than by diverging."""
-    out: dict[int, bool | None] = {}
-    for s, steps in sorted(run.curves.items()):
-        arr = np.asarray(steps)[:horizon]
-        if np.any(arr >= level):
-            out[s] = False
-        else:
-            out[s] = True if len(steps) >= horizon or s in run.diverged else None
-    return out
+    """verdicts.never_perfect_outcomes on a CellRun, by seed."""
+    return dict(zip(sorted(run.curves), V.never_perfect_outcomes(run.curves, set(run.diverged), horizon, level)))
 
 
 def gather(cell: Cell, rule: str, published: Mapping[str, Any]) -> RuleData:

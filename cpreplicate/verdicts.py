@@ -40,7 +40,7 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Collection, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -850,16 +850,17 @@ def perfect_eval_outcomes(run: R.RunData, gamma: float, mode: str) -> dict[str, 
     }
 
 
-def never_perfect_outcomes(curves: Mapping[int, Sequence[int]], summary, horizon: int, level: float) -> list[bool | None]:
-    """Per seed: True if no episode of at least `level` steps among its first `horizon`;
-    None if it stopped earlier without one for a reason other than divergence (cannot tell)."""
-    seeds = R.seeds_of(summary)
+def never_perfect_outcomes(curves: Mapping[int, Sequence[int]], diverged: Collection[int], horizon: int,
+                           level: float) -> list[bool | None]:
+    """Per seed (sorted): True if no episode of at least `level` steps among its first
+    `horizon`; None if it stopped earlier without one for a reason other than divergence
+    (`diverged`: the seeds whose parameters went non-finite), so the data cannot tell."""
     out: list[bool | None] = []
     for s, steps in sorted(curves.items()):
         arr = np.asarray(steps)[:horizon]
         if np.any(arr >= level):
             out.append(False)
-        elif len(steps) >= horizon or seeds[s].stopped == "diverged":
+        elif len(steps) >= horizon or s in diverged:
             out.append(True)
         else:
             out.append(None)
@@ -890,7 +891,8 @@ def _chk_outcome_share(c: Claim) -> Verdict:
     if outcome == "never_perfect":
         horizon = int(c.claim["value"])
         levels = (float(MAX_STEPS), SOLVE_THRESHOLD, 150.0)
-        sens = [(f"perfect = {lv:g} steps", never_perfect_outcomes(curves, summary, horizon, lv)) for lv in levels]
+        sens = [(f"perfect = {lv:g} steps", never_perfect_outcomes(curves, set(R.diverged_seeds(summary)), horizon, lv))
+                for lv in levels]
         v = check_outcome_share(sens[0][1], outcome=f"never play a {MAX_STEPS}-step episode within {horizon:,} episodes",
                                 confidence=c.confidence, sensitivity=sens)
         return _with(v, div)

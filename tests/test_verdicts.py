@@ -103,22 +103,11 @@ def test_never_balances_one_of_40_briefly_above():
 
 
 def test_never_perfect_outcomes():
-    class S:  # the summary's seeds, as never_perfect_outcomes reads them
-        def __init__(self, stopped):
-            self.stopped = stopped
-
-    import cpreplicate.rundata as R
-
+    # seed 2 diverged after 10 episodes (it can learn no more); seed 3 stopped early by its rule
     curves = {0: [20] * 50, 1: [30] * 10 + [MAX_STEPS] + [30] * 39, 2: [20] * 10, 3: [20] * 10}
-    seeds = {0: S("max_episodes"), 1: S("max_episodes"), 2: S("diverged"), 3: S("gym")}
-    orig = R.seeds_of
-    R.seeds_of = lambda summary: seeds
-    try:
-        assert V.never_perfect_outcomes(curves, None, 50, MAX_STEPS) == [True, False, True, None]
-        # a perfect episode after the horizon does not count
-        assert V.never_perfect_outcomes(curves, None, 10, MAX_STEPS)[1] is True
-    finally:
-        R.seeds_of = orig
+    assert V.never_perfect_outcomes(curves, {2}, 50, MAX_STEPS) == [True, False, True, None]
+    # a perfect episode after the horizon does not count
+    assert V.never_perfect_outcomes(curves, {2}, 10, MAX_STEPS)[1] is True
 
 
 # --- single_run_time --------------------------------------------------------------------
