@@ -34,7 +34,7 @@ from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.config import STOP_RULES, CellParams, Params, TrainParams, gamma_dirname
 from cpreplicate.errors import BadInput
 from cpreplicate.files import check_output_dir, staged_dir
-from cpreplicate.rundata import read_summary
+from cpreplicate.rundata import check_seed_dirs, read_summary
 from cpreplicate.signals import InterruptFlag
 
 EVAL_MODE = "sample"  # the paper's policy acts stochastically; published.yaml judges sample mode
@@ -170,13 +170,17 @@ def _train_round(runs: list[R.Run], ckpt: Path, interrupt: InterruptFlag, progre
 # 4. Evaluating every snapshot
 # --------------------------------------------------------------------------------------
 def evaluate_snapshots(run_dir: Path, trials: int, eval_seed: int) -> dict[str, dict[str, list[int]]]:
-    """rule -> seed -> the 100-trial returns (sample mode) of that rule's snapshot."""
+    """rule -> seed -> the 100-trial returns (sample mode) of that rule's snapshot, for
+    every seed whose summary.json entry says the rule fired (its seed-N/ directories checked
+    as `cpreplicate evaluate` checks them)."""
     from cpreplicate.evaluate import evaluate_batch, load_policy
 
+    summary = read_summary(run_dir)
+    policies_of = check_seed_dirs(run_dir, summary, require_policies=True)
     out: dict[str, dict[str, list[int]]] = {}
     for rule in STOP_RULES:
-        paths = sorted((int(d.name.removeprefix("seed-")), d / F.snapshot_name(rule)) for d in run_dir.glob("seed-*"))
-        paths = [(s, path) for s, path in paths if path.is_file()]
+        paths = [(s, p.parent / F.snapshot_name(rule)) for s, p in sorted(policies_of.items())
+                 if summary.seeds[str(s)].stops[rule] is not None]
         if not paths:
             out[rule] = {}
             continue
