@@ -97,7 +97,7 @@ leader:
     gamma: 0.99
     train_freq: 4
     gradient_steps: 1
-    target_update_interval: 100
+    target_update_interval: 500  # OpenAI baselines' 2017 deepq default (100 made Q diverge)
     exploration_fraction: 0.1
     exploration_initial_eps: 1.0
     exploration_final_eps: 0.05

@@ -383,21 +383,30 @@ def leader(
         None, "--steps", parser=ascii_int,
         help="Step budget of every configuration, instead of leader.<config>.total_timesteps (quick runs)."),
     out: Path = typer.Option(Path("data/leader"), "--out", help="Output directory."),
+    fresh: bool = typer.Option(False, "--fresh", help="Discard the runs an interrupted stage kept and start over."),
     params_path: Optional[Path] = PARAMS_OPTION,
     overrides: dict = {},
 ) -> None:
     """Train the Gym leaderboard's DQN, zoo's DQN and PPO (stable-baselines3) on REINFORCE's seeds; evaluate them alike."""
-    params = resolve_params(params_path, "leader", overrides)
-    from cpreplicate.leader import parse_configs, run_leader
+    from cpreplicate.signals import InterruptFlag
 
-    names = parse_configs(configs) if configs is not None else None
-    started = time.perf_counter()
+    with InterruptFlag() as interrupt:
+        params = resolve_params(params_path, "leader", overrides)
+        from cpreplicate.leader import LeaderInterrupted, parse_configs, run_leader
 
-    def progress(r, done: int, total: int) -> None:
-        typer.echo(f"leader {done}/{total}: {r.config} seed {r.seed}: {len(r.steps)} episodes, {sum(r.steps)} steps, "
-                   f"stopped {r.stopped}, {r.train_seconds:.1f} s", err=True)
+        names = parse_configs(configs) if configs is not None else None
+        started = time.perf_counter()
 
-    summaries = run_leader(params, out, configs=names, steps=steps, progress=progress)
+        def progress(r, done: int, total: int) -> None:
+            typer.echo(f"leader {done}/{total}: {r.config} seed {r.seed}: {len(r.steps)} episodes, {sum(r.steps)} "
+                       f"steps, stopped {r.stopped}, {r.train_seconds:.1f} s", err=True)
+
+        try:
+            summaries = run_leader(params, out, configs=names, steps=steps, progress=progress, fresh=fresh,
+                                   interrupt=interrupt)
+        except LeaderInterrupted as exc:
+            typer.echo(f"{exc}. Run the same command again to resume.", err=True)
+            raise typer.Exit(exc.exit_code)
     for name, s in summaries.items():
         solved = sorted(v["solved_gym"] for v in s["seeds"].values() if v["solved_gym"] is not None)
         when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""

@@ -102,6 +102,12 @@ def load_policy(path: Path) -> dict[str, np.ndarray]:
     return {k: sd[k].detach().to(torch.float64).numpy()[None] for k in PARAM_SHAPES}
 
 
+def load_policies(paths: list[Path]) -> dict[str, np.ndarray]:
+    """Several policy.pt files (load_policy each) as one batch: row i is paths[i]."""
+    policies = [load_policy(p) for p in paths]
+    return {k: np.concatenate([pol[k] for pol in policies]) for k in PARAM_SHAPES}
+
+
 def make_actor(params: dict[str, np.ndarray], mode: str, rng: np.random.Generator | None) -> Callable[[np.ndarray], int]:
     """obs -> action for one policy (the same network arithmetic as training's rollout)."""
 
@@ -276,11 +282,10 @@ def evaluate_run(
     if gamma is not None and float(gamma) != summary.gamma:
         raise BadInput(f"{train_dir / F.SUMMARY_NAME}: gamma {summary.gamma!r}, but gamma {gamma!r} was asked for")
     paths = check_seed_dirs(train_dir, summary, require_policies=True)
-    policies = {s: load_policy(p) for s, p in sorted(paths.items())}
+    seeds = sorted(paths)
+    batch = load_policies([paths[s] for s in seeds])
     stopped = {int(k): v.stopped for k, v in summary.seeds.items()}
     result: dict = {"gamma": summary.gamma, "trials": trials, "seed": seed, "env_seeds": ENV_SEED_DERIVATION, "modes": {}}
-    seeds = list(policies)
-    batch = {k: np.concatenate([policies[s][k] for s in seeds]) for k in PARAM_SHAPES}
     for m in modes:
         returns = evaluate_batch(batch, seeds, trials, m, seed)
         per_seed = {str(s): {**per_seed_stats(returns[i].tolist()), "stopped": stopped[s]} for i, s in enumerate(seeds)}

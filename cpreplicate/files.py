@@ -82,6 +82,13 @@ def read_json(path: Path | str) -> Any:
         return json.load(fh)
 
 
+def work_dir(out: Path) -> Path:
+    """Where a stage keeps its work in progress: beside `out` (dvc deletes a stage's
+    outputs before it runs; the work must survive that to resume); the .ckpt suffix keeps
+    it out of git and DVC."""
+    return out.parent / f".{out.name}.ckpt"
+
+
 @contextlib.contextmanager
 def staged_dir(dst: Path | str) -> Iterator[Path]:
     """Yield an empty temporary sibling directory of `dst` to write a whole set of files

@@ -33,6 +33,12 @@ For the time comparison on equal terms, the paper-style REINFORCE loop
 paper's code and SB3 both are) runs to the same Gym rule on the first `reference_seeds`
 seeds; it writes data/leader/reference/ in the same formats (no evaluation).
 
+Ctrl-C (SIGINT/SIGTERM) stops the stage at once: worker processes ignore the signals and
+are killed by the driver, an in-process run stops at its next step, and every run that
+had finished is kept in `files.work_dir(out)` (`data/.leader.ckpt/`, one JSON file per
+run, with its job and package versions). The same command resumes from them; `--fresh`
+discards them.
+
 Outputs (docs/formats.md, `data/leader/`), written whole into a staging directory and
 renamed into place: per configuration summary.json (formats.LeaderSummary), curves.csv,
 wall.csv, timing.json (formats.LeaderTiming) and eval.json (formats.EvalRun).
@@ -42,28 +48,33 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import importlib
+import json
 import multiprocessing
 import os
 import platform
+import shutil
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+from pydantic import TypeAdapter, ValidationError
 
 from cpreplicate import formats as F
 from cpreplicate.cartpole import ENV_ID, GYM_WINDOW, SOLVE_THRESHOLD
-from cpreplicate.config import LEADER_CONFIGS, ZOO_PPO_SOURCE, ZOO_SOURCE, LeaderParams, Params, check_seeds
+from cpreplicate.config import BASELINES_DQN_SOURCE, LEADER_CONFIGS, ZOO_PPO_SOURCE, ZOO_SOURCE, LeaderParams, Params, check_seeds
 from cpreplicate.errors import BadInput
-from cpreplicate.files import check_output_dir, staged_dir, write_csv_atomic
+from cpreplicate.files import check_output_dir, dumps_json, read_json, staged_dir, work_dir, write_csv_atomic, write_json_atomic
 from cpreplicate.leaderdata import REFERENCE
+from cpreplicate.signals import SIGNALS, InterruptFlag
 
 ALGORITHM = {"leaderboard": "dqn", "zoo": "dqn", "ppo": "ppo", REFERENCE: "reinforce"}
 SOURCE = {
     "leaderboard": ("Gym leaderboard's CartPole-v0 DQN entry (306 episodes; 16-16 ReLU, Adam 1e-3, gamma 0.99, "
-                    "replay 1,000); the unknowns are cpreplicate.config.LeaderboardDQN's documented choices"),
+                    "replay 1,000); the unknowns are cpreplicate.config.LeaderboardDQN's documented choices, the target "
+                    "network's interval " + BASELINES_DQN_SOURCE),
     "zoo": ZOO_SOURCE + "; total_timesteps = its n_timesteps",
     "ppo": "stable-baselines3 PPO defaults; total_timesteps = " + ZOO_PPO_SOURCE,
     REFERENCE: ("the paper-style REINFORCE loop (cpreplicate.reference: PyTorch example, Adam, standardised "
@@ -122,11 +133,12 @@ def make_model(config: str, hyper: dict, seed: int):
     return model
 
 
-def _callback(budget: int, started: float):
+def _callback(budget: int, started: float, should_stop: Callable[[], bool] = lambda: False):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class GymRule(BaseCallback):
-        """Records every finished episode; stops at Gym's rule or at the step budget."""
+        """Records every finished episode; stops at Gym's rule, at the step budget, or
+        when `should_stop()` (an interrupt: the run is then discarded)."""
 
         def __init__(self) -> None:
             super().__init__()
@@ -146,7 +158,7 @@ def _callback(budget: int, started: float):
                 if len(self.steps) >= GYM_WINDOW and self.window >= STOP_SUM:
                     self.solved = True
                     return False
-            return self.num_timesteps < budget
+            return self.num_timesteps < budget and not should_stop()
 
     return GymRule()
 
@@ -173,8 +185,13 @@ def evaluate_model(model, trials: int, eval_seed: int, seed: int) -> list[int]:
     return run_episodes(greedy_actor(model), [eval_env_seed(eval_seed, seed, i) for i in range(trials)])
 
 
-def run_job(job: Job) -> RunResult:
-    """One run (in a worker process, or in this one)."""
+class _Abandoned(Exception):
+    """An in-process run stopped by an interrupt before it finished (nothing to keep)."""
+
+
+def run_job(job: Job, should_stop: Callable[[], bool] = lambda: False) -> RunResult:
+    """One run (in a worker process, or in this one). `should_stop` is polled every step
+    of an SB3 run (in this process only: workers ignore signals and are terminated)."""
     import torch
 
     torch.set_num_threads(THREADS)
@@ -192,8 +209,10 @@ def run_job(job: Job) -> RunResult:
 
     started = time.perf_counter()
     model = make_model(job.config, job.hyper, job.seed)
-    cb = _callback(job.hyper["total_timesteps"], started)
+    cb = _callback(job.hyper["total_timesteps"], started, should_stop)
     model.learn(total_timesteps=job.hyper["total_timesteps"], callback=cb)
+    if should_stop():
+        raise _Abandoned
     train_seconds = time.perf_counter() - started
     t = time.perf_counter()
     returns = evaluate_model(model, job.trials, job.eval_seed, job.seed) if job.trials else []
@@ -302,27 +321,107 @@ def build_outputs(config: str, jobs: list[Job], results: list[RunResult], worker
     return {"models": models, "curves": curves, "wall": wall}
 
 
-def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, int], None] | None = None) -> list[RunResult]:
+class LeaderInterrupted(Exception):
+    """SIGINT/SIGTERM stopped the stage; the runs that had finished are kept in `work`."""
+
+    def __init__(self, signum: int, kept: int, total: int, work: Path):
+        super().__init__(f"interrupted by signal {signum}; {kept} of {total} runs finished and are kept in {work}")
+        self.signum, self.kept, self.exit_code = signum, kept, 128 + signum
+
+
+def _ignore_signals() -> None:
+    """Worker initializer: Ctrl-C reaches the whole process group, but only the driver
+    decides (it terminates the workers), so no run dies inside torch or SB3 on its own."""
+    import signal
+
+    for sig in SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def _kill_workers(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop the workers now, their runs unfinished (SIGKILL: they ignore SIGTERM). Python
+    3.14 has `pool.kill_workers()`; before it the processes are only in `_processes`."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.kill()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, int], None] | None = None,
+             interrupt: InterruptFlag | None = None) -> list[RunResult]:
     """Every job, `workers` at a time in spawned processes (1: in this process); results in
-    job order, whatever order they finish in. `progress(result, done, total)` as each ends."""
+    job order, whatever order they finish in. `progress(result, done, total)` as each ends.
+    When `interrupt` is raised the unfinished runs are abandoned (LeaderInterrupted)."""
     report = progress or (lambda r, i, n: None)
+    stopped = (lambda: interrupt.raised) if interrupt is not None else (lambda: False)
+
+    def halt(done: int) -> LeaderInterrupted:
+        return LeaderInterrupted(interrupt.signum, done, len(jobs), Path("."))  # type: ignore[union-attr]
+
     if workers == 1 or len(jobs) == 1:
         out = []
         for j in jobs:
-            out.append(run_job(j))
+            if stopped():
+                raise halt(len(out))
+            try:
+                out.append(run_job(j, stopped))
+            except _Abandoned:
+                raise halt(len(out)) from None
             report(out[-1], len(out), len(jobs))
         return out
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-        futures = [pool.submit(run_job, j) for j in jobs]
-        try:
-            for i, f in enumerate(cf.as_completed(futures), start=1):
-                report(f.result(), i, len(jobs))
-            return [f.result() for f in futures]
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_ignore_signals)
+    futures = [pool.submit(run_job, j) for j in jobs]
+    try:
+        pending, done = set(futures), 0
+        while pending:
+            finished, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
+            for f in sorted(finished, key=futures.index):
+                done += 1
+                report(f.result(), done, len(jobs))
+            if pending and stopped():
+                raise halt(done)
+    except BaseException:
+        _kill_workers(pool)
+        raise
+    pool.shutdown()
+    return [f.result() for f in futures]
+
+
+# --------------------------------------------------------------------------------------
+# Resume: each finished run is kept in work_dir(out) as it ends, beside its job and the
+# package versions; a rerun reuses a kept run only if both are the same (each run is
+# bit-reproducible, so a resumed stage writes the files of an uninterrupted one, wall
+# times aside). The directory goes once the stage's outputs are in place.
+# --------------------------------------------------------------------------------------
+def _kept_path(work: Path, job: Job) -> Path:
+    return work / f"{job.config}-seed-{job.seed}.json"
+
+
+def _kept_key(job: Job) -> dict:
+    return json.loads(dumps_json({"job": asdict(job), "versions": versions()}))
+
+
+def keep_result(work: Path, job: Job, result: RunResult) -> None:
+    work.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(_kept_path(work, job), {**_kept_key(job), "result": asdict(result)})
+
+
+def kept_result(work: Path, job: Job) -> RunResult | None:
+    """The kept run of `job`, or None (none kept, or one of other settings or versions)."""
+    path = _kept_path(work, job)
+    if not path.exists():
+        return None
+    try:
+        blob = read_json(path)
+        if {k: blob[k] for k in ("job", "versions")} != _kept_key(job):
+            return None
+        result = TypeAdapter(RunResult).validate_python(blob["result"], strict=False)
+    except (OSError, ValueError, TypeError, KeyError, ValidationError) as exc:
+        raise BadInput(f"{path}: not a finished leader run ({type(exc).__name__}); "
+                       f"run with --fresh to discard {work}") from None
+    if (result.config, result.seed) != (job.config, job.seed):
+        raise BadInput(f"{path}: holds {result.config} seed {result.seed}; run with --fresh to discard {work}")
+    return result
 
 
 def _longest_first(jobs: list[Job]) -> list[int]:
@@ -334,25 +433,42 @@ def _longest_first(jobs: list[Job]) -> list[int]:
 
 def run_leader(params: Params, out: Path = Path("data/leader"), configs: list[str] | None = None,
                steps: int | None = None, workers: int | None = None,
-               progress: Callable[[RunResult, int, int], None] | None = None) -> dict[str, dict]:
+               progress: Callable[[RunResult, int, int], None] | None = None, fresh: bool = False,
+               interrupt: InterruptFlag | None = None) -> dict[str, dict]:
     """Run the stage: train and evaluate every (configuration, seed), the reference loop
-    on its seeds, and write `out` whole. Returns config -> summary dict."""
+    on its seeds, and write `out` whole. Finished runs are kept in `work_dir(out)` as they
+    end, so an interrupted stage (LeaderInterrupted) resumes where it stopped; `fresh`
+    discards them first. Returns config -> summary dict."""
     jobs, _ = plan(params, configs, steps)
     out = check_output_dir(Path(out))
     workers = params.leader.workers if workers is None else workers
     if workers < 1:
         raise BadInput(f"--workers {workers} is not allowed; workers must be an integer >= 1")
+    work = work_dir(out)
+    if fresh:
+        shutil.rmtree(work, ignore_errors=True)
+    results: list[RunResult | None] = [kept_result(work, j) for j in jobs]
     load = [round(x, 2) for x in os.getloadavg()]
-    order = _longest_first(jobs)
-    done = run_jobs([jobs[i] for i in order], workers, progress)
-    results: list[RunResult] = [None] * len(jobs)  # type: ignore[list-item]
-    for i, r in zip(order, done):
-        results[i] = r
+    todo = [i for i in _longest_first(jobs) if results[i] is None]
+    kept = len(jobs) - len(todo)
+
+    index = {(jobs[i].config, jobs[i].seed): i for i in todo}
+
+    def finished(r: RunResult, done: int, total: int) -> None:
+        keep_result(work, jobs[index[r.config, r.seed]], r)
+        if progress is not None:
+            progress(r, kept + done, len(jobs))
+
+    try:
+        for i, r in zip(todo, run_jobs([jobs[i] for i in todo], workers, finished, interrupt)):
+            results[i] = r
+    except LeaderInterrupted as exc:
+        raise LeaderInterrupted(exc.signum, kept + exc.kept, len(jobs), work) from None
     by_config: dict[str, tuple[list[Job], list[RunResult]]] = {}
     for j, r in zip(jobs, results):
         js, rs = by_config.setdefault(j.config, ([], []))
         js.append(j)
-        rs.append(r)
+        rs.append(r)  # type: ignore[arg-type]
     built = {c: build_outputs(c, js, sorted(rs, key=lambda r: r.seed), workers, load, out) for c, (js, rs) in by_config.items()}
     with staged_dir(out) as staging:
         for c, b in built.items():
@@ -361,5 +477,5 @@ def run_leader(params: Params, out: Path = Path("data/leader"), configs: list[st
                 F.write(d / name, model)
             write_csv_atomic(d / F.CURVES_NAME, F.CURVES_HEADER, b["curves"])
             write_csv_atomic(d / F.WALL_NAME, F.WALL_HEADER, b["wall"])
+    shutil.rmtree(work, ignore_errors=True)
     return {c: b["models"][F.SUMMARY_NAME].model_dump(mode="json") for c, b in built.items()}
-

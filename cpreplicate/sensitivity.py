@@ -33,19 +33,13 @@ from cpreplicate import reinforce as R
 from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.config import STOP_RULES, CellParams, Params, TrainParams, gamma_dirname
 from cpreplicate.errors import BadInput
-from cpreplicate.files import check_output_dir, staged_dir
+from cpreplicate.files import check_output_dir, staged_dir, work_dir
 from cpreplicate.rundata import check_seed_dirs, read_summary
 from cpreplicate.signals import InterruptFlag
 
 EVAL_MODE = "sample"  # the paper's policy acts stochastically; published.yaml judges sample mode
 PILOT_NAME, EVALS_NAME, SCORES_NAME, RUNS_NAME = "pilot.json", "evals.json", "scores.json", "runs"
 PILOT_TAIL = 50  # a pilot seed has collapsed if its last PILOT_TAIL episodes average < COLLAPSE_STEPS
-
-
-def work_dir(out: Path) -> Path:
-    """Beside `out` (dvc deletes a stage's outputs before it runs; the work must survive
-    that to resume); the .ckpt suffix keeps it out of git and DVC."""
-    return out.parent / f".{out.name}.ckpt"
 
 
 # --------------------------------------------------------------------------------------
@@ -173,7 +167,7 @@ def evaluate_snapshots(run_dir: Path, trials: int, eval_seed: int) -> dict[str, 
     """rule -> seed -> the 100-trial returns (sample mode) of that rule's snapshot, for
     every seed whose summary.json entry says the rule fired (its seed-N/ directories checked
     as `cpreplicate evaluate` checks them)."""
-    from cpreplicate.evaluate import evaluate_batch, load_policy
+    from cpreplicate.evaluate import evaluate_batch, load_policies
 
     summary = read_summary(run_dir)
     policies_of = check_seed_dirs(run_dir, summary, require_policies=True)
@@ -184,9 +178,8 @@ def evaluate_snapshots(run_dir: Path, trials: int, eval_seed: int) -> dict[str, 
         if not paths:
             out[rule] = {}
             continue
-        policies = [load_policy(path) for _, path in paths]
-        batch = {k: np.concatenate([pol[k] for pol in policies]) for k in policies[0]}
-        returns = evaluate_batch(batch, [s for s, _ in paths], trials, EVAL_MODE, eval_seed)
+        returns = evaluate_batch(load_policies([path for _, path in paths]), [s for s, _ in paths], trials, EVAL_MODE,
+                                 eval_seed)
         out[rule] = {str(s): [int(x) for x in row] for (s, _), row in zip(paths, returns)}
     return out
 

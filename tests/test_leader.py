@@ -182,3 +182,122 @@ def test_algorithms_figure_reads_the_stage_outputs(stage, make_data, tmp_path):
     manifest = F.load(F.FigureManifest, tmp_path / "figs" / F.MANIFEST_NAME)
     assert "algorithms" in [f.name for f in manifest.figures]
     assert (tmp_path / "figs" / "algorithms.png").stat().st_size > 1000
+
+
+def test_leaderboard_setups_q_values_stay_within_their_bound():
+    """With rewards of 1 and gamma 0.99 no policy is worth more than 1 / (1 - gamma) = 100
+    from any state, so a Q-network estimating more has diverged. The leaderboard setup's
+    target network was once copied every 100 steps, and its Q-values passed 400 by step
+    5,000 (and 1e5 by the end) in every seed, so it never learned; at the default interval
+    they stay below the bound."""
+    import torch
+
+    from cpreplicate.leader import make_model
+
+    hyper = Params().leader.leaderboard.model_dump()
+    torch.set_num_threads(1)
+    model = make_model("leaderboard", hyper, 0)
+    model.learn(total_timesteps=5_000)
+    buf = model.replay_buffer
+    obs = torch.as_tensor(buf.observations[: buf.size()].reshape(-1, 4))
+    with torch.no_grad():
+        q_max = float(model.q_net(obs).max())
+    assert q_max <= 1 / (1 - hyper["gamma"]), q_max
+
+
+# ---------------------------------------------------------------- interrupt and resume
+class _FlagAfter:
+    """An InterruptFlag stand-in raised (as by SIGINT) once `n` runs have finished."""
+
+    def __init__(self) -> None:
+        self.signum = None
+
+    @property
+    def raised(self) -> bool:
+        return self.signum is not None
+
+
+def _interrupt_after(n: int):
+    flag = _FlagAfter()
+
+    def progress(r, done, total):
+        if done >= n:
+            flag.signum = 2
+
+    return flag, progress
+
+
+RESUMED_SAME = (F.SUMMARY_NAME, F.CURVES_NAME, F.EVAL_NAME)  # timing.json and wall.csv are wall times
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_interrupted_stage_keeps_finished_runs_and_resumes_to_the_same_files(workers, stage, tmp_path, monkeypatch):
+    import cpreplicate.leader as L
+    from cpreplicate.files import work_dir
+    from cpreplicate.leader import LeaderInterrupted
+
+    out = tmp_path / "data" / "leader"
+    flag, progress = _interrupt_after(2)
+    with pytest.raises(LeaderInterrupted) as exc:
+        run_leader(tiny_params(workers=workers), out, progress=progress, interrupt=flag)
+    assert exc.value.exit_code == 130 and "runs finished and are kept in" in str(exc.value)
+    assert not out.exists()  # nothing of the stage's outputs yet
+    kept = sorted(p.name for p in work_dir(out).iterdir())
+    assert len(kept) == exc.value.kept >= 2
+
+    calls = []
+    monkeypatch.setattr(L, "run_job", lambda job, *a: calls.append((job.config, job.seed)) or real(job, *a))
+    real = run_job
+    run_leader(tiny_params(workers=1), out)
+    assert len(calls) == 7 - len(kept)  # 2 seeds x 3 configs + 1 reference seed; the kept ones not rerun
+    assert not work_dir(out).exists()
+    for config in ("leaderboard", "zoo", "ppo"):
+        for name in RESUMED_SAME:
+            assert (out / config / name).read_bytes() == (stage / config / name).read_bytes(), (config, name)
+
+
+def test_kept_run_of_other_settings_is_rerun_and_a_damaged_one_is_refused(tmp_path):
+    from cpreplicate.files import work_dir
+    from cpreplicate.leader import keep_result, kept_result, plan
+
+    jobs, _ = plan(tiny_params())
+    work = work_dir(tmp_path / "leader")
+    result = run_job(jobs[0])
+    keep_result(work, jobs[0], result)
+    assert kept_result(work, jobs[0]) == result
+    other = Job(jobs[0].config, jobs[0].seed, {**jobs[0].hyper, "max_episodes": 9}, 0, jobs[0].eval_seed)
+    assert kept_result(work, other) is None
+    path = next(work.iterdir())
+    path.write_text(path.read_text()[:-40])
+    with pytest.raises(BadInput, match=r"not a finished leader run .*--fresh"):
+        kept_result(work, jobs[0])
+
+
+def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path):
+    """The real thing: SIGINT to the CLI while two spawned workers train."""
+    import signal
+    import subprocess
+    import sys
+
+    import yaml
+
+    p = tiny_params(workers=2)
+    p = p.model_copy(update={"leader": p.leader.model_copy(update={
+        "leaderboard": p.leader.leaderboard.model_copy(update={"total_timesteps": 4_000})})})
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump(p.model_dump(mode="json")))
+    out = tmp_path / "data" / "leader"
+    cmd = [str(Path(sys.executable).parent / "cpreplicate"), "leader", "--params", str(params), "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in proc.stderr:  # the first finished run
+        if line.startswith("leader 1/"):
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert [ln for ln in err.splitlines() if ln and not ln.startswith("leader ")] == [
+        ln for ln in err.splitlines() if "interrupted by signal 2" in ln and "Run the same command again" in ln]
+    assert not out.exists() and any((tmp_path / "data" / ".leader.ckpt").iterdir())
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (out / "leaderboard" / F.SUMMARY_NAME).exists() and not (tmp_path / "data" / ".leader.ckpt").exists()

@@ -14,6 +14,7 @@ from cpreplicate import reinforce as R
 from cpreplicate import sensitivity as SE
 from cpreplicate.cli import app
 from cpreplicate.config import CellParams, Params, PilotParams, SensitivityParams, TrainParams, load_params
+from cpreplicate.files import work_dir
 from cpreplicate.verdicts import load_published
 
 from conftest import assert_usage_error
@@ -46,7 +47,7 @@ def study(tmp_path_factory) -> Path:
 
 def test_the_study_writes_its_files_and_leaves_no_work_behind(study):
     assert sorted(p.name for p in study.iterdir()) == ["evals.json", "pilot.json", "runs", "scores.json"]
-    assert not SE.work_dir(study).exists()
+    assert not work_dir(study).exists()
     pilot = F.load(F.Pilot, study / "pilot.json")
     # a step of 10 collapses the policy within 60 episodes; 1e-4 does not
     assert [c.lr for c in pilot.candidates] == [10.0, 1e-4] and pilot.chosen == 1e-4
@@ -78,7 +79,7 @@ def test_an_interrupted_study_resumes_to_the_same_files(tmp_path, study, monkeyp
     monkeypatch.setattr(SE, "_echo", interrupting)
     with pytest.raises(R.Interrupted):
         SE.run_study(TINY, out, PUBLISHED, None, 0.95)
-    assert SE.work_dir(out).exists() and not out.exists()
+    assert work_dir(out).exists() and not out.exists()
     monkeypatch.undo()
     SE.run_study(TINY, out, PUBLISHED, None, 0.95)
     assert _files(out) == _files(study)
