@@ -8,6 +8,7 @@ inside the commands so that `--help` stays fast.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import inspect
 import re
@@ -16,7 +17,7 @@ import time
 import types
 import typing
 from pathlib import Path
-from typing import Callable, Literal, Optional
+from typing import TYPE_CHECKING, Callable, Iterator, Literal, Optional
 
 import typer
 from typer.core import TyperGroup
@@ -36,6 +37,9 @@ from cpreplicate.config import (
     gamma_dirname,
 )
 from cpreplicate.errors import BadInput
+
+if TYPE_CHECKING:
+    from cpreplicate.signals import InterruptFlag
 
 
 class _OneLineErrors(TyperGroup):
@@ -215,6 +219,22 @@ def resolve_params(params_path: Path | None, block: str, overrides: dict):
 
 
 # ---------------------------------------------------------------------------- baseline
+@contextlib.contextmanager
+def interruptible() -> Iterator["InterruptFlag"]:
+    """SIGINT/SIGTERM as a flag for the block's work (installed before torch and numba
+    load: a signal during their start-up must not land inside C++ code). The work saves
+    what it can resume and raises signals.StageInterrupted: one line, the shell's exit
+    code for the signal."""
+    from cpreplicate.signals import InterruptFlag, StageInterrupted
+
+    with InterruptFlag() as flag:
+        try:
+            yield flag
+        except StageInterrupted as exc:
+            typer.echo(f"{exc}. Run the same command again to resume.", err=True)
+            raise typer.Exit(exc.exit_code)
+
+
 @app.command()
 @handles_bad_input
 @with_params_options(BaselineParams, skip=("controllers",))
@@ -290,11 +310,7 @@ def train(
     overrides: dict = {},
 ) -> None:
     """Train REINFORCE (Algorithm 2) for one gamma over many seeds at once."""
-    # SIGINT/SIGTERM become a flag before torch and numba load: a signal during their
-    # start-up must not land inside C++ code, and training saves a checkpoint on it.
-    from cpreplicate.signals import InterruptFlag
-
-    with InterruptFlag() as interrupt:
+    with interruptible() as interrupt:
         check_gamma(gamma, "--gamma")
         if seeds is not None and seed is not None:
             raise BadInput("give --seeds or --seed, not both")
@@ -304,17 +320,13 @@ def train(
         seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else params.seeds_for(gamma)
         out = out or Path("data/train") / gamma_dirname(gamma)
 
-        from cpreplicate.reinforce import Interrupted, train as run_train
+        from cpreplicate.reinforce import train as run_train
 
         label = f"gamma={gamma} x{len(seed_list)} seeds"
         started = time.perf_counter()
-        try:
-            with _Reporter(label, params.max_episodes) as reporter:
-                summary = run_train(gamma, seed_list, params, out, progress=reporter, resume=resume, fresh=fresh,
-                                    interrupt=interrupt)
-        except Interrupted as exc:
-            typer.echo(f"{exc}. Run the same command again to resume.", err=True)
-            raise typer.Exit(exc.exit_code)
+        with _Reporter(label, params.max_episodes) as reporter:
+            summary = run_train(gamma, seed_list, params, out, progress=reporter, resume=resume, fresh=fresh,
+                                interrupt=interrupt)
     runs = summary["seeds"].values()
     solved = sorted(v["solved_gym"] for v in runs if v["solved_gym"] is not None)
     when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""
@@ -388,11 +400,9 @@ def leader(
     overrides: dict = {},
 ) -> None:
     """Train the Gym leaderboard's DQN, zoo's DQN and PPO (stable-baselines3) on REINFORCE's seeds; evaluate them alike."""
-    from cpreplicate.signals import InterruptFlag
-
-    with InterruptFlag() as interrupt:
+    with interruptible() as interrupt:
         params = resolve_params(params_path, "leader", overrides)
-        from cpreplicate.leader import LeaderInterrupted, parse_configs, run_leader
+        from cpreplicate.leader import parse_configs, run_leader
 
         names = parse_configs(configs) if configs is not None else None
         started = time.perf_counter()
@@ -401,12 +411,8 @@ def leader(
             typer.echo(f"leader {done}/{total}: {r.config} seed {r.seed}: {len(r.steps)} episodes, {sum(r.steps)} "
                        f"steps, stopped {r.stopped}, {r.train_seconds:.1f} s", err=True)
 
-        try:
-            summaries = run_leader(params, out, configs=names, steps=steps, progress=progress, fresh=fresh,
-                                   interrupt=interrupt)
-        except LeaderInterrupted as exc:
-            typer.echo(f"{exc}. Run the same command again to resume.", err=True)
-            raise typer.Exit(exc.exit_code)
+        summaries = run_leader(params, out, configs=names, steps=steps, progress=progress, fresh=fresh,
+                               interrupt=interrupt)
     for name, s in summaries.items():
         solved = sorted(v["solved_gym"] for v in s["seeds"].values() if v["solved_gym"] is not None)
         when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""
@@ -425,24 +431,17 @@ def sensitivity(
     overrides: dict = {},
 ) -> None:
     """Train the grid of sensitivity.cells, evaluate every stop rule's policy, score each cell against the paper."""
-    from cpreplicate.signals import InterruptFlag
-
-    with InterruptFlag() as interrupt:
+    with interruptible() as interrupt:
         params = resolve_params(params_path, "sensitivity", overrides)
-        from cpreplicate.reinforce import Interrupted
         from cpreplicate.verdicts import load_published, load_reference_timing
         from cpreplicate.sensitivity import run_study
 
         started = time.perf_counter()
         published = load_published(Path("paper/published.yaml"))
         timing = load_reference_timing(Path(params.report.reference_timing))
-        try:
-            scores = run_study(params, out, published, timing, params.report.confidence,
-                               progress=lambda msg: typer.echo(f"sensitivity: {msg}", err=True), fresh=fresh,
-                               interrupt=interrupt)
-        except Interrupted as exc:
-            typer.echo(f"{exc}. Run the same command again to resume.", err=True)
-            raise typer.Exit(exc.exit_code)
+        scores = run_study(params, out, published, timing, params.report.confidence,
+                           progress=lambda msg: typer.echo(f"sensitivity: {msg}", err=True), fresh=fresh,
+                           interrupt=interrupt)
     typer.echo(f"best cell at gamma = 1: {scores['best']}; {time.perf_counter() - started:.1f} s; wrote {out}")
 
 

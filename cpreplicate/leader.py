@@ -68,7 +68,7 @@ from cpreplicate.config import BASELINES_DQN_SOURCE, LEADER_CONFIGS, ZOO_PPO_SOU
 from cpreplicate.errors import BadInput
 from cpreplicate.files import check_output_dir, dumps_json, read_json, staged_dir, work_dir, write_csv_atomic, write_json_atomic
 from cpreplicate.leaderdata import REFERENCE
-from cpreplicate.signals import SIGNALS, InterruptFlag
+from cpreplicate.signals import SIGNALS, InterruptFlag, StageInterrupted
 
 ALGORITHM = {"leaderboard": "dqn", "zoo": "dqn", "ppo": "ppo", REFERENCE: "reinforce"}
 SOURCE = {
@@ -321,12 +321,12 @@ def build_outputs(config: str, jobs: list[Job], results: list[RunResult], worker
     return {"models": models, "curves": curves, "wall": wall}
 
 
-class LeaderInterrupted(Exception):
+class LeaderInterrupted(StageInterrupted):
     """SIGINT/SIGTERM stopped the stage; the runs that had finished are kept in `work`."""
 
     def __init__(self, signum: int, kept: int, total: int, work: Path):
-        super().__init__(f"interrupted by signal {signum}; {kept} of {total} runs finished and are kept in {work}")
-        self.signum, self.kept, self.exit_code = signum, kept, 128 + signum
+        super().__init__(f"interrupted by signal {signum}; {kept} of {total} runs finished and are kept in {work}", signum)
+        self.kept = kept
 
 
 def _ignore_signals() -> None:

@@ -54,7 +54,7 @@ from cpreplicate import formats as F
 from cpreplicate.config import STOP_RULES, TrainParams, check_gamma, check_seeds
 from cpreplicate.errors import BadInput
 from cpreplicate.files import check_output_dir, staged_dir, write_bytes_atomic
-from cpreplicate.signals import InterruptFlag
+from cpreplicate.signals import InterruptFlag, StageInterrupted
 
 HIDDEN = 128
 EPS = float(np.finfo(np.float32).eps)  # the PyTorch example's eps in (G - mean) / (std + eps)
@@ -536,10 +536,9 @@ class Progress:
     chunks: int = 1
 
 
-class Interrupted(Exception):
+class Interrupted(StageInterrupted):
     """SIGINT/SIGTERM stopped training. `checkpoint` holds the run so far (None: no
-    episode had been played and nothing was saved); `signum` is the signal, so a CLI can
-    exit with the shell's code for it, `exit_code` = 128 + signum."""
+    episode had been played and nothing was saved)."""
 
     def __init__(self, checkpoint: Path | None, episode: int, signum: int, chunk: int = 0, chunks: int = 1):
         where = f"at episode {episode}" + (f" of seed batch {chunk + 1}/{chunks}" if chunks > 1 else "")
@@ -547,9 +546,8 @@ class Interrupted(Exception):
             msg = f"interrupted by signal {signum} before training started; nothing was saved"
         else:
             msg = f"interrupted {where}; checkpoint saved to {checkpoint}"
-        super().__init__(msg)
-        self.checkpoint, self.episode, self.signum, self.chunk = checkpoint, episode, signum, chunk
-        self.exit_code = 128 + signum
+        super().__init__(msg, signum)
+        self.checkpoint, self.episode, self.chunk = checkpoint, episode, chunk
 
 
 # --------------------------------------------------------------------------------------

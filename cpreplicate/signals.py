@@ -45,3 +45,12 @@ class InterruptFlag:
     @property
     def raised(self) -> bool:
         return self.signum is not None
+
+
+class StageInterrupted(Exception):
+    """A signal stopped a command's work after it saved what can be resumed; the message
+    says where. `exit_code` is the shell's code for the signal, 128 + signum."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum, self.exit_code = signum, 128 + signum
