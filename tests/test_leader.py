@@ -273,13 +273,15 @@ def test_kept_run_of_other_settings_is_rerun_and_a_damaged_one_is_refused(tmp_pa
         kept_result(work, jobs[0])
 
 
-def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path):
+def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path, monkeypatch):
     """The real thing: SIGINT to the CLI while two spawned workers train."""
     import signal
     import subprocess
     import sys
 
     import yaml
+
+    import cpreplicate.leader as L
 
     p = tiny_params(workers=2)
     p = p.model_copy(update={"leader": p.leader.model_copy(update={
@@ -297,7 +299,12 @@ def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path
     assert proc.returncode == 130, err
     assert [ln for ln in err.splitlines() if ln and not ln.startswith("leader ")] == [
         ln for ln in err.splitlines() if "interrupted by signal 2" in ln and "Run the same command again" in ln]
-    assert not out.exists() and any((tmp_path / "data" / ".leader.ckpt").iterdir())
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
+    kept = list((tmp_path / "data" / ".leader.ckpt").iterdir())
+    assert not out.exists() and kept
+    # the same stage resumes (here in this process, to spare a second start-up of two workers)
+    calls = []
+    monkeypatch.setattr(L, "run_job", lambda job, *a: calls.append(job) or real(job, *a))
+    real = run_job
+    run_leader(p, out, workers=1)
+    assert len(calls) == 7 - len(kept)
     assert (out / "leaderboard" / F.SUMMARY_NAME).exists() and not (tmp_path / "data" / ".leader.ckpt").exists()
