@@ -24,13 +24,11 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import ctypes
 import hashlib
 import multiprocessing
 import multiprocessing.connection
 import os
 import pickle
-import signal
 import socket
 import subprocess
 import sys
@@ -43,6 +41,7 @@ from cpreplicate import reinforce as R
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_bytes_atomic
+from cpreplicate.signals import die_with_parent
 
 RETRIES = 3  # re-submissions of one shard after its worker died, before the run gives up
 REPORT_SECONDS = 0.25  # a worker reports its progress at most this often
@@ -318,18 +317,9 @@ def _recv(conn):
     return pickle.loads(conn.recv_bytes())
 
 
-def _die_with_parent(parent: int) -> None:
-    """A worker must not outlive a driver that was killed (SIGKILL): it would go on writing
-    its shard's checkpoint beside the resumed run's."""
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # it died before that took effect
-        os._exit(1)
-
-
 def _worker_main() -> None:  # pragma: no cover - runs in a worker process
     fd, driver = int(sys.argv[1]), int(sys.argv[2])
-    _die_with_parent(driver)
+    die_with_parent(driver)
     conn = multiprocessing.connection.Connection(fd)
     _, job = _recv(conn)
     torch.set_num_threads(job.params.threads)

@@ -68,7 +68,7 @@ from cpreplicate.config import BASELINES_DQN_SOURCE, LEADER_CONFIGS, ZOO_PPO_SOU
 from cpreplicate.errors import BadInput
 from cpreplicate.files import check_output_dir, dumps_json, read_json, staged_dir, work_dir, write_csv_atomic, write_json_atomic
 from cpreplicate.leaderdata import REFERENCE
-from cpreplicate.signals import SIGNALS, InterruptFlag, StageInterrupted
+from cpreplicate.signals import SIGNALS, InterruptFlag, StageInterrupted, die_with_parent
 
 ALGORITHM = {"leaderboard": "dqn", "zoo": "dqn", "ppo": "ppo", REFERENCE: "reinforce"}
 SOURCE = {
@@ -191,7 +191,7 @@ class _Abandoned(Exception):
 
 def run_job(job: Job, should_stop: Callable[[], bool] = lambda: False) -> RunResult:
     """One run (in a worker process, or in this one). `should_stop` is polled every step
-    of an SB3 run (in this process only: workers ignore signals and are terminated)."""
+    of an SB3 run (in this process only: workers ignore signals and are killed)."""
     import torch
 
     torch.set_num_threads(THREADS)
@@ -329,11 +329,13 @@ class LeaderInterrupted(StageInterrupted):
         self.kept = kept
 
 
-def _ignore_signals() -> None:
-    """Worker initializer: Ctrl-C reaches the whole process group, but only the driver
-    decides (it terminates the workers), so no run dies inside torch or SB3 on its own."""
+def _init_worker(driver: int) -> None:
+    """Worker initializer. Ctrl-C reaches the whole process group, but only the driver
+    decides (it kills the workers), so no run dies inside torch or SB3 on its own; and a
+    worker dies with a killed driver instead of training on as an orphan."""
     import signal
 
+    die_with_parent(driver)
     for sig in SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
 
@@ -369,7 +371,8 @@ def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, 
             report(out[-1], len(out), len(jobs))
         return out
     ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_ignore_signals)
+    pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker,
+                               initargs=(os.getpid(),))
     futures = [pool.submit(run_job, j) for j in jobs]
     try:
         pending, done = set(futures), 0

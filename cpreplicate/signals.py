@@ -12,6 +12,9 @@ torch and numba take their ~0.6 s to import, and hand it to `reinforce.train`.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
 import signal
 from types import FrameType
 
@@ -54,3 +57,14 @@ class StageInterrupted(Exception):
     def __init__(self, message: str, signum: int):
         super().__init__(message)
         self.signum, self.exit_code = signum, 128 + signum
+
+
+def die_with_parent(parent: int) -> None:
+    """Have the kernel SIGKILL this process when `parent` (the process that started it)
+    dies (Linux PR_SET_PDEATHSIG): a worker must not outlive a driver that was killed, to
+    go on training as an orphan, writing shard checkpoints beside a resumed run's or taking
+    the cores from a rerun's wall times."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # it died before that took effect
+        os._exit(1)

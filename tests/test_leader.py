@@ -5,6 +5,7 @@ Tiny step budgets throughout; the stage's real budgets are params.yaml's."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -308,3 +309,49 @@ def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path
     run_leader(p, out, workers=1)
     assert len(calls) == 7 - len(kept)
     assert (out / "leaderboard" / F.SUMMARY_NAME).exists() and not (tmp_path / "data" / ".leader.ckpt").exists()
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def test_workers_die_with_a_killed_driver(tmp_path):
+    """kill -9 of the stage's process must not leave its workers training on as orphans
+    (they would burn both cores for up to a minute, under the wall times of a rerun)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import yaml
+
+    p = tiny_params(workers=2, configs=["leaderboard"], n_seeds=1)
+    p = p.model_copy(update={"leader": p.leader.model_copy(update={
+        "leaderboard": p.leader.leaderboard.model_copy(update={"total_timesteps": 50_000})})})  # ~25 s
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump(p.model_dump(mode="json")))
+    cmd = [str(Path(sys.executable).parent / "cpreplicate"), "leader", "--params", str(params),
+           "--out", str(tmp_path / "leader")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    for line in proc.stderr:  # the reference run is done; the DQN run is under way
+        if line.startswith("leader 1/"):
+            break
+    workers = [k for k in _children(proc.pid) if "python" in Path(f"/proc/{k}/cmdline").read_text()]
+    assert workers
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(Path(f"/proc/{w}").exists() for w in workers):
+        time.sleep(0.1)
+    alive = [w for w in workers if Path(f"/proc/{w}").exists()]
+    for w in alive:  # clean up before failing
+        os.kill(w, signal.SIGKILL)
+    assert not alive
