@@ -89,21 +89,15 @@ def test_pipeline_end_to_end(repo):
     # nothing changed -> nothing runs
     assert _ran(_sh("dvc", "repro", cwd=repo)) == set()
 
-    # a train param reruns train, evaluate and everything after them, but not the baseline
-    params = yaml.safe_load((repo / "params.yaml").read_text())
-    params["train"]["lr"] = 0.02
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    rerun = _ran(_sh("dvc", "repro", cwd=repo))
-    assert not rerun & baselines
-    assert rerun == expected - baselines
-
     metrics = _sh("dvc", "metrics", "show", cwd=repo)
     assert "data/eval/gamma-1.0.json" in metrics and "data/baseline/lqr/metrics.json" in metrics
 
     _sh("git", "add", "-A", cwd=repo)
     _sh("git", "commit", "-qm", "tiny pipeline", cwd=repo)
-    # the README's variant command: runs the experiment, leaves the committed results alone
+    # the README's variant command: runs the experiment, leaves the committed results alone;
+    # a train param reruns train, evaluate and everything after them, but not the baseline
     before = {p: p.read_bytes() for p in [repo / "params.yaml", *sorted((repo / "data").rglob("*.json"))]}
-    exp = _sh("dvc", "exp", "run", "--temp", "-S", "train.lr=0.005", cwd=repo)
-    assert "train@1.0" in _ran(exp)
+    rerun = _ran(_sh("dvc", "exp", "run", "--temp", "-S", "train.lr=0.005", cwd=repo))
+    assert not rerun & baselines
+    assert rerun == expected - baselines
     assert {p: p.read_bytes() for p in before} == before

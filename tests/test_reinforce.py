@@ -208,12 +208,21 @@ def _cli(*args: str, cwd: Path) -> subprocess.Popen:
     )
 
 
+KILLED_ARGS = ["train", "--gamma", "1.0", "--seeds", "0-3", "--max-episodes", "400", "--stop", "none",
+               "--checkpoint-every", "25", "--out", "run"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> Path:
+    """The run of KILLED_ARGS, uninterrupted (one for both signals)."""
+    cwd = tmp_path_factory.mktemp("uninterrupted")
+    assert _cli(*KILLED_ARGS[:-1], "ref", cwd=cwd).wait(timeout=120) == 0
+    return cwd / "ref"
+
+
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
-def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig):
-    args = ["train", "--gamma", "1.0", "--seeds", "0-3", "--max-episodes", "400", "--stop", "none",
-            "--checkpoint-every", "25", "--out", "run"]  # fmt: skip
-    ref = _cli(*args[:-1], "ref", cwd=tmp_path)
-    assert ref.wait(timeout=120) == 0
+def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig, uninterrupted):
+    args = KILLED_ARGS
     proc = _cli(*args, cwd=tmp_path)
     ckpt = R.checkpoint_path(tmp_path / "run")
     deadline = time.time() + 60
@@ -228,7 +237,7 @@ def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig):
         assert rc == -signal.SIGKILL
     assert not (tmp_path / "run" / "curves.csv").exists()
     assert _cli(*args, cwd=tmp_path).wait(timeout=120) == 0
-    assert _files(tmp_path / "run") == _files(tmp_path / "ref")
+    assert _files(tmp_path / "run") == _files(uninterrupted)
 
 
 # ------------------------------------------------------------------ numpy backend (Algorithm 1 by hand)
