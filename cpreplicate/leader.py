@@ -186,7 +186,7 @@ def evaluate_model(model, trials: int, eval_seed: int, seed: int) -> list[int]:
 
 
 class _Abandoned(Exception):
-    """An in-process run stopped by an interrupt before it finished (nothing to keep)."""
+    """An interrupt stopped the runs under way before they finished (nothing to keep)."""
 
 
 def run_job(job: Job, should_stop: Callable[[], bool] = lambda: False) -> RunResult:
@@ -352,22 +352,15 @@ def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, 
              interrupt: InterruptFlag | None = None) -> list[RunResult]:
     """Every job, `workers` at a time in spawned processes (1: in this process); results in
     job order, whatever order they finish in. `progress(result, done, total)` as each ends.
-    When `interrupt` is raised the unfinished runs are abandoned (LeaderInterrupted)."""
+    When `interrupt` is raised the unfinished runs are abandoned (_Abandoned)."""
     report = progress or (lambda r, i, n: None)
     stopped = (lambda: interrupt.raised) if interrupt is not None else (lambda: False)
-
-    def halt(done: int) -> LeaderInterrupted:
-        return LeaderInterrupted(interrupt.signum, done, len(jobs), Path("."))  # type: ignore[union-attr]
-
     if workers == 1 or len(jobs) == 1:
         out = []
         for j in jobs:
             if stopped():
-                raise halt(len(out))
-            try:
-                out.append(run_job(j, stopped))
-            except _Abandoned:
-                raise halt(len(out)) from None
+                raise _Abandoned
+            out.append(run_job(j, stopped))
             report(out[-1], len(out), len(jobs))
         return out
     ctx = multiprocessing.get_context("spawn")
@@ -382,7 +375,7 @@ def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, 
                 done += 1
                 report(f.result(), done, len(jobs))
             if pending and stopped():
-                raise halt(done)
+                raise _Abandoned
     except BaseException:
         _kill_workers(pool)
         raise
@@ -458,15 +451,17 @@ def run_leader(params: Params, out: Path = Path("data/leader"), configs: list[st
     index = {(jobs[i].config, jobs[i].seed): i for i in todo}
 
     def finished(r: RunResult, done: int, total: int) -> None:
-        keep_result(work, jobs[index[r.config, r.seed]], r)
+        i = index[r.config, r.seed]
+        keep_result(work, jobs[i], r)
+        results[i] = r
         if progress is not None:
             progress(r, kept + done, len(jobs))
 
     try:
-        for i, r in zip(todo, run_jobs([jobs[i] for i in todo], workers, finished, interrupt)):
-            results[i] = r
-    except LeaderInterrupted as exc:
-        raise LeaderInterrupted(exc.signum, kept + exc.kept, len(jobs), work) from None
+        run_jobs([jobs[i] for i in todo], workers, finished, interrupt)
+    except _Abandoned:
+        done = sum(r is not None for r in results)
+        raise LeaderInterrupted(interrupt.signum, done, len(jobs), work) from None  # type: ignore[union-attr]
     by_config: dict[str, tuple[list[Job], list[RunResult]]] = {}
     for j, r in zip(jobs, results):
         js, rs = by_config.setdefault(j.config, ([], []))
