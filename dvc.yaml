@@ -41,6 +41,7 @@ stages:
         - cpreplicate/physics.py
         - cpreplicate/signals.py
         - cpreplicate/backprop.py
+        - cpreplicate/compiled.py
         - cpreplicate/reinforce.py
         - cpreplicate/executors.py
       params:
@@ -76,6 +77,7 @@ stages:
         - cpreplicate/baseline.py
         - cpreplicate/signals.py
         - cpreplicate/backprop.py
+        - cpreplicate/compiled.py
         - cpreplicate/reinforce.py
         - cpreplicate/executors.py
         - cpreplicate/stats.py
@@ -105,6 +107,7 @@ stages:
       - cpreplicate/baseline.py
       - cpreplicate/signals.py
       - cpreplicate/backprop.py
+      - cpreplicate/compiled.py
       - cpreplicate/executors.py
       - cpreplicate/reinforce.py
       - cpreplicate/stats.py
@@ -142,6 +145,7 @@ stages:
       - cpreplicate/baseline.py
       - cpreplicate/signals.py
       - cpreplicate/backprop.py
+      - cpreplicate/compiled.py
       - cpreplicate/reinforce.py
       - cpreplicate/executors.py
       - cpreplicate/stats.py

@@ -18,7 +18,7 @@ train:
   stop: gym
   threads: 1
   checkpoint_every: 500
-  backend: torch
+  backend: compiled
   dtype: float32
   executor: local
   workers: null  # every available core; never changes a result

@@ -491,13 +491,30 @@ def gradcheck(
     episodes: int = typer.Option(3, "--episodes", parser=ascii_int, help="Episodes to record with a random policy (>= 1)."),
     seed: int = typer.Option(0, "--seed", parser=ascii_int, help="Seed of the network, the environment and the actions."),
 ) -> None:
-    """Check the hand-written backprop (Algorithm 1) against autograd and finite differences."""
+    """Check the compiled and the hand-written (Algorithm 1) gradients against autograd."""
     from cpreplicate.gradcheck import format_table, run_gradcheck
 
     result = run_gradcheck(episodes=episodes, seed=seed)
     typer.echo(format_table(result))
     if not result["ok"]:
-        typer.echo("hand-written gradient disagrees with autograd beyond 1e-10", err=True)
+        typer.echo(f"a gradient disagrees with autograd beyond its tolerance ({result['tolerance']:.0e} float64, "
+                   f"{result['tolerance_float32']:.0e} float32)", err=True)
+        raise typer.Exit(1)
+
+
+# ---------------------------------------------------------------------------- verify
+@app.command()
+@handles_bad_input
+def verify(
+    update: bool = typer.Option(False, "--update", help="Rewrite the committed fingerprints with this machine's (after a change that moves the arithmetic on purpose)."),
+) -> None:
+    """Check that this machine reproduces the committed arithmetic (a small training slice, in seconds)."""
+    from cpreplicate.verify import verify as run_verify
+
+    ok, lines = run_verify(update=update)
+    for line in lines:
+        typer.echo(line)
+    if not ok:
         raise typer.Exit(1)
 
 

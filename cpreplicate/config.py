@@ -125,8 +125,11 @@ class TrainParams(_Block):
     """torch/BLAS threads. 1 is fastest for a 4-128-2 network and keeps results bit-stable."""
     checkpoint_every: int = Field(500, ge=1)
     """Write a resumable checkpoint every this many episodes."""
-    backend: Literal["torch", "numpy"] = "torch"
-    """Gradient of Eq. 23: torch autograd, or the hand-written backprop of Algorithm 1."""
+    backend: Literal["compiled", "torch", "numpy"] = "compiled"
+    """Gradient of Eq. 23 and the optimizer step: compiled (numba kernels in a fixed order,
+    bit-identical on every CPU: the default), torch (autograd and torch.optim, whose kernels
+    pick their arithmetic by CPU), or numpy (the hand-written backprop of Algorithm 1, with
+    torch.optim). Only compiled gives the same files on every machine."""
     dtype: Literal["float32", "float64"] = "float32"
     """Floating point type of the policy (float32 is PyTorch's default)."""
     executor: Literal["local", "ray"] = "local"

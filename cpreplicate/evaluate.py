@@ -38,7 +38,7 @@ import torch
 from gymnasium.utils import seeding
 
 from cpreplicate import formats as F
-from cpreplicate import physics
+from cpreplicate import compiled, physics
 from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.baseline import run_episodes
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
@@ -138,8 +138,8 @@ def evaluate_policy(params: dict[str, np.ndarray], trials: int, mode: str, eval_
 # --------------------------------------------------------------------------------------
 # A decision closer to its boundary than this (|gap| in greedy mode, |u - P(a=1)| in sample
 # mode) could go the other way in the reference: the kernel sums the network in a loop,
-# numpy's matmul (BLAS) in another order, and numpy's exp may differ from libm's in the last
-# bit. Most gaps of the committed policies differ so, by 1.1e-13 at most, so a policy with
+# numpy's matmul (BLAS) in another order, and numpy's exp may differ from the kernel's
+# (compiled.exp) in the last bit. Most gaps of the committed policies differ so, by 1.1e-13 at most, so a policy with
 # a closer call than MARGIN is replayed by the reference instead (the closest call of all
 # the committed evaluations is 1.25e-9: none is replayed).
 MARGIN = 1e-9
@@ -192,7 +192,7 @@ def _play_trials(w1, b1, w2, b2, state0, uniforms, greedy, returns, closest):  #
                     a = gap >= 0.0
                     margin = abs(gap)
                 else:
-                    p = 1.0 / (1.0 + np.exp(-gap))
+                    p = 1.0 / (1.0 + compiled.exp(-gap))  # libm-free exp: the same bits on every CPU
                     u = uniforms[n, used]
                     used += 1
                     a = u < p

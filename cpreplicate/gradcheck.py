@@ -1,4 +1,4 @@
-"""Check the hand-written backpropagation (cpreplicate.backprop) three ways.
+"""Check the training gradients against each other, autograd and finite differences.
 
 ``run_gradcheck`` records a few CartPole-v0 episodes with a freshly initialised (untrained)
 policy network, then computes the gradient of the REINFORCE loss
@@ -7,13 +7,15 @@ policy network, then computes the gradient of the REINFORCE loss
 
 with gamma = 0.99 and unnormalised returns (Eq. 3), by
 
-1. hand backpropagation (``backprop.reinforce_gradient``, numpy, float64),
-2. torch autograd on the written-out sum (float64),
-3. central finite differences of ``backprop.reinforce_loss`` over all 898 parameters
+1. hand backpropagation (``backprop.reinforce_gradient``, numpy, float64: the numpy backend),
+2. the compiled kernel (``compiled.gradient``, the default backend), in float64 and float32,
+3. torch autograd on the written-out sum (float64: the torch backend's gradient),
+4. central finite differences of ``backprop.reinforce_loss`` over all 898 parameters
    (float64, eps = 1e-6),
 
 and reports, per parameter tensor, the relative error ``max|a - b| / max(max|b|, tiny)`` of
-hand vs autograd and hand vs finite differences. ``ok`` is hand-vs-autograd <= 1e-10.
+each against autograd (and hand vs finite differences). ``ok``: hand and compiled float64
+within TOLERANCE of autograd, compiled float32 within TOLERANCE_FLOAT32.
 """
 
 from __future__ import annotations
@@ -23,13 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from cpreplicate import backprop
+from cpreplicate import backprop, compiled
 from cpreplicate.cartpole import ENV_ID
 from cpreplicate.errors import BadInput
 
 GAMMA = 0.99
 FD_EPS = 1e-6
-TOLERANCE = 1e-10
+TOLERANCE = 1e-12  # float64: the three agree to a few units of 2.2e-16 (sums in other orders)
+# float32: each entry is a sum over the recorded steps (a few hundred at most here); a sum of
+# n terms rounded in float32 may be off by about n * 6e-8 of its terms' magnitude (4e-5 at
+# n = 600), and the inputs (parameters, observations) are exact float32 values, so 1e-4
+# leaves the bound a margin without admitting a wrong formula (a wrong one is off by O(1)).
+TOLERANCE_FLOAT32 = 1e-4
 _TINY = np.finfo(np.float64).tiny
 
 
@@ -116,6 +123,14 @@ def run_gradcheck(episodes: int = 3, seed: int = 0) -> dict[str, Any]:
     # 1. hand backprop
     hand = backprop.reinforce_gradient(params, obs, actions, returns)
 
+    # 2. the compiled kernel, float64 and float32 (the parameters are float32 values already)
+    def kernel(dtype: type) -> dict[str, np.ndarray]:
+        batch = {k: v[None].astype(dtype) for k, v in params.items()}
+        grads = compiled.gradient(batch, obs[None], actions[None], returns[None], np.array([len(actions)]))
+        return {k: v[0] for k, v in grads.items()}
+
+    kernel64, kernel32 = kernel(np.float64), kernel(np.float32)
+
     # 2. torch autograd of the written-out sum
     net.zero_grad()
     logp = torch.log_softmax(net(torch.from_numpy(obs)), dim=-1)
@@ -145,11 +160,15 @@ def run_gradcheck(episodes: int = 3, seed: int = 0) -> dict[str, Any]:
         per[k] = {
             "shape": list(params[k].shape),
             "rel_err_autograd": rel_err(hand[k], auto[k]),
+            "rel_err_compiled": rel_err(kernel64[k], auto[k]),
+            "rel_err_compiled_float32": rel_err(kernel32[k], auto[k]),
             "rel_err_finite_diff": rel_err(hand[k], fd[k]),
             "max_abs_grad": float(np.max(np.abs(auto[k]))),
         }
     max_auto = max(v["rel_err_autograd"] for v in per.values())
     max_fd = max(v["rel_err_finite_diff"] for v in per.values())
+    max_compiled = max(v["rel_err_compiled"] for v in per.values())
+    max_compiled32 = max(v["rel_err_compiled_float32"] for v in per.values())
     return {
         "env": ENV_ID,
         "episodes": episodes,
@@ -162,8 +181,11 @@ def run_gradcheck(episodes: int = 3, seed: int = 0) -> dict[str, Any]:
         "params": per,
         "max_rel_err_autograd": max_auto,
         "max_rel_err_finite_diff": max_fd,
+        "max_rel_err_compiled": max_compiled,
+        "max_rel_err_compiled_float32": max_compiled32,
         "tolerance": TOLERANCE,
-        "ok": bool(max_auto <= TOLERANCE),
+        "tolerance_float32": TOLERANCE_FLOAT32,
+        "ok": bool(max(max_auto, max_compiled) <= TOLERANCE and max_compiled32 <= TOLERANCE_FLOAT32),
     }
 
 
@@ -173,23 +195,23 @@ def format_table(result: dict[str, Any]) -> str:
         f"gradcheck: {result['env']}, {result['episodes']} episode(s) "
         f"(lengths {result['episode_lengths']}), seed {result['seed']}, "
         f"gamma {result['gamma']}, {result['n_params']} params, loss {result['loss']:.6g}",
-        f"{'param':<10} {'shape':<10} {'max|grad|':>11} {'rel err vs autograd':>20} "
-        f"{'rel err vs finite diff':>23}",
+        "relative error against autograd (float64) of: hand = numpy backend, compiled = the default",
+        f"{'param':<10} {'shape':<8} {'max|grad|':>10} {'hand':>10} {'compiled':>10} {'compiled32':>11} "
+        f"{'hand vs fd':>11}",
     ]
-    for k, v in result["params"].items():
-        shape = "x".join(map(str, v["shape"]))
-        lines.append(
-            f"{k:<10} {shape:<10} {v['max_abs_grad']:>11.4g} {v['rel_err_autograd']:>20.3e} "
-            f"{v['rel_err_finite_diff']:>23.3e}"
-        )
-    lines.append(
-        f"{'max':<10} {'':<10} {'':>11} {result['max_rel_err_autograd']:>20.3e} "
-        f"{result['max_rel_err_finite_diff']:>23.3e}"
-    )
+    for k, v in [*result["params"].items(), ("max", None)]:
+        v = v or {"shape": [], "max_abs_grad": None, **{f: result[f"max_{f}"] for f in _ERRS}}
+        grad = "" if v["max_abs_grad"] is None else f"{v['max_abs_grad']:.4g}"
+        lines.append(f"{k:<10} {'x'.join(map(str, v['shape'])):<8} {grad:>10} {v['rel_err_autograd']:>10.2e} "
+                     f"{v['rel_err_compiled']:>10.2e} {v['rel_err_compiled_float32']:>11.2e} {v['rel_err_finite_diff']:>11.2e}")
     verdict = "OK" if result["ok"] else "FAIL"
     lines.append(
-        f"{verdict}: hand vs autograd max rel err {result['max_rel_err_autograd']:.3e} "
-        f"{'<=' if result['ok'] else '>'} {result['tolerance']:.0e}; "
-        f"finite differences (eps {result['fd_eps']:.0e}) are a sanity check only"
+        f"{verdict}: hand and compiled within {result['tolerance']:.0e} of autograd in float64 "
+        f"(max {max(result['max_rel_err_autograd'], result['max_rel_err_compiled']):.2e}), compiled float32 within "
+        f"{result['tolerance_float32']:.0e} (max {result['max_rel_err_compiled_float32']:.2e}); finite differences "
+        f"(eps {result['fd_eps']:.0e}) are a sanity check only"
     )
     return "\n".join(lines)
+
+
+_ERRS = ("rel_err_autograd", "rel_err_compiled", "rel_err_compiled_float32", "rel_err_finite_diff")

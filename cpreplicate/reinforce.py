@@ -47,7 +47,7 @@ import torch
 from gymnasium.utils import seeding
 from torch import nn
 
-from cpreplicate import physics
+from cpreplicate import compiled, physics
 from cpreplicate.backprop import PARAM_SHAPES, discounted_returns
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate import formats as F
@@ -126,14 +126,10 @@ def make_policy(dropout: float = 0.0) -> nn.Sequential:
 
 def initial_row(init_seed: int) -> torch.Tensor:
     """PyTorch's default initialisation of the 4-128-2 network under `init_seed`, as a
-    float32 row of the flat layout (independent of the global RNG, which is restored)."""
-    with torch.random.fork_rng(devices=[]):
-        # The CPU generator is the only one the initialisation draws from. torch.manual_seed
-        # would also seed the (absent) CUDA, XPU and MTIA generators, each by queueing a
-        # lazy call that records a stack trace: a third of a millisecond per learner.
-        torch.default_generator.manual_seed(init_seed)
-        net = make_policy()
-    return pack({k: v[None] for k, v in net.state_dict().items()})[0]
+    float32 row of the flat layout: `make_policy()` after `torch.manual_seed(init_seed)`,
+    as torch's baseline kernels compute it (compiled.initial_params; torch's AVX2 kernels
+    fuse a multiply-add there and give other bits, so torch itself is not asked)."""
+    return pack({k: torch.from_numpy(v)[None] for k, v in compiled.initial_params(init_seed).items()})[0]
 
 
 def unpack(rows: torch.Tensor | np.ndarray) -> dict:
@@ -196,9 +192,9 @@ class Episodes:
     mask: np.ndarray  # (N, 200) bool
     drop: np.ndarray | None  # (N, 200, 128) dropout scale (0 or 1/(1-p)) or None
     lengths: np.ndarray  # (N,) steps = return of each episode
-    # (N, 200) float64: step t took action 1 iff logit_gap > threshold[n, t]; kept so a
-    # test can check the compiled policy against the differentiated one (not needed to learn)
-    threshold: np.ndarray | None = None
+    # (N, 200) float64: step t took action 1 iff uniforms[n, t] < P(a=1); kept so a test
+    # can check the compiled policy against the differentiated one (not needed to learn)
+    uniforms: np.ndarray | None = None
 
     def select(self, which: np.ndarray | slice, t: int) -> "Episodes":
         """Learners `which`, steps 0..t-1 only (t >= their lengths loses nothing)."""
@@ -211,32 +207,28 @@ _accelerations = numba.njit(cache=True)(physics.accelerations)
 
 
 @numba.njit(cache=True, nogil=True)
-def _play(w1, b1, w2, b2, state0, threshold, drop, obs, actions, lengths):  # pragma: no cover - compiled
+def _play(w1, b1, w2, b2, state0, uniforms, drop, obs, actions, lengths):  # pragma: no cover - compiled
     """Compiled body of `rollout`: learner by learner, step by step, one CartPole-v0 episode.
 
     The physics is `physics.accelerations` itself (compiled) and gymnasium's Euler step,
     operation for operation (libm cos/sin, no fused multiply-adds: numba's default is strict
-    IEEE arithmetic), so episodes stay bit-identical to gymnasium's. The policy runs in the
-    parameters' dtype with sums in a fixed order."""
+    IEEE arithmetic), so episodes stay bit-identical to gymnasium's. The policy is
+    `compiled.forward`, the one the compiled gradient differentiates, in the parameters'
+    dtype with sums in a fixed order; action 1 iff u < P(a=1) = logistic(gap)."""
     n_learners, hidden = b1.shape
+    dt = b1.dtype
+    w1t, pre, h = np.empty((4, hidden), dtype=dt), np.empty(hidden, dtype=dt), np.empty(hidden, dtype=dt)
+    acc = np.empty((2, compiled.LANES), dtype=dt)
     for n in range(n_learners):
+        compiled.transpose_into(w1, n, w1t)
         x, x_dot, theta, theta_dot = state0[n, 0], state0[n, 1], state0[n, 2], state0[n, 3]
-        h = np.empty(hidden, dtype=b1.dtype)
         for t in range(MAX_STEPS):
             # gymnasium hands the agent float32 observations of its float64 state
             obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3] = x, x_dot, theta, theta_dot
-            for j in range(hidden):
-                z = b1[n, j]
-                for k in range(4):
-                    z += w1[n, j, k] * obs[n, t, k]
-                h[j] = z if z > 0 else 0
-                if drop.shape[0] > 0:
-                    h[j] *= drop[n, t, j]
-            z0, z1 = b2[n, 0], b2[n, 1]
-            for j in range(hidden):
-                z0 += w2[n, 0, j] * h[j]
-                z1 += w2[n, 1, j] * h[j]
-            a = (z1 - z0) > threshold[n, t]
+            d = drop[n, t] if drop.shape[0] > 0 else h[:0]  # h[:0]: no dropout
+            gap = compiled.forward(w1t, b1[n], w2[n], b2[n], obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3],
+                                   d, pre, h, acc)
+            a = uniforms[n, t] < compiled.sigmoid(gap)
             actions[n, t] = a
             force = physics.FORCE_MAG if a else -physics.FORCE_MAG
             thetaacc, xacc = _accelerations(theta, theta_dot, force)
@@ -257,10 +249,7 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
     n = len(streams)
     params = unpack(rows)
     state0 = np.stack([s.env.uniform(low=-0.05, high=0.05, size=(4,)) for s in streams])  # (N, 4)
-    # Action 1 iff u < P(a=1) = 1/(1+exp(-gap)), i.e. iff gap > log(u / (1 - u)).
-    with np.errstate(divide="ignore"):
-        u = np.stack([s.actions.random(MAX_STEPS) for s in streams])
-        threshold = np.log(u) - np.log1p(-u)  # (N, 200); u = 0 -> -inf -> action 1
+    u = np.stack([s.actions.random(MAX_STEPS) for s in streams])  # action 1 iff u < P(a=1)
     drop = np.zeros((0, 0, 0), dtype=dtype)
     if dropout > 0:
         keep = np.stack([s.dropout.random((MAX_STEPS, HIDDEN)) for s in streams]) >= dropout
@@ -269,9 +258,9 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
     actions = np.zeros((n, MAX_STEPS), dtype=np.int64)
     lengths = np.zeros(n, dtype=np.int64)
     c = np.ascontiguousarray
-    _play(c(params["0.weight"]), c(params["0.bias"]), c(params["2.weight"]), c(params["2.bias"]), state0, threshold, drop, obs, actions, lengths)
+    _play(c(params["0.weight"]), c(params["0.bias"]), c(params["2.weight"]), c(params["2.bias"]), state0, u, drop, obs, actions, lengths)
     mask = np.arange(MAX_STEPS) < lengths[:, None]
-    return Episodes(obs.astype(dtype), actions, mask, drop if dropout > 0 else None, lengths, threshold)
+    return Episodes(obs.astype(dtype), actions, mask, drop if dropout > 0 else None, lengths, u)
 
 
 # --------------------------------------------------------------------------------------
@@ -296,7 +285,9 @@ def episode_returns(mask: np.ndarray, gamma: float, normalize: bool, discount_we
         std = np.sqrt(np.cumsum(dev * dev, axis=1)[:, -1] / np.maximum(n - 1, 1))
         g = np.where(mask, (g - mean[:, None]) / (std[:, None] + EPS), 0.0)
     if discount_weights:
-        g = g * np.float64(gamma) ** np.arange(mask.shape[1])
+        # gamma^t by repeated multiplication (numpy's power may take a vector-library
+        # kernel that differs by CPU): [1, gamma, gamma * gamma, ...]
+        g = g * np.cumprod(np.r_[1.0, np.full(mask.shape[1] - 1, float(gamma))])
     return g
 
 
@@ -335,7 +326,13 @@ PAD_LENGTHS = (32, 64, 128, MAX_STEPS)
 
 
 def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
-    """d(-Eq. 23)/d(rows), (N, ROW), one group of learners per padded length (PAD_LENGTHS)."""
+    """d(-Eq. 23)/d(rows), (N, ROW). The compiled backend reads each learner's real steps
+    only; the torch and numpy backends take one group of learners per padded length
+    (PAD_LENGTHS)."""
+    if backend == "compiled":
+        np_rows = rows.detach().numpy()
+        grads = compiled.gradient(unpack(np_rows), ep.obs, ep.actions, returns, ep.lengths, ep.drop)
+        return pack({k: torch.from_numpy(v) for k, v in grads.items()})
     bucket = np.searchsorted(PAD_LENGTHS, ep.lengths)  # the shortest padded length >= each episode
     buckets = np.unique(bucket)
     if len(buckets) == 1:  # one group: no gather/scatter
@@ -840,21 +837,35 @@ class Group:
     optimizer: str
     lr: float
     param: torch.Tensor
-    opt: torch.optim.Optimizer
+    opt: torch.optim.Optimizer | compiled.Optimizer  # the compiled backend's own, else torch's
     active: list[int]  # learner indices, row by row
 
     @classmethod
-    def start(cls, optimizer: str, lr: float, rows: torch.Tensor, active: list[int]) -> "Group":
+    def start(cls, optimizer: str, lr: float, rows: torch.Tensor, active: list[int], backend: str) -> "Group":
         param = rows.clone()
+        if backend == "compiled":
+            return cls(optimizer, lr, param, compiled.Optimizer(optimizer, lr, tuple(param.shape), param.numpy().dtype), active)
         return cls(optimizer, lr, param, make_optimizer(optimizer, param, lr), active)
 
+    def step(self, grad: torch.Tensor) -> None:
+        """One update of every row by its gradient."""
+        if isinstance(self.opt, compiled.Optimizer):
+            self.opt.step(self.param.numpy(), grad.numpy())
+        else:
+            self.param.grad = grad
+            self.opt.step()
+
     def state(self) -> dict:
+        opt = self.opt.state() if isinstance(self.opt, compiled.Optimizer) else self.opt.state_dict()
         return {"optimizer": self.optimizer, "lr": self.lr, "active": list(self.active),
-                "param": self.param.detach(), "state": self.opt.state_dict()}
+                "param": self.param.detach(), "state": opt}
 
     @classmethod
-    def restore(cls, st: dict) -> "Group":
+    def restore(cls, st: dict, backend: str) -> "Group":
         param = st["param"].clone()
+        if backend == "compiled":
+            return cls(st["optimizer"], st["lr"], param, compiled.Optimizer.restore(st["optimizer"], st["lr"], st["state"]),
+                       list(st["active"]))
         opt = make_optimizer(st["optimizer"], param, st["lr"])
         opt.load_state_dict(st["state"])
         return cls(st["optimizer"], st["lr"], param, opt, list(st["active"]))
@@ -862,6 +873,10 @@ class Group:
     def compact(self, keep: list[int]) -> None:
         """Keep rows `keep` only (stopped learners leave the matrix and the optimizer state)."""
         new = self.param.detach()[keep].clone()
+        if isinstance(self.opt, compiled.Optimizer):
+            self.param, self.opt = new, self.opt.select(keep)
+            self.active = [self.active[j] for j in keep]
+            return
         new_opt = make_optimizer(self.optimizer, new, self.lr)
         old_state = self.opt.state.get(self.param, {})
         if old_state:
@@ -895,7 +910,7 @@ class Batch:
         members: dict[tuple[str, float], list[int]] = {}
         for i, l in enumerate(learners):
             members.setdefault((l.choices.optimizer, l.choices.lr), []).append(i)
-        groups = [Group.start(opt, lr, rows[idx], idx) for (opt, lr), idx in members.items()]
+        groups = [Group.start(opt, lr, rows[idx], idx, params.backend) for (opt, lr), idx in members.items()]
         return cls(learners, rows, groups, 0)
 
     @classmethod
@@ -905,7 +920,7 @@ class Batch:
             l.steps, l.stopped = steps.tolist(), st["stopped"]
             l.rules = RuleState(**st["rules"])
             l.streams.restore(st["streams"])
-        groups = [Group.restore(g) for g in state["groups"]]
+        groups = [Group.restore(g, params.backend) for g in state["groups"]]
         return cls(learners, state["final_rows"], groups, state["episode"], _unpack_snapshots(state["snapshots"]))
 
     def state(self) -> dict:
@@ -934,8 +949,7 @@ class Batch:
         grad = compute_gradient(params.backend, rows, ep, returns)
         start = 0
         for g in self.groups:
-            g.param.grad = grad[start : start + len(g.active)]
-            g.opt.step()
+            g.step(grad[start : start + len(g.active)])
             start += len(g.active)
         self.episode += 1
         after = self.groups[0].param.detach() if len(self.groups) == 1 else torch.cat([g.param.detach() for g in self.groups])

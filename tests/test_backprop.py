@@ -171,10 +171,21 @@ def test_run_gradcheck_ok():
     assert res["ok"] is True
     assert res["n_params"] == 898
     assert set(res["params"]) == set(KEYS)
-    assert res["max_rel_err_autograd"] <= 1e-10
+    assert res["max_rel_err_autograd"] <= 1e-12 and res["max_rel_err_compiled"] <= 1e-12
+    assert res["max_rel_err_compiled_float32"] <= 1e-4
     assert res["max_rel_err_finite_diff"] < 1e-5
     text = format_table(res)
-    assert "OK" in text and "0.weight" in text
+    assert "OK" in text and "0.weight" in text and "compiled" in text
+
+
+def test_gradcheck_fails_when_a_gradient_is_wrong(monkeypatch):
+    from cpreplicate import compiled
+
+    real = compiled.gradient
+    monkeypatch.setattr(compiled, "gradient", lambda *a, **k: {key: 1.001 * v for key, v in real(*a, **k).items()})
+    res = run_gradcheck(episodes=1, seed=0)
+    assert res["ok"] is False and res["max_rel_err_compiled"] > 1e-4
+    assert "FAIL" in format_table(res)
 
 
 @pytest.mark.parametrize("kw, word", [({"episodes": 0}, "episodes"), ({"seed": -1}, "seed")])

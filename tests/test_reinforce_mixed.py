@@ -20,10 +20,11 @@ from cpreplicate.errors import BadInput
 
 BASE = TrainParams(workers=1, max_episodes=270, stop="none", checkpoint_every=50)
 # three groups of learners (adam 1e-2, adam 1e-3, sgd 1e-4) over three gammas, both return
-# treatments and both settings of the gamma^t factor; seed 11 meets the ema and gym rules
-# within 270 episodes at gamma 1, so its snapshots are among the compared files
+# treatments and both settings of the gamma^t factor; seed 4 meets the ema and gym rules
+# within 270 episodes at gamma 1 (compiled backend, the same on every CPU), so its
+# snapshots are among the compared files
 RUNS = [
-    (1.0, [3, 11], {}),
+    (1.0, [3, 4], {}),
     (0.9, [3, 5], {"optimizer": "sgd", "lr": 1e-4, "normalize_returns": False, "discount_weights": True}),
     (0.99, [11], {"lr": 1e-3, "normalize_returns": False}),
 ]
@@ -51,7 +52,7 @@ def test_runs_trained_together_write_the_files_each_writes_alone(tmp_path, alone
     runs = _runs(tmp_path)
     R.train_many(runs, tmp_path / ".study.ckpt")
     together = [_files(r.out) for r in runs]
-    assert "seed-11/policy-ema.pt" in together[0] and "seed-11/policy-gym.pt" in together[0]
+    assert "seed-4/policy-ema.pt" in together[0] and "seed-4/policy-gym.pt" in together[0]
     for mine, theirs in zip(together, alone):
         assert mine.keys() == theirs.keys()
         for name in mine:
@@ -83,24 +84,24 @@ def test_runs_that_disagree_on_a_batch_setting_are_refused(tmp_path):
 
 @pytest.mark.parametrize("rule", ["gym", "ema"])
 def test_a_rules_snapshot_is_the_policy_of_a_run_stopped_by_it(tmp_path, rule):
-    none = R.train(1.0, [11], BASE, tmp_path / "none")
-    at = none["seeds"]["11"]["stops"][rule]
+    none = R.train(1.0, [4], BASE, tmp_path / "none")
+    at = none["seeds"]["4"]["stops"][rule]
     assert at is not None and at < BASE.max_episodes
-    stopped = R.train(1.0, [11], BASE.model_copy(update={"stop": rule}), tmp_path / rule)
-    assert stopped["seeds"]["11"]["episodes"] == at and stopped["seeds"]["11"]["stopped"] == rule
-    assert (tmp_path / rule / "seed-11/policy.pt").read_bytes() == (tmp_path / f"none/seed-11/policy-{rule}.pt").read_bytes()
+    stopped = R.train(1.0, [4], BASE.model_copy(update={"stop": rule}), tmp_path / rule)
+    assert stopped["seeds"]["4"]["episodes"] == at and stopped["seeds"]["4"]["stopped"] == rule
+    assert (tmp_path / rule / "seed-4/policy.pt").read_bytes() == (tmp_path / f"none/seed-4/policy-{rule}.pt").read_bytes()
 
 
 def test_stop_all_ends_a_learner_when_its_last_rule_fires(tmp_path):
-    # with the numpy backend, seed 4 meets all four rules within 600 episodes at gamma = 1
-    p = BASE.model_copy(update={"stop": "all", "max_episodes": 800, "backend": "numpy"})
-    seed = R.train(1.0, [4], p, tmp_path / "all")["seeds"]["4"]
-    assert seed["stopped"] == "all" and seed["episodes"] == max(seed["stops"].values()) < 800
-    assert sorted(x.name for x in (tmp_path / "all/seed-4").iterdir()) == sorted(
+    # seed 23 meets all four rules within 600 episodes at gamma = 1 (compiled backend)
+    p = BASE.model_copy(update={"stop": "all", "max_episodes": 700})
+    seed = R.train(1.0, [23], p, tmp_path / "all")["seeds"]["23"]
+    assert seed["stopped"] == "all" and seed["episodes"] == max(seed["stops"].values()) < 700
+    assert sorted(x.name for x in (tmp_path / "all/seed-23").iterdir()) == sorted(
         ["policy.pt", *(f"policy-{r}.pt" for r in STOP_RULES)])
     # the last rule's snapshot is the final policy
     last = max(seed["stops"], key=seed["stops"].get)
-    assert (tmp_path / "all/seed-4/policy.pt").read_bytes() == (tmp_path / f"all/seed-4/policy-{last}.pt").read_bytes()
+    assert (tmp_path / "all/seed-23/policy.pt").read_bytes() == (tmp_path / f"all/seed-23/policy-{last}.pt").read_bytes()
 
 
 # ------------------------------------------------------------------ each rule on crafted curves

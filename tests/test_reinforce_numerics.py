@@ -140,7 +140,9 @@ def test_rollout_actions_are_the_torch_networks_decisions(dropout):
                     h = h * torch.from_numpy(ep.drop[n, :t])
                 logits = net[2](h).double()
             gap = (logits[:, 1] - logits[:, 0]).numpy()
-            thr = ep.threshold[n, :t]
+            u = ep.uniforms[n, :t]
+            with np.errstate(divide="ignore"):
+                thr = np.log(u) - np.log1p(-u)  # u < logistic(gap) iff gap > logit(u)
             clear = np.abs(gap - thr) > 1e-4 * (1 + np.abs(gap))  # away from a rounding tie
             assert np.array_equal(ep.actions[n, :t][clear], (gap > thr)[clear].astype(np.int64)), (n, dropout)
             assert clear.mean() > 0.99

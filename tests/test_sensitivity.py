@@ -98,14 +98,15 @@ def test_scale_matched_steps_follow_the_largest_return():
 
 
 def test_snapshots_are_evaluated_rule_by_rule(tmp_path):
-    # seed 11 meets the ema and gym rules within 270 episodes at gamma 1 (test_reinforce_mixed)
-    R.train(1.0, [11, 12], TrainParams(workers=1, max_episodes=270, stop="none"), tmp_path / "run")
+    # seed 4 meets the ema and gym rules within 270 episodes at gamma 1, seed 5 neither
+    # (compiled backend; test_reinforce_mixed)
+    R.train(1.0, [4, 5], TrainParams(workers=1, max_episodes=270, stop="none"), tmp_path / "run")
     got = SE.evaluate_snapshots(tmp_path / "run", 20, 0)
-    assert set(got["ema"]) == {"11"} and set(got["gym"]) == {"11"} and got["perfect-100"] == {}
+    assert set(got["ema"]) == {"4"} and set(got["gym"]) == {"4"} and got["perfect-100"] == {}
     from cpreplicate.evaluate import evaluate_policy, load_policy
 
-    ref = evaluate_policy(load_policy(tmp_path / "run/seed-11/policy-ema.pt"), 20, "sample", 0, 11)
-    assert got["ema"]["11"] == [int(x) for x in np.asarray(ref)]
+    ref = evaluate_policy(load_policy(tmp_path / "run/seed-4/policy-ema.pt"), 20, "sample", 0, 4)
+    assert got["ema"]["4"] == [int(x) for x in np.asarray(ref)]
 
 
 @pytest.mark.parametrize(
