@@ -1,7 +1,7 @@
 """How long does a learner trained alone agree with the same learner trained in a batch?
 
     python benchmarks/agreement.py [--seed 3] [--batch 0-9] [--episodes 10000] [--gamma 1.0]
-                                   [--dtype float32] [--backend torch]
+                                   [--dtype float32] [--backend compiled]
 
 Trains --seed alone and inside --batch for --episodes episodes with stop rule `none` (so
 every learner plays the full budget) and prints the first episode whose length differs,
@@ -34,7 +34,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=10_000)
     ap.add_argument("--gamma", type=float, default=1.0)
     ap.add_argument("--dtype", choices=["float32", "float64"], default="float32")
-    ap.add_argument("--backend", choices=["torch", "numpy"], default="torch")
+    ap.add_argument("--backend", choices=["compiled", "torch", "numpy"], default="compiled")
     args = ap.parse_args()
     params = TrainParams(max_episodes=args.episodes, stop="none", dtype=args.dtype, backend=args.backend)
     with tempfile.TemporaryDirectory() as tmp:

@@ -33,7 +33,7 @@ def test_reference_loop(benchmark):
     _record("reference", benchmark, sum(curves))
 
 
-@pytest.mark.parametrize("backend", ["torch", "numpy"])
+@pytest.mark.parametrize("backend", ["compiled", "torch", "numpy"])
 @pytest.mark.parametrize("learners", [1, 10, 100])
 def test_engine(benchmark, tmp_path, learners, backend):
     params = TrainParams(max_episodes=EPISODES, stop="none", backend=backend, workers=1)  # one core
@@ -48,16 +48,16 @@ def test_engine(benchmark, tmp_path, learners, backend):
 def test_engine_100_learners_two_threads(benchmark, tmp_path):
     """The same 100-learner run with `threads: 2` (torch's intra-op threads for the update,
     which dominates at this size; the curves are identical to threads: 1)."""
-    params = TrainParams(max_episodes=EPISODES, stop="none", threads=2, workers=1)
+    params = TrainParams(max_episodes=EPISODES, stop="none", threads=2, workers=1, backend="torch")
     summary = benchmark.pedantic(lambda: train(1.0, list(range(100)), params, tmp_path), rounds=ROUNDS, iterations=1)
     _record("engine torch x100 2thr", benchmark, sum(v["env_steps"] for v in summary["seeds"].values()))
     torch.set_num_threads(1)
 
 
 # Workers: 200 learners (two shards of 100 with two workers; one batch of 200 with one,
-# which trains in this process) for 2,000 episodes each, one round. Every run includes
-# starting its worker processes (a fresh interpreter each, ~2 s to import torch and numba
-# and load the compiled rollout), as a real run does; the run is long enough that this
+# which trains in this process) for 2,000 episodes each, one round, with the default
+# (compiled) backend. Every run includes starting its workers (forks of the driver; Ray's
+# are fresh interpreters that import torch and numba), as a real run does; the run is long enough that this
 # weighs about as little as in a real one (a train stage runs up to 10,000 episodes), where
 # the 300 episodes this benchmark once ran were ~8 s, a quarter of it start-up. stop "none"
 # keeps every shard equally long. `idle` is the workers' idle share of the wall time,

@@ -96,25 +96,48 @@ def _tree(a):  # pragma: no cover - compiled
     return ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))
 
 
+# A learner's parameters are one flat row: [W1 (128 x 4, row-major) | b1 | W2 (2 x 128) | b2 | pad]
+# (reinforce.ROW floats; the pad is zeros with zero gradient, so no optimizer moves it).
+W1, B1, W2, B2 = 0, 4 * HIDDEN, 5 * HIDDEN, 7 * HIDDEN
+N_PARAMS = 7 * HIDDEN + 2
+
+
+def rows_of(params: dict, row: int) -> np.ndarray:
+    """Parameters by state_dict key, with a leading learner axis N -> flat rows (N, row)."""
+    n = len(params["0.bias"])
+    out = np.zeros((n, row), dtype=params["0.bias"].dtype)
+    for key, start in (("0.weight", W1), ("0.bias", B1), ("2.weight", W2), ("2.bias", B2)):
+        flat = np.asarray(params[key]).reshape(n, -1)
+        out[:, start : start + flat.shape[1]] = flat
+    return out
+
+
+def params_of(rows: np.ndarray) -> dict[str, np.ndarray]:
+    """The inverse of `rows_of` (copies)."""
+    n = len(rows)
+    return {"0.weight": rows[:, W1:B1].reshape(n, HIDDEN, 4).copy(), "0.bias": rows[:, B1:W2].copy(),
+            "2.weight": rows[:, W2:B2].reshape(n, 2, HIDDEN).copy(), "2.bias": rows[:, B2 : B2 + 2].copy()}
+
+
 @_jit
-def transpose_into(w1, n, w1t):  # pragma: no cover - compiled
-    """Learner n's W1 (128, 4) as (4, 128), so the loops over hidden units read memory in
-    order (a copy: no value changes)."""
-    for k in range(w1t.shape[0]):
+def transpose_w1(row, w1t):  # pragma: no cover - compiled
+    """A row's W1 (128, 4) as (4, 128), so loops over hidden units read memory in order (a
+    copy: no value changes)."""
+    for k in range(4):
         for j in range(w1t.shape[1]):
-            w1t[k, j] = w1[n, j, k]
+            w1t[k, j] = row[W1 + 4 * j + k]
 
 
 @_jit
-def forward(w1t, b1, w2, b2, o0, o1, o2, o3, drop, pre, h, acc):  # pragma: no cover - compiled
+def forward(w1t, row, o0, o1, o2, o3, drop, pre, h, acc):  # pragma: no cover - compiled
     """One learner's logit gap z_1 - z_0 at observation (o0..o3), in the parameters'
     dtype: pre_j = ((((b1_j + w1_j0 o0) + w1_j1 o1) + w1_j2 o2) + w1_j3 o3), h = ReLU(pre)
     (times the dropout scale `drop`, a (128,) row, when it is not empty), and
-    z_a = b2_a + the LANES partial sums of w2_aj h_j. w1t is W1 transposed (4, 128);
-    pre, h (128,) and acc (2, LANES) are scratch the caller owns."""
-    hidden = b1.shape[0]
+    z_a = b2_a + the LANES partial sums of w2_aj h_j. `row` is the learner's flat row and
+    w1t its W1 transposed (`transpose_w1`); pre, h (128,) and acc (2, LANES) are scratch."""
+    hidden = pre.shape[0]
     for j in range(hidden):
-        z = b1[j]
+        z = row[B1 + j]
         z += w1t[0, j] * o0
         z += w1t[1, j] * o1
         z += w1t[2, j] * o2
@@ -127,10 +150,10 @@ def forward(w1t, b1, w2, b2, o0, o1, o2, o3, drop, pre, h, acc):  # pragma: no c
     acc[:, :] = 0
     for j0 in range(0, hidden, LANES):
         for lane in range(LANES):
-            acc[0, lane] += w2[0, j0 + lane] * h[j0 + lane]
-            acc[1, lane] += w2[1, j0 + lane] * h[j0 + lane]
-    z0 = b2[0] + _tree(acc[0])
-    z1 = b2[1] + _tree(acc[1])
+            acc[0, lane] += row[W2 + j0 + lane] * h[j0 + lane]
+            acc[1, lane] += row[W2 + hidden + j0 + lane] * h[j0 + lane]
+    z0 = row[B2] + _tree(acc[0])
+    z1 = row[B2 + 1] + _tree(acc[1])
     return z1 - z0
 
 
@@ -138,24 +161,28 @@ def forward(w1t, b1, w2, b2, o0, o1, o2, o3, drop, pre, h, acc):  # pragma: no c
 # The gradient of minus Eq. 23, by Algorithm 1's backward pass
 # --------------------------------------------------------------------------------------
 @_jit
-def _gradient(w1, b1, w2, b2, obs, actions, returns, lengths, drop, gw1, gb1, gw2, gb2):  # pragma: no cover - compiled
+def gradient_rows(rows, obs, actions, returns, lengths, drop, grad):  # pragma: no cover - compiled
     """Per learner n, over its real steps t < lengths[n] in order: the loss
     l_t = -G_t log pi(a_t | s_t) has dl/dz_1 = G_t (pi(1|s_t) - [a_t = 1]) = -dl/dz_0
     (softmax of two logits is the logistic of their gap); back through W2, ReLU'(pre) and
-    the dropout scale to W1. Each gradient entry is a sum over t, added step after step."""
-    n_learners, hidden = b1.shape
-    dt = b1.dtype
+    the dropout scale to W1. Each gradient entry is a sum over t, added step after step
+    into `grad` (N, ROW), which is zeroed first."""
+    n_learners = rows.shape[0]
+    hidden = HIDDEN
+    dt = rows.dtype
     w1t, gw1t = np.empty((4, hidden), dtype=dt), np.empty((4, hidden), dtype=dt)
     pre, h, acc = np.empty(hidden, dtype=dt), np.empty(hidden, dtype=dt), np.empty((2, LANES), dtype=dt)
     scalar = np.zeros(2, dtype=dt)  # [0]: a typed zero; [1]: the logistic rounded to dt
     zero = scalar[0]
+    grad[:, :] = 0
     for n in range(n_learners):
-        transpose_into(w1, n, w1t)
+        row, g_row = rows[n], grad[n]
+        transpose_w1(row, w1t)
         gw1t[:, :] = 0
         for t in range(lengths[n]):
             o0, o1, o2, o3 = obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3]
             d = drop[n, t] if drop.shape[0] > 0 else h[:0]  # h[:0]: no dropout
-            gap = forward(w1t, b1[n], w2[n], b2[n], o0, o1, o2, o3, d, pre, h, acc)
+            gap = forward(w1t, row, o0, o1, o2, o3, d, pre, h, acc)
             g = returns[n, t]
             if actions[n, t] == 1:
                 scalar[1] = sigmoid(-gap)  # 1 - pi(1|s) = pi(0|s)
@@ -164,24 +191,24 @@ def _gradient(w1, b1, w2, b2, obs, actions, returns, lengths, drop, gw1, gb1, gw
                 scalar[1] = sigmoid(gap)  # pi(1|s)
                 d1 = g * scalar[1]
             d0 = -d1
-            gb2[n, 0] += d0
-            gb2[n, 1] += d1
+            g_row[B2] += d0
+            g_row[B2 + 1] += d1
             for j in range(hidden):
-                gw2[n, 0, j] += d0 * h[j]
-                gw2[n, 1, j] += d1 * h[j]
+                g_row[W2 + j] += d0 * h[j]
+                g_row[W2 + hidden + j] += d1 * h[j]
             for j in range(hidden):
-                back = d0 * w2[n, 0, j] + d1 * w2[n, 1, j]
+                back = d0 * row[W2 + j] + d1 * row[W2 + hidden + j]
                 if d.shape[0] > 0:
                     back *= d[j]
                 back = back if pre[j] > 0 else zero  # ReLU'(pre): 0 at 0, as torch's
-                gb1[n, j] += back
+                g_row[B1 + j] += back
                 gw1t[0, j] += back * o0
                 gw1t[1, j] += back * o1
                 gw1t[2, j] += back * o2
                 gw1t[3, j] += back * o3
-        for k in range(4):
-            for j in range(hidden):
-                gw1[n, j, k] = gw1t[k, j]
+        for j in range(hidden):
+            for k in range(4):
+                g_row[W1 + 4 * j + k] = gw1t[k, j]
 
 
 def gradient(params: dict, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray, lengths: np.ndarray,
@@ -190,14 +217,51 @@ def gradient(params: dict, obs: np.ndarray, actions: np.ndarray, returns: np.nda
     axis N (float32 or float64), obs (N, T, 4), actions (N, T), returns (N, T) G_t, lengths
     (N,) real steps, drop (N, T, 128) dropout scale or None. Grads have the params' keys,
     shapes and dtype. Steps at or past a learner's length are never read."""
-    dt = params["0.bias"].dtype
+    rows = rows_of(params, N_PARAMS)
+    grad = np.empty_like(rows)
+    gradient_rows(rows, *_step_inputs(rows.dtype, obs, actions, returns, lengths, drop), grad)
+    return params_of(grad)
+
+
+def _step_inputs(dt, obs, actions, returns, lengths, drop) -> tuple:
     c = np.ascontiguousarray
-    grads = {k: np.zeros(v.shape, dtype=dt) for k, v in params.items()}
-    _gradient(c(params["0.weight"]), c(params["0.bias"]), c(params["2.weight"]), c(params["2.bias"]),
-              c(obs, dtype=dt), c(actions, dtype=np.int64), c(returns, dtype=dt), c(lengths, dtype=np.int64),
-              np.zeros((0, 0, 0), dt) if drop is None else c(drop, dtype=dt),
-              grads["0.weight"], grads["0.bias"], grads["2.weight"], grads["2.bias"])
-    return grads
+    return (c(obs, dtype=dt), c(actions, dtype=np.int64), c(returns, dtype=dt), c(lengths, dtype=np.int64),
+            np.zeros((0, 0, 0), dt) if drop is None else c(drop, dtype=dt))
+
+
+# --------------------------------------------------------------------------------------
+# Eq. 3's returns, standardised per episode (the PyTorch example's treatment)
+# --------------------------------------------------------------------------------------
+@_jit
+def returns_into(lengths, gamma, normalize, discount_weights, eps, out):  # pragma: no cover - compiled
+    """Reward 1 per real step: G_t = 1 + gamma G_{t+1} (float64, 0 on padding); with
+    `normalize`, (G - mean) / (std + eps) with the mean and the unbiased std (std := 0 for a
+    one-step episode) over the episode's steps, each sum added in step order; with
+    `discount_weights`, times gamma^t = gamma^(t-1) * gamma."""
+    out[:, :] = 0.0
+    for n in range(out.shape[0]):
+        length = lengths[n]
+        running = 0.0
+        for t in range(length - 1, -1, -1):
+            running = 1.0 * (1.0 + gamma * running)
+            out[n, t] = running
+        if normalize:
+            total = 0.0
+            for t in range(length):
+                total += out[n, t]
+            mean = total / length
+            squares = 0.0
+            for t in range(length):
+                dev = out[n, t] - mean
+                squares += dev * dev
+            std = np.sqrt(squares / max(length - 1, 1))
+            for t in range(length):
+                out[n, t] = (out[n, t] - mean) / (std + eps)
+        if discount_weights:
+            weight = 1.0
+            for t in range(length):
+                out[n, t] = out[n, t] * weight
+                weight = weight * gamma
 
 
 # --------------------------------------------------------------------------------------

@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import ctypes
 import hashlib
 import multiprocessing
 import multiprocessing.connection
 import os
 import pickle
+import signal
 import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -197,12 +198,13 @@ def _shard_state(job: R.RunJob, k: int, data: bytes | None) -> dict | None:
 # local: worker processes
 # --------------------------------------------------------------------------------------
 class LocalExecutor(_Sharded):
-    """Shards pulled from a queue by up to `workers` worker processes. Each is a fresh
-    interpreter (`python -c`, importing the same cpreplicate as the driver; not a fork of
-    a process that may hold threads, nor a re-run of the caller's main module, as
-    multiprocessing's spawn would do) in a session of its own, so a terminal's Ctrl-C
-    reaches only the driver, which stops the workers in order. Each talks to the driver
-    over its own socket, so one that dies takes no shared lock or queue with it."""
+    """Shards pulled from a queue by up to `workers` worker processes. Each is a fork of
+    the driver (multiprocessing's fork start, as torch's DataLoader workers are on Linux),
+    so it starts in milliseconds with torch and numba loaded, where a fresh interpreter
+    took seconds to import them: that start-up ate the gain of a second worker at the
+    pipeline's sizes. It runs in a session of its own, so a terminal's Ctrl-C reaches only
+    the driver, which stops the workers in order, and talks to the driver over its own
+    socket, so one that dies takes no shared lock or queue with it."""
 
     name = "local"
 
@@ -260,7 +262,7 @@ class LocalExecutor(_Sharded):
                         retries[w.shard] += 1
                         if retries[w.shard] > RETRIES:
                             raise RuntimeError(f"the worker training shard {w.shard} died {retries[w.shard]} times "
-                                               f"(exit code {w.proc.returncode}); see its messages above")
+                                               f"(exit code {w.proc.exitcode}); see its messages above")
                         queue.appendleft(w.shard)
                     busy = sum(v.shard is not None for v in workers)
                     if not stopping and error is None and len(workers) < min(self.workers, busy + len(queue)):
@@ -281,18 +283,23 @@ class LocalExecutor(_Sharded):
 class _Worker:
     """One worker process and the driver's end of its socket."""
 
-    def __init__(self, proc: subprocess.Popen, conn):
+    open_fds: set[int] = set()  # the driver's ends of every live worker's socket
+
+    def __init__(self, proc, conn):
         self.proc, self.conn, self.shard = proc, conn, None
 
     @classmethod
     def start(cls, job: R.RunJob) -> "_Worker":
         ours, theirs = socket.socketpair()
-        root = str(Path(__file__).resolve().parent.parent)  # the driver's cpreplicate, whatever sys.path says
-        code = f"import sys; sys.path.insert(0, {root!r}); from cpreplicate.executors import _worker_main; _worker_main()"
-        proc = subprocess.Popen([sys.executable, "-c", code, str(theirs.fileno()), str(os.getpid())],
-                                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, start_new_session=True)
+        # the child closes the driver's ends (its own and its siblings'), so a worker sees
+        # EOF when the driver closes its socket
+        inherited = sorted(cls.open_fds | {ours.fileno()})
+        proc = multiprocessing.get_context("fork").Process(
+            target=_forked_worker, args=(theirs.fileno(), os.getpid(), inherited), name="cpreplicate-worker")
+        proc.start()
         theirs.close()
         conn = multiprocessing.connection.Connection(ours.detach())
+        cls.open_fds.add(conn.fileno())
         w = cls(proc, conn)
         w.send(("job", job))
         return w
@@ -302,9 +309,9 @@ class _Worker:
             _send(self.conn, msg)
 
     def close(self) -> None:
+        self.open_fds.discard(self.conn.fileno())
         self.conn.close()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            self.proc.wait(timeout=30)
+        self.proc.join(timeout=30)
 
 
 def _send(conn, msg) -> None:
@@ -317,8 +324,25 @@ def _recv(conn):
     return pickle.loads(conn.recv_bytes())
 
 
-def _worker_main() -> None:  # pragma: no cover - runs in a worker process
-    fd, driver = int(sys.argv[1]), int(sys.argv[2])
+WORKER_NAME = b"cpreplicate-wkr"  # a worker's /proc/PID/comm (at most 15 bytes)
+
+
+def _forked_worker(fd: int, driver: int, inherited: list[int]) -> None:  # pragma: no cover - runs in a worker
+    """A forked worker's start: a session of its own (a terminal's Ctrl-C is the driver's),
+    the default signal dispositions of a fresh interpreter instead of the driver's
+    handlers, none of the driver's sockets, then `_worker_main`."""
+    os.setsid()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.default_int_handler if sig == signal.SIGINT else signal.SIG_DFL)
+    for other in inherited:
+        with contextlib.suppress(OSError):
+            os.close(other)
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6").prctl(15, ctypes.c_char_p(WORKER_NAME))  # PR_SET_NAME
+    _worker_main(fd, driver)
+
+
+def _worker_main(fd: int, driver: int) -> None:  # pragma: no cover - runs in a worker process
     die_with_parent(driver)
     conn = multiprocessing.connection.Connection(fd)
     _, job = _recv(conn)

@@ -207,7 +207,7 @@ _accelerations = numba.njit(cache=True)(physics.accelerations)
 
 
 @numba.njit(cache=True, nogil=True)
-def _play(w1, b1, w2, b2, state0, uniforms, drop, obs, actions, lengths):  # pragma: no cover - compiled
+def _play(rows, state0, uniforms, drop, obs, actions, lengths):  # pragma: no cover - compiled
     """Compiled body of `rollout`: learner by learner, step by step, one CartPole-v0 episode.
 
     The physics is `physics.accelerations` itself (compiled) and gymnasium's Euler step,
@@ -215,19 +215,17 @@ def _play(w1, b1, w2, b2, state0, uniforms, drop, obs, actions, lengths):  # pra
     IEEE arithmetic), so episodes stay bit-identical to gymnasium's. The policy is
     `compiled.forward`, the one the compiled gradient differentiates, in the parameters'
     dtype with sums in a fixed order; action 1 iff u < P(a=1) = logistic(gap)."""
-    n_learners, hidden = b1.shape
-    dt = b1.dtype
+    n_learners, hidden, dt = rows.shape[0], compiled.HIDDEN, rows.dtype
     w1t, pre, h = np.empty((4, hidden), dtype=dt), np.empty(hidden, dtype=dt), np.empty(hidden, dtype=dt)
     acc = np.empty((2, compiled.LANES), dtype=dt)
     for n in range(n_learners):
-        compiled.transpose_into(w1, n, w1t)
+        compiled.transpose_w1(rows[n], w1t)
         x, x_dot, theta, theta_dot = state0[n, 0], state0[n, 1], state0[n, 2], state0[n, 3]
         for t in range(MAX_STEPS):
             # gymnasium hands the agent float32 observations of its float64 state
             obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3] = x, x_dot, theta, theta_dot
             d = drop[n, t] if drop.shape[0] > 0 else h[:0]  # h[:0]: no dropout
-            gap = compiled.forward(w1t, b1[n], w2[n], b2[n], obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3],
-                                   d, pre, h, acc)
+            gap = compiled.forward(w1t, rows[n], obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3], d, pre, h, acc)
             a = uniforms[n, t] < compiled.sigmoid(gap)
             actions[n, t] = a
             force = physics.FORCE_MAG if a else -physics.FORCE_MAG
@@ -247,7 +245,6 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
     `_play` runs every episode in compiled code.
     """
     n = len(streams)
-    params = unpack(rows)
     state0 = np.stack([s.env.uniform(low=-0.05, high=0.05, size=(4,)) for s in streams])  # (N, 4)
     u = np.stack([s.actions.random(MAX_STEPS) for s in streams])  # action 1 iff u < P(a=1)
     drop = np.zeros((0, 0, 0), dtype=dtype)
@@ -257,8 +254,7 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
     obs = np.zeros((n, MAX_STEPS, 4), dtype=np.float32)
     actions = np.zeros((n, MAX_STEPS), dtype=np.int64)
     lengths = np.zeros(n, dtype=np.int64)
-    c = np.ascontiguousarray
-    _play(c(params["0.weight"]), c(params["0.bias"]), c(params["2.weight"]), c(params["2.bias"]), state0, u, drop, obs, actions, lengths)
+    _play(np.ascontiguousarray(rows), state0, u, drop, obs, actions, lengths)
     mask = np.arange(MAX_STEPS) < lengths[:, None]
     return Episodes(obs.astype(dtype), actions, mask, drop if dropout > 0 else None, lengths, u)
 
@@ -271,24 +267,12 @@ def episode_returns(mask: np.ndarray, gamma: float, normalize: bool, discount_we
     standardised per episode as the PyTorch example does: (G - mean) / (std + eps) with
     the unbiased std (std := 0 for a one-step episode), and optionally weighted by gamma^t,
     the factor the policy-gradient theorem puts before step t's term of Eq. 23."""
-    t = int(mask.sum(axis=1).max())  # the recursion need not run over the padding
-    g = np.zeros(mask.shape)
-    g[:, :t] = discounted_returns(mask[:, :t].astype(np.float64), gamma, mask[:, :t])
-    if normalize:
-        # Sums over time are the last entry of a cumulative sum: that adds step after step in
-        # order whatever the batch size. (`sum` does not: numpy sums pairwise when the summed
-        # axis is its inner loop, which it is for a batch of one, so a learner alone and in a
-        # batch would get different float64 returns.) Trailing padding adds exact zeros.
-        n = mask.sum(axis=1)
-        mean = np.cumsum(g, axis=1)[:, -1] / n
-        dev = (g - mean[:, None]) * mask
-        std = np.sqrt(np.cumsum(dev * dev, axis=1)[:, -1] / np.maximum(n - 1, 1))
-        g = np.where(mask, (g - mean[:, None]) / (std[:, None] + EPS), 0.0)
-    if discount_weights:
-        # gamma^t by repeated multiplication (numpy's power may take a vector-library
-        # kernel that differs by CPU): [1, gamma, gamma * gamma, ...]
-        g = g * np.cumprod(np.r_[1.0, np.full(mask.shape[1] - 1, float(gamma))])
-    return g
+    # compiled.returns_into: Eq. 3's recursion, and each sum over an episode added in step
+    # order whatever the batch (numpy's `sum` adds pairwise when the summed axis is its inner
+    # loop, as it is for a batch of one); gamma^t by repeated multiplication.
+    out = np.empty(mask.shape)
+    compiled.returns_into(mask.sum(axis=1), float(gamma), bool(normalize), bool(discount_weights), EPS, out)
+    return out
 
 
 def batch_returns(mask: np.ndarray, choices: list["Choices"]) -> np.ndarray:
@@ -330,9 +314,10 @@ def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np
     only; the torch and numpy backends take one group of learners per padded length
     (PAD_LENGTHS)."""
     if backend == "compiled":
-        np_rows = rows.detach().numpy()
-        grads = compiled.gradient(unpack(np_rows), ep.obs, ep.actions, returns, ep.lengths, ep.drop)
-        return pack({k: torch.from_numpy(v) for k, v in grads.items()})
+        np_rows = np.ascontiguousarray(rows.detach().numpy())
+        grad = np.empty_like(np_rows)
+        compiled.gradient_rows(np_rows, *compiled._step_inputs(np_rows.dtype, ep.obs, ep.actions, returns, ep.lengths, ep.drop), grad)
+        return torch.from_numpy(grad)
     bucket = np.searchsorted(PAD_LENGTHS, ep.lengths)  # the shortest padded length >= each episode
     buckets = np.unique(bucket)
     if len(buckets) == 1:  # one group: no gather/scatter

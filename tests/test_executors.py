@@ -52,10 +52,10 @@ def _our_workers() -> list[int]:
         if d.name.isdigit():
             try:
                 stat = (d / "stat").read_text()
-                cmd = (d / "cmdline").read_bytes()
+                comm = (d / "comm").read_bytes().strip()
             except OSError:
                 continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == os.getpid() and b"_worker_main" in cmd:
+            if int(stat.rsplit(")", 1)[1].split()[1]) == os.getpid() and comm == X.WORKER_NAME:
                 pids.append(int(d.name))
     return pids
 
