@@ -229,6 +229,8 @@ stages:
       - cpreplicate/verdicts.py
       - cpreplicate/study.py
       - cpreplicate/report.py
+      - cpreplicate/verify.py
+      - cpreplicate/fingerprints.json
       - paper/published.yaml
       - paper/errata.yaml
       - paper/reference_timing.json

@@ -53,6 +53,7 @@ from cpreplicate.rundata import (
 )
 from cpreplicate.stats import bootstrap_ci, iqm, median_ci, min_rank_n, proportion_ci
 from cpreplicate.verdicts import load_published, load_reference_timing  # noqa: F401 - the report's inputs, re-exported
+from cpreplicate.verify import FINGERPRINTS
 
 NOT_RUN = "not run"
 
@@ -240,6 +241,7 @@ _LIBS = ("cpreplicate", "torch", "numpy", "gymnasium", "matplotlib", "jinja2", "
 def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | None = None) -> dict:
     data_versions: dict[str, set[str]] = {}
     threads: set[str] = set()
+    backends: set[str] = set()
     for g in run.gammas():
         s = run.summary(g)
         if s is None:
@@ -247,6 +249,7 @@ def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | No
         for k, v in s.versions.items():
             data_versions.setdefault(str(k), set()).add(str(v))
         threads.add(str(s.threads))
+        backends.add(str(s.params.get("backend", "torch")))
     names = list(_LIBS) + sorted(set(data_versions) - set(_LIBS))
     versions = []
     for n in names:
@@ -271,6 +274,10 @@ def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | No
         "params_sha256": sha,
         "versions": versions,
         "threads": ", ".join(sorted(threads)) or "unknown",
+        "backend": ", ".join(sorted(backends)) or "unknown",
+        "arithmetic": ("bit-identical on every CPU (docs/arithmetic.md)" if backends == {"compiled"}
+                       else "reproducible only on the CPU that made it" if backends else "unknown"),
+        "fingerprint": hashlib.sha256(FINGERPRINTS.read_bytes()).hexdigest()[:16],
         "machine": f"{platform.system()} {platform.release()} {platform.machine()}, {os.cpu_count()} CPUs",
         "python": platform.python_version(),
     }

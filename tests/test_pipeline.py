@@ -25,7 +25,7 @@ TINY = {
     "train": {
         "gammas": [1.0, 0.5], "seeds": [0, 1], "gamma1_seeds": 2, "optimizer": "adam", "lr": 0.01, "normalize_returns": True,
         "discount_weights": False, "dropout": 0.0, "max_episodes": 30, "stop": "gym", "threads": 1, "checkpoint_every": 10,
-        "backend": "torch", "dtype": "float32",
+        "backend": "compiled", "dtype": "float32",
     },
     "evaluate": {"trials": 3, "mode": "both", "seed": 0},
     "figures": {"window": 10},
