@@ -229,7 +229,6 @@ stages:
       - cpreplicate/verdicts.py
       - cpreplicate/study.py
       - cpreplicate/report.py
-      - cpreplicate/verify.py
       - cpreplicate/fingerprints.json
       - paper/published.yaml
       - paper/errata.yaml

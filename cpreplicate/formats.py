@@ -50,6 +50,9 @@ STEPS_RANGE = (1, MAX_STEPS)  # an episode lasts at least one step and at most t
 # --- file names --------------------------------------------------------------------------
 
 SUMMARY_NAME = "summary.json"
+# `cpreplicate verify`'s committed fingerprints of the arithmetic (package data; the
+# report's provenance names their digest)
+FINGERPRINTS = Path(__file__).with_name("fingerprints.json")
 TIMING_NAME = "timing.json"
 CURVES_NAME = "curves.csv"
 POLICY_NAME = "policy.pt"

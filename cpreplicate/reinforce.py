@@ -3,7 +3,7 @@
 Reads top to bottom:
   1. seeds -> each learner's own random streams (init, env resets, action sampling, dropout)
   2. the batched policy: every learner's 4-128-2 network lives in one row of a flat
-     parameter matrix, so one numpy/torch call serves all learners
+     parameter matrix, so one compiled call (or one numpy/torch call) serves all learners
   3. `rollout`: one CartPole-v0 episode for every active learner (compiled `_play`)
   4. `update`: Eq. 3 returns, Eq. 23 loss, one optimizer step per learner per episode
   5. `train`: stop rules (and divergence), the input checks, checkpoints, memory-bounded
@@ -11,17 +11,21 @@ Reads top to bottom:
 
 Why it is fast: the per-step loop (policy forward, sampling, CartPole physics) is one
 compiled function over all learners (numba), so a step costs well under a microsecond per
-learner instead of a torch forward, a Categorical and a gymnasium step; the gradient is
-taken once per episode for the whole padded batch, where batched matmuls do the work.
+learner instead of a torch forward, a Categorical and a gymnasium step; the gradient and
+the optimizer step are compiled loops over each learner's real steps and parameters
+(backend `compiled`, cpreplicate.compiled) or batched matmuls over the padded batch
+(backends `torch` and `numpy`).
 
-Why a learner does not depend on its batch-mates: every per-learner array has a shape
-that depends on that learner alone (its episode padded to one of PAD_LENGTHS, its
-parameters padded to a multiple of 16 floats), each learner draws a fixed number of random
-numbers per episode from its own generators, and batched matmuls and element-wise
-kernels compute each learner's slice with the same arithmetic whatever N is, and sums
-over a learner's steps run in one fixed order (with threads=1; the tests pin solo == batch
-for every dtype and backend, benchmarks/agreement.py checks a whole 10,000-episode run).
-That is also why a large seed set can be trained chunk after chunk with the same results.
+Why a learner does not depend on its batch-mates, or on the CPU: the compiled backend
+reads only a learner's own row and real steps, every sum in an order its code fixes, with
+no BLAS and no fused multiply-add (docs/arithmetic.md); each learner draws a fixed number
+of random numbers per episode from its own generators. (The torch and numpy backends pad
+each learner's episode to one of PAD_LENGTHS and its parameters to a multiple of 16
+floats, so that their kernels compute each learner's slice alike whatever N is, on one
+machine.) The tests pin solo == batch for every dtype and backend, and
+tests/test_dispatch.py pins the compiled backend's files under every CPU dispatch it can
+force. That is also why a large seed set can be trained chunk after chunk with the same
+results.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ from gymnasium.utils import seeding
 from torch import nn
 
 from cpreplicate import compiled, physics
-from cpreplicate.backprop import PARAM_SHAPES, discounted_returns
+from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate import formats as F
 from cpreplicate.config import STOP_RULES, TrainParams, check_gamma, check_seeds

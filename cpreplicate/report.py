@@ -53,7 +53,6 @@ from cpreplicate.rundata import (
 )
 from cpreplicate.stats import bootstrap_ci, iqm, median_ci, min_rank_n, proportion_ci
 from cpreplicate.verdicts import load_published, load_reference_timing  # noqa: F401 - the report's inputs, re-exported
-from cpreplicate.verify import FINGERPRINTS
 
 NOT_RUN = "not run"
 
@@ -277,7 +276,7 @@ def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | No
         "backend": ", ".join(sorted(backends)) or "unknown",
         "arithmetic": ("bit-identical on every CPU (docs/arithmetic.md)" if backends == {"compiled"}
                        else "reproducible only on the CPU that made it" if backends else "unknown"),
-        "fingerprint": hashlib.sha256(FINGERPRINTS.read_bytes()).hexdigest()[:16],
+        "fingerprint": hashlib.sha256(F.FINGERPRINTS.read_bytes()).hexdigest()[:16],
         "machine": f"{platform.system()} {platform.release()} {platform.machine()}, {os.cpu_count()} CPUs",
         "python": platform.python_version(),
     }

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from cpreplicate import formats
 
-FINGERPRINTS = Path(__file__).with_name("fingerprints.json")
+FINGERPRINTS = formats.FINGERPRINTS
 GAMMA, SEEDS, EPISODES, TRIALS = 1.0, [0, 1, 2, 3], 300, 20
 
 # What a differing output means for `dvc repro` on this machine, by output

@@ -86,7 +86,10 @@ def test_stage_deps_list_exactly_the_modules_its_command_imports(name):
     stage = _stages()[name]
     need = set().union(*(command_closure(c) for c in _commands(stage)))
     need_paths = {_path(m) for m in need} - {"cpreplicate/__init__.py"}
-    listed = {d for d in stage.get("deps", []) if isinstance(d, str) and d.startswith("cpreplicate/")}
+    deps = {d for d in stage.get("deps", []) if isinstance(d, str) and d.startswith("cpreplicate/")}
+    listed = {d for d in deps if d.endswith(".py")}
+    # package data a stage reads (the report's fingerprints.json) is listed too, and exists
+    assert all((ROOT / d).is_file() for d in deps - listed), sorted(deps - listed)
     assert not need_paths - listed, f"stage {name}: dvc.yaml deps miss {sorted(need_paths - listed)}"
     assert not listed - need_paths, f"stage {name}: dvc.yaml deps list modules it never imports: {sorted(listed - need_paths)}"
 
