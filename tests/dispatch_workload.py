@@ -3,7 +3,7 @@
 OUT_DIR and prints their fingerprints (verify.fingerprint_run) as one JSON object.
 
 Runs: gamma 1.0 and 0.9 in float32 and float64 (seeds 0-2, 300 episodes, stop none, so
-every rule's snapshot is written), one `stop: all` run, and the sensitivity stage's path
+every rule's snapshot is written), one `stop: all` run, one with dropout, and the sensitivity stage's path
 (`train_many`: two cells trained together, Adam with standardised returns beside SGD on raw
 returns); each evaluated with 20 trials in both modes.
 """
@@ -25,6 +25,7 @@ def main(out: Path, backend: str) -> dict:
     runs = {f"g{g}-{dt}": (g, [0, 1, 2], base.model_copy(update={"dtype": dt}))
             for g in (1.0, 0.9) for dt in ("float32", "float64")}
     runs["stop-all"] = (1.0, [4], base.model_copy(update={"stop": "all", "max_episodes": 400}))
+    runs["dropout"] = (1.0, [0, 1], base.model_copy(update={"dropout": 0.2, "max_episodes": 200}))
     for name, (gamma, seeds, params) in runs.items():
         train(gamma, seeds, params, out / name)
     sgd = base.model_copy(update={"optimizer": "sgd", "lr": 1e-4, "normalize_returns": False})

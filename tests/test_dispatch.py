@@ -2,7 +2,7 @@
 machine can be forced into give the same files.
 
 Each variant runs tests/dispatch_workload.py (gamma 1.0 and 0.9 in float32 and float64, a
-`stop: all` run, two sensitivity cells trained together, each evaluated) in a fresh
+`stop: all` run, a dropout run, two sensitivity cells trained together, each evaluated) in a fresh
 process, with the variable set before anything is imported:
 
 * ATEN_CPU_CAPABILITY=default / avx2: torch's element-wise kernels compiled without and
@@ -56,7 +56,7 @@ def test_every_forced_dispatch_gives_the_same_files(tmp_path):
         futures = {name: pool.submit(_run, tmp_path / f"run-{i}", extra) for i, (name, extra) in enumerate(VARIANTS.items())}
         got = {name: f.result() for name, f in futures.items()}
     reference = got["as is"]
-    assert len(reference) == 7 and all(len(v) == 4 for v in reference.values())  # 7 runs x 4 outputs
+    assert len(reference) == 8 and all(len(v) == 4 for v in reference.values())  # 8 runs x 4 outputs
     for name, result in got.items():
         differ = [f"{run}/{k}" for run in reference for k in reference[run] if result[run][k] != reference[run][k]]
         assert not differ, f"{name}: {differ}"
