@@ -23,7 +23,7 @@ from cpreplicate.config import CONTROLLER_NAMES
 from cpreplicate.controllers import get_controller
 from cpreplicate.errors import BadInput
 from cpreplicate import formats as F
-from cpreplicate.files import check_output_dir, staged_dir, write_csv_atomic
+from cpreplicate.files import BASELINE_RUN, claim_output_dir, staged_dir, write_csv_atomic
 from cpreplicate.stats import describe
 
 GYM_ERROR_DIVISOR = 9.0  # Gym's old "error" = std / (sqrt(100) - 1)
@@ -111,16 +111,16 @@ def run_baseline(controller: str, trials: int = 100, seed: int = 0, out: Path | 
     episodes), gym_error (std / 9, Gym's std / (sqrt(100) - 1)) and solved (mean >= 195)."""
     _validate(controller, trials, seed)
     act = get_controller(controller)
-    out = check_output_dir(Path("data/baseline") / controller if out is None else Path(out))
+    out = Path("data/baseline") / controller if out is None else Path(out)
+    with claim_output_dir(out, BASELINE_RUN) as out:  # replaces only a baseline run's directory; locked
+        env_seeds = [derive_env_seed(seed, i) for i in range(trials)]
+        returns = run_episodes(act, env_seeds)
+        metrics = metrics_from_returns(controller, trials, seed, returns)
+        checked = F.validate(F.BaselineMetrics, metrics, out / F.METRICS_NAME)
 
-    env_seeds = [derive_env_seed(seed, i) for i in range(trials)]
-    returns = run_episodes(act, env_seeds)
-    metrics = metrics_from_returns(controller, trials, seed, returns)
-    checked = F.validate(F.BaselineMetrics, metrics, out / F.METRICS_NAME)
-
-    with staged_dir(out) as tmp:  # both files replace the old ones together
-        write_csv_atomic(tmp / F.RETURNS_NAME, F.RETURNS_HEADER, [(i, s, r) for i, (s, r) in enumerate(zip(env_seeds, returns))])
-        F.write(tmp / F.METRICS_NAME, checked)
+        with staged_dir(out) as tmp:  # both files replace the old ones together
+            write_csv_atomic(tmp / F.RETURNS_NAME, F.RETURNS_HEADER, [(i, s, r) for i, (s, r) in enumerate(zip(env_seeds, returns))])
+            F.write(tmp / F.METRICS_NAME, checked)
     return metrics
 
 

@@ -351,7 +351,7 @@ def evaluate(
     overrides: dict = {},
 ) -> None:
     """100-trial evaluation of trained policies, sampled and greedy."""
-    from cpreplicate.files import check_output_file
+    from cpreplicate.files import check_output_file, output_lock
 
     params = resolve_params(params_path, "evaluate", overrides)
     p = params.evaluate
@@ -362,7 +362,8 @@ def evaluate(
             check_output_file(out)
         from cpreplicate.evaluate import evaluate_single
 
-        result = evaluate_single(policy, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
+        with output_lock(out) if out is not None else contextlib.nullcontext():
+            result = evaluate_single(policy, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
         for m, r in result["modes"].items():
             typer.echo(f"{policy} [{m}]: {r['mean']:.2f} ± {r['std']:.2f} over {p.trials} trials (perfect {r['perfect_fraction']:.0%})")
         return
@@ -376,7 +377,8 @@ def evaluate(
     out = check_output_file(out or Path("data/eval") / f"{name}.json")
     from cpreplicate.evaluate import evaluate_run
 
-    result = evaluate_run(train_dir, gamma, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
+    with output_lock(out):  # a second evaluate onto the same file refuses
+        result = evaluate_run(train_dir, gamma, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
     for m, r in result["modes"].items():
         a = r["across_seeds"]
         typer.echo(
@@ -456,13 +458,14 @@ def figures(
     overrides: dict = {},
 ) -> None:
     """Render the paper's Figures 4 and 5 and the extra figures (PNG and PDF)."""
-    from cpreplicate.files import check_output_dir
+    from cpreplicate.files import FIGURES, check_output_dir, output_lock
 
     p = resolve_params(params_path, "figures", overrides)
-    check_output_dir(out_dir, "--out-dir")
+    check_output_dir(out_dir, "--out-dir", kind=FIGURES)  # writes only into a figures directory
     from cpreplicate.figures import render_figures
 
-    paths = render_figures(data_dir=data_dir, out_dir=out_dir, window=p.figures.window, gammas=list(p.train.gammas))
+    with output_lock(out_dir, "--out-dir"):
+        paths = render_figures(data_dir=data_dir, out_dir=out_dir, window=p.figures.window, gammas=list(p.train.gammas))
     typer.echo(f"wrote {len(paths)} figure files to {out_dir}")
 
 

@@ -35,7 +35,9 @@ import io
 import itertools
 import json
 import math
+import os
 import platform
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,7 +55,8 @@ from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate import formats as F
 from cpreplicate.config import STOP_RULES, TrainParams, check_gamma, check_seeds
 from cpreplicate.errors import BadInput
-from cpreplicate.files import check_output_dir, staged_dir, write_bytes_atomic
+from cpreplicate.files import (TRAIN_RUN, check_own_dir, claim_output_dir, read_regular, remove_leftovers, staged_dir,
+                               write_bytes_atomic)
 from cpreplicate.signals import InterruptFlag, StageInterrupted
 
 HIDDEN = 128
@@ -722,9 +725,19 @@ def resumable_checkpoint(ckpt: Path, key: dict, resume: bool, fresh: bool, n_lea
     return saved
 
 
+def remove_checkpoint_leftovers(ckpt: Path, sdir: Path) -> None:
+    """A killed run's temporaries of its checkpoint writes (`..NAME.ckpt.XXXXXXXX.tmp`,
+    `.shard-K.ckpt.XXXXXXXX.tmp` in the shard directory); only those names, only in a real
+    shard directory (BadInput for a symlink there). Called holding the output's lock."""
+    check_own_dir(sdir, "the shard checkpoint directory")
+    remove_leftovers(ckpt.parent, re.escape(ckpt.name))
+    remove_leftovers(sdir, r"shard-[0-9]+\.ckpt")
+
+
 def check_shard_dir(sdir: Path, ckpt: Path, saved: dict | None, fresh: bool) -> None:
     """Shard checkpoints belong to the run checkpoint beside them: without it they are
     another run's leftovers, which are neither resumed nor deleted unasked."""
+    check_own_dir(sdir, "the shard checkpoint directory")
     if saved is None and not fresh and (sdir.exists() or sdir.is_symlink()):
         raise BadInput(
             f"shard checkpoints of an interrupted run exist at {sdir} without its checkpoint {ckpt}; "
@@ -1026,12 +1039,12 @@ def train(
     """
     started = time.perf_counter()
     seeds = check_inputs(gamma, seeds, params)
-    out = check_output_dir(Path(out))
-    specs = specs_of(gamma, seeds, params)
-    finished = _execute(specs, params, _config_key(gamma, seeds, params), checkpoint_path(out), shard_dir(out),
-                        progress, resume, fresh, interrupt, stats)
-    summary = write_run(gamma, finished, params, out, started)
-    _discard_checkpoints(checkpoint_path(out), shard_dir(out))
+    with claim_output_dir(Path(out), TRAIN_RUN) as out:  # replaceable, locked, leftovers gone
+        specs = specs_of(gamma, seeds, params)
+        finished = _execute(specs, params, _config_key(gamma, seeds, params), checkpoint_path(out), shard_dir(out),
+                            progress, resume, fresh, interrupt, stats)
+        summary = write_run(gamma, finished, params, out, started)
+        _discard_checkpoints(checkpoint_path(out), shard_dir(out))
     return summary
 
 
@@ -1066,23 +1079,24 @@ def train_many(
     if len(shared) > 1:
         raise BadInput("runs trained together must agree on every train setting but " + ", ".join(CHOICE_KEYS))
     params = runs[0].params
-    specs, keys, outs = [], [], []
+    specs, keys = [], []
     for r in runs:
         seeds = check_inputs(r.gamma, r.seeds, r.params)
-        outs.append(check_output_dir(Path(r.out)))
         specs += specs_of(r.gamma, seeds, r.params)
         keys.append(_config_key(r.gamma, seeds, r.params))
-    if len(set(map(str, outs))) < len(outs):
+    if len({os.path.abspath(r.out) for r in runs}) < len(runs):
         raise BadInput("runs trained together need one output directory each")
     ckpt = Path(ckpt)
     sdir = ckpt.parent / f"{ckpt.name}.shards"
-    finished = _execute(specs, params, {"runs": keys}, ckpt, sdir, progress, resume, fresh, interrupt, None)
-    summaries, start = [], 0
-    for r, out, key in zip(runs, outs, keys):
-        n = len(key["seeds"])
-        summaries.append(write_run(r.gamma, finished[start : start + n], r.params, out, started))
-        start += n
-    _discard_checkpoints(ckpt, sdir)
+    with contextlib.ExitStack() as claims:
+        outs = [claims.enter_context(claim_output_dir(Path(r.out), TRAIN_RUN)) for r in runs]
+        finished = _execute(specs, params, {"runs": keys}, ckpt, sdir, progress, resume, fresh, interrupt, None)
+        summaries, start = [], 0
+        for r, out, key in zip(runs, outs, keys):
+            n = len(key["seeds"])
+            summaries.append(write_run(r.gamma, finished[start : start + n], r.params, out, started))
+            start += n
+        _discard_checkpoints(ckpt, sdir)
     return summaries
 
 
@@ -1094,6 +1108,7 @@ def _execute(specs: list[Spec], params: TrainParams, key: dict, ckpt: Path, sdir
              fresh: bool, interrupt: InterruptFlag | None, stats: dict | None) -> list[Finished]:
     """Train every learner of `specs` (resuming `ckpt` if it is this job's) to its end;
     returns them as Finished in `specs` order."""
+    remove_checkpoint_leftovers(ckpt, sdir)
     saved = resumable_checkpoint(ckpt, key, resume, fresh, len(specs))
     check_shard_dir(sdir, ckpt, saved, fresh)
     plan = saved["plan"] if saved is not None else None

@@ -22,6 +22,7 @@ of exactly the configuration asked for).
 from __future__ import annotations
 
 import contextlib
+import re
 import shutil
 from pathlib import Path
 from typing import Callable
@@ -33,7 +34,8 @@ from cpreplicate import reinforce as R
 from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.config import STOP_RULES, CellParams, Params, TrainParams, gamma_dirname
 from cpreplicate.errors import BadInput
-from cpreplicate.files import check_output_dir, staged_dir, work_dir
+from cpreplicate.files import (SENSITIVITY_RUN, STUDY_RUNS, check_own_dir, check_replaceable_dir, claim_output_dir,
+                               remove_leftovers, staged_dir, work_dir)
 from cpreplicate.rundata import check_seed_dirs, read_summary
 from cpreplicate.signals import InterruptFlag
 
@@ -212,13 +214,22 @@ def run_study(p: Params, out: Path, published: dict, reference_timing: dict | No
               progress: Callable[[str], None] = lambda msg: None, fresh: bool = False,
               interrupt: InterruptFlag | None = None) -> dict:
     """The whole study into `out`; returns scores.json's content."""
+    with claim_output_dir(Path(out), SENSITIVITY_RUN) as out:  # replaces only a study's files; locked
+        check_replaceable_dir(out / RUNS_NAME, STUDY_RUNS, "--out")
+        work = work_dir(out)
+        check_own_dir(work, "the sensitivity study's work directory")
+        if fresh:
+            shutil.rmtree(work, ignore_errors=True)
+        remove_leftovers(out, re.escape(RUNS_NAME) + "|" + "|".join(map(re.escape, (PILOT_NAME, EVALS_NAME, SCORES_NAME))))
+        return _study(p, out, work, published, reference_timing, confidence, progress, interrupt)
+
+
+def _study(p: Params, out: Path, work: Path, published: dict, reference_timing: dict | None, confidence: float,
+           progress: Callable[[str], None], interrupt: InterruptFlag | None) -> dict:
+    """run_study's work, holding the output's lock."""
     from cpreplicate.study import best_cell, score_study, write_scores
 
     s = p.sensitivity
-    out = check_output_dir(Path(out))
-    work = work_dir(out)
-    if fresh:
-        shutil.rmtree(work, ignore_errors=True)
     with contextlib.ExitStack() as stack:
         flag = interrupt if interrupt is not None else stack.enter_context(InterruptFlag())
         progress("pilot")
