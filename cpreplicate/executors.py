@@ -40,7 +40,7 @@ import torch
 from cpreplicate import reinforce as R
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
-from cpreplicate.files import write_bytes_atomic
+from cpreplicate.files import real_dir, write_bytes_atomic
 from cpreplicate.signals import die_with_parent
 
 RETRIES = 3  # re-submissions of one shard after its worker died, before the run gives up
@@ -58,8 +58,10 @@ def available_cores() -> int:
 
 
 def remove_shards(sdir: Path) -> None:
-    """Delete a run's shard checkpoints (and temporaries of their writes), then the directory."""
-    if not sdir.is_dir():
+    """Delete a run's shard checkpoints (and temporaries of their writes), then the directory;
+    only in a real directory: through a symlink planted there it would delete another
+    directory's shard-* files (the run refused it before any work: reinforce.check_shard_dir)."""
+    if not real_dir(sdir):
         return
     for path in sdir.iterdir():
         if path.name.startswith(("shard-", ".shard-")):
@@ -335,7 +337,7 @@ def _worker_main() -> None:  # pragma: no cover - runs in a worker process
         started = time.perf_counter()
         path = R.shard_path(job.sdir, k)
         try:
-            state = _shard_state(job, k, path.read_bytes() if path.exists() else None)
+            state = _shard_state(job, k, R.read_shard_bytes(path))
             _send(conn, ("start", k, 0 if state is None else state["episode"]))
             last = [0.0]
             stop = [False]
@@ -425,8 +427,7 @@ class ShardStore:
         self.sdir, self.progress, self.stop, self.starts = Path(sdir), {}, False, []
 
     def load(self, k: int) -> bytes | None:
-        path = R.shard_path(self.sdir, k)
-        return path.read_bytes() if path.exists() else None
+        return R.read_shard_bytes(R.shard_path(self.sdir, k))
 
     def save(self, k: int, data: bytes) -> bool:
         write_bytes_atomic(R.shard_path(self.sdir, k), data)

@@ -47,6 +47,7 @@ wall.csv, timing.json (formats.LeaderTiming) and eval.json (formats.EvalRun).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import hashlib
 import importlib
 import json
 import multiprocessing
@@ -66,7 +67,8 @@ from cpreplicate import formats as F
 from cpreplicate.cartpole import ENV_ID, GYM_WINDOW, SOLVE_THRESHOLD
 from cpreplicate.config import BASELINES_DQN_SOURCE, LEADER_CONFIGS, ZOO_PPO_SOURCE, ZOO_SOURCE, LeaderParams, Params, check_seeds
 from cpreplicate.errors import BadInput
-from cpreplicate.files import check_output_dir, dumps_json, read_json, staged_dir, work_dir, write_csv_atomic, write_json_atomic
+from cpreplicate.files import (LEADER_RUN, check_own_dir, claim_output_dir, dumps_json, read_regular, remove_leftovers,
+                               staged_dir, work_dir, write_csv_atomic, write_json_atomic)
 from cpreplicate.leaderdata import REFERENCE
 from cpreplicate.signals import SIGNALS, InterruptFlag, StageInterrupted, die_with_parent
 
@@ -397,22 +399,41 @@ def _kept_key(job: Job) -> dict:
     return json.loads(dumps_json({"job": asdict(job), "versions": versions()}))
 
 
+KEPT_LIMIT = 256 << 20  # bytes of one kept run's file (a run's steps and returns: well under 1 MB)
+KEPT_NAMES = r"[a-z]+-seed-[0-9]+\.json"  # _kept_path's names, for files.remove_leftovers
+
+
+def _kept_sha(blob: dict) -> str:
+    """The SHA-256 of a kept run's content (its canonical JSON without the checksum)."""
+    return hashlib.sha256(dumps_json({k: v for k, v in blob.items() if k != "sha256"}).encode()).hexdigest()
+
+
 def keep_result(work: Path, job: Job, result: RunResult) -> None:
+    """Keep a finished run, with the SHA-256 of its content, as checkpoints carry one: an
+    edited or damaged kept run is refused, never reused."""
     work.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(_kept_path(work, job), {**_kept_key(job), "result": asdict(result)})
+    blob = json.loads(dumps_json({**_kept_key(job), "result": asdict(result)}))
+    write_json_atomic(_kept_path(work, job), {**blob, "sha256": _kept_sha(blob)})
 
 
 def kept_result(work: Path, job: Job) -> RunResult | None:
-    """The kept run of `job`, or None (none kept, or one of other settings or versions)."""
+    """The kept run of `job`, or None (none kept, or one of other settings or versions).
+    Read as checkpoints are (a regular file, no symlink, bounded: files.read_regular) and
+    checked against its SHA-256: BadInput naming the file for an altered one."""
     path = _kept_path(work, job)
-    if not path.exists():
+    if not os.path.lexists(path):
         return None
     try:
-        blob = read_json(path)
+        blob = json.loads(read_regular(path, KEPT_LIMIT))
+        if not isinstance(blob, dict) or blob.get("sha256") != _kept_sha(blob):
+            raise BadInput(f"{path}: checksum mismatch, an altered or damaged kept run; "
+                           f"run with --fresh to discard {work}")
         if {k: blob[k] for k in ("job", "versions")} != _kept_key(job):
             return None
         result = TypeAdapter(RunResult).validate_python(blob["result"], strict=False)
-    except (OSError, ValueError, TypeError, KeyError, ValidationError) as exc:
+    except BadInput:
+        raise
+    except (OSError, ValueError, TypeError, KeyError, ValidationError, RecursionError) as exc:
         raise BadInput(f"{path}: not a finished leader run ({type(exc).__name__}); "
                        f"run with --fresh to discard {work}") from None
     if (result.config, result.seed) != (job.config, job.seed):
@@ -436,13 +457,21 @@ def run_leader(params: Params, out: Path = Path("data/leader"), configs: list[st
     end, so an interrupted stage (LeaderInterrupted) resumes where it stopped; `fresh`
     discards them first. Returns config -> summary dict."""
     jobs, _ = plan(params, configs, steps)
-    out = check_output_dir(Path(out))
     workers = params.leader.workers if workers is None else workers
     if workers < 1:
         raise BadInput(f"--workers {workers} is not allowed; workers must be an integer >= 1")
-    work = work_dir(out)
-    if fresh:
-        shutil.rmtree(work, ignore_errors=True)
+    with claim_output_dir(Path(out), LEADER_RUN) as out:  # replaces only its own output; locked
+        work = work_dir(out)
+        check_own_dir(work, "the leader stage's kept runs")
+        if fresh:
+            shutil.rmtree(work, ignore_errors=True)
+        remove_leftovers(work, KEPT_NAMES)
+        return _run_jobs_and_write(params, jobs, out, work, workers, progress, interrupt)
+
+
+def _run_jobs_and_write(params: Params, jobs: list[Job], out: Path, work: Path, workers: int, progress,
+                        interrupt: InterruptFlag | None) -> dict[str, dict]:
+    """run_leader's work, holding the output's lock: the jobs not kept yet, then `out` whole."""
     results: list[RunResult | None] = [kept_result(work, j) for j in jobs]
     load = [round(x, 2) for x in os.getloadavg()]
     todo = [i for i in _longest_first(jobs) if results[i] is None]

@@ -671,14 +671,32 @@ def _corrupt(path: Path, reason: str) -> BadInput:
     return BadInput(f"checkpoint {path} is corrupt ({reason}); rerun with --fresh to discard it and start over")
 
 
+# The largest checkpoint read: far above any run's (a learner's state and curve are tens of
+# KB), far below what would exhaust the memory of the machine reading it.
+CHECKPOINT_LIMIT = 4 << 30
+
+
 def read_checkpoint(path: Path, keys: set[str] = _CHECKPOINT_KEYS) -> dict:
     """The blob `write_checkpoint` saved; BadInput (one line, naming the file) if the file
-    is not exactly that: a flipped bit or a cut-off file must not resume into another run."""
+    is not exactly that: a flipped bit or a cut-off file must not resume into another run.
+    Only a regular file is read, never through a symlink, at most CHECKPOINT_LIMIT bytes
+    (files.read_regular)."""
     try:
-        data = path.read_bytes()
+        data = read_regular(path, CHECKPOINT_LIMIT)
     except OSError as exc:
         raise _corrupt(path, f"unreadable: {exc.strerror}") from exc
     return parse_checkpoint(path, data, keys)
+
+
+def read_shard_bytes(path: Path) -> bytes | None:
+    """A shard checkpoint's bytes for a worker to parse, or None if there is none; read as
+    read_checkpoint reads (a regular file, no symlink, bounded), BadInput otherwise."""
+    if not os.path.lexists(path):
+        return None
+    try:
+        return read_regular(path, CHECKPOINT_LIMIT)
+    except OSError as exc:
+        raise _corrupt(path, f"unreadable: {exc.strerror}") from exc
 
 
 def parse_checkpoint(path: Path, data: bytes, keys: set[str] = _CHECKPOINT_KEYS) -> dict:
@@ -748,6 +766,7 @@ def check_shard_dir(sdir: Path, ckpt: Path, saved: dict | None, fresh: bool) -> 
 def shard_states(sdir: Path, key: dict, plan: list[int], learners: list[list]) -> dict[int, dict]:
     """The saved batch state of every shard that has a checkpoint in `sdir`, by shard index;
     BadInput (corrupt) for a file that is not exactly one of this run's shards."""
+    check_own_dir(sdir, "the shard checkpoint directory")
     if not sdir.is_dir():
         return {}
     bounds = np.cumsum([0, *plan]).tolist()

@@ -1,0 +1,274 @@
+"""Issue 19: a command deletes or replaces only what it wrote, reads only its own regular
+files, holds a lock on its output, cleans up its own leftovers, and names the path of every
+OSError."""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import os
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cpreplicate import files
+from cpreplicate import reinforce as R
+from cpreplicate.cli import app
+from cpreplicate.config import TrainParams
+from cpreplicate.errors import BadInput
+
+from conftest import assert_usage_error
+
+runner = CliRunner()
+CLI = str(Path(sys.executable).parent / "cpreplicate")
+QUICK = ["--max-episodes", "3", "--workers", "1"]
+P = TrainParams(workers=1, max_episodes=3, stop="none")
+
+
+def run(*args: str):
+    return runner.invoke(app, list(args))
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _no_progress(prog) -> None:
+    raise AssertionError("trained although the output should have been refused before any work")
+
+
+# --- 1. an output directory is replaced only when it is the stage's own ---------------------
+@pytest.mark.parametrize("cmd", [["train", "--gamma", "0.9", "--seed", "0", *QUICK],
+                                 ["baseline", "--controller", "lqr", "--trials", "2"]])
+def test_a_directory_of_someone_elses_files_is_refused_before_any_work(cmd, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "victim" / "sub").mkdir(parents=True)
+    (tmp_path / "victim" / "thesis.txt").write_text("precious\n")
+    before = _tree(tmp_path)
+    assert_usage_error(run(*cmd, "--out", "victim"), "--out victim", "holds files", "give a new or empty directory")
+    assert _tree(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == ["victim"]
+
+
+def test_a_parent_of_other_outputs_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run("train", "--gamma", "0.9", "--seed", "0", *QUICK).exit_code == 0  # data/train/gamma-0.9
+    before = _tree(tmp_path)
+    assert_usage_error(run("train", "--gamma", "0.5", "--seed", "0", *QUICK, "--out", "data/train"),
+                       "--out data/train", "a training run (summary.json)")
+    assert_usage_error(run("baseline", "--controller", "lqr", "--trials", "2", "--out", "data"), "--out data")
+    assert _tree(tmp_path) == before
+
+
+def test_the_stages_own_directory_or_an_empty_one_is_replaced(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("empty").mkdir()
+    assert run("baseline", "--controller", "lqr", "--trials", "2", "--out", "empty").exit_code == 0
+    r = run("baseline", "--controller", "lqr", "--trials", "3", "--out", "empty")  # its own: replaced
+    assert r.exit_code == 0, r.output
+    assert json.loads(Path("empty/metrics.json").read_text())["trials"] == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]  # no lock, staging or .old left
+
+
+@pytest.mark.parametrize("where", [".", "repo", "mount", "link"])
+def test_the_working_directory_a_repository_root_a_mount_point_or_a_symlink_is_refused(where, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    if where == "repo":
+        (tmp_path / "repo" / ".git").mkdir(parents=True)
+        (tmp_path / "repo" / "summary.json").write_text('{"gamma": 1.0}\n')  # even with a marker
+    elif where == "mount":
+        if not os.path.ismount("/dev/shm"):
+            pytest.skip("no /dev/shm mount here")
+        where = "/dev/shm"
+    elif where == "link":
+        (tmp_path / "target").mkdir()
+        (tmp_path / "link").symlink_to("target")
+    Path("summary.json").write_text('{"gamma": 1.0}\n')
+    before = _tree(tmp_path)
+    why = {".": "working directory", "repo": "repository root", "/dev/shm": "mount point", "link": "symlink"}[where]
+    assert_usage_error(run("train", "--gamma", "0.9", "--seed", "0", *QUICK, "--out", where), f"--out {where}", why)
+    assert _tree(tmp_path) == before
+
+
+def test_leader_sensitivity_and_figures_refuse_a_foreign_directory(tmp_path, monkeypatch):
+    from cpreplicate.config import Params
+    from cpreplicate.leader import run_leader
+    from cpreplicate.sensitivity import run_study
+
+    monkeypatch.chdir(tmp_path)
+    Path("data/train").mkdir(parents=True)
+    Path("data/notes.txt").write_text("mine\n")
+    before = _tree(tmp_path)
+    with pytest.raises(BadInput, match=r"--out data holds files .*leader stage's output"):
+        run_leader(Params(), Path("data"))
+    with pytest.raises(BadInput, match=r"--out data holds files .*sensitivity study"):
+        run_study(Params(), Path("data"), {}, None, 0.95)
+    assert_usage_error(run("figures", "--out-dir", "data"), "--out-dir data", "figures directory (manifest.json)")
+    assert _tree(tmp_path) == before and not any(p.name.endswith(".lock") for p in tmp_path.rglob("*"))
+
+
+def test_a_failed_rename_leaves_no_old_directory(tmp_path, monkeypatch):
+    """`--out` at a busy directory used to leak a ..XXXX.old/ on each try."""
+    (tmp_path / "dst").mkdir()
+    (tmp_path / "src").mkdir()
+    real = os.rename
+
+    def busy(a, b):
+        if Path(a).name == "dst":
+            raise OSError(errno.EBUSY, "Device or resource busy", a)
+        return real(a, b)
+
+    monkeypatch.setattr(files.os, "rename", busy)
+    with pytest.raises(OSError):
+        files.replace_dir(tmp_path / "src", tmp_path / "dst")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dst", "src"]
+
+
+# --- 2. a file output goes over a regular file or to a new path only -------------------------
+@pytest.mark.parametrize("kind", ["fifo", "symlink", "device"])
+def test_a_file_output_is_never_a_fifo_symlink_or_device(kind, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    target = tmp_path / "target.json"
+    target.write_text("keep\n")
+    if kind == "fifo":
+        os.mkfifo("out.json")
+    elif kind == "symlink":
+        Path("out.json").symlink_to(target)
+    else:
+        Path("out.json").symlink_to("/dev/null")  # a symlink at a device: refused as a symlink
+    why = "a device, FIFO or socket" if kind == "fifo" else "a symlink"
+    assert_usage_error(run("evaluate", "--policy", "missing.pt", "--out", "out.json"), "--out out.json", why)
+    with pytest.raises(BadInput, match=why):
+        files.write_json_atomic("out.json", {"a": 1})
+    assert (stat.S_ISFIFO if kind == "fifo" else stat.S_ISLNK)(os.lstat("out.json").st_mode)  # left as it was
+    assert target.read_text() == "keep\n" and sorted(os.listdir(tmp_path)) == ["out.json", "target.json"]
+
+
+def test_an_existing_regular_file_output_is_replaced(tmp_path):
+    path = tmp_path / "out.json"
+    path.write_text("old\n")
+    files.check_output_file(path)
+    files.write_json_atomic(path, {"a": 1})
+    assert json.loads(path.read_text()) == {"a": 1}
+
+
+# --- 3. what the code reads on its own: regular files in real directories, bounded ------------
+def test_a_fifo_at_the_checkpoint_path_is_refused_at_once(tmp_path):
+    os.mkfifo(tmp_path / ".run.ckpt")
+    started = time.monotonic()
+    proc = subprocess.run([CLI, "train", "--gamma", "0.9", "--seed", "0", *QUICK, "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert f"{tmp_path}/.run.ckpt" in proc.stderr and "not a regular file" in proc.stderr
+    assert time.monotonic() - started < 60
+
+
+def test_a_checkpoint_symlink_to_dev_zero_or_an_oversized_one_is_refused(tmp_path, monkeypatch):
+    ckpt = R.checkpoint_path(tmp_path / "run")
+    ckpt.symlink_to("/dev/zero")
+    with pytest.raises(BadInput, match=r"\.run\.ckpt is corrupt \(unreadable: a symbolic link"):
+        R.train(0.9, [0], P, tmp_path / "run", progress=_no_progress)
+    ckpt.unlink()
+    ckpt.write_bytes(R.CHECKPOINT_MAGIC + b"0" * 2000)
+    monkeypatch.setattr(R, "CHECKPOINT_LIMIT", 1000)
+    with pytest.raises(BadInput, match=r"unreadable: larger than 1000 bytes"):
+        R.train(0.9, [0], P, tmp_path / "run", progress=_no_progress)
+
+
+def test_fresh_never_deletes_through_a_shard_directory_symlink(tmp_path):
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "shard-0.ckpt").write_text("someone else's\n")
+    R.shard_dir(tmp_path / "run").symlink_to(victim)
+    with pytest.raises(BadInput, match=r"shard checkpoint directory .*\.run\.shards\.ckpt is not a directory this"):
+        R.train(0.9, [0], P, tmp_path / "run", fresh=True, progress=_no_progress)
+    assert (victim / "shard-0.ckpt").read_text() == "someone else's\n"
+
+
+# --- 4. a lock on the output ------------------------------------------------------------------
+@pytest.mark.parametrize("cmd", [["train", "--gamma", "0.9", "--seed", "0", *QUICK],
+                                 ["baseline", "--controller", "lqr", "--trials", "2"]])
+def test_a_second_command_on_a_locked_output_refuses(cmd, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    fd = os.open(tmp_path / ".out.lock", os.O_RDWR | os.O_CREAT)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # another command at work on `out`
+        assert_usage_error(run(*cmd, "--out", "out"), "--out out is in use by another cpreplicate command")
+        assert not Path("out").exists()
+    finally:
+        os.close(fd)
+    os.unlink(tmp_path / ".out.lock")
+    assert run(*cmd, "--out", "out").exit_code == 0
+    assert sorted(os.listdir(tmp_path)) == ["out"]  # the lock went with the run
+
+
+def test_the_lock_is_exclusive_across_processes(tmp_path):
+    code = ("import sys, time; from cpreplicate.files import output_lock\n"
+            "with output_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(30)\n")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "out")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(BadInput, match="in use by another cpreplicate command"):
+            with files.output_lock(tmp_path / "out"):
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with files.output_lock(tmp_path / "out"):  # a killed holder's lock is free
+        pass
+
+
+# --- 5. a killed run's leftovers of the stage's own naming go on the next run ----------------
+def test_leftover_temporaries_of_the_stages_own_names_are_removed(tmp_path):
+    own = [".run.abcd_123.tmp", ".run.x1y2z3w4.old", "..run.ckpt.0a1b2c3d.tmp"]
+    foreign = [".run.mine.tmp", ".other.abcd1234.tmp", "..run.ckpt.tmp", "notes.abcd1234.tmp"]
+    for name in own[:2]:
+        (tmp_path / name / "x").mkdir(parents=True)
+        (tmp_path / name / "x" / "policy.pt").write_text("stale\n")
+    for name in own[2:] + foreign:
+        (tmp_path / name).write_text("x\n")
+    R.train(0.9, [0], P, tmp_path / "run")
+    assert sorted(os.listdir(tmp_path)) == sorted([*foreign, "run"])
+
+
+# --- 6. the leader stage's kept runs carry a SHA-256 ------------------------------------------
+def test_an_edited_kept_leader_run_is_refused(tmp_path):
+    from cpreplicate.config import Params
+    from cpreplicate.leader import RunResult, keep_result, kept_result, plan
+
+    job = plan(Params())[0][0]
+    result = RunResult(job.config, job.seed, steps=[10, 20], elapsed=[0.1, 0.3], stopped="budget",
+                       train_seconds=0.3, eval_returns=[50, 60, 70], eval_seconds=0.1)
+    work = tmp_path / ".leader.ckpt"
+    keep_result(work, job, result)
+    assert kept_result(work, job) == result
+    path = next(work.iterdir())
+    blob = json.loads(path.read_text())
+    blob["result"]["eval_returns"][0] = 200
+    path.write_text(json.dumps(blob, indent=2, sort_keys=True) + "\n")
+    with pytest.raises(BadInput, match=rf"{path}: checksum mismatch.*--fresh"):
+        kept_result(work, job)
+    path.unlink()
+    os.mkfifo(path)  # a FIFO there neither hangs nor is reused
+    with pytest.raises(BadInput, match=rf"{path}: not a finished leader run"):
+        kept_result(work, job)
+
+
+# --- 9. every OSError names its path ----------------------------------------------------------
+def test_enospc_names_the_path(tmp_path, monkeypatch):
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    monkeypatch.setattr(files, "_SYNCFS", None)
+    r = run("baseline", "--controller", "lqr", "--trials", "1", "--out", str(tmp_path / "b"))
+    assert r.exit_code == 1
+    [line] = r.stderr.strip().splitlines()
+    assert line.startswith(f"Error: {tmp_path}/") and line.endswith(": No space left on device"), line
+    assert "output:" not in line
+    assert list(tmp_path.iterdir()) == []
