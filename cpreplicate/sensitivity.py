@@ -243,15 +243,18 @@ def _study(p: Params, out: Path, work: Path, published: dict, reference_timing: 
         round1 += [r for name in s.sweep for r in cell_runs(p, name, others, lr, runs_dir)]
         progress(f"round 1: {sum(len(r.seeds) for r in round1)} learners, {len(round1)} runs")
         _train_round(round1, work / "round1.ckpt", flag, _echo(progress))
-        evals = _evaluate_all(round1, p)
-        best = best_cell(load_study(runs_dir, evals, described, s.default, None), published)
+        with flag.immediate(_stopped("evaluating round 1", work)):
+            evals = _evaluate_all(round1, p)
+            best = best_cell(load_study(runs_dir, evals, described, s.default, None), published)
         if best not in s.sweep:
             round2 = cell_runs(p, best, others, lr, runs_dir)
             progress(f"round 2: sweeping the best cell at gamma = 1, {best}")
             _train_round(round2, work / "round2.ckpt", flag, _echo(progress))
-            evals = _merge(evals, _evaluate_all(round2, p))
-        study = load_study(runs_dir, evals, described, s.default, best)
-        scores = score_study(study, published, reference_timing, confidence)
+            with flag.immediate(_stopped("evaluating round 2", work)):
+                evals = _merge(evals, _evaluate_all(round2, p))
+        with flag.immediate(_stopped("scoring", work)):
+            study = load_study(runs_dir, evals, described, s.default, best)
+            scores = score_study(study, published, reference_timing, confidence)
     # the study's files, each whole: runs/ in one rename, then the JSON files
     with staged_dir(out / RUNS_NAME) as staging:
         for cell in sorted(runs_dir.iterdir()):
@@ -262,6 +265,11 @@ def _study(p: Params, out: Path, work: Path, published: dict, reference_timing: 
     write_scores(out / SCORES_NAME, scores)
     shutil.rmtree(work)
     return scores
+
+
+def _stopped(phase: str, work: Path) -> str:
+    """The message of a signal during `phase`, which has nothing of its own to save."""
+    return f"interrupted while {phase}; the trained runs are kept in {work}"
 
 
 def _evaluate_all(runs: list[R.Run], p: Params) -> dict:

@@ -49,6 +49,30 @@ class InterruptFlag:
     def raised(self) -> bool:
         return self.signum is not None
 
+    @contextlib.contextmanager
+    def immediate(self, message: str):
+        """For a phase with nothing to save and no loop that polls the flag (evaluating,
+        scoring): a signal recorded before or arriving during the block raises
+        StageInterrupted(message) at once, instead of being recorded and ignored until the
+        phase ends. Only around numpy, numba and torch work that calls no Python back from
+        C++, where an exception raised between bytecodes is safe."""
+
+        def stop(signum: int, frame: FrameType | None) -> None:  # noqa: ARG001
+            self.signum = signum
+            raise StageInterrupted(message, signum)
+
+        if self.signum is not None:
+            raise StageInterrupted(message, self.signum)
+        installed = []
+        try:
+            for sig in self._old:  # only where this flag handles signals (the main thread)
+                signal.signal(sig, stop)
+                installed.append(sig)
+            yield
+        finally:
+            for sig in installed:
+                signal.signal(sig, self._handle)
+
 
 class StageInterrupted(Exception):
     """A signal stopped a command's work after it saved what can be resumed; the message

@@ -144,3 +144,25 @@ def test_identical_runs_train_once_and_are_copied(tmp_path, monkeypatch):
     assert "sgd-scaled/gamma-0.5" in trained  # the scale differs there
     runs = tmp_path / "s" / "runs"
     assert _files(runs / "sgd-scaled/gamma-1.0") == _files(runs / "sgd/gamma-1.0")
+
+
+@pytest.mark.parametrize("phase", ["evaluate_snapshots", "score_study"])
+def test_a_signal_during_evaluation_or_scoring_ends_the_study_at_once(phase, tmp_path, monkeypatch):
+    """Issue 19: those phases poll no flag; a signal there used to be recorded and ignored,
+    and the study exited 0."""
+    import time
+
+    import cpreplicate.study as ST
+    from cpreplicate.signals import StageInterrupted
+
+    def slow(*args, **kwargs):
+        signal.raise_signal(signal.SIGINT)
+        time.sleep(20)
+        raise AssertionError("the signal was ignored")
+
+    monkeypatch.setattr(SE if phase == "evaluate_snapshots" else ST, phase, slow)
+    started = time.monotonic()
+    with pytest.raises(StageInterrupted, match="interrupted while (evaluating round 1|scoring)") as info:
+        SE.run_study(TINY, tmp_path / "s", PUBLISHED, None, 0.95)
+    assert info.value.exit_code == 130 and time.monotonic() - started < 60
+    assert work_dir(tmp_path / "s").is_dir() and not (tmp_path / "s").exists()
