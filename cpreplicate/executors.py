@@ -84,13 +84,14 @@ def code_fingerprint() -> str:
 # The executors
 # --------------------------------------------------------------------------------------
 @contextlib.contextmanager
-def open_executor(params: TrainParams):
+def open_executor(params: TrainParams, interrupt=None):
     """The executor `params` name, ready to run shards. BadInput (before any work) if it
-    cannot be used: Ray not installed, RAY_ADDRESS unreachable."""
+    cannot be used: Ray not installed, RAY_ADDRESS unreachable or not Ray. `interrupt` (an
+    InterruptFlag) is honoured while connecting."""
     if params.executor == "local":
         yield LocalExecutor(params.workers or max(1, available_cores() // params.threads))
     elif params.executor == "ray":
-        with _ray_session() as ray:
+        with _ray_session(interrupt) as ray:
             cpus = int(ray.cluster_resources().get("CPU", 1))
             yield RayExecutor(ray, params.workers or max(1, cpus // params.threads))
     else:  # TrainParams allows no other value
@@ -378,7 +379,7 @@ def _picklable(exc: BaseException) -> bool:
 # ray: one task per shard
 # --------------------------------------------------------------------------------------
 @contextlib.contextmanager
-def _ray_session():
+def _ray_session(interrupt=None):
     """Ray, connected to RAY_ADDRESS's cluster (or a local instance); disconnected after."""
     try:
         import ray
@@ -389,7 +390,7 @@ def _ray_session():
         return
     address = os.environ.get("RAY_ADDRESS") or None
     if address is not None:
-        _check_reachable(address)
+        _check_reachable(address, interrupt)
     try:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
                  configure_logging=True)
@@ -404,19 +405,56 @@ def _ray_session():
         ray.shutdown()
 
 
-def _check_reachable(address: str) -> None:
-    """A host:port RAY_ADDRESS must accept a connection now (Ray itself retries for a long time)."""
+# An address must answer as a gRPC (HTTP/2) server does, as Ray's GCS and client server
+# are: to the client's connection preface and an empty SETTINGS frame, a SETTINGS frame.
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+_H2_SETTINGS = 4  # the frame type, the 4th byte of a frame's 9-byte header
+CONNECT_SECONDS, ANSWER_SECONDS, POLL_SECONDS = 3.0, 5.0, 0.1
+
+
+def _check_reachable(address: str, interrupt=None) -> None:
+    """A host:port RAY_ADDRESS must accept a connection now and answer as Ray's gRPC servers
+    do (Ray itself retries for a long time, and waits forever on a server that is not
+    Ray's): BadInput within CONNECT_SECONDS + ANSWER_SECONDS otherwise. `interrupt` (an
+    InterruptFlag) is polled meanwhile: a signal ends the wait (StageInterrupted)."""
     hostport = address.removeprefix("ray://")
     if hostport in ("auto", "local") or ":" not in hostport:
         return
     host, _, port = hostport.rpartition(":")
     try:
-        with socket.create_connection((host, int(port)), timeout=3):
-            pass
+        with socket.create_connection((host, int(port)), timeout=CONNECT_SECONDS) as sock:
+            answer = _h2_answer(sock, interrupt, address)
     except (OSError, ValueError) as exc:
         reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
         raise BadInput(f"RAY_ADDRESS={address} is unreachable ({reason}); start the cluster there "
                        "(ray start --head) or unset RAY_ADDRESS to use a local Ray instance") from None
+    if len(answer) < 9 or answer[3] != _H2_SETTINGS:
+        got = "no answer" if not answer else f"answered {answer[:16]!r}"
+        raise BadInput(f"RAY_ADDRESS={address} accepts connections but is not a Ray cluster ({got} "
+                       f"within {ANSWER_SECONDS:g} s); give the address `ray start --head` printed, "
+                       "or unset RAY_ADDRESS to use a local Ray instance")
+
+
+def _h2_answer(sock: socket.socket, interrupt, address: str) -> bytes:
+    """The first bytes (up to a frame header) the server sends after our HTTP/2 preface,
+    read in POLL_SECONDS slices so that a signal is honoured at once."""
+    from cpreplicate.signals import StageInterrupted
+
+    sock.sendall(_H2_PREFACE)
+    sock.settimeout(POLL_SECONDS)
+    answer, deadline = b"", time.monotonic() + ANSWER_SECONDS
+    while len(answer) < 9 and time.monotonic() < deadline:
+        if interrupt is not None and interrupt.raised:
+            raise StageInterrupted(f"interrupted by signal {interrupt.signum} while connecting to "
+                                   f"RAY_ADDRESS={address}; nothing was trained", interrupt.signum)
+        try:
+            chunk = sock.recv(9 - len(answer))
+        except socket.timeout:
+            continue
+        if not chunk:  # closed
+            break
+        answer += chunk
+    return answer
 
 
 class ShardStore:

@@ -1141,7 +1141,7 @@ def _execute(specs: list[Spec], params: TrainParams, key: dict, ckpt: Path, sdir
         if flag.signum is not None:  # a signal came before any work: nothing to save or discard
             raise Interrupted(ckpt if saved is not None else None, 0, flag.signum)
         # where the shards run (BadInput for an unusable executor: before anything is written)
-        executor = stack.enter_context(executors.open_executor(params))
+        executor = stack.enter_context(executors.open_executor(params, flag))
         if fresh:
             ckpt.unlink(missing_ok=True)
             executors.remove_shards(sdir)

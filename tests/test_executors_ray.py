@@ -4,6 +4,12 @@ that shard's checkpoint (Ray retries the task; the checkpoints live on the drive
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -83,3 +89,55 @@ def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_
     assert sorted(len(v) for v in starts.values()) == [1, 2], starts
     (again,) = [v for v in starts.values() if len(v) == 2]
     assert again[0] == 0 and again[1] >= 5  # Ray's retry resumed from the shard's checkpoint
+
+
+# --- issue 19: an address that accepts TCP but is not Ray ----------------------------------------
+CLI = str(Path(sys.executable).parent / "cpreplicate")
+TRAIN = [CLI, "train", "--gamma", "0.9", "--seed", "0", "--max-episodes", "3", "--executor", "ray"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_an_address_that_is_not_ray_fails_within_30_s_in_one_line(tmp_path):
+    port = _free_port()
+    server = subprocess.Popen([sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(100):
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=1):
+                break
+            time.sleep(0.1)
+        started = time.monotonic()
+        proc = subprocess.run([*TRAIN, "--out", str(tmp_path / "run")], capture_output=True, text=True, timeout=90,
+                              env={**os.environ, "RAY_ADDRESS": f"127.0.0.1:{port}"})
+        elapsed = time.monotonic() - started
+    finally:
+        server.kill()
+        server.wait()
+    assert proc.returncode == 2, proc.stderr
+    [line] = proc.stderr.strip().splitlines()
+    assert f"RAY_ADDRESS=127.0.0.1:{port}" in line and "not a Ray cluster" in line
+    assert elapsed < 30 and not (tmp_path / "run").exists()
+
+
+def test_a_signal_while_connecting_ends_the_command(tmp_path):
+    """A server that accepts and never answers: Ctrl-C during the wait exits 130 at once."""
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(8)
+        listener.settimeout(60)
+        port = listener.getsockname()[1]
+        proc = subprocess.Popen([*TRAIN, "--out", str(tmp_path / "run")], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, env={**os.environ, "RAY_ADDRESS": f"127.0.0.1:{port}"})
+        conn, _ = listener.accept()  # the command is connecting
+        with conn:
+            proc.send_signal(signal.SIGINT)
+            started = time.monotonic()
+            _, err = proc.communicate(timeout=30)
+            elapsed = time.monotonic() - started
+    assert proc.returncode == 130, err
+    assert "while connecting to RAY_ADDRESS" in err and "Traceback" not in err and elapsed < 2
