@@ -14,6 +14,7 @@ first: Python leaves sys.stderr None then, and the next file opened would take d
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import signal
 import sys
@@ -32,12 +33,22 @@ def _exit_now(signum: int, frame) -> None:  # noqa: ARG001
     os._exit(_exiting[0] if _exiting else 128 + signum)
 
 
-def _ignore_signals() -> None:
-    """The last atexit callback: past it the interpreter only tears down, resetting Python
+def _last_at_exit() -> None:
+    """The last atexit callback (every other one has run): end the process with its exit
+    code now. Past this point the interpreter only tears down: it resets Python signal
     handlers to the default (a signal would then kill the process, -SIG instead of the
-    exit code); nothing left can hang, so a late signal is ignored."""
+    code), and its garbage collections over torch's and Ray's objects take seconds that a
+    Ctrl-C would wait for; every file the command wrote is closed already."""
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, signal.SIG_IGN)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(_exiting[0] if _exiting else 1)
+
+
+def _code(exc: SystemExit) -> int:
+    return 0 if exc.code is None else exc.code if isinstance(exc.code, int) else 1
 
 
 def reopen_closed_streams() -> None:
@@ -59,13 +70,20 @@ def reopen_closed_streams() -> None:
 def main() -> None:
     signal.signal(signal.SIGTERM, _exit)
     signal.signal(signal.SIGINT, _exit)
-    atexit.register(_ignore_signals)  # first registered, last run
+    atexit.register(_last_at_exit)  # first registered, last run
     reopen_closed_streams()
+    code = 1  # an exception's traceback
     try:
         from cpreplicate.cli import app
 
         app()
+        code = 0
+    except SystemExit as exc:
+        code = _code(exc)
+        raise
     finally:
+        if not _exiting:
+            _exiting.append(code)
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, _exit_now)
 

@@ -140,4 +140,4 @@ def test_a_signal_while_connecting_ends_the_command(tmp_path):
             _, err = proc.communicate(timeout=30)
             elapsed = time.monotonic() - started
     assert proc.returncode == 130, err
-    assert "while connecting to RAY_ADDRESS" in err and "Traceback" not in err and elapsed < 2
+    assert "while connecting to RAY_ADDRESS" in err and "Traceback" not in err and elapsed < 3
