@@ -4,10 +4,13 @@ OSError."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import json
 import os
+import resource
+import signal
 import stat
 import subprocess
 import sys
@@ -37,6 +40,22 @@ def run(*args: str):
 
 def _tree(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@contextlib.contextmanager
+def _within(seconds: int):
+    """A TimeoutError instead of a hang (a blocking open() of a FIFO)."""
+
+    def late(signum, frame):
+        raise TimeoutError(f"still blocked after {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, late)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
 
 
 def _no_progress(prog) -> None:
@@ -96,10 +115,17 @@ def test_the_working_directory_a_repository_root_a_mount_point_or_a_symlink_is_r
 
 
 def test_leader_sensitivity_and_figures_refuse_a_foreign_directory(tmp_path, monkeypatch):
+    from cpreplicate import leader as L
+    from cpreplicate import sensitivity as SE
     from cpreplicate.config import Params
     from cpreplicate.leader import run_leader
     from cpreplicate.sensitivity import run_study
 
+    def work(*args, **kwargs):
+        raise AssertionError("the stage began its work before refusing its output")
+
+    monkeypatch.setattr(L, "run_jobs", work)
+    monkeypatch.setattr(SE, "run_pilot", work)
     monkeypatch.chdir(tmp_path)
     Path("data/train").mkdir(parents=True)
     Path("data/notes.txt").write_text("mine\n")
@@ -168,11 +194,17 @@ def test_a_fifo_at_the_checkpoint_path_is_refused_at_once(tmp_path):
     assert time.monotonic() - started < 60
 
 
+def _memory_bound() -> None:  # a child that reads without bound fails instead of taking the machine
+    resource.setrlimit(resource.RLIMIT_AS, (8 << 30, 8 << 30))
+
+
 def test_a_checkpoint_symlink_to_dev_zero_or_an_oversized_one_is_refused(tmp_path, monkeypatch):
     ckpt = R.checkpoint_path(tmp_path / "run")
     ckpt.symlink_to("/dev/zero")
-    with pytest.raises(BadInput, match=r"\.run\.ckpt is corrupt \(unreadable: a symbolic link"):
-        R.train(0.9, [0], P, tmp_path / "run", progress=_no_progress)
+    proc = subprocess.run([CLI, "train", "--gamma", "0.9", "--seed", "0", *QUICK, "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=120, preexec_fn=_memory_bound)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert ".run.ckpt is corrupt (unreadable: a symbolic link" in proc.stderr
     ckpt.unlink()
     ckpt.write_bytes(R.CHECKPOINT_MAGIC + b"0" * 2000)
     monkeypatch.setattr(R, "CHECKPOINT_LIMIT", 1000)
@@ -255,7 +287,7 @@ def test_an_edited_kept_leader_run_is_refused(tmp_path):
         kept_result(work, job)
     path.unlink()
     os.mkfifo(path)  # a FIFO there neither hangs nor is reused
-    with pytest.raises(BadInput, match=rf"{path}: not a finished leader run"):
+    with pytest.raises(BadInput, match=rf"{path}: not a finished leader run"), _within(10):
         kept_result(work, job)
 
 
