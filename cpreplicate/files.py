@@ -285,13 +285,14 @@ class Kind:
     markers: tuple[tuple[str, str], ...]
 
 
-TRAIN_RUN = Kind("a training run (summary.json)", (("summary.json", "gamma"),))
+# a training run's summary holds its params (a leader summary has gamma too, but no params)
+TRAIN_RUN = Kind("a training run (summary.json)", (("summary.json", "params"),))
 BASELINE_RUN = Kind("a baseline run (metrics.json)", (("metrics.json", "controller"),))
 LEADER_RUN = Kind("a leader stage's output (CONFIG/summary.json)", (("*/summary.json", "algorithm"),))
 SENSITIVITY_RUN = Kind("a sensitivity study (pilot.json, evals.json, scores.json, runs/)",
                        (("scores.json", "resamples"), ("pilot.json", "chosen"), ("evals.json", "cells"),
-                        ("runs/*/gamma-*/summary.json", "gamma")))
-STUDY_RUNS = Kind("a sensitivity study's runs (CELL/gamma-G/summary.json)", (("*/gamma-*/summary.json", "gamma"),))
+                        ("runs/*/gamma-*/summary.json", "params")))
+STUDY_RUNS = Kind("a sensitivity study's runs (CELL/gamma-G/summary.json)", (("*/gamma-*/summary.json", "params"),))
 FIGURES = Kind("a figures directory (manifest.json)", (("manifest.json", "not_rendered"),))
 MARKER_LIMIT = 64 << 20  # bytes of a marker file read to find its key
 _MARKER_FILES = 16  # marker files tried per pattern

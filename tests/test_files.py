@@ -81,6 +81,11 @@ def test_a_parent_of_other_outputs_is_refused(tmp_path, monkeypatch):
     assert_usage_error(run("train", "--gamma", "0.5", "--seed", "0", *QUICK, "--out", "data/train"),
                        "--out data/train", "a training run (summary.json)")
     assert_usage_error(run("baseline", "--controller", "lqr", "--trials", "2", "--out", "data"), "--out data")
+    Path("data/leader/ppo").mkdir(parents=True)  # another stage's output: its summary has no train params
+    Path("data/leader/ppo/summary.json").write_text('{"algorithm": "ppo", "gamma": 0.99}\n')
+    before = _tree(tmp_path)
+    assert_usage_error(run("train", "--gamma", "0.5", "--seed", "0", *QUICK, "--out", "data/leader/ppo"),
+                       "--out data/leader/ppo", "holds files that are not a training run")
     assert _tree(tmp_path) == before
 
 
@@ -99,7 +104,7 @@ def test_the_working_directory_a_repository_root_a_mount_point_or_a_symlink_is_r
     monkeypatch.chdir(tmp_path)
     if where == "repo":
         (tmp_path / "repo" / ".git").mkdir(parents=True)
-        (tmp_path / "repo" / "summary.json").write_text('{"gamma": 1.0}\n')  # even with a marker
+        (tmp_path / "repo" / "summary.json").write_text('{"params": {}}\n')  # even with a marker
     elif where == "mount":
         if not os.path.ismount("/dev/shm"):
             pytest.skip("no /dev/shm mount here")
@@ -107,7 +112,7 @@ def test_the_working_directory_a_repository_root_a_mount_point_or_a_symlink_is_r
     elif where == "link":
         (tmp_path / "target").mkdir()
         (tmp_path / "link").symlink_to("target")
-    Path("summary.json").write_text('{"gamma": 1.0}\n')
+    Path("summary.json").write_text('{"params": {}}\n')
     before = _tree(tmp_path)
     why = {".": "working directory", "repo": "repository root", "/dev/shm": "mount point", "link": "symlink"}[where]
     assert_usage_error(run("train", "--gamma", "0.9", "--seed", "0", *QUICK, "--out", where), f"--out {where}", why)
