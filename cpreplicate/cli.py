@@ -448,6 +448,21 @@ def sensitivity(
 
 
 # ------------------------------------------------------------------------ figures/report
+@contextlib.contextmanager
+def _removed_if_left_empty(out_dir: Path) -> Iterator[None]:
+    """A directory the block was to create is not left behind empty when it fails."""
+    import os
+
+    existed = os.path.lexists(out_dir)
+    try:
+        yield
+    except BaseException:
+        if not existed:
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()  # only if empty
+        raise
+
+
 @app.command()
 @handles_bad_input
 @with_params_options(FiguresParams)
@@ -464,7 +479,7 @@ def figures(
     check_output_dir(out_dir, "--out-dir", kind=FIGURES)  # writes only into a figures directory
     from cpreplicate.figures import render_figures
 
-    with output_lock(out_dir, "--out-dir"):
+    with output_lock(out_dir, "--out-dir"), _removed_if_left_empty(out_dir):
         paths = render_figures(data_dir=data_dir, out_dir=out_dir, window=p.figures.window, gammas=list(p.train.gammas))
     typer.echo(f"wrote {len(paths)} figure files to {out_dir}")
 

@@ -309,3 +309,20 @@ def test_enospc_names_the_path(tmp_path, monkeypatch):
     assert line.startswith(f"Error: {tmp_path}/") and line.endswith(": No space left on device"), line
     assert "output:" not in line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_figures_run_leaves_no_empty_out_dir(make_data, tmp_path, monkeypatch):
+    from cpreplicate import figures as FG
+
+    data = make_data()
+    monkeypatch.chdir(tmp_path)
+    Path("params.yaml").write_text("train:\n  gammas: [1.0, 0.5, 0.1]\n")
+
+    def full(path, data):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(FG, "write_bytes_atomic", full)
+    r = run("figures", "--data-dir", str(data), "--out-dir", str(tmp_path / "figs"))
+    assert r.exit_code == 1 and "No space left on device" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "params.yaml"]  # no figs/, no lock
