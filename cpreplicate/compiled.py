@@ -129,24 +129,36 @@ def transpose_w1(row, w1t):  # pragma: no cover - compiled
 
 
 @_jit
-def forward(w1t, row, o0, o1, o2, o3, drop, pre, h, acc):  # pragma: no cover - compiled
-    """One learner's logit gap z_1 - z_0 at observation (o0..o3), in the parameters'
-    dtype: pre_j = ((((b1_j + w1_j0 o0) + w1_j1 o1) + w1_j2 o2) + w1_j3 o3), h = ReLU(pre)
-    (times the dropout scale `drop`, a (128,) row, when it is not empty), and
-    z_a = b2_a + the LANES partial sums of w2_aj h_j. `row` is the learner's flat row and
-    w1t its W1 transposed (`transpose_w1`); pre, h (128,) and acc (2, LANES) are scratch."""
-    hidden = pre.shape[0]
-    for j in range(hidden):
+def hidden_layer(w1t, row, o0, o1, o2, o3, drop, pre, h):  # pragma: no cover - compiled
+    """One learner's hidden layer at observation (o0..o3), in the parameters' dtype:
+    pre_j = ((((b1_j + w1_j0 o0) + w1_j1 o1) + w1_j2 o2) + w1_j3 o3) and h = ReLU(pre),
+    times the dropout scale `drop` (a (128,) row) when it is not empty. `row` is the
+    learner's flat row and w1t its W1 transposed (`transpose_w1`)."""
+    for j in range(pre.shape[0]):
         z = row[B1 + j]
         z += w1t[0, j] * o0
         z += w1t[1, j] * o1
         z += w1t[2, j] * o2
         z += w1t[3, j] * o3
         pre[j] = z
-        h[j] = z if z > 0 else 0.0  # stored in h's dtype: an exact +0
+    relu(pre, drop, h)
+
+
+@_jit
+def relu(pre, drop, h):  # pragma: no cover - compiled
+    """h = ReLU(pre) (times the dropout scale when `drop` is not empty)."""
+    for j in range(pre.shape[0]):
+        h[j] = pre[j] if pre[j] > 0 else 0.0  # stored in h's dtype: an exact +0
     if drop.shape[0] > 0:
-        for j in range(hidden):
+        for j in range(pre.shape[0]):
             h[j] *= drop[j]
+
+
+@_jit
+def output_gap(row, h, acc):  # pragma: no cover - compiled
+    """z_1 - z_0 with z_a = b2_a + the LANES partial sums of w2_aj h_j (acc (2, LANES) is
+    scratch)."""
+    hidden = h.shape[0]
     acc[:, :] = 0
     for j0 in range(0, hidden, LANES):
         for lane in range(LANES):
@@ -157,12 +169,27 @@ def forward(w1t, row, o0, o1, o2, o3, drop, pre, h, acc):  # pragma: no cover - 
     return z1 - z0
 
 
+@_jit
+def activations(rows, obs, lengths, drop, pre, gaps):  # pragma: no cover - compiled
+    """The forward pass over every learner's real steps: pre-activations pre (N, T, 128)
+    and logit gaps (N, T), as the rollout records them while it plays."""
+    dt = rows.dtype
+    w1t, h, acc = np.empty((4, HIDDEN), dtype=dt), np.empty(HIDDEN, dtype=dt), np.empty((2, LANES), dtype=dt)
+    for n in range(rows.shape[0]):
+        transpose_w1(rows[n], w1t)
+        for t in range(lengths[n]):
+            d = drop[n, t] if drop.shape[0] > 0 else h[:0]  # h[:0]: no dropout
+            hidden_layer(w1t, rows[n], obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3], d, pre[n, t], h)
+            gaps[n, t] = output_gap(rows[n], h, acc)
+
+
 # --------------------------------------------------------------------------------------
 # The gradient of minus Eq. 23, by Algorithm 1's backward pass
 # --------------------------------------------------------------------------------------
 @_jit
-def gradient_rows(rows, obs, actions, returns, lengths, drop, grad):  # pragma: no cover - compiled
-    """Per learner n, over its real steps t < lengths[n] in order: the loss
+def gradient_rows(rows, pre, gaps, obs, actions, returns, lengths, drop, grad):  # pragma: no cover - compiled
+    """Per learner n, over its real steps t < lengths[n] in order, from the forward pass's
+    pre-activations and gaps (`activations`, or the rollout's): the loss
     l_t = -G_t log pi(a_t | s_t) has dl/dz_1 = G_t (pi(1|s_t) - [a_t = 1]) = -dl/dz_0
     (softmax of two logits is the logistic of their gap); back through W2, ReLU'(pre) and
     the dropout scale to W1. Each gradient entry is a sum over t, added step after step
@@ -170,19 +197,19 @@ def gradient_rows(rows, obs, actions, returns, lengths, drop, grad):  # pragma: 
     n_learners = rows.shape[0]
     hidden = HIDDEN
     dt = rows.dtype
-    w1t, gw1t = np.empty((4, hidden), dtype=dt), np.empty((4, hidden), dtype=dt)
-    pre, h, acc = np.empty(hidden, dtype=dt), np.empty(hidden, dtype=dt), np.empty((2, LANES), dtype=dt)
+    gw1t, h = np.empty((4, hidden), dtype=dt), np.empty(hidden, dtype=dt)
     scalar = np.zeros(2, dtype=dt)  # [0]: a typed zero; [1]: the logistic rounded to dt
     zero = scalar[0]
     grad[:, :] = 0
     for n in range(n_learners):
         row, g_row = rows[n], grad[n]
-        transpose_w1(row, w1t)
         gw1t[:, :] = 0
         for t in range(lengths[n]):
             o0, o1, o2, o3 = obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3]
             d = drop[n, t] if drop.shape[0] > 0 else h[:0]  # h[:0]: no dropout
-            gap = forward(w1t, row, o0, o1, o2, o3, d, pre, h, acc)
+            p = pre[n, t]
+            relu(p, d, h)
+            gap = gaps[n, t]
             g = returns[n, t]
             if actions[n, t] == 1:
                 scalar[1] = sigmoid(-gap)  # 1 - pi(1|s) = pi(0|s)
@@ -200,7 +227,7 @@ def gradient_rows(rows, obs, actions, returns, lengths, drop, grad):  # pragma: 
                 back = d0 * row[W2 + j] + d1 * row[W2 + hidden + j]
                 if d.shape[0] > 0:
                     back *= d[j]
-                back = back if pre[j] > 0 else zero  # ReLU'(pre): 0 at 0, as torch's
+                back = back if p[j] > 0 else zero  # ReLU'(pre): 0 at 0, as torch's
                 g_row[B1 + j] += back
                 gw1t[0, j] += back * o0
                 gw1t[1, j] += back * o1
@@ -211,22 +238,28 @@ def gradient_rows(rows, obs, actions, returns, lengths, drop, grad):  # pragma: 
                 g_row[W1 + 4 * j + k] = gw1t[k, j]
 
 
+def gradient_of(rows: np.ndarray, obs, actions, returns, lengths, drop=None, pre=None, gaps=None) -> np.ndarray:
+    """d(-Eq. 23)/d(rows) (N, ROW) of flat parameter rows, from the rollout's activations
+    (pre, gaps) when given, else by running the forward pass first."""
+    dt = rows.dtype
+    c = np.ascontiguousarray
+    obs, actions, returns, lengths = c(obs, dtype=dt), c(actions, dtype=np.int64), c(returns, dtype=dt), c(lengths, dtype=np.int64)
+    drop = np.zeros((0, 0, 0), dt) if drop is None else c(drop, dtype=dt)
+    if pre is None or gaps is None:
+        pre, gaps = np.empty((*obs.shape[:2], HIDDEN), dtype=dt), np.empty(obs.shape[:2], dtype=dt)
+        activations(rows, obs, lengths, drop, pre, gaps)
+    grad = np.empty_like(rows)
+    gradient_rows(rows, pre, gaps, obs, actions, returns, lengths, drop, grad)
+    return grad
+
+
 def gradient(params: dict, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray, lengths: np.ndarray,
              drop: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """d(-Eq. 23)/d(params) of every learner: params by state_dict key with a leading learner
     axis N (float32 or float64), obs (N, T, 4), actions (N, T), returns (N, T) G_t, lengths
     (N,) real steps, drop (N, T, 128) dropout scale or None. Grads have the params' keys,
     shapes and dtype. Steps at or past a learner's length are never read."""
-    rows = rows_of(params, N_PARAMS)
-    grad = np.empty_like(rows)
-    gradient_rows(rows, *_step_inputs(rows.dtype, obs, actions, returns, lengths, drop), grad)
-    return params_of(grad)
-
-
-def _step_inputs(dt, obs, actions, returns, lengths, drop) -> tuple:
-    c = np.ascontiguousarray
-    return (c(obs, dtype=dt), c(actions, dtype=np.int64), c(returns, dtype=dt), c(lengths, dtype=np.int64),
-            np.zeros((0, 0, 0), dt) if drop is None else c(drop, dtype=dt))
+    return params_of(gradient_of(rows_of(params, N_PARAMS), obs, actions, returns, lengths, drop))
 
 
 # --------------------------------------------------------------------------------------

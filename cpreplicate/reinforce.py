@@ -202,6 +202,10 @@ class Episodes:
     # (N, 200) float64: step t took action 1 iff uniforms[n, t] < P(a=1); kept so a test
     # can check the compiled policy against the differentiated one (not needed to learn)
     uniforms: np.ndarray | None = None
+    # the forward pass as the rollout played it (policy dtype): pre-activations (N, 200, 128)
+    # and logit gaps (N, 200), real steps only; the compiled gradient starts from them
+    pre: np.ndarray | None = None
+    gaps: np.ndarray | None = None
 
     def select(self, which: np.ndarray | slice, t: int) -> "Episodes":
         """Learners `which`, steps 0..t-1 only (t >= their lengths loses nothing)."""
@@ -214,16 +218,18 @@ _accelerations = numba.njit(cache=True)(physics.accelerations)
 
 
 @numba.njit(cache=True, nogil=True)
-def _play(rows, state0, uniforms, drop, obs, actions, lengths):  # pragma: no cover - compiled
+def _play(rows, state0, uniforms, drop, obs, actions, lengths, pre, gaps):  # pragma: no cover - compiled
     """Compiled body of `rollout`: learner by learner, step by step, one CartPole-v0 episode.
 
     The physics is `physics.accelerations` itself (compiled) and gymnasium's Euler step,
     operation for operation (libm cos/sin, no fused multiply-adds: numba's default is strict
     IEEE arithmetic), so episodes stay bit-identical to gymnasium's. The policy is
-    `compiled.forward`, the one the compiled gradient differentiates, in the parameters'
-    dtype with sums in a fixed order; action 1 iff u < P(a=1) = logistic(gap)."""
+    `compiled.hidden_layer` and `output_gap`, the forward pass the compiled gradient
+    differentiates, in the parameters' dtype with sums in a fixed order; action 1 iff
+    u < P(a=1) = logistic(gap). Every step's pre-activations and gap are kept for the
+    compiled gradient."""
     n_learners, hidden, dt = rows.shape[0], compiled.HIDDEN, rows.dtype
-    w1t, pre, h = np.empty((4, hidden), dtype=dt), np.empty(hidden, dtype=dt), np.empty(hidden, dtype=dt)
+    w1t, h = np.empty((4, hidden), dtype=dt), np.empty(hidden, dtype=dt)
     acc = np.empty((2, compiled.LANES), dtype=dt)
     for n in range(n_learners):
         compiled.transpose_w1(rows[n], w1t)
@@ -232,7 +238,9 @@ def _play(rows, state0, uniforms, drop, obs, actions, lengths):  # pragma: no co
             # gymnasium hands the agent float32 observations of its float64 state
             obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3] = x, x_dot, theta, theta_dot
             d = drop[n, t] if drop.shape[0] > 0 else h[:0]  # h[:0]: no dropout
-            gap = compiled.forward(w1t, rows[n], obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3], d, pre, h, acc)
+            compiled.hidden_layer(w1t, rows[n], obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3], d, pre[n, t], h)
+            gap = compiled.output_gap(rows[n], h, acc)
+            gaps[n, t] = gap
             a = uniforms[n, t] < compiled.sigmoid(gap)
             actions[n, t] = a
             force = physics.FORCE_MAG if a else -physics.FORCE_MAG
@@ -261,9 +269,11 @@ def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.
     obs = np.zeros((n, MAX_STEPS, 4), dtype=np.float32)
     actions = np.zeros((n, MAX_STEPS), dtype=np.int64)
     lengths = np.zeros(n, dtype=np.int64)
-    _play(np.ascontiguousarray(rows), state0, u, drop, obs, actions, lengths)
+    rows = np.ascontiguousarray(rows)
+    pre, gaps = np.empty((n, MAX_STEPS, HIDDEN), dtype=rows.dtype), np.empty((n, MAX_STEPS), dtype=rows.dtype)
+    _play(rows, state0, u, drop, obs, actions, lengths, pre, gaps)
     mask = np.arange(MAX_STEPS) < lengths[:, None]
-    return Episodes(obs.astype(dtype), actions, mask, drop if dropout > 0 else None, lengths, u)
+    return Episodes(obs.astype(dtype), actions, mask, drop if dropout > 0 else None, lengths, u, pre, gaps)
 
 
 # --------------------------------------------------------------------------------------
@@ -322,9 +332,9 @@ def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np
     (PAD_LENGTHS)."""
     if backend == "compiled":
         np_rows = np.ascontiguousarray(rows.detach().numpy())
-        grad = np.empty_like(np_rows)
-        compiled.gradient_rows(np_rows, *compiled._step_inputs(np_rows.dtype, ep.obs, ep.actions, returns, ep.lengths, ep.drop), grad)
-        return torch.from_numpy(grad)
+        same = ep.pre is not None and ep.pre.dtype == np_rows.dtype  # the rollout's forward pass, of these rows
+        return torch.from_numpy(compiled.gradient_of(np_rows, ep.obs, ep.actions, returns, ep.lengths, ep.drop,
+                                                     ep.pre if same else None, ep.gaps if same else None))
     bucket = np.searchsorted(PAD_LENGTHS, ep.lengths)  # the shortest padded length >= each episode
     buckets = np.unique(bucket)
     if len(buckets) == 1:  # one group: no gather/scatter

@@ -185,7 +185,7 @@ def test_kernels_contain_no_fused_multiply_add(tmp_path):
         E.compiled_returns({k: v.astype(np.float64) for k, v in init_params(1, 0).items()}, [0], 2, "sample", 0)
         R.episode_returns(np.ones((2, 5), bool), 0.9, True, True)
         n = 0
-        for f in (compiled.gradient_rows, compiled.returns_into, compiled._adam, compiled._sgd, R._play, E._play_trials):
+        for f in (compiled.gradient_rows, compiled.activations, compiled.returns_into, compiled._adam, compiled._sgd, R._play, E._play_trials):
             for asm in f.inspect_asm().values():
                 n += 1
                 fused = re.findall(r"\\bv?f(?:n)?m(?:add|sub)\\w*", asm)
@@ -195,4 +195,4 @@ def test_kernels_contain_no_fused_multiply_add(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert int(done.stdout.split()[-1]) >= 10  # every kernel, both dtypes where it has two, was inspected
+    assert int(done.stdout.split()[-1]) >= 12  # every kernel, both dtypes where it has two, was inspected
