@@ -26,7 +26,14 @@ each on the first `n_seeds` of REINFORCE's seeds (train.seeds). Per run:
   greedy only, acting as SB3 does with deterministic=True (DQN: argmax of Q, ties to
   action 0; PPO: the likelier action);
 * wall time: the run's own (each run alone in a worker process, `workers` of them side by
-  side), and at the end of every episode (wall.csv), for a learning curve on a time axis.
+  side), and at the end of every episode (wall.csv), for a learning curve on a time axis;
+* arithmetic: every run's torch loads with `ARITHMETIC` in its environment (ATen's scalar
+  `default` kernels instead of the CPU's AVX2/AVX-512 ones, MKL's conditional numerical
+  reproducibility in COMPATIBLE mode), so its curve, evaluation and summary do not depend on
+  which of its vector instructions this CPU has (benchmarks/leader_dispatch.py measures it,
+  tests/test_leader_dispatch.py checks it). A process whose torch is already loaded
+  otherwise cannot be switched, so the runs then go to spawned workers even with
+  `workers` 1 (`run_jobs`); summary.json records the setting (`arithmetic`).
 
 For the time comparison on equal terms, the paper-style REINFORCE loop
 (`reference.reference_until_solved`: per step a torch forward and a gymnasium step, as the
@@ -81,6 +88,9 @@ SOURCE = {
                 "returns, gamma 1, lr = train.lr), run to Gym's rule"),
 }
 THREADS = 1
+# Environment of every run's process, read when torch (ATen's kernel dispatch, MKL) loads:
+# the same arithmetic whatever the CPU's vector units (issue 18, item 6).
+ARITHMETIC = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "COMPATIBLE"}
 STOP_SUM = GYM_WINDOW * SOLVE_THRESHOLD  # Gym's rule as REINFORCE's Learner.record applies it
 
 
@@ -106,6 +116,35 @@ class RunResult:
     train_seconds: float
     eval_returns: list[int]
     eval_seconds: float
+
+
+def arithmetic_pinned() -> bool:
+    """Whether torch in this process runs (or, not loaded yet, will run) with ARITHMETIC:
+    the variables are in the environment and a loaded torch took ATen's default kernels.
+    (MKL reads MKL_CBWR at its first call; it is set before torch loads, so before that.)"""
+    import sys
+
+    if any(os.environ.get(k) != v for k, v in ARITHMETIC.items()):
+        return False
+    torch = sys.modules.get("torch")
+    return torch is None or torch.backends.cpu.get_cpu_capability() == "DEFAULT"
+
+
+def pin_arithmetic() -> None:
+    """Put ARITHMETIC into this process's environment before torch loads (a worker's first
+    step); BadInput when torch is already loaded with other kernels, which nothing can
+    switch any more."""
+    import sys
+
+    if "torch" in sys.modules and not arithmetic_pinned():
+        raise BadInput("torch is already loaded with this CPU's kernels; a leader run needs "
+                       f"{' '.join(f'{k}={v}' for k, v in ARITHMETIC.items())} before torch loads")
+    os.environ.update(ARITHMETIC)
+
+
+def arithmetic_record() -> dict[str, str]:
+    """summary.json's `arithmetic`: the variables every run's torch loaded with."""
+    return dict(ARITHMETIC)
 
 
 def _quiet() -> None:
@@ -191,7 +230,8 @@ class _Abandoned(Exception):
 
 def run_job(job: Job, should_stop: Callable[[], bool] = lambda: False) -> RunResult:
     """One run (in a worker process, or in this one). `should_stop` is polled every step
-    of an SB3 run (in this process only: workers ignore signals and are killed)."""
+    of an SB3 run (in this process only: workers ignore signals and are killed). The
+    stage's runs go through `run_jobs`, which runs them only where `arithmetic_pinned()`."""
     import torch
 
     torch.set_num_threads(THREADS)
@@ -300,7 +340,7 @@ def build_outputs(config: str, jobs: list[Job], results: list[RunResult], worker
         "config": config, "algorithm": ALGORITHM[config], "env_id": ENV_ID, "gamma": float(hyper["gamma"]),
         "hyperparameters": hyper, "source": SOURCE[config],
         "budget": hyper["total_timesteps"] if sb3 else hyper["max_episodes"], "budget_unit": "steps" if sb3 else "episodes",
-        "versions": versions(), "threads": THREADS,
+        "versions": versions(), "threads": THREADS, "arithmetic": arithmetic_record(),
         "seeds": {str(r.seed): _seed_summary(r.steps, r.stopped) for r in results},
     }
     timing = {"per_seed": {str(r.seed): {"train_seconds": r.train_seconds, "eval_seconds": r.eval_seconds} for r in results},
@@ -332,9 +372,12 @@ class LeaderInterrupted(StageInterrupted):
 def _init_worker(driver: int) -> None:
     """Worker initializer. Ctrl-C reaches the whole process group, but only the driver
     decides (it kills the workers), so no run dies inside torch or SB3 on its own; and a
-    worker dies with a killed driver instead of training on as an orphan."""
+    worker dies with a killed driver instead of training on as an orphan. The worker was
+    started with ARITHMETIC in its environment (`_spawn_env`); pin_arithmetic checks that
+    its torch, if something already loaded it, took it."""
     import signal
 
+    pin_arithmetic()
     die_with_parent(driver)
     for sig in SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
@@ -348,14 +391,37 @@ def _kill_workers(pool: cf.ProcessPoolExecutor) -> None:
     pool.shutdown(wait=True, cancel_futures=True)
 
 
+class _spawn_env:
+    """ARITHMETIC in os.environ while the pool starts its workers (a spawned process gets
+    the environment of the moment it starts, and reads it before any import), and the
+    caller's environment back afterwards. ProcessPoolExecutor starts its spawned workers
+    in submit(), so every submit happens inside."""
+
+    def __enter__(self) -> None:
+        self.saved = {k: os.environ.get(k) for k in ARITHMETIC}
+        os.environ.update(ARITHMETIC)
+
+    def __exit__(self, *exc) -> None:
+        for k, v in self.saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, int], None] | None = None,
              interrupt: InterruptFlag | None = None) -> list[RunResult]:
-    """Every job, `workers` at a time in spawned processes (1: in this process); results in
+    """Every job, `workers` at a time in spawned processes started with ARITHMETIC; in this
+    process instead when one worker would do (workers 1, or one job) and this process's
+    torch runs with ARITHMETIC already (`arithmetic_pinned`), else in one spawned worker,
+    so that a run's arithmetic never depends on how this process loaded torch. Results in
     job order, whatever order they finish in. `progress(result, done, total)` as each ends.
     When `interrupt` is raised the unfinished runs are abandoned (_Abandoned)."""
     report = progress or (lambda r, i, n: None)
     stopped = (lambda: interrupt.raised) if interrupt is not None else (lambda: False)
-    if workers == 1 or len(jobs) == 1:
+    if not jobs:
+        return []
+    if (workers == 1 or len(jobs) == 1) and arithmetic_pinned():
         out = []
         for j in jobs:
             if stopped():
@@ -366,7 +432,8 @@ def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, 
     ctx = multiprocessing.get_context("spawn")
     pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker,
                                initargs=(os.getpid(),))
-    futures = [pool.submit(run_job, j) for j in jobs]
+    with _spawn_env():
+        futures = [pool.submit(run_job, j) for j in jobs]
     try:
         pending, done = set(futures), 0
         while pending:

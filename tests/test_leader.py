@@ -232,8 +232,7 @@ RESUMED_SAME = (F.SUMMARY_NAME, F.CURVES_NAME, F.EVAL_NAME)  # timing.json and w
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_interrupted_stage_keeps_finished_runs_and_resumes_to_the_same_files(workers, stage, tmp_path, monkeypatch):
-    import cpreplicate.leader as L
+def test_interrupted_stage_keeps_finished_runs_and_resumes_to_the_same_files(workers, stage, tmp_path):
     from cpreplicate.files import work_dir
     from cpreplicate.leader import LeaderInterrupted
 
@@ -246,10 +245,8 @@ def test_interrupted_stage_keeps_finished_runs_and_resumes_to_the_same_files(wor
     kept = sorted(p.name for p in work_dir(out).iterdir())
     assert len(kept) == exc.value.kept >= 2
 
-    calls = []
-    monkeypatch.setattr(L, "run_job", lambda job, *a: calls.append((job.config, job.seed)) or real(job, *a))
-    real = run_job
-    run_leader(tiny_params(workers=1), out)
+    calls = []  # the runs made (a worker's run_job cannot be patched from here: progress counts them)
+    run_leader(tiny_params(workers=1), out, progress=lambda r, done, total: calls.append((r.config, r.seed)))
     assert len(calls) == 7 - len(kept)  # 2 seeds x 3 configs + 1 reference seed; the kept ones not rerun
     assert not work_dir(out).exists()
     for config in ("leaderboard", "zoo", "ppo"):
@@ -274,15 +271,13 @@ def test_kept_run_of_other_settings_is_rerun_and_a_damaged_one_is_refused(tmp_pa
         kept_result(work, jobs[0])
 
 
-def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path, monkeypatch):
+def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path):
     """The real thing: SIGINT to the CLI while two spawned workers train."""
     import signal
     import subprocess
     import sys
 
     import yaml
-
-    import cpreplicate.leader as L
 
     p = tiny_params(workers=2)
     p = p.model_copy(update={"leader": p.leader.model_copy(update={
@@ -302,11 +297,9 @@ def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path
         ln for ln in err.splitlines() if "interrupted by signal 2" in ln and "Run the same command again" in ln]
     kept = list((tmp_path / "data" / ".leader.ckpt").iterdir())
     assert not out.exists() and kept
-    # the same stage resumes (here in this process, to spare a second start-up of two workers)
+    # the same stage resumes (in one worker, to spare a second start-up of two)
     calls = []
-    monkeypatch.setattr(L, "run_job", lambda job, *a: calls.append(job) or real(job, *a))
-    real = run_job
-    run_leader(p, out, workers=1)
+    run_leader(p, out, workers=1, progress=lambda r, done, total: calls.append(r))
     assert len(calls) == 7 - len(kept)
     assert (out / "leaderboard" / F.SUMMARY_NAME).exists() and not (tmp_path / "data" / ".leader.ckpt").exists()
 
