@@ -21,7 +21,11 @@ episodes, seed 0, 20 evaluation trials:
   (this CPU takes the AVX2 kernels anyway; nothing here is compiled by numba);
 - pinned: every variant (the nine below) gives the same curves, evaluations and parameters.
   MKL_VERBOSE shows every MKL call (SGEMM; SGEQRF/SORGQR of PPO's orthogonal init) in
-  CNR:COMPATIBLE mode, and ONEDNN_VERBOSE shows no oneDNN call at all.
+  CNR:COMPATIBLE mode, and ONEDNN_VERBOSE shows no oneDNN call at all;
+- --timing (2 rounds, load average about 2.5; CPU time per step, best round): reference
+  1.0138 / 0.8433 ms = 1.20x, leaderboard 1.18x, zoo 1.70x (1.32x and 1.99x by round),
+  ppo 1.17x; wall-time ratios agree (1.22x, 1.19x, 1.82x, 1.18x). An earlier run at a load
+  average of 7-9 gave wall ratios from 0.19x to 3.1x: on a busy machine use CPU time.
 """
 
 from __future__ import annotations
