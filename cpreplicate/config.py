@@ -15,7 +15,6 @@ from collections import Counter
 from pathlib import Path
 from typing import Annotated, Collection, Iterable, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cpreplicate.errors import BadInput
@@ -439,28 +438,74 @@ def _first_error(err: ValidationError, prefix: str, options: Collection[str] = (
     if e["type"] == "extra_forbidden":
         return f"{prefix}unknown key '{key}'"
     where = "--" + key.replace("_", "-") if e["loc"] and e["loc"][0] in options else f"{prefix}{key}"
-    return f"{where}: {e['msg'].removeprefix('Value error, ')} (got {e.get('input')!r})"
+    return f"{where}: {e['msg'].removeprefix('Value error, ')} (got {_quote(e.get('input'))})"
 
 
-class _Yaml12Loader(yaml.SafeLoader):
-    """PyYAML reads YAML 1.1, where `1e-3` is a string; DVC (`dvc exp run -S train.lr=1e-3`)
-    and YAML 1.2 write such floats without a dot. Read them as floats, as DVC does."""
+# params files are read as DVC reads them (ruamel.yaml's safe loader, YAML 1.2), so the
+# value a stage runs with is the value `dvc params diff` and `dvc exp run -S` see: `010` is
+# 10, `1:30` and `off` are strings, `1e-3` is a float. Before anything is built the file is
+# scanned as a stream of events, which bounds what a small file can make the loader do:
+# no aliases (a 409-byte "billion laughs" expands to gigabytes), bounded nesting (the
+# composer recurses) and bounded scalars (a 5,000-digit integer is no parameter).
+MAX_PARAMS_BYTES = 1 << 20
+MAX_YAML_DEPTH = 32
+MAX_SCALAR_CHARS = 1_000
+MAX_YAML_NODES = 100_000
+QUOTE_CHARS = 200  # what an error message quotes of the input, at most
 
 
-_Yaml12Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
+def _quote(value: object) -> str:
+    """repr(value), cut to QUOTE_CHARS characters: a message is one readable line."""
+    text = repr(value)
+    return text if len(text) <= QUOTE_CHARS else text[: QUOTE_CHARS - 3] + "..."
+
+
+def _yaml():
+    from ruamel.yaml import YAML
+
+    y = YAML(typ="safe", pure=True)  # pure: the event scan below uses the same parser
+    y.version = (1, 2)
+    y.allow_duplicate_keys = False  # the default; said here because it is a guarantee
+    return y
+
+
+def _scan_yaml(text: str) -> None:
+    """Refuse, before composing, what the event stream shows: an alias, nesting deeper than
+    MAX_YAML_DEPTH, a scalar longer than MAX_SCALAR_CHARS, more than MAX_YAML_NODES nodes."""
+    from ruamel.yaml import events
+
+    depth = nodes = 0
+    for ev in _yaml().parse(text):
+        if isinstance(ev, events.AliasEvent):
+            raise BadInput(f"line {ev.start_mark.line + 1}: an alias (*{ev.anchor}); params files may not use aliases")
+        if isinstance(ev, (events.MappingStartEvent, events.SequenceStartEvent)):
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                raise BadInput(f"line {ev.start_mark.line + 1}: nested deeper than {MAX_YAML_DEPTH} levels")
+        elif isinstance(ev, (events.MappingEndEvent, events.SequenceEndEvent)):
+            depth -= 1
+        if isinstance(ev, (events.ScalarEvent, events.MappingStartEvent, events.SequenceStartEvent)):
+            nodes += 1
+            if nodes > MAX_YAML_NODES:
+                raise BadInput(f"more than {MAX_YAML_NODES} values; params files are small")
+            if isinstance(ev, events.ScalarEvent) and len(ev.value) > MAX_SCALAR_CHARS:
+                raise BadInput(f"line {ev.start_mark.line + 1}: a value of {len(ev.value)} characters "
+                               f"({_quote(ev.value[:40])}); at most {MAX_SCALAR_CHARS}")
 
 
 def _read_yaml(text: str):
-    """yaml.safe_load with the YAML 1.2 float rule (a SafeLoader: no tags that build objects)."""
-    loader = _Yaml12Loader(text)
-    try:
-        return loader.get_single_data()
-    finally:
-        loader.dispose()
+    """The document as DVC reads it: ruamel.yaml's safe loader, YAML 1.2, duplicate keys an
+    error, after `_scan_yaml`. Raises BadInput (bounds) or ruamel's YAMLError."""
+    _scan_yaml(text)
+    return _yaml().load(text)
+
+
+def _yaml_error(exc: Exception) -> str:
+    """A ruamel error as one short line: what is wrong and where, never the input itself."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    what = " ".join(str(getattr(exc, "problem", None) or exc.__class__.__name__).split())
+    return f"{exc.__class__.__name__}: {where}{what}"[:QUOTE_CHARS]
 
 
 def resolve_params_path(path: Path | str | None) -> Path | None:
@@ -478,18 +523,24 @@ def resolve_params_path(path: Path | str | None) -> Path | None:
 
 def load_params(path: Path | str | None = None) -> Params:
     """Read and validate a params file (see `resolve_params_path`; None and no params.yaml
-    here means all defaults)."""
+    here means all defaults). Every problem is one BadInput line naming the file."""
+    from ruamel.yaml import YAMLError
+
     path = resolve_params_path(path)
     if path is None:
         return Params()
     try:
+        if path.stat().st_size > MAX_PARAMS_BYTES:
+            raise BadInput(f"{path}: larger than {MAX_PARAMS_BYTES} bytes; params files are small")
         raw = _read_yaml(path.read_text(encoding="utf-8")) or {}
+    except BadInput as exc:
+        raise BadInput(f"{path}: {exc}" if not str(exc).startswith(f"{path}: ") else str(exc)) from exc
     except UnicodeDecodeError as exc:
         raise BadInput(f"{path}: not UTF-8 text (byte {exc.start}); params files are UTF-8 YAML") from exc
     except OSError as exc:
         raise BadInput(f"{path}: cannot read ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
+    except (YAMLError, RecursionError, ValueError) as exc:  # ValueError: a scalar no constructor can build
+        raise BadInput(f"{path}: not valid YAML ({_yaml_error(exc)})") from exc
     if not isinstance(raw, dict):
         raise BadInput(f"{path}: expected a mapping of stage blocks, got {type(raw).__name__}")
     try:

@@ -240,3 +240,53 @@ def test_help_lists_every_train_choice():
         assert "--" + name.replace("_", "-")[:12] in out, name
     for choice in ("adam", "sgd", "gym", "ema", "none", "torch", "numpy", "float32"):
         assert choice in out
+
+
+@pytest.mark.parametrize("text", [
+    "train:\n  seeds: [010, 3]\n  lr: 1e-3\n",
+    "train:\n  gammas: [1.0, 0.5]\n  max_episodes: 0o12\n",
+    "evaluate:\n  trials: 0x10\n",
+])
+def test_params_are_read_as_dvc_reads_them(text, tmp_path):
+    """YAML 1.2 through ruamel's safe loader, as `dvc params diff` and `dvc exp run -S`
+    see the file: `010` is 10 (8 in YAML 1.1)."""
+    from dvc.utils.serialize import parse_yaml
+
+    from cpreplicate.config import Params, load_params
+
+    (tmp_path / "p.yaml").write_text(text)
+    assert load_params(tmp_path / "p.yaml") == Params.model_validate(parse_yaml(text, "p.yaml"))
+
+
+@pytest.mark.parametrize(
+    "text, needles",
+    [
+        ("train:\n  lr: 1:30\n", ["train.lr", "valid number", "'1:30'"]),  # YAML 1.1: 90.0
+        ("train:\n  normalize_returns: off\n", ["train.normalize_returns", "valid boolean", "'off'"]),  # 1.1: False
+        ("train:\n  lr: 0.1\n  lr: 0.2\n", ["duplicate key", "lr"]),
+        ("train:\n  lr: 0.1\ntrain:\n  lr: 0.2\n", ["duplicate key", "train"]),
+        ("a: &a [x, x]\nb: &b [*a, *a]\nc: [*b, *b]\n", ["alias", "line 2"]),
+        ("train: " + "[" * 20_000 + "]" * 20_000 + "\n", ["nested deeper than"]),
+        ("train:\n  seeds: [" + "{" * 30 + "}" * 30 + "]\n", ["nested deeper than"]),
+        ("train:\n  max_episodes: " + "9" * 5_000 + "\n", ["5000 characters", "at most"]),
+        ("train:\n  seeds: [" + ", ".join(map(str, range(20_000))) + "]\n", ["train.seeds", "at most 10000 seeds"]),
+    ],
+)
+def test_params_bounds_and_yaml_1_2_are_one_short_line(text, needles, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("params.yaml").write_text(text)
+    r = run("train", "--gamma", "1.0", "--max-episodes", "1")
+    assert_usage_error(r, "params.yaml", *needles)
+    assert len(r.output) < 400  # the input is quoted to about 200 characters at most
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml"]
+
+
+def test_params_billion_laughs_is_refused_at_once(tmp_path):
+    from cpreplicate.config import load_params
+
+    lines = ['a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    lines += [f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]" for p, c in zip("abcdefgh", "bcdefghi")]
+    (tmp_path / "p.yaml").write_text("\n".join(lines) + "\n")
+    with pytest.raises(BadInput, match="alias") as exc:
+        load_params(tmp_path / "p.yaml")
+    assert len(str(exc.value)) < 200
