@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from cpreplicate.cartpole import ENV_ID, MAX_STEPS, SOLVE_THRESHOLD
-from cpreplicate.config import CONTROLLER_NAMES
+from cpreplicate.config import CONTROLLER_NAMES, MAX_SEED, MAX_TRIALS
 from cpreplicate.controllers import get_controller
 from cpreplicate.errors import BadInput
 from cpreplicate import formats as F
@@ -77,8 +77,12 @@ def _is_int(value: Any) -> bool:
 def _validate(controller: Any, trials: Any, seed: Any) -> None:
     if not _is_int(trials) or trials < 1:
         raise BadInput(f"--trials {trials} is not allowed; trials must be an integer >= 1")
+    if trials > MAX_TRIALS:
+        raise BadInput(f"--trials {trials} is not allowed; trials must be at most {MAX_TRIALS}")
     if not _is_int(seed) or seed < 0:
         raise BadInput(f"--seed {seed} is not allowed; seed must be an integer >= 0")
+    if seed > MAX_SEED:
+        raise BadInput(f"--seed {seed} is not allowed; seed must be at most {MAX_SEED}")
     if controller not in CONTROLLER_NAMES:
         get_controller(controller)  # raises BadInput naming the allowed controllers
 

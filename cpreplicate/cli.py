@@ -25,6 +25,7 @@ from typer.core import TyperGroup
 from cpreplicate import __version__
 from cpreplicate.config import (
     CONTROLLER_NAMES,
+    MAX_SEED,
     MAX_SEEDS,
     BaselineParams,
     EvaluateParams,
@@ -146,14 +147,19 @@ def parse_seeds(spec: str) -> list[int]:
         m = _SEED_PART.fullmatch(part.strip())
         if not m:
             raise BadInput(f"--seeds {spec!r} is malformed; expected {allowed}")
+        if any(len(g.lstrip("0")) > 2 * len(str(MAX_SEED)) for g in m.groups() if g is not None):
+            raise BadInput(f"--seeds {spec!r} has a seed above {MAX_SEED}; expected {allowed}")  # before int() reads it
         a = int(m.group(1))
         b = int(m.group(2)) if m.group(2) is not None else a
         if b < a:
             raise BadInput(f"--seeds {spec!r} has a descending range {part.strip()!r}; expected {allowed}")
         ranges.append(range(a, b + 1))
     what = f"--seeds {spec!r}"
-    if sum(map(len, ranges)) > MAX_SEEDS:  # '0-10000000000' must not become a list first
-        check_seeds(range(sum(map(len, ranges))), what)
+    count = sum(r.stop - r.start for r in ranges)  # not len(range): it overflows past 2**63
+    if count > MAX_SEEDS:  # '0-10000000000' must not become a list first
+        raise BadInput(f"{what}: {count} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
+    if max(r.stop - 1 for r in ranges) > MAX_SEED:
+        raise BadInput(f"--seeds {spec!r} has a seed above {MAX_SEED}; expected {allowed}")
     return check_seeds([s for r in ranges for s in r], what)
 
 

@@ -37,6 +37,17 @@ def check_gamma(gamma: float, what: str = "gamma") -> float:
 # its outputs are written, and writes one directory per seed (cpreplicate.reinforce): this
 # bounds both. Larger studies split their seeds over several runs.
 MAX_SEEDS = 10_000
+# Bounds on every number that sizes the work or the memory of a stage, so that a typo is
+# one line (exit 2) before any work, never a segfault, an OverflowError or hours of work.
+MAX_SEED = 2**32 - 1
+"""The largest seed: every stream takes it (numpy's SeedSequence takes any size, but
+curves.csv holds 64-bit integers and torch.manual_seed 64-bit seeds)."""
+MAX_THREADS = 256  # torch/BLAS threads: more exhausts the process limit (issue 19: a segfault)
+MAX_WORKERS = 256  # worker processes or concurrent Ray tasks
+MAX_TRIALS = 10_000  # evaluation or baseline episodes per policy (100 in the paper)
+MAX_EPISODES = 1_000_000  # episode budget per learner (10,000 in the paper's Figure 5)
+MAX_STEPS_BUDGET = 10_000_000  # environment steps per SB3 run, and its replay memory
+MAX_HIDDEN = 4_096  # units of one hidden layer of an SB3 network
 
 
 def check_seeds(seeds: Iterable[int], what: str = "") -> list[int]:
@@ -52,8 +63,8 @@ def check_seeds(seeds: Iterable[int], what: str = "") -> list[int]:
     if len(seeds) > MAX_SEEDS:
         raise BadInput(f"{pre}{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
     for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0:
-            raise BadInput(f"{pre}seed {s!r} is not allowed; seeds are integers >= 0")
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or not 0 <= s <= MAX_SEED:
+            raise BadInput(f"{pre}seed {s!r} is not allowed; seeds are integers in 0..{MAX_SEED}")
     repeated = sorted(s for s, count in Counter(int(s) for s in seeds).items() if count > 1)
     if repeated:
         shown = ", ".join(map(str, repeated[:10])) + (", ..." if len(repeated) > 10 else "")
@@ -81,9 +92,9 @@ class BaselineParams(_Block):
 
     controllers: list[Literal[CONTROLLER_NAMES]] = list(CONTROLLER_NAMES)
     """Controllers the baseline stage evaluates."""
-    trials: int = Field(100, ge=1)
+    trials: int = Field(100, ge=1, le=MAX_TRIALS)
     """Episodes per controller (the paper used 100)."""
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     """Base seed; trial i resets CartPole-v0 with a seed derived from (seed, i)."""
 
 
@@ -108,7 +119,7 @@ class TrainParams(_Block):
     """Standardise each episode's G_t to zero mean, unit std (PyTorch example); not in Algorithm 2."""
     dropout: float = Field(0.0, ge=0.0, lt=1.0)
     """Dropout after the hidden layer; 0 as in the paper."""
-    max_episodes: int = Field(10_000, ge=1)
+    max_episodes: int = Field(10_000, ge=1, le=MAX_EPISODES)
     """Episode budget per learner (the length of the paper's Figure 5 runs)."""
     discount_weights: bool = False
     """Weight step t's term of Eq. 23 by gamma^t, as the policy-gradient theorem has it
@@ -120,9 +131,9 @@ class TrainParams(_Block):
     t = steps - 1, from 10, > 195; the example's rule from 2017), perfect-100 (100
     consecutive 200-step episodes); none (always the full max_episodes) and all (once every
     one of those rules has fired) also save each rule's policy when it first fires."""
-    threads: int = Field(1, ge=1)
+    threads: int = Field(1, ge=1, le=MAX_THREADS)
     """torch/BLAS threads. 1 is fastest for a 4-128-2 network and keeps results bit-stable."""
-    checkpoint_every: int = Field(500, ge=1)
+    checkpoint_every: int = Field(500, ge=1, le=MAX_EPISODES)
     """Write a resumable checkpoint every this many episodes."""
     backend: Literal["torch", "numpy"] = "torch"
     """Gradient of Eq. 23: torch autograd, or the hand-written backprop of Algorithm 1."""
@@ -133,7 +144,7 @@ class TrainParams(_Block):
     one-process results: local (worker processes on this machine's available cores, one
     process when there is one core) or ray (Ray tasks on the cluster RAY_ADDRESS names, or
     a local Ray instance when it is unset; needs the cluster extra). Never changes a result."""
-    workers: int | None = Field(None, ge=1)
+    workers: int | None = Field(None, ge=1, le=MAX_WORKERS)
     """Processes (local) or concurrent Ray tasks (ray) at most; unset: every available core
     (local) or every CPU of the Ray cluster, divided by threads. Never changes a result."""
 
@@ -172,18 +183,18 @@ class TrainParams(_Block):
 class EvaluateParams(_Block):
     """`evaluate:` block."""
 
-    trials: int = Field(100, ge=1)
+    trials: int = Field(100, ge=1, le=MAX_TRIALS)
     """Evaluation episodes per seed and mode (the paper's 100 trials)."""
     mode: Literal[(*EVAL_MODES, "both")] = "both"
     """sample: act as the stochastic policy does (the paper); greedy: the likelier action."""
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     """Base seed of the evaluation environments (disjoint from every training stream)."""
 
 
 class FiguresParams(_Block):
     """`figures:` block."""
 
-    window: int = Field(10, ge=1)
+    window: int = Field(10, ge=1, le=MAX_EPISODES)
     """Simple moving average window of the learning curves (the paper's 10)."""
 
 
@@ -210,27 +221,27 @@ class DQNConfig(_Block):
     """One stable-baselines3 DQN configuration (`leader.leaderboard:`, `leader.zoo:`); the
     fields are DQN's constructor arguments of the same name, plus the step budget."""
 
-    total_timesteps: int = Field(50_000, ge=1)
+    total_timesteps: int = Field(50_000, ge=1, le=MAX_STEPS_BUDGET)
     """Step budget per seed: a run that has not met Gym's rule after this many environment steps is censored."""
-    net_arch: list[Annotated[int, Field(ge=1)]] = Field([64, 64], min_length=1)
+    net_arch: list[Annotated[int, Field(ge=1, le=MAX_HIDDEN)]] = Field([64, 64], min_length=1, max_length=8)
     """Hidden layer sizes of the Q-network (ReLU, SB3's default activation)."""
     learning_rate: float = Field(1e-4, gt=0)
     """Adam's learning rate (Adam is SB3's default optimizer)."""
-    buffer_size: int = Field(1_000_000, ge=1)
+    buffer_size: int = Field(1_000_000, ge=1, le=MAX_STEPS_BUDGET)
     """Replay memory, in transitions."""
-    learning_starts: int = Field(100, ge=0)
+    learning_starts: int = Field(100, ge=0, le=MAX_STEPS_BUDGET)
     """Environment steps before the first gradient step."""
-    batch_size: int = Field(32, ge=1)
+    batch_size: int = Field(32, ge=1, le=MAX_STEPS_BUDGET)
     """Transitions per gradient step."""
     tau: float = Field(1.0, gt=0, le=1)
     """Target network update coefficient (1: hard copy)."""
     gamma: float = Field(0.99, ge=0, le=1)
     """Discount factor."""
-    train_freq: int = Field(4, ge=1)
+    train_freq: int = Field(4, ge=1, le=MAX_STEPS_BUDGET)
     """Environment steps between rounds of gradient steps."""
-    gradient_steps: int = Field(1, ge=1)
+    gradient_steps: int = Field(1, ge=1, le=MAX_STEPS_BUDGET)
     """Gradient steps per round."""
-    target_update_interval: int = Field(10_000, ge=1)
+    target_update_interval: int = Field(10_000, ge=1, le=MAX_STEPS_BUDGET)
     """Environment steps between target network updates."""
     exploration_fraction: float = Field(0.1, gt=0, le=1)
     """Share of total_timesteps over which epsilon falls linearly from its initial to its final value."""
@@ -246,15 +257,15 @@ class PPOConfig(_Block):
     """The stable-baselines3 PPO configuration (`leader.ppo:`): PPO's constructor arguments
     of the same name (defaults: SB3's own), plus the step budget."""
 
-    total_timesteps: int = Field(100_000, ge=1)
+    total_timesteps: int = Field(100_000, ge=1, le=MAX_STEPS_BUDGET)
     """Step budget per seed (zoo's CartPole-v1 PPO n_timesteps); a run that has not met Gym's rule by then is censored."""
     learning_rate: float = Field(3e-4, gt=0)
     """Adam's learning rate."""
-    n_steps: int = Field(2048, ge=2)
+    n_steps: int = Field(2048, ge=2, le=MAX_STEPS_BUDGET)
     """Environment steps per rollout."""
-    batch_size: int = Field(64, ge=2)
+    batch_size: int = Field(64, ge=2, le=MAX_STEPS_BUDGET)
     """Minibatch size."""
-    n_epochs: int = Field(10, ge=1)
+    n_epochs: int = Field(10, ge=1, le=10_000)
     """Epochs over each rollout."""
     gamma: float = Field(0.99, ge=0, le=1)
     """Discount factor."""
@@ -310,13 +321,13 @@ class LeaderParams(_Block):
 
     configs: list[Literal[LEADER_CONFIGS]] = list(LEADER_CONFIGS)
     """Configurations the leader stage trains (leaderboard, zoo, ppo)."""
-    n_seeds: int = Field(10, ge=1)
+    n_seeds: int = Field(10, ge=1, le=MAX_SEEDS)
     """Seeds per configuration: the first n_seeds of train.seeds (REINFORCE's seeds)."""
-    workers: int = Field(2, ge=1)
+    workers: int = Field(2, ge=1, le=MAX_WORKERS)
     """Worker processes (one run each at a time, torch threads 1)."""
-    reference_seeds: int = Field(3, ge=0)
+    reference_seeds: int = Field(3, ge=0, le=MAX_SEEDS)
     """Seeds (the first of train.seeds) of the paper-style REINFORCE loop run to Gym's rule for the wall-time comparison; 0: none."""
-    reference_max_episodes: int = Field(3_000, ge=1)
+    reference_max_episodes: int = Field(3_000, ge=1, le=MAX_EPISODES)
     """Episode budget of each reference REINFORCE run (censored there)."""
     leaderboard: LeaderboardDQN = LeaderboardDQN()
     """The leaderboard entry's DQN: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1,000; the unknowns are documented choices."""
@@ -362,7 +373,7 @@ class PilotParams(_Block):
     """Candidate steps, tried together; the largest at which no seed diverges is chosen."""
     seeds: list[int] = [100, 101, 102, 103, 104]
     """Pilot seeds, apart from the study's own so the choice is not fitted to its runs."""
-    episodes: int = Field(300, ge=50)
+    episodes: int = Field(300, ge=50, le=MAX_EPISODES)
     """Episodes per pilot run. A step diverges if a seed's parameters go non-finite or its
     last 50 episodes average fewer than verdicts.COLLAPSE_STEPS steps (a collapsed policy)."""
 
@@ -404,7 +415,7 @@ class SensitivityParams(_Block):
     must be swept to be tested at all."""
     sweep_seeds: int = Field(10, ge=2, le=MAX_SEEDS)
     """Seeds 0..sweep_seeds-1 per swept cell at each gamma (paired across gammas)."""
-    max_episodes: int = Field(10_000, ge=1)
+    max_episodes: int = Field(10_000, ge=1, le=MAX_EPISODES)
     """Episode budget per learner; a learner stops earlier once every stop rule has fired."""
     pilot: PilotParams = PilotParams()
     """How the step of `lr: pilot` cells is chosen."""

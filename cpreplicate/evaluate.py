@@ -42,6 +42,7 @@ from cpreplicate import physics
 from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.baseline import run_episodes
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
+from cpreplicate.config import MAX_SEED, MAX_TRIALS
 from cpreplicate.errors import BadInput
 from cpreplicate.reinforce import logit_gap
 from cpreplicate.rundata import check_seed_dirs, read_summary
@@ -258,11 +259,23 @@ def per_seed_stats(returns: list[int]) -> dict:
     return {**describe(arr), "perfect_fraction": float(np.mean(arr >= MAX_STEPS)), "returns": [int(r) for r in returns]}
 
 
-def _validate(trials: int, mode: str, seed: int) -> list[str]:
+# An evaluation holds every return of every seed in memory and in its JSON file: at most
+# this many per mode (10,000 seeds x 200 trials; the pipeline's largest is 40 x 100).
+MAX_RETURNS = 2_000_000
+
+
+def _validate(trials: int, mode: str, seed: int, n_policies: int = 1) -> list[str]:
     if trials < 1:
         raise BadInput(f"--trials {trials} is not allowed; trials must be an integer >= 1")
+    if trials > MAX_TRIALS:
+        raise BadInput(f"--trials {trials} is not allowed; trials must be at most {MAX_TRIALS}")
+    if trials * n_policies > MAX_RETURNS:
+        raise BadInput(f"--trials {trials} for {n_policies} seeds is {trials * n_policies} episodes per mode; "
+                       f"at most {MAX_RETURNS} (evaluate fewer trials, or the seeds in several runs)")
     if seed < 0:
         raise BadInput(f"--seed {seed} is not allowed; seed must be an integer >= 0")
+    if seed > MAX_SEED:
+        raise BadInput(f"--seed {seed} is not allowed; seed must be at most {MAX_SEED}")
     if mode not in (*MODES, "both"):
         raise BadInput(f"--mode {mode!r} is not allowed; allowed: {', '.join(MODES)}, both")
     return list(MODES) if mode == "both" else [mode]
@@ -283,6 +296,7 @@ def evaluate_run(
         raise BadInput(f"{train_dir / F.SUMMARY_NAME}: gamma {summary.gamma!r}, but gamma {gamma!r} was asked for")
     paths = check_seed_dirs(train_dir, summary, require_policies=True)
     seeds = sorted(paths)
+    _validate(trials, mode, seed, len(seeds))
     batch = load_policies([paths[s] for s in seeds])
     stopped = {int(k): v.stopped for k, v in summary.seeds.items()}
     result: dict = {"gamma": summary.gamma, "trials": trials, "seed": seed, "env_seeds": ENV_SEED_DERIVATION, "modes": {}}

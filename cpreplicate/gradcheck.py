@@ -25,17 +25,21 @@ import numpy as np
 
 from cpreplicate import backprop
 from cpreplicate.cartpole import ENV_ID
+from cpreplicate.config import MAX_SEED
 from cpreplicate.errors import BadInput
 
 GAMMA = 0.99
 FD_EPS = 1e-6
 TOLERANCE = 1e-10
 _TINY = np.finfo(np.float64).tiny
+MAX_EPISODES = 1_000  # finite differences replay every episode per parameter: more is hours
 
 
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise BadInput(f"{name}={value!r} is not allowed: {name} must be an integer >= {minimum}")
+def _check_int(name: str, value: Any, minimum: int, maximum: int) -> int:
+    """An integer in minimum..maximum, or BadInput: the maximum is what the streams take
+    (torch.manual_seed: 64 bits) or what bounds the work, so it fails here, in one line."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not minimum <= value <= maximum:
+        raise BadInput(f"{name}={value!r} is not allowed: {name} must be an integer >= {minimum} and at most {maximum}")
     return int(value)
 
 
@@ -86,8 +90,8 @@ def run_gradcheck(episodes: int = 3, seed: int = 0) -> dict[str, Any]:
     and compare hand-backprop, autograd and finite-difference gradients of the REINFORCE
     loss. Returns a JSON-serialisable dict (see ``format_table``); ``ok`` is True when every
     parameter tensor's hand-vs-autograd relative error is <= 1e-10."""
-    episodes = _check_int("episodes", episodes, 1)
-    seed = _check_int("seed", seed, 0)
+    episodes = _check_int("episodes", episodes, 1, MAX_EPISODES)
+    seed = _check_int("seed", seed, 0, MAX_SEED)
 
     import torch
     from torch import nn

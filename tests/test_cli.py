@@ -290,3 +290,39 @@ def test_params_billion_laughs_is_refused_at_once(tmp_path):
     with pytest.raises(BadInput, match="alias") as exc:
         load_params(tmp_path / "p.yaml")
     assert len(str(exc.value)) < 200
+
+
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["train", "--gamma", "1", "--seeds", "0-99999999999999999999999"], ["--seeds", "above 4294967295"]),
+        (["train", "--gamma", "1", "--seeds", "9" * 5_000], ["--seeds", "above 4294967295"]),
+        (["train", "--gamma", "1", "--seeds", "4294967290-4294967296"], ["--seeds", "above 4294967295"]),
+        (["train", "--gamma", "1", "--seed", "99999999999999999999"], ["--seed", "0..4294967295"]),
+        (["train", "--gamma", "1", "--threads", "100000"], ["--threads", "less than or equal to 256"]),
+        (["train", "--gamma", "1", "--workers", "100000"], ["--workers", "less than or equal to 256"]),
+        (["train", "--gamma", "1", "--max-episodes", "9" * 30], ["--max-episodes", "less than or equal to"]),
+        (["evaluate", "--gamma", "1.0", "--trials", "10000000000"], ["--trials", "less than or equal to 10000"]),
+        (["evaluate", "--gamma", "1.0", "--seed", "9" * 40], ["--seed", "less than or equal to"]),
+        (["evaluate", "--policy", "p.pt", "--trials", "1e10"], ["--trials", "not an integer"]),
+        (["baseline", "--controller", "lqr", "--trials", "100000000"], ["--trials", "less than or equal to 10000"]),
+        (["gradcheck", "--seed", "100000000000000000000000"], ["seed", "at most 4294967295"]),
+        (["gradcheck", "--seed", "1e23"], ["--seed", "not an integer"]),
+        (["gradcheck", "--episodes", "10000000"], ["episodes", "at most 1000"]),
+        (["leader", "--workers", "100000"], ["--workers", "less than or equal to 256"]),
+    ],
+)
+def test_numbers_with_a_resource_meaning_are_bounded_before_any_work(args, needles, tmp_path, monkeypatch):
+    """Issue 19: an OverflowError, an ArrayMemoryError or a segfault (--threads 100000)
+    before; now one line, exit 2, nothing written."""
+    monkeypatch.chdir(tmp_path)
+    assert_usage_error(run(*args), *needles)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_evaluation_size_is_bounded_by_trials_times_seeds(tmp_path):
+    from cpreplicate.evaluate import MAX_RETURNS, _validate
+
+    assert _validate(10_000, "both", 0, MAX_RETURNS // 10_000) == ["sample", "greedy"]
+    with pytest.raises(BadInput, match="episodes per mode"):
+        _validate(10_000, "both", 0, MAX_RETURNS // 10_000 + 1)
