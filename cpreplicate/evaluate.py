@@ -29,6 +29,7 @@ and the same sample-mode uniforms; tests/test_evaluate_fast.py checks it against
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -83,7 +84,17 @@ def load_policy(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise BadInput(f"policy file {path} does not exist")
     try:
-        sd = torch.load(path, map_location="cpu", weights_only=True)
+        with open(path, "rb") as fh:
+            data = fh.read(F.MAX_POLICY_BYTES + 1)  # a bound, not the file's claim, sizes the read
+    except OSError as exc:
+        raise BadInput(f"policy file {path} is not a readable torch state_dict ({exc.strerror})") from exc
+    if len(data) > F.MAX_POLICY_BYTES:
+        raise BadInput(f"policy file {path} is larger than {F.MAX_POLICY_BYTES} bytes; a 4-128-2 policy is about 8 KB")
+    try:
+        F.check_torch_zip(data, f"policy file {path}")
+        sd = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except BadInput as exc:
+        raise BadInput(f"{exc}; not a readable torch state_dict") from exc
     except Exception as exc:  # torch raises many types (UnpicklingError, RuntimeError, ...)
         raise BadInput(f"policy file {path} is not a readable torch state_dict ({exc.__class__.__name__})") from exc
     if not isinstance(sd, dict) or set(sd) != set(PARAM_SHAPES):
@@ -96,6 +107,7 @@ def load_policy(path: Path) -> dict[str, np.ndarray]:
             raise BadInput(f"policy file {path}: {key} is a {type(v).__name__}; expected {allowed} of shape {shape}")
         if v.layout != torch.strided or v.dtype not in POLICY_DTYPES:
             raise BadInput(f"policy file {path}: {key} is a {v.layout} {v.dtype} tensor; expected {allowed}")
+        F.check_tensor(v, f"policy file {path}: {key}")  # CPU data of exactly its size: no meta tensor, no bomb
         if tuple(v.shape) != shape:
             raise BadInput(f"policy file {path}: {key} has shape {tuple(v.shape)}, expected {shape}")
         if not bool(torch.isfinite(v).all()):

@@ -462,6 +462,101 @@ MODELS: tuple[type[_Format], ...] = (TrainSummary, TrainSeed, Timing, EvalRun, M
                                      EvalSingle, PolicyEval, BaselineMetrics, FigureManifest, FigureEntry,
                                      FigureSkipped, LeaderSummary, LeaderTiming, LeaderSeedTiming)
 
+# --- torch files: policies and checkpoints ---------------------------------------------
+# torch.load(weights_only=True) runs no code, but it allocates what the file claims: a zip
+# entry deflated from 1 GiB to 1 MB, a storage of 1 GiB behind a (128, 4) view, a tensor on
+# the meta device (no data at all). These checks, shared by every reader of a torch file
+# (evaluate.load_policy; checkpoints through check_checkpoint), refuse them in one line.
+
+MAX_POLICY_BYTES = 1 << 20  # a 4-128-2 policy is about 4 KB (float32) or 8 KB (float64)
+_MAX_ZIP_ENTRIES = 100_000
+
+
+def check_torch_zip(data: bytes, where: Path | str) -> None:
+    """`data` must be torch.save's zip archive with every entry stored (torch.save never
+    compresses), so nothing in it unpacks to more than the file's own size; BadInput
+    otherwise. The legacy (pre-zip) format is refused: it allocates storages of the sizes
+    it claims before reading them."""
+    import io
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            entries = z.infolist()
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, OSError, EOFError) as exc:
+        raise BadInput(f"{where}: not a torch.save zip archive ({exc.__class__.__name__})") from exc
+    if len(entries) > _MAX_ZIP_ENTRIES:
+        raise BadInput(f"{where}: {len(entries)} entries in its archive; not torch.save's")
+    packed = [e for e in entries if e.compress_type != zipfile.ZIP_STORED]
+    if packed:
+        raise BadInput(f"{where}: entry {packed[0].filename[:60]!r} is compressed; torch.save stores every entry as it is")
+    total = sum(e.file_size for e in entries)
+    if total > len(data):
+        raise BadInput(f"{where}: its entries claim {total} bytes in a {len(data)}-byte file")
+
+
+def check_tensor(t: Any, where: str) -> None:
+    """A tensor as our writers save it: dense (strided), on the CPU (not the meta device),
+    contiguous, and exactly the size of its storage (no 1 GiB storage behind a small view).
+    BadInput naming `where` otherwise."""
+    import torch
+
+    if not isinstance(t, torch.Tensor):
+        raise BadInput(f"{where}: a {type(t).__name__}, expected a tensor")
+    if t.layout != torch.strided or t.is_quantized:
+        raise BadInput(f"{where}: a {t.layout} tensor; expected a dense one")
+    if t.device.type != "cpu":
+        raise BadInput(f"{where}: a tensor on the {t.device.type} device; expected a CPU tensor with its data")
+    if t.is_conj() or t.is_neg() or t.requires_grad:
+        raise BadInput(f"{where}: a tensor with lazy conj/neg or autograd state; expected plain data")
+    need = t.numel() * t.element_size()
+    held = t.untyped_storage().nbytes()
+    if held != need or t.storage_offset() != 0 or not t.is_contiguous():
+        raise BadInput(f"{where}: a {tuple(t.shape)} {t.dtype} tensor ({need} bytes) stored in {held} bytes"
+                       f"{'' if t.is_contiguous() else ', not contiguous'}; expected exactly its own data")
+
+
+def load_torch(data: bytes, where: Path | str, max_depth: int = 64) -> Any:
+    """torch.load(weights_only=True) of bytes that passed `check_torch_zip`, every tensor in
+    the result through `check_tensor` and its nesting at most `max_depth` deep. BadInput
+    (one line naming `where`) for anything else, whatever torch raises."""
+    import io
+
+    import torch
+
+    check_torch_zip(data, where)
+    try:
+        obj = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except Exception as exc:  # the safe unpickler's refusals; its advice to unpickle unsafely is not repeated
+        raise BadInput(f"{where}: not plain torch data ({exc.__class__.__name__})") from exc
+    check_plain(obj, str(where), max_depth)
+    return obj
+
+
+def check_plain(obj: Any, where: str, max_depth: int = 64) -> None:
+    """Plain data as our torch files hold it: dicts (string or integer keys), lists,
+    tuples, numbers, strings, None, torch dtypes and `check_tensor` tensors, nested at most
+    `max_depth` deep. Iterative: a deep structure is an error, never a RecursionError."""
+    import torch
+
+    todo: list[tuple[Any, str, int]] = [(obj, where, 0)]
+    while todo:
+        x, at, depth = todo.pop()
+        if depth > max_depth:
+            raise BadInput(f"{at}: nested deeper than {max_depth} levels")
+        if isinstance(x, torch.Tensor):
+            check_tensor(x, at)
+        elif isinstance(x, dict):
+            for k, v in x.items():
+                if not isinstance(k, (str, int)) or isinstance(k, bool):
+                    raise BadInput(f"{at}: a key of type {type(k).__name__}; expected strings or integers")
+                todo.append((v, f"{at}.{str(k)[:40]}", depth + 1))
+        elif isinstance(x, (list, tuple)):
+            todo.extend((v, f"{at}[{i}]", depth + 1) for i, v in enumerate(x))
+        elif not (x is None or isinstance(x, (bool, int, float, str, torch.dtype))):
+            raise BadInput(f"{at}: a {type(x).__name__}; expected plain data")
+
+
 # --- reading and writing -----------------------------------------------------------------
 
 M = TypeVar("M", bound=_Format)

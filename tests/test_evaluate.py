@@ -136,6 +136,44 @@ def test_pickle_with_code_is_refused_without_running_it(tmp_path, how):
     assert str(path) in str(err.value) and "\n" not in str(err.value)
 
 
+def _deflated(path: Path) -> None:
+    """Rewrite torch.save's zip with every entry deflated, as a zip bomb would be."""
+    import io
+    import zipfile
+
+    raw = path.read_bytes()
+    with zipfile.ZipFile(io.BytesIO(raw)) as zin, zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            zout.writestr(info.filename, zin.read(info.filename))
+
+
+@pytest.mark.parametrize("make, match", [
+    # issue 19: a 1 MB file holding a 1 GiB storage behind a (128, 4) view evaluated at 1.4 GB RSS
+    (lambda sd: {**sd, "0.weight": torch.zeros(1 << 16)[:512].view(128, 4)}, "stored in 262144 bytes"),
+    (lambda sd: {**sd, "0.weight": torch.zeros(1 << 16)[1000:1512].view(128, 4)}, "stored in 262144 bytes"),
+    (lambda sd: {**sd, "0.weight": torch.zeros(4, 128).t()}, "not contiguous"),
+    (lambda sd: {k: torch.empty(v.shape, device="meta") for k, v in sd.items()}, "meta device"),  # a traceback
+])
+def test_policy_storage_must_be_exactly_its_tensors(tmp_path, make, match):
+    path = tmp_path / "policy.pt"
+    torch.save(make(_state_dict()), path)
+    with pytest.raises(BadInput, match=match) as err:
+        load_policy(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_zip_bomb_policy_is_refused_before_it_unpacks(tmp_path):
+    path = tmp_path / "policy.pt"
+    torch.save({**_state_dict(), "0.weight": torch.zeros(1 << 24)[:512].view(128, 4)}, path)  # 64 MiB of zeros
+    _deflated(path)
+    assert path.stat().st_size < 1 << 20
+    with pytest.raises(BadInput, match="is compressed"):
+        load_policy(path)
+    path.write_bytes(b"\0" * ((1 << 20) + 1))
+    with pytest.raises(BadInput, match="larger than"):
+        load_policy(path)
+
+
 # --- item 21: the environment and sampling streams are independent ---------------------
 
 
