@@ -46,7 +46,7 @@ from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
 from cpreplicate.config import MAX_SEED, MAX_TRIALS
 from cpreplicate.errors import BadInput
 from cpreplicate.reinforce import logit_gap
-from cpreplicate.rundata import check_seed_dirs, read_summary
+from cpreplicate.rundata import check_curves, check_seed_dirs, read_summary, run_digest
 from cpreplicate.stats import across_seeds, describe
 
 MODES = F.EVAL_MODES
@@ -309,9 +309,14 @@ def evaluate_run(
     paths = check_seed_dirs(train_dir, summary, require_policies=True)
     seeds = sorted(paths)
     _validate(trials, mode, seed, len(seeds))
+    curves = train_dir / F.CURVES_NAME
+    if curves.is_file():  # the run is checked as the report will check it: summary.json against its curves
+        check_curves(curves, summary, F.read_curves(curves, {int(k): v.episodes for k, v in summary.seeds.items()}))
+    digest = run_digest(train_dir, summary)  # which run this evaluates: the report pairs only that run with it
     batch = load_policies([paths[s] for s in seeds])
     stopped = {int(k): v.stopped for k, v in summary.seeds.items()}
-    result: dict = {"gamma": summary.gamma, "trials": trials, "seed": seed, "env_seeds": ENV_SEED_DERIVATION, "modes": {}}
+    result: dict = {"gamma": summary.gamma, "trials": trials, "seed": seed, "env_seeds": ENV_SEED_DERIVATION, "modes": {},
+                    "train_run": digest}
     for m in modes:
         returns = evaluate_batch(batch, seeds, trials, m, seed)
         per_seed = {str(s): {**per_seed_stats(returns[i].tolist()), "stopped": stopped[s]} for i, s in enumerate(seeds)}

@@ -14,6 +14,7 @@ only are here.
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
@@ -73,6 +74,7 @@ NonNegInt = Annotated[int, Field(ge=0)]
 PosInt = Annotated[int, Field(ge=1)]
 Steps = Annotated[int, Field(ge=STEPS_RANGE[0], le=STEPS_RANGE[1])]
 Share = Annotated[float, Field(ge=0.0, le=1.0)]
+RunDigest = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]  # a SHA-256, hex
 
 
 class _Format(BaseModel):
@@ -294,6 +296,38 @@ class PolicyEval(_Format):
     returns: list[Steps] = Field(min_length=1)
     """Every trial's return, in trial order."""
 
+    @model_validator(mode="after")
+    def _derived(self) -> "PolicyEval":
+        # every number here follows from `returns`: an edited one is an error, not a result
+        _check_derived(describe_returns(self.returns), self)
+        return self
+
+
+def _close(a: float, b: float) -> bool:
+    """Equal up to the last bits a different summation order may change."""
+    return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+
+
+def describe_returns(returns: list[int]) -> dict[str, float]:
+    """mean, population std, min, max and perfect_fraction of returns, as the writers
+    compute them (stats.describe and evaluate.per_seed_stats)."""
+    arr = np.asarray(returns, dtype=np.float64)
+    return {"mean": float(arr.mean()), "std": float(arr.std(ddof=0)), "min": float(arr.min()),
+            "max": float(arr.max()), "perfect_fraction": float(np.mean(arr >= MAX_STEPS))}
+
+
+def _check_derived(want: dict[str, float], got: Any, of: str = "returns") -> None:
+    for name, value in want.items():
+        if not _close(getattr(got, name), value):
+            raise ValueError(f"{name} {getattr(got, name)!r} is not what its {of} give ({value!r})")
+
+
+def trimmed_mean(values: list[float], cut: float = 0.25) -> float:
+    """scipy.stats.trim_mean(values, cut) (the IQM of stats.iqm), without scipy."""
+    arr = np.sort(np.asarray(values, dtype=np.float64))
+    lo = int(cut * arr.size)
+    return float(arr[lo : arr.size - lo].mean())
+
 
 class SeedEval(PolicyEval):
     """data/eval/gamma-<G>.json `modes.<mode>.per_seed.<N>`: a learner's evaluation."""
@@ -328,8 +362,24 @@ class ModeEval(_Format):
 
     @model_validator(mode="after")
     def _n(self) -> "ModeEval":
-        if self.across_seeds.n != len(self.per_seed):
-            raise ValueError(f"across_seeds.n {self.across_seeds.n} != {len(self.per_seed)} seeds in per_seed")
+        a = self.across_seeds
+        if a.n != len(self.per_seed):
+            raise ValueError(f"across_seeds.n {a.n} != {len(self.per_seed)} seeds in per_seed")
+        # the summary follows from the per-seed means: recomputed, and the interval checked
+        # against them (a percentile bootstrap of the mean lies within their range, around
+        # their mean, and is one point exactly when they are all equal)
+        means = [e.mean for e in self.per_seed.values()]
+        want = {"mean": float(np.mean(means)), "median": float(np.median(means)), "iqm": trimmed_mean(means)}
+        try:
+            _check_derived(want, a, "per-seed means")
+        except ValueError as exc:
+            raise ValueError(f"across_seeds.{exc}") from None
+        lo, hi = a.ci95
+        same = min(means) == max(means)
+        if not (min(means) - 1e-9 <= lo <= a.mean + 1e-9 and a.mean - 1e-9 <= hi <= max(means) + 1e-9) \
+                or (same and not _close(lo, hi)):
+            raise ValueError(f"across_seeds.ci95 {a.ci95} is impossible for a mean of {a.mean!r} over per-seed means "
+                             f"in [{min(means)!r}, {max(means)!r}]")
         return self
 
 
@@ -354,6 +404,11 @@ class EvalRun(_Format):
     """How the environment and sampling seeds derive from (S, learner seed, trial), as text."""
     modes: dict[EvalMode, ModeEval] = Field(min_length=1)
     """Mode (sample, greedy) -> its evaluation."""
+    train_run: RunDigest | None = None
+    """SHA-256 (hex) of the training run evaluated: its summary.json and every seed's policy
+    files (rundata.run_digest); the report refuses an evaluation whose training run has
+    changed since. Absent in files written before it was recorded (then only the seeds and
+    their `stopped` are compared)."""
 
     @model_validator(mode="after")
     def _consistent(self) -> "EvalRun":
@@ -592,8 +647,10 @@ def load(model: type[M], path: Path | str) -> M:
 
 
 def write(path: Path | str, model: _Format) -> Path:
-    """Write a validated model as JSON (sorted keys, via files.write_json_atomic)."""
-    return write_json_atomic(path, model.model_dump(mode="json"))
+    """Write a validated model as JSON (sorted keys, via files.write_json_atomic). An optional
+    field added to a format later (its only defaults) is written only when set, so a writer
+    that does not know it writes the bytes it always wrote."""
+    return write_json_atomic(path, model.model_dump(mode="json", exclude_unset=True))
 
 
 def read_int_csv(path: Path | str, header: tuple[str, ...]) -> np.ndarray:

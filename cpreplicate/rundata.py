@@ -13,6 +13,8 @@ representative seed, ...) are defined here once.
 
 from __future__ import annotations
 
+import hashlib
+import itertools
 import math
 import re
 from dataclasses import dataclass
@@ -22,8 +24,8 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from cpreplicate import formats as F
-from cpreplicate.cartpole import GYM_WINDOW
-from cpreplicate.config import check_gamma, gamma_dirname
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.config import STOP_RULES, check_gamma, gamma_dirname
 from cpreplicate.errors import BadInput
 
 # =========================================================================================
@@ -58,6 +60,87 @@ def check_seed_dirs(train_dir: Path, summary: F.TrainSummary, *, require_policie
             raise BadInput(f"{policy}: not found, but {train_dir / F.SUMMARY_NAME} lists seed {s}")
         policies[s] = policy
     return policies
+
+
+def run_digest(train_dir: Path, summary: F.TrainSummary) -> str:
+    """SHA-256 (hex) of what a training run's evaluation depends on: its summary.json and
+    every seed's policy files (policy.pt and the stop rules' snapshots), each named and
+    length-prefixed so no two runs share a digest. Recorded in the evaluation (EvalRun
+    train_run) and compared by the report: a retrained run is never paired with an
+    evaluation of the old one. timing.json is left out: wall time is not a result."""
+    train_dir = Path(train_dir)
+    h = hashlib.sha256()
+    names = [F.SUMMARY_NAME] + [f"seed-{s}/{name}" for s in summary.seed_ids()
+                                for name in (F.POLICY_NAME, *map(F.snapshot_name, STOP_RULES))]
+    for name in names:
+        path = train_dir / name
+        if name != F.SUMMARY_NAME and not path.is_file():
+            continue  # a snapshot of a rule that never fired
+        try:
+            with open(path, "rb") as fh:
+                data = fh.read(MAX_DIGEST_BYTES + 1)
+        except OSError as exc:
+            raise BadInput(f"{path}: cannot read ({exc.strerror})") from exc
+        if len(data) > MAX_DIGEST_BYTES:
+            raise BadInput(f"{path}: larger than {MAX_DIGEST_BYTES} bytes; not a training run's file")
+        h.update(f"{name}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()
+
+
+MAX_DIGEST_BYTES = 1 << 28  # summary.json of 10,000 seeds is about 3 MB, a policy 8 KB
+
+
+# The stop rules recomputed from a curve, independently of the training engine's RuleState
+# (cpreplicate.reinforce), with the same arithmetic: summary.json's numbers must be what
+# curves.csv gives, so an edited first_perfect or solve episode is an error, not a result.
+PERFECT_RUN = GYM_WINDOW  # perfect-100: as many 200-step episodes in a row as Gym's window (reinforce.PERFECT_RUN)
+
+
+def _first(mask: np.ndarray) -> int | None:
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if hits.size else None
+
+
+def derived_from_curve(steps: np.ndarray) -> dict[str, Any]:
+    """What TrainSeed holds that follows from a learner's curve: episodes, env_steps,
+    solved_gym, solved_ema, first_perfect and stops (per rule, the 1-based episode after
+    which it first held)."""
+    arr = np.asarray(steps, dtype=np.int64)
+    n = int(arr.size)
+    c = np.concatenate([[0], np.cumsum(arr)])
+    window = c[GYM_WINDOW:] - c[: max(n - GYM_WINDOW + 1, 0)] if n >= GYM_WINDOW else np.zeros(0, np.int64)
+    solved_gym = _first(window >= GYM_WINDOW * SOLVE_THRESHOLD)
+    lengths = arr.tolist()
+    ema = np.fromiter(itertools.accumulate(lengths, lambda run, r: 0.05 * r + 0.95 * run, initial=10.0), float, n + 1)[1:]
+    ema17 = np.fromiter(itertools.accumulate(lengths, lambda run, r: 0.99 * run + 0.01 * (r - 1), initial=10.0),
+                        float, n + 1)[1:]
+    perfect = arr >= MAX_STEPS
+    p = np.concatenate([[0], np.cumsum(perfect)])
+    run100 = p[PERFECT_RUN:] - p[: max(n - PERFECT_RUN + 1, 0)] if n >= PERFECT_RUN else np.zeros(0, np.int64)
+    solved_ema = _first(ema > SOLVE_THRESHOLD)
+    first_perfect = _first(perfect)
+    at = lambda i, plus: None if i is None else i + plus  # noqa: E731
+    perfect100 = _first(run100 == PERFECT_RUN)
+    return {
+        "episodes": n, "env_steps": int(c[-1]), "solved_gym": solved_gym, "solved_ema": at(solved_ema, 1),
+        "first_perfect": at(first_perfect, 1),
+        "stops": {"gym": at(solved_gym, GYM_WINDOW), "ema": at(solved_ema, 1),
+                  "ema-2017": at(_first(ema17 > SOLVE_THRESHOLD), 1), "perfect-100": at(perfect100, PERFECT_RUN)},
+    }
+
+
+def check_curves(path: Path, summary: F.TrainSummary, curves: Mapping[int, np.ndarray]) -> None:
+    """Each seed's summary.json numbers must be what its curve gives (derived_from_curve)."""
+    for k, v in summary.seeds.items():
+        want = derived_from_curve(curves[int(k)])
+        for name, value in want.items():
+            got = getattr(v, name)
+            if got != value:
+                if name == "env_steps":
+                    raise BadInput(f"{path}: seed {k}'s steps sum to {value}, summary.json env_steps is {got}")
+                raise BadInput(f"{path}: seed {k}: summary.json {name} is {got}, its curve gives {value}; "
+                               "the files are not of one run")
 
 
 def _check_gamma_matches(where: Path, stated: float, expected: float) -> None:
@@ -177,10 +260,7 @@ class RunData:
             if summary is None or not path.is_file():
                 return None
             curves = F.read_curves(path, {int(k): v.episodes for k, v in summary.seeds.items()})
-            for k, v in summary.seeds.items():
-                total = int(curves[int(k)].sum())
-                if total != v.env_steps:
-                    raise BadInput(f"{path}: seed {k}'s steps sum to {total}, summary.json env_steps is {v.env_steps}")
+            check_curves(path, summary, curves)
             return curves
 
         return self._cached(("curves", float(gamma)), load)
@@ -208,6 +288,9 @@ class RunData:
             ev = F.load(F.EvalRun, path)
             _check_gamma_matches(path, ev.gamma, float(gamma))
             summary = self.summary(gamma)
+            if summary is not None and ev.train_run is not None \
+                    and ev.train_run != run_digest(self.train_dir(gamma), summary):
+                raise BadInput(f"{path}: evaluation of an older run; rerun evaluate (cpreplicate evaluate --gamma {gamma})")
             if summary is not None:
                 want = {k: v.stopped for k, v in summary.seeds.items()}
                 for m, r in ev.modes.items():
@@ -235,11 +318,24 @@ class RunData:
             env_seeds = returns = None
             if rpath.is_file():
                 env_seeds, returns = F.read_returns(rpath, metrics.trials if metrics is not None else None)
+            if metrics is not None and returns is not None:
+                _check_baseline(mpath, metrics, returns)
             if metrics is None and returns is None:
                 return None
             return Baseline(metrics, env_seeds, returns)
 
         return self._cached(("baseline", controller), load)
+
+
+def _check_baseline(path: Path, metrics: F.BaselineMetrics, returns: np.ndarray) -> None:
+    """metrics.json's numbers must be what returns.csv gives."""
+    want = F.describe_returns(returns.tolist())
+    want.update(gym_error=want["std"] / 9)
+    for name, value in want.items():
+        if not math.isclose(getattr(metrics, name), value, rel_tol=1e-9, abs_tol=1e-9):
+            raise BadInput(f"{path}: {name} {getattr(metrics, name)!r} is not what returns.csv gives ({value!r})")
+    if metrics.solved != (want["mean"] >= SOLVE_THRESHOLD):
+        raise BadInput(f"{path}: solved {metrics.solved} disagrees with the mean {want['mean']!r} of returns.csv")
 
 
 def _seed_list(d: Mapping[str, Any]) -> str:

@@ -6,6 +6,7 @@ import json
 import re
 import shutil
 
+import numpy as np
 import pytest
 
 from conftest import REPO
@@ -197,3 +198,87 @@ def test_report_refuses_a_cut_curves_file(make_data, paper_dir, tmp_path):
     with pytest.raises(BadInput, match=r"gamma-0\.5/curves\.csv: seed"):
         render_report(data, paper_dir, None)
     assert not (paper_dir / "report.md").exists()
+
+
+def _edit_json(path, edit) -> None:
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data))
+
+
+def _seed0(d):
+    return d["seeds"]["0"]
+
+
+@pytest.mark.parametrize("edit, match", [
+    # issue 19: first_perfect 1 was accepted where curves.csv gives a later episode
+    (lambda d: _seed0(d).update(first_perfect=1), "first_perfect is 1, its curve gives"),
+    (lambda d: (_seed0(d).update(solved_ema=5), _seed0(d)["stops"].update(ema=5)), "solved_ema is 5"),
+    (lambda d: _seed0(d)["stops"].update({"ema-2017": 1}), "stops is"),
+])
+def test_summary_numbers_are_checked_against_the_curves(synthetic_data, edit, match):
+    from cpreplicate.rundata import RunData
+
+    _edit_json(synthetic_data / "train" / "gamma-1.0" / "summary.json", edit)
+    with pytest.raises(BadInput, match=match) as err:
+        run = RunData(synthetic_data)
+        run.summary(1.0), run.curves(1.0)
+    assert "\n" not in str(err.value)
+
+
+def _mode(d, m="sample"):
+    return d["modes"][m]
+
+
+@pytest.mark.parametrize("edit, match", [
+    # issue 19: printed as "199.00 [60.20, 160.60]", a mean outside its own CI
+    (lambda d: _mode(d)["across_seeds"].update(mean=199.0), "across_seeds.mean 199.0 is not what"),
+    (lambda d: _mode(d)["across_seeds"].update(median=1.5), "across_seeds.median"),
+    (lambda d: _mode(d)["across_seeds"].update(iqm=1.5), "across_seeds.iqm"),
+    (lambda d: _mode(d)["across_seeds"].update(ci95=[0.0, 1.0]), r"ci95 \[0.0, 1.0\] is impossible"),
+    (lambda d: _mode(d)["across_seeds"].update(ci95=[_mode(d)["across_seeds"]["mean"] + 1, 200.0]), "impossible"),
+    # issue 19: a per-seed mean of 199 with returns averaging less moved the Page-test medians
+    (lambda d: _mode(d)["per_seed"]["0"].update(mean=199.0), "mean 199.0 is not what its returns give"),
+    (lambda d: _mode(d)["per_seed"]["1"].update(std=0.5), "std 0.5 is not what its returns give"),
+    (lambda d: _mode(d)["per_seed"]["1"].update(perfect_fraction=0.5), "perfect_fraction 0.5"),
+    (lambda d: _mode(d)["per_seed"]["1"].update(min=1.0), "min 1.0"),
+])
+def test_eval_numbers_are_checked_against_what_they_derive_from(make_data, edit, match):
+    from cpreplicate.rundata import RunData
+
+    data = make_data(eval_means={1.0: 120.0}, seeds=(0, 1, 2, 3))
+    path = data / "eval" / "gamma-1.0.json"
+    RunData(data).evaluation(1.0)  # as written: consistent
+    _edit_json(path, edit)
+    with pytest.raises(BadInput, match=match) as err:
+        RunData(data).evaluation(1.0)
+    assert "gamma-1.0.json" in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda d: d.update(mean=d["mean"] + 1), "mean .* is not what returns.csv gives"),
+    (lambda d: d.update(gym_error=0.0), "gym_error"),
+    (lambda d: d.update(solved=not d["solved"]), "solved"),
+])
+def test_baseline_metrics_are_checked_against_returns(synthetic_data, edit, match):
+    from cpreplicate.rundata import RunData
+
+    _edit_json(synthetic_data / "baseline" / "paper" / "metrics.json", edit)
+    with pytest.raises(BadInput, match=match):
+        RunData(synthetic_data).baseline("paper")
+
+
+def test_rule_episodes_from_a_curve_are_the_training_engines():
+    """rundata's recomputation and reinforce's RuleState / gym_solved_at agree on curves
+    around every threshold."""
+    from cpreplicate.reinforce import ema_solved_at, first_perfect, gym_solved_at, stop_episodes
+    from cpreplicate.rundata import derived_from_curve
+
+    rng = np.random.default_rng(0)
+    curves = [np.full(150, 200), np.full(99, 200), np.array([195] * 100), np.array([194] * 99 + [295 - 100]),
+              np.concatenate([rng.integers(1, 201, 300), np.full(120, 200)])]
+    curves += [np.clip(rng.integers(150, 260, 400), 1, 200) for _ in range(20)]
+    for c in curves:
+        got = derived_from_curve(c)
+        assert got["solved_gym"] == gym_solved_at(c) and got["solved_ema"] == ema_solved_at(c)
+        assert got["first_perfect"] == first_perfect(c) and got["stops"] == stop_episodes(c)

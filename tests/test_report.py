@@ -490,3 +490,29 @@ def test_section_42_table_and_verdicts_from_the_leader_stage(make_data, paper_di
     # REINFORCE 100-102 s against DQN unsolved after 30 s: the censored DQN could take any time above
     assert v["time-share-vs-leader"] == "inconclusive"
     assert v["leaderboard-minutes"] in ("consistent", "inconsistent")
+
+
+def test_an_evaluation_of_an_older_run_is_refused(paper_dir, tmp_path, monkeypatch):
+    """Issue 19: train gamma 0.9, evaluate, retrain with other settings, report: exit 0 with
+    the old policies' evaluation beside the new run. Now one line, exit 2."""
+    from typer.testing import CliRunner
+
+    from cpreplicate.cli import app
+    from conftest import assert_usage_error
+
+    monkeypatch.chdir(tmp_path)
+    run = lambda *a: CliRunner().invoke(app, list(a))  # noqa: E731
+    train = ("train", "--gamma", "0.9", "--seeds", "0,1", "--max-episodes", "3", "--workers", "1")
+    assert run(*train).exit_code == 0
+    assert run("evaluate", "--gamma", "0.9", "--trials", "2").exit_code == 0
+    ev = json.loads(Path("data/eval/gamma-0.9.json").read_text())
+    assert re.fullmatch(r"[0-9a-f]{64}", ev["train_run"])
+    r = run("report", "--paper-dir", str(paper_dir))
+    assert r.exit_code == 0, r.output
+    assert run(*train, "--optimizer", "sgd", "--lr", "0.001").exit_code == 0  # same seeds and stops, new policies
+    before = {p: p.read_bytes() for p in paper_dir.glob("report.*")}
+    assert_usage_error(run("report", "--paper-dir", str(paper_dir)), "gamma-0.9.json",
+                       "evaluation of an older run; rerun evaluate")
+    assert {p: p.read_bytes() for p in paper_dir.glob("report.*")} == before
+    assert run("evaluate", "--gamma", "0.9", "--trials", "2").exit_code == 0
+    assert run("report", "--paper-dir", str(paper_dir)).exit_code == 0
