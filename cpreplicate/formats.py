@@ -642,7 +642,9 @@ def load(model: type[M], path: Path | str) -> M:
     except FileNotFoundError as exc:
         raise BadInput(f"{path}: not found") from exc
     except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
-        raise BadInput(f"{path}: cannot read JSON ({exc.__class__.__name__}: {exc})") from exc
+        raise BadInput(f"{path}: cannot read JSON ({exc.__class__.__name__}: {str(exc)[:200]})") from exc
+    except RecursionError as exc:  # json's decoder recurses per nesting level: [[[[...]]]] 20,000 deep
+        raise BadInput(f"{path}: cannot read JSON (nested too deep)") from exc
     return validate(model, data, path)
 
 

@@ -282,3 +282,13 @@ def test_rule_episodes_from_a_curve_are_the_training_engines():
         got = derived_from_curve(c)
         assert got["solved_gym"] == gym_solved_at(c) and got["solved_ema"] == ema_solved_at(c)
         assert got["first_perfect"] == first_perfect(c) and got["stops"] == stop_episodes(c)
+
+
+@pytest.mark.parametrize("text", ["[" * 20_000 + "]" * 20_000, '{"a":' * 20_000 + "1" + "}" * 20_000])
+def test_deeply_nested_json_is_one_line(synthetic_data, text):
+    """Issue 19: a RecursionError traceback before."""
+    from cpreplicate.rundata import RunData
+
+    (synthetic_data / "eval" / "gamma-1.0.json").write_text(text)
+    with pytest.raises(BadInput, match=r"gamma-1\.0\.json: cannot read JSON \(nested too deep\)"):
+        RunData(synthetic_data).evaluation(1.0)
