@@ -612,6 +612,183 @@ def check_plain(obj: Any, where: str, max_depth: int = 64) -> None:
             raise BadInput(f"{at}: a {type(x).__name__}; expected plain data")
 
 
+# --- training checkpoints (reinforce.write_checkpoint's payload) ------------------------
+# A checkpoint whose SHA-256 is valid can still hold the wrong structure (written by other
+# code, or crafted): resuming it raised TypeError or RuntimeError, or trained on meta
+# tensors and wrote policies without data. reinforce.parse_checkpoint calls
+# check_checkpoint on what torch.load returned, so such a file is one "corrupt" line.
+# The structure is RunJob.save's and RunJob.shard_blob's, with Batch.state's batch: keep
+# _check_batch in step with reinforce.Batch / Group.
+
+_PCG_KEYS = {"bit_generator", "state", "has_uint32", "uinteger"}
+
+
+class _Bad(Exception):
+    """A structural problem, as its message; check_checkpoint turns it into BadInput."""
+
+
+def _need(ok: bool, what: str) -> None:
+    if not ok:
+        raise _Bad(what)
+
+
+def _int(x: Any, where: str, lo: int = 0) -> int:
+    _need(isinstance(x, int) and not isinstance(x, bool) and x >= lo, f"{where} is not an integer >= {lo}")
+    return x
+
+
+def _ints(x: Any, where: str, lo: int = 0) -> list[int]:
+    _need(isinstance(x, list), f"{where} is not a list")
+    return [_int(v, f"{where}[{i}]", lo) for i, v in enumerate(x)]
+
+
+def _dict(x: Any, where: str, keys: set[str] | None = None) -> dict:
+    _need(isinstance(x, dict), f"{where} is not a mapping")
+    if keys is not None:
+        _need(keys <= x.keys(), f"{where} lacks {', '.join(sorted(keys - x.keys()))}")
+    return x
+
+
+def _tensor(x: Any, where: str, ndim: int, dtypes: tuple[str, ...]) -> Any:
+    import torch
+
+    _need(isinstance(x, torch.Tensor) and x.ndim == ndim and str(x.dtype).removeprefix("torch.") in dtypes,
+          f"{where} is not a {ndim}-d {' or '.join(dtypes)} tensor")
+    return x
+
+
+def _rows(x: Any, where: str, n: int | None, width: list[int]) -> Any:
+    t = _tensor(x, where, 2, ("float32", "float64"))
+    _need(n is None or t.shape[0] == n, f"{where} has {t.shape[0]} rows, expected {n}")
+    if not width:
+        width.append(t.shape[1])
+    _need(t.shape[1] == width[0], f"{where} rows are {t.shape[1]} wide, the others {width[0]}")
+    return t
+
+
+def _check_curves_blob(c: Any, where: str, n: int) -> None:
+    _dict(c, where, {"lengths", "steps"})
+    lengths = _tensor(c["lengths"], f"{where}.lengths", 1, ("int64",))
+    steps = _tensor(c["steps"], f"{where}.steps", 1, ("int16",))
+    _need(lengths.shape[0] == n, f"{where}.lengths has {lengths.shape[0]} entries for {n} learners")
+    _need(bool((lengths >= 0).all()) and int(lengths.sum()) == steps.shape[0], f"{where}: lengths do not add up to steps")
+    _need(bool(((steps >= STEPS_RANGE[0]) & (steps <= STEPS_RANGE[1])).all()), f"{where}.steps outside 1..{MAX_STEPS}")
+
+
+def _check_snapshots(sn: Any, where: str, owners: set[int], width: list[int]) -> None:
+    _dict(sn, where, {"owner", "rule", "rows"})
+    own = _ints(sn["owner"], f"{where}.owner")
+    _need(isinstance(sn["rule"], list) and all(r in STOP_RULES for r in sn["rule"]) and len(sn["rule"]) == len(own),
+          f"{where}.rule is not one stop rule per owner")
+    _need(set(own) <= owners, f"{where}.owner names a learner that is not there")
+    _rows(sn["rows"], f"{where}.rows", len(own), width)
+
+
+def _check_optimizer(st: Any, where: str, param: Any) -> None:
+    _dict(st, where, {"state", "param_groups"})
+    groups = st["param_groups"]
+    _need(isinstance(groups, list) and len(groups) == 1 and isinstance(groups[0], dict)
+          and groups[0].get("params") == [0], f"{where}.param_groups is not one group of one parameter")
+    state = _dict(st["state"], f"{where}.state")
+    _need(set(state) <= {0}, f"{where}.state is not of parameter 0")
+    import torch
+
+    for name, v in _dict(state.get(0, {}), f"{where}.state.0").items():
+        _need(v is None or isinstance(v, torch.Tensor) and v.dtype.is_floating_point
+              and (v.ndim == 0 or tuple(v.shape) == tuple(param.shape)), f"{where}.state.0.{name} is not of the parameter's shape")
+
+
+def _check_streams(st: Any, where: str) -> None:
+    _dict(st, where, {"init_seed", "env", "actions", "dropout"})
+    _int(st["init_seed"], f"{where}.init_seed")
+    for name in ("env", "actions", "dropout"):
+        g = _dict(st[name], f"{where}.{name}", _PCG_KEYS)
+        inner = _dict(g["state"], f"{where}.{name}.state", {"state", "inc"})
+        _need(g["bit_generator"] == "PCG64", f"{where}.{name} is not a PCG64 state")
+        for k in ("state", "inc"):
+            _int(inner[k], f"{where}.{name}.state.{k}")
+        _int(g["has_uint32"], f"{where}.{name}.has_uint32"), _int(g["uinteger"], f"{where}.{name}.uinteger")
+
+
+def _check_batch(b: Any, where: str, width: list[int]) -> None:
+    """reinforce.Batch.state(): what Batch.restore reads."""
+    _dict(b, where, {"episode", "final_rows", "groups", "learners", "curves", "snapshots"})
+    _int(b["episode"], f"{where}.episode")
+    _need(isinstance(b["learners"], list), f"{where}.learners is not a list")
+    n = len(b["learners"])
+    _rows(b["final_rows"], f"{where}.final_rows", n, width)
+    _need(isinstance(b["groups"], list), f"{where}.groups is not a list")
+    seen: list[int] = []
+    for i, g in enumerate(b["groups"]):
+        at = f"{where}.groups[{i}]"
+        _dict(g, at, {"optimizer", "lr", "active", "param", "state"})
+        _need(g["optimizer"] in ("adam", "sgd"), f"{at}.optimizer is not adam or sgd")
+        _need(isinstance(g["lr"], float) and math.isfinite(g["lr"]) and g["lr"] > 0, f"{at}.lr is not a step > 0")
+        active = _ints(g["active"], f"{at}.active")
+        seen += active
+        _check_optimizer(g["state"], f"{at}.state", _rows(g["param"], f"{at}.param", len(active), width))
+    _need(len(set(seen)) == len(seen) and set(seen) <= set(range(n)), f"{where}.groups: active learners repeat or are unknown")
+    for i, l in enumerate(b["learners"]):
+        at = f"{where}.learners[{i}]"
+        _dict(l, at, {"rules", "stopped", "streams"})
+        r = _dict(l["rules"], f"{at}.rules", {"running", "running_2017", "window", "perfect_run", "fired"})
+        _need(all(isinstance(r[k], float) and math.isfinite(r[k]) for k in ("running", "running_2017")),
+              f"{at}.rules: running rewards are not finite floats")
+        _int(r["window"], f"{at}.rules.window"), _int(r["perfect_run"], f"{at}.rules.perfect_run")
+        fired = _dict(r["fired"], f"{at}.rules.fired")
+        _need(set(fired) <= set(STOP_RULES), f"{at}.rules.fired names an unknown rule")
+        [_int(v, f"{at}.rules.fired.{k}", 1) for k, v in fired.items()]
+        _need(l["stopped"] is None or l["stopped"] in STOPPED, f"{at}.stopped is not a stop")
+        _check_streams(l["streams"], f"{at}.streams")
+    _check_curves_blob(b["curves"], f"{where}.curves", n)
+    _check_snapshots(b["snapshots"], f"{where}.snapshots", set(range(n)), width)
+
+
+def _check_finished(f: Any, where: str, width: list[int]) -> None:
+    """reinforce._pack_finished(): what _unpack_finished reads."""
+    _dict(f, where, {"index", "seeds", "stopped", "running", "fired", "rows", "snapshots", "lengths", "steps"})
+    index = _ints(f["index"], f"{where}.index")
+    m = len(index)
+    _need(len(_ints(f["seeds"], f"{where}.seeds")) == m, f"{where}.seeds: not one per learner")
+    _need(isinstance(f["stopped"], list) and len(f["stopped"]) == m and all(s in STOPPED for s in f["stopped"]),
+          f"{where}.stopped: not one stop per learner")
+    _need(isinstance(f["running"], list) and len(f["running"]) == m
+          and all(isinstance(v, float) and math.isfinite(v) for v in f["running"]), f"{where}.running: not one float per learner")
+    _need(isinstance(f["fired"], list) and len(f["fired"]) == m and all(isinstance(d, dict) and set(d) <= set(STOP_RULES)
+          and all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in d.values()) for d in f["fired"]),
+          f"{where}.fired: not one rule -> episode mapping per learner")
+    _need(len(set(index)) == m, f"{where}.index repeats a learner")
+    _rows(f["rows"], f"{where}.rows", m, width)
+    _check_snapshots(f["snapshots"], f"{where}.snapshots", set(index), width)
+    _check_curves_blob({"lengths": f["lengths"], "steps": f["steps"]}, where, m)
+
+
+def check_checkpoint(blob: Any, keys: set[str]) -> None:
+    """The structure of a training checkpoint's payload (a run's: config, plan, chunk,
+    finished, batch; a shard's: config, shard, learners, batch), every tensor through
+    check_tensor; BadInput naming the first problem. What the checkpoint is *of* (its
+    config against the run's) is the caller's to compare."""
+    try:
+        check_plain(blob, "payload")
+    except BadInput as exc:
+        raise BadInput(f"unexpected contents: {exc}") from None
+    try:
+        _dict(blob, "payload", keys)
+        _dict(blob["config"], "config")
+        width: list[int] = []
+        if "plan" in blob:
+            plan = _ints(blob["plan"], "plan", 1)
+            _need(0 <= _int(blob["chunk"], "chunk") <= len(plan), "chunk is not one of the plan's")
+            _check_finished(blob["finished"], "finished", width)
+        if "shard" in blob:
+            _int(blob["shard"], "shard")
+            _need(isinstance(blob["learners"], list), "learners is not a list")
+        if blob["batch"] is not None:
+            _check_batch(blob["batch"], "batch", width)
+    except _Bad as exc:
+        raise BadInput(f"unexpected contents: {exc}") from None
+
+
 # --- reading and writing -----------------------------------------------------------------
 
 M = TypeVar("M", bound=_Format)

@@ -692,11 +692,13 @@ def parse_checkpoint(path: Path, data: bytes, keys: set[str] = _CHECKPOINT_KEYS)
     if hashlib.sha256(payload).hexdigest().encode() != data[len(CHECKPOINT_MAGIC) : start - 1]:
         raise corrupt("checksum mismatch: truncated or altered")
     try:
+        F.check_torch_zip(payload, "payload")  # nothing in it unpacks to more than the file holds
         blob = torch.load(io.BytesIO(payload), weights_only=True)
+        F.check_checkpoint(blob, keys)  # a valid SHA over the wrong structure, meta tensors, bombs
+    except BadInput as exc:
+        raise corrupt(str(exc)) from exc
     except Exception as exc:  # whatever the safe unpickler refuses; its advice to unpickle unsafely is not repeated
         raise corrupt(f"not plain data: {type(exc).__name__}") from exc
-    if not isinstance(blob, dict) or not keys <= blob.keys():
-        raise corrupt("unexpected contents")
     return blob
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import re
 import shutil
@@ -292,3 +294,106 @@ def test_deeply_nested_json_is_one_line(synthetic_data, text):
     (synthetic_data / "eval" / "gamma-1.0.json").write_text(text)
     with pytest.raises(BadInput, match=r"gamma-1\.0\.json: cannot read JSON \(nested too deep\)"):
         RunData(synthetic_data).evaluation(1.0)
+
+
+# --- training checkpoints: a valid SHA-256 over the wrong structure ----------------------
+
+
+@pytest.fixture(scope="module")
+def interrupted_blob(tmp_path_factory):
+    """The payload of a real checkpoint, saved at episode 6 of 3 learners (adam)."""
+    import signal
+
+    import torch
+
+    from cpreplicate import reinforce as R
+    from cpreplicate.config import TrainParams
+
+    out = tmp_path_factory.mktemp("ckpt") / "run"
+
+    def stop(prog):
+        if prog.episode == 6:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(R.Interrupted):
+        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none"), out, progress=stop)
+    data = R.checkpoint_path(out).read_bytes()
+    return torch.load(__import__("io").BytesIO(data[len(R.CHECKPOINT_MAGIC) + 65:]), weights_only=True)
+
+
+def _meta(t):
+    import torch
+
+    return torch.empty(t.shape, dtype=t.dtype, device="meta")
+
+
+def _big_view(t):
+    import torch
+
+    return torch.zeros(t.numel() * 64, dtype=t.dtype)[: t.numel()].view(t.shape)
+
+
+_CKPT_EDITS = {
+    # issue 19: train exited 0 and wrote policy.pt files holding no data
+    "meta final_rows": lambda b: b["batch"].update(final_rows=_meta(b["batch"]["final_rows"])),
+    "view of a larger storage": lambda b: b["batch"].update(final_rows=_big_view(b["batch"]["final_rows"])),
+    "final_rows wrong shape": lambda b: b["batch"].update(final_rows=b["batch"]["final_rows"][:, :5].clone()),
+    "param a string": lambda b: b["batch"]["groups"][0].update(param="x"),
+    "no learners": lambda b: b["batch"].update(learners=[]),
+    "float lengths": lambda b: b["batch"]["curves"].update(lengths=b["batch"]["curves"]["lengths"].double()),
+    "episode a string": lambda b: b["batch"].update(episode="30"),
+    "finished a number": lambda b: b.update(finished=5),
+    "plan of strings": lambda b: b.update(plan=["3"]),
+    "adam state misshapen": lambda b: b["batch"]["groups"][0]["state"]["state"][0].update(
+        exp_avg=b["batch"]["groups"][0]["state"]["state"][0]["exp_avg"][:1].clone()),
+    "stream state empty": lambda b: b["batch"]["learners"][0]["streams"]["env"].update(state={}),
+    "unknown rule fired": lambda b: b["batch"]["learners"][0]["rules"].update(fired={"never": 3}),
+    "deep nesting": lambda b: b["config"].update(x=functools.reduce(lambda a, _: [a], range(100), 0)),
+}
+
+
+@pytest.mark.parametrize("edit", sorted(_CKPT_EDITS))
+def test_a_checkpoint_of_the_wrong_structure_is_corrupt_in_one_line(interrupted_blob, edit, tmp_path):
+    """Issue 19: TypeError / RuntimeError tracebacks, or policies without data, before."""
+    import copy
+    import io
+
+    import torch
+
+    from cpreplicate import reinforce as R
+    from cpreplicate.config import TrainParams
+
+    blob = copy.deepcopy(interrupted_blob)
+    _CKPT_EDITS[edit](blob)
+    out = tmp_path / "run"
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    ckpt = R.checkpoint_path(out)
+    ckpt.write_bytes(R.CHECKPOINT_MAGIC + hashlib.sha256(buf.getvalue()).hexdigest().encode() + b"\n" + buf.getvalue())
+    with pytest.raises(BadInput) as err:
+        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none"), out)
+    msg = str(err.value)
+    assert f"checkpoint {ckpt} is corrupt" in msg and "--fresh" in msg and "\n" not in msg, msg
+    assert not out.exists()
+
+
+def test_a_checkpoint_payload_that_unpacks_beyond_its_size_is_refused(interrupted_blob, tmp_path):
+    import io
+    import zipfile
+
+    import torch
+
+    from cpreplicate import reinforce as R
+
+    buf = io.BytesIO()
+    torch.save(interrupted_blob, buf)
+    packed = io.BytesIO()
+    with zipfile.ZipFile(buf) as zin, zipfile.ZipFile(packed, "w", compression=zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            zout.writestr(info.filename, zin.read(info.filename))
+    payload = packed.getvalue()
+    data = R.CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
+    with pytest.raises(BadInput, match="is compressed"):
+        R.parse_checkpoint(tmp_path / "x.ckpt", data)
+    F_ok = R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(interrupted_blob))  # the real one passes
+    assert F_ok["batch"]["episode"] == 6
