@@ -13,6 +13,7 @@ only are here.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import re
@@ -22,7 +23,7 @@ from typing import Annotated, Any, Literal, TypeVar
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import CONTROLLER_NAMES, EVAL_MODES, STOP_RULES, TrainParams, check_gamma
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_json_atomic
@@ -517,6 +518,62 @@ MODELS: tuple[type[_Format], ...] = (TrainSummary, TrainSeed, Timing, EvalRun, M
                                      EvalSingle, PolicyEval, BaselineMetrics, FigureManifest, FigureEntry,
                                      FigureSkipped, LeaderSummary, LeaderTiming, LeaderSeedTiming)
 
+# The stop rules recomputed from a curve, independently of the training engine's RuleState
+# (cpreplicate.reinforce), with the same arithmetic: summary.json's numbers must be what
+# curves.csv gives, so an edited first_perfect or solve episode is an error, not a result.
+PERFECT_RUN = GYM_WINDOW  # perfect-100: as many 200-step episodes in a row as Gym's window (reinforce.PERFECT_RUN)
+
+
+def _first(mask: np.ndarray) -> int | None:
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if hits.size else None
+
+
+def derived_from_curve(steps: np.ndarray) -> dict[str, Any]:
+    """What TrainSeed holds that follows from a learner's curve: episodes, env_steps,
+    solved_gym, solved_ema, first_perfect and stops (per rule, the 1-based episode after
+    which it first held)."""
+    arr = np.asarray(steps, dtype=np.int64)
+    n = int(arr.size)
+    c = np.concatenate([[0], np.cumsum(arr)])
+    window = c[GYM_WINDOW:] - c[: max(n - GYM_WINDOW + 1, 0)] if n >= GYM_WINDOW else np.zeros(0, np.int64)
+    solved_gym = _first(window >= GYM_WINDOW * SOLVE_THRESHOLD)
+    ema, ema17 = (a[1:] for a in _running(arr.tolist()))
+    perfect = arr >= MAX_STEPS
+    p = np.concatenate([[0], np.cumsum(perfect)])
+    run100 = p[PERFECT_RUN:] - p[: max(n - PERFECT_RUN + 1, 0)] if n >= PERFECT_RUN else np.zeros(0, np.int64)
+    solved_ema = _first(ema > SOLVE_THRESHOLD)
+    first_perfect = _first(perfect)
+    at = lambda i, plus: None if i is None else i + plus  # noqa: E731
+    perfect100 = _first(run100 == PERFECT_RUN)
+    return {
+        "episodes": n, "env_steps": int(c[-1]), "solved_gym": solved_gym, "solved_ema": at(solved_ema, 1),
+        "first_perfect": at(first_perfect, 1),
+        "stops": {"gym": at(solved_gym, GYM_WINDOW), "ema": at(solved_ema, 1),
+                  "ema-2017": at(_first(ema17 > SOLVE_THRESHOLD), 1), "perfect-100": at(perfect100, PERFECT_RUN)},
+    }
+
+
+def _running(lengths: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The ema and ema-2017 running rewards after each episode (RuleState's arithmetic)."""
+    n = len(lengths)
+    ema = np.fromiter(itertools.accumulate(lengths, lambda run, r: 0.05 * r + 0.95 * run, initial=10.0), float, n + 1)
+    ema17 = np.fromiter(itertools.accumulate(lengths, lambda run, r: 0.99 * run + 0.01 * (r - 1), initial=10.0),
+                        float, n + 1)
+    return ema, ema17
+
+
+def rule_state_of(steps: np.ndarray) -> dict[str, Any]:
+    """reinforce.RuleState.state() after `steps`, recomputed: what a checkpoint's learner
+    must hold for its curve (so a resumed run's stop rules are its curve's)."""
+    arr = np.asarray(steps, dtype=np.int64)
+    ema, ema17 = _running(arr.tolist())
+    trailing = int(np.argmin(arr[::-1] >= MAX_STEPS)) if arr.size and not (arr >= MAX_STEPS).all() else int(arr.size)
+    stops = derived_from_curve(arr)["stops"]
+    return {"running": float(ema[-1]), "running_2017": float(ema17[-1]), "window": int(arr[-GYM_WINDOW:].sum()),
+            "perfect_run": trailing, "fired": {r: v for r, v in stops.items() if v is not None}}
+
+
 # --- torch files: policies and checkpoints ---------------------------------------------
 # torch.load(weights_only=True) runs no code, but it allocates what the file claims: a zip
 # entry deflated from 1 GiB to 1 MB, a storage of 1 GiB behind a (128, 4) view, a tensor on
@@ -675,6 +732,20 @@ def _check_curves_blob(c: Any, where: str, n: int) -> None:
     _need(bool(((steps >= STEPS_RANGE[0]) & (steps <= STEPS_RANGE[1])).all()), f"{where}.steps outside 1..{MAX_STEPS}")
 
 
+def _curves_of(c: dict) -> list[np.ndarray]:
+    ends = np.cumsum(c["lengths"].numpy())
+    steps = c["steps"].numpy()
+    return [steps[e - n : e] for e, n in zip(ends.tolist(), c["lengths"].tolist())]
+
+
+def _check_rules(rules: dict, curve: np.ndarray, where: str) -> None:
+    """A learner's stop-rule state must be its curve's (rule_state_of): otherwise a resumed
+    run would report rules firing that its curves.csv does not show."""
+    want = rule_state_of(curve)
+    for k, v in want.items():
+        _need(rules.get(k) == v, f"{where}.{k} is not what the learner's {len(curve)} episodes give")
+
+
 def _check_snapshots(sn: Any, where: str, owners: set[int], width: list[int]) -> None:
     _dict(sn, where, {"owner", "rule", "rows"})
     own = _ints(sn["owner"], f"{where}.owner")
@@ -741,6 +812,9 @@ def _check_batch(b: Any, where: str, width: list[int]) -> None:
         _need(l["stopped"] is None or l["stopped"] in STOPPED, f"{at}.stopped is not a stop")
         _check_streams(l["streams"], f"{at}.streams")
     _check_curves_blob(b["curves"], f"{where}.curves", n)
+    for i, (l, curve) in enumerate(zip(b["learners"], _curves_of(b["curves"]))):
+        _need(len(curve) <= b["episode"], f"{where}.learners[{i}] played more episodes than the batch")
+        _check_rules(l["rules"], curve, f"{where}.learners[{i}].rules")
     _check_snapshots(b["snapshots"], f"{where}.snapshots", set(range(n)), width)
 
 
@@ -761,6 +835,10 @@ def _check_finished(f: Any, where: str, width: list[int]) -> None:
     _rows(f["rows"], f"{where}.rows", m, width)
     _check_snapshots(f["snapshots"], f"{where}.snapshots", set(index), width)
     _check_curves_blob({"lengths": f["lengths"], "steps": f["steps"]}, where, m)
+    for i, curve in enumerate(_curves_of(f)):
+        want = rule_state_of(curve)
+        _need(f["fired"][i] == want["fired"] and f["running"][i] == want["running"],
+              f"{where}: learner {index[i]}'s rules are not what its {len(curve)} episodes give")
 
 
 def check_checkpoint(blob: Any, keys: set[str]) -> None:

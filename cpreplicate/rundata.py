@@ -14,7 +14,6 @@ representative seed, ...) are defined here once.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import math
 import re
 from dataclasses import dataclass
@@ -24,7 +23,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from cpreplicate import formats as F
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.cartpole import GYM_WINDOW, SOLVE_THRESHOLD
 from cpreplicate.config import STOP_RULES, check_gamma, gamma_dirname
 from cpreplicate.errors import BadInput
 
@@ -91,43 +90,7 @@ def run_digest(train_dir: Path, summary: F.TrainSummary) -> str:
 MAX_DIGEST_BYTES = 1 << 28  # summary.json of 10,000 seeds is about 3 MB, a policy 8 KB
 
 
-# The stop rules recomputed from a curve, independently of the training engine's RuleState
-# (cpreplicate.reinforce), with the same arithmetic: summary.json's numbers must be what
-# curves.csv gives, so an edited first_perfect or solve episode is an error, not a result.
-PERFECT_RUN = GYM_WINDOW  # perfect-100: as many 200-step episodes in a row as Gym's window (reinforce.PERFECT_RUN)
-
-
-def _first(mask: np.ndarray) -> int | None:
-    hits = np.flatnonzero(mask)
-    return int(hits[0]) if hits.size else None
-
-
-def derived_from_curve(steps: np.ndarray) -> dict[str, Any]:
-    """What TrainSeed holds that follows from a learner's curve: episodes, env_steps,
-    solved_gym, solved_ema, first_perfect and stops (per rule, the 1-based episode after
-    which it first held)."""
-    arr = np.asarray(steps, dtype=np.int64)
-    n = int(arr.size)
-    c = np.concatenate([[0], np.cumsum(arr)])
-    window = c[GYM_WINDOW:] - c[: max(n - GYM_WINDOW + 1, 0)] if n >= GYM_WINDOW else np.zeros(0, np.int64)
-    solved_gym = _first(window >= GYM_WINDOW * SOLVE_THRESHOLD)
-    lengths = arr.tolist()
-    ema = np.fromiter(itertools.accumulate(lengths, lambda run, r: 0.05 * r + 0.95 * run, initial=10.0), float, n + 1)[1:]
-    ema17 = np.fromiter(itertools.accumulate(lengths, lambda run, r: 0.99 * run + 0.01 * (r - 1), initial=10.0),
-                        float, n + 1)[1:]
-    perfect = arr >= MAX_STEPS
-    p = np.concatenate([[0], np.cumsum(perfect)])
-    run100 = p[PERFECT_RUN:] - p[: max(n - PERFECT_RUN + 1, 0)] if n >= PERFECT_RUN else np.zeros(0, np.int64)
-    solved_ema = _first(ema > SOLVE_THRESHOLD)
-    first_perfect = _first(perfect)
-    at = lambda i, plus: None if i is None else i + plus  # noqa: E731
-    perfect100 = _first(run100 == PERFECT_RUN)
-    return {
-        "episodes": n, "env_steps": int(c[-1]), "solved_gym": solved_gym, "solved_ema": at(solved_ema, 1),
-        "first_perfect": at(first_perfect, 1),
-        "stops": {"gym": at(solved_gym, GYM_WINDOW), "ema": at(solved_ema, 1),
-                  "ema-2017": at(_first(ema17 > SOLVE_THRESHOLD), 1), "perfect-100": at(perfect100, PERFECT_RUN)},
-    }
+derived_from_curve = F.derived_from_curve  # what TrainSeed holds that follows from a curve
 
 
 def check_curves(path: Path, summary: F.TrainSummary, curves: Mapping[int, np.ndarray]) -> None:

@@ -397,3 +397,16 @@ def test_a_checkpoint_payload_that_unpacks_beyond_its_size_is_refused(interrupte
         R.parse_checkpoint(tmp_path / "x.ckpt", data)
     F_ok = R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(interrupted_blob))  # the real one passes
     assert F_ok["batch"]["episode"] == 6
+
+
+def test_a_checkpoints_stop_rules_must_be_its_curves(interrupted_blob, tmp_path):
+    """A learner's saved rule state that its curve does not give (e.g. ema-2017 fired) would
+    resume into a summary.json whose stops curves.csv contradicts."""
+    import copy
+
+    from cpreplicate import reinforce as R
+
+    blob = copy.deepcopy(interrupted_blob)
+    blob["batch"]["learners"][1]["rules"]["fired"] = {"ema-2017": 2}
+    with pytest.raises(BadInput, match=r"learners\[1\]\.rules\.fired is not what"):
+        R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(blob))
