@@ -4,6 +4,7 @@
     python3 tasks.py repro    # create .venv if needed, install, run the whole pipeline (dvc repro)
     python3 tasks.py test     # create .venv if needed, install, run the test suite
     python3 tasks.py bench    # the throughput benchmarks (not part of `test`)
+    python3 tasks.py fuzz     # tests/test_fuzz.py with many more examples (the suite runs a few)
 
 Needs only Python >= 3.11 and git. Extra arguments go to the underlying tool
 (`python3 tasks.py test -k physics`, `python3 tasks.py repro --force`).
@@ -52,13 +53,16 @@ def _env() -> dict[str, str]:
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] not in ("test", "repro", "bench"):
+    if not argv or argv[0] not in ("test", "repro", "bench", "fuzz"):
         print(__doc__)
         return 2
     task, rest = argv[0], argv[1:]
     ensure_env()
     if task == "test":
         return _run([str(BIN / "python"), "-m", "pytest", *rest], env=_env())
+    if task == "fuzz":  # the "fuzz" profile of tests/test_fuzz.py: 300 examples per target, not 8
+        env = {**_env(), "HYPOTHESIS_PROFILE": os.environ.get("HYPOTHESIS_PROFILE", "fuzz")}
+        return _run([str(BIN / "python"), "-m", "pytest", "tests/test_fuzz.py", *rest], env=env)
     if task == "bench":
         return _run([str(BIN / "python"), "-m", "pytest", "benchmarks", *rest], env=_env())
     return _run([str(BIN / "dvc"), "repro", *rest], env=_env())
