@@ -45,7 +45,8 @@ curves.csv holds 64-bit integers and torch.manual_seed 64-bit seeds)."""
 MAX_THREADS = 256  # torch/BLAS threads: more exhausts the process limit (issue 19: a segfault)
 MAX_WORKERS = 256  # worker processes or concurrent Ray tasks
 MAX_TRIALS = 10_000  # evaluation or baseline episodes per policy (100 in the paper)
-MAX_EPISODES = 1_000_000  # episode budget per learner (10,000 in the paper's Figure 5)
+MAX_EPISODES = 1_000_000  # episodes of a sensitivity or reference run, a checkpoint interval, a window
+# (train.max_episodes is not bounded: reinforce.plan_chunks keeps any budget within memory)
 MAX_STEPS_BUDGET = 10_000_000  # environment steps per SB3 run, and its replay memory
 MAX_HIDDEN = 4_096  # units of one hidden layer of an SB3 network
 
@@ -64,7 +65,7 @@ def check_seeds(seeds: Iterable[int], what: str = "") -> list[int]:
         raise BadInput(f"{pre}{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
     for s in seeds:
         if isinstance(s, bool) or not isinstance(s, numbers.Integral) or not 0 <= s <= MAX_SEED:
-            raise BadInput(f"{pre}seed {s!r} is not allowed; seeds are integers in 0..{MAX_SEED}")
+            raise BadInput(f"{pre}seed {s!r} is not allowed; seeds are integers >= 0 and at most {MAX_SEED}")
     repeated = sorted(s for s, count in Counter(int(s) for s in seeds).items() if count > 1)
     if repeated:
         shown = ", ".join(map(str, repeated[:10])) + (", ..." if len(repeated) > 10 else "")
@@ -119,7 +120,7 @@ class TrainParams(_Block):
     """Standardise each episode's G_t to zero mean, unit std (PyTorch example); not in Algorithm 2."""
     dropout: float = Field(0.0, ge=0.0, lt=1.0)
     """Dropout after the hidden layer; 0 as in the paper."""
-    max_episodes: int = Field(10_000, ge=1, le=MAX_EPISODES)
+    max_episodes: int = Field(10_000, ge=1)
     """Episode budget per learner (the length of the paper's Figure 5 runs)."""
     discount_weights: bool = False
     """Weight step t's term of Eq. 23 by gamma^t, as the policy-gradient theorem has it
