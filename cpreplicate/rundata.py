@@ -293,7 +293,7 @@ class RunData:
 def _check_baseline(path: Path, metrics: F.BaselineMetrics, returns: np.ndarray) -> None:
     """metrics.json's numbers must be what returns.csv gives."""
     want = F.describe_returns(returns.tolist())
-    want.update(gym_error=want["std"] / 9)
+    want.update(gym_error=want["std"] / (math.sqrt(GYM_WINDOW) - 1))  # baseline.GYM_ERROR_DIVISOR, Gym's std / 9
     for name, value in want.items():
         if not math.isclose(getattr(metrics, name), value, rel_tol=1e-9, abs_tol=1e-9):
             raise BadInput(f"{path}: {name} {getattr(metrics, name)!r} is not what returns.csv gives ({value!r})")
