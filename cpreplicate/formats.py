@@ -706,6 +706,18 @@ def _dict(x: Any, where: str, keys: set[str] | None = None) -> dict:
     return x
 
 
+def _no_tensors(x: Any, where: str) -> None:
+    """Values the caller compares with == (a run's config, a shard's learners): no tensor,
+    whose truth value would raise instead of comparing."""
+    import torch
+
+    todo = [x]
+    while todo:
+        v = todo.pop()
+        _need(not isinstance(v, torch.Tensor), f"{where} holds a tensor")
+        todo.extend(v.values() if isinstance(v, dict) else v if isinstance(v, (list, tuple)) else ())
+
+
 def _tensor(x: Any, where: str, ndim: int, dtypes: tuple[str, ...]) -> Any:
     import torch
 
@@ -853,6 +865,7 @@ def check_checkpoint(blob: Any, keys: set[str]) -> None:
     try:
         _dict(blob, "payload", keys)
         _dict(blob["config"], "config")
+        _no_tensors(blob["config"], "config")
         width: list[int] = []
         if "plan" in blob:
             plan = _ints(blob["plan"], "plan", 1)
@@ -861,6 +874,7 @@ def check_checkpoint(blob: Any, keys: set[str]) -> None:
         if "shard" in blob:
             _int(blob["shard"], "shard")
             _need(isinstance(blob["learners"], list), "learners is not a list")
+            _no_tensors(blob["learners"], "learners")
         if blob["batch"] is not None:
             _check_batch(blob["batch"], "batch", width)
     except _Bad as exc:
