@@ -767,11 +767,22 @@ def _check_snapshots(sn: Any, where: str, owners: set[int], width: list[int]) ->
     _rows(sn["rows"], f"{where}.rows", len(own), width)
 
 
-def _check_optimizer(st: Any, where: str, param: Any) -> None:
+def _optimizer_group(name: str, lr: float) -> dict:
+    """The param group reinforce.make_optimizer's optimizer saves (keep in step with it):
+    load_state_dict adopts the saved group's hyperparameters, so they must be these."""
+    import torch
+
+    make = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD}[name]
+    return make([torch.zeros(1)], lr=lr, fused=True).state_dict()["param_groups"][0]
+
+
+def _check_optimizer(st: Any, where: str, param: Any, name: str, lr: float) -> None:
     _dict(st, where, {"state", "param_groups"})
     groups = st["param_groups"]
     _need(isinstance(groups, list) and len(groups) == 1 and isinstance(groups[0], dict)
           and groups[0].get("params") == [0], f"{where}.param_groups is not one group of one parameter")
+    _no_tensors(groups, f"{where}.param_groups")
+    _need(groups[0] == _optimizer_group(name, lr), f"{where}.param_groups holds other hyperparameters than {name}'s")
     state = _dict(st["state"], f"{where}.state")
     _need(set(state) <= {0}, f"{where}.state is not of parameter 0")
     import torch
@@ -809,7 +820,8 @@ def _check_batch(b: Any, where: str, width: list[int]) -> None:
         _need(isinstance(g["lr"], float) and math.isfinite(g["lr"]) and g["lr"] > 0, f"{at}.lr is not a step > 0")
         active = _ints(g["active"], f"{at}.active")
         seen += active
-        _check_optimizer(g["state"], f"{at}.state", _rows(g["param"], f"{at}.param", len(active), width))
+        _check_optimizer(g["state"], f"{at}.state", _rows(g["param"], f"{at}.param", len(active), width),
+                         g["optimizer"], g["lr"])
     _need(len(set(seen)) == len(seen) and set(seen) <= set(range(n)), f"{where}.groups: active learners repeat or are unknown")
     for i, l in enumerate(b["learners"]):
         at = f"{where}.learners[{i}]"

@@ -348,6 +348,9 @@ _CKPT_EDITS = {
         exp_avg=b["batch"]["groups"][0]["state"]["state"][0]["exp_avg"][:1].clone()),
     "stream state empty": lambda b: b["batch"]["learners"][0]["streams"]["env"].update(state={}),
     "unknown rule fired": lambda b: b["batch"]["learners"][0]["rules"].update(fired={"never": 3}),
+    "adam lr a tensor": lambda b: b["batch"]["groups"][0]["state"]["param_groups"][0].update(
+        lr=__import__("torch").zeros(0)),  # found by test_fuzz
+    "adam betas of three": lambda b: b["batch"]["groups"][0]["state"]["param_groups"][0].update(betas=(0.9, 0.9, 0.9)),
     "tensor in config": lambda b: b["config"].update(gamma=__import__("torch").zeros(0)),  # found by test_fuzz
     "deep nesting": lambda b: b["config"].update(x=functools.reduce(lambda a, _: [a], range(100), 0)),
 }
