@@ -15,7 +15,6 @@ from collections import Counter
 from pathlib import Path
 from typing import Annotated, Collection, Iterable, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cpreplicate.errors import BadInput
@@ -38,6 +37,18 @@ def check_gamma(gamma: float, what: str = "gamma") -> float:
 # its outputs are written, and writes one directory per seed (cpreplicate.reinforce): this
 # bounds both. Larger studies split their seeds over several runs.
 MAX_SEEDS = 10_000
+# Bounds on every number that sizes the work or the memory of a stage, so that a typo is
+# one line (exit 2) before any work, never a segfault, an OverflowError or hours of work.
+MAX_SEED = 2**32 - 1
+"""The largest seed: every stream takes it (numpy's SeedSequence takes any size, but
+curves.csv holds 64-bit integers and torch.manual_seed 64-bit seeds)."""
+MAX_THREADS = 256  # torch/BLAS threads: more exhausts the process limit (issue 19: a segfault)
+MAX_WORKERS = 256  # worker processes or concurrent Ray tasks
+MAX_TRIALS = 10_000  # evaluation or baseline episodes per policy (100 in the paper)
+MAX_EPISODES = 1_000_000  # episodes of a sensitivity or reference run, a checkpoint interval, a window
+# (train.max_episodes is not bounded: reinforce.plan_chunks keeps any budget within memory)
+MAX_STEPS_BUDGET = 10_000_000  # environment steps per SB3 run, and its replay memory
+MAX_HIDDEN = 4_096  # units of one hidden layer of an SB3 network
 
 
 def check_seeds(seeds: Iterable[int], what: str = "") -> list[int]:
@@ -53,8 +64,8 @@ def check_seeds(seeds: Iterable[int], what: str = "") -> list[int]:
     if len(seeds) > MAX_SEEDS:
         raise BadInput(f"{pre}{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
     for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0:
-            raise BadInput(f"{pre}seed {s!r} is not allowed; seeds are integers >= 0")
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or not 0 <= s <= MAX_SEED:
+            raise BadInput(f"{pre}seed {s!r} is not allowed; seeds are integers >= 0 and at most {MAX_SEED}")
     repeated = sorted(s for s, count in Counter(int(s) for s in seeds).items() if count > 1)
     if repeated:
         shown = ", ".join(map(str, repeated[:10])) + (", ..." if len(repeated) > 10 else "")
@@ -82,9 +93,9 @@ class BaselineParams(_Block):
 
     controllers: list[Literal[CONTROLLER_NAMES]] = list(CONTROLLER_NAMES)
     """Controllers the baseline stage evaluates."""
-    trials: int = Field(100, ge=1)
+    trials: int = Field(100, ge=1, le=MAX_TRIALS)
     """Episodes per controller (the paper used 100)."""
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     """Base seed; trial i resets CartPole-v0 with a seed derived from (seed, i)."""
 
 
@@ -121,9 +132,9 @@ class TrainParams(_Block):
     t = steps - 1, from 10, > 195; the example's rule from 2017), perfect-100 (100
     consecutive 200-step episodes); none (always the full max_episodes) and all (once every
     one of those rules has fired) also save each rule's policy when it first fires."""
-    threads: int = Field(1, ge=1)
+    threads: int = Field(1, ge=1, le=MAX_THREADS)
     """torch/BLAS threads. 1 is fastest for a 4-128-2 network and keeps results bit-stable."""
-    checkpoint_every: int = Field(500, ge=1)
+    checkpoint_every: int = Field(500, ge=1, le=MAX_EPISODES)
     """Write a resumable checkpoint every this many episodes."""
     backend: Literal["compiled", "torch", "numpy"] = "compiled"
     """Gradient of Eq. 23 and the optimizer step: compiled (numba kernels in a fixed order,
@@ -137,7 +148,7 @@ class TrainParams(_Block):
     one-process results: local (worker processes on this machine's available cores, one
     process when there is one core) or ray (Ray tasks on the cluster RAY_ADDRESS names, or
     a local Ray instance when it is unset; needs the cluster extra). Never changes a result."""
-    workers: int | None = Field(None, ge=1)
+    workers: int | None = Field(None, ge=1, le=MAX_WORKERS)
     """Processes (local) or concurrent Ray tasks (ray) at most; unset: every available core
     (local) or every CPU of the Ray cluster, divided by threads. Never changes a result."""
 
@@ -176,18 +187,18 @@ class TrainParams(_Block):
 class EvaluateParams(_Block):
     """`evaluate:` block."""
 
-    trials: int = Field(100, ge=1)
+    trials: int = Field(100, ge=1, le=MAX_TRIALS)
     """Evaluation episodes per seed and mode (the paper's 100 trials)."""
     mode: Literal[(*EVAL_MODES, "both")] = "both"
     """sample: act as the stochastic policy does (the paper); greedy: the likelier action."""
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     """Base seed of the evaluation environments (disjoint from every training stream)."""
 
 
 class FiguresParams(_Block):
     """`figures:` block."""
 
-    window: int = Field(10, ge=1)
+    window: int = Field(10, ge=1, le=MAX_EPISODES)
     """Simple moving average window of the learning curves (the paper's 10)."""
 
 
@@ -214,27 +225,27 @@ class DQNConfig(_Block):
     """One stable-baselines3 DQN configuration (`leader.leaderboard:`, `leader.zoo:`); the
     fields are DQN's constructor arguments of the same name, plus the step budget."""
 
-    total_timesteps: int = Field(50_000, ge=1)
+    total_timesteps: int = Field(50_000, ge=1, le=MAX_STEPS_BUDGET)
     """Step budget per seed: a run that has not met Gym's rule after this many environment steps is censored."""
-    net_arch: list[Annotated[int, Field(ge=1)]] = Field([64, 64], min_length=1)
+    net_arch: list[Annotated[int, Field(ge=1, le=MAX_HIDDEN)]] = Field([64, 64], min_length=1, max_length=8)
     """Hidden layer sizes of the Q-network (ReLU, SB3's default activation)."""
     learning_rate: float = Field(1e-4, gt=0)
     """Adam's learning rate (Adam is SB3's default optimizer)."""
-    buffer_size: int = Field(1_000_000, ge=1)
+    buffer_size: int = Field(1_000_000, ge=1, le=MAX_STEPS_BUDGET)
     """Replay memory, in transitions."""
-    learning_starts: int = Field(100, ge=0)
+    learning_starts: int = Field(100, ge=0, le=MAX_STEPS_BUDGET)
     """Environment steps before the first gradient step."""
-    batch_size: int = Field(32, ge=1)
+    batch_size: int = Field(32, ge=1, le=MAX_STEPS_BUDGET)
     """Transitions per gradient step."""
     tau: float = Field(1.0, gt=0, le=1)
     """Target network update coefficient (1: hard copy)."""
     gamma: float = Field(0.99, ge=0, le=1)
     """Discount factor."""
-    train_freq: int = Field(4, ge=1)
+    train_freq: int = Field(4, ge=1, le=MAX_STEPS_BUDGET)
     """Environment steps between rounds of gradient steps."""
-    gradient_steps: int = Field(1, ge=1)
+    gradient_steps: int = Field(1, ge=1, le=MAX_STEPS_BUDGET)
     """Gradient steps per round."""
-    target_update_interval: int = Field(10_000, ge=1)
+    target_update_interval: int = Field(10_000, ge=1, le=MAX_STEPS_BUDGET)
     """Environment steps between target network updates."""
     exploration_fraction: float = Field(0.1, gt=0, le=1)
     """Share of total_timesteps over which epsilon falls linearly from its initial to its final value."""
@@ -250,15 +261,15 @@ class PPOConfig(_Block):
     """The stable-baselines3 PPO configuration (`leader.ppo:`): PPO's constructor arguments
     of the same name (defaults: SB3's own), plus the step budget."""
 
-    total_timesteps: int = Field(100_000, ge=1)
+    total_timesteps: int = Field(100_000, ge=1, le=MAX_STEPS_BUDGET)
     """Step budget per seed (zoo's CartPole-v1 PPO n_timesteps); a run that has not met Gym's rule by then is censored."""
     learning_rate: float = Field(3e-4, gt=0)
     """Adam's learning rate."""
-    n_steps: int = Field(2048, ge=2)
+    n_steps: int = Field(2048, ge=2, le=MAX_STEPS_BUDGET)
     """Environment steps per rollout."""
-    batch_size: int = Field(64, ge=2)
+    batch_size: int = Field(64, ge=2, le=MAX_STEPS_BUDGET)
     """Minibatch size."""
-    n_epochs: int = Field(10, ge=1)
+    n_epochs: int = Field(10, ge=1, le=10_000)
     """Epochs over each rollout."""
     gamma: float = Field(0.99, ge=0, le=1)
     """Discount factor."""
@@ -314,13 +325,13 @@ class LeaderParams(_Block):
 
     configs: list[Literal[LEADER_CONFIGS]] = list(LEADER_CONFIGS)
     """Configurations the leader stage trains (leaderboard, zoo, ppo)."""
-    n_seeds: int = Field(10, ge=1)
+    n_seeds: int = Field(10, ge=1, le=MAX_SEEDS)
     """Seeds per configuration: the first n_seeds of train.seeds (REINFORCE's seeds)."""
-    workers: int = Field(2, ge=1)
+    workers: int = Field(2, ge=1, le=MAX_WORKERS)
     """Worker processes (one run each at a time, torch threads 1)."""
-    reference_seeds: int = Field(3, ge=0)
+    reference_seeds: int = Field(3, ge=0, le=MAX_SEEDS)
     """Seeds (the first of train.seeds) of the paper-style REINFORCE loop run to Gym's rule for the wall-time comparison; 0: none."""
-    reference_max_episodes: int = Field(3_000, ge=1)
+    reference_max_episodes: int = Field(3_000, ge=1, le=MAX_EPISODES)
     """Episode budget of each reference REINFORCE run (censored there)."""
     leaderboard: LeaderboardDQN = LeaderboardDQN()
     """The leaderboard entry's DQN: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1,000; the unknowns are documented choices."""
@@ -366,7 +377,7 @@ class PilotParams(_Block):
     """Candidate steps, tried together; the largest at which no seed diverges is chosen."""
     seeds: list[int] = [100, 101, 102, 103, 104]
     """Pilot seeds, apart from the study's own so the choice is not fitted to its runs."""
-    episodes: int = Field(300, ge=50)
+    episodes: int = Field(300, ge=50, le=MAX_EPISODES)
     """Episodes per pilot run. A step diverges if a seed's parameters go non-finite or its
     last 50 episodes average fewer than verdicts.COLLAPSE_STEPS steps (a collapsed policy)."""
 
@@ -408,7 +419,7 @@ class SensitivityParams(_Block):
     must be swept to be tested at all."""
     sweep_seeds: int = Field(10, ge=2, le=MAX_SEEDS)
     """Seeds 0..sweep_seeds-1 per swept cell at each gamma (paired across gammas)."""
-    max_episodes: int = Field(10_000, ge=1)
+    max_episodes: int = Field(10_000, ge=1, le=MAX_EPISODES)
     """Episode budget per learner; a learner stops earlier once every stop rule has fired."""
     pilot: PilotParams = PilotParams()
     """How the step of `lr: pilot` cells is chosen."""
@@ -442,28 +453,74 @@ def _first_error(err: ValidationError, prefix: str, options: Collection[str] = (
     if e["type"] == "extra_forbidden":
         return f"{prefix}unknown key '{key}'"
     where = "--" + key.replace("_", "-") if e["loc"] and e["loc"][0] in options else f"{prefix}{key}"
-    return f"{where}: {e['msg'].removeprefix('Value error, ')} (got {e.get('input')!r})"
+    return f"{where}: {e['msg'].removeprefix('Value error, ')} (got {_quote(e.get('input'))})"
 
 
-class _Yaml12Loader(yaml.SafeLoader):
-    """PyYAML reads YAML 1.1, where `1e-3` is a string; DVC (`dvc exp run -S train.lr=1e-3`)
-    and YAML 1.2 write such floats without a dot. Read them as floats, as DVC does."""
+# params files are read as DVC reads them (ruamel.yaml's safe loader, YAML 1.2), so the
+# value a stage runs with is the value `dvc params diff` and `dvc exp run -S` see: `010` is
+# 10, `1:30` and `off` are strings, `1e-3` is a float. Before anything is built the file is
+# scanned as a stream of events, which bounds what a small file can make the loader do:
+# no aliases (a 409-byte "billion laughs" expands to gigabytes), bounded nesting (the
+# composer recurses) and bounded scalars (a 5,000-digit integer is no parameter).
+MAX_PARAMS_BYTES = 1 << 20
+MAX_YAML_DEPTH = 32
+MAX_SCALAR_CHARS = 1_000
+MAX_YAML_NODES = 100_000
+QUOTE_CHARS = 200  # what an error message quotes of the input, at most
 
 
-_Yaml12Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
+def _quote(value: object) -> str:
+    """repr(value), cut to QUOTE_CHARS characters: a message is one readable line."""
+    text = repr(value)
+    return text if len(text) <= QUOTE_CHARS else text[: QUOTE_CHARS - 3] + "..."
+
+
+def _yaml():
+    from ruamel.yaml import YAML
+
+    y = YAML(typ="safe", pure=True)  # pure: the event scan below uses the same parser
+    y.version = (1, 2)
+    y.allow_duplicate_keys = False  # the default; said here because it is a guarantee
+    return y
+
+
+def _scan_yaml(text: str) -> None:
+    """Refuse, before composing, what the event stream shows: an alias, nesting deeper than
+    MAX_YAML_DEPTH, a scalar longer than MAX_SCALAR_CHARS, more than MAX_YAML_NODES nodes."""
+    from ruamel.yaml import events
+
+    depth = nodes = 0
+    for ev in _yaml().parse(text):
+        if isinstance(ev, events.AliasEvent):
+            raise BadInput(f"line {ev.start_mark.line + 1}: an alias (*{ev.anchor}); params files may not use aliases")
+        if isinstance(ev, (events.MappingStartEvent, events.SequenceStartEvent)):
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                raise BadInput(f"line {ev.start_mark.line + 1}: nested deeper than {MAX_YAML_DEPTH} levels")
+        elif isinstance(ev, (events.MappingEndEvent, events.SequenceEndEvent)):
+            depth -= 1
+        if isinstance(ev, (events.ScalarEvent, events.MappingStartEvent, events.SequenceStartEvent)):
+            nodes += 1
+            if nodes > MAX_YAML_NODES:
+                raise BadInput(f"more than {MAX_YAML_NODES} values; params files are small")
+            if isinstance(ev, events.ScalarEvent) and len(ev.value) > MAX_SCALAR_CHARS:
+                raise BadInput(f"line {ev.start_mark.line + 1}: a value of {len(ev.value)} characters "
+                               f"({_quote(ev.value[:40])}); at most {MAX_SCALAR_CHARS}")
 
 
 def _read_yaml(text: str):
-    """yaml.safe_load with the YAML 1.2 float rule (a SafeLoader: no tags that build objects)."""
-    loader = _Yaml12Loader(text)
-    try:
-        return loader.get_single_data()
-    finally:
-        loader.dispose()
+    """The document as DVC reads it: ruamel.yaml's safe loader, YAML 1.2, duplicate keys an
+    error, after `_scan_yaml`. Raises BadInput (bounds) or ruamel's YAMLError."""
+    _scan_yaml(text)
+    return _yaml().load(text)
+
+
+def _yaml_error(exc: Exception) -> str:
+    """A ruamel error as one short line: what is wrong and where, never the input itself."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    what = " ".join(str(getattr(exc, "problem", None) or exc.__class__.__name__).split())
+    return f"{exc.__class__.__name__}: {where}{what}"[:QUOTE_CHARS]
 
 
 def resolve_params_path(path: Path | str | None) -> Path | None:
@@ -481,18 +538,24 @@ def resolve_params_path(path: Path | str | None) -> Path | None:
 
 def load_params(path: Path | str | None = None) -> Params:
     """Read and validate a params file (see `resolve_params_path`; None and no params.yaml
-    here means all defaults)."""
+    here means all defaults). Every problem is one BadInput line naming the file."""
+    from ruamel.yaml import YAMLError
+
     path = resolve_params_path(path)
     if path is None:
         return Params()
     try:
+        if path.stat().st_size > MAX_PARAMS_BYTES:
+            raise BadInput(f"{path}: larger than {MAX_PARAMS_BYTES} bytes; params files are small")
         raw = _read_yaml(path.read_text(encoding="utf-8")) or {}
+    except BadInput as exc:
+        raise BadInput(f"{path}: {exc}" if not str(exc).startswith(f"{path}: ") else str(exc)) from exc
     except UnicodeDecodeError as exc:
         raise BadInput(f"{path}: not UTF-8 text (byte {exc.start}); params files are UTF-8 YAML") from exc
     except OSError as exc:
         raise BadInput(f"{path}: cannot read ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
+    except (YAMLError, RecursionError, ValueError) as exc:  # ValueError: a scalar no constructor can build
+        raise BadInput(f"{path}: not valid YAML ({_yaml_error(exc)})") from exc
     if not isinstance(raw, dict):
         raise BadInput(f"{path}: expected a mapping of stage blocks, got {type(raw).__name__}")
     try:

@@ -29,6 +29,7 @@ and the same sample-mode uniforms; tests/test_evaluate_fast.py checks it against
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -42,9 +43,10 @@ from cpreplicate import compiled, physics
 from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.baseline import run_episodes
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
+from cpreplicate.config import MAX_SEED, MAX_TRIALS
 from cpreplicate.errors import BadInput
 from cpreplicate.reinforce import logit_gap
-from cpreplicate.rundata import check_seed_dirs, read_summary
+from cpreplicate.rundata import check_curves, check_seed_dirs, read_summary, run_digest
 from cpreplicate.stats import across_seeds, describe
 
 MODES = F.EVAL_MODES
@@ -82,7 +84,17 @@ def load_policy(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise BadInput(f"policy file {path} does not exist")
     try:
-        sd = torch.load(path, map_location="cpu", weights_only=True)
+        with open(path, "rb") as fh:
+            data = fh.read(F.MAX_POLICY_BYTES + 1)  # a bound, not the file's claim, sizes the read
+    except OSError as exc:
+        raise BadInput(f"policy file {path} is not a readable torch state_dict ({exc.strerror})") from exc
+    if len(data) > F.MAX_POLICY_BYTES:
+        raise BadInput(f"policy file {path} is larger than {F.MAX_POLICY_BYTES} bytes; a 4-128-2 policy is about 8 KB")
+    try:
+        F.check_torch_zip(data, f"policy file {path}")
+        sd = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except BadInput as exc:
+        raise BadInput(f"{exc}; not a readable torch state_dict") from exc
     except Exception as exc:  # torch raises many types (UnpicklingError, RuntimeError, ...)
         raise BadInput(f"policy file {path} is not a readable torch state_dict ({exc.__class__.__name__})") from exc
     if not isinstance(sd, dict) or set(sd) != set(PARAM_SHAPES):
@@ -95,6 +107,7 @@ def load_policy(path: Path) -> dict[str, np.ndarray]:
             raise BadInput(f"policy file {path}: {key} is a {type(v).__name__}; expected {allowed} of shape {shape}")
         if v.layout != torch.strided or v.dtype not in POLICY_DTYPES:
             raise BadInput(f"policy file {path}: {key} is a {v.layout} {v.dtype} tensor; expected {allowed}")
+        F.check_tensor(v, f"policy file {path}: {key}")  # CPU data of exactly its size: no meta tensor, no bomb
         if tuple(v.shape) != shape:
             raise BadInput(f"policy file {path}: {key} has shape {tuple(v.shape)}, expected {shape}")
         if not bool(torch.isfinite(v).all()):
@@ -258,11 +271,23 @@ def per_seed_stats(returns: list[int]) -> dict:
     return {**describe(arr), "perfect_fraction": float(np.mean(arr >= MAX_STEPS)), "returns": [int(r) for r in returns]}
 
 
-def _validate(trials: int, mode: str, seed: int) -> list[str]:
+# An evaluation holds every return of every seed in memory and in its JSON file: at most
+# this many per mode (10,000 seeds x 200 trials; the pipeline's largest is 40 x 100).
+MAX_RETURNS = 2_000_000
+
+
+def _validate(trials: int, mode: str, seed: int, n_policies: int = 1) -> list[str]:
     if trials < 1:
         raise BadInput(f"--trials {trials} is not allowed; trials must be an integer >= 1")
+    if trials > MAX_TRIALS:
+        raise BadInput(f"--trials {trials} is not allowed; trials must be at most {MAX_TRIALS}")
+    if trials * n_policies > MAX_RETURNS:
+        raise BadInput(f"--trials {trials} for {n_policies} seeds is {trials * n_policies} episodes per mode; "
+                       f"at most {MAX_RETURNS} (evaluate fewer trials, or the seeds in several runs)")
     if seed < 0:
         raise BadInput(f"--seed {seed} is not allowed; seed must be an integer >= 0")
+    if seed > MAX_SEED:
+        raise BadInput(f"--seed {seed} is not allowed; seed must be at most {MAX_SEED}")
     if mode not in (*MODES, "both"):
         raise BadInput(f"--mode {mode!r} is not allowed; allowed: {', '.join(MODES)}, both")
     return list(MODES) if mode == "both" else [mode]
@@ -283,9 +308,15 @@ def evaluate_run(
         raise BadInput(f"{train_dir / F.SUMMARY_NAME}: gamma {summary.gamma!r}, but gamma {gamma!r} was asked for")
     paths = check_seed_dirs(train_dir, summary, require_policies=True)
     seeds = sorted(paths)
+    _validate(trials, mode, seed, len(seeds))
+    curves = train_dir / F.CURVES_NAME
+    if curves.is_file():  # the run is checked as the report will check it: summary.json against its curves
+        check_curves(curves, summary, F.read_curves(curves, {int(k): v.episodes for k, v in summary.seeds.items()}))
+    digest = run_digest(train_dir, summary)  # which run this evaluates: the report pairs only that run with it
     batch = load_policies([paths[s] for s in seeds])
     stopped = {int(k): v.stopped for k, v in summary.seeds.items()}
-    result: dict = {"gamma": summary.gamma, "trials": trials, "seed": seed, "env_seeds": ENV_SEED_DERIVATION, "modes": {}}
+    result: dict = {"gamma": summary.gamma, "trials": trials, "seed": seed, "env_seeds": ENV_SEED_DERIVATION, "modes": {},
+                    "train_run": digest}
     for m in modes:
         returns = evaluate_batch(batch, seeds, trials, m, seed)
         per_seed = {str(s): {**per_seed_stats(returns[i].tolist()), "stopped": stopped[s]} for i, s in enumerate(seeds)}

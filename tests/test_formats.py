@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import re
 import shutil
 
+import numpy as np
 import pytest
 
 from conftest import REPO
@@ -197,3 +200,217 @@ def test_report_refuses_a_cut_curves_file(make_data, paper_dir, tmp_path):
     with pytest.raises(BadInput, match=r"gamma-0\.5/curves\.csv: seed"):
         render_report(data, paper_dir, None)
     assert not (paper_dir / "report.md").exists()
+
+
+def _edit_json(path, edit) -> None:
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data))
+
+
+def _seed0(d):
+    return d["seeds"]["0"]
+
+
+@pytest.mark.parametrize("edit, match", [
+    # issue 19: first_perfect 1 was accepted where curves.csv gives a later episode
+    (lambda d: _seed0(d).update(first_perfect=1), "first_perfect is 1, its curve gives"),
+    (lambda d: (_seed0(d).update(solved_ema=5), _seed0(d)["stops"].update(ema=5)), "solved_ema is 5"),
+    (lambda d: _seed0(d)["stops"].update({"ema-2017": 1}), "stops is"),
+])
+def test_summary_numbers_are_checked_against_the_curves(synthetic_data, edit, match):
+    from cpreplicate.rundata import RunData
+
+    _edit_json(synthetic_data / "train" / "gamma-1.0" / "summary.json", edit)
+    with pytest.raises(BadInput, match=match) as err:
+        run = RunData(synthetic_data)
+        run.summary(1.0), run.curves(1.0)
+    assert "\n" not in str(err.value)
+
+
+def _mode(d, m="sample"):
+    return d["modes"][m]
+
+
+@pytest.mark.parametrize("edit, match", [
+    # issue 19: printed as "199.00 [60.20, 160.60]", a mean outside its own CI
+    (lambda d: _mode(d)["across_seeds"].update(mean=199.0), "across_seeds.mean 199.0 is not what"),
+    (lambda d: _mode(d)["across_seeds"].update(median=1.5), "across_seeds.median"),
+    (lambda d: _mode(d)["across_seeds"].update(iqm=1.5), "across_seeds.iqm"),
+    (lambda d: _mode(d)["across_seeds"].update(ci95=[0.0, 1.0]), r"ci95 \[0.0, 1.0\] is impossible"),
+    (lambda d: _mode(d)["across_seeds"].update(ci95=[_mode(d)["across_seeds"]["mean"] + 1, 200.0]), "impossible"),
+    # issue 19: a per-seed mean of 199 with returns averaging less moved the Page-test medians
+    (lambda d: _mode(d)["per_seed"]["0"].update(mean=199.0), "mean 199.0 is not what its returns give"),
+    (lambda d: _mode(d)["per_seed"]["1"].update(std=0.5), "std 0.5 is not what its returns give"),
+    (lambda d: _mode(d)["per_seed"]["1"].update(perfect_fraction=0.5), "perfect_fraction 0.5"),
+    (lambda d: _mode(d)["per_seed"]["1"].update(min=1.0), "min 1.0"),
+])
+def test_eval_numbers_are_checked_against_what_they_derive_from(make_data, edit, match):
+    from cpreplicate.rundata import RunData
+
+    data = make_data(eval_means={1.0: 120.0}, seeds=(0, 1, 2, 3))
+    path = data / "eval" / "gamma-1.0.json"
+    RunData(data).evaluation(1.0)  # as written: consistent
+    _edit_json(path, edit)
+    with pytest.raises(BadInput, match=match) as err:
+        RunData(data).evaluation(1.0)
+    assert "gamma-1.0.json" in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda d: d.update(mean=d["mean"] + 1), "mean .* is not what returns.csv gives"),
+    (lambda d: d.update(gym_error=0.0), "gym_error"),
+    (lambda d: d.update(solved=not d["solved"]), "solved"),
+])
+def test_baseline_metrics_are_checked_against_returns(synthetic_data, edit, match):
+    from cpreplicate.rundata import RunData
+
+    _edit_json(synthetic_data / "baseline" / "paper" / "metrics.json", edit)
+    with pytest.raises(BadInput, match=match):
+        RunData(synthetic_data).baseline("paper")
+
+
+def test_rule_episodes_from_a_curve_are_the_training_engines():
+    """rundata's recomputation and reinforce's RuleState / gym_solved_at agree on curves
+    around every threshold."""
+    from cpreplicate.reinforce import ema_solved_at, first_perfect, gym_solved_at, stop_episodes
+    from cpreplicate.rundata import derived_from_curve
+
+    rng = np.random.default_rng(0)
+    curves = [np.full(150, 200), np.full(99, 200), np.array([195] * 100), np.array([194] * 99 + [295 - 100]),
+              np.concatenate([rng.integers(1, 201, 300), np.full(120, 200)])]
+    curves += [np.clip(rng.integers(150, 260, 400), 1, 200) for _ in range(20)]
+    for c in curves:
+        got = derived_from_curve(c)
+        assert got["solved_gym"] == gym_solved_at(c) and got["solved_ema"] == ema_solved_at(c)
+        assert got["first_perfect"] == first_perfect(c) and got["stops"] == stop_episodes(c)
+
+
+@pytest.mark.parametrize("text", ["[" * 20_000 + "]" * 20_000, '{"a":' * 20_000 + "1" + "}" * 20_000])
+def test_deeply_nested_json_is_one_line(synthetic_data, text):
+    """Issue 19: a RecursionError traceback before."""
+    from cpreplicate.rundata import RunData
+
+    (synthetic_data / "eval" / "gamma-1.0.json").write_text(text)
+    with pytest.raises(BadInput, match=r"gamma-1\.0\.json: cannot read JSON \(nested too deep\)"):
+        RunData(synthetic_data).evaluation(1.0)
+
+
+# --- training checkpoints: a valid SHA-256 over the wrong structure ----------------------
+
+
+@pytest.fixture(scope="module")
+def interrupted_blob(tmp_path_factory):
+    """The payload of a real checkpoint, saved at episode 6 of 3 learners (adam)."""
+    import signal
+
+    import torch
+
+    from cpreplicate import reinforce as R
+    from cpreplicate.config import TrainParams
+
+    out = tmp_path_factory.mktemp("ckpt") / "run"
+
+    def stop(prog):
+        if prog.episode == 6:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(R.Interrupted):
+        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none"), out, progress=stop)
+    data = R.checkpoint_path(out).read_bytes()
+    return torch.load(__import__("io").BytesIO(data[len(R.CHECKPOINT_MAGIC) + 65:]), weights_only=True)
+
+
+def _meta(t):
+    import torch
+
+    return torch.empty(t.shape, dtype=t.dtype, device="meta")
+
+
+def _big_view(t):
+    import torch
+
+    return torch.zeros(t.numel() * 64, dtype=t.dtype)[: t.numel()].view(t.shape)
+
+
+_CKPT_EDITS = {
+    # issue 19: train exited 0 and wrote policy.pt files holding no data
+    "meta final_rows": lambda b: b["batch"].update(final_rows=_meta(b["batch"]["final_rows"])),
+    "view of a larger storage": lambda b: b["batch"].update(final_rows=_big_view(b["batch"]["final_rows"])),
+    "final_rows wrong shape": lambda b: b["batch"].update(final_rows=b["batch"]["final_rows"][:, :5].clone()),
+    "param a string": lambda b: b["batch"]["groups"][0].update(param="x"),
+    "no learners": lambda b: b["batch"].update(learners=[]),
+    "float lengths": lambda b: b["batch"]["curves"].update(lengths=b["batch"]["curves"]["lengths"].double()),
+    "episode a string": lambda b: b["batch"].update(episode="30"),
+    "finished a number": lambda b: b.update(finished=5),
+    "plan of strings": lambda b: b.update(plan=["3"]),
+    "adam state misshapen": lambda b: b["batch"]["groups"][0]["state"]["state"][0].update(
+        exp_avg=b["batch"]["groups"][0]["state"]["state"][0]["exp_avg"][:1].clone()),
+    "stream state empty": lambda b: b["batch"]["learners"][0]["streams"]["env"].update(state={}),
+    "unknown rule fired": lambda b: b["batch"]["learners"][0]["rules"].update(fired={"never": 3}),
+    "adam lr a tensor": lambda b: b["batch"]["groups"][0]["state"]["param_groups"][0].update(
+        lr=__import__("torch").zeros(0)),  # found by test_fuzz
+    "adam betas of three": lambda b: b["batch"]["groups"][0]["state"]["param_groups"][0].update(betas=(0.9, 0.9, 0.9)),
+    "tensor in config": lambda b: b["config"].update(gamma=__import__("torch").zeros(0)),  # found by test_fuzz
+    "deep nesting": lambda b: b["config"].update(x=functools.reduce(lambda a, _: [a], range(100), 0)),
+}
+
+
+@pytest.mark.parametrize("edit", sorted(_CKPT_EDITS))
+def test_a_checkpoint_of_the_wrong_structure_is_corrupt_in_one_line(interrupted_blob, edit, tmp_path):
+    """Issue 19: TypeError / RuntimeError tracebacks, or policies without data, before."""
+    import copy
+    import io
+
+    import torch
+
+    from cpreplicate import reinforce as R
+    from cpreplicate.config import TrainParams
+
+    blob = copy.deepcopy(interrupted_blob)
+    _CKPT_EDITS[edit](blob)
+    out = tmp_path / "run"
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    ckpt = R.checkpoint_path(out)
+    ckpt.write_bytes(R.CHECKPOINT_MAGIC + hashlib.sha256(buf.getvalue()).hexdigest().encode() + b"\n" + buf.getvalue())
+    with pytest.raises(BadInput) as err:
+        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none"), out)
+    msg = str(err.value)
+    assert f"checkpoint {ckpt} is corrupt" in msg and "--fresh" in msg and "\n" not in msg, msg
+    assert not out.exists()
+
+
+def test_a_checkpoint_payload_that_unpacks_beyond_its_size_is_refused(interrupted_blob, tmp_path):
+    import io
+    import zipfile
+
+    import torch
+
+    from cpreplicate import reinforce as R
+
+    buf = io.BytesIO()
+    torch.save(interrupted_blob, buf)
+    packed = io.BytesIO()
+    with zipfile.ZipFile(buf) as zin, zipfile.ZipFile(packed, "w", compression=zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            zout.writestr(info.filename, zin.read(info.filename))
+    payload = packed.getvalue()
+    data = R.CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
+    with pytest.raises(BadInput, match="is compressed"):
+        R.parse_checkpoint(tmp_path / "x.ckpt", data)
+    F_ok = R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(interrupted_blob))  # the real one passes
+    assert F_ok["batch"]["episode"] == 6
+
+
+def test_a_checkpoints_stop_rules_must_be_its_curves(interrupted_blob, tmp_path):
+    """A learner's saved rule state that its curve does not give (e.g. ema-2017 fired) would
+    resume into a summary.json whose stops curves.csv contradicts."""
+    import copy
+
+    from cpreplicate import reinforce as R
+
+    blob = copy.deepcopy(interrupted_blob)
+    blob["batch"]["learners"][1]["rules"]["fired"] = {"ema-2017": 2}
+    with pytest.raises(BadInput, match=r"learners\[1\]\.rules\.fired is not what"):
+        R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(blob))
