@@ -781,7 +781,20 @@ def _optimizer_group(name: str, lr: float) -> dict:
     return make([torch.zeros(1)], lr=lr, fused=True).state_dict()["param_groups"][0]
 
 
-def _check_optimizer(st: Any, where: str, param: Any, name: str, lr: float) -> None:
+def _check_compiled_optimizer(st: Any, where: str, param: Any) -> None:
+    """compiled.Optimizer.state(): its step count and Adam's moments, each of the parameter
+    matrix's shape and dtype (the second moment never negative)."""
+    _dict(st, where, {"step", "exp_avg", "exp_avg_sq"})
+    _int(st["step"], f"{where}.step")
+    for k in ("exp_avg", "exp_avg_sq"):
+        v = _tensor(st[k], f"{where}.{k}", 2, ("float32", "float64"))
+        _need(tuple(v.shape) == tuple(param.shape) and v.dtype == param.dtype, f"{where}.{k} is not of the parameter's shape")
+    _need(bool((st["exp_avg_sq"] >= 0).all()), f"{where}.exp_avg_sq is negative")
+
+
+def _check_optimizer(st: Any, where: str, param: Any, name: str, lr: float, backend: str) -> None:
+    if backend == "compiled":
+        return _check_compiled_optimizer(st, where, param)
     _dict(st, where, {"state", "param_groups"})
     groups = st["param_groups"]
     _need(isinstance(groups, list) and len(groups) == 1 and isinstance(groups[0], dict)
@@ -809,8 +822,9 @@ def _check_streams(st: Any, where: str) -> None:
         _int(g["has_uint32"], f"{where}.{name}.has_uint32"), _int(g["uinteger"], f"{where}.{name}.uinteger")
 
 
-def _check_batch(b: Any, where: str, width: list[int]) -> None:
-    """reinforce.Batch.state(): what Batch.restore reads."""
+def _check_batch(b: Any, where: str, width: list[int], backend: str) -> None:
+    """reinforce.Batch.state(): what Batch.restore reads (its optimizer states are the
+    `backend`'s: compiled.Optimizer's or torch.optim's)."""
     _dict(b, where, {"episode", "final_rows", "groups", "learners", "curves", "snapshots"})
     _int(b["episode"], f"{where}.episode")
     _need(isinstance(b["learners"], list), f"{where}.learners is not a list")
@@ -826,7 +840,7 @@ def _check_batch(b: Any, where: str, width: list[int]) -> None:
         active = _ints(g["active"], f"{at}.active")
         seen += active
         _check_optimizer(g["state"], f"{at}.state", _rows(g["param"], f"{at}.param", len(active), width),
-                         g["optimizer"], g["lr"])
+                         g["optimizer"], g["lr"], backend)
     _need(len(set(seen)) == len(seen) and set(seen) <= set(range(n)), f"{where}.groups: active learners repeat or are unknown")
     for i, l in enumerate(b["learners"]):
         at = f"{where}.learners[{i}]"
@@ -870,6 +884,16 @@ def _check_finished(f: Any, where: str, width: list[int]) -> None:
               f"{where}: learner {index[i]}'s rules are not what its {len(curve)} episodes give")
 
 
+def _backend_of(config: dict) -> str:
+    """The train backend a checkpoint's config names (a train_many job's: its first run's;
+    they agree), which says whose optimizer state its batch holds."""
+    runs = config.get("runs")
+    first = runs[0] if isinstance(runs, list) and runs and isinstance(runs[0], dict) else config
+    backend = first.get("backend", "torch")
+    _need(backend in ("compiled", "torch", "numpy"), "config names no known backend")
+    return backend
+
+
 def check_checkpoint(blob: Any, keys: set[str]) -> None:
     """The structure of a training checkpoint's payload (a run's: config, plan, chunk,
     finished, batch; a shard's: config, shard, learners, batch), every tensor through
@@ -893,7 +917,7 @@ def check_checkpoint(blob: Any, keys: set[str]) -> None:
             _need(isinstance(blob["learners"], list), "learners is not a list")
             _no_tensors(blob["learners"], "learners")
         if blob["batch"] is not None:
-            _check_batch(blob["batch"], "batch", width)
+            _check_batch(blob["batch"], "batch", width, _backend_of(blob["config"]))
     except _Bad as exc:
         raise BadInput(f"unexpected contents: {exc}") from None
 

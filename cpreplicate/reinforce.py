@@ -1284,9 +1284,15 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
 
 
 def write_policy(path: Path, row: torch.Tensor, sync: bool = True) -> None:
-    """policy.pt of `row`; `sync=False` inside a staged directory (files.write_bytes_atomic)."""
+    """policy.pt of `row`; `sync=False` inside a staged directory (files.write_bytes_atomic).
+    What it writes passes the checks load_policy reads it through (dense CPU tensors of
+    exactly their storage's size, finite values)."""
+    sd = state_dict_of(row)
+    F.check_plain(sd, str(path))
+    if not all(bool(torch.isfinite(v).all()) for v in sd.values()):
+        raise ValueError(f"{path}: a policy to write holds non-finite parameters")  # a bug, never a result
     buf = io.BytesIO()
-    torch.save(state_dict_of(row), buf)
+    torch.save(sd, buf)
     write_bytes_atomic(path, buf.getvalue(), sync=sync)
 
 

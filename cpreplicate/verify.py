@@ -8,7 +8,8 @@ byte; a mismatch names the output that differs and what follows for `dvc repro`.
 
 The slice: gamma = 1, seeds 0-3, 300 episodes, stop none (so the stop rules' snapshots
 are written too), then a 20-trial evaluation in both modes. summary.json is fingerprinted
-without its `versions` (a newer Python or numpy changes that record, not a result).
+without its `versions` (a newer Python or numpy changes that record, not a result), and
+the evaluation without `train_run` (its digest of the run, summary.json included).
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ def sha256(data: bytes) -> str:
 
 def fingerprint_run(train_dir: Path, eval_path: Path | None = None) -> dict[str, str]:
     """SHA-256 per output of a training run (and its evaluation): curves.csv, summary.json
-    less its versions, every policy file (one digest over their sorted paths and bytes)."""
+    less its versions, every policy file (one digest over their sorted paths and bytes),
+    the evaluation less its digest of the run (which covers summary.json's versions)."""
     train_dir = Path(train_dir)
     summary = json.loads((train_dir / formats.SUMMARY_NAME).read_text())
     summary.pop("versions", None)
@@ -54,7 +56,9 @@ def fingerprint_run(train_dir: Path, eval_path: Path | None = None) -> dict[str,
         "policies": policies.hexdigest(),
     }
     if eval_path is not None:
-        out["eval.json"] = sha256(Path(eval_path).read_bytes())
+        evaluation = json.loads(Path(eval_path).read_text())
+        evaluation.pop("train_run", None)  # a digest of summary.json, versions included
+        out["eval.json"] = sha256(json.dumps(evaluation, sort_keys=True).encode())
     return out
 
 

@@ -299,8 +299,7 @@ def test_deeply_nested_json_is_one_line(synthetic_data, text):
 # --- training checkpoints: a valid SHA-256 over the wrong structure ----------------------
 
 
-@pytest.fixture(scope="module")
-def interrupted_blob(tmp_path_factory):
+def _interrupted_payload(out, backend: str):
     """The payload of a real checkpoint, saved at episode 6 of 3 learners (adam)."""
     import signal
 
@@ -309,16 +308,26 @@ def interrupted_blob(tmp_path_factory):
     from cpreplicate import reinforce as R
     from cpreplicate.config import TrainParams
 
-    out = tmp_path_factory.mktemp("ckpt") / "run"
-
     def stop(prog):
         if prog.episode == 6:
             signal.raise_signal(signal.SIGINT)
 
     with pytest.raises(R.Interrupted):
-        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none"), out, progress=stop)
+        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none", backend=backend), out, progress=stop)
     data = R.checkpoint_path(out).read_bytes()
     return torch.load(__import__("io").BytesIO(data[len(R.CHECKPOINT_MAGIC) + 65:]), weights_only=True)
+
+
+@pytest.fixture(scope="module")
+def interrupted_blob(tmp_path_factory):
+    """A checkpoint of the default (compiled) backend: its optimizer state is compiled.Optimizer's."""
+    return _interrupted_payload(tmp_path_factory.mktemp("ckpt") / "run", "compiled")
+
+
+@pytest.fixture(scope="module")
+def interrupted_torch_blob(tmp_path_factory):
+    """A checkpoint of the torch backend: its optimizer state is torch.optim.Adam's."""
+    return _interrupted_payload(tmp_path_factory.mktemp("ckpt-torch") / "run", "torch")
 
 
 def _meta(t):
@@ -344,20 +353,26 @@ _CKPT_EDITS = {
     "episode a string": lambda b: b["batch"].update(episode="30"),
     "finished a number": lambda b: b.update(finished=5),
     "plan of strings": lambda b: b.update(plan=["3"]),
-    "adam state misshapen": lambda b: b["batch"]["groups"][0]["state"]["state"][0].update(
-        exp_avg=b["batch"]["groups"][0]["state"]["state"][0]["exp_avg"][:1].clone()),
+    "compiled moment misshapen": lambda b: b["batch"]["groups"][0]["state"].update(
+        exp_avg=b["batch"]["groups"][0]["state"]["exp_avg"][:1].clone()),
+    "compiled step negative": lambda b: b["batch"]["groups"][0]["state"].update(step=-1),
+    "compiled second moment negative": lambda b: b["batch"]["groups"][0]["state"].update(
+        exp_avg_sq=-b["batch"]["groups"][0]["state"]["exp_avg_sq"] - 1),
     "stream state empty": lambda b: b["batch"]["learners"][0]["streams"]["env"].update(state={}),
     "unknown rule fired": lambda b: b["batch"]["learners"][0]["rules"].update(fired={"never": 3}),
-    "adam lr a tensor": lambda b: b["batch"]["groups"][0]["state"]["param_groups"][0].update(
+    # the torch backend's torch.optim state
+    "torch: adam state misshapen": lambda b: b["batch"]["groups"][0]["state"]["state"][0].update(
+        exp_avg=b["batch"]["groups"][0]["state"]["state"][0]["exp_avg"][:1].clone()),
+    "torch: adam lr a tensor": lambda b: b["batch"]["groups"][0]["state"]["param_groups"][0].update(
         lr=__import__("torch").zeros(0)),  # found by test_fuzz
-    "adam betas of three": lambda b: b["batch"]["groups"][0]["state"]["param_groups"][0].update(betas=(0.9, 0.9, 0.9)),
+    "torch: adam betas of three": lambda b: b["batch"]["groups"][0]["state"]["param_groups"][0].update(betas=(0.9, 0.9, 0.9)),
     "tensor in config": lambda b: b["config"].update(gamma=__import__("torch").zeros(0)),  # found by test_fuzz
     "deep nesting": lambda b: b["config"].update(x=functools.reduce(lambda a, _: [a], range(100), 0)),
 }
 
 
 @pytest.mark.parametrize("edit", sorted(_CKPT_EDITS))
-def test_a_checkpoint_of_the_wrong_structure_is_corrupt_in_one_line(interrupted_blob, edit, tmp_path):
+def test_a_checkpoint_of_the_wrong_structure_is_corrupt_in_one_line(interrupted_blob, interrupted_torch_blob, edit, tmp_path):
     """Issue 19: TypeError / RuntimeError tracebacks, or policies without data, before."""
     import copy
     import io
@@ -367,7 +382,8 @@ def test_a_checkpoint_of_the_wrong_structure_is_corrupt_in_one_line(interrupted_
     from cpreplicate import reinforce as R
     from cpreplicate.config import TrainParams
 
-    blob = copy.deepcopy(interrupted_blob)
+    backend = "torch" if edit.startswith("torch:") else "compiled"
+    blob = copy.deepcopy(interrupted_torch_blob if backend == "torch" else interrupted_blob)
     _CKPT_EDITS[edit](blob)
     out = tmp_path / "run"
     buf = io.BytesIO()
@@ -375,7 +391,7 @@ def test_a_checkpoint_of_the_wrong_structure_is_corrupt_in_one_line(interrupted_
     ckpt = R.checkpoint_path(out)
     ckpt.write_bytes(R.CHECKPOINT_MAGIC + hashlib.sha256(buf.getvalue()).hexdigest().encode() + b"\n" + buf.getvalue())
     with pytest.raises(BadInput) as err:
-        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none"), out)
+        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none", backend=backend), out)
     msg = str(err.value)
     assert f"checkpoint {ckpt} is corrupt" in msg and "--fresh" in msg and "\n" not in msg, msg
     assert not out.exists()
