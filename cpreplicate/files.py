@@ -318,8 +318,8 @@ def _is_repository_root(path: Path) -> bool:
 
 def check_replaceable_dir(path: Path, kind: Kind, option: str = "--out") -> None:
     """BadInput (one line naming the path and what may be replaced) unless the stage may
-    replace directory `path` whole: a new path, an empty directory, or one holding `kind`'s
-    marker. Never the working directory or a parent of it, a mount point, a repository
+    replace directory `path` whole: a new path, an empty directory (a `.gitignore` aside),
+    or one holding `kind`'s marker. Never the working directory or a parent of it, a mount point, a repository
     root or a symlink, whatever they hold: rmtree and rename must not reach them."""
     if not os.path.lexists(path):
         return
@@ -337,7 +337,9 @@ def check_replaceable_dir(path: Path, kind: Kind, option: str = "--out") -> None
     if _is_repository_root(real):
         raise refuse("is a repository root")
     with os.scandir(path) as entries:
-        empty = next(entries, None) is None
+        # DVC's own .gitignore is left in an output directory whose outputs `dvc repro`
+        # removed before rerunning the stage (data/baseline/NAME/): that directory is empty
+        empty = all(e.name == ".gitignore" and e.is_file(follow_symlinks=False) for e in entries)
     if not empty and not _has_marker(path, kind):
         raise refuse(f"holds files that are not {kind.what}, which it would replace")
 

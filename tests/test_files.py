@@ -326,3 +326,15 @@ def test_a_failed_figures_run_leaves_no_empty_out_dir(make_data, tmp_path, monke
     r = run("figures", "--data-dir", str(data), "--out-dir", str(tmp_path / "figs"))
     assert r.exit_code == 1 and "No space left on device" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "params.yaml"]  # no figs/, no lock
+
+
+def test_a_directory_dvc_emptied_is_replaced(tmp_path):
+    """`dvc repro` removes a stage's outputs before rerunning it and leaves its .gitignore
+    in data/baseline/NAME/: the stage must take that directory (the pipeline failed on it)."""
+    out = tmp_path / "paper"
+    out.mkdir()
+    (out / ".gitignore").write_text("/returns.csv\n")
+    files.check_replaceable_dir(out, files.BASELINE_RUN)
+    (out / "thesis.txt").write_text("precious")
+    with pytest.raises(BadInput, match="not a baseline run"):
+        files.check_replaceable_dir(out, files.BASELINE_RUN)
