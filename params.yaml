@@ -86,6 +86,7 @@ leader:
   workers: 2
   reference_seeds: 3
   reference_max_episodes: 3000
+  arithmetic: native  # pinned: the same bytes on every CPU, about 2x the stage's time
   leaderboard:  # published: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1000; the rest chosen
     total_timesteps: 50000
     net_arch: [16, 16]

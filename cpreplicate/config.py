@@ -333,6 +333,11 @@ class LeaderParams(_Block):
     """Seeds (the first of train.seeds) of the paper-style REINFORCE loop run to Gym's rule for the wall-time comparison; 0: none."""
     reference_max_episodes: int = Field(3_000, ge=1, le=MAX_EPISODES)
     """Episode budget of each reference REINFORCE run (censored there)."""
+    arithmetic: Literal["native", "pinned"] = "native"
+    """torch's kernels for every run: native (this CPU's AVX2/AVX-512 ATen kernels and MKL
+    path: the leader outputs are reproducible on CPUs of the same instruction sets only) or
+    pinned (ATEN_CPU_CAPABILITY=default and MKL_CBWR=COMPATIBLE before torch loads: the same
+    bytes on every x86-64 CPU, but about 2x the stage's time here, zoo's DQN 2.4x)."""
     leaderboard: LeaderboardDQN = LeaderboardDQN()
     """The leaderboard entry's DQN: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1,000; the unknowns are documented choices."""
     zoo: ZooDQN = ZooDQN()

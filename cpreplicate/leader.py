@@ -27,13 +27,15 @@ each on the first `n_seeds` of REINFORCE's seeds (train.seeds). Per run:
   action 0; PPO: the likelier action);
 * wall time: the run's own (each run alone in a worker process, `workers` of them side by
   side), and at the end of every episode (wall.csv), for a learning curve on a time axis;
-* arithmetic: every run's torch loads with `ARITHMETIC` in its environment (ATen's scalar
-  `default` kernels instead of the CPU's AVX2/AVX-512 ones, MKL's conditional numerical
-  reproducibility in COMPATIBLE mode), so its curve, evaluation and summary do not depend on
-  which of its vector instructions this CPU has (benchmarks/leader_dispatch.py measures it,
-  tests/test_leader_dispatch.py checks it). A process whose torch is already loaded
-  otherwise cannot be switched, so the runs then go to spawned workers even with
-  `workers` 1 (`run_jobs`); summary.json records the setting (`arithmetic`).
+* arithmetic (`leader.arithmetic`): `native` (the default) takes this CPU's kernels, so
+  the curves, evaluations and summaries are reproducible on CPUs of the same vector
+  instruction sets only; `pinned` loads every run's torch with `ARITHMETIC` in its
+  environment (ATen's scalar `default` kernels instead of the CPU's AVX2/AVX-512 ones,
+  MKL's conditional numerical reproducibility in COMPATIBLE mode), so they do not depend
+  on the CPU (benchmarks/leader_dispatch.py measures it, tests/test_leader_dispatch.py
+  checks it), at about twice the stage's time. A pinned run needs a process whose torch
+  is not loaded otherwise, so pinned runs go to spawned workers even with `workers` 1
+  (`run_jobs`); summary.json records the setting (`arithmetic`).
 
 For the time comparison on equal terms, the paper-style REINFORCE loop
 (`reference.reference_until_solved`: per step a torch forward and a gymnasium step, as the
@@ -106,6 +108,7 @@ class Job:
     hyper: dict  # the config block as a dict (SB3) or {"lr", "gamma", "max_episodes"} (reference)
     trials: int  # evaluation trials (0: none)
     eval_seed: int
+    arithmetic: str = "native"  # leader.arithmetic: "pinned" runs with ARITHMETIC
 
 
 @dataclass
@@ -233,7 +236,7 @@ class _Abandoned(Exception):
 def run_job(job: Job, should_stop: Callable[[], bool] = lambda: False) -> RunResult:
     """One run (in a worker process, or in this one). `should_stop` is polled every step
     of an SB3 run (in this process only: workers ignore signals and are killed). The
-    stage's runs go through `run_jobs`, which runs them only where `arithmetic_pinned()`."""
+    stage's runs go through `run_jobs`, which runs a pinned one only where `arithmetic_pinned()`."""
     import torch
 
     torch.set_num_threads(THREADS)
@@ -294,12 +297,12 @@ def plan(params: Params, configs: list[str] | None = None, steps: int | None = N
     jobs: list[Job] = []
     ref = {"lr": params.train.lr, "gamma": 1.0, "max_episodes": lp.reference_max_episodes}
     ref_seeds = check_seeds(pool[: lp.reference_seeds], "leader reference seeds") if lp.reference_seeds else []
-    jobs += [Job(REFERENCE, s, ref, 0, params.evaluate.seed) for s in ref_seeds]
+    jobs += [Job(REFERENCE, s, ref, 0, params.evaluate.seed, lp.arithmetic) for s in ref_seeds]
     for c in configs:
         hyper = getattr(lp, c).model_dump()
         if steps is not None:
             hyper["total_timesteps"] = steps
-        jobs += [Job(c, s, hyper, params.evaluate.trials, params.evaluate.seed) for s in seeds]
+        jobs += [Job(c, s, hyper, params.evaluate.trials, params.evaluate.seed, lp.arithmetic) for s in seeds]
     return jobs, seeds
 
 
@@ -342,7 +345,8 @@ def build_outputs(config: str, jobs: list[Job], results: list[RunResult], worker
         "config": config, "algorithm": ALGORITHM[config], "env_id": ENV_ID, "gamma": float(hyper["gamma"]),
         "hyperparameters": hyper, "source": SOURCE[config],
         "budget": hyper["total_timesteps"] if sb3 else hyper["max_episodes"], "budget_unit": "steps" if sb3 else "episodes",
-        "versions": versions(), "threads": THREADS, "arithmetic": arithmetic_record(),
+        "versions": versions(), "threads": THREADS,
+        "arithmetic": arithmetic_record() if jobs[0].arithmetic == "pinned" else None,
         "seeds": {str(r.seed): _seed_summary(r.steps, r.stopped) for r in results},
     }
     timing = {"per_seed": {str(r.seed): {"train_seconds": r.train_seconds, "eval_seconds": r.eval_seconds} for r in results},
@@ -371,15 +375,16 @@ class LeaderInterrupted(StageInterrupted):
         self.kept = kept
 
 
-def _init_worker(driver: int) -> None:
+def _init_worker(driver: int, pinned: bool) -> None:
     """Worker initializer. Ctrl-C reaches the whole process group, but only the driver
     decides (it kills the workers), so no run dies inside torch or SB3 on its own; and a
     worker dies with a killed driver instead of training on as an orphan. The worker was
-    started with ARITHMETIC in its environment (`_spawn_env`); pin_arithmetic checks that
-    its torch, if something already loaded it, took it."""
+    started with ARITHMETIC in its environment when `pinned` (`_spawn_env`); pin_arithmetic
+    checks that its torch, if something already loaded it, took it."""
     import signal
 
-    pin_arithmetic()
+    if pinned:
+        pin_arithmetic()
     die_with_parent(driver)
     for sig in SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
@@ -399,9 +404,12 @@ class _spawn_env:
     caller's environment back afterwards. ProcessPoolExecutor starts its spawned workers
     in submit(), so every submit happens inside."""
 
+    def __init__(self, pinned: bool):
+        self.env = ARITHMETIC if pinned else {}
+
     def __enter__(self) -> None:
-        self.saved = {k: os.environ.get(k) for k in ARITHMETIC}
-        os.environ.update(ARITHMETIC)
+        self.saved = {k: os.environ.get(k) for k in self.env}
+        os.environ.update(self.env)
 
     def __exit__(self, *exc) -> None:
         for k, v in self.saved.items():
@@ -413,17 +421,19 @@ class _spawn_env:
 
 def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, int], None] | None = None,
              interrupt: InterruptFlag | None = None) -> list[RunResult]:
-    """Every job, `workers` at a time in spawned processes started with ARITHMETIC; in this
-    process instead when one worker would do (workers 1, or one job) and this process's
-    torch runs with ARITHMETIC already (`arithmetic_pinned`), else in one spawned worker,
-    so that a run's arithmetic never depends on how this process loaded torch. Results in
+    """Every job, `workers` at a time in spawned processes (started with ARITHMETIC when the
+    jobs are pinned); in this process instead when one worker would do (workers 1, or one
+    job) and the jobs are native or this process's torch runs with ARITHMETIC already
+    (`arithmetic_pinned`), else in one spawned worker, so that a pinned run's arithmetic
+    never depends on how this process loaded torch. Results in
     job order, whatever order they finish in. `progress(result, done, total)` as each ends.
     When `interrupt` is raised the unfinished runs are abandoned (_Abandoned)."""
     report = progress or (lambda r, i, n: None)
     stopped = (lambda: interrupt.raised) if interrupt is not None else (lambda: False)
     if not jobs:
         return []
-    if (workers == 1 or len(jobs) == 1) and arithmetic_pinned():
+    pinned = jobs[0].arithmetic == "pinned"
+    if (workers == 1 or len(jobs) == 1) and (not pinned or arithmetic_pinned()):
         out = []
         for j in jobs:
             if stopped():
@@ -433,8 +443,8 @@ def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, 
         return out
     ctx = multiprocessing.get_context("spawn")
     pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker,
-                               initargs=(os.getpid(),))
-    with _spawn_env():
+                               initargs=(os.getpid(), pinned))
+    with _spawn_env(pinned):
         futures = [pool.submit(run_job, j) for j in jobs]
     try:
         pending, done = set(futures), 0

@@ -1,4 +1,4 @@
-"""The leader stage's outputs do not depend on the CPU's kernels (issue 18, item 6).
+"""With `leader.arithmetic: pinned` the leader stage's outputs do not depend on the CPU's kernels.
 
 torch picks its arithmetic by CPU: ATen's vectorised kernels (ATEN_CPU_CAPABILITY default,
 avx2, avx512) and MKL's code path (MKL_CBWR). Two variants a machine can force from the
@@ -47,6 +47,7 @@ def _params() -> Params:
     p = Params()
     lp = p.leader
     lp = lp.model_copy(update={"n_seeds": 1, "reference_seeds": 1, "reference_max_episodes": 100, "workers": 1,
+                               "arithmetic": "pinned",
                                "leaderboard": lp.leaderboard.model_copy(update={"total_timesteps": 400})})
     return p.model_copy(update={"leader": lp, "evaluate": p.evaluate.model_copy(update={"trials": 5})})
 
