@@ -173,19 +173,33 @@ def work_dir(out: Path) -> Path:
 def staged_dir(dst: Path | str) -> Iterator[Path]:
     """Yield an empty temporary sibling directory of `dst` to write a whole set of files
     into. When the block ends normally the sibling replaces `dst` (which then holds exactly
-    what was written); when it raises, the sibling is removed and `dst` is untouched."""
+    what was written, and the `.gitignore` dst held: DVC's, not the stage's); when it
+    raises, the sibling is removed and `dst` is untouched."""
     dst = Path(dst)
     with naming(dst):
         dst.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp"))
         try:
             yield tmp
+            keep_gitignore(dst, tmp)
             sync_tree(tmp)  # everything in it is on disk before it replaces dst
             os.chmod(tmp, default_mode(directory=True))
             replace_dir(tmp, dst)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+
+
+def keep_gitignore(old: Path, new: Path) -> None:
+    """Carry `old`'s .gitignore (a regular file, as DVC writes one into an output directory
+    to keep its outputs out of git) over into `new`, unless `new` has one of its own: a
+    stage replaces what it wrote, not the repository's bookkeeping."""
+    src, dst = old / ".gitignore", new / ".gitignore"
+    if os.path.lexists(dst) or not os.path.isdir(old) or os.path.islink(old):
+        return
+    with contextlib.suppress(OSError):
+        if stat.S_ISREG(os.lstat(src).st_mode) and os.lstat(src).st_size <= 1 << 20:
+            shutil.copyfile(src, dst, follow_symlinks=False)
 
 
 def _libc_syncfs():

@@ -338,3 +338,16 @@ def test_a_directory_dvc_emptied_is_replaced(tmp_path):
     (out / "thesis.txt").write_text("precious")
     with pytest.raises(BadInput, match="not a baseline run"):
         files.check_replaceable_dir(out, files.BASELINE_RUN)
+
+
+def test_a_replaced_directory_keeps_dvcs_gitignore(tmp_path):
+    """DVC keeps a stage's outputs out of git with a .gitignore inside data/baseline/NAME/;
+    replacing the directory dropped it, and `git add` then took the outputs into git."""
+    out = tmp_path / "paper"
+    out.mkdir()
+    (out / ".gitignore").write_text("/returns.csv\n")
+    (out / "returns.csv").write_text("old\n")
+    with files.staged_dir(out) as tmp:
+        (tmp / "returns.csv").write_text("new\n")
+    assert sorted(p.name for p in out.iterdir()) == [".gitignore", "returns.csv"]
+    assert (out / ".gitignore").read_text() == "/returns.csv\n" and (out / "returns.csv").read_text() == "new\n"
