@@ -277,9 +277,29 @@ def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | No
         "arithmetic": ("bit-identical on every CPU (docs/arithmetic.md)" if backends == {"compiled"}
                        else "reproducible only on the CPU that made it" if backends else "unknown"),
         "fingerprint": hashlib.sha256(F.FINGERPRINTS.read_bytes()).hexdigest()[:16],
+        "leader_arithmetic": leader_arithmetic(run),
         "machine": f"{platform.system()} {platform.release()} {platform.machine()}, {os.cpu_count()} CPUs",
         "python": platform.python_version(),
     }
+
+
+def leader_arithmetic(run: RunData) -> str:
+    """What the leader stage's runs computed with (their summaries' `arithmetic`), and what
+    that means for reproducing them elsewhere."""
+    kinds = set()
+    for cfg in LEADER_DIRS:
+        lr = V.leader_run(run, cfg)
+        if lr is not None:
+            kinds.add("pinned" if lr.summary.arithmetic else "native")
+    if not kinds:
+        return "the leader stage was not run"
+    if kinds == {"pinned"}:
+        return ("pinned (ATEN_CPU_CAPABILITY=default, MKL_CBWR=COMPATIBLE): the leader outputs are the same on "
+                "every x86-64 CPU")
+    return ("native (this CPU's torch kernels, leader.arithmetic): data/leader/ (the SB3 and reference-loop curves, "
+            "evaluations and wall times), the algorithms figure and the Section 4.2 rows are reproducible on CPUs of "
+            "the same vector instruction sets only; leader.arithmetic: pinned makes them CPU-independent at about "
+            "twice the stage's time")
 
 
 def figure_rows(figures_dir: Path, paper_dir: Path) -> tuple[list[dict], str]:
