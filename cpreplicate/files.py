@@ -116,7 +116,9 @@ def read_regular(path: Path | str, limit: int) -> bytes:
         st = os.fstat(fh.fileno())
         if not stat.S_ISREG(st.st_mode):
             raise OSError(errno.EINVAL, "not a regular file", str(path))
-        data = fh.read(limit + 1) if st.st_size <= limit else b""
+        # read what fstat says is there, and one byte more to see it grow: read(n) allocates n
+        # bytes up front, so read(limit + 1) asked for 4 GiB for a checkpoint of kilobytes
+        data = fh.read(st.st_size + 1) if st.st_size <= limit else b""
         if st.st_size > limit or len(data) > limit:
             raise OSError(errno.EFBIG, f"larger than {limit} bytes", str(path))
     return data

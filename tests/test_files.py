@@ -351,3 +351,19 @@ def test_a_replaced_directory_keeps_dvcs_gitignore(tmp_path):
         (tmp / "returns.csv").write_text("new\n")
     assert sorted(p.name for p in out.iterdir()) == [".gitignore", "returns.csv"]
     assert (out / ".gitignore").read_text() == "/returns.csv\n" and (out / "returns.csv").read_text() == "new\n"
+
+
+def test_reading_a_small_checkpoint_allocates_its_size_not_the_bound(tmp_path):
+    """read_regular asked read() for limit + 1 bytes, which Python allocates up front: 4 GiB
+    for a checkpoint of kilobytes, a MemoryError under the fuzz test's memory limit."""
+    import resource
+
+    path = tmp_path / "x.ckpt"
+    path.write_bytes(b"x" * 1000)
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    mapped = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    resource.setrlimit(resource.RLIMIT_AS, (mapped + (1 << 30), hard))
+    try:
+        assert files.read_regular(path, 4 << 30) == b"x" * 1000
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
