@@ -3,12 +3,12 @@
 Training's default backend (`train.backend: compiled`). Everything a learner's trajectory
 depends on is computed here, or by exactly rounded numpy element-wise operations:
 
-* `initial_rows`: PyTorch's default initialisation of the 4-128-2 network (kaiming-uniform
+* `initial_params`: PyTorch's default initialisation of the 4-128-2 network (kaiming-uniform
   weights, uniform biases), drawn from the same mt19937 stream `torch.manual_seed` starts,
   with the same formula in float32, and the values torch's baseline kernels give
   (ATEN_CPU_CAPABILITY=default; torch's AVX2 kernels fuse the multiply-add and give others);
-* `forward` (the policy, used by the rollout and by the gradient), `gradient` (Eq. 23's
-  estimate through Algorithm 1's backward pass) and the optimizer steps `adam` and `sgd`
+* `hidden_layer` and `output_gap` (the policy, used by the rollout and by the gradient),
+  `gradient_rows` (Eq. 23's estimate through Algorithm 1's backward pass) and the optimizer steps `adam` and `sgd`
   (torch's single-tensor update formulas, bias corrections included);
 * `exp`, and with it the logistic: no libm, whose vector and FMA variants differ by CPU.
 
