@@ -15,10 +15,12 @@ from pathlib import Path
 
 import pytest
 
+from cpreplicate import executors
 from cpreplicate import reinforce as R
 from cpreplicate.config import TrainParams
 
 ray = pytest.importorskip("ray")
+from ray import cloudpickle  # noqa: E402
 from ray.cluster_utils import Cluster  # noqa: E402
 
 P = TrainParams(max_episodes=130, stop="gym", checkpoint_every=10, executor="ray")
@@ -65,24 +67,47 @@ def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, on_cluster, one_
     assert not ray.is_initialized()  # the run connected, and disconnected
 
 
-def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_cluster):
-    # longer shards, saved often: both are surely under way, with a checkpoint, at once
+class _HoldingStore(executors.ShardStore):
+    """The shard store, holding each shard at its first checkpoint until both have one and
+    a shard has restarted (the kill's retry), at most `HOLD` s: then the kill surely falls
+    while both shards are under way, however fast this machine trains. Pickled by value
+    (see below), so the Ray workers need not import this test module."""
+
+    HOLD = 60.0
+
+    async def save(self, k: int, data: bytes) -> bool:  # an async actor: the other calls still run meanwhile
+        import asyncio
+
+        stop = super().save(k, data)
+        self.saved = getattr(self, "saved", set()) | {k}
+        deadline = time.monotonic() + self.HOLD
+        while len(self.starts) <= 2 and time.monotonic() < deadline:  # 2 starts: no retry yet
+            await asyncio.sleep(0.05)
+        return stop
+
+
+def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_cluster, monkeypatch):
     p = P.model_copy(update={"max_episodes": 400, "checkpoint_every": 5})
     R.train(1.0, SEEDS, p.model_copy(update={"executor": "local", "workers": 1}), tmp_path / "one")
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    monkeypatch.setattr(executors, "ShardStore", _HoldingStore)
     cluster = on_cluster
     (worker_node,) = [n for n in cluster.worker_nodes]
     shards = R.shard_dir(tmp_path / "run")
     killed: list[bool] = []
 
     def kill_node(prog: R.Progress) -> None:  # once both shards have saved a checkpoint
-        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2 and prog.episode < 200:
+        if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2:
             cluster.remove_node(worker_node, allow_graceful=False)
             killed.append(True)
             cluster.add_node(num_cpus=1)  # a node to retry on (and for later tests)
 
     stats: dict = {}
     started = time.perf_counter()
-    R.train(1.0, SEEDS, p, tmp_path / "run", progress=kill_node, stats=stats)
+    try:
+        R.train(1.0, SEEDS, p, tmp_path / "run", progress=kill_node, stats=stats)
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     assert killed, f"no node was killed ({time.perf_counter() - started:.0f} s)"
     assert _files(tmp_path / "run") == _files(tmp_path / "one")
     starts = stats["starts"]  # shard -> the episodes it (re)started at
