@@ -31,7 +31,9 @@ import math
 import numba
 import numpy as np
 
+from cpreplicate import physics
 from cpreplicate.backprop import PARAM_SHAPES
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 
 HIDDEN = PARAM_SHAPES["0.bias"][0]
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -184,6 +186,48 @@ def activations(rows, obs, lengths, drop, pre, gaps):  # pragma: no cover - comp
 
 
 # --------------------------------------------------------------------------------------
+# The rollout: one CartPole-v0 episode per learner
+# --------------------------------------------------------------------------------------
+# Eqs. 21-22 exactly as physics.py writes them, compiled for scalars
+_accelerations = numba.njit(cache=True)(physics.accelerations)
+
+
+@numba.njit(cache=True, nogil=True)
+def play(rows, state0, uniforms, drop, obs, actions, lengths, pre, gaps):  # pragma: no cover - compiled
+    """Compiled body of `rollout`: learner by learner, step by step, one CartPole-v0 episode.
+
+    The physics is `physics.accelerations` itself (compiled) and gymnasium's Euler step,
+    operation for operation (libm cos/sin, no fused multiply-adds: numba's default is strict
+    IEEE arithmetic), so episodes stay bit-identical to gymnasium's. The policy is
+    `hidden_layer` and `output_gap`, the forward pass the compiled gradient
+    differentiates, in the parameters' dtype with sums in a fixed order; action 1 iff
+    u < P(a=1) = logistic(gap). Every step's pre-activations and gap are kept for the
+    compiled gradient."""
+    n_learners, hidden, dt = rows.shape[0], HIDDEN, rows.dtype
+    w1t, h = np.empty((4, hidden), dtype=dt), np.empty(hidden, dtype=dt)
+    acc = np.empty((2, LANES), dtype=dt)
+    for n in range(n_learners):
+        transpose_w1(rows[n], w1t)
+        x, x_dot, theta, theta_dot = state0[n, 0], state0[n, 1], state0[n, 2], state0[n, 3]
+        for t in range(MAX_STEPS):
+            # gymnasium hands the agent float32 observations of its float64 state
+            obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3] = x, x_dot, theta, theta_dot
+            d = drop[n, t] if drop.shape[0] > 0 else h[:0]  # h[:0]: no dropout
+            hidden_layer(w1t, rows[n], obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3], d, pre[n, t], h)
+            gap = output_gap(rows[n], h, acc)
+            gaps[n, t] = gap
+            a = uniforms[n, t] < sigmoid(gap)
+            actions[n, t] = a
+            force = physics.FORCE_MAG if a else -physics.FORCE_MAG
+            thetaacc, xacc = _accelerations(theta, theta_dot, force)
+            tau = physics.TAU
+            x, x_dot, theta, theta_dot = x + tau * x_dot, x_dot + tau * xacc, theta + tau * theta_dot, theta_dot + tau * thetaacc
+            lengths[n] = t + 1
+            if abs(x) > physics.X_THRESHOLD or abs(theta) > physics.THETA_THRESHOLD:
+                break
+
+
+# --------------------------------------------------------------------------------------
 # The gradient of minus Eq. 23, by Algorithm 1's backward pass
 # --------------------------------------------------------------------------------------
 @_jit
@@ -328,16 +372,32 @@ def _sgd(param, grad, neg_lr):  # pragma: no cover - compiled
         flat_p[i] = flat_p[i] + neg_lr * flat_g[i]
 
 
-def power(base: float, exponent: int) -> float:
+@_jit
+def power(base, exponent):  # pragma: no cover - compiled
     """base ** exponent by binary exponentiation: correctly rounded multiplies only, so the
     same on every machine (C's pow, which Python's ** calls, may differ in the last bit)."""
-    result, b, e = 1.0, float(base), int(exponent)
+    result, b, e = 1.0, np.float64(base), exponent
     while e:
         if e & 1:
             result *= b
         b *= b
         e >>= 1
     return result
+
+
+@_jit
+def _adam_scalars(lr, first, out):  # pragma: no cover - compiled
+    """Adam's scalars of steps first, first + 1, ... (one row of `out` each, in its dtype),
+    as torch computes them in Python floats: bias_correction1 = 1 - beta1^step,
+    bias_correction2 = 1 - beta2^step, step_size = lr / bias_correction1; then
+    1-beta1, beta2, 1-beta2, sqrt(bias_correction2), eps, -step_size cast to the dtype."""
+    for i in range(out.shape[0]):
+        step = first + i
+        bias_correction1 = 1.0 - power(BETA1, step)
+        bias_correction2 = 1.0 - power(BETA2, step)
+        step_size = lr / bias_correction1
+        out[i, 0], out[i, 1], out[i, 2] = 1.0 - BETA1, BETA2, 1.0 - BETA2
+        out[i, 3], out[i, 4], out[i, 5] = math.sqrt(bias_correction2), ADAM_EPS, -step_size
 
 
 class Optimizer:
@@ -355,20 +415,24 @@ class Optimizer:
 
     def step(self, param: np.ndarray, grad: np.ndarray) -> None:
         """One update of every row of `param` (C-contiguous, modified in place) by `grad`."""
-        dt = param.dtype.type
+        grad = np.ascontiguousarray(grad, dtype=param.dtype)
+        s = self.scalars(1, param.dtype)[0]
         if self.name == "sgd":
-            with np.errstate(over="ignore"):
-                neg_lr = dt(-self.lr)
-            _sgd(param, np.ascontiguousarray(grad, dtype=param.dtype), neg_lr)
-            return
-        self.step_count += 1
-        # the scalars as torch computes them (Python floats), then cast to the tensor's dtype
-        bias_correction1 = 1 - power(BETA1, self.step_count)
-        bias_correction2 = 1 - power(BETA2, self.step_count)
-        step_size = self.lr / bias_correction1
+            _sgd(param, grad, s[5])
+        else:
+            self.step_count += 1
+            _adam(param, grad, self.exp_avg, self.exp_avg_sq, *s)
+
+    def scalars(self, steps: int, dtype) -> np.ndarray:
+        """The scalars of the next `steps` updates (steps, 6), in the parameters' dtype:
+        Adam's (`_adam_scalars`, from the step count), or SGD's -lr at [5]."""
+        out = np.zeros((steps, 6), dtype=dtype)
         with np.errstate(over="ignore"):  # an lr beyond float32's range steps to inf: divergence, found after
-            scalars = (dt(1 - BETA1), dt(BETA2), dt(1 - BETA2), dt(math.sqrt(bias_correction2)), dt(ADAM_EPS), dt(-step_size))
-        _adam(param, np.ascontiguousarray(grad, dtype=param.dtype), self.exp_avg, self.exp_avg_sq, *scalars)
+            if self.name == "sgd":
+                out[:, 5] = np.dtype(dtype).type(-self.lr)
+            else:
+                _adam_scalars(self.lr, self.step_count + 1, out)
+        return out
 
     def select(self, keep: list[int]) -> "Optimizer":
         """The optimizer of rows `keep` only (the others' learners have stopped)."""
@@ -385,6 +449,117 @@ class Optimizer:
     def restore(cls, name: str, lr: float, state: dict) -> "Optimizer":
         m, v = state["exp_avg"].numpy(), state["exp_avg_sq"].numpy()
         return cls(name, lr, m.shape, m.dtype, state["step"], m, v)
+
+
+# --------------------------------------------------------------------------------------
+# Many episodes in one call: Algorithm 2's loop for learners whose streams are drawn ahead
+# --------------------------------------------------------------------------------------
+# Codes of `learn_block`'s `stop` and `stopped`: the stop rules by their index in
+# config.STOP_RULES, then these.
+STOP_ALL, STOP_NONE, STOPPED_MAX, STOPPED_DIVERGED, ACTIVE = 4, 5, 6, 7, -1
+N_RULES = 4  # gym, ema, ema-2017, perfect-100 (config.STOP_RULES' order)
+PERFECT_RUN = 100  # perfect-100: this many 200-step episodes in a row
+
+
+@_jit
+def learn_block(rows, exp_avg, exp_avg_sq, group, kind, scalars, gammas, normalize, dweights, eps, state0, uniforms,
+                ring, count, running, counters, fired, stop, max_episodes, lengths, played, stopped, final,
+                snaps, snapped):  # pragma: no cover - compiled
+    """Up to K episodes of Algorithm 2 for each of N learners, each learner on its own (its
+    arrays are touched by its own iterations alone), with the kernels and the order of
+    operations of one `reinforce.Batch` step: `play`, `returns_into` (cast to the
+    parameters' dtype), `gradient_rows` from the rollout's activations, the group's
+    optimizer step (`_adam` or `_sgd`), then the divergence test and the stop rules of
+    `reinforce.RuleState` (same float64 arithmetic). A learner ends the block early when it
+    stops.
+
+    rows, exp_avg, exp_avg_sq (N, ROW) dtype, updated in place; group (N,) the learner's
+    optimizer group; kind (G,) 0 adam, 1 sgd; scalars (G, K, 6) the group's step scalars
+    (adam: 1-beta1, beta2, 1-beta2, sqrt(bias_correction2), eps, -step_size; sgd: [5] = -lr);
+    gammas, normalize, dweights (N,) the learner's returns; state0 (N, K, 4) reset states and
+    uniforms (N, K, 200) action draws, drawn ahead from the learner's streams;
+    ring (N, GYM_WINDOW) its latest episode lengths (episode e, 0-based, at e % GYM_WINDOW);
+    count (N,) its episodes so far; running (N, 2) the two running rewards; counters (N, 2)
+    the gym window sum and the perfect run; fired (N, N_RULES) the 1-based episode a rule
+    first held (0: not yet); all updated. Out: lengths (N, K), played (N,) episodes played,
+    stopped (N,) a code above or ACTIVE, final (N, ROW) the final parameters of a learner
+    that stopped, snaps (N, N_RULES, ROW) and snapped (N, N_RULES) the parameters when a rule
+    first held within the block (stop all/none only)."""
+    n_learners, n_block = rows.shape[0], state0.shape[1]
+    dt = rows.dtype
+    obs = np.zeros((1, MAX_STEPS, 4), dtype=np.float32)
+    obs_dt = np.zeros((1, MAX_STEPS, 4), dtype=dt)
+    actions = np.zeros((1, MAX_STEPS), dtype=np.int64)
+    length = np.zeros(1, dtype=np.int64)
+    pre, gaps = np.empty((1, MAX_STEPS, HIDDEN), dtype=dt), np.empty((1, MAX_STEPS), dtype=dt)
+    ret64, ret = np.zeros((1, MAX_STEPS)), np.zeros((1, MAX_STEPS), dtype=dt)
+    grad, before = np.empty((1, rows.shape[1]), dtype=dt), np.empty(rows.shape[1], dtype=dt)
+    nodrop = np.zeros((0, 0, 0), dtype=dt)
+    holds = np.zeros(N_RULES, dtype=np.bool_)
+    new = np.zeros(N_RULES, dtype=np.bool_)
+    threshold = GYM_WINDOW * SOLVE_THRESHOLD
+    for n in range(n_learners):
+        row, g = rows[n : n + 1], group[n]
+        stopped[n], played[n] = ACTIVE, n_block
+        for k in range(n_block):
+            before[:] = rows[n]
+            play(row, state0[n, k : k + 1], uniforms[n, k : k + 1], nodrop, obs, actions, length, pre, gaps)
+            steps = length[0]
+            returns_into(length, gammas[n], normalize[n], dweights[n], eps, ret64)
+            for t in range(steps):
+                ret[0, t] = ret64[0, t]
+                for i in range(4):
+                    obs_dt[0, t, i] = obs[0, t, i]
+            gradient_rows(row, pre, gaps, obs_dt, actions, ret, length, nodrop, grad)
+            s = scalars[g, k]
+            if kind[g] == 0:
+                _adam(rows[n], grad[0], exp_avg[n], exp_avg_sq[n], s[0], s[1], s[2], s[3], s[4], s[5])
+            else:
+                _sgd(rows[n], grad[0], s[5])
+            bad = False
+            for i in range(rows.shape[1]):
+                if not np.isfinite(rows[n, i]):
+                    bad = True
+            # the stop rules (reinforce.RuleState.update), after this episode
+            lengths[n, k] = steps
+            c = count[n]
+            running[n, 0] = 0.05 * steps + 0.95 * running[n, 0]
+            running[n, 1] = 0.99 * running[n, 1] + 0.01 * (steps - 1)
+            counters[n, 0] += steps - (ring[n, c % GYM_WINDOW] if c >= GYM_WINDOW else 0)
+            ring[n, c % GYM_WINDOW] = steps
+            counters[n, 1] = counters[n, 1] + 1 if steps >= MAX_STEPS else 0
+            c += 1
+            count[n] = c
+            holds[0] = c >= GYM_WINDOW and counters[n, 0] >= threshold
+            holds[1] = running[n, 0] > SOLVE_THRESHOLD
+            holds[2] = running[n, 1] > SOLVE_THRESHOLD
+            holds[3] = counters[n, 1] >= PERFECT_RUN
+            any_new, all_fired = False, True
+            for r in range(N_RULES):
+                new[r] = holds[r] and fired[n, r] == 0
+                if new[r]:
+                    fired[n, r] = c
+                    any_new = True
+                all_fired = all_fired and fired[n, r] > 0
+            code = ACTIVE
+            if stop < N_RULES and fired[n, stop] > 0:
+                code = stop
+            elif stop == STOP_ALL and all_fired:
+                code = STOP_ALL
+            if bad:
+                code = STOPPED_DIVERGED
+            elif code == ACTIVE and c >= max_episodes:
+                code = STOPPED_MAX
+            kept = before if bad else rows[n]  # the parameters it keeps: the last finite ones
+            if any_new and (stop == STOP_ALL or stop == STOP_NONE):
+                for r in range(N_RULES):
+                    if new[r]:
+                        snaps[n, r, :] = kept
+                        snapped[n, r] = True
+            if code != ACTIVE:
+                stopped[n], played[n] = code, k + 1
+                final[n, :] = kept
+                break
 
 
 # --------------------------------------------------------------------------------------

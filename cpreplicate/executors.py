@@ -75,7 +75,7 @@ def code_fingerprint() -> str:
     """What a shard's arithmetic depends on besides its inputs: the engine's source and the
     numeric packages' versions. A Ray worker checks it against the driver's."""
     h = hashlib.sha256()
-    for mod in ("reinforce", "backprop", "physics", "cartpole", "config", "executors"):
+    for mod in ("reinforce", "compiled", "backprop", "physics", "cartpole", "config", "executors"):
         h.update((Path(__file__).parent / f"{mod}.py").read_bytes())
     h.update(repr(R.versions()).encode())
     return h.hexdigest()[:16]
@@ -220,6 +220,7 @@ class LocalExecutor(_Sharded):
         workers: list[_Worker] = []
         stopping, deaths = False, 0
         try:
+            R.warm_kernels(run.job.params)  # once here, not in every worker
             workers = [_Worker.start(run.job) for _ in range(min(self.workers, len(queue)))]
             while workers:
                 if run.flag.signum is not None and not stopping:

@@ -213,43 +213,7 @@ class Episodes:
         return Episodes(cut(self.obs), cut(self.actions), cut(self.mask), None if self.drop is None else cut(self.drop), self.lengths[which])
 
 
-# Eqs. 21-22 exactly as physics.py writes them, compiled for scalars
-_accelerations = numba.njit(cache=True)(physics.accelerations)
-
-
-@numba.njit(cache=True, nogil=True)
-def _play(rows, state0, uniforms, drop, obs, actions, lengths, pre, gaps):  # pragma: no cover - compiled
-    """Compiled body of `rollout`: learner by learner, step by step, one CartPole-v0 episode.
-
-    The physics is `physics.accelerations` itself (compiled) and gymnasium's Euler step,
-    operation for operation (libm cos/sin, no fused multiply-adds: numba's default is strict
-    IEEE arithmetic), so episodes stay bit-identical to gymnasium's. The policy is
-    `compiled.hidden_layer` and `output_gap`, the forward pass the compiled gradient
-    differentiates, in the parameters' dtype with sums in a fixed order; action 1 iff
-    u < P(a=1) = logistic(gap). Every step's pre-activations and gap are kept for the
-    compiled gradient."""
-    n_learners, hidden, dt = rows.shape[0], compiled.HIDDEN, rows.dtype
-    w1t, h = np.empty((4, hidden), dtype=dt), np.empty(hidden, dtype=dt)
-    acc = np.empty((2, compiled.LANES), dtype=dt)
-    for n in range(n_learners):
-        compiled.transpose_w1(rows[n], w1t)
-        x, x_dot, theta, theta_dot = state0[n, 0], state0[n, 1], state0[n, 2], state0[n, 3]
-        for t in range(MAX_STEPS):
-            # gymnasium hands the agent float32 observations of its float64 state
-            obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3] = x, x_dot, theta, theta_dot
-            d = drop[n, t] if drop.shape[0] > 0 else h[:0]  # h[:0]: no dropout
-            compiled.hidden_layer(w1t, rows[n], obs[n, t, 0], obs[n, t, 1], obs[n, t, 2], obs[n, t, 3], d, pre[n, t], h)
-            gap = compiled.output_gap(rows[n], h, acc)
-            gaps[n, t] = gap
-            a = uniforms[n, t] < compiled.sigmoid(gap)
-            actions[n, t] = a
-            force = physics.FORCE_MAG if a else -physics.FORCE_MAG
-            thetaacc, xacc = _accelerations(theta, theta_dot, force)
-            tau = physics.TAU
-            x, x_dot, theta, theta_dot = x + tau * x_dot, x_dot + tau * xacc, theta + tau * theta_dot, theta_dot + tau * thetaacc
-            lengths[n] = t + 1
-            if abs(x) > physics.X_THRESHOLD or abs(theta) > physics.THETA_THRESHOLD:
-                break
+_play = compiled.play  # the compiled rollout (its home is compiled.py, beside the kernels it calls)
 
 
 def rollout(rows: np.ndarray, streams: list[Streams], dropout: float, dtype: np.dtype) -> Episodes:
@@ -507,6 +471,9 @@ class Learner:
 
 SOLVED_STOPS = (*STOP_RULES, "all")  # stops that mean a learner met its rule (for progress)
 SNAPSHOT_STOPS = ("none", "all")  # stops under which every rule's firing saves the policy
+# The compiled backend's blocks (Batch.advance): at most BLOCK_EPISODES episodes, and about
+# BLOCK_LEARNER_EPISODES learner-episodes (0.1-0.2 s), between the checks for a signal.
+BLOCK_EPISODES, BLOCK_LEARNER_EPISODES = 64, 4096
 
 
 @dataclass
@@ -582,14 +549,21 @@ def plan_chunks(n_seeds: int, params: TrainParams) -> list[int]:
 
 # Shards: with W > 1 workers (processes, Ray tasks) a run's seeds split into contiguous
 # shards pulled from a queue, so a worker that drew short-lived learners takes the next
-# shard while another still trains learners that run to the budget. Small shards balance
-# better; large ones batch better: a batch step costs about 1.6 us per learner plus 22 us
-# per batch (benchmarks/results.md: 10 learners together 3x cheaper per learner than 1,
-# 100 another 2x), so 25 learners run at 64% of the asymptotic speed, 50 at 78%, 100 at
-# 88%. Hence about SHARDS_PER_WORKER shards per worker for balance, but none below
-# MIN_SHARD learners unless that would leave a worker without a shard.
+# shard while another still trains learners that run to the budget. The compiled backend
+# trains learner by learner in blocks of episodes (Batch.advance), so a small shard costs
+# hardly more per learner than a large one: about SHARDS_PER_WORKER shards per worker, for
+# balance, of at least MIN_SHARD learners unless that would leave a worker without one.
 SHARDS_PER_WORKER = 4
-MIN_SHARD = 100
+MIN_SHARD = 5
+# The cost model for a worker count left to the machine (workers: null): a split pays a
+# worker's start and a result's hand-over (tens of ms), and is only worth it above about
+# SPLIT_MIN learner-episodes of work (at most n_seeds x max_episodes; ~25 us each).
+SPLIT_MIN = 20_000
+
+
+def worth_splitting(n_seeds: int, params: TrainParams) -> bool:
+    """Whether a run of `n_seeds` learners may gain from more than one worker at all."""
+    return n_seeds > 1 and n_seeds * params.max_episodes > SPLIT_MIN
 
 
 def plan_shards(n_seeds: int, params: TrainParams, workers: int, per_machine: int | None = None) -> list[int]:
@@ -799,7 +773,7 @@ def run_shard(specs: list[Spec], params: TrainParams, state: dict | None, save, 
             if unsaved:
                 save(batch.state())
             return None
-        batch.play_and_learn(params)
+        batch.advance(params)
         unsaved = True
         if batch.episode % params.checkpoint_every == 0 and batch.active:
             save(batch.state())
@@ -1002,12 +976,96 @@ class Batch:
                 self.snapshots.setdefault(i, {}).update({r: row for r in fired})
             if l.stopped is not None:
                 self.final_rows[i] = (before if bad else after)[j]
-        if any(l.stopped is not None for l in batch):
-            for g in self.groups:
-                keep = [j for j, i in enumerate(g.active) if self.learners[i].stopped is None]
-                if len(keep) < len(g.active):
-                    g.compact(keep)
-            self.groups = [g for g in self.groups if g.active]
+        self._compact()
+
+    def _compact(self) -> None:
+        """Stopped learners leave their groups, and empty groups the batch."""
+        for g in self.groups:
+            keep = [j for j, i in enumerate(g.active) if self.learners[i].stopped is None]
+            if len(keep) < len(g.active):
+                g.compact(keep)
+        self.groups = [g for g in self.groups if g.active]
+
+    def advance(self, params: TrainParams) -> None:
+        """Algorithm 2's loop body for the active learners: one episode and update each, or,
+        with the compiled backend (dropout 0), a block of them in one compiled call
+        (`learn_block`), up to the next checkpoint and the episode budget. The block gives
+        the bits of episode-by-episode steps; it only leaves Python less often."""
+        if params.backend != "compiled" or params.dropout > 0:
+            self.play_and_learn(params)
+            return
+        to_checkpoint = params.checkpoint_every - self.episode % params.checkpoint_every
+        block = min(BLOCK_EPISODES, max(1, BLOCK_LEARNER_EPISODES // len(self.active)), to_checkpoint,
+                    params.max_episodes - self.episode)
+        self.learn_block(params, block)
+
+    def learn_block(self, params: TrainParams, block: int) -> None:
+        """`block` episodes (fewer for a learner that stops) of every active learner by
+        compiled.learn_block; then the book-keeping `play_and_learn` does per episode."""
+        active = self.active
+        batch = [self.learners[i] for i in active]
+        n, dt = len(active), np.dtype(params.dtype)
+        rows = np.ascontiguousarray(np.concatenate([g.param.numpy() for g in self.groups]))
+        exp_avg = np.ascontiguousarray(np.concatenate([g.opt.exp_avg for g in self.groups]))
+        exp_avg_sq = np.ascontiguousarray(np.concatenate([g.opt.exp_avg_sq for g in self.groups]))
+        group = np.repeat(np.arange(len(self.groups)), [len(g.active) for g in self.groups])
+        kind = np.array([0 if g.optimizer == "adam" else 1 for g in self.groups], dtype=np.int64)
+        scalars = np.stack([g.opt.scalars(block, dt) for g in self.groups])
+        # the streams' draws for the block, as `rollout` draws them episode by episode
+        states = [(l.streams.env.bit_generator.state, l.streams.actions.bit_generator.state) for l in batch]
+        state0 = np.stack([l.streams.env.uniform(low=-0.05, high=0.05, size=(block, 4)) for l in batch])
+        uniforms = np.stack([l.streams.actions.random((block, MAX_STEPS)) for l in batch])
+        ring = np.zeros((n, GYM_WINDOW), dtype=np.int64)
+        for j, l in enumerate(batch):  # episode e's length at e % GYM_WINDOW
+            last = l.steps[-GYM_WINDOW:]
+            ring[j, np.arange(len(l.steps) - len(last), len(l.steps)) % GYM_WINDOW] = last
+        count = np.array([len(l.steps) for l in batch], dtype=np.int64)
+        running = np.array([[l.rules.running, l.rules.running_2017] for l in batch], dtype=np.float64)
+        counters = np.array([[l.rules.window, l.rules.perfect_run] for l in batch], dtype=np.int64)
+        fired = np.array([[l.rules.fired.get(r, 0) for r in STOP_RULES] for l in batch], dtype=np.int64)
+        stop = STOP_RULES.index(params.stop) if params.stop in STOP_RULES else {"all": compiled.STOP_ALL, "none": compiled.STOP_NONE}[params.stop]
+        lengths, played = np.zeros((n, block), dtype=np.int64), np.zeros(n, dtype=np.int64)
+        stopped, final = np.zeros(n, dtype=np.int64), np.zeros_like(rows)
+        snapshot = params.stop in SNAPSHOT_STOPS
+        snaps = np.zeros((n if snapshot else 0, compiled.N_RULES, rows.shape[1]), dtype=rows.dtype)
+        snapped = np.zeros((n, compiled.N_RULES), dtype=np.bool_)
+        compiled.learn_block(
+            rows, exp_avg, exp_avg_sq, group, kind, scalars,
+            np.array([l.choices.gamma for l in batch], dtype=np.float64),
+            np.array([l.choices.normalize_returns for l in batch], dtype=np.bool_),
+            np.array([l.choices.discount_weights for l in batch], dtype=np.bool_), EPS,
+            state0, uniforms, ring, count, running, counters, fired, stop, params.max_episodes,
+            lengths, played, stopped, final, snaps, snapped)  # fmt: skip
+        self.episode += int(played.max())
+        names = {compiled.STOP_ALL: "all", compiled.STOPPED_MAX: "max_episodes", compiled.STOPPED_DIVERGED: "diverged"}
+        for j, (i, l) in enumerate(zip(active, batch)):
+            k = int(played[j])
+            old = dict(l.rules.fired)
+            l.steps.extend(lengths[j, :k].tolist())
+            l.rules.running, l.rules.running_2017 = float(running[j, 0]), float(running[j, 1])
+            l.rules.window, l.rules.perfect_run = int(counters[j, 0]), int(counters[j, 1])
+            new = sorted((int(fired[j, r]), r) for r in range(compiled.N_RULES) if fired[j, r] and STOP_RULES[r] not in old)
+            for episode, r in new:  # in the order they fired, as RuleState.update adds them
+                l.rules.fired[STOP_RULES[r]] = episode
+                if snapped[j, r]:
+                    self.snapshots.setdefault(i, {})[STOP_RULES[r]] = torch.from_numpy(snaps[j, r].copy())
+            code = int(stopped[j])
+            if code != compiled.ACTIVE:
+                l.stopped = STOP_RULES[code] if code < compiled.N_RULES else names[code]
+                self.final_rows[i] = torch.from_numpy(final[j])
+                if k < block:  # it drew episodes it never played: its streams as after episode k
+                    l.streams.env.bit_generator.state, l.streams.actions.bit_generator.state = states[j]
+                    l.streams.env.uniform(low=-0.05, high=0.05, size=(k, 4))
+                    l.streams.actions.random((k, MAX_STEPS))
+        start = 0
+        for g in self.groups:
+            end = start + len(g.active)
+            g.param.numpy()[:] = rows[start:end]
+            g.opt.exp_avg[:], g.opt.exp_avg_sq[:] = exp_avg[start:end], exp_avg_sq[start:end]
+            if g.optimizer == "adam":
+                g.opt.step_count += block
+            start = end
+        self._compact()
 
     def finished(self, offset: int = 0) -> list[Finished]:
         """Every learner, as Finished; `offset`: the index of this batch's first learner in its run."""
@@ -1016,6 +1074,16 @@ class Batch:
                      dict(l.rules.fired), self.snapshots.get(i, {}))
             for i, l in enumerate(self.learners)
         ]
+
+
+def warm_kernels(params: TrainParams) -> None:
+    """Load (compile, on a cold cache) the compiled backend's kernels for `params`' dtype
+    in this process: forked workers then inherit them, where each would load or compile
+    its own."""
+    if params.backend != "compiled" or params.dropout > 0:
+        return
+    one = params.model_copy(update={"max_episodes": 1, "stop": "none"})
+    Batch.start([(0, Choices.of(1.0, one))], one).learn_block(one, 1)
 
 
 def keep_freed_memory() -> None:
@@ -1163,7 +1231,8 @@ def _execute(specs: list[Spec], params: TrainParams, key: dict, ckpt: Path, sdir
         torch.set_num_threads(params.threads)
         keep_freed_memory()
         if plan is None:
-            plan = plan_shards(len(specs), params, executor.workers, executor.per_machine)
+            workers = executor.workers if params.workers is not None or worth_splitting(len(specs), params) else 1
+            plan = plan_shards(len(specs), params, workers, executor.per_machine)
         finished = _unpack_finished(saved["finished"]) if saved is not None else []
         job = RunJob(specs, plain, params, key, plan, ckpt, sdir)
         if executor.in_process(job.todo(finished)):
@@ -1266,7 +1335,7 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
                 if unsaved:
                     job.save(finished, chunk, batch)
                 raise Interrupted(job.ckpt if job.ckpt.exists() else None, batch.episode, flag.signum, chunk, len(plan))
-            batch.play_and_learn(params)
+            batch.advance(params)
             unsaved = True
             if batch.episode % params.checkpoint_every == 0 and batch.active:
                 job.save(finished, chunk, batch)

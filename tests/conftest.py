@@ -215,3 +215,13 @@ def write_leader_config(root: Path, config: str, curves: Mapping[int, Sequence[i
     write_csv_atomic(d / F.CURVES_NAME, F.CURVES_HEADER, rows)
     write_csv_atomic(d / F.WALL_NAME, F.WALL_HEADER, wall)
     return d
+
+
+@pytest.fixture
+def every_episode(monkeypatch):
+    """Training reports progress (and polls for a signal) after every episode: the compiled
+    backend's blocks (reinforce.Batch.advance) hold one episode each. For tests that stop
+    a run at a given episode; results never depend on the block size."""
+    from cpreplicate import reinforce
+
+    monkeypatch.setattr(reinforce, "BLOCK_EPISODES", 1)

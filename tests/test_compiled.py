@@ -184,8 +184,12 @@ def test_kernels_contain_no_fused_multiply_add(tmp_path):
             compiled.Optimizer("sgd", 1e-2, rows.shape, dt).step(rows, rows.copy())
         E.compiled_returns({k: v.astype(np.float64) for k, v in init_params(1, 0).items()}, [0], 2, "sample", 0)
         R.episode_returns(np.ones((2, 5), bool), 0.9, True, True)
+        from cpreplicate.config import TrainParams
+        for dtype in ("float32", "float64"):
+            R.warm_kernels(TrainParams(dtype=dtype))  # learn_block and the scalars of Adam
         n = 0
-        for f in (compiled.gradient_rows, compiled.activations, compiled.returns_into, compiled._adam, compiled._sgd, R._play, E._play_trials):
+        for f in (compiled.gradient_rows, compiled.activations, compiled.returns_into, compiled._adam, compiled._sgd,
+                  compiled._adam_scalars, compiled.play, compiled.learn_block, E._play_trials):
             for asm in f.inspect_asm().values():
                 n += 1
                 fused = re.findall(r"\\bv?f(?:n)?m(?:add|sub)\\w*", asm)

@@ -64,15 +64,33 @@ def test_plan_shards_balances_and_batches():
     p = TrainParams()
     assert R.plan_shards(10, p, 1) == [10]  # one worker: the chunks of one process
     assert R.plan_shards(10, p, 2) == [5, 5]  # few learners: one shard per worker
-    assert R.plan_shards(100, p, 2) == [50, 50]
-    assert R.plan_shards(400, p, 2) == [100] * 4  # never below MIN_SHARD while every worker has one
+    assert R.plan_shards(6, p, 2) == [3, 3]  # below 2 MIN_SHARD: one shard per worker
+    assert R.plan_shards(20, p, 2) == [5] * 4  # never below MIN_SHARD while every worker has one
+    assert R.plan_shards(100, p, 2) == [13] * 7 + [9]  # SHARDS_PER_WORKER shards per worker
     assert R.plan_shards(2_000, p, 2) == [250] * 8  # SHARDS_PER_WORKER shards per worker
     cap = R.MEMORY_BUDGET // 2 // R.bytes_per_learner(p)  # each of the 2 workers holds a shard at once
     assert max(R.plan_shards(10_000, p, 2)) == cap < 1250
     assert sum(R.plan_shards(9_999, p, 7)) == 9_999
-    assert R.plan_shards(10_000, p, 80, per_machine=1) == [100] * 100  # a cluster: batches of 100 still
+    assert R.plan_shards(10_000, p, 80, per_machine=1) == [32] * 312 + [16]  # a cluster: SHARDS_PER_WORKER per worker
     big = TrainParams(max_episodes=10**7)  # memory: each of W workers holds a shard at once
     assert max(R.plan_shards(1000, big, 4)) * R.bytes_per_learner(big) <= R.MEMORY_BUDGET // 4
+
+
+@pytest.mark.skipif(X.available_cores() < 2, reason="needs 2 cores for the default worker count")
+def test_a_run_left_to_the_machine_splits_only_where_the_cost_model_says_it_gains(tmp_path):
+    """workers: null (the default) is the machine's cores, unless the run is too small for a
+    split to pay a worker's start; an explicit worker count is honoured whatever the size."""
+    small = TrainParams(max_episodes=R.SPLIT_MIN // 4 - 1)  # 4 learners: just below SPLIT_MIN learner-episodes
+    assert not R.worth_splitting(4, small) and R.worth_splitting(4, small.model_copy(update={"max_episodes": R.SPLIT_MIN}))
+    assert not R.worth_splitting(1, TrainParams())
+    tiny = TrainParams(max_episodes=30, stop="none")
+    for workers, executor in ((None, "here"), (2, "local")):
+        stats: dict = {}
+        R.train(1.0, [0, 1, 2, 3], tiny.model_copy(update={"workers": workers}), tmp_path / f"w{workers}", stats=stats)
+        assert stats["executor"] == executor, stats
+    stats = {}
+    R.train(1.0, list(range(10)), TrainParams(max_episodes=R.SPLIT_MIN // 10 + 1, stop="gym"), tmp_path / "big", stats=stats)
+    assert stats["executor"] == "local" and stats["workers"] == 2, stats
 
 
 def test_two_local_workers_write_the_files_of_one_process(tmp_path, one_process, small_shards):

@@ -312,7 +312,8 @@ def _interrupted_payload(out, backend: str):
         if prog.episode == 6:
             signal.raise_signal(signal.SIGINT)
 
-    with pytest.raises(R.Interrupted):
+    with pytest.MonkeyPatch.context() as mp, pytest.raises(R.Interrupted):
+        mp.setattr(R, "BLOCK_EPISODES", 1)  # a report after every episode
         R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none", backend=backend), out, progress=stop)
     data = R.checkpoint_path(out).read_bytes()
     return torch.load(__import__("io").BytesIO(data[len(R.CHECKPOINT_MAGIC) + 65:]), weights_only=True)

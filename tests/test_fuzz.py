@@ -232,7 +232,8 @@ def checkpoint_blob(tmp_path_factory) -> dict:
         if prog.episode == 5:
             signal.raise_signal(signal.SIGINT)
 
-    with pytest.raises(R.Interrupted):
+    with pytest.MonkeyPatch.context() as mp, pytest.raises(R.Interrupted):
+        mp.setattr(R, "BLOCK_EPISODES", 1)  # a report after every episode
         R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=12, stop="none"), out, progress=stop)
     data = R.checkpoint_path(out).read_bytes()
     return torch.load(io.BytesIO(data[len(R.CHECKPOINT_MAGIC) + 65 :]), weights_only=True)

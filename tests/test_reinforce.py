@@ -163,7 +163,7 @@ def test_solve_rules():
 
 
 # ------------------------------------------------------------------ resume
-def test_interrupt_saves_checkpoint_and_resume_is_bit_identical(tmp_path):
+def test_interrupt_saves_checkpoint_and_resume_is_bit_identical(tmp_path, every_episode):
     p = TrainParams(workers=1, max_episodes=150, stop="none", checkpoint_every=40)
     R.train(0.95, [0, 1, 2], p, tmp_path / "full")
 
@@ -180,7 +180,7 @@ def test_interrupt_saves_checkpoint_and_resume_is_bit_identical(tmp_path):
     assert not R.checkpoint_path(tmp_path / "cut").exists()
 
 
-def test_checkpoint_of_another_config_is_kept_and_refused_until_fresh(tmp_path):
+def test_checkpoint_of_another_config_is_kept_and_refused_until_fresh(tmp_path, every_episode):
     p = TrainParams(workers=1, max_episodes=60, stop="none", checkpoint_every=20)
     R.train(1.0, [0], p, tmp_path / "ref")
 

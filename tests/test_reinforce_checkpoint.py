@@ -40,7 +40,8 @@ def _interrupted(out: Path, at: int = 30, sig: int = signal.SIGINT) -> Path:
         if prog.episode == at:
             signal.raise_signal(sig)
 
-    with pytest.raises(R.Interrupted):
+    with pytest.MonkeyPatch.context() as mp, pytest.raises(R.Interrupted):
+        mp.setattr(R, "BLOCK_EPISODES", 1)  # a report after every episode
         R.train(0.99, SEEDS, P, out, progress=stop)
     return R.checkpoint_path(out)
 
@@ -254,7 +255,7 @@ def test_signal_before_training_leaves_an_existing_checkpoint_alone(tmp_path):
         assert ckpt.read_bytes() == kept
 
 
-def test_callers_flag_stops_a_run_and_stays_installed(tmp_path, reference):
+def test_callers_flag_stops_a_run_and_stays_installed(tmp_path, reference, every_episode):
     from cpreplicate.signals import InterruptFlag
 
     out = tmp_path / "run"

@@ -60,7 +60,7 @@ def test_runs_trained_together_write_the_files_each_writes_alone(tmp_path, alone
     assert not (tmp_path / ".study.ckpt").exists()
 
 
-def test_an_interrupted_joint_run_resumes_to_the_same_files(tmp_path, alone):
+def test_an_interrupted_joint_run_resumes_to_the_same_files(tmp_path, alone, every_episode):
     runs = _runs(tmp_path)
 
     def stop(prog: R.Progress) -> None:

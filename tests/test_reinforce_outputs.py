@@ -145,13 +145,13 @@ def one_batch(tmp_path_factory) -> dict[str, bytes]:
     return _files(out)
 
 
-def test_chunks_give_the_files_of_one_batch_and_exist_one_at_a_time(tmp_path, monkeypatch, one_batch):
+def test_chunks_give_the_files_of_one_batch_and_exist_one_at_a_time(tmp_path, monkeypatch, one_batch, every_episode):
     p = TrainParams(workers=1, max_episodes=40, stop="none", checkpoint_every=10)
     _chunks_of(monkeypatch, 2, p)
     made, batches = [], []
-    real_streams, real_rollout = R.Streams.for_seed, R.rollout
+    real_streams, real_block = R.Streams.for_seed, R.Batch.learn_block
     monkeypatch.setattr(R.Streams, "for_seed", classmethod(lambda cls, s: made.append(s) or real_streams(s)))
-    monkeypatch.setattr(R, "rollout", lambda rows, streams, *a: batches.append((len(streams), len(made))) or real_rollout(rows, streams, *a))
+    monkeypatch.setattr(R.Batch, "learn_block", lambda self, *a: batches.append((len(self.active), len(made))) or real_block(self, *a))
     progress = []
     R.train(0.99, range(6), p, tmp_path / "run", progress=progress.append)
     assert _files(tmp_path / "run") == one_batch
@@ -161,7 +161,7 @@ def test_chunks_give_the_files_of_one_batch_and_exist_one_at_a_time(tmp_path, mo
     assert [(q.chunk, q.chunks, q.total) for q in progress][::40] == [(0, 3, 6), (1, 3, 6), (2, 3, 6)]
 
 
-def test_interrupted_chunked_run_resumes_to_the_files_of_one_batch(tmp_path, monkeypatch, one_batch):
+def test_interrupted_chunked_run_resumes_to_the_files_of_one_batch(tmp_path, monkeypatch, one_batch, every_episode):
     p = TrainParams(workers=1, max_episodes=40, stop="none", checkpoint_every=10)
     _chunks_of(monkeypatch, 2, p)
 

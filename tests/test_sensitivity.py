@@ -64,7 +64,7 @@ def test_the_study_writes_its_files_and_leaves_no_work_behind(study):
     assert set(evals.cells) == {"default", "sgd", "float64"} and evals.mode == "sample"
 
 
-def test_an_interrupted_study_resumes_to_the_same_files(tmp_path, study, monkeypatch):
+def test_an_interrupted_study_resumes_to_the_same_files(tmp_path, study, monkeypatch, every_episode):
     out = tmp_path / "sensitivity"
     calls = []
 
