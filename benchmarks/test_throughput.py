@@ -74,16 +74,22 @@ def _record_workers(name: str, benchmark, summary: dict, stats: dict) -> None:
           f"start-up {startup:.1f} s of {stats['wall']:.1f} s")
 
 
+# The pipeline's own size as well: gamma = 1 trains 40 seeds (`cpreplicate train --gamma 1.0
+# --seeds 0-39 --stop none --max-episodes 1500` is this run).
+PIPELINE_LEARNERS, PIPELINE_EPISODES = 40, 1_500
+
+
+@pytest.mark.parametrize("learners, episodes", [(PIPELINE_LEARNERS, PIPELINE_EPISODES), (WORKER_LEARNERS, WORKER_EPISODES)])
 @pytest.mark.parametrize("workers", [1, 2])
-def test_local_workers(benchmark, tmp_path, workers):
-    params = TrainParams(max_episodes=WORKER_EPISODES, stop="none", workers=workers)
+def test_local_workers(benchmark, tmp_path, workers, learners, episodes):
+    params = TrainParams(max_episodes=episodes, stop="none", workers=workers)
     stats: dict = {}
 
     def run():
-        return train(1.0, list(range(WORKER_LEARNERS)), params, tmp_path, stats=stats)
+        return train(1.0, list(range(learners)), params, tmp_path, stats=stats)
 
-    summary = benchmark.pedantic(run, rounds=1, iterations=1)
-    _record_workers(f"local {workers} worker{'s' * (workers > 1)} x{WORKER_LEARNERS}", benchmark, summary, stats)
+    summary = benchmark.pedantic(run, rounds=1 if learners == WORKER_LEARNERS else ROUNDS, iterations=1)
+    _record_workers(f"local {workers} worker{'s' * (workers > 1)} x{learners}", benchmark, summary, stats)
 
 
 @pytest.mark.parametrize("nodes", [1, 2])

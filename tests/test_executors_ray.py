@@ -23,7 +23,7 @@ ray = pytest.importorskip("ray")
 from ray import cloudpickle  # noqa: E402
 from ray.cluster_utils import Cluster  # noqa: E402
 
-P = TrainParams(max_episodes=130, stop="gym", checkpoint_every=10, executor="ray")
+P = TrainParams(max_episodes=130, stop="gym", checkpoint_every=10, executor="ray", workers=2)  # a split, however small
 SEEDS = list(range(4))
 
 
