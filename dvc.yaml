@@ -152,8 +152,14 @@ stages:
       - cpreplicate/rundata.py
       - cpreplicate/leaderdata.py
       - cpreplicate/evaluate.py
-      - cpreplicate/verdicts.py
-      - cpreplicate/study.py
+      - cpreplicate/analysis/__init__.py
+      - cpreplicate/analysis/verdict.py
+      - cpreplicate/analysis/prose.py
+      - cpreplicate/analysis/checks.py
+      - cpreplicate/analysis/comparisons.py
+      - cpreplicate/analysis/claims.py
+      - cpreplicate/analysis/loading.py
+      - cpreplicate/analysis/study.py
       - cpreplicate/sensitivity.py
       - paper/published.yaml
       - paper/reference_timing.json
@@ -172,6 +178,7 @@ stages:
       - evaluate.seed
       - report.confidence
       - report.reference_timing
+      - report.published
     outs:
       - data/sensitivity/runs
       - data/sensitivity/pilot.json:
@@ -226,8 +233,16 @@ stages:
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
       - cpreplicate/leaderdata.py
-      - cpreplicate/verdicts.py
-      - cpreplicate/study.py
+      - cpreplicate/analysis/__init__.py
+      - cpreplicate/analysis/verdict.py
+      - cpreplicate/analysis/prose.py
+      - cpreplicate/analysis/checks.py
+      - cpreplicate/analysis/comparisons.py
+      - cpreplicate/analysis/claims.py
+      - cpreplicate/analysis/gather.py
+      - cpreplicate/analysis/seeds.py
+      - cpreplicate/analysis/loading.py
+      - cpreplicate/analysis/study.py
       - cpreplicate/report.py
       - cpreplicate/fingerprints.json
       - paper/published.yaml

@@ -76,6 +76,7 @@ figures:
 report:
   confidence: 0.95
   reference_timing: paper/reference_timing.json
+  published: paper/published.yaml
 
 # The Gym leaderboard's DQN, zoo's DQN and PPO beside REINFORCE (issue 13; docs in
 # cpreplicate/config.py: LeaderParams, DQNConfig, PPOConfig). Budgets: zoo's n_timesteps

@@ -441,11 +441,11 @@ def sensitivity(
     """Train the grid of sensitivity.cells, evaluate every stop rule's policy, score each cell against the paper."""
     with interruptible() as interrupt:
         params = resolve_params(params_path, "sensitivity", overrides)
-        from cpreplicate.verdicts import load_published, load_reference_timing
+        from cpreplicate.analysis.loading import load_published, load_reference_timing
         from cpreplicate.sensitivity import run_study
 
         started = time.perf_counter()
-        published = load_published(Path("paper/published.yaml"))
+        published = load_published(Path(params.report.published))
         timing = load_reference_timing(Path(params.report.reference_timing))
         scores = run_study(params, out, published, timing, params.report.confidence,
                            progress=lambda msg: typer.echo(f"sensitivity: {msg}", err=True), fresh=fresh,

@@ -210,6 +210,9 @@ class ReportParams(_Block):
     reference_timing: str = "paper/reference_timing.json"
     """The paper-style reference loop's time per step on this machine (written by
     benchmarks/reference_timing.py), which normalises the paper's wall time."""
+    published: str = "paper/published.yaml"
+    """The paper's numbers and claims, each with the check that decides it (read by the report
+    and the sensitivity study)."""
 
 
 LEADER_CONFIGS = ("leaderboard", "zoo", "ppo")
@@ -384,7 +387,7 @@ class PilotParams(_Block):
     """Pilot seeds, apart from the study's own so the choice is not fitted to its runs."""
     episodes: int = Field(300, ge=50, le=MAX_EPISODES)
     """Episodes per pilot run. A step diverges if a seed's parameters go non-finite or its
-    last 50 episodes average fewer than verdicts.COLLAPSE_STEPS steps (a collapsed policy)."""
+    last 50 episodes average fewer than analysis.verdict.COLLAPSE_STEPS steps (a collapsed policy)."""
 
     @field_validator("seeds")
     @classmethod

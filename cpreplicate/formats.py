@@ -18,6 +18,7 @@ import json
 import math
 import re
 from pathlib import Path
+from enum import StrEnum
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
@@ -40,6 +41,23 @@ last finite parameters); or, for the leader stage's stable-baselines3 runs only,
 environment-step budget used up."""
 Stopped = Literal[STOPPED]
 StopRule = Literal[STOP_RULES]
+
+
+class Label(StrEnum):
+    """Every label a claim's check can give (cpreplicate.analysis), each spelled here once.
+
+    A test (a single-run or population claim) is reproduced, not reproduced or inconclusive;
+    an arithmetic or hardware claim consistent or inconsistent; an external one not tested.
+    NOT_RUN: the check's data are absent (the report shows such a claim as inconclusive; the
+    sensitivity study's scores.json says not run)."""
+
+    REPRODUCED = "reproduced"
+    NOT_REPRODUCED = "not reproduced"
+    INCONCLUSIVE = "inconclusive"
+    CONSISTENT = "consistent"
+    INCONSISTENT = "inconsistent"
+    NOT_TESTED = "not tested"
+    NOT_RUN = "not run"
 
 # --- CSV files ---------------------------------------------------------------------------
 
@@ -1068,16 +1086,15 @@ def read_wall(path: Path | str, episodes: dict[int, int]) -> dict[int, np.ndarra
 
 
 # --- data/sensitivity/scores.json ----------------------------------------------------------
-# Written by the sensitivity study (cpreplicate.study.score_study), read by the report and the
+# Written by the sensitivity study (cpreplicate.analysis.study.score_study), read by the report and the
 # figures stage. Kept at the end of this file and added to MODELS here.
 
 SENSITIVITY_DIR = "sensitivity"
 SCORES_NAME = "scores.json"
-SCORE_VERDICTS = ("reproduced", "not reproduced", "inconclusive", "consistent", "inconsistent", "not run")
-"""verdicts.VERDICTS, the hardware claim's consistent / inconsistent, and "not run" (the cell
-lacks the data, e.g. a gamma ordering in a cell trained at gamma = 1 only)."""
-ScoreVerdict = Literal["reproduced", "not reproduced", "inconclusive", "consistent", "inconsistent", "not run"]
-StopRule = Literal["gym", "ema", "ema-2017", "perfect-100"]
+SCORE_VERDICTS = tuple(label.value for label in Label if label is not Label.NOT_TESTED)
+"""A test's three verdicts, the hardware claim's consistent / inconsistent, and "not run" (the
+cell lacks the data, e.g. a gamma ordering in a cell trained at gamma = 1 only)."""
+ScoreVerdict = Literal[SCORE_VERDICTS]
 Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
 Choice = str | int | float | bool | None
 
@@ -1090,7 +1107,7 @@ class ScoreVerdictRow(_Format):
     verdict: ScoreVerdict
     """Its verdict under this cell and rule."""
     reproduced: str
-    """The reproduced value, as text (verdicts.Verdict.reproduced)."""
+    """The reproduced value, as text (analysis.verdict.Verdict.reproduced)."""
     evidence: str
     """Why, in a sentence or two."""
 
@@ -1106,9 +1123,9 @@ class ScoreTerms(_Format):
     gamma025_never_perfect: float | None
     """(c) log share of gamma-0.25 seeds never playing a perfect episode within the claim's horizon."""
     gamma01_never_balances: float | None
-    """(d) log share of gamma-0.1 seeds that never balance (verdicts.NEVER_BALANCES_MAX_MEAN)."""
+    """(d) log share of gamma-0.1 seeds that never balance (analysis.verdict.NEVER_BALANCES_MAX_MEAN)."""
     gamma1_fastest: float | None
-    """(e) log probability that gamma = 1 stops first with one draw per gamma (verdicts.win_probability)."""
+    """(e) log probability that gamma = 1 stops first with one draw per gamma (analysis.checks.win_probability)."""
 
 
 class RuleScore(_Format):
@@ -1211,7 +1228,7 @@ class ScoreOrdering(_Format):
 
 class SensitivityScores(_Format):
     """data/sensitivity/scores.json: every (cell, stop rule) of the sensitivity study scored
-    against the paper (cpreplicate.study.score_study)."""
+    against the paper (cpreplicate.analysis.study.score_study)."""
 
     confidence: float = Field(gt=0.0, lt=1.0)
     """Confidence level of the tests and intervals."""
@@ -1272,7 +1289,7 @@ class PilotCandidate(_Format):
     diverged: list[NonNegInt]
     """Pilot seeds whose parameters became non-finite."""
     collapsed: list[NonNegInt]
-    """Pilot seeds whose last 50 episodes averaged fewer than verdicts.COLLAPSE_STEPS steps."""
+    """Pilot seeds whose last 50 episodes averaged fewer than analysis.verdict.COLLAPSE_STEPS steps."""
     last_mean: dict[SeedKey, float]
     """Per pilot seed, the mean steps of its last 50 episodes."""
 

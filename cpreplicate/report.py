@@ -1,9 +1,10 @@
 """The replication report: paper/report.md and paper/report.tex from one shared context.
 
 `build_context` reads the data tree (through cpreplicate.rundata; formats:
-docs/formats.md), the published numbers (paper/published.yaml), the params and the figures
-stage's manifest (paper/figures/manifest.json), decides every claim's verdict with
-cpreplicate.verdicts, and returns plain, pre-formatted strings; the two Jinja2 templates in
+docs/formats.md), the published numbers (params report.published: paper/published.yaml), the
+params and the figures stage's manifest (paper/figures/manifest.json), decides every claim's
+verdict with cpreplicate.analysis (claims.decide on the data tree's evidence), and returns
+plain, pre-formatted strings; the two Jinja2 templates in
 paper/templates/ only lay them out. No published number is written here. The report does
 not import cpreplicate.figures (nor matplotlib): what the figures are is the manifest's.
 """
@@ -24,9 +25,22 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from cpreplicate import formats as F
-from cpreplicate import study as S
-from cpreplicate import verdicts as V
+from cpreplicate import formats
+from cpreplicate.analysis import claims, study
+from cpreplicate.analysis.claims import Subject
+from cpreplicate.analysis.gather import RunEvidence, gather_censored, leader_run
+from cpreplicate.analysis.loading import load_published, load_reference_timing
+from cpreplicate.analysis.prose import fmt, fmt_ci, pct
+from cpreplicate.analysis.seeds import fate_shares, seed_rows
+from cpreplicate.analysis.verdict import (
+    CLAIM_KINDS,
+    COLLAPSE_STEPS,
+    NEVER_BALANCES_MAX_MEAN,
+    OTHER_OUTCOMES,
+    RULES,
+    TESTABLE,
+    VERDICTS,
+)
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import (
     BaselineParams,
@@ -39,6 +53,7 @@ from cpreplicate.config import (
 )
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_text_atomic
+from cpreplicate.formats import Label
 from cpreplicate.leaderdata import DIRS as LEADER_DIRS
 from cpreplicate.rundata import (
     REPRESENTATIVE_RULE,
@@ -52,20 +67,6 @@ from cpreplicate.rundata import (
     solved_map,
 )
 from cpreplicate.stats import bootstrap_ci, iqm, median_ci, min_rank_n, proportion_ci
-from cpreplicate.verdicts import load_published, load_reference_timing  # noqa: F401 - the report's inputs, re-exported
-
-NOT_RUN = "not run"
-
-# =========================================================================================
-# Claims
-# =========================================================================================
-
-
-def evaluate_claim(claim: Mapping[str, Any], pub: dict, run: RunData, confidence: float,
-                   reference_timing: Mapping[str, Any] | None = None, reference_timing_path: str = "") -> V.Verdict:
-    """A claim's verdict, decided by its check's entry of verdicts.CHECKS."""
-    return V.decide(claim, pub, run, confidence, reference_timing, reference_timing_path)
-
 
 # =========================================================================================
 # Context pieces
@@ -79,7 +80,7 @@ def _g(g: float) -> str:
 def _stat_text(values: Sequence[float], confidence: float) -> str:
     m = float(np.mean(values))
     lo, hi = bootstrap_ci(values, "mean", confidence)
-    return f"{V.fmt(m)} {V.fmt_ci((lo, hi))} (n = {len(values)})"
+    return f"{fmt(m)} {fmt_ci((lo, hi))} (n = {len(values)})"
 
 
 def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tuple[list[dict], list[dict]]:
@@ -87,9 +88,9 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
     for g in gammas:
         summary = run.summary(g)
         if summary is None:
-            train_rows.append({"gamma": _g(g), "seeds": NOT_RUN, "solved": NOT_RUN, "diverged": NOT_RUN,
-                               "median": NOT_RUN, "iqm": NOT_RUN, "ci": NOT_RUN, "rep_seed": NOT_RUN,
-                               "budget": NOT_RUN})
+            train_rows.append({"gamma": _g(g), "seeds": Label.NOT_RUN, "solved": Label.NOT_RUN, "diverged": Label.NOT_RUN,
+                               "median": Label.NOT_RUN, "iqm": Label.NOT_RUN, "ci": Label.NOT_RUN, "rep_seed": Label.NOT_RUN,
+                               "budget": Label.NOT_RUN})
         else:
             vals = solve_episodes(summary)
             b = budget(summary)
@@ -99,7 +100,7 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
             arr = list(vals.values())  # +inf: unsolved (or diverged) within the budget
 
             def show(x: float) -> str:
-                return "unsolved" if math.isinf(x) else V.fmt(x, 1)
+                return "unsolved" if math.isinf(x) else fmt(x, 1)
 
             med = float(np.median(arr))
             lo, hi = median_ci(arr, confidence)
@@ -108,18 +109,18 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
             train_rows.append({"gamma": _g(g), "seeds": str(n), "budget": f"{b:g}",
                                "solved": f"{k}/{n} ({k / n:.0%}) [{klo:.2f}, {khi:.2f}]",
                                "diverged": f"{len(diverged_seeds(summary))}/{n}",
-                               "median": show(med), "iqm": "unsolved in the middle half" if math.isinf(q) else V.fmt(q, 1),
+                               "median": show(med), "iqm": "unsolved in the middle half" if math.isinf(q) else fmt(q, 1),
                                "ci": "n/a (too few seeds)" if lo == -math.inf else f"[{show(lo)}, {show(hi)}]",
                                "rep_seed": str(representative_seed(sm, list(vals)))})
         ev = run.evaluation(g)
-        erow = {"gamma": _g(g), "trials": NOT_RUN if ev is None else str(ev.trials)}
-        for mode in F.EVAL_MODES:
+        erow = {"gamma": _g(g), "trials": Label.NOT_RUN if ev is None else str(ev.trials)}
+        for mode in formats.EVAL_MODES:
             acr = eval_across(ev, mode)
             if acr is not None:
-                erow[mode] = (f"{V.fmt(acr.mean)} {V.fmt_ci(acr.ci95)}; median {V.fmt(acr.median)}, "
-                              f"IQM {V.fmt(acr.iqm)} (n = {acr.n})")
+                erow[mode] = (f"{fmt(acr.mean)} {fmt_ci(acr.ci95)}; median {fmt(acr.median)}, "
+                              f"IQM {fmt(acr.iqm)} (n = {acr.n})")
             else:
-                erow[mode] = NOT_RUN
+                erow[mode] = Label.NOT_RUN
         eval_rows.append(erow)
     return train_rows, eval_rows
 
@@ -276,7 +277,7 @@ def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | No
         "backend": ", ".join(sorted(backends)) or "unknown",
         "arithmetic": ("bit-identical on every CPU (docs/arithmetic.md)" if backends == {"compiled"}
                        else "reproducible only on the CPU that made it" if backends else "unknown"),
-        "fingerprint": hashlib.sha256(F.FINGERPRINTS.read_bytes()).hexdigest()[:16],
+        "fingerprint": hashlib.sha256(formats.FINGERPRINTS.read_bytes()).hexdigest()[:16],
         "leader_arithmetic": leader_arithmetic(run),
         "machine": f"{platform.system()} {platform.release()} {platform.machine()}, {os.cpu_count()} CPUs",
         "python": platform.python_version(),
@@ -288,7 +289,7 @@ def leader_arithmetic(run: RunData) -> str:
     that means for reproducing them elsewhere."""
     kinds = set()
     for cfg in LEADER_DIRS:
-        lr = V.leader_run(run, cfg)
+        lr = leader_run(run, cfg)
         if lr is not None:
             kinds.add("pinned" if lr.summary.arithmetic else "native")
     if not kinds:
@@ -305,10 +306,10 @@ def leader_arithmetic(run: RunData) -> str:
 def figure_rows(figures_dir: Path, paper_dir: Path) -> tuple[list[dict], str]:
     """The figures of <figures_dir>/manifest.json (written by the figures stage) with paths
     relative to paper_dir, and a sentence on what is not rendered ("" if nothing)."""
-    manifest_path = figures_dir / F.MANIFEST_NAME
+    manifest_path = figures_dir / formats.MANIFEST_NAME
     if not manifest_path.is_file():
         return [], f"No figures: {manifest_path} not found (run `cpreplicate figures`)."
-    manifest = F.load(F.FigureManifest, manifest_path)
+    manifest = formats.load(formats.FigureManifest, manifest_path)
     rel = Path(os.path.relpath(figures_dir, paper_dir)).as_posix()
     rows = []
     for f in manifest.figures:
@@ -331,12 +332,12 @@ def collapse_rows(run: RunData, gammas: Sequence[float], confidence: float) -> l
     that balanced earlier (collapsed) and those that never did, each with its CP interval."""
     rows = []
     for g in gammas:
-        seeds = V.seed_rows(run, g)
-        shares = V.fate_shares(seeds, confidence)
+        seeds = seed_rows(run, g)
+        shares = fate_shares(seeds, confidence)
         k_c, n, ci_c = shares["collapsed"]
         k_n, _, ci_n = shares["never learned"]
         if not n:
-            rows.append({"gamma": _g(g), "evaluated": NOT_RUN, "collapsed": NOT_RUN, "never": NOT_RUN, "seeds": ""})
+            rows.append({"gamma": _g(g), "evaluated": Label.NOT_RUN, "collapsed": Label.NOT_RUN, "never": Label.NOT_RUN, "seeds": ""})
             continue
         rows.append({"gamma": _g(g), "evaluated": str(n),
                      "collapsed": f"{k_c}/{n} [{ci_c[0]:.2f}, {ci_c[1]:.2f}]",
@@ -349,18 +350,18 @@ def appendix_tables(run: RunData, gammas: Sequence[float]) -> list[dict]:
     """Per gamma, one row per seed: what it did in training and how its final policy evaluates."""
     out = []
     for g in gammas:
-        rows = V.seed_rows(run, g)
+        rows = seed_rows(run, g)
         if not rows:
             continue
 
         def opt(x: float | None, digits: int = 2) -> str:
-            return "not evaluated" if x is None else V.fmt(x, digits)
+            return "not evaluated" if x is None else fmt(x, digits)
 
         out.append({"gamma": _g(g), "rows": [
             {"seed": str(r.seed), "episodes": str(r.episodes),
              "solved": "unsolved" if r.solved_gym is None else str(r.solved_gym),
              "first_perfect": "none" if r.first_perfect is None else str(r.first_perfect),
-             "max_trailing": V.fmt(r.max_trailing, 1), "sample": opt(r.final_sample), "greedy": opt(r.final_greedy),
+             "max_trailing": fmt(r.max_trailing, 1), "sample": opt(r.final_sample), "greedy": opt(r.final_greedy),
              "stopped": r.stopped, "fate": r.fate} for r in rows]})
     return out
 
@@ -374,12 +375,13 @@ def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
         return [], f"The leader stage was not run ({root} not found): the Section 4.2 claims say not run."
     rows = []
     for cfg in LEADER_DIRS:
-        lr = V.leader_run(run, cfg)
+        lr = leader_run(run, cfg)
         if lr is None:
             continue
         seeds = seeds_of(lr.summary)
-        ep, _ = V.gather_censored(run, {"source": "leader", "config": cfg}, "episodes")
-        secs = V.gather_censored(run, {"source": "leader", "config": cfg}, "seconds")[0] if lr.timing else None
+        subject = Subject(source="leader", config=cfg)
+        ep, _ = gather_censored(run, subject, "episodes")
+        secs = gather_censored(run, subject, "seconds")[0] if lr.timing else None
         k, n = ep.solved, ep.n
         klo, khi = proportion_ci(k, n, confidence)
         steps = sum(v.env_steps for v in seeds.values())
@@ -390,9 +392,9 @@ def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
             "budget": f"{lr.summary.budget:,} {lr.summary.budget_unit}",
             "solved": f"{k}/{n} [{klo:.2f}, {khi:.2f}]",
             "episodes": ep.median_text(confidence).removeprefix("median "),
-            "seconds": NOT_RUN if secs is None else secs.median_text(confidence).removeprefix("median "),
-            "per_step": NOT_RUN if not total or not steps else f"{total / steps * 1e3:.3f}",
-            "greedy": NOT_RUN if greedy is None else f"{V.fmt(greedy.mean)} {V.fmt_ci(greedy.ci95)} (n = {greedy.n})",
+            "seconds": Label.NOT_RUN if secs is None else secs.median_text(confidence).removeprefix("median "),
+            "per_step": Label.NOT_RUN if not total or not steps else f"{total / steps * 1e3:.3f}",
+            "greedy": Label.NOT_RUN if greedy is None else f"{fmt(greedy.mean)} {fmt_ci(greedy.ci95)} (n = {greedy.n})",
         })
     return rows, ""
 
@@ -402,8 +404,8 @@ def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
 # =========================================================================================
 
 # Short verdict labels, so a cell x claim table fits the page; the report prints the key.
-VERDICT_ABBREV = {V.REPRODUCED: "R", V.NOT_REPRODUCED: "NR", V.INCONCLUSIVE: "I", V.CONSISTENT: "C",
-                  V.INCONSISTENT: "IC", S.NOT_RUN: "-"}
+VERDICT_ABBREV = {Label.REPRODUCED: "R", Label.NOT_REPRODUCED: "NR", Label.INCONCLUSIVE: "I", Label.CONSISTENT: "C",
+                  Label.INCONSISTENT: "IC", Label.NOT_RUN: "-"}
 
 
 def _score(x: float | None, ci: Sequence[float] | None) -> str:
@@ -412,13 +414,13 @@ def _score(x: float | None, ci: Sequence[float] | None) -> str:
 
 def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
     """What the section "Which choices explain the paper" shows, from scores.json (written by
-    the sensitivity study, cpreplicate.study); `ran` False with a sentence when it is absent."""
-    path = Path(data_dir) / F.SENSITIVITY_DIR / F.SCORES_NAME
+    the sensitivity study, cpreplicate.analysis.study); `ran` False with a sentence when it is absent."""
+    path = Path(data_dir) / formats.SENSITIVITY_DIR / formats.SCORES_NAME
     figure = next((f for f in figures if f["name"] == "sensitivity"), None)
     if not path.is_file():
         return {"ran": False, "missing": f"The sensitivity study was not run ({path} not found).", "figure": None}
-    scores = F.load(F.SensitivityScores, path).model_dump(mode="json")
-    ranked = S.ranked(scores)
+    scores = formats.load(formats.SensitivityScores, path).model_dump(mode="json")
+    ranked = study.ranked(scores)
     top = [{"cell": c["name"], "describe": c["describe"], "rule": r["rule"],
             "gamma1": _score(r["gamma1_score"], r["gamma1_ci"]), "top_share": f"{r['top_share']:.0%}",
             "full": _score(r["full_score"], r["full_ci"]),
@@ -441,13 +443,13 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
                          for k in ("reproduced", "not_reproduced", "inconclusive"))
     return {
         "ran": True, "missing": "", "path": str(path), "figure": figure,
-        "confidence": V.pct(scores["confidence"]), "resamples": str(scores["resamples"]),
+        "confidence": pct(scores["confidence"]), "resamples": str(scores["resamples"]),
         "band": f"{scores['episode_band']:g}", "published_episodes": f"{scores['published_episodes']:,.0f}",
         "best": scores["best"], "default": scores["default"],
         "claims": scores["claims"], "rules": scores["rules"],
         "key": ", ".join(f"{a} {v}" for v, a in VERDICT_ABBREV.items()),
         "top": top, "per_rule": per_rule, "holds": holds, "hinges": hinges, "ordering": ordering,
-        "paragraph": S.explain_paragraph(scores),
+        "paragraph": study.explain_paragraph(scores),
     }
 
 
@@ -459,7 +461,7 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
 def build_context(
     data_dir: Path | str,
     params: Params,
-    published_path: Path | str = Path("paper/published.yaml"),
+    published_path: Path | str | None = None,
     figures_dir: Path | str = Path("paper/figures"),
     *,
     params_path: Path | str | None = None,
@@ -470,14 +472,15 @@ def build_context(
 ) -> dict:
     """Everything both report templates show, as pre-formatted strings.
 
-    paper_dir (default: published_path's folder) is where the report is written; figure
+    published_path defaults to params report.published. paper_dir (default:
+    published_path's folder) is where the report is written; figure
     paths are relative to it. errata_path defaults to <paper_dir>/errata.yaml. repo_dir
     (default: the working directory) is the git checkout whose code state is reported.
     reference_timing is the reference loop's measured time per step (hardware claims);
     None or absent: those claims say "not run"."""
     run = RunData(data_dir)
     run.check_all()
-    published_path = Path(published_path)
+    published_path = Path(published_path if published_path is not None else params.report.published)
     pub = load_published(published_path)
     paper_dir = Path(paper_dir) if paper_dir is not None else published_path.parent
     figures_dir = Path(figures_dir)
@@ -487,23 +490,25 @@ def build_context(
     timing_path = Path(reference_timing) if reference_timing is not None else None
     ref_timing = load_reference_timing(timing_path)
 
-    claims, headline = [], []
-    for c in pub["claims"]:
-        v = evaluate_claim(c, pub, run, confidence, ref_timing, str(timing_path) if timing_path else "")
-        row = {"id": c["id"], "section": str(c["section"]), "what": c.get("what", c["id"]),
-               "quote": " ".join(str(c["quote"]).split()), "kind": c["kind"], "check": c["check"],
-               "parents": ", ".join(c.get("parents", [])) or "none",
-               "testable": c["kind"] in V.TESTABLE, "verdict": v.verdict,
+    evidence = RunEvidence(run, pub, confidence, ref_timing, str(timing_path) if timing_path else "")
+    claim_rows, headline = [], []
+    for c in pub.claims:
+        v = claims.decide(c, evidence)
+        printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
+        row = {"id": c.id, "section": c.section, "what": c.what if c.what is not None else c.id,
+               "quote": " ".join(c.quote.split()), "kind": c.kind, "check": c.check,
+               "parents": ", ".join(c.parents) or "none",
+               "testable": c.kind in TESTABLE, "verdict": v.verdict.value,
                "reproduced": v.reproduced, "difference": v.difference, "evidence": v.evidence,
                "sensitivity": "; ".join(f"{t}: {r}" for t, r in v.sensitivity) or "n/a",
-               "published": str(c.get("printed", c.get("value", "")))}
-        claims.append(row)
-        if "value" in c:
+               "published": str(printed)}
+        claim_rows.append(row)
+        if c.value is not None:
             headline.append(row)
-    tested = [c for c in claims if c["testable"]]
-    counts = {k: sum(c["verdict"] == k for c in tested) for k in V.VERDICTS}
-    others = {k: sum(c["verdict"] == k for c in claims if not c["testable"]) for k in V.OTHER_OUTCOMES}
-    kinds_count = {k: sum(c["kind"] == k for c in claims) for k in V.CLAIM_KINDS}
+    tested = [c for c in claim_rows if c["testable"]]
+    counts = {k.value: sum(c["verdict"] == k for c in tested) for k in VERDICTS}
+    others = {k.value: sum(c["verdict"] == k for c in claim_rows if not c["testable"]) for k in OTHER_OUTCOMES}
+    kinds_count = {k: sum(c["kind"] == k for c in claim_rows) for k in CLAIM_KINDS}
 
     gammas = sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True)
     sweep_train, sweep_eval = sweep_rows(run, gammas, confidence)
@@ -514,7 +519,7 @@ def build_context(
     sensitivity = sensitivity_context(Path(data_dir), figs)
     figs = [f for f in figs if f["name"] != "sensitivity"]  # shown in its own section
 
-    rules = [{"kind": k, "threshold": t, "rule": r} for k, t, r in V.RULES]
+    rules = [{"kind": k, "threshold": t, "rule": r} for k, t, r in RULES]
     rules.append({"kind": "representative seed", "threshold": "lower median",
                   "rule": f"Figures 4 and 5 show one seed per gamma: {REPRESENTATIVE_RULE}"})
     rules.append({"kind": "episodes to solve", "threshold": "unsolved = censored",
@@ -522,15 +527,15 @@ def build_context(
                           "(parameters became non-finite; a result, counted as not solved) is right-censored: "
                           "it ranks after every solved seed and no number stands in for it, so medians, their "
                           "exact CIs and every test are the same whatever the budget placeholder"})
-    rules.append({"kind": "collapse", "threshold": f"{V.COLLAPSE_STEPS:g} steps",
-                  "rule": f"a seed whose final policy (evaluation mean, sample mode) lasts under {V.COLLAPSE_STEPS:g} "
+    rules.append({"kind": "collapse", "threshold": f"{COLLAPSE_STEPS:g} steps",
+                  "rule": f"a seed whose final policy (evaluation mean, sample mode) lasts under {COLLAPSE_STEPS:g} "
                           f"steps: collapsed if its trailing {GYM_WINDOW}-episode mean once exceeded "
-                          f"{V.NEVER_BALANCES_MAX_MEAN:g} steps, never learned otherwise"})
+                          f"{NEVER_BALANCES_MAX_MEAN:g} steps, never learned otherwise"})
 
     alpha = 1.0 - confidence
     seeds_note = (
         "Seeds per gamma are params (train.seeds, train.gamma1_seeds); the data have "
-        + ", ".join(f"{r['seeds']} at gamma {r['gamma']}" for r in sweep_train if r["seeds"] != NOT_RUN)
+        + ", ".join(f"{r['seeds']} at gamma {r['gamma']}" for r in sweep_train if r["seeds"] != Label.NOT_RUN)
         + f". Why: a single published run is judged by its rank among ours, and a two-sided distribution-free "
         f"rank test at alpha {alpha:g} can reject only with n >= {min_rank_n(alpha)} runs (2 / (n + 1) <= alpha), "
         f"hence {params.train.gamma1_seeds} seeds at gamma = 1, whose run the paper reports in most detail. "
@@ -541,24 +546,24 @@ def build_context(
     )
 
     return {
-        "paper": pub.get("paper", ""),
+        "paper": pub.paper,
         "data_dir": str(data_dir),
-        "confidence": V.pct(confidence),
+        "confidence": pct(confidence),
         "alpha": f"{1.0 - confidence:.3g}",
         "counts": counts,
         "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items()),
-        "n_claims": len(claims),
+        "n_claims": len(claim_rows),
         "n_tested": len(tested),
         "others_text": ", ".join(f"{n} {k}" for k, n in others.items()),
-        "kinds": [{"kind": k, "meaning": m, "claims": str(kinds_count[k]), "tested": "yes" if k in V.TESTABLE else "no"}
-                  for k, m in V.CLAIM_KINDS.items()],
+        "kinds": [{"kind": k, "meaning": m, "claims": str(kinds_count[k]), "tested": "yes" if k in TESTABLE else "no"}
+                  for k, m in CLAIM_KINDS.items()],
         "collapse": collapse,
         "leader": leader,
         "leader_missing": leader_missing,
         "appendix": appendix,
         "seeds_note": seeds_note,
         "headline": headline,
-        "claims": claims,
+        "claims": claim_rows,
         "sweep_train": sweep_train,
         "sweep_eval": sweep_eval,
         "choices": choice_rows(params, run),
@@ -644,18 +649,20 @@ def render_report(
     paper_dir: Path | str = Path("paper"),
     params_path: Path | str | None = None,
     reference_timing: Path | str | None = None,
+    published: Path | str | None = None,
 ) -> list[Path]:
     """Write <paper_dir>/report.md and <paper_dir>/report.tex from <paper_dir>/templates/,
-    with the published numbers of <paper_dir>/published.yaml and the figures of
-    <paper_dir>/figures/, and the reference loop's timing `reference_timing` (default:
-    params report.reference_timing). Returns the two paths."""
+    with the published numbers of `published` (default: params report.published), the
+    figures of <paper_dir>/figures/ and the reference loop's timing `reference_timing`
+    (default: params report.reference_timing). Returns the two paths."""
     paper_dir = Path(paper_dir)
     templates = paper_dir / "templates"
     for name in ("report.md.j2", "report.tex.j2"):
         if not (templates / name).is_file():
             raise BadInput(f"{templates / name}: report template not found")
     params = load_params(params_path)
-    ctx = build_context(data_dir, params, paper_dir / "published.yaml", paper_dir / "figures",
+    ctx = build_context(data_dir, params, published if published is not None else params.report.published,
+                        paper_dir / "figures",
                         params_path=params_path, paper_dir=paper_dir,
                         reference_timing=reference_timing if reference_timing is not None
                         else params.report.reference_timing)

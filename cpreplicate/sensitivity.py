@@ -6,11 +6,11 @@ Reads top to bottom:
   2. the cells (params.yaml `sensitivity.cells`) as train params at each gamma
   3. training, in two rounds of `reinforce.train_many` (every learner of a round in one job,
      whatever its cell and gamma): round 1 is every cell at gamma = 1 and the swept cells at
-     every gamma; round 2 sweeps the best cell at gamma = 1 (`study.best_cell`), if it is
+     every gamma; round 2 sweeps the best cell at gamma = 1 (`analysis.study.best_cell`), if it is
      not swept already. Every learner runs with `stop: all`: it records each stop rule's
      first firing and a policy snapshot then, and stops once every rule has fired.
   4. the 100-trial evaluation (sample mode, the paper's reading) of every snapshot
-  5. `study.score_study` against paper/published.yaml -> scores.json
+  5. `analysis.study.score_study` against the published claims (params report.published) -> scores.json
 
 Outputs (`out`, default data/sensitivity/): pilot.json, runs/<cell>/gamma-<G>/ (train's
 files), evals.json and scores.json. Work in progress lives in `work_dir(out)`, beside it:
@@ -29,8 +29,10 @@ from typing import Callable
 
 import numpy as np
 
-from cpreplicate import formats as F
-from cpreplicate import reinforce as R
+from cpreplicate import formats, reinforce
+from cpreplicate.analysis.claims import Published
+from cpreplicate.analysis.study import Cell, CellRun, Study, best_cell, score_study, write_scores
+from cpreplicate.analysis.verdict import COLLAPSE_STEPS
 from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.config import STOP_RULES, CellParams, Params, TrainParams, gamma_dirname
 from cpreplicate.errors import BadInput
@@ -53,27 +55,25 @@ def pilot_params(p: Params, lr: float) -> TrainParams:
 
 
 def collapsed(steps: np.ndarray) -> bool:
-    from cpreplicate.verdicts import COLLAPSE_STEPS
-
     return float(np.mean(steps[-PILOT_TAIL:])) < COLLAPSE_STEPS
 
 
 def run_pilot(p: Params, work: Path, interrupt: InterruptFlag) -> dict:
     """Every candidate step of the pilot in one job; pilot.json's content."""
     pilot = p.sensitivity.pilot
-    runs = [R.Run(1.0, pilot.seeds, pilot_params(p, lr), work / "pilot" / f"lr-{lr!r}") for lr in pilot.lrs]
+    runs = [reinforce.Run(1.0, pilot.seeds, pilot_params(p, lr), work / "pilot" / f"lr-{lr!r}") for lr in pilot.lrs]
     done = _train_round(runs, work / "pilot.ckpt", interrupt, None)
     rows = []
     for lr, run in zip(pilot.lrs, done):
         summary, curves = read_run(run.out)
-        diverged = sorted(int(k) for k, v in summary.seeds.items() if v.stopped == F.DIVERGED)
+        diverged = sorted(int(k) for k, v in summary.seeds.items() if v.stopped == formats.DIVERGED)
         fell = sorted(s for s, steps in curves.items() if s not in diverged and collapsed(np.asarray(steps)))
         rows.append({"lr": lr, "diverged": diverged, "collapsed": fell,
                      "last_mean": {str(s): float(np.mean(steps[-PILOT_TAIL:])) for s, steps in sorted(curves.items())}})
     ok = [r["lr"] for r in rows if not r["diverged"] and not r["collapsed"]]
     if not ok:
         raise BadInput(f"sensitivity.pilot: every step of {pilot.lrs} diverged or collapsed; add smaller steps")
-    return F.validate(F.Pilot, {
+    return formats.validate(formats.Pilot, {
         "gamma": 1.0, "optimizer": "sgd", "normalize_returns": False, "seeds": pilot.seeds, "episodes": pilot.episodes,
         "rule": (f"the largest step at which no seed's parameters become non-finite and none's last {PILOT_TAIL} "
                  "episodes average fewer than the collapse level"),
@@ -83,9 +83,10 @@ def run_pilot(p: Params, work: Path, interrupt: InterruptFlag) -> dict:
 # --------------------------------------------------------------------------------------
 # 2. Cells as train params
 # --------------------------------------------------------------------------------------
-def read_run(run_dir: Path) -> tuple[F.TrainSummary, dict[int, np.ndarray]]:
+def read_run(run_dir: Path) -> tuple[formats.TrainSummary, dict[int, np.ndarray]]:
     summary = read_summary(run_dir)
-    return summary, F.read_curves(run_dir / F.CURVES_NAME, {int(k): v.episodes for k, v in summary.seeds.items()})
+    episodes = {int(k): v.episodes for k, v in summary.seeds.items()}
+    return summary, formats.read_curves(run_dir / formats.CURVES_NAME, episodes)
 
 
 def _study_train(p: Params) -> TrainParams:
@@ -116,43 +117,44 @@ def cell_choices(p: Params, cell: CellParams, pilot_lr: float | None) -> dict:
             "discount_weights": t.discount_weights, "dtype": t.dtype, "scale_lr": cell.scale_lr}
 
 
-def cell_runs(p: Params, name: str, gammas: list[float], pilot_lr: float | None, root: Path) -> list[R.Run]:
+def cell_runs(p: Params, name: str, gammas: list[float], pilot_lr: float | None, root: Path) -> list[reinforce.Run]:
     s = p.sensitivity
     out = []
     for g in gammas:
         n = s.seeds if g == 1.0 else s.sweep_seeds
-        out.append(R.Run(g, list(range(n)), cell_params(p, s.cells[name], g, pilot_lr), root / name / gamma_dirname(g)))
+        out.append(reinforce.Run(g, list(range(n)), cell_params(p, s.cells[name], g, pilot_lr),
+                                 root / name / gamma_dirname(g)))
     return out
 
 
 # --------------------------------------------------------------------------------------
 # 3. Training rounds
 # --------------------------------------------------------------------------------------
-def _is_done(run: R.Run) -> bool:
+def _is_done(run: reinforce.Run) -> bool:
     """A run directory of a previous attempt holds exactly this run."""
     try:
         summary = read_summary(run.out)
     except BadInput:
         return False
-    want = run.params.model_dump(exclude={"gammas", "seeds", *F.EXECUTION_KEYS})
+    want = run.params.model_dump(exclude={"gammas", "seeds", *formats.EXECUTION_KEYS})
     return summary.gamma == run.gamma and summary.params == want and summary.seed_ids() == sorted(run.seeds)
 
 
-def _run_key(run: R.Run) -> str:
-    return R.json_key([run.gamma, sorted(run.seeds), run.params.model_dump()])
+def _run_key(run: reinforce.Run) -> str:
+    return reinforce.json_key([run.gamma, sorted(run.seeds), run.params.model_dump()])
 
 
-def _train_round(runs: list[R.Run], ckpt: Path, interrupt: InterruptFlag, progress) -> list[R.Run]:
+def _train_round(runs: list[reinforce.Run], ckpt: Path, interrupt: InterruptFlag, progress) -> list[reinforce.Run]:
     """Train the runs not done yet: one train_many job per dtype (learners of one batch
     share it). A run identical to another (at gamma = 1, sgd-scaled is sgd and
     discount-weights is default) trains once and is copied. Returns `runs`."""
     todo = [r for r in runs if not _is_done(r)]
-    first: dict[str, R.Run] = {}
+    first: dict[str, reinforce.Run] = {}
     for r in todo:
         first.setdefault(_run_key(r), r)
     unique = list(first.values())
     for dtype in sorted({r.params.dtype for r in unique}):
-        R.train_many([r for r in unique if r.params.dtype == dtype], ckpt.with_name(f"{ckpt.stem}-{dtype}.ckpt"),
+        reinforce.train_many([r for r in unique if r.params.dtype == dtype], ckpt.with_name(f"{ckpt.stem}-{dtype}.ckpt"),
                      progress=progress, interrupt=interrupt)
     for r in todo:
         source = first[_run_key(r)]
@@ -175,7 +177,7 @@ def evaluate_snapshots(run_dir: Path, trials: int, eval_seed: int) -> dict[str, 
     policies_of = check_seed_dirs(run_dir, summary, require_policies=True)
     out: dict[str, dict[str, list[int]]] = {}
     for rule in STOP_RULES:
-        paths = [(s, p.parent / F.snapshot_name(rule)) for s, p in sorted(policies_of.items())
+        paths = [(s, p.parent / formats.snapshot_name(rule)) for s, p in sorted(policies_of.items())
                  if summary.seeds[str(s)].stops[rule] is not None]
         if not paths:
             out[rule] = {}
@@ -187,12 +189,10 @@ def evaluate_snapshots(run_dir: Path, trials: int, eval_seed: int) -> dict[str, 
 
 
 # --------------------------------------------------------------------------------------
-# 5. The study as study.Study, and the whole command
+# 5. The study as analysis.study.Study, and the whole command
 # --------------------------------------------------------------------------------------
 def load_study(root: Path, evals: dict, described: dict[str, dict], default: str, best: str | None):
-    """runs/<cell>/gamma-<G>/ and evals.json's content as a study.Study."""
-    from cpreplicate.study import Cell, CellRun, Study
-
+    """runs/<cell>/gamma-<G>/ and evals.json's content as an analysis.study.Study."""
     cells = {}
     for name, info in described.items():
         runs = {}
@@ -203,14 +203,14 @@ def load_study(root: Path, evals: dict, described: dict[str, dict], default: str
                 gamma=g, budget=summary.params["max_episodes"],
                 stops={r: {int(k): v.stops[r] for k, v in summary.seeds.items()} for r in STOP_RULES},
                 curves={s: np.asarray(v) for s, v in curves.items()},
-                diverged=tuple(sorted(int(k) for k, v in summary.seeds.items() if v.stopped == F.DIVERGED)),
+                diverged=tuple(sorted(int(k) for k, v in summary.seeds.items() if v.stopped == formats.DIVERGED)),
                 evals={r: {int(s): v for s, v in evals[name][gamma_dirname(g)][r].items()} for r in STOP_RULES},
             )
         cells[name] = Cell(name=name, describe=info["describe"], choices=info["choices"], runs=runs)
     return Study(cells=cells, default=default, best=best)
 
 
-def run_study(p: Params, out: Path, published: dict, reference_timing: dict | None, confidence: float,
+def run_study(p: Params, out: Path, published: Published, reference_timing: dict | None, confidence: float,
               progress: Callable[[str], None] = lambda msg: None, fresh: bool = False,
               interrupt: InterruptFlag | None = None) -> dict:
     """The whole study into `out`; returns scores.json's content."""
@@ -224,11 +224,9 @@ def run_study(p: Params, out: Path, published: dict, reference_timing: dict | No
         return _study(p, out, work, published, reference_timing, confidence, progress, interrupt)
 
 
-def _study(p: Params, out: Path, work: Path, published: dict, reference_timing: dict | None, confidence: float,
+def _study(p: Params, out: Path, work: Path, published: Published, reference_timing: dict | None, confidence: float,
            progress: Callable[[str], None], interrupt: InterruptFlag | None) -> dict:
     """run_study's work, holding the output's lock."""
-    from cpreplicate.study import best_cell, score_study, write_scores
-
     s = p.sensitivity
     with contextlib.ExitStack() as stack:
         flag = interrupt if interrupt is not None else stack.enter_context(InterruptFlag())
@@ -259,9 +257,9 @@ def _study(p: Params, out: Path, work: Path, published: dict, reference_timing: 
     with staged_dir(out / RUNS_NAME) as staging:
         for cell in sorted(runs_dir.iterdir()):
             shutil.copytree(cell, staging / cell.name)
-    F.write(out / PILOT_NAME, F.validate(F.Pilot, pilot, out / PILOT_NAME))
+    formats.write(out / PILOT_NAME, formats.validate(formats.Pilot, pilot, out / PILOT_NAME))
     evals_file = {"trials": p.evaluate.trials, "mode": EVAL_MODE, "seed": p.evaluate.seed, "cells": evals}
-    F.write(out / EVALS_NAME, F.validate(F.SnapshotEvals, evals_file, out / EVALS_NAME))
+    formats.write(out / EVALS_NAME, formats.validate(formats.SnapshotEvals, evals_file, out / EVALS_NAME))
     write_scores(out / SCORES_NAME, scores)
     shutil.rmtree(work)
     return scores
@@ -272,7 +270,7 @@ def _stopped(phase: str, work: Path) -> str:
     return f"interrupted while {phase}; the trained runs are kept in {work}"
 
 
-def _evaluate_all(runs: list[R.Run], p: Params) -> dict:
+def _evaluate_all(runs: list[reinforce.Run], p: Params) -> dict:
     evals: dict = {}
     for r in runs:
         cell, g = r.out.parent.name, r.out.name
@@ -288,7 +286,7 @@ def _merge(a: dict, b: dict) -> dict:
 
 
 def _echo(progress: Callable[[str], None]):
-    def report(prog: R.Progress) -> None:
+    def report(prog: reinforce.Progress) -> None:
         if prog.episode % 1000 == 0 or prog.active == 0:
             progress(f"episode {prog.episode}/{prog.max_episodes}, still learning {prog.active} of {prog.total}")
 

@@ -1,15 +1,16 @@
 # Every number and claim of Sections 4 and 5 (and the abstract's summary of them) of
 # "Using the REINFORCE Algorithm to Solve the Cartpole Problem".
 #
-# This file is the only place these numbers are written down: cpreplicate/verdicts.py,
-# cpreplicate/report.py and paper/templates/ read them from here.
+# This file is the only place these numbers are written down: cpreplicate/analysis/,
+# cpreplicate/report.py and paper/templates/ read them from here (params report.published).
+# Its schema is cpreplicate/analysis/claims.py (Published): an unknown key or value is an error.
 #
 # Per claim:
 #   id        stable identifier (used by the report and the tests)
 #   section   where the text comes from
 #   quote     the paper's words (verbatim, LaTeX markup of the extracted text replaced by Unicode)
 #   what      a short label for tables
-#   kind      what sort of statement it is (cpreplicate/verdicts.py CLAIM_KINDS):
+#   kind      what sort of statement it is (cpreplicate/analysis/verdict.py CLAIM_KINDS):
 #               single-run   one published run (the paper ran one per gamma): judged by where it
 #                            falls among our single runs
 #               population   a statement about the method: judged across seeds, paired by seed
@@ -17,11 +18,11 @@
 #               external     another algorithm's number, not re-run
 #               hardware     a wall time, normalised by a straightforward loop timed on this machine
 #             Only single-run and population claims are tests; the tally counts only them.
-#   check     the rule of cpreplicate/verdicts.py (CHECKS) that decides it; RULES states each
+#   check     the rule that decides it (cpreplicate/analysis/verdict.py CHECK_KINDS); RULES states each
 #   parents   the claims it is a function of (arithmetic on them, or a claim split into parts)
 #   printed   the number as the paper prints it (shown in the headline table)
 #   value     the published number (claims with a value get a row in the headline table)
-#   subject   which reproduced data the check reads (see cpreplicate/verdicts.py); source leader
+#   subject   which reproduced data the check reads (see cpreplicate/analysis/gather.py); source leader
 #             is the leader stage's data/leader/<config>/ (the Section 4.2 claims)
 
 paper: "Using the REINFORCE Algorithm to Solve the Cartpole Problem"

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpreplicate.study import RULES, Cell, CellRun, Study
+from cpreplicate.analysis.study import Cell, CellRun, Study
+from cpreplicate.config import STOP_RULES
 
 GAMMAS = (1.0, 0.99, 0.95, 0.9, 0.75, 0.5, 0.25, 0.1)
 BUDGET = 10_000
@@ -23,8 +24,8 @@ def cell_run(gamma: float, stops: dict[int, int | None], perfect: bool = True, b
             if t is not None:
                 c[t - 1:] = 200
             curves[s] = c
-    evals = {r: {s: [200 if perfect else 150] * 100 for s, t in stops.items() if t is not None} for r in RULES}
-    return CellRun(gamma, budget, {r: dict(stops) for r in RULES}, curves, (), evals)
+    evals = {r: {s: [200 if perfect else 150] * 100 for s, t in stops.items() if t is not None} for r in STOP_RULES}
+    return CellRun(gamma, budget, {r: dict(stops) for r in STOP_RULES}, curves, (), evals)
 
 
 def cell(name: str, choices: dict, g1_stop: int | None, *, seeds: int = 20, perfect: bool = True,

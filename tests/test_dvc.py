@@ -20,22 +20,37 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "cpreplicate"
 
 
+def _is_module(module: str) -> bool:
+    rel = module.split(".", 1)[1].replace(".", "/") if "." in module else ""
+    return (PKG / f"{rel}.py").is_file() or (PKG / rel / "__init__.py").is_file()
+
+
+def _with_packages(modules: set[str]) -> set[str]:
+    """Importing cpreplicate.a.b runs cpreplicate/a/__init__.py too."""
+    out = set(modules)
+    for m in modules:
+        parts = m.split(".")
+        out |= {".".join(parts[:i]) for i in range(2, len(parts))}
+    return out
+
+
 def _imports(tree: ast.AST) -> set[str]:
-    """cpreplicate modules imported anywhere in `tree`."""
+    """cpreplicate modules imported anywhere in `tree` (with the packages they are in)."""
     found: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name.startswith("cpreplicate.")}
         elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "cpreplicate":
-            if node.module == "cpreplicate":  # from cpreplicate import physics
-                found |= {f"cpreplicate.{a.name}" for a in node.names if (PKG / f"{a.name}.py").is_file()}
-            else:
-                found.add(node.module)
-    return found
+            # from cpreplicate import physics / from cpreplicate.analysis import claims: modules by name
+            found |= {f"{node.module}.{a.name}" for a in node.names if _is_module(f"{node.module}.{a.name}")}
+            if node.module != "cpreplicate":
+                found.add(node.module)  # a module, or a package whose __init__ runs
+    return _with_packages(found)
 
 
 def _path(module: str) -> str:
-    return f"cpreplicate/{module.split('.', 1)[1]}.py"
+    rel = module.split(".", 1)[1].replace(".", "/")
+    return f"cpreplicate/{rel}.py" if (PKG / f"{rel}.py").is_file() else f"cpreplicate/{rel}/__init__.py"
 
 
 ENTRY = {"cpreplicate.cli", "cpreplicate.__main__"}  # the console script: walked per command, below

@@ -93,16 +93,17 @@ def test_manifest_lists_what_was_written_and_why_not(make_data, tmp_path):
 def test_sensitivity_heat_map_from_scores(synthetic_data, tmp_path):
     """Drawn from data/sensitivity/scores.json when present, byte-identical twice; absent: not in the manifest."""
     from conftest import REPO
-    from cpreplicate import study as S
-    from cpreplicate.report import load_published
-    from study_synth import DEFAULT, cell, study
+    from cpreplicate.analysis import study
+    from cpreplicate.analysis.loading import load_published
+    from study_synth import DEFAULT, cell
+    from study_synth import study as make_study
 
     out = render_figures(synthetic_data, tmp_path / "none")
     manifest = json.loads(out[-1].read_text())
     assert "sensitivity" not in [f["name"] for f in manifest["figures"] + manifest["not_rendered"]]
-    st = study(default=cell("default", DEFAULT, 6000, swept=True), raw=cell("raw", {**DEFAULT, "lr": 1e-3}, 600))
-    scores = S.score_study(st, load_published(REPO / "paper" / "published.yaml"), None, resamples=20)
-    S.write_scores(synthetic_data / "sensitivity" / "scores.json", scores)
+    st = make_study(default=cell("default", DEFAULT, 6000, swept=True), raw=cell("raw", {**DEFAULT, "lr": 1e-3}, 600))
+    scores = study.score_study(st, load_published(REPO / "paper" / "published.yaml"), None, resamples=20)
+    study.write_scores(synthetic_data / "sensitivity" / "scores.json", scores)
     a = render_figures(synthetic_data, tmp_path / "a")
     render_figures(synthetic_data, tmp_path / "b")
     names = [f["name"] for f in json.loads(a[-1].read_text())["figures"]]

@@ -38,7 +38,7 @@ def test_readme_states_the_sensitivity_studys_conclusion_from_its_data():
     scores.json gives (study.explain_paragraph), word for word (line breaks aside)."""
     import json
 
-    from cpreplicate.study import explain_paragraph
+    from cpreplicate.analysis.study import explain_paragraph
 
     scores = json.loads((ROOT / "data" / "sensitivity" / "scores.json").read_text())
     paragraph = " ".join(explain_paragraph(scores).split())

@@ -47,7 +47,7 @@ def pipe_tables(md: str) -> dict[str, list[list[str]]]:
 
 def render(data: Path, paper: Path, tmp_path: Path) -> str:
     params = tmp_path / "params.yaml"
-    md, tex = render_report(data, paper, params if params.exists() else None)
+    md, tex = render_report(data, paper, params if params.exists() else None, published=paper / "published.yaml")
     assert md == paper / "report.md" and tex == paper / "report.tex"
     return md.read_text()
 
@@ -154,12 +154,12 @@ def test_tally_counts_testable_claims_only(synthetic_data, paper_dir, tmp_path):
 def test_no_verdict_changes_with_the_budget_placeholder(make_data, paper_dir, tmp_path, monkeypatch):
     """Unsolved runs are censored: doubling the number that would stand in for them (the
     budget) changes no verdict. (The data have unsolved seeds at gamma 0.5 and 0.1.)"""
-    import cpreplicate.rundata as R
+    from cpreplicate import rundata
 
     data = make_data(seeds=tuple(range(6)), learn_at={1.0: 40, 0.5: 150, 0.25: None, 0.1: None})
     first = verdicts_of(render(data, paper_dir, tmp_path))
-    real = R.budget
-    monkeypatch.setattr(R, "budget", lambda summary: 2 * real(summary))
+    real = rundata.budget
+    monkeypatch.setattr(rundata, "budget", lambda summary: 2 * real(summary))
     second = verdicts_of(render(data, paper_dir, tmp_path))
     assert second == first
     assert "unsolved" in (paper_dir / "report.md").read_text()
@@ -217,7 +217,8 @@ def test_latex_escape():
 
 
 def test_no_published_number_is_restated_in_code_or_templates():
-    texts = {p: p.read_text() for p in [REPO / "cpreplicate" / f for f in ("report.py", "verdicts.py", "figures.py")]
+    texts = {p: p.read_text() for p in [REPO / "cpreplicate" / f for f in ("report.py", "figures.py")]
+             + sorted((REPO / "cpreplicate" / "analysis").glob("*.py"))
              + sorted((REPO / "paper" / "templates").glob("*.j2"))}
     for c in PUBLISHED["claims"]:
         for key in ("value", "spread"):
@@ -367,24 +368,24 @@ def test_report_reads_the_figures_manifest(synthetic_data, paper_dir, tmp_path):
 
 
 def test_unknown_claim_kind_names_the_allowed_ones(synthetic_data, paper_dir, tmp_path):
-    from cpreplicate import verdicts as V
+    from cpreplicate.analysis.claims import Published
+    from cpreplicate.analysis.verdict import CHECK_KINDS
 
     pub = yaml.safe_load((paper_dir / "published.yaml").read_text())
     pub["claims"][0]["kind"] = "vibes"
     (paper_dir / "published.yaml").write_text(yaml.safe_dump(pub))
-    with pytest.raises(BadInput, match=r"unknown kind 'vibes'; allowed: single-run, population, arithmetic, external, hardware"):
+    with pytest.raises(BadInput, match=r"claim baseline-mean: kind: 'vibes' is not allowed; allowed: 'single-run', "
+                                       r"'population', 'arithmetic', 'external' or 'hardware'$"):
         render(synthetic_data, paper_dir, tmp_path)
     pub["claims"][0]["kind"] = "single-run"
     pub["claims"][0]["check"] = "mean_in_ci"
     (paper_dir / "published.yaml").write_text(yaml.safe_dump(pub))
-    with pytest.raises(BadInput, match=r"unknown check 'mean_in_ci'; allowed: trial_mean, .*external"):
+    with pytest.raises(BadInput, match=r"check: 'mean_in_ci' is not allowed; allowed: 'trial_mean', .*'external'$"):
         render(synthetic_data, paper_dir, tmp_path)
-    assert {c["check"] for c in PUBLISHED["claims"]} <= set(V.CHECKS) and callable(V.CHECKS["trend"])
-    ids = {c["id"] for c in PUBLISHED["claims"]}
-    assert all(set(c.get("parents", [])) <= ids for c in PUBLISHED["claims"])
+    published = Published.model_validate(PUBLISHED)  # the committed file passes the schema
     # every single-run claim is judged by a single-run check
-    for c in PUBLISHED["claims"]:
-        assert c["kind"] in V.CHECK_KINDS[c["check"]], c["id"]
+    for c in published.claims:
+        assert c.kind in CHECK_KINDS[c.check], c.id
 
 
 def test_task_numbers_come_from_cartpole_only():
@@ -394,7 +395,9 @@ def test_task_numbers_come_from_cartpole_only():
     import tokenize
 
     files = [REPO / "cpreplicate" / f"{m}.py" for m in
-             ("report", "figures", "verdicts", "evaluate", "stats", "rundata", "formats")] + [REPO / "tests" / "conftest.py"]
+             ("report", "figures", "evaluate", "stats", "rundata", "formats")] + [REPO / "tests" / "conftest.py"]
+    # the analysis layer but study.py, whose bootstrap percentiles are in percent (100 - q)
+    files += sorted(p for p in (REPO / "cpreplicate" / "analysis").glob("*.py") if p.name != "study.py")
     for path in files:
         toks = list(tokenize.generate_tokens(io.StringIO(path.read_text()).readline))
         for prev, tok in zip([None] + toks, toks):
@@ -414,43 +417,43 @@ def test_published_constants_are_cartpoles():
 
 
 def test_modes_and_median_rule_are_defined_once():
-    import cpreplicate.evaluate as E
-    import cpreplicate.figures as Fig
-    import cpreplicate.report as Rep
-    from cpreplicate import formats, rundata
+    from cpreplicate import evaluate, figures, formats, report, rundata
 
-    assert E.MODES is formats.EVAL_MODES and not hasattr(Rep, "EVAL_MODES")
-    assert Fig.representative_seed is rundata.representative_seed is Rep.representative_seed
-    assert rundata.REPRESENTATIVE_RULE in Fig.figure_catalog()[0]["caption"]
+    assert evaluate.MODES is formats.EVAL_MODES and not hasattr(report, "EVAL_MODES")
+    assert figures.representative_seed is rundata.representative_seed is report.representative_seed
+    assert rundata.REPRESENTATIVE_RULE in figures.figure_catalog()[0]["caption"]
 
 
 def _write_synthetic_scores(data: Path) -> dict:
-    from cpreplicate import study as S
-    from study_synth import DEFAULT, cell, study
+    from cpreplicate.analysis import study
+    from cpreplicate.analysis.loading import load_published
+    from study_synth import DEFAULT, cell
+    from study_synth import study as make_study
 
-    st = study(default=cell("default", DEFAULT, 6000, swept=True),
-               raw=cell("raw", {**DEFAULT, "normalize_returns": False}, 600))
-    scores = S.score_study(st, PUBLISHED, None, resamples=20)
-    S.write_scores(data / "sensitivity" / "scores.json", scores)
+    st = make_study(default=cell("default", DEFAULT, 6000, swept=True),
+                    raw=cell("raw", {**DEFAULT, "normalize_returns": False}, 600))
+    scores = study.score_study(st, load_published(REPO / "paper" / "published.yaml"), None, resamples=20)
+    study.write_scores(data / "sensitivity" / "scores.json", scores)
     return scores
 
 
 def test_sensitivity_section_from_scores(synthetic_data, paper_dir, tmp_path):
-    from cpreplicate import study as S
+    from cpreplicate.analysis import study
+    from cpreplicate.config import STOP_RULES
 
     md = render(synthetic_data, paper_dir, tmp_path)
     assert "## Which choices explain the paper" in md and "The sensitivity study was not run" in md
     scores = _write_synthetic_scores(synthetic_data)
     md = render(synthetic_data, paper_dir, tmp_path)
     assert "was not run" not in md.split("## Which choices explain the paper")[1].split("\n## ")[0]
-    assert S.explain_paragraph(scores) in md
+    assert study.explain_paragraph(scores) in md
     tables = pipe_tables(md)
     top = tables["Most consistent cells"]
     assert [r[0] for r in top[1:]] == ["default", "raw"]  # the cell stopping near the paper ranks first
-    assert top[0][7:] == list(S.CLAIMS)
+    assert top[0][7:] == list(study.CLAIMS)
     assert top[1][top[0].index("gamma1-fastest")] == "R" and top[2][top[0].index("gamma1-fastest")] == "-"
     per_rule = tables["Score per stop rule"]
-    assert per_rule[0][1:] == list(S.RULES) and len(per_rule) == 3
+    assert per_rule[0][1:] == list(STOP_RULES) and len(per_rule) == 3
     assert "normalize_returns" in md  # the hinge on one choice is named
 
 

@@ -9,13 +9,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cpreplicate import formats as F
-from cpreplicate import reinforce as R
-from cpreplicate import sensitivity as SE
+from cpreplicate import formats, reinforce, sensitivity
 from cpreplicate.cli import app
 from cpreplicate.config import CellParams, Params, PilotParams, SensitivityParams, TrainParams, load_params
 from cpreplicate.files import work_dir
-from cpreplicate.verdicts import load_published
+from cpreplicate.analysis.loading import load_published
 
 from conftest import assert_usage_error
 
@@ -41,26 +39,26 @@ def _files(root: Path) -> dict[str, bytes]:
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("study") / "sensitivity"
-    SE.run_study(TINY, out, PUBLISHED, None, 0.95)
+    sensitivity.run_study(TINY, out, PUBLISHED, None, 0.95)
     return out
 
 
 def test_the_study_writes_its_files_and_leaves_no_work_behind(study):
     assert sorted(p.name for p in study.iterdir()) == ["evals.json", "pilot.json", "runs", "scores.json"]
     assert not work_dir(study).exists()
-    pilot = F.load(F.Pilot, study / "pilot.json")
+    pilot = formats.load(formats.Pilot, study / "pilot.json")
     # a step of 10 collapses the policy within 60 episodes; 1e-4 does not
     assert [c.lr for c in pilot.candidates] == [10.0, 1e-4] and pilot.chosen == 1e-4
     assert pilot.candidates[0].collapsed or pilot.candidates[0].diverged
-    scores = F.load(F.SensitivityScores, study / "scores.json")
+    scores = formats.load(formats.SensitivityScores, study / "scores.json")
     assert [c.name for c in scores.cells] == ["default", "sgd", "float64"]
     runs = sorted(str(p.relative_to(study / "runs")) for p in (study / "runs").glob("*/gamma-*"))
     best = scores.best
     expected = {"default/gamma-1.0", "default/gamma-0.5", "sgd/gamma-1.0", "float64/gamma-1.0", f"{best}/gamma-0.5"}
     assert runs == sorted(expected)
-    sgd = F.load(F.TrainSummary, study / "runs/sgd/gamma-1.0/summary.json")
+    sgd = formats.load(formats.TrainSummary, study / "runs/sgd/gamma-1.0/summary.json")
     assert sgd.params["optimizer"] == "sgd" and sgd.params["lr"] == 1e-4 and sgd.params["stop"] == "all"
-    evals = F.load(F.SnapshotEvals, study / "evals.json")
+    evals = formats.load(formats.SnapshotEvals, study / "evals.json")
     assert set(evals.cells) == {"default", "sgd", "float64"} and evals.mode == "sample"
 
 
@@ -69,39 +67,39 @@ def test_an_interrupted_study_resumes_to_the_same_files(tmp_path, study, monkeyp
     calls = []
 
     def interrupting(progress):
-        def report(prog: R.Progress) -> None:
+        def report(prog: reinforce.Progress) -> None:
             calls.append(prog.episode)
             if len(calls) == 15:
                 signal.raise_signal(signal.SIGINT)
 
         return report
 
-    monkeypatch.setattr(SE, "_echo", interrupting)
-    with pytest.raises(R.Interrupted):
-        SE.run_study(TINY, out, PUBLISHED, None, 0.95)
+    monkeypatch.setattr(sensitivity, "_echo", interrupting)
+    with pytest.raises(reinforce.Interrupted):
+        sensitivity.run_study(TINY, out, PUBLISHED, None, 0.95)
     assert work_dir(out).exists() and not out.exists()
     monkeypatch.undo()
-    SE.run_study(TINY, out, PUBLISHED, None, 0.95)
+    sensitivity.run_study(TINY, out, PUBLISHED, None, 0.95)
     assert _files(out) == _files(study)
 
 
 def test_scale_matched_steps_follow_the_largest_return():
     p = load_params(None)
     cell = CellParams(describe="x", optimizer="sgd", lr="pilot", normalize_returns=False, scale_lr=True)
-    assert SE.cell_params(p, cell, 1.0, 1e-4).lr == 1e-4
+    assert sensitivity.cell_params(p, cell, 1.0, 1e-4).lr == 1e-4
     for g in (0.99, 0.5, 0.1):
-        g_max = sum(g**t for t in range(R.MAX_STEPS))
-        assert SE.g_max(g) == pytest.approx(g_max)
-        assert SE.cell_params(p, cell, g, 1e-4).lr == pytest.approx(1e-4 * R.MAX_STEPS / g_max)
+        g_max = sum(g**t for t in range(reinforce.MAX_STEPS))
+        assert sensitivity.g_max(g) == pytest.approx(g_max)
+        assert sensitivity.cell_params(p, cell, g, 1e-4).lr == pytest.approx(1e-4 * reinforce.MAX_STEPS / g_max)
     plain = CellParams(describe="y", optimizer="sgd", lr="pilot", normalize_returns=False)
-    assert SE.cell_params(p, plain, 0.5, 1e-4).lr == 1e-4
+    assert sensitivity.cell_params(p, plain, 0.5, 1e-4).lr == 1e-4
 
 
 def test_snapshots_are_evaluated_rule_by_rule(tmp_path):
     # seed 4 meets the ema and gym rules within 270 episodes at gamma 1, seed 5 neither
     # (compiled backend; test_reinforce_mixed)
-    R.train(1.0, [4, 5], TrainParams(workers=1, max_episodes=270, stop="none"), tmp_path / "run")
-    got = SE.evaluate_snapshots(tmp_path / "run", 20, 0)
+    reinforce.train(1.0, [4, 5], TrainParams(workers=1, max_episodes=270, stop="none"), tmp_path / "run")
+    got = sensitivity.evaluate_snapshots(tmp_path / "run", 20, 0)
     assert set(got["ema"]) == {"4"} and set(got["gym"]) == {"4"} and got["perfect-100"] == {}
     from cpreplicate.evaluate import evaluate_policy, load_policy
 
@@ -133,14 +131,14 @@ def test_identical_runs_train_once_and_are_copied(tmp_path, monkeypatch):
     p = TINY.model_copy(update={"sensitivity": TINY.sensitivity.model_copy(
         update={"cells": {**TINY.sensitivity.cells, "sgd-scaled": twin}, "sweep": ["default", "sgd-scaled"]})})
     trained = []
-    real = R.train_many
+    real = reinforce.train_many
 
     def counting(runs, *args, **kwargs):
         trained.extend(f"{r.out.parent.name}/{r.out.name}" for r in runs)
         return real(runs, *args, **kwargs)
 
-    monkeypatch.setattr(R, "train_many", counting)
-    SE.run_study(p, tmp_path / "s", PUBLISHED, None, 0.95)
+    monkeypatch.setattr(reinforce, "train_many", counting)
+    sensitivity.run_study(p, tmp_path / "s", PUBLISHED, None, 0.95)
     assert "sgd-scaled/gamma-1.0" not in trained and "sgd/gamma-1.0" in trained
     assert "sgd-scaled/gamma-0.5" in trained  # the scale differs there
     runs = tmp_path / "s" / "runs"
@@ -153,7 +151,6 @@ def test_a_signal_during_evaluation_or_scoring_ends_the_study_at_once(phase, tmp
     and the study exited 0."""
     import time
 
-    import cpreplicate.study as ST
     from cpreplicate.signals import StageInterrupted
 
     def slow(*args, **kwargs):
@@ -161,9 +158,9 @@ def test_a_signal_during_evaluation_or_scoring_ends_the_study_at_once(phase, tmp
         time.sleep(20)
         raise AssertionError("the signal was ignored")
 
-    monkeypatch.setattr(SE if phase == "evaluate_snapshots" else ST, phase, slow)
+    monkeypatch.setattr(sensitivity, phase, slow)
     started = time.monotonic()
     with pytest.raises(StageInterrupted, match="interrupted while (evaluating round 1|scoring)") as info:
-        SE.run_study(TINY, tmp_path / "s", PUBLISHED, None, 0.95)
+        sensitivity.run_study(TINY, tmp_path / "s", PUBLISHED, None, 0.95)
     assert info.value.exit_code == 130 and time.monotonic() - started < 60
     assert work_dir(tmp_path / "s").is_dir() and not (tmp_path / "s").exists()

@@ -1,22 +1,22 @@
 """Which training choices explain the paper: scoring a sensitivity study against its claims.
 
 The study trains a grid of named cells (each a full set of REINFORCE choices) over many
-seeds. From one run per learner it records, for each stop rule of RULES, the episode at
+seeds. From one run per learner it records, for each stop rule (config.STOP_RULES), the episode at
 which the rule first fired and a 100-trial evaluation of the policy then. This module turns
 that into
 
-- a verdict per (cell, stop rule, claim), decided by the same single-run and population
-  checks of cpreplicate/verdicts.py that judge the main run;
+- a verdict per (cell, stop rule, claim), decided by the dispatcher that judges the main run
+  (claims.decide, on the evidence of one cell under one stop rule: CellEvidence);
 - a consistency score per (cell, rule): the summed log-probability, under the cell, of the
   paper's single-run outcomes (stopping near its episode count, a perfect evaluation, and
   for cells swept over every gamma the low-gamma outcomes and gamma = 1 being fastest),
   with a seed bootstrap giving its interval and how often the (cell, rule) comes out on top;
 - which claims hold under every cell and which hinge on one choice.
 
-The loader (the other half of the study) fills the dataclasses below; `score_study`
-returns a JSON-able dict whose schema is formats.SensitivityScores (data/sensitivity/
-scores.json); `explain_paragraph` says in words what it found. No published number is
-written here: they come from paper/published.yaml.
+The loader (the other half of the study, cpreplicate.sensitivity) fills the dataclasses
+below; `score_study` returns a JSON-able dict whose schema is formats.SensitivityScores
+(data/sensitivity/scores.json); `explain_paragraph` says in words what it found. No published
+number is written here: they come from paper/published.yaml (params report.published).
 """
 
 from __future__ import annotations
@@ -28,13 +28,26 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cpreplicate import formats as F
-from cpreplicate import verdicts as V
+from cpreplicate import formats
+from cpreplicate.analysis import claims
+from cpreplicate.analysis.checks import (
+    check_fastest,
+    check_low_fails,
+    check_outcome_share,
+    check_single_run_time,
+    check_trend,
+    never_balances_outcomes,
+    never_perfect_outcomes,
+    win_probability,
+)
+from cpreplicate.analysis.claims import ClaimSpec, Evidence, Published
+from cpreplicate.analysis.comparisons import check_hardware
+from cpreplicate.analysis.verdict import HOLDS, NEVER_BALANCES_MAX_MEAN, Verdict, not_run
 from cpreplicate.cartpole import MAX_STEPS
+from cpreplicate.config import STOP_RULES
+from cpreplicate.errors import BadInput
+from cpreplicate.formats import Label
 from cpreplicate.stats import BOOTSTRAP_SEED, km_survival
-
-RULES = ("gym", "ema", "ema-2017", "perfect-100")
-"""The stop rules whose firing episodes the study records (names are the loader's contract)."""
 
 # The claims scored per (cell, rule), in the column order of the tables and the heat map.
 CLAIMS = (
@@ -47,8 +60,6 @@ CLAIMS = (
     "gamma1-fastest",
     "low-gamma-fails",
 )
-NOT_RUN = "not run"
-HOLDS = (V.REPRODUCED, V.CONSISTENT)  # a claim "holds" in a cell: reproduced (or, hardware, consistent)
 
 # "Stopping near the paper's episode count": the paper's run is one draw, so the score uses the
 # probability of a band around it, not of the exact episode. A ratio band, because firing
@@ -112,22 +123,19 @@ class RuleData:
     mix: dict[int, float]  # gamma = 1: mean steps per episode over the first T_rule episodes
 
 
-def _claims(published: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
-    return {c["id"]: c for c in published["claims"]}
-
-
-def _gamma_of(claim: Mapping[str, Any]) -> float:
-    return float(claim["subject"]["gamma"])
+def _gamma_of(claim: ClaimSpec) -> float:
+    if claim.subject is None or claim.subject.gamma is None:
+        raise BadInput(f"published.yaml: claim {claim.id}: the sensitivity study needs its subject's gamma")
+    return float(claim.subject.gamma)
 
 
 def never_perfect(run: CellRun, horizon: int, level: float) -> dict[int, bool | None]:
-    """verdicts.never_perfect_outcomes on a CellRun, by seed."""
-    return dict(zip(sorted(run.curves), V.never_perfect_outcomes(run.curves, set(run.diverged), horizon, level)))
+    """checks.never_perfect_outcomes on a CellRun, by seed."""
+    return dict(zip(sorted(run.curves), never_perfect_outcomes(run.curves, set(run.diverged), horizon, level)))
 
 
-def gather(cell: Cell, rule: str, published: Mapping[str, Any]) -> RuleData:
-    claims = _claims(published)
-    g1 = _gamma_of(claims["reinforce-train-episodes"])
+def gather(cell: Cell, rule: str, published: Published) -> RuleData:
+    g1 = _gamma_of(published.claim("reinforce-train-episodes"))
     episodes = {g: {s: math.inf if t is None else float(t) for s, t in sorted(run.stops.get(rule, {}).items())}
                 for g, run in cell.runs.items()}
     run1 = cell.runs.get(g1)
@@ -141,10 +149,10 @@ def gather(cell: Cell, rule: str, published: Mapping[str, Any]) -> RuleData:
             head = np.asarray(steps)[: (len(steps) if math.isinf(t) else int(t))]
             if head.size:
                 mix[s] = float(head.mean())
-    np_claim, nb_claim = claims["gamma025-never-perfect"], claims["gamma01-never-balances"]
+    np_claim, nb_claim = published.claim("gamma025-never-perfect"), published.claim("gamma01-never-balances")
     run_np, run_nb = cell.runs.get(_gamma_of(np_claim)), cell.runs.get(_gamma_of(nb_claim))
-    nperf = never_perfect(run_np, int(np_claim["value"]), float(MAX_STEPS)) if run_np else {}
-    nbal = (dict(zip(sorted(run_nb.curves), V.never_balances_outcomes(run_nb.curves, V.NEVER_BALANCES_MAX_MEAN)))
+    nperf = never_perfect(run_np, int(np_claim.value or 0), float(MAX_STEPS)) if run_np else {}
+    nbal = (dict(zip(sorted(run_nb.curves), never_balances_outcomes(run_nb.curves, NEVER_BALANCES_MAX_MEAN)))
             if run_nb else {})
     seeds = tuple(sorted({s for e in episodes.values() for s in e}))
     budget = max((r.budget for r in cell.runs.values()), default=0)
@@ -152,16 +160,76 @@ def gather(cell: Cell, rule: str, published: Mapping[str, Any]) -> RuleData:
 
 
 # =========================================================================================
-# Verdicts per (cell, rule): the checks of verdicts.py
+# Verdicts per (cell, rule): claims.decide on a cell's evidence
 # =========================================================================================
 
 
-def _label(v: V.Verdict) -> str:
-    return NOT_RUN if v.reproduced == "not run" else v.verdict
+class CellEvidence(Evidence):
+    """A claim's numbers from one cell under one stop rule: the rule's firing episodes stand
+    for the episodes to solve, its snapshots' evaluations for the final evaluation."""
+
+    source = "a sensitivity cell (firing episodes and snapshot evaluations per stop rule)"
+
+    def __init__(self, d: RuleData, published: Published, reference_timing: Mapping[str, Any] | None,
+                 confidence: float) -> None:
+        self.d, self.published, self.reference_timing, self.confidence = d, published, reference_timing, confidence
+
+    def single_run_time(self, claim: ClaimSpec) -> Verdict:
+        times = self.d.episodes.get(_gamma_of(claim), {})
+        return check_single_run_time(
+            float(claim.value or 0), [self.d.budget if math.isinf(x) else x for x in times.values()],
+            [not math.isinf(x) for x in times.values()], confidence=self.confidence,
+            unit=claim.unit if claim.unit is not None else "episodes")
+
+    def outcome_share(self, claim: ClaimSpec) -> Verdict:
+        d, confidence = self.d, self.confidence
+        if claim.outcome == "perfect_eval":
+            return (check_outcome_share(list(d.perfect.values()), outcome=f"evaluate perfectly (all trials at {MAX_STEPS})",
+                                        confidence=confidence)
+                    if d.perfect else not_run("no gamma = 1 evaluations"))
+        if claim.outcome == "never_perfect":
+            horizon = int(claim.value or 0)
+            return (check_outcome_share(list(d.never_perfect.values()),
+                                        outcome=f"never play a {MAX_STEPS}-step episode within {horizon:,} episodes",
+                                        confidence=confidence)
+                    if d.never_perfect else not_run("gamma not run in this cell"))
+        return (check_outcome_share(list(d.never_balances.values()),
+                                    outcome=f"never exceed a trailing mean of {NEVER_BALANCES_MAX_MEAN:g} steps",
+                                    confidence=confidence)
+                if d.never_balances else not_run("gamma not run in this cell"))
+
+    def hardware(self, claim: ClaimSpec) -> Verdict:
+        episodes = self.published.claim(claim.episodes_from or "").value
+        ref = self.reference_timing
+        return check_hardware(float(claim.value or 0), float(episodes or 0), list(self.d.mix.values()),
+                              None if ref is None else float(ref["seconds_per_step"]), where="the reference timing")
+
+    def trend(self, claim: ClaimSpec) -> Verdict:
+        if claim.metric != "episodes_to_solve":
+            raise BadInput(f"published.yaml: claim {claim.id}: the sensitivity study records episodes to each stop "
+                           f"rule, not metric {claim.metric!r}")
+        d = self.d
+        gammas = sorted(d.episodes)
+        common = sorted(set.intersection(*(set(d.episodes[g]) for g in gammas))) if gammas else []
+        table = [[d.episodes[g][s] for g in gammas] for s in common]
+        return check_trend(table, gammas, claimed=claim.direction or "decreasing", confidence=self.confidence,
+                           label="episodes to the rule's stop")
+
+    def fastest(self, claim: ClaimSpec) -> Verdict:
+        d = self.d
+        among = [g for g in sorted(d.episodes) if g >= float(claim.among_from or 0)]
+        return (check_fastest(d.episodes, best_gamma=float(claim.best_gamma or 1), among=among,
+                              confidence=self.confidence, label="episodes to the rule's stop")
+                if len(among) > 1 else not_run("the cell was not swept over gamma"))
+
+    def low_fails(self, claim: ClaimSpec) -> Verdict:
+        solved = {g: (sum(not math.isinf(x) for x in e.values()), len(e)) for g, e in self.d.episodes.items()}
+        return check_low_fails(solved, low=[float(x) for x in claim.low], moderate=float(claim.moderate or 0),
+                               confidence=self.confidence)
 
 
-def _row(claim: str, v: V.Verdict) -> dict:
-    return {"claim": claim, "verdict": _label(v), "reproduced": v.reproduced, "evidence": v.evidence}
+def _row(claim: str, v: Verdict) -> dict:
+    return {"claim": claim, "verdict": v.label.value, "reproduced": v.reproduced, "evidence": v.evidence}
 
 
 def km_cdf(d: RuleData, at: float, gamma: float, confidence: float) -> tuple[float, float, float] | None:
@@ -175,47 +243,11 @@ def km_cdf(d: RuleData, at: float, gamma: float, confidence: float) -> tuple[flo
     return 1.0 - s, 1.0 - hi, 1.0 - lo
 
 
-def verdicts(d: RuleData, published: Mapping[str, Any], reference_timing: Mapping[str, Any] | None,
+def verdicts(d: RuleData, published: Published, reference_timing: Mapping[str, Any] | None,
              confidence: float) -> list[dict]:
-    """One row per claim of CLAIMS, in that order."""
-    c = _claims(published)
-    out = []
-    ep = c["reinforce-train-episodes"]
-    times = d.episodes.get(_gamma_of(ep), {})
-    out.append(_row(ep["id"], V.check_single_run_time(
-        float(ep["value"]), [d.budget if math.isinf(x) else x for x in times.values()],
-        [not math.isinf(x) for x in times.values()], confidence=confidence, unit=ep.get("unit", "episodes"))))
-    out.append(_row("reinforce-eval-gamma1", V.check_outcome_share(
-        list(d.perfect.values()), outcome=f"evaluate perfectly (all trials at {MAX_STEPS})", confidence=confidence)
-        if d.perfect else V.not_run("no gamma = 1 evaluations")))
-    hw = c["reinforce-train-minutes"]
-    out.append(_row(hw["id"], V.check_hardware(
-        float(hw["value"]), float(c[hw["episodes_from"]]["value"]), list(d.mix.values()),
-        None if reference_timing is None else float(reference_timing["seconds_per_step"]),
-        where="the reference timing")))
-    horizon = int(c["gamma025-never-perfect"]["value"])
-    out.append(_row("gamma025-never-perfect", V.check_outcome_share(
-        list(d.never_perfect.values()), outcome=f"never play a {MAX_STEPS}-step episode within {horizon:,} episodes",
-        confidence=confidence) if d.never_perfect else V.not_run("gamma not run in this cell")))
-    out.append(_row("gamma01-never-balances", V.check_outcome_share(
-        list(d.never_balances.values()), outcome=f"never exceed a trailing mean of {V.NEVER_BALANCES_MAX_MEAN:g} steps",
-        confidence=confidence) if d.never_balances else V.not_run("gamma not run in this cell")))
-    tr = c["gamma-ordering-episodes"]
-    gammas = sorted(d.episodes)
-    common = sorted(set.intersection(*(set(d.episodes[g]) for g in gammas))) if gammas else []
-    table = [[d.episodes[g][s] for g in gammas] for s in common]
-    out.append(_row(tr["id"], V.check_trend(table, gammas, claimed=tr["direction"], confidence=confidence,
-                                            label="episodes to the rule's stop")))
-    fa = c["gamma1-fastest"]
-    among = [g for g in gammas if g >= float(fa["among_from"])]
-    out.append(_row(fa["id"], V.check_fastest(d.episodes, best_gamma=float(fa["best_gamma"]), among=among,
-                                              confidence=confidence, label="episodes to the rule's stop")
-                    if len(among) > 1 else V.not_run("the cell was not swept over gamma")))
-    lf = c["low-gamma-fails"]
-    solved = {g: (sum(not math.isinf(x) for x in e.values()), len(e)) for g, e in d.episodes.items()}
-    out.append(_row(lf["id"], V.check_low_fails(solved, low=[float(x) for x in lf["low"]],
-                                                moderate=float(lf["moderate"]), confidence=confidence)))
-    return out
+    """One row per claim of CLAIMS, in that order, each decided by its own check."""
+    evidence = CellEvidence(d, published, reference_timing, confidence)
+    return [_row(cid, claims.decide(published.claim(cid), evidence)) for cid in CLAIMS]
 
 
 # =========================================================================================
@@ -241,13 +273,12 @@ def _km_mass(times: Sequence[float], events: Sequence[bool], lo: float, hi: floa
     return km_survival(t, e, lo)[0] - km_survival(t, e, hi)[0]
 
 
-def terms(d: RuleData, published: Mapping[str, Any], sample: Sequence[int]) -> dict[str, float | None]:
+def terms(d: RuleData, published: Published, sample: Sequence[int]) -> dict[str, float | None]:
     """The log-probabilities of TERMS over the seeds `sample` (with repeats, for the
     bootstrap; paired across gammas since a seed number stands for all its gammas). None:
     the cell lacks the gammas the term needs."""
-    c = _claims(published)
-    ep = c["reinforce-train-episodes"]
-    g1, value = _gamma_of(ep), float(ep["value"])
+    ep = published.claim("reinforce-train-episodes")
+    g1, value = _gamma_of(ep), float(ep.value or 0)
     at1 = [d.episodes.get(g1, {})[s] for s in sample if s in d.episodes.get(g1, {})]
     out: dict[str, float | None] = dict.fromkeys(TERMS)
     n = len(at1)
@@ -262,14 +293,14 @@ def terms(d: RuleData, published: Mapping[str, Any], sample: Sequence[int]) -> d
     if d.never_balances:
         nb = [d.never_balances[s] for s in sample if s in d.never_balances]
         out["gamma01_never_balances"] = math.log(smoothed(sum(nb), len(nb)))
-    fa = c["gamma1-fastest"]
-    best = float(fa["best_gamma"])
-    others = [g for g in d.episodes if g >= float(fa["among_from"]) and g != best]
+    fa = published.claim("gamma1-fastest")
+    best = float(fa.best_gamma or 1)
+    others = [g for g in d.episodes if g >= float(fa.among_from or 0) and g != best]
     if best in d.episodes and others:
         b = [d.episodes[best][s] for s in sample if s in d.episodes[best]]
         rest = [[d.episodes[g][s] for s in sample if s in d.episodes[g]] for g in sorted(others)]
         if b and all(rest):
-            out["gamma1_fastest"] = math.log(smoothed(V.win_probability(b, rest) * len(b), len(b)))
+            out["gamma1_fastest"] = math.log(smoothed(win_probability(b, rest) * len(b), len(b)))
     return out
 
 
@@ -286,7 +317,7 @@ def _interval(x: np.ndarray, confidence: float) -> list[float]:
     return [float(lo), float(hi)]
 
 
-def bootstrap(data: Mapping[tuple[str, str], RuleData], published: Mapping[str, Any],
+def bootstrap(data: Mapping[tuple[str, str], RuleData], published: Published,
               b: int = BOOTSTRAP_B) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray | None]]:
     """Per (cell, rule): `b` resampled gamma-1 and full scores. Seed numbers are resampled
     with replacement within each cell (the same draw for all its rules and gammas, so gammas
@@ -333,9 +364,9 @@ def holds_everywhere(cells: Sequence[dict]) -> list[dict]:
     out = []
     for i, claim in enumerate(CLAIMS):
         held, run_cells, rules_run = [], set(), []
-        for rule in RULES:
+        for rule in STOP_RULES:
             got = [(c["name"], r["verdicts"][i]["verdict"]) for c in cells for r in c["rules"] if r["rule"] == rule]
-            got = [(n, v) for n, v in got if v != NOT_RUN]
+            got = [(n, v) for n, v in got if v != Label.NOT_RUN]
             if not got:
                 continue
             rules_run.append(rule)
@@ -361,7 +392,7 @@ def hinges(cells: Sequence[dict], default: str) -> list[dict]:
             continue
         for rb, rc in zip(base["rules"], c["rules"]):
             for vb, vc in zip(rb["verdicts"], rc["verdicts"]):
-                if NOT_RUN not in (vb["verdict"], vc["verdict"]) and vb["verdict"] != vc["verdict"]:
+                if Label.NOT_RUN not in (vb["verdict"], vc["verdict"]) and vb["verdict"] != vc["verdict"]:
                     out.append({"claim": vb["claim"], "rule": rb["rule"], "cell": c["name"], "choice": diff[0],
                                 "default_verdict": vb["verdict"], "cell_verdict": vc["verdict"]})
     return out
@@ -371,7 +402,7 @@ def ordering(cells: Sequence[dict]) -> dict[str, list[dict]]:
     """The cells and rules in which gamma1-fastest is reproduced / not / inconclusive."""
     i = CLAIMS.index("gamma1-fastest")
     out: dict[str, list[dict]] = {"reproduced": [], "not_reproduced": [], "inconclusive": []}
-    key = {V.REPRODUCED: "reproduced", V.NOT_REPRODUCED: "not_reproduced", V.INCONCLUSIVE: "inconclusive"}
+    key = {Label.REPRODUCED: "reproduced", Label.NOT_REPRODUCED: "not_reproduced", Label.INCONCLUSIVE: "inconclusive"}
     for c in cells:
         for r in c["rules"]:
             v = r["verdicts"][i]["verdict"]
@@ -389,29 +420,29 @@ def _jsonable(v: object) -> object:
     return v if v is None or isinstance(v, (str, bool, int, float)) else str(v)
 
 
-def score_study(study: Study, published: dict, reference_timing: dict | None, confidence: float = 0.95,
+def score_study(study: Study, published: Published, reference_timing: dict | None, confidence: float = 0.95,
                 *, resamples: int = BOOTSTRAP_B) -> dict:
     """Every (cell, rule) scored against the paper (schema: formats.SensitivityScores)."""
-    c = _claims(published)
-    ep = c["reinforce-train-episodes"]
-    g1, value = _gamma_of(ep), float(ep["value"])
-    data = {(name, rule): gather(cell, rule, published) for name, cell in study.cells.items() for rule in RULES}
+    ep = published.claim("reinforce-train-episodes")
+    g1, value = _gamma_of(ep), float(ep.value or 0)
+    data = {(name, rule): gather(cell, rule, published) for name, cell in study.cells.items() for rule in STOP_RULES}
     boot = bootstrap(data, published, resamples)
     tops = top_shares({k: v[0] for k, v in boot.items()})
-    fa = c["gamma1-fastest"]
+    fa = published.claim("gamma1-fastest")
+    best_gamma, among_from = float(fa.best_gamma or 1), float(fa.among_from or 0)
     cells = []
     for name, cell in study.cells.items():
         rules = []
-        for rule in RULES:
+        for rule in STOP_RULES:
             d = data[(name, rule)]
             t = terms(d, published, list(d.seeds))
             g1_score, full = totals(t)
             cdf = km_cdf(d, value, g1, confidence)
             samples_g1, samples_full = boot[(name, rule)]
-            others = [g for g in d.episodes if g >= float(fa["among_from"]) and g != float(fa["best_gamma"])]
-            win = (V.win_probability(list(d.episodes[float(fa["best_gamma"])].values()),
-                                     [list(d.episodes[g].values()) for g in sorted(others)])
-                   if others and float(fa["best_gamma"]) in d.episodes else None)
+            others = [g for g in d.episodes if g >= among_from and g != best_gamma]
+            win = (win_probability(list(d.episodes[best_gamma].values()),
+                                   [list(d.episodes[g].values()) for g in sorted(others)])
+                   if others and best_gamma in d.episodes else None)
             rules.append({
                 "rule": rule,
                 "verdicts": verdicts(d, published, reference_timing, confidence),
@@ -432,24 +463,24 @@ def score_study(study: Study, published: dict, reference_timing: dict | None, co
                       "seeds_gamma1": 0 if run1 is None else len(run1.curves),
                       "swept": all(r["full_score"] is not None for r in rules), "rules": rules})
     scores = {"confidence": confidence, "resamples": resamples, "episode_band": EPISODE_BAND,
-              "published_episodes": value, "claims": list(CLAIMS), "rules": list(RULES), "default": study.default,
+              "published_episodes": value, "claims": list(CLAIMS), "rules": list(STOP_RULES), "default": study.default,
               "study_best": study.best, "cells": cells, "holds": holds_everywhere(cells),
               "hinges": hinges(cells, study.default), "ordering": ordering(cells)}
     scores["best"] = best_cell(scores)
-    return F.validate(F.SensitivityScores, scores, "sensitivity scores").model_dump(mode="json")
+    return formats.validate(formats.SensitivityScores, scores, "sensitivity scores").model_dump(mode="json")
 
 
-def best_cell(study_or_scores: Study | Mapping[str, Any], published: Mapping[str, Any] | None = None) -> str:
+def best_cell(study_or_scores: Study | Mapping[str, Any], published: Published | None = None) -> str:
     """The cell whose best rule has the highest gamma-1 consistency score (ties: the earlier
     cell). On a Study (as after training gamma = 1 only) the scores are computed here, without
-    the bootstrap; published defaults to paper/published.yaml."""
+    the bootstrap, against `published` (needed then)."""
     if isinstance(study_or_scores, Study):
         if published is None:
-            published = V.load_published(Path(__file__).resolve().parents[1] / "paper" / "published.yaml")
+            raise ValueError("best_cell: scoring a Study needs the published claims")
         scored = {}
         for name, cell in study_or_scores.cells.items():
             scored[name] = max(totals(terms(d, published, list(d.seeds)))[0]
-                               for d in (gather(cell, rule, published) for rule in RULES))
+                               for d in (gather(cell, rule, published) for rule in STOP_RULES))
     else:
         scored = {c["name"]: max(r["gamma1_score"] for r in c["rules"]) for c in study_or_scores["cells"]}
     if not scored:
@@ -460,7 +491,7 @@ def best_cell(study_or_scores: Study | Mapping[str, Any], published: Mapping[str
 
 def write_scores(path: Path | str, scores: Mapping[str, Any]) -> Path:
     """data/sensitivity/scores.json, validated."""
-    return F.write(path, F.validate(F.SensitivityScores, scores, path))
+    return formats.write(path, formats.validate(formats.SensitivityScores, scores, path))
 
 
 # =========================================================================================
@@ -470,7 +501,7 @@ def write_scores(path: Path | str, scores: Mapping[str, Any]) -> Path:
 
 def ranked(scores: Mapping[str, Any]) -> list[tuple[dict, dict]]:
     """Each cell with its most consistent rule, by gamma-1 score, best first (ties: study
-    order, then RULES order)."""
+    order, then STOP_RULES order)."""
     pairs = [(c, max(c["rules"], key=lambda r: r["gamma1_score"])) for c in scores["cells"]]
     return sorted(pairs, key=lambda p: -p[1]["gamma1_score"])
 

@@ -8,10 +8,14 @@ import math
 import pytest
 
 from conftest import REPO
-from cpreplicate import formats as F
-from cpreplicate import study as S
-from cpreplicate.report import load_published
-from study_synth import DEFAULT, cell, study
+from cpreplicate import formats
+from cpreplicate.analysis import study
+from cpreplicate.analysis.loading import load_published
+from cpreplicate.analysis.verdict import OTHER_OUTCOMES, VERDICTS
+from cpreplicate.config import STOP_RULES
+from cpreplicate.formats import Label
+from study_synth import DEFAULT, cell
+from study_synth import study as make_study
 
 PUBLISHED = load_published(REPO / "paper" / "published.yaml")
 TIMING = {"seconds_per_step": 1e-4}
@@ -29,11 +33,11 @@ def _verdict(scores: dict, name: str, claim: str, rule: str = "gym") -> str:
 
 @pytest.fixture(scope="module")
 def scores() -> dict:
-    near = int(next(c for c in PUBLISHED["claims"] if c["id"] == "reinforce-train-episodes")["value"])
-    st = study(default=cell("default", DEFAULT, near - 100, swept=True),
+    near = int(PUBLISHED.claim("reinforce-train-episodes").value)
+    st = make_study(default=cell("default", DEFAULT, near - 100, swept=True),
                raw=cell("raw", {**DEFAULT, "normalize_returns": False}, near // 10),
                slow=cell("slow", {**DEFAULT, "lr": 1e-3}, None, perfect=False))
-    return S.score_study(st, PUBLISHED, TIMING, resamples=B)
+    return study.score_study(st, PUBLISHED, TIMING, resamples=B)
 
 
 def test_stopping_near_the_paper_scores_above_stopping_early(scores):
@@ -47,8 +51,8 @@ def test_stopping_near_the_paper_scores_above_stopping_early(scores):
 def test_smoothing_keeps_unseen_outcomes_finite(scores):
     t = _rule(scores, "slow")["terms"]  # never fires, never perfect: k = 0 for both terms
     assert t["stop_near_published"] == t["perfect_eval"] == pytest.approx(math.log(0.5 / 21))
-    assert all(math.isfinite(_rule(scores, c["name"], r)["gamma1_score"]) for c in scores["cells"] for r in S.RULES)
-    assert S.smoothed(0, 20) > 0 and S.smoothed(20, 20) < 1
+    assert all(math.isfinite(_rule(scores, c["name"], r)["gamma1_score"]) for c in scores["cells"] for r in STOP_RULES)
+    assert study.smoothed(0, 20) > 0 and study.smoothed(20, 20) < 1
 
 
 def test_swept_cell_gets_the_gamma_claims_and_unswept_cells_say_not_run(scores):
@@ -61,13 +65,13 @@ def test_swept_cell_gets_the_gamma_claims_and_unswept_cells_say_not_run(scores):
     for claim in ("gamma1-fastest", "gamma-ordering-episodes", "gamma01-never-balances"):
         assert _verdict(scores, "raw", claim) == "not run"
     assert _rule(scores, "raw")["full_score"] is None and _rule(scores, "raw")["full_ci"] is None
-    assert {(e["cell"], e["rule"]) for e in scores["ordering"]["reproduced"]} == {("default", r) for r in S.RULES}
+    assert {(e["cell"], e["rule"]) for e in scores["ordering"]["reproduced"]} == {("default", r) for r in STOP_RULES}
 
 
 def test_gamma1_not_fastest_is_not_reproduced():
     # stops shrink below gamma = 1 (negative step): lower gammas are faster
-    st = study(default=cell("default", DEFAULT, 3000, swept=True, step=-300))
-    sc = S.score_study(st, PUBLISHED, None, resamples=50)
+    st = make_study(default=cell("default", DEFAULT, 3000, swept=True, step=-300))
+    sc = study.score_study(st, PUBLISHED, None, resamples=50)
     assert _verdict(sc, "default", "gamma1-fastest") == "not reproduced"
     assert _rule(sc, "default")["win_probability"] == 0.0
     assert _verdict(sc, "default", "reinforce-train-minutes") == "not run"  # no reference timing
@@ -80,13 +84,13 @@ def test_holds_and_hinges(scores):
     hinge = {(h["claim"], h["cell"], h["choice"]) for h in scores["hinges"]}
     assert ("reinforce-train-episodes", "raw", "normalize_returns") in hinge
     assert ("reinforce-eval-gamma1", "slow", "lr") in hinge
-    assert S.differing({"a": 1, "b": 2}, {"a": 1, "b": 3, "c": 0}) == ["b", "c"]
+    assert study.differing({"a": 1, "b": 2}, {"a": 1, "b": 3, "c": 0}) == ["b", "c"]
 
 
 def test_bootstrap_is_deterministic_and_intervals_cover_the_estimate():
-    near = study(a=cell("a", DEFAULT, 6000, seeds=20), b=cell("b", {**DEFAULT, "lr": 1e-3}, 8100, seeds=20))
-    first = S.score_study(near, PUBLISHED, TIMING, resamples=100)
-    assert first == S.score_study(near, PUBLISHED, TIMING, resamples=100)
+    near = make_study(a=cell("a", DEFAULT, 6000, seeds=20), b=cell("b", {**DEFAULT, "lr": 1e-3}, 8100, seeds=20))
+    first = study.score_study(near, PUBLISHED, TIMING, resamples=100)
+    assert first == study.score_study(near, PUBLISHED, TIMING, resamples=100)
     for c in first["cells"]:
         for r in c["rules"]:
             lo, hi = r["gamma1_ci"]
@@ -99,37 +103,38 @@ def test_bootstrap_is_deterministic_and_intervals_cover_the_estimate():
 
 
 def test_best_cell_on_gamma1_only_studies_and_on_scores(scores):
-    st = study(early=cell("early", DEFAULT, 600), near=cell("near", DEFAULT, 6400), also=cell("also", DEFAULT, 6400))
-    assert S.best_cell(st) == "near"  # ties go to the earlier cell
-    assert S.best_cell(st, PUBLISHED) == "near"
-    assert S.best_cell(scores) == scores["best"] == "default"
+    st = make_study(early=cell("early", DEFAULT, 600), near=cell("near", DEFAULT, 6400), also=cell("also", DEFAULT, 6400))
+    assert study.best_cell(st, PUBLISHED) == "near"  # ties go to the earlier cell
+    with pytest.raises(ValueError, match="needs the published claims"):
+        study.best_cell(st)
+    assert study.best_cell(scores) == scores["best"] == "default"
 
 
 def test_scores_file_round_trip(scores, tmp_path):
-    path = S.write_scores(tmp_path / "sensitivity" / F.SCORES_NAME, scores)
-    back = F.load(F.SensitivityScores, path)
+    path = study.write_scores(tmp_path / "sensitivity" / formats.SCORES_NAME, scores)
+    back = formats.load(formats.SensitivityScores, path)
     assert back.model_dump(mode="json") == scores
-    assert json.loads(path.read_text())["claims"] == list(S.CLAIMS)
+    assert json.loads(path.read_text())["claims"] == list(study.CLAIMS)
     bad = json.loads(path.read_text())
     bad["cells"][0]["rules"][0]["verdicts"][0]["verdict"] = "maybe"
     with pytest.raises(Exception, match="verdict"):
-        F.validate(F.SensitivityScores, bad, "x")
+        formats.validate(formats.SensitivityScores, bad, "x")
     bad = json.loads(path.read_text())
     bad["best"] = "no-such-cell"
     with pytest.raises(Exception, match="not a cell"):
-        F.validate(F.SensitivityScores, bad, "x")
-    assert set(F.SCORE_VERDICTS) == set(S.V.VERDICTS) | {S.V.CONSISTENT, S.V.INCONSISTENT, S.NOT_RUN}
+        formats.validate(formats.SensitivityScores, bad, "x")
+    assert set(formats.SCORE_VERDICTS) == set(VERDICTS) | set(OTHER_OUTCOMES) - {Label.NOT_TESTED} | {Label.NOT_RUN}
 
 
 def test_paragraph_numbers_come_from_the_scores(scores):
-    text = S.explain_paragraph(scores)
+    text = study.explain_paragraph(scores)
     assert "|" not in text and "\n" not in text
     best = _rule(scores, "default")
     assert f"{best['gamma1_score']:.2f}" in text and "default" in text
     changed = json.loads(json.dumps(scores))
     for r in next(c for c in changed["cells"] if c["name"] == "default")["rules"]:
         r["gamma1_score"], r["gamma1_ci"] = -1.23, [-4.56, -0.78]
-    other = S.explain_paragraph(changed)
+    other = study.explain_paragraph(changed)
     assert "-1.23" in other and "-4.56 to -0.78" in other and "-1.23" not in text
     assert f"{len(scores['cells'])} training cells" in text
     # the swept cell's full score, and the counts of the ordering, are there too

@@ -1,0 +1,13 @@
+"""The analysis layer: every claim of paper/published.yaml judged against the data.
+
+- verdict: the vocabulary (labels, claim kinds, checks), thresholds and `Verdict`
+- checks, comparisons: the pure checks (numbers in, a Verdict out)
+- prose: how numbers are written in verdicts
+- claims: the schema of published.yaml and the one dispatcher, `decide`
+- gather: a claim's data from the data tree (the report's evidence)
+- seeds: the per-seed tables the report shows beside the verdicts
+- loading: published.yaml and the reference-loop timing, read and validated once
+- study: the sensitivity study's scoring (its evidence: one cell under one stop rule)
+
+The statistics underneath are cpreplicate.stats (shared with the stages).
+"""
