@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cpreplicate import formats as F  # noqa: E402
+from cpreplicate import formats  # noqa: E402
 from cpreplicate.cartpole import MAX_STEPS, SOLVE_THRESHOLD  # noqa: E402
 from cpreplicate.config import CONTROLLER_NAMES, gamma_dirname  # noqa: E402
 from cpreplicate.errors import BadInput  # noqa: E402
@@ -106,13 +106,13 @@ def width_fraction(fig: plt.Figure) -> float:
     return round(max(0.3, min(1.0, float(fig.get_size_inches()[0]) / (2 * PANEL_W))), 4)
 
 
-def _save(fig: plt.Figure, out_dir: Path, name: str, entries: dict[str, F.FigureEntry], catalog: dict[str, dict]) -> list[Path]:
+def _save(fig: plt.Figure, out_dir: Path, name: str, entries: dict[str, formats.FigureEntry], catalog: dict[str, dict]) -> list[Path]:
     paths = []
     for ext, meta in (("png", PNG_METADATA), ("pdf", PDF_METADATA)):
         buf = io.BytesIO()
         fig.savefig(buf, format=ext, dpi=DPI, metadata=meta)
         paths.append(write_bytes_atomic(out_dir / f"{name}.{ext}", buf.getvalue()))
-    entries[name] = F.FigureEntry(name=name, title=catalog[name]["title"], caption=catalog[name]["caption"],
+    entries[name] = formats.FigureEntry(name=name, title=catalog[name]["title"], caption=catalog[name]["caption"],
                                   png=f"{name}.png", pdf=f"{name}.pdf", width_fraction=width_fraction(fig))
     plt.close(fig)
     return paths
@@ -293,28 +293,29 @@ def _algorithms_figure(run: RunData, leader: dict[str, LeaderRun], window: int, 
     return fig
 
 
-# one colour per verdict, colour-blind safe (Okabe-Ito) and in the order of F.SCORE_VERDICTS
-VERDICT_COLORS = {"reproduced": "#009E73", "not reproduced": "#D55E00", "inconclusive": "#F0E442",
-                  "consistent": "#56B4E9", "inconsistent": "#CC79A7", "not run": "#DDDDDD"}
+# one colour per verdict, colour-blind safe (Okabe-Ito) and in the order of formats.SCORE_VERDICTS
+VERDICT_COLORS = {formats.Label.REPRODUCED: "#009E73", formats.Label.NOT_REPRODUCED: "#D55E00",
+                  formats.Label.INCONCLUSIVE: "#F0E442", formats.Label.CONSISTENT: "#56B4E9",
+                  formats.Label.INCONSISTENT: "#CC79A7", formats.Label.NOT_RUN: "#DDDDDD"}
 
 
-def _sensitivity_figure(scores: F.SensitivityScores) -> plt.Figure:
+def _sensitivity_figure(scores: formats.SensitivityScores) -> plt.Figure:
     """Heat map: rows cell / rule, columns claims, colour the verdict."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
     rows = [(c.name, r) for c in scores.cells for r in c.rules]
-    codes = np.array([[F.SCORE_VERDICTS.index(v.verdict) for v in r.verdicts] for _, r in rows])
+    codes = np.array([[formats.SCORE_VERDICTS.index(v.verdict) for v in r.verdicts] for _, r in rows])
     fig, ax = plt.subplots(figsize=(PANEL_W * 2, 1.6 + 0.22 * len(rows)), dpi=DPI)
-    ax.imshow(codes, cmap=ListedColormap([VERDICT_COLORS[v] for v in F.SCORE_VERDICTS]),
-              vmin=-0.5, vmax=len(F.SCORE_VERDICTS) - 0.5, aspect="auto", interpolation="nearest")
+    ax.imshow(codes, cmap=ListedColormap([VERDICT_COLORS[v] for v in formats.SCORE_VERDICTS]),
+              vmin=-0.5, vmax=len(formats.SCORE_VERDICTS) - 0.5, aspect="auto", interpolation="nearest")
     ax.set_xticks(range(len(scores.claims)), scores.claims, rotation=30, ha="right", fontsize="small")
     ax.set_yticks(range(len(rows)), [f"{n} / {r.rule}" for n, r in rows], fontsize="small")
     # a line between cells, so each cell's rules read as one block
     for i in range(1, len(rows)):
         if rows[i][0] != rows[i - 1][0]:
             ax.axhline(i - 0.5, color="white", linewidth=2)
-    used = [v for v in F.SCORE_VERDICTS if (codes == F.SCORE_VERDICTS.index(v)).any()]
+    used = [v for v in formats.SCORE_VERDICTS if (codes == formats.SCORE_VERDICTS.index(v)).any()]
     ax.legend(handles=[Patch(facecolor=VERDICT_COLORS[v], edgecolor="0.5", label=v) for v in used],
               loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", title="verdict")
     ax.set_title("Verdicts per training cell and stop rule")
@@ -351,7 +352,7 @@ def render_figures(
         raise BadInput(f"{data_dir}: no learning curves (train/gamma-*/curves.csv) or baseline returns to plot")
     cap, threshold = MAX_STEPS, SOLVE_THRESHOLD
     catalog = {f["name"]: f for f in figure_catalog(window)}
-    entries: dict[str, F.FigureEntry] = {}
+    entries: dict[str, formats.FigureEntry] = {}
     skipped: dict[str, str] = {}
 
     written: list[Path] = write_plot_data(run, have, window, Path(plots_dir) if plots_dir else data_dir / "plots")
@@ -383,13 +384,13 @@ def render_figures(
         else:
             skipped["algorithms"] = "no leader runs (data/leader/<config>/)"
         # the sensitivity study is optional: without its scores the heat map is simply not part of the figures
-        scores_path = data_dir / F.SENSITIVITY_DIR / F.SCORES_NAME
+        scores_path = data_dir / formats.SENSITIVITY_DIR / formats.SCORES_NAME
         if scores_path.is_file():
-            written += _save(_sensitivity_figure(F.load(F.SensitivityScores, scores_path)), out_dir, "sensitivity",
+            written += _save(_sensitivity_figure(formats.load(formats.SensitivityScores, scores_path)), out_dir, "sensitivity",
                              entries, catalog)
-    manifest = F.FigureManifest(
+    manifest = formats.FigureManifest(
         figures=[entries[n] for n in catalog if n in entries],
-        not_rendered=[F.FigureSkipped(name=n, reason=skipped[n]) for n in catalog if n in skipped],
+        not_rendered=[formats.FigureSkipped(name=n, reason=skipped[n]) for n in catalog if n in skipped],
     )
-    written.append(F.write(out_dir / F.MANIFEST_NAME, manifest))
+    written.append(formats.write(out_dir / formats.MANIFEST_NAME, manifest))
     return written
