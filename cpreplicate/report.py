@@ -20,7 +20,7 @@ import re
 import subprocess
 import unicodedata
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import yaml

@@ -29,7 +29,7 @@ TINY = {
     },
     "evaluate": {"trials": 3, "mode": "both", "seed": 0},
     "figures": {"window": 10},
-    "report": {"confidence": 0.95, "reference_timing": "paper/reference_timing.json"},
+    "report": {"confidence": 0.95, "reference_timing": "paper/reference_timing.json", "published": "paper/published.yaml"},
     # the sensitivity study: two cells, two seeds, a few episodes
     "sensitivity": {
         "seeds": 2, "sweep_seeds": 2, "sweep": ["default"], "max_episodes": 20, "default": "default",
