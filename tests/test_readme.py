@@ -1,10 +1,14 @@
-"""The README states what committed files show."""
+"""The README and docs/ state what committed files show."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+MAX_README_WORDS = 1_600
 
 
 def _table(text: str, header: str) -> list[str]:
@@ -18,19 +22,31 @@ def _table(text: str, header: str) -> list[str]:
     return out
 
 
-def test_readme_speed_table_is_the_committed_benchmark_result():
+def test_docs_speed_table_is_the_committed_benchmark_result():
     results = (ROOT / "benchmarks" / "results.md").read_text()
     header = "| run | learner-steps/s | ratio to reference |"
     table = _table(results, header)
     assert len(table) > 3
-    assert _table((ROOT / "README.md").read_text(), header) == table
+    assert _table((ROOT / "docs" / "speed.md").read_text(), header) == table
+
+
+def test_readme_headline_numbers_are_in_the_committed_report():
+    """Every number in the README's headline table appears in paper/report.md."""
+    report = (ROOT / "paper" / "report.md").read_text()
+    table = _table(README.read_text(), "| what | published | ours | verdict |")
+    assert len(table) > 10
+    number = r"\d+(?:,\d{3})*(?:\.\d+)?(?:e-\d+)?%?"
+    # counts ("27 of 40", "3/20") stay whole, so that each count is checked as a count
+    numbers = {n for row in table[2:] for n in re.findall(rf"\d+ of \d+|\d+/\d+|{number}", row)}
+    missing = sorted(n for n in numbers if not re.search(rf"(?<![\d.]){re.escape(n)}(?![\d])", report))
+    assert not missing, missing
 
 
 def test_readme_variant_command_does_not_touch_committed_results():
-    readme = (ROOT / "README.md").read_text()
-    for line in readme.splitlines():
-        if "dvc exp run" in line:
-            assert "--temp" in line or "--queue" in line, line
+    for path in [README, *DOCS]:
+        for line in path.read_text().splitlines():
+            if "dvc exp run" in line:
+                assert "--temp" in line or "--queue" in line, (path.name, line)
 
 
 def test_readme_states_the_sensitivity_studys_conclusion_from_its_data():
@@ -42,4 +58,17 @@ def test_readme_states_the_sensitivity_studys_conclusion_from_its_data():
 
     scores = json.loads((ROOT / "data" / "sensitivity" / "scores.json").read_text())
     paragraph = " ".join(explain_paragraph(scores).split())
-    assert paragraph in " ".join((ROOT / "README.md").read_text().split())
+    assert paragraph in " ".join(README.read_text().split())
+
+
+def test_readme_is_short():
+    words = len(README.read_text().split())
+    assert words <= MAX_README_WORDS, f"README.md has {words} words; move detail to docs/"
+
+
+def test_readme_and_docs_cite_no_outside_paths_and_no_issue_numbers():
+    for path in [README, *DOCS]:
+        text = path.read_text()
+        assert "../shared" not in text, path.name
+        found = re.search(r"\bissues?\s+#?\d", text, re.IGNORECASE)
+        assert found is None, (path.name, found.group(0) if found else "")
