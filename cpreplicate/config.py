@@ -296,7 +296,7 @@ def _with_defaults(name: str, base: type[_Block], doc: str, **defaults) -> type[
     return create_model(name, __base__=base, __doc__=doc, **fields)
 
 
-# The Gym leaderboard entry (../shared/paper/NOTES.md): 16-16 ReLU, Adam 1e-3, gamma 0.99,
+# The Gym leaderboard entry (docs/sources.md): 16-16 ReLU, Adam 1e-3, gamma 0.99,
 # replay 1,000. Everything else is unknown: SB3's DQN defaults where they fit a 1,000-step
 # memory (batch 32, learning_starts 100, train_freq 4, epsilon 1 -> 0.05 over 10% of the
 # budget, gradient clipping 10); the budget is zoo's tuned CartPole DQN budget (no budget
