@@ -430,15 +430,14 @@ def time_to_solve(summary: F.TrainSummary | None) -> dict[int, tuple[float, bool
 
 
 def max_trailing_mean(steps: Sequence[float], window: int = GYM_WINDOW, horizon: int | None = None) -> float:
-    """The highest trailing mean over `window` episodes among the first `horizon` episodes
-    (fewer at the start, as figures' moving averages)."""
+    """The highest mean over `window` consecutive episodes among the first `horizon`,
+    full windows only (NaN with fewer than `window` episodes): a partial window at the
+    start would count the random initial policy's first episodes as balancing."""
     arr = np.asarray(steps, dtype=np.float64)[:horizon]
-    if arr.size == 0:
+    if arr.size < window:
         return math.nan
     c = np.concatenate([[0.0], np.cumsum(arr)])
-    idx = np.arange(1, arr.size + 1)
-    start = np.maximum(idx - window, 0)
-    return float(np.max((c[idx] - c[start]) / (idx - start)))
+    return float(np.max(c[window:] - c[:-window]) / window)
 
 
 def eval_per_seed(evaluation: F.EvalRun | None, mode: str) -> dict[int, F.SeedEval]:

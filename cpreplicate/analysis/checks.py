@@ -211,8 +211,11 @@ def never_perfect_outcomes(curves: Mapping[int, Sequence[int]], diverged: Collec
     return out
 
 
-def never_balances_outcomes(curves: Mapping[int, Sequence[int]], level: float) -> list[bool]:
-    return [max_trailing_mean(steps, GYM_WINDOW) <= level for _, steps in sorted(curves.items())]
+def never_balances_outcomes(curves: Mapping[int, Sequence[int]], level: float) -> list[bool | None]:
+    """Per seed: whether no full GYM_WINDOW of its episodes averages above `level` steps
+    (None: fewer episodes than one window, so no such mean exists)."""
+    means = [max_trailing_mean(steps, GYM_WINDOW) for _, steps in sorted(curves.items())]
+    return [None if math.isnan(m) else m <= level for m in means]
 
 
 # --- population checks ---------------------------------------------------------------------

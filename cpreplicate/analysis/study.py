@@ -119,7 +119,7 @@ class RuleData:
     episodes: dict[float, dict[int, float]]  # gamma -> seed -> firing episode (+inf: never fired)
     perfect: dict[int, bool]  # gamma = 1: the rule's snapshot scored the cap on every trial
     never_perfect: dict[int, bool | None]  # gamma of gamma025-never-perfect (rule-independent)
-    never_balances: dict[int, bool]  # gamma of gamma01-never-balances (rule-independent)
+    never_balances: dict[int, bool | None]  # gamma of gamma01-never-balances (rule-independent)
     mix: dict[int, float]  # gamma = 1: mean steps per episode over the first T_rule episodes
 
 
@@ -291,7 +291,7 @@ def terms(d: RuleData, published: Published, sample: Sequence[int]) -> dict[str,
         known = [d.never_perfect[s] for s in sample if d.never_perfect.get(s) is not None]
         out["gamma025_never_perfect"] = math.log(smoothed(sum(known), len(known)))
     if d.never_balances:
-        nb = [d.never_balances[s] for s in sample if s in d.never_balances]
+        nb = [d.never_balances[s] for s in sample if d.never_balances.get(s) is not None]
         out["gamma01_never_balances"] = math.log(smoothed(sum(nb), len(nb)))
     fa = published.claim("gamma1-fastest")
     best = float(fa.best_gamma or 1)

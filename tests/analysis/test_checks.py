@@ -3,6 +3,7 @@ a bootstrap CI of our mean, extremes over all seeds) and the new one disagree.""
 
 from __future__ import annotations
 
+import math
 import re
 
 import numpy as np
@@ -281,3 +282,21 @@ def test_leader_hardware_bounds_the_paper_runs_steps():
     assert comparisons.check_leader_hardware(12, 306, 1e-3, [30_000.0], label="DQN", n_runs=10).verdict == Label.INCONSISTENT  # k = 24
     assert comparisons.check_leader_hardware(12, 306, 1e-2, [30_000.0], label="DQN", n_runs=10).verdict == Label.CONSISTENT  # k = 2.4
     assert comparisons.check_leader_hardware(12, 306, None, [], label="DQN", n_runs=10).reproduced == "not run"
+
+
+# --- trailing means over full windows only ----------------------------------------------------
+def test_the_highest_trailing_mean_counts_full_windows_only():
+    """The random initial policy's first, longer episodes are no balancing: with a partial
+    window at the start, 5 episodes of 40 steps then 200 of 10 read as a mean of 40."""
+    from cpreplicate.rundata import max_trailing_mean
+
+    curve = [40] * 5 + [10] * 200
+    assert max_trailing_mean(curve) == (5 * 40 + 95 * 10) / 100
+    assert math.isnan(max_trailing_mean([200] * 99))  # no full window yet
+    assert max_trailing_mean([200] * 100) == 200.0
+    assert max_trailing_mean(list(range(300)), horizon=150) == sum(range(50, 150)) / 100
+
+
+def test_never_balances_is_judged_on_full_windows_and_unknown_without_one():
+    curves = {0: [40] * 5 + [10] * 200, 1: [10] * 50 + [45] * 100, 2: [60] * 30}
+    assert checks.never_balances_outcomes(curves, 30.0) == [True, False, None]
