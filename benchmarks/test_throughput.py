@@ -41,7 +41,8 @@ def test_engine(benchmark, tmp_path, learners, backend):
     def run():
         return train(1.0, list(range(learners)), params, tmp_path)
 
-    summary = benchmark.pedantic(run, rounds=ROUNDS, iterations=1)
+    # a warm-up round first: the kernels' first call loads them (or compiles them, cold)
+    summary = benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1)
     _record(f"engine {backend} x{learners}", benchmark, sum(v["env_steps"] for v in summary["seeds"].values()))
 
 
@@ -88,7 +89,8 @@ def test_local_workers(benchmark, tmp_path, workers, learners, episodes):
     def run():
         return train(1.0, list(range(learners)), params, tmp_path, stats=stats)
 
-    summary = benchmark.pedantic(run, rounds=1 if learners == WORKER_LEARNERS else ROUNDS, iterations=1)
+    pipeline = learners == PIPELINE_LEARNERS  # three rounds after a warm-up; the long run once
+    summary = benchmark.pedantic(run, rounds=ROUNDS if pipeline else 1, iterations=1, warmup_rounds=int(pipeline))
     _record_workers(f"local {workers} worker{'s' * (workers > 1)} x{learners}", benchmark, summary, stats)
 
 
