@@ -26,7 +26,9 @@ def _exit(signum: int, frame) -> None:  # noqa: ARG001
     if _exiting:
         os._exit(_exiting[0])
     _exiting.append(128 + signum)
-    raise SystemExit(128 + signum)
+    exc = SystemExit(128 + signum)
+    exc.signum = signum  # a signal's exit: a command may say what it kept (cli.handles_bad_input)
+    raise exc
 
 
 def _exit_now(signum: int, frame) -> None:  # noqa: ARG001

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator, Literal, Optional
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 from cpreplicate import __version__
 from cpreplicate.config import (
@@ -64,11 +64,66 @@ class _OneLineErrors(TyperGroup):
         sys.exit(code if isinstance(code, int) else 0)
 
 
+class _Command(TyperCommand):
+    """A command whose params-generated options show, in --help, the default they take:
+    the params file's value (--params, else ./params.yaml) or the built-in one. The file
+    is read only for --help, and a file that cannot be read shows the built-in values."""
+
+    def parse_args(self, ctx, args):
+        ctx.meta["cpreplicate.args"] = list(args)  # --help is eager: --params is not parsed yet
+        return super().parse_args(ctx, args)
+
+    def format_help(self, ctx, formatter) -> None:
+        blocks = getattr(self.callback, "__params_options__", None)
+        if blocks is not None:
+            block, fields = blocks
+            values, source = _help_defaults(block, ctx.meta.get("cpreplicate.args", []))
+            for param in self.params:
+                if param.name in fields:
+                    shown = _default_text(param, values.get(param.name, fields[param.name].default), source)
+                    param.help = f"{param.help}  [default: {shown}]"
+        super().format_help(ctx, formatter)
+
+
+def _help_defaults(block: str, args: list[str]) -> tuple[dict, str | None]:
+    """`block`'s values in the params file the command line names (or ./params.yaml), and
+    that file's name; the built-in values and None when there is none or it is unusable."""
+    from cpreplicate.config import load_params, resolve_params_path
+
+    given = None
+    for i, arg in enumerate(args):
+        if arg == "--params" and i + 1 < len(args):
+            given = args[i + 1]
+        elif arg.startswith("--params="):
+            given = arg.split("=", 1)[1]
+    try:
+        path = resolve_params_path(given)
+        if path is not None:
+            return getattr(load_params(path), block).model_dump(), str(path)
+    except (BadInput, OSError, ValueError):
+        pass
+    return {}, None
+
+
+def _default_text(param, value, source: str | None) -> str:
+    if value is None:
+        text = "unset"
+    elif isinstance(value, bool):
+        text = (param.opts if value else param.secondary_opts)[0].lstrip("-")
+    else:
+        text = str(value)
+    return f"{text} (from {source})" if source is not None else text
+
+
 app = typer.Typer(
     cls=_OneLineErrors,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    # plain click help: rich markup would swallow "[default: ...]" and, at 80 columns, cut
+    # long option names in its table
+    rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
     help="Replicate 'Using the REINFORCE Algorithm to Solve the Cartpole Problem', one stage per command.",
 )
 
@@ -96,7 +151,7 @@ def ascii_float(text: str | float) -> float:
 
 
 PARAMS_OPTION = typer.Option(
-    None, "--params", help="params file to read defaults from [default: ./params.yaml if there is one, else built-in defaults]."
+    None, "--params", help="Params file to read defaults from.  [default: ./params.yaml if there is one, else built-in defaults]"
 )
 
 
@@ -105,14 +160,42 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+# What a command has kept when a signal ends it through the console script's handler
+# (cpreplicate.__main__); train, leader and sensitivity turn signals into a checkpoint
+# instead (`interruptible`), and say so themselves.
+KEPT_ON_SIGNAL = {
+    "baseline": "the controllers reported above are written; the interrupted one wrote nothing",
+    "evaluate": "nothing was written (the output is written only when every policy is evaluated)",
+    "figures": "the figure files written so far are complete, manifest.json is not updated; run it again",
+    "report": "the report files written so far are complete; run it again",
+}
+
+
+def _signal_name(signum: int) -> str:
+    import signal
+
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
 def handles_bad_input(fn: Callable) -> Callable:
     """BadInput -> one line, exit 2 (nothing was written). An OSError during the work (disk
-    full, a file system turned read-only) -> one line naming the path, exit 1."""
+    full, a file system turned read-only) -> one line naming the path, exit 1. A signal's
+    exit (SIGINT 130, SIGTERM 143) -> one line saying what was kept."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
+        except SystemExit as exc:
+            signum = getattr(exc, "signum", None)
+            if signum is not None:
+                with contextlib.suppress(Exception):  # a closed stderr must not turn it into a traceback
+                    kept = KEPT_ON_SIGNAL.get(fn.__name__, "nothing was written")
+                    typer.echo(f"{fn.__name__} interrupted by {_signal_name(signum)}; {kept}", err=True)
+            raise
         except BadInput as exc:
             fail(str(exc))
         except OSError as exc:
@@ -173,19 +256,48 @@ def _optional_base(ann):
     return ann
 
 
+# Help for the params fields whose description would fill a screen at 80 columns; the
+# whole description is in docs/cli.md (and in config.py, and at the key in params.yaml).
+SHORT_HELP = {
+    ("train", "gamma1_seeds"): "Seeds at gamma = 1: train.seeds plus the next unused integers, so a superset "
+                               "of every other gamma's (n >= 39 for a 95% prediction interval).",
+    ("train", "stop"): "When a learner stops: gym (100-episode mean >= 195, the paper's \"solved\"), ema, "
+                       "ema-2017, perfect-100; none and all train on and save each rule's policy as it fires "
+                       "(docs/cli.md).",
+    ("train", "backend"): "Gradient and optimizer step: compiled (numba, the same bits on every CPU), torch "
+                          "(autograd) or numpy (Algorithm 1's backprop); docs/cli.md.",
+    ("train", "executor"): "Where the learners train: local worker processes or ray tasks (RAY_ADDRESS; the "
+                           "cluster extra). Never changes a result.",
+    ("train", "workers"): "Processes (local) or Ray tasks at most [unset: cores, or Ray CPUs, / threads]. "
+                          "Never changes a result.",
+    ("leader", "arithmetic"): "torch's CPU kernels: native (reproducible on CPUs of the same instruction "
+                              "sets) or pinned (the same bytes on every x86-64 CPU, ~2x slower); docs/cli.md.",
+}
+LONG_HELP = 200  # characters of a description above which a field needs a SHORT_HELP
+
+
+def _block_of(model: type) -> str:
+    from cpreplicate.config import Params
+
+    [block] = [n for n, f in Params.model_fields.items() if f.annotation is model]
+    return block
+
+
 def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
     """Give a command one option per field of a params block (pydantic model): the type,
     the allowed values and the help text all come from the model, so `--help` lists every
-    choice of params.yaml. The command receives the options that were given as
-    `overrides: dict` (field name -> value)."""
+    choice of params.yaml, and shows the value params.yaml gives as the default
+    (`_Command`). The command receives the options that were given as `overrides: dict`
+    (field name -> value)."""
     fields = {n: f for n, f in model.model_fields.items() if n not in skip}
+    block = _block_of(model)
 
     def option(name: str, field) -> inspect.Parameter:
         flag = "--" + name.replace("_", "-")
-        doc = " ".join((field.description or "").split())
+        doc = SHORT_HELP.get((block, name)) or " ".join((field.description or "").split())
         ann, kw = _optional_base(field.annotation), {}
         if typing.get_origin(ann) is typing.Literal:
-            doc = f"{' | '.join(map(str, typing.get_args(ann)))}: {doc}"
+            pass  # the metavar lists the choices
         elif ann is bool:
             flag = f"{flag}/--no-{flag[2:]}"
         elif ann is int:
@@ -194,8 +306,8 @@ def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
             kw["parser"] = ascii_float
         elif ann is not str:
             raise TypeError(f"{model.__name__}.{name}: no command-line parser for {ann!r}")
-        default = "unset" if field.default is None else f"{field.default!r}".lower() if ann is bool else f"{field.default}"
-        opt = typer.Option(None, flag, help=f"{doc} [default: params.yaml's value, built in {default}]", show_default=False, **kw)
+        # the default is shown when --help is formatted (_Command.format_help)
+        opt = typer.Option(None, flag, help=doc, show_default=False, **kw)
         return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=opt, annotation=Optional[ann])
 
     def decorate(fn: Callable) -> Callable:
@@ -208,6 +320,7 @@ def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
             return fn(**kwargs, overrides={k: v for k, v in overrides.items() if v is not None})
 
         wrapper.__signature__ = sig.replace(parameters=own + [option(n, f) for n, f in fields.items()])
+        wrapper.__params_options__ = (block, fields)  # copied onto the outer wrappers by functools.wraps
         return wrapper
 
     return decorate
@@ -226,7 +339,7 @@ def resolve_params(params_path: Path | None, block: str, overrides: dict):
 
 # ---------------------------------------------------------------------------- baseline
 @contextlib.contextmanager
-def interruptible() -> Iterator["InterruptFlag"]:
+def interruptible(command: str) -> Iterator["InterruptFlag"]:
     """SIGINT/SIGTERM as a flag for the block's work (installed before torch and numba
     load: a signal during their start-up must not land inside C++ code). The work saves
     what it can resume and raises signals.StageInterrupted: one line, the shell's exit
@@ -237,19 +350,19 @@ def interruptible() -> Iterator["InterruptFlag"]:
         try:
             yield flag
         except StageInterrupted as exc:
-            typer.echo(f"{exc}. Run the same command again to resume.", err=True)
+            typer.echo(f"{command}: {exc}. Run the same command again to resume.", err=True)
             raise typer.Exit(exc.exit_code)
 
 
-@app.command()
+@app.command(cls=_Command)
 @handles_bad_input
 @with_params_options(BaselineParams, skip=("controllers",))
 def baseline(
     controller: Optional[Literal[CONTROLLER_NAMES]] = typer.Option(
         None, "--controller",
-        help=f"{' | '.join(CONTROLLER_NAMES)} [default: every one of baseline.controllers].",
+        help="The controller to run.  [default: every one of baseline.controllers]",
     ),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output directory, with --controller [default: data/baseline/CONTROLLER]."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output directory, with --controller.  [default: data/baseline/CONTROLLER]"),
     params_path: Optional[Path] = PARAMS_OPTION,
     overrides: dict = {},
 ) -> None:
@@ -265,15 +378,25 @@ def baseline(
 
 # ------------------------------------------------------------------------------- train
 class _Reporter:
-    """A rich progress bar on a terminal; plain log lines every ~5% otherwise."""
+    """Progress of a train run on stderr. On a terminal, a rich bar with the learners still
+    training, the seeds solved, the mean EMA length and an ETA (an upper bound: learners
+    stop when their rule fires). Without one, a plain line at every 5% of the episodes or
+    after PLAIN_SECONDS, whichever comes first, never the same line twice (worker processes
+    report the same episode more than once)."""
 
-    def __init__(self, label: str, max_episodes: int) -> None:
-        self.label, self.max_episodes = label, max_episodes
+    PLAIN_SECONDS = 30.0
+
+    def __init__(self, label: str, max_episodes: int, resuming: bool = False) -> None:
+        self.label, self.max_episodes, self.resuming = label, max_episodes, resuming
         self.tty = sys.stderr.isatty()
         self.every = max(1, max_episodes // 20)
         self.bar = None
+        self.last_line = ""
+        self.last_key: tuple | None = None
+        self.last_time = time.monotonic()
         if self.tty:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                                       TimeRemainingColumn)
 
             self.bar = Progress(
                 TextColumn("{task.description}"),
@@ -281,6 +404,8 @@ class _Reporter:
                 MofNCompleteColumn(),
                 TextColumn("{task.fields[info]}"),
                 TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
                 transient=False,
             )
             self.task = self.bar.add_task(label, total=max_episodes, info="")
@@ -294,29 +419,69 @@ class _Reporter:
         if self.bar is not None:
             self.bar.stop()
 
-    def __call__(self, p) -> None:
-        info = f"running reward {p.recent_mean:5.1f}, solved {p.solved}/{p.total}"
+    def _echo(self, line: str) -> None:
         if self.bar is not None:
-            self.bar.update(self.task, completed=p.episode, info=info)
-        elif p.episode % self.every == 0 or p.active == 0:
-            typer.echo(f"train {self.label}: episode {p.episode}/{p.max_episodes}, {info}, still learning {p.active}", err=True)
+            self.bar.console.print(line, markup=False, highlight=False)
+        else:
+            typer.echo(line, err=True)
+
+    def __call__(self, p) -> None:
+        if self.resuming:  # the first report after a resume: its episode is the first one played
+            self.resuming = False
+            self._echo(f"train {self.label}: resuming from episode {max(0, p.episode - 1)}")
+        # the seeds train in batches (shards) when there are several; the episode is the
+        # earliest of the batches under way
+        batch = f" ({p.chunk}/{p.chunks} seed batches done)" if p.chunks > 1 else ""
+        info = f"{p.active} learning, {p.solved}/{p.total} solved, mean EMA length {p.recent_mean:5.1f}"
+        if self.bar is not None:
+            self.bar.update(self.task, completed=p.episode, info=info + batch)
+            return
+        key = (p.chunk, p.episode // self.every, p.active == 0)
+        now = time.monotonic()
+        if key == self.last_key and now - self.last_time < self.PLAIN_SECONDS:
+            return
+        line = f"train {self.label}: episode {p.episode}/{p.max_episodes}{batch}, {info}"
+        if line != self.last_line:
+            typer.echo(line, err=True)
+            self.last_line, self.last_key, self.last_time = line, key, now
 
 
-@app.command()
+def _start_line(label: str, n_seeds: int, params) -> str:
+    """What train does before its first episode (loading torch, compiling, starting workers)."""
+    import os
+
+    if params.executor == "ray":
+        where = "on Ray (connecting to RAY_ADDRESS, or starting a local Ray instance)"
+    else:
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except AttributeError:  # pragma: no cover - not Linux
+            cores = os.cpu_count() or 1
+        workers = min(params.workers or max(1, cores // params.threads), n_seeds)
+        where = f"starting up to {workers} worker processes" if workers > 1 else "in this process"
+    load = "compiling kernels" if params.backend == "compiled" else "setting up"
+    return f"train {label}: {load}, {where}; the bar starts with the first episode"
+
+
+@app.command(cls=_Command)
 @handles_bad_input
 @with_params_options(TrainParams, skip=("gammas", "seeds"))
 def train(
     gamma: float = typer.Option(..., "--gamma", parser=ascii_float, help="Discount factor gamma in [0, 1]."),
-    seeds: Optional[str] = typer.Option(None, "--seeds", help="Seeds like '0-9' or '0,3,7', each once [default: train.seeds; at gamma = 1 up to train.gamma1_seeds]."),
+    seeds: Optional[str] = typer.Option(None, "--seeds", help="Seeds like '0-9' or '0,3,7', each once.  [default: train.seeds; at gamma = 1, up to train.gamma1_seeds]"),
     seed: Optional[int] = typer.Option(None, "--seed", parser=ascii_int, help="A single seed (instead of --seeds)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output directory [default: data/train/gamma-G]."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output directory.  [default: data/train/gamma-G]"),
     params_path: Optional[Path] = PARAMS_OPTION,
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Resume from the checkpoint of an interrupted run of the same command."),
     fresh: bool = typer.Option(False, "--fresh", help="Discard an existing checkpoint (of any configuration) and start over."),
     overrides: dict = {},
 ) -> None:
-    """Train REINFORCE (Algorithm 2) for one gamma over many seeds at once."""
-    with interruptible() as interrupt:
+    """Train REINFORCE (Algorithm 2) for one gamma over many seeds at once.
+
+    Progress goes to stderr: episode, learners still learning, seeds solved, and the
+    mean EMA length, the mean over seeds of each learner's running reward (0.05 x episode
+    length + 0.95 x its previous value; 200 is a perfect run)."""
+    with interruptible("train") as interrupt:
         check_gamma(gamma, "--gamma")
         if seeds is not None and seed is not None:
             raise BadInput("give --seeds or --seed, not both")
@@ -326,16 +491,24 @@ def train(
         seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else params.seeds_for(gamma)
         out = out or Path("data/train") / gamma_dirname(gamma)
 
-        from cpreplicate.reinforce import train as run_train
-
         label = f"gamma={gamma} x{len(seed_list)} seeds"
         started = time.perf_counter()
-        with _Reporter(label, params.max_episodes) as reporter:
+        from cpreplicate.files import TRAIN_RUN, check_output_dir
+        from cpreplicate.reinforce import check_inputs, checkpoint_path, train as run_train
+
+        check_inputs(gamma, seed_list, params)  # bad input is one line: refused before the line below
+        check_output_dir(out, "--out", TRAIN_RUN)
+        typer.echo(_start_line(label, len(seed_list), params), err=True)
+        ckpt = checkpoint_path(out)
+        resuming = resume and not fresh and ckpt.is_file()
+        if resuming:
+            typer.echo(f"train {label}: found the checkpoint {ckpt} of an interrupted run; resuming it", err=True)
+        with _Reporter(label, params.max_episodes, resuming) as reporter:
             summary = run_train(gamma, seed_list, params, out, progress=reporter, resume=resume, fresh=fresh,
                                 interrupt=interrupt)
     runs = summary["seeds"].values()
     solved = sorted(v["solved_gym"] for v in runs if v["solved_gym"] is not None)
-    when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""
+    when = _solved_median(solved)
     diverged = sum(v["stopped"] == "diverged" for v in runs)
     typer.echo(
         f"gamma={gamma}: {len(solved)}/{len(runs)} seeds met Gym's rule{when}"
@@ -344,15 +517,25 @@ def train(
     )
 
 
+def _solved_median(solved: list[int]) -> str:
+    """The median over the seeds that solved only (the upper median of an even count, as
+    before), named so: the report's median ranks unsolved seeds last, over all seeds."""
+    if not solved:
+        return ""
+    return f" (median of the {len(solved)} that solved: {solved[len(solved) // 2]} episodes before solve)"
+
+
 # ---------------------------------------------------------------------------- evaluate
-@app.command()
+@app.command(cls=_Command)
 @handles_bad_input
 @with_params_options(EvaluateParams)
 def evaluate(
     gamma: Optional[float] = typer.Option(None, "--gamma", parser=ascii_float, help="Evaluate data/train/gamma-G."),
     policy: Optional[Path] = typer.Option(None, "--policy", help="Evaluate one policy.pt instead."),
-    train_dir: Optional[Path] = typer.Option(None, "--train-dir", help="[default: data/train/gamma-G]"),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output JSON file [default: data/eval/gamma-G.json; none with --policy]."),
+    train_dir: Optional[Path] = typer.Option(
+        None, "--train-dir",
+        help="Training run to evaluate; its summary.json gives gamma if --gamma is not given.  [default: data/train/gamma-G]"),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output JSON file.  [default: data/eval/gamma-G.json; none with --policy]"),
     params_path: Optional[Path] = PARAMS_OPTION,
     overrides: dict = {},
 ) -> None:
@@ -361,8 +544,10 @@ def evaluate(
 
     params = resolve_params(params_path, "evaluate", overrides)
     p = params.evaluate
-    if (gamma is None) == (policy is None):
-        raise BadInput("give exactly one of --gamma G or --policy PATH")
+    if policy is not None and (gamma is not None or train_dir is not None):
+        raise BadInput("give exactly one of --gamma G or --policy PATH (--policy evaluates one file, without --train-dir)")
+    if policy is None and gamma is None and train_dir is None:
+        raise BadInput("give exactly one of --gamma G or --policy PATH (or --train-dir DIR, whose summary.json gives gamma)")
     if policy is not None:
         if out is not None:
             check_output_file(out)
@@ -372,8 +557,21 @@ def evaluate(
             result = evaluate_single(policy, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
         for m, r in result["modes"].items():
             typer.echo(f"{policy} [{m}]: {r['mean']:.2f} ± {r['std']:.2f} over {p.trials} trials (perfect {r['perfect_fraction']:.0%})")
+        if out is not None:
+            typer.echo(f"wrote {out}")
         return
-    check_gamma(gamma, "--gamma")
+    if gamma is not None:
+        check_gamma(gamma, "--gamma")
+    if out is not None:
+        check_output_file(out)
+    if train_dir is not None:  # the run says its gamma
+        from cpreplicate.rundata import read_summary
+
+        recorded = read_summary(train_dir).gamma
+        if gamma is not None and float(gamma) != recorded:
+            raise BadInput(f"--gamma {gamma} contradicts {train_dir / 'summary.json'}, which records gamma "
+                           f"{recorded!r}; drop --gamma or give --gamma {recorded!r}")
+        gamma = recorded
     name = gamma_dirname(gamma)
     train_dir = train_dir or Path("data/train") / name
     gammas = params.train.gammas
@@ -390,15 +588,16 @@ def evaluate(
         typer.echo(
             f"gamma={gamma} [{m}]: mean over {a['n']} seeds {a['mean']:.2f} (95% CI {a['ci95'][0]:.2f}-{a['ci95'][1]:.2f}), median {a['median']:.2f}"
         )
+    typer.echo(f"wrote {out}")
 
 
 # ------------------------------------------------------------------------------ leader
-@app.command()
+@app.command(cls=_Command)
 @handles_bad_input
 @with_params_options(LeaderParams, skip=("configs", "leaderboard", "zoo", "ppo"))
 def leader(
     configs: Optional[str] = typer.Option(
-        None, "--configs", help="Configurations, comma-separated: leaderboard, zoo, ppo [default: leader.configs]."),
+        None, "--configs", help="Configurations, comma-separated: leaderboard, zoo, ppo.  [default: leader.configs]"),
     steps: Optional[int] = typer.Option(
         None, "--steps", parser=ascii_int,
         help="Step budget of every configuration, instead of leader.<config>.total_timesteps (quick runs)."),
@@ -408,7 +607,7 @@ def leader(
     overrides: dict = {},
 ) -> None:
     """Train the Gym leaderboard's DQN, zoo's DQN and PPO (stable-baselines3) on REINFORCE's seeds; evaluate them alike."""
-    with interruptible() as interrupt:
+    with interruptible("leader") as interrupt:
         params = resolve_params(params_path, "leader", overrides)
         from cpreplicate.leader import parse_configs, run_leader
 
@@ -423,13 +622,13 @@ def leader(
                                interrupt=interrupt)
     for name, s in summaries.items():
         solved = sorted(v["solved_gym"] for v in s["seeds"].values() if v["solved_gym"] is not None)
-        when = f" (median among them: {solved[len(solved) // 2]} episodes before solve)" if solved else ""
+        when = _solved_median(solved)
         typer.echo(f"{name}: {len(solved)}/{len(s['seeds'])} seeds met Gym's rule{when}")
     typer.echo(f"{time.perf_counter() - started:.1f} s; wrote {out}")
 
 
 # --------------------------------------------------------------------------- sensitivity
-@app.command()
+@app.command(cls=_Command)
 @handles_bad_input
 @with_params_options(SensitivityParams, skip=("cells", "default", "sweep", "pilot"))
 def sensitivity(
@@ -439,7 +638,7 @@ def sensitivity(
     overrides: dict = {},
 ) -> None:
     """Train the grid of sensitivity.cells, evaluate every stop rule's policy, score each cell against the paper."""
-    with interruptible() as interrupt:
+    with interruptible("sensitivity") as interrupt:
         params = resolve_params(params_path, "sensitivity", overrides)
         from cpreplicate.verdicts import load_published, load_reference_timing
         from cpreplicate.sensitivity import run_study
@@ -469,12 +668,21 @@ def _removed_if_left_empty(out_dir: Path) -> Iterator[None]:
         raise
 
 
-@app.command()
+@app.command(cls=_Command)
 @handles_bad_input
 @with_params_options(FiguresParams)
 def figures(
-    data_dir: Path = typer.Option(Path("data"), "--data-dir"),
-    out_dir: Path = typer.Option(Path("paper/figures"), "--out-dir"),
+    data_dir: Path = typer.Option(Path("data"), "--data-dir",
+                                  help="Pipeline outputs to draw (train/, baseline/, leader/, sensitivity/); read only."),
+    out_dir: Optional[Path] = typer.Option(None, "--out-dir",
+                                           help="Where the PNG and PDF files and manifest.json go.  [default: paper/figures]"),
+    plots_dir: Optional[Path] = typer.Option(
+        None, "--plots-dir",
+        help="Where the all-seeds learning curves go as CSV (dvc plots).  [default: data/plots; OUT_DIR/plots with --out-dir]"),
+    gammas: Optional[str] = typer.Option(
+        None, "--gammas",
+        help="Gammas to draw, comma-separated; each needs DATA_DIR/train/gamma-G/curves.csv.  "
+             "[default: those of train.gammas that have one]"),
     params_path: Optional[Path] = PARAMS_OPTION,
     overrides: dict = {},
 ) -> None:
@@ -482,15 +690,57 @@ def figures(
     from cpreplicate.files import FIGURES, check_output_dir, output_lock
 
     p = resolve_params(params_path, "figures", overrides)
+    if plots_dir is None:
+        plots_dir = out_dir / "plots" if out_dir is not None else Path("data/plots")
+    out_dir = out_dir if out_dir is not None else Path("paper/figures")
     check_output_dir(out_dir, "--out-dir", kind=FIGURES)  # writes only into a figures directory
-    from cpreplicate.figures import render_figures
+    check_output_dir(plots_dir, "--plots-dir")
+    wanted = parse_gammas(gammas) if gammas is not None else [float(g) for g in p.train.gammas]
+    from cpreplicate.figures import present_gammas, render_figures
 
+    present = present_gammas(data_dir, wanted)
+    absent = [g for g in wanted if g not in present]
+    if absent and gammas is not None:
+        raise BadInput(f"--gammas {gammas!r}: no learning curves for gamma {', '.join(map(repr, absent))} "
+                       f"({data_dir / 'train' / 'gamma-G' / 'curves.csv'}); present: "
+                       f"{', '.join(map(repr, present_gammas(data_dir, _all_gammas(data_dir)))) or 'none'}")
+    if absent:
+        typer.echo(f"figures: drawing {len(present)} of the {len(wanted)} gammas of train.gammas; absent from "
+                   f"{data_dir / 'train'}: gamma {', '.join(map(repr, absent))}", err=True)
     with output_lock(out_dir, "--out-dir"), _removed_if_left_empty(out_dir):
-        paths = render_figures(data_dir=data_dir, out_dir=out_dir, window=p.figures.window, gammas=list(p.train.gammas))
-    typer.echo(f"wrote {len(paths)} figure files to {out_dir}")
+        paths = render_figures(data_dir=data_dir, out_dir=out_dir, window=p.figures.window, gammas=present,
+                               plots_dir=plots_dir)
+    images = [q for q in paths if q.suffix in (".png", ".pdf")]
+    csvs = [q for q in paths if q.suffix == ".csv"]
+    typer.echo(f"wrote {len(images)} figure files ({len({q.stem for q in images})} figures, PNG and PDF) "
+               f"and manifest.json to {out_dir}")
+    if csvs:
+        typer.echo(f"wrote {len(csvs)} learning-curve CSV files to {plots_dir}")
 
 
-@app.command()
+def parse_gammas(spec: str) -> list[float]:
+    """'1.0,0.99' -> [1.0, 0.99]: each an ASCII number in [0, 1], each once."""
+    allowed = "comma-separated numbers in [0, 1], each once, like '1.0,0.99'"
+    out: list[float] = []
+    for part in spec.split(","):
+        if not _FLOAT.fullmatch(part.strip()):
+            raise BadInput(f"--gammas {spec!r}: {part.strip()!r} is not a number; expected {allowed}")
+        g = float(part)
+        if not 0 <= g <= 1:
+            raise BadInput(f"--gammas {spec!r}: {g!r} is outside [0, 1]; expected {allowed}")
+        if g in out:
+            raise BadInput(f"--gammas {spec!r}: {g!r} appears twice; expected {allowed}")
+        out.append(g)
+    return out
+
+
+def _all_gammas(data_dir: Path) -> list[float]:
+    from cpreplicate.rundata import RunData
+
+    return RunData(data_dir).gammas()
+
+
+@app.command(cls=_Command)
 @handles_bad_input
 def report(
     data_dir: Path = typer.Option(Path("data"), "--data-dir"),
@@ -509,7 +759,7 @@ def report(
 
 
 # ---------------------------------------------------------------------------- gradcheck
-@app.command()
+@app.command(cls=_Command)
 @handles_bad_input
 def gradcheck(
     episodes: int = typer.Option(3, "--episodes", parser=ascii_int, help="Episodes to record with a random policy (>= 1)."),
@@ -527,7 +777,7 @@ def gradcheck(
 
 
 # ---------------------------------------------------------------------------- verify
-@app.command()
+@app.command(cls=_Command)
 @handles_bad_input
 def verify(
     update: bool = typer.Option(False, "--update", help="Rewrite the committed fingerprints with this machine's (after a change that moves the arithmetic on purpose)."),

@@ -322,6 +322,14 @@ def _sensitivity_figure(scores: F.SensitivityScores) -> plt.Figure:
     return fig
 
 
+def present_gammas(data_dir: Path, gammas: Sequence[float]) -> list[float]:
+    """Of `gammas`, those with learning curves under data_dir (train/gamma-G/curves.csv),
+    in the order given."""
+    run = RunData(Path(data_dir))
+    have = set(run.gammas())
+    return [float(g) for g in gammas if float(g) in have and run.curves(float(g))]
+
+
 def render_figures(
     data_dir: Path = Path("data"),
     out_dir: Path = Path("paper/figures"),
@@ -331,7 +339,7 @@ def render_figures(
 ) -> list[Path]:
     """Render every figure the data allow into out_dir as <name>.png and <name>.pdf, list
     them in out_dir/manifest.json, and write the all-seeds learning curves as CSV into
-    plots_dir (default data_dir/plots).
+    plots_dir (None: no CSV; nothing is ever written into data_dir).
 
     gammas: restrict to these (each must have data/train/gamma-<G>/curves.csv); default all.
     Returns the written paths (the manifest last)."""
@@ -354,7 +362,7 @@ def render_figures(
     entries: dict[str, F.FigureEntry] = {}
     skipped: dict[str, str] = {}
 
-    written: list[Path] = write_plot_data(run, have, window, Path(plots_dir) if plots_dir else data_dir / "plots")
+    written: list[Path] = write_plot_data(run, have, window, Path(plots_dir)) if plots_dir is not None else []
     high = [g for g in have if g >= HIGH_GAMMA]
     low = [g for g in have if g < HIGH_GAMMA]
     with plt.style.context("default"):

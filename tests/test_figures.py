@@ -12,8 +12,8 @@ from cpreplicate.figures import figure_catalog, moving_average, render_figures, 
 
 
 def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
-    a = render_figures(synthetic_data, tmp_path / "a", window=10)
-    b = render_figures(synthetic_data, tmp_path / "b", window=10)
+    a = render_figures(synthetic_data, tmp_path / "a", window=10, plots_dir=tmp_path / "a-plots")
+    b = render_figures(synthetic_data, tmp_path / "b", window=10, plots_dir=tmp_path / "b-plots")
     csvs = [p for p in a if p.suffix == ".csv"]
     assert a[-1].name == b[-1].name == "manifest.json" and a[-1].read_bytes() == b[-1].read_bytes()
     a = [p for p in a if p.suffix not in (".csv", ".json")]
