@@ -162,6 +162,7 @@ def make_model(config: str, hyper: dict, seed: int):
     `reinforce.train_env_seed(seed)` (SB3's `seed=` seeds its own generators)."""
     import gymnasium as gym
     from stable_baselines3 import DQN, PPO
+    from stable_baselines3.common.logger import Logger
 
     from cpreplicate.reinforce import train_env_seed
 
@@ -174,6 +175,10 @@ def make_model(config: str, hyper: dict, seed: int):
     else:
         model = PPO("MlpPolicy", env, seed=seed, device="cpu", **h)
     model.env.seed(train_env_seed(seed))  # read at learn()'s first reset
+    # a logger of no outputs and no folder: learn() would otherwise configure its own, and
+    # SB3's configure() makes a directory $TMPDIR/SB3-<timestamp> for every run, even with
+    # no output formats (what it would log at verbose 0 is nothing either way)
+    model.set_logger(Logger(folder=None, output_formats=[]))
     return model
 
 

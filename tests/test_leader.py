@@ -348,3 +348,22 @@ def test_workers_die_with_a_killed_driver(tmp_path):
     for w in alive:  # clean up before failing
         os.kill(w, signal.SIGKILL)
     assert not alive
+
+
+def test_a_leader_run_leaves_nothing_in_the_temp_dir(tmp_path, monkeypatch):
+    """Issue 22: SB3's learn() configured its logger with configure(), which makes an empty
+    $TMPDIR/SB3-<timestamp> directory per run (76 after one CI run)."""
+    import tempfile
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    monkeypatch.setattr(tempfile, "tempdir", None)  # gettempdir() reads TMPDIR again
+    assert tempfile.gettempdir() == str(tmp)
+    jobs, _ = plan(tiny_params())
+    for config in ("leaderboard", "ppo"):
+        job = next(j for j in jobs if j.config == config and j.seed == 0)
+        run_job(Job(job.config, job.seed, {**job.hyper, "total_timesteps": 200}, 1, job.eval_seed))
+    # torch may make its one per-user cache directory (torchinductor_USER, reused by every
+    # later run); nothing else, and no directory per run
+    assert [p.name for p in tmp.iterdir() if not p.name.startswith("torchinductor_")] == []
