@@ -133,6 +133,14 @@ def make_actor(params: dict[str, np.ndarray], mode: str, rng: np.random.Generato
     return act
 
 
+def actor(policy: Path, mode: str = "greedy", seed: int = 0) -> Callable[[np.ndarray], int]:
+    """obs -> action (0 or 1) for the policy.pt at `policy`: `greedy` takes the likelier
+    action, `sample` draws from the policy (numpy's generator seeded with `seed`)."""
+    if mode not in MODES:
+        raise BadInput(f"mode {mode!r} is not allowed; allowed: {', '.join(MODES)}")
+    return make_actor(load_policy(policy), mode, np.random.default_rng(seed) if mode == "sample" else None)
+
+
 def sampler(eval_seed: int, learner_seed: int) -> np.random.Generator:
     """The sample mode's action generator: one ``random()`` per step, trial after trial."""
     return np.random.Generator(np.random.PCG64(sampler_seed_sequence(eval_seed, learner_seed)))
@@ -294,7 +302,7 @@ def _validate(trials: int, mode: str, seed: int, n_policies: int = 1) -> list[st
 
 
 def evaluate_run(
-    train_dir: Path, gamma: float | None, trials: int = GYM_WINDOW, mode: str = "both", seed: int = 0,
+    train_dir: Path, gamma: float | None = None, trials: int = GYM_WINDOW, mode: str = "both", seed: int = 0,
     out: Path | None = None,
 ) -> dict:
     """Evaluate the seeds summary.json lists (each seed-N/policy.pt) under `train_dir`;
