@@ -81,7 +81,7 @@ class _Command(TyperCommand):
             for param in self.params:
                 if param.name in fields:
                     shown = _default_text(param, values.get(param.name, fields[param.name].default), source)
-                    param.help = f"{param.help}  [default: {shown}]"
+                    param.help = f"{param.help.split('  [default: ')[0]}  [default: {shown}]"  # once
         super().format_help(ctx, formatter)
 
 
@@ -395,6 +395,7 @@ class _Reporter:
         self.last_key: tuple | None = None
         self.last_time = time.monotonic()
         if self.tty:
+            from rich.console import Console
             from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                                        TimeRemainingColumn)
 
@@ -406,6 +407,7 @@ class _Reporter:
                 TimeElapsedColumn(),
                 TextColumn("ETA"),
                 TimeRemainingColumn(),
+                console=Console(stderr=True),  # progress is stderr's, results stdout's
                 transient=False,
             )
             self.task = self.bar.add_task(label, total=max_episodes, info="")

@@ -190,3 +190,13 @@ def test_evaluate_interrupted_says_nothing_was_written(make_data, tmp_path):
     assert err.strip().splitlines()[-1] == ("evaluate interrupted by SIGINT; nothing was written (the output is "
                                             "written only when every policy is evaluated)")
     assert not out.exists()
+
+
+def test_the_bar_is_on_stderr_with_an_eta(monkeypatch):
+    """On a terminal: rich's bar went to stdout (rich's default console), among the results."""
+    from rich.progress import TimeRemainingColumn
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    rep = _Reporter("gamma=1.0 x4 seeds", 100)
+    assert rep.bar is not None and rep.bar.console.stderr
+    assert any(isinstance(c, TimeRemainingColumn) for c in rep.bar.columns)
