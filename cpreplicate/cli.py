@@ -382,12 +382,29 @@ class _Reporter:
     training, the seeds solved, the mean EMA length and an ETA (an upper bound: learners
     stop when their rule fires). Without one, a plain line at every 5% of the episodes or
     after PLAIN_SECONDS, whichever comes first, never the same line twice (worker processes
-    report the same episode more than once)."""
+    report the same episode more than once).
+
+    `start_line` (what the run does before its first episode: compiling, starting workers)
+    is printed once START_SECONDS have passed without an episode: a run whose checkpoint,
+    lock or executor is refused ends before that with its one-line error alone (train's
+    checks of those happen inside reinforce.train), and a run that starts at once needs no
+    explanation."""
 
     PLAIN_SECONDS = 30.0
+    START_SECONDS = 1.5
 
-    def __init__(self, label: str, max_episodes: int, resuming: bool = False) -> None:
+    def __init__(self, label: str, max_episodes: int, resuming: bool = False, start_line: str | None = None,
+                 start_seconds: float | None = None) -> None:
+        import threading
+
         self.label, self.max_episodes, self.resuming = label, max_episodes, resuming
+        self.start_line, self.started = start_line, False
+        self.lock = threading.Lock()
+        self.timer = None
+        if start_line is not None:
+            self.timer = threading.Timer(self.START_SECONDS if start_seconds is None else start_seconds,
+                                         self._say_start)
+            self.timer.daemon = True
         self.tty = sys.stderr.isatty()
         self.every = max(1, max_episodes // 20)
         self.bar = None
@@ -415,11 +432,24 @@ class _Reporter:
     def __enter__(self) -> "_Reporter":
         if self.bar is not None:
             self.bar.start()
+        if self.timer is not None:
+            self.timer.start()
         return self
 
     def __exit__(self, *exc) -> None:
+        with self.lock:
+            self.started = True  # no start line after the run ended (or failed)
+        if self.timer is not None:
+            self.timer.cancel()
         if self.bar is not None:
             self.bar.stop()
+
+    def _say_start(self) -> None:
+        with self.lock:
+            if not self.started:
+                self.started = True
+                with contextlib.suppress(Exception):  # a closed stderr: the run goes on
+                    self._echo(self.start_line)
 
     def _echo(self, line: str) -> None:
         if self.bar is not None:
@@ -428,6 +458,8 @@ class _Reporter:
             typer.echo(line, err=True)
 
     def __call__(self, p) -> None:
+        with self.lock:
+            self.started = True
         if self.resuming:  # the first report after a resume: its episode is the first one played
             self.resuming = False
             self._echo(f"train {self.label}: resuming from episode {max(0, p.episode - 1)}")
@@ -448,8 +480,8 @@ class _Reporter:
             self.last_line, self.last_key, self.last_time = line, key, now
 
 
-def _start_line(label: str, n_seeds: int, params) -> str:
-    """What train does before its first episode (loading torch, compiling, starting workers)."""
+def _start_line(label: str, n_seeds: int, params, checkpoint: Path | None = None) -> str:
+    """What train does before its first episode (resuming, compiling, starting workers)."""
     import os
 
     if params.executor == "ray":
@@ -462,7 +494,8 @@ def _start_line(label: str, n_seeds: int, params) -> str:
         workers = min(params.workers or max(1, cores // params.threads), n_seeds)
         where = f"starting up to {workers} worker processes" if workers > 1 else "in this process"
     load = "compiling kernels" if params.backend == "compiled" else "setting up"
-    return f"train {label}: {load}, {where}; the bar starts with the first episode"
+    resume = f"resuming the interrupted run in {checkpoint}; " if checkpoint is not None else ""
+    return f"train {label}: {resume}{load}, {where}; progress starts with the first episode"
 
 
 @app.command(cls=_Command)
@@ -495,17 +528,12 @@ def train(
 
         label = f"gamma={gamma} x{len(seed_list)} seeds"
         started = time.perf_counter()
-        from cpreplicate.files import TRAIN_RUN, check_output_dir
-        from cpreplicate.reinforce import check_inputs, checkpoint_path, train as run_train
+        from cpreplicate.reinforce import checkpoint_path, train as run_train
 
-        check_inputs(gamma, seed_list, params)  # bad input is one line: refused before the line below
-        check_output_dir(out, "--out", TRAIN_RUN)
-        typer.echo(_start_line(label, len(seed_list), params), err=True)
         ckpt = checkpoint_path(out)
         resuming = resume and not fresh and ckpt.is_file()
-        if resuming:
-            typer.echo(f"train {label}: found the checkpoint {ckpt} of an interrupted run; resuming it", err=True)
-        with _Reporter(label, params.max_episodes, resuming) as reporter:
+        start_line = _start_line(label, len(seed_list), params, ckpt if resuming else None)
+        with _Reporter(label, params.max_episodes, resuming, start_line) as reporter:
             summary = run_train(gamma, seed_list, params, out, progress=reporter, resume=resume, fresh=fresh,
                                 interrupt=interrupt)
     runs = summary["seeds"].values()

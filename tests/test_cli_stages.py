@@ -17,7 +17,7 @@ import torch
 from typer.testing import CliRunner
 
 from cpreplicate.backprop import PARAM_SHAPES
-from cpreplicate.cli import _Reporter, _solved_median, app
+from cpreplicate.cli import _Reporter, _solved_median, _start_line, app
 
 from conftest import assert_usage_error
 
@@ -155,13 +155,37 @@ def test_the_clis_median_says_it_is_over_the_solved_seeds():
     assert _solved_median([100, 340, 500]) == " (median of the 3 that solved: 340 episodes before solve)"
 
 
-def test_train_says_what_it_does_before_the_first_episode_and_on_resume(tmp_path):
+def test_a_wait_before_the_first_episode_is_explained_once(capsys):
+    """The bar sat at 0 for seconds (kernels compiling, workers starting) with no word."""
+    with _Reporter("gamma=1.0 x4 seeds", 100, start_line="compiling kernels, starting 2 workers",
+                   start_seconds=0.05) as rep:
+        time.sleep(0.3)
+        rep(_p(1))
+    assert capsys.readouterr().err.splitlines()[0] == "compiling kernels, starting 2 workers"
+    with _Reporter("gamma=1.0 x4 seeds", 100, start_line="compiling", start_seconds=0.2) as rep:
+        rep(_p(1))  # a run that starts at once needs no explanation
+        time.sleep(0.4)
+    assert "compiling" not in capsys.readouterr().err
+    with pytest.raises(RuntimeError), _Reporter("x", 100, start_line="compiling", start_seconds=0.2):
+        raise RuntimeError("a refused checkpoint: its one-line error alone")
+    time.sleep(0.4)
+    assert capsys.readouterr().err == ""
+
+
+def test_the_start_line_names_the_workers_and_a_resume():
+    from cpreplicate.config import TrainParams
+
+    line = _start_line("gamma=1.0 x40 seeds", 40, TrainParams(workers=2), Path("data/train/.gamma-1.0.ckpt"))
+    assert "resuming the interrupted run in data/train/.gamma-1.0.ckpt" in line
+    assert "compiling kernels, starting up to 2 worker processes" in line
+    assert "in this process" in _start_line("x", 1, TrainParams())
+
+
+def test_train_says_what_it_kept_and_where_it_resumes(tmp_path):
     out = tmp_path / "run"
     cmd = [CLI, "train", "--gamma", "0.9", "--seeds", "0-1", "--max-episodes", "4000", "--stop", "none",
            "--checkpoint-every", "20", "--workers", "1", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    first = proc.stderr.readline()
-    assert "compiling kernels" in first and "in this process" in first, first
     for line in proc.stderr:  # the first progress line: training is under way
         if "episode" in line:
             break
