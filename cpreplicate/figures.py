@@ -362,7 +362,7 @@ def render_figures(
     entries: dict[str, F.FigureEntry] = {}
     skipped: dict[str, str] = {}
 
-    written: list[Path] = write_plot_data(run, have, window, Path(plots_dir)) if plots_dir is not None else []
+    written: list[Path] = []
     high = [g for g in have if g >= HIGH_GAMMA]
     low = [g for g in have if g < HIGH_GAMMA]
     with plt.style.context("default"):
@@ -395,6 +395,9 @@ def render_figures(
         if scores_path.is_file():
             written += _save(_sensitivity_figure(F.load(F.SensitivityScores, scores_path)), out_dir, "sensitivity",
                              entries, catalog)
+    # after the figures: a run that fails drawing leaves no CSV in a directory it created
+    if plots_dir is not None:
+        written += write_plot_data(run, have, window, Path(plots_dir))
     manifest = F.FigureManifest(
         figures=[entries[n] for n in catalog if n in entries],
         not_rendered=[F.FigureSkipped(name=n, reason=skipped[n]) for n in catalog if n in skipped],
