@@ -323,6 +323,14 @@ def _sensitivity_figure(scores: formats.SensitivityScores) -> plt.Figure:
     return fig
 
 
+def present_gammas(data_dir: Path, gammas: Sequence[float]) -> list[float]:
+    """Of `gammas`, those with learning curves under data_dir (train/gamma-G/curves.csv),
+    in the order given."""
+    run = RunData(Path(data_dir))
+    have = set(run.gammas())
+    return [float(g) for g in gammas if float(g) in have and run.curves(float(g))]
+
+
 def render_figures(
     data_dir: Path = Path("data"),
     out_dir: Path = Path("paper/figures"),
@@ -332,7 +340,7 @@ def render_figures(
 ) -> list[Path]:
     """Render every figure the data allow into out_dir as <name>.png and <name>.pdf, list
     them in out_dir/manifest.json, and write the all-seeds learning curves as CSV into
-    plots_dir (default data_dir/plots).
+    plots_dir (None: no CSV; nothing is ever written into data_dir).
 
     gammas: restrict to these (each must have data/train/gamma-<G>/curves.csv); default all.
     Returns the written paths (the manifest last)."""
@@ -355,7 +363,7 @@ def render_figures(
     entries: dict[str, formats.FigureEntry] = {}
     skipped: dict[str, str] = {}
 
-    written: list[Path] = write_plot_data(run, have, window, Path(plots_dir) if plots_dir else data_dir / "plots")
+    written: list[Path] = []
     high = [g for g in have if g >= HIGH_GAMMA]
     low = [g for g in have if g < HIGH_GAMMA]
     with plt.style.context("default"):
@@ -388,6 +396,9 @@ def render_figures(
         if scores_path.is_file():
             written += _save(_sensitivity_figure(formats.load(formats.SensitivityScores, scores_path)), out_dir, "sensitivity",
                              entries, catalog)
+    # after the figures: a run that fails drawing leaves no CSV in a directory it created
+    if plots_dir is not None:
+        written += write_plot_data(run, have, window, Path(plots_dir))
     manifest = formats.FigureManifest(
         figures=[entries[n] for n in catalog if n in entries],
         not_rendered=[formats.FigureSkipped(name=n, reason=skipped[n]) for n in catalog if n in skipped],
