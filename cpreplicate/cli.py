@@ -460,9 +460,9 @@ class _Reporter:
     def __call__(self, p) -> None:
         with self.lock:
             self.started = True
-        if self.resuming:  # the first report after a resume: its episode is the first one played
+        if self.resuming and p.resumed is not None:  # the first report after a resume
             self.resuming = False
-            self._echo(f"train {self.label}: resuming from episode {max(0, p.episode - 1)}")
+            self._echo(f"train {self.label}: resuming from episode {p.resumed}")
         # the seeds train in batches (shards) when there are several; the episode is the
         # earliest of the batches under way
         batch = f" ({p.chunk}/{p.chunks} seed batches done)" if p.chunks > 1 else ""

@@ -172,6 +172,8 @@ class _Run:
             recent_mean=(sum(f.running for f in fin) + sum(p[3] for p in live)) / n,
             chunk=len(self.job.plan) - len(self.job.todo(fin)),
             chunks=len(self.job.plan),
+            resumed=min((self.starts[k][-1] for k in self.live if self.starts.get(k) and self.starts[k][-1] > 0),
+                        default=None),
         ))
 
     def interrupted(self) -> R.Interrupted:

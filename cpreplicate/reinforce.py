@@ -500,6 +500,7 @@ class Progress:
     recent_mean: float  # mean of the running reward 0.05 R + 0.95 running over the learners so far
     chunk: int = 0  # the batch of seeds under way (0-based), when a seed set is split (MEMORY_BUDGET)
     chunks: int = 1
+    resumed: int | None = None  # the episode the seeds under way resumed from (None: they started afresh)
 
 
 class Interrupted(StageInterrupted):
@@ -1317,6 +1318,7 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
                 recent_mean=(earlier_running + sum(l.running for l in ours)) / (len(finished) + len(ours)),
                 chunk=chunk,
                 chunks=len(plan),
+                resumed=resumed,
             )
         )
 
@@ -1327,6 +1329,7 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
         state = newest_state(ours, states.get(chunk))
         specs = job.shard_specs(chunk)
         batch = Batch.restore(state, specs, params) if state is not None else Batch.start(specs, params)
+        resumed = batch.episode if state is not None else None  # for `report`
         unsaved = state is not None and state is not ours  # a shard checkpoint's state is not in the run's yet
         earlier_solved = sum(f.stopped in SOLVED_STOPS for f in finished)  # for `report`
         earlier_running = sum(f.running for f in finished)

@@ -225,3 +225,22 @@ def every_episode(monkeypatch):
     from cpreplicate import reinforce
 
     monkeypatch.setattr(reinforce, "BLOCK_EPISODES", 1)
+
+
+@pytest.fixture
+def slow_episodes(monkeypatch):
+    """Every episode takes at least 2 ms, one block an episode: a run of a few hundred
+    episodes is surely under way when a test stops or kills it, however fast the machine.
+    Forked local workers inherit the patch; nothing about the results changes."""
+    import time
+
+    from cpreplicate import reinforce
+
+    monkeypatch.setattr(reinforce, "BLOCK_EPISODES", 1)
+    advance = reinforce.Batch.advance
+
+    def slow(self, params):
+        time.sleep(0.002)
+        advance(self, params)
+
+    monkeypatch.setattr(reinforce.Batch, "advance", slow)

@@ -124,9 +124,9 @@ def test_evaluate_without_a_run_names_the_choices():
 
 
 # --- train's progress ----------------------------------------------------------------------
-def _p(episode, active=4, chunk=0, chunks=1, solved=0):
+def _p(episode, active=4, chunk=0, chunks=1, solved=0, resumed=None):
     return SimpleNamespace(episode=episode, max_episodes=100, active=active, solved=solved, total=4,
-                           recent_mean=50.0, chunk=chunk, chunks=chunks)
+                           recent_mean=50.0, chunk=chunk, chunks=chunks, resumed=resumed)
 
 
 def test_plain_progress_never_prints_a_line_twice(capsys):
@@ -143,9 +143,11 @@ def test_plain_progress_never_prints_a_line_twice(capsys):
 
 
 def test_resume_says_from_which_episode(capsys):
+    """The episode comes from the checkpoint (Progress.resumed), not from the first report:
+    the compiled backend reports once a block, so that is no longer the episode after."""
     rep = _Reporter("gamma=1.0 x4 seeds", 100, resuming=True)
-    rep(_p(41))
-    rep(_p(42))
+    rep(_p(64, resumed=40))
+    rep(_p(100, resumed=40))
     err = capsys.readouterr().err
     assert err.count("resuming from episode 40") == 1
 

@@ -101,10 +101,9 @@ def test_two_local_workers_write_the_files_of_one_process(tmp_path, one_process,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no checkpoint, no shard directory left
 
 
-def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path):
-    # stop "none": every learner runs the whole budget, so both shards are still under way
-    # long after their first checkpoints (with "gym" and 400 episodes a loaded machine could
-    # finish them before the kill, and the test then killed nothing)
+def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path, slow_episodes):
+    # stop "none" and slow episodes: both shards are still under way long after their first
+    # checkpoints, however fast this machine trains
     p = P.model_copy(update={"max_episodes": 1500, "stop": "none"})
     R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
     killed: list[int] = []
@@ -125,8 +124,8 @@ def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path):
     assert again[0] == 0 and again[1] >= 10  # from its last checkpoint, not from scratch
 
 
-def test_interrupted_sharded_run_resumes_in_one_process_to_the_same_files(tmp_path):
-    p = P.model_copy(update={"max_episodes": 400})  # shards long enough to be stopped under way
+def test_interrupted_sharded_run_resumes_in_one_process_to_the_same_files(tmp_path, slow_episodes):
+    p = P.model_copy(update={"max_episodes": 400})  # slow episodes: shards surely stopped under way
     R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
     out = tmp_path / "run"
 
