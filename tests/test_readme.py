@@ -72,3 +72,13 @@ def test_readme_and_docs_cite_no_outside_paths_and_no_issue_numbers():
         assert "../shared" not in text, path.name
         found = re.search(r"\bissues?\s+#?\d", text, re.IGNORECASE)
         assert found is None, (path.name, found.group(0) if found else "")
+
+
+def test_readme_python_api_example_runs(tmp_path, monkeypatch, capsys):
+    """The README's Python block, as a reader pastes it (in an empty directory)."""
+    readme = (ROOT / "README.md").read_text()
+    code = readme.split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md", "exec"), {})
+    printed = capsys.readouterr().out
+    assert "mean" in printed and (tmp_path / "run" / "seed-1" / "policy.pt").is_file()
