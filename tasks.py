@@ -3,6 +3,7 @@
 
     python3 tasks.py repro    # create .venv if needed, install, run the whole pipeline (dvc repro)
     python3 tasks.py test     # create .venv if needed, install, run the test suite
+    python3 tasks.py test --fast  # the fast tier (tests not marked slow; about a minute)
     python3 tasks.py bench    # the throughput benchmarks (not part of `test`)
     python3 tasks.py verify   # does this machine reproduce the committed arithmetic? (~30 s)
     python3 tasks.py fuzz     # tests/test_fuzz.py with many more examples (the suite runs a few)
@@ -60,6 +61,8 @@ def main(argv: list[str]) -> int:
     task, rest = argv[0], argv[1:]
     ensure_env()
     if task == "test":
+        if "--fast" in rest:  # the fast tier: the tests not marked slow (the full suite is what CI runs)
+            rest = ["-m", "not slow", *[a for a in rest if a != "--fast"]]
         return _run([str(BIN / "python"), "-m", "pytest", *rest], env=_env())
     if task == "verify":
         return _run([str(BIN / "cpreplicate"), "verify", *rest], env=_env())

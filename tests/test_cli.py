@@ -272,6 +272,7 @@ def test_params_are_read_as_dvc_reads_them(text, tmp_path):
         ("train:\n  seeds: [" + ", ".join(map(str, range(20_000))) + "]\n", ["train.seeds", "at most 10000 seeds"]),
     ],
 )
+@pytest.mark.slow
 def test_params_bounds_and_yaml_1_2_are_one_short_line(text, needles, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     Path("params.yaml").write_text(text)

@@ -17,6 +17,7 @@ import pytest
 CLI = str(Path(sys.executable).parent / "cpreplicate")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 @pytest.mark.parametrize("delay", [0.15, 0.4, 0.9])
 def test_a_signal_during_start_up_or_training_exits_128_plus_signum(sig, code, delay, tmp_path):
@@ -34,6 +35,7 @@ def test_a_signal_during_start_up_or_training_exits_128_plus_signum(sig, code, d
     assert not out.exists()  # an interrupted run writes no outputs (at most its checkpoint)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("delay", [0.3, 1.0, 2.5])
 def test_int_term_int_within_10_ms_exit_quietly_with_a_signals_code(delay, tmp_path):
     """Issue 19: a burst of signals in any phase (imports, start-up, training, the exit
@@ -52,6 +54,7 @@ def test_int_term_int_within_10_ms_exit_quietly_with_a_signals_code(delay, tmp_p
         assert crash not in err
 
 
+@pytest.mark.slow
 def test_a_closed_stderr_never_crashes_a_command(tmp_path):
     """`cpreplicate train ... 2>&-`: Python starts with sys.stderr None."""
     cmd = f"'{CLI}' train --gamma 0.9 --seed 0 --max-episodes 3 --workers 1 --out '{tmp_path}/run' 2>&-"

@@ -41,6 +41,7 @@ def tree(root: Path) -> set[str]:
 
 
 # --- figures -----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_figures_draw_a_subset_of_gammas_and_name_the_absent(synthetic_data, tmp_path):
     """The fixture has gammas 1.0, 0.5, 0.1 of params.yaml's eight: before, figures refused
     (train/gamma-0.99/curves.csv not found)."""
@@ -63,6 +64,7 @@ def _params(tmp_path: Path) -> Path:
     return p
 
 
+@pytest.mark.slow
 def test_figures_plots_dir_and_gammas(synthetic_data, tmp_path):
     r = run("figures", "--data-dir", str(synthetic_data), "--out-dir", str(tmp_path / "f"),
             "--plots-dir", str(tmp_path / "p"), "--gammas", "1.0,0.5")
@@ -157,6 +159,7 @@ def test_the_clis_median_says_it_is_over_the_solved_seeds():
     assert _solved_median([100, 340, 500]) == " (median of the 3 that solved: 340 episodes before solve)"
 
 
+@pytest.mark.slow
 def test_a_wait_before_the_first_episode_is_explained_once(capsys):
     """The bar sat at 0 for seconds (kernels compiling, workers starting) with no word."""
     with _Reporter("gamma=1.0 x4 seeds", 100, start_line="compiling kernels, starting 2 workers",
@@ -183,6 +186,7 @@ def test_the_start_line_names_the_workers_and_a_resume():
     assert "in this process" in _start_line("x", 1, TrainParams())
 
 
+@pytest.mark.slow
 def test_train_says_what_it_kept_and_where_it_resumes(tmp_path):
     out = tmp_path / "run"
     cmd = [CLI, "train", "--gamma", "0.9", "--seeds", "0-1", "--max-episodes", "4000", "--stop", "none",
@@ -204,6 +208,7 @@ def test_train_says_what_it_kept_and_where_it_resumes(tmp_path):
     assert "median" not in r.stdout or "that solved" in r.stdout
 
 
+@pytest.mark.slow
 def test_evaluate_interrupted_says_nothing_was_written(make_data, tmp_path):
     d = _run_dir(make_data, seeds=(0, 1, 2, 3), balancing=True)  # 80,000 episodes of 200 steps: ~15 s
     out = tmp_path / "e.json"

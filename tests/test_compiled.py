@@ -98,6 +98,7 @@ def _torch_formulas(name: str, p, g, m, v, step: int, lr: float):
     return p + dt(-(lr / bc1)) * m / denom, m, v
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("name", ["adam", "sgd"])
 def test_optimizer_is_torchs_update_formula_bit_for_bit(name, dtype):
@@ -143,6 +144,7 @@ def test_power_is_repeated_multiplication():
 
 
 # ------------------------------------------------------------------ the initialisation
+@pytest.mark.slow
 def test_initialisation_is_torchs_in_its_baseline_kernels():
     """torch's own init, run with ATEN_CPU_CAPABILITY=default (its AVX2 kernels fuse the
     multiply-add and round otherwise), gives exactly compiled.initial_params' values."""
@@ -166,6 +168,7 @@ def test_initialisation_is_torchs_in_its_baseline_kernels():
 
 
 # ------------------------------------------------------------------ no fused multiply-add
+@pytest.mark.slow
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86-64 mnemonics")
 def test_kernels_contain_no_fused_multiply_add(tmp_path):
     """A fused multiply-add rounds once where a multiply and an add round twice; a kernel

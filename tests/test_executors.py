@@ -101,6 +101,7 @@ def test_two_local_workers_write_the_files_of_one_process(tmp_path, one_process,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no checkpoint, no shard directory left
 
 
+@pytest.mark.slow
 def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path, slow_episodes):
     # stop "none" and slow episodes: both shards are still under way long after their first
     # checkpoints, however fast this machine trains
@@ -124,6 +125,7 @@ def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path, slow_
     assert again[0] == 0 and again[1] >= 10  # from its last checkpoint, not from scratch
 
 
+@pytest.mark.slow
 def test_interrupted_sharded_run_resumes_in_one_process_to_the_same_files(tmp_path, slow_episodes):
     p = P.model_copy(update={"max_episodes": 400})  # slow episodes: shards surely stopped under way
     R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")

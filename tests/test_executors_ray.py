@@ -58,6 +58,7 @@ def one_process(tmp_path_factory) -> dict[str, bytes]:
     return _files(out)
 
 
+@pytest.mark.slow
 def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, on_cluster, one_process):
     stats: dict = {}
     R.train(1.0, SEEDS, P, tmp_path / "run", stats=stats)
@@ -68,10 +69,11 @@ def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, on_cluster, one_
 
 
 class _HoldingStore(executors.ShardStore):
-    """The shard store, holding each shard at its first checkpoint until both have one and
-    a shard has restarted (the kill's retry), at most `HOLD` s: then the kill surely falls
-    while both shards are under way, however fast this machine trains. Pickled by value
-    (see below), so the Ray workers need not import this test module."""
+    """The shard store, holding each shard at its second checkpoint until a shard has
+    restarted (the kill's retry), at most `HOLD` s: the first checkpoint is saved and
+    reported, so the driver sees both shards' files and kills a node while both shards are
+    surely under way, however fast this machine trains. Pickled by value (see below), so
+    the Ray workers need not import this test module."""
 
     HOLD = 60.0
 
@@ -79,13 +81,16 @@ class _HoldingStore(executors.ShardStore):
         import asyncio
 
         stop = super().save(k, data)
-        self.saved = getattr(self, "saved", set()) | {k}
-        deadline = time.monotonic() + self.HOLD
-        while len(self.starts) <= 2 and time.monotonic() < deadline:  # 2 starts: no retry yet
-            await asyncio.sleep(0.05)
+        saved = getattr(self, "saved", set())
+        if k in saved:  # its second checkpoint or later
+            deadline = time.monotonic() + self.HOLD
+            while len(self.starts) <= 2 and time.monotonic() < deadline:  # 2 starts: no retry yet
+                await asyncio.sleep(0.05)
+        self.saved = saved | {k}
         return stop
 
 
+@pytest.mark.slow
 def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_cluster, monkeypatch):
     p = P.model_copy(update={"max_episodes": 400, "checkpoint_every": 5})
     R.train(1.0, SEEDS, p.model_copy(update={"executor": "local", "workers": 1}), tmp_path / "one")
@@ -127,6 +132,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_an_address_that_is_not_ray_fails_within_30_s_in_one_line(tmp_path):
     port = _free_port()
     server = subprocess.Popen([sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1"],
@@ -149,6 +155,7 @@ def test_an_address_that_is_not_ray_fails_within_30_s_in_one_line(tmp_path):
     assert elapsed < 30 and not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_a_signal_while_connecting_ends_the_command(tmp_path):
     """A server that accepts and never answers: Ctrl-C during the wait exits 130 at once."""
     with socket.socket() as listener:

@@ -11,6 +11,7 @@ from cpreplicate.rundata import RunData
 from cpreplicate.figures import figure_catalog, moving_average, render_figures, representative_seed
 
 
+@pytest.mark.slow
 def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
     a = render_figures(synthetic_data, tmp_path / "a", window=10, plots_dir=tmp_path / "a-plots")
     b = render_figures(synthetic_data, tmp_path / "b", window=10, plots_dir=tmp_path / "b-plots")
@@ -35,6 +36,7 @@ def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
     assert png.startswith(b"\x89PNG") and b"matplotlib" not in png.lower()
 
 
+@pytest.mark.slow
 def test_gamma_selection_and_missing_gamma(make_data, tmp_path):
     data = make_data(learn_at={1.0: 40, 0.99: 50})
     out = render_figures(data, tmp_path / "figs", gammas=[1.0])
@@ -72,6 +74,7 @@ def test_moving_average():
     assert list(moving_average([10, 20, 30, 40], 2)) == [10, 15, 25, 35]
 
 
+@pytest.mark.slow
 def test_manifest_lists_what_was_written_and_why_not(make_data, tmp_path):
     from cpreplicate import formats as F
 
@@ -90,6 +93,7 @@ def test_manifest_lists_what_was_written_and_why_not(make_data, tmp_path):
         "algorithms": "no leader runs (data/leader/<config>/)"}
 
 
+@pytest.mark.slow
 def test_sensitivity_heat_map_from_scores(synthetic_data, tmp_path):
     """Drawn from data/sensitivity/scores.json when present, byte-identical twice; absent: not in the manifest."""
     from conftest import REPO

@@ -189,6 +189,7 @@ def test_an_existing_regular_file_output_is_replaced(tmp_path):
 
 
 # --- 3. what the code reads on its own: regular files in real directories, bounded ------------
+@pytest.mark.slow
 def test_a_fifo_at_the_checkpoint_path_is_refused_at_once(tmp_path):
     os.mkfifo(tmp_path / ".run.ckpt")
     started = time.monotonic()
@@ -203,6 +204,7 @@ def _memory_bound() -> None:  # a child that reads without bound fails instead o
     resource.setrlimit(resource.RLIMIT_AS, (8 << 30, 8 << 30))
 
 
+@pytest.mark.slow
 def test_a_checkpoint_symlink_to_dev_zero_or_an_oversized_one_is_refused(tmp_path, monkeypatch):
     ckpt = R.checkpoint_path(tmp_path / "run")
     ckpt.symlink_to("/dev/zero")

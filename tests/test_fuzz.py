@@ -374,6 +374,7 @@ _BOUNDS = {"train": ["--gamma", "0.9", "--max-episodes", "2", "--out", "run"],
 _FIRST = {"train": ["--gamma", "0.9"], "evaluate": [], "baseline": [], "gradcheck": []}
 
 
+@pytest.mark.slow
 @given(data=st.data())
 def test_fuzz_command_lines(data, tmp_path_factory, policy_file):
     root = tmp_path_factory.mktemp("cli")

@@ -49,6 +49,7 @@ def stage(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_stage_outputs_validate_against_the_shared_formats(stage):
     runs = read_leader(stage.parent)  # every file, validated and checked across files
     assert sorted(runs) == sorted(["leaderboard", "zoo", "ppo", REFERENCE])
@@ -75,6 +76,7 @@ def test_stage_outputs_validate_against_the_shared_formats(stage):
     assert not list(stage.parent.glob(".*.tmp"))  # the staging directory was renamed into place
 
 
+@pytest.mark.slow
 def test_a_short_sb3_run_is_deterministic_for_a_fixed_seed(stage, tmp_path):
     """The same seeds again, in this process instead of two workers: identical curves,
     summaries and evaluations (only timing.json and wall.csv may differ)."""
@@ -90,6 +92,7 @@ def test_a_short_sb3_run_is_deterministic_for_a_fixed_seed(stage, tmp_path):
     assert other.steps != run_job(job).steps
 
 
+@pytest.mark.slow
 def test_evaluation_uses_reinforces_environment_seeds(stage):
     from cpreplicate.evaluate import ENV_SEED_DERIVATION
 
@@ -174,6 +177,7 @@ def test_bad_budget_in_params_yaml_is_one_line(tmp_path, monkeypatch):
         plan(Params(), configs=["ppo", "a2c"])
 
 
+@pytest.mark.slow
 def test_algorithms_figure_reads_the_stage_outputs(stage, make_data, tmp_path):
     from cpreplicate.figures import render_figures
 
@@ -185,6 +189,7 @@ def test_algorithms_figure_reads_the_stage_outputs(stage, make_data, tmp_path):
     assert (tmp_path / "figs" / "algorithms.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_leaderboard_setups_q_values_stay_within_their_bound():
     """With rewards of 1 and gamma 0.99 no policy is worth more than 1 / (1 - gamma) = 100
     from any state, so a Q-network estimating more has diverged. The leaderboard setup's
@@ -231,6 +236,7 @@ def _interrupt_after(n: int):
 RESUMED_SAME = (F.SUMMARY_NAME, F.CURVES_NAME, F.EVAL_NAME)  # timing.json and wall.csv are wall times
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", [1, 2])
 def test_interrupted_stage_keeps_finished_runs_and_resumes_to_the_same_files(workers, stage, tmp_path):
     from cpreplicate.files import work_dir
@@ -271,6 +277,7 @@ def test_kept_run_of_other_settings_is_rerun_and_a_damaged_one_is_refused(tmp_pa
         kept_result(work, jobs[0])
 
 
+@pytest.mark.slow
 def test_ctrl_c_ends_the_stage_in_one_line_and_the_same_command_resumes(tmp_path):
     """The real thing: SIGINT to the CLI while two spawned workers train."""
     import signal
@@ -316,6 +323,7 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
+@pytest.mark.slow
 def test_workers_die_with_a_killed_driver(tmp_path):
     """kill -9 of the stage's process must not leave its workers training on as orphans
     (they would burn both cores for up to a minute, under the wall times of a rerun)."""

@@ -63,6 +63,7 @@ def test_force_for_action() -> None:
     np.testing.assert_array_equal(physics.force_for_action(np.array([0, 1, 1])), [-10.0, 10.0, 10.0])
 
 
+@pytest.mark.slow
 @settings(max_examples=2000, deadline=None, database=None)
 @given(x=xs, x_dot=x_dots, theta=thetas, theta_dot=theta_dots, action=actions)
 def test_step_state_equals_gymnasium_property(env, x, x_dot, theta, theta_dot, action) -> None:

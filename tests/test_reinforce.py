@@ -220,6 +220,7 @@ def uninterrupted(tmp_path_factory) -> Path:
     return cwd / "ref"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig, uninterrupted):
     args = KILLED_ARGS

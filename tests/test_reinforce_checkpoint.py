@@ -274,6 +274,7 @@ def test_callers_flag_stops_a_run_and_stays_installed(tmp_path, reference, every
     assert _files(out) == reference
 
 
+@pytest.mark.slow
 def test_sigint_while_torch_imports_is_an_orderly_interrupt(tmp_path):
     """The CLI's order: flag first, then the heavy imports, then train(interrupt=flag)."""
     code = f"""

@@ -97,6 +97,7 @@ def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
     assert "## Errata" not in md
 
 
+@pytest.mark.slow
 def test_verdicts_follow_the_data(make_data, paper_dir, tmp_path):
     ten = tuple(range(10))
     base = make_data("base", seeds=ten)
@@ -151,6 +152,7 @@ def test_tally_counts_testable_claims_only(synthetic_data, paper_dir, tmp_path):
     assert int(kinds["external"][2]) == sum(c["kind"] == "external" for c in PUBLISHED["claims"])
 
 
+@pytest.mark.slow
 def test_no_verdict_changes_with_the_budget_placeholder(make_data, paper_dir, tmp_path, monkeypatch):
     """Unsolved runs are censored: doubling the number that would stand in for them (the
     budget) changes no verdict. (The data have unsolved seeds at gamma 0.5 and 0.1.)"""
@@ -230,6 +232,7 @@ def test_no_published_number_is_restated_in_code_or_templates():
                     assert not re.search(rf"(?<![\d.]){re.escape(s)}(?![\d])", t), (c["id"], s, p.name)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     (paper_dir / "errata.yaml").write_text("- {where: 'Sec. 4', printed: '50% & #1', corrected: 'x_1', why: '~ test {a}'}\n")
@@ -245,6 +248,7 @@ def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     assert used <= {"booktabs", "graphicx"}
 
 
+@pytest.mark.slow
 def test_hardware_claim_reads_the_reference_timing(synthetic_data, paper_dir, tmp_path):
     """The paper's time per episode against the reference loop's measured time per step over
     the gamma = 1 runs' episode-length mix."""
@@ -269,6 +273,7 @@ def test_hardware_claim_reads_the_reference_timing(synthetic_data, paper_dir, tm
         render_report(synthetic_data, paper_dir, None, reference_timing=timing)
 
 
+@pytest.mark.slow
 def test_rendering_twice_gives_identical_files(synthetic_data, paper_dir, tmp_path):
     first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
     second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
@@ -312,6 +317,7 @@ def code_repo(tmp_path) -> Path:
     return repo
 
 
+@pytest.mark.slow
 def test_report_names_the_code_commit_and_flags_a_dirty_tree(synthetic_data, paper_dir, tmp_path, code_repo,
                                                             monkeypatch):
     monkeypatch.chdir(code_repo)
@@ -344,6 +350,7 @@ def test_provenance_without_git_says_unknown(synthetic_data, paper_dir, tmp_path
     ("cpreplicate.report", ("cpreplicate.figures", "matplotlib")),
     ("cpreplicate.figures", ("cpreplicate.report", "jinja2")),
 ])
+@pytest.mark.slow
 def test_report_and_figures_do_not_import_each_other(module, forbidden):
     code = f"import sys, {module}; print([m for m in {list(forbidden)!r} if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
@@ -351,6 +358,7 @@ def test_report_and_figures_do_not_import_each_other(module, forbidden):
     assert out == "[]", out
 
 
+@pytest.mark.slow
 def test_report_reads_the_figures_manifest(synthetic_data, paper_dir, tmp_path):
     render_figures(synthetic_data, paper_dir / "figures")
     manifest = json.loads((paper_dir / "figures" / "manifest.json").read_text())
@@ -457,6 +465,7 @@ def test_sensitivity_section_from_scores(synthetic_data, paper_dir, tmp_path):
     assert "normalize_returns" in md  # the hinge on one choice is named
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_latex_compiles_with_the_sensitivity_section(synthetic_data, paper_dir, tmp_path):
     _write_synthetic_scores(synthetic_data)

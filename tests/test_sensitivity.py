@@ -62,6 +62,7 @@ def test_the_study_writes_its_files_and_leaves_no_work_behind(study):
     assert set(evals.cells) == {"default", "sgd", "float64"} and evals.mode == "sample"
 
 
+@pytest.mark.slow
 def test_an_interrupted_study_resumes_to_the_same_files(tmp_path, study, monkeypatch, every_episode):
     out = tmp_path / "sensitivity"
     calls = []
@@ -125,6 +126,7 @@ def test_a_sweep_of_an_unknown_cell_is_refused():
         SensitivityParams(sweep=["nope"])
 
 
+@pytest.mark.slow
 def test_identical_runs_train_once_and_are_copied(tmp_path, monkeypatch):
     """At gamma = 1 a scale-matched cell is its unscaled twin: it trains once."""
     twin = CellParams(describe="scaled", optimizer="sgd", lr="pilot", normalize_returns=False, scale_lr=True)

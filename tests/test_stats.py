@@ -11,6 +11,7 @@ from scipy import stats as st
 from cpreplicate import stats as S
 
 
+@pytest.mark.slow
 def test_median_ci_is_exact_and_covers():
     # n = 10: [x_(2), x_(9)], coverage 1 - 2 * P(B <= 1) for B ~ Bin(10, 1/2)
     lo, hi, cover = S.quantile_ci(np.arange(10.0) * 3, 0.5, 0.95)

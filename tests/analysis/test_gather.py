@@ -3,6 +3,8 @@ synthetic data trees: the Section 4.2 claims against the leader stage's runs."""
 
 from __future__ import annotations
 
+import pytest
+
 from conftest import REPO
 from cpreplicate import rundata
 from cpreplicate.analysis import claims
@@ -33,6 +35,7 @@ def _decide(run, cid: str) -> Verdict:
     return claims.decide(PUBLISHED.claim(cid), RunEvidence(run, PUBLISHED, 0.95))
 
 
+@pytest.mark.slow
 def test_section_42_claims_follow_the_leader_data(make_data):
     # the leader solves around 300 episodes before solve: 306 is a plausible single run;
     # 300 episodes is far above 5% of REINFORCE's 40-175
