@@ -13,7 +13,7 @@ import numbers
 import re
 from collections import Counter
 from pathlib import Path
-from typing import Annotated, Collection, Iterable, Literal
+from typing import Annotated, Any, Collection, Iterable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -500,7 +500,7 @@ def _scan_yaml(text: str) -> None:
     depth = nodes = 0
     for ev in _yaml().parse(text):
         if isinstance(ev, events.AliasEvent):
-            raise BadInput(f"line {ev.start_mark.line + 1}: an alias (*{ev.anchor}); params files may not use aliases")
+            raise BadInput(f"line {ev.start_mark.line + 1}: an alias (*{ev.anchor}); these files may not use aliases")
         if isinstance(ev, (events.MappingStartEvent, events.SequenceStartEvent)):
             depth += 1
             if depth > MAX_YAML_DEPTH:
@@ -510,7 +510,7 @@ def _scan_yaml(text: str) -> None:
         if isinstance(ev, (events.ScalarEvent, events.MappingStartEvent, events.SequenceStartEvent)):
             nodes += 1
             if nodes > MAX_YAML_NODES:
-                raise BadInput(f"more than {MAX_YAML_NODES} values; params files are small")
+                raise BadInput(f"more than {MAX_YAML_NODES} values; these files are small")
             if isinstance(ev, events.ScalarEvent) and len(ev.value) > MAX_SCALAR_CHARS:
                 raise BadInput(f"line {ev.start_mark.line + 1}: a value of {len(ev.value)} characters "
                                f"({_quote(ev.value[:40])}); at most {MAX_SCALAR_CHARS}")
@@ -544,26 +544,33 @@ def resolve_params_path(path: Path | str | None) -> Path | None:
     return path
 
 
-def load_params(path: Path | str | None = None) -> Params:
-    """Read and validate a params file (see `resolve_params_path`; None and no params.yaml
-    here means all defaults). Every problem is one BadInput line naming the file."""
+def read_yaml_file(path: Path, kind: str) -> Any:
+    """A project YAML file (params.yaml, paper/published.yaml) as DVC reads YAML (`_read_yaml`:
+    YAML 1.2, duplicate keys an error, bounded), at most MAX_PARAMS_BYTES of UTF-8. Every
+    problem is one BadInput line naming the file; `kind` names such files in it."""
     from ruamel.yaml import YAMLError
 
-    path = resolve_params_path(path)
-    if path is None:
-        return Params()
     try:
         if path.stat().st_size > MAX_PARAMS_BYTES:
-            raise BadInput(f"{path}: larger than {MAX_PARAMS_BYTES} bytes; params files are small")
-        raw = _read_yaml(path.read_text(encoding="utf-8")) or {}
+            raise BadInput(f"{path}: larger than {MAX_PARAMS_BYTES} bytes; {kind} are small")
+        return _read_yaml(path.read_text(encoding="utf-8"))
     except BadInput as exc:
         raise BadInput(f"{path}: {exc}" if not str(exc).startswith(f"{path}: ") else str(exc)) from exc
     except UnicodeDecodeError as exc:
-        raise BadInput(f"{path}: not UTF-8 text (byte {exc.start}); params files are UTF-8 YAML") from exc
+        raise BadInput(f"{path}: not UTF-8 text (byte {exc.start}); {kind} are UTF-8 YAML") from exc
     except OSError as exc:
         raise BadInput(f"{path}: cannot read ({exc.strerror})") from exc
     except (YAMLError, RecursionError, ValueError) as exc:  # ValueError: a scalar no constructor can build
         raise BadInput(f"{path}: not valid YAML ({_yaml_error(exc)})") from exc
+
+
+def load_params(path: Path | str | None = None) -> Params:
+    """Read and validate a params file (see `resolve_params_path`; None and no params.yaml
+    here means all defaults). Every problem is one BadInput line naming the file."""
+    path = resolve_params_path(path)
+    if path is None:
+        return Params()
+    raw = read_yaml_file(path, "params files") or {}
     if not isinstance(raw, dict):
         raise BadInput(f"{path}: expected a mapping of stage blocks, got {type(raw).__name__}")
     try:

@@ -8,10 +8,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import ValidationError
 
 from cpreplicate.analysis.claims import Published, error_line
+from cpreplicate.config import read_yaml_file
 from cpreplicate.errors import BadInput
 
 
@@ -22,10 +22,7 @@ def load_published(path: Path | str) -> Published:
     path = Path(path)
     if not path.is_file():
         raise BadInput(f"{path}: published numbers file not found")
-    try:
-        raw: Any = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
+    raw: Any = read_yaml_file(path, "published numbers files")  # as params.yaml: YAML 1.2, no duplicate keys
     if not isinstance(raw, dict):
         raise BadInput(f"{path}: expected a mapping with a 'claims' list")
     try:

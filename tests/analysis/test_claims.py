@@ -95,7 +95,7 @@ def test_a_bad_published_yaml_is_one_line_naming_the_value_and_what_is_allowed(c
 
 def test_ids_are_unique_and_a_file_that_is_no_mapping_is_named(tmp_path):
     raw = copy.deepcopy(RAW)
-    raw["claims"].append(raw["claims"][0])
+    raw["claims"].append(copy.deepcopy(raw["claims"][0]))  # a copy: an alias is refused before the ids are read
     path = tmp_path / "published.yaml"
     path.write_text(yaml.safe_dump(raw))
     with pytest.raises(BadInput, match="claim ids must be unique: baseline-mean"):
@@ -197,3 +197,13 @@ def test_the_analysis_package_has_no_import_circle_and_imports_no_stage():
 
     circles = [m for m in analysis if reaches(m, m, set())]
     assert not circles, f"import circles through {circles}"
+
+
+def test_published_yaml_is_read_as_params_yaml_is(tmp_path):
+    """One YAML reader for the project's files: YAML 1.2 as DVC reads it, a duplicate key or an
+    alias an error (PyYAML's 1.1 loader took the last of two keys silently)."""
+    text = (REPO / "paper" / "published.yaml").read_text()
+    path = tmp_path / "published.yaml"
+    path.write_text(text.replace("claims:", "title: x\ntitle: y\nclaims:", 1))
+    with pytest.raises(BadInput, match="duplicate|Duplicate"):
+        load_published(path)
