@@ -33,7 +33,7 @@ import numpy as np
 
 from cpreplicate import physics
 from cpreplicate.backprop import PARAM_SHAPES
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
 
 HIDDEN = PARAM_SHAPES["0.bias"][0]
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -458,7 +458,6 @@ class Optimizer:
 # config.STOP_RULES, then these.
 STOP_ALL, STOP_NONE, STOPPED_MAX, STOPPED_DIVERGED, ACTIVE = 4, 5, 6, 7, -1
 N_RULES = 4  # gym, ema, ema-2017, perfect-100 (config.STOP_RULES' order)
-PERFECT_RUN = 100  # perfect-100: this many 200-step episodes in a row
 
 
 @_jit

@@ -24,7 +24,7 @@ from typing import Annotated, Any, Literal, TypeVar
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
 from cpreplicate.config import CONTROLLER_NAMES, EVAL_MODES, STOP_RULES, TrainParams, check_gamma
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_json_atomic
@@ -544,7 +544,6 @@ MODELS: tuple[type[_Format], ...] = (TrainSummary, TrainSeed, Timing, EvalRun, M
 # The stop rules recomputed from a curve, independently of the training engine's RuleState
 # (cpreplicate.reinforce), with the same arithmetic: summary.json's numbers must be what
 # curves.csv gives, so an edited first_perfect or solve episode is an error, not a result.
-PERFECT_RUN = GYM_WINDOW  # perfect-100: as many 200-step episodes in a row as Gym's window (reinforce.PERFECT_RUN)
 
 
 def _first(mask: np.ndarray) -> int | None:

@@ -55,7 +55,7 @@ from torch import nn
 
 from cpreplicate import compiled, physics
 from cpreplicate.backprop import PARAM_SHAPES
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
 from cpreplicate import formats as F
 from cpreplicate.config import STOP_RULES, TrainParams, check_gamma, check_seeds
 from cpreplicate.errors import BadInput
@@ -368,7 +368,6 @@ def first_perfect(steps: list[int] | np.ndarray) -> int | None:
     return int(hits[0]) + 1 if hits.size else None
 
 
-PERFECT_RUN = 100  # perfect-100: this many 200-step episodes in a row
 
 
 @dataclass
