@@ -1,5 +1,9 @@
 # `dvc repro` regenerates every result from params.yaml and the code.
 # Each stage lists the code it runs (the CLI wrapper included) and the params it reads.
+# Every output is `cache: false`: git carries the results, so a fresh clone's `dvc status`
+# is clean and a variant (`dvc exp run -S ...`) reruns only the stages it touches. Wall
+# times (timing.json, wall.csv) are in .dvcignore: they differ between identical runs and
+# must not change a hash.
 stages:
   baseline:
     foreach: ${baseline.controllers}
@@ -24,7 +28,8 @@ stages:
         - data/baseline/${item}/metrics.json:
             cache: false
       outs:
-        - data/baseline/${item}/returns.csv
+        - data/baseline/${item}/returns.csv:
+            cache: false
 
   train:
     foreach: ${train.gammas}
@@ -58,7 +63,8 @@ stages:
         - train.backend
         - train.dtype
       outs:
-        - data/train/gamma-${item}
+        - data/train/gamma-${item}:
+            cache: false
 
   evaluate:
     foreach: ${train.gammas}
@@ -123,7 +129,8 @@ stages:
       - evaluate.trials
       - evaluate.seed
     outs:
-      - data/leader
+      - data/leader:
+          cache: false
 
   # One stage for the whole grid, not one per cell: its learners train in one batch across
   # cells and gammas (benchmarks/results.md: 100 learners in a batch run 2.2 times the
@@ -180,10 +187,12 @@ stages:
       - report.reference_timing
       - report.published
     outs:
-      - data/sensitivity/runs
+      - data/sensitivity/runs:
+          cache: false
       - data/sensitivity/pilot.json:
           cache: false
-      - data/sensitivity/evals.json
+      - data/sensitivity/evals.json:
+          cache: false
     metrics:
       - data/sensitivity/scores.json:
           cache: false

@@ -127,3 +127,63 @@ def test_closure_finds_function_level_imports():
     got = command_closure("evaluate")
     assert {"cpreplicate.evaluate", "cpreplicate.reinforce", "cpreplicate.config"} <= got
     assert "cpreplicate.figures" not in command_closure("baseline")
+
+
+def _outputs() -> list[tuple[str, dict]]:
+    """(path, options) of every stage's outs, metrics and plots, foreach items expanded."""
+    found = []
+    for name, stage in _stages().items():
+        for section in ("outs", "metrics", "plots"):
+            for entry in stage.get(section, []):
+                path, opts = (next(iter(entry.items())) if isinstance(entry, dict) else (entry, {}))
+                found.append((str(path), opts or {}))
+    return found
+
+
+def test_every_output_travels_with_the_clone():
+    """No output lives only in a local DVC cache: a fresh clone (there is no remote) has
+    every result, `dvc status` is clean there, and a variant reruns only what it touches."""
+    kept = [path for path, opts in _outputs() if opts.get("cache", True)]
+    assert not kept, f"outputs left to the DVC cache (add cache: false): {kept}"
+
+
+def _git_files(pattern: str) -> list[str]:
+    import subprocess
+
+    out = subprocess.run(["git", "ls-files", "--", pattern], cwd=ROOT, capture_output=True, text=True)
+    if out.returncode:
+        pytest.skip("not a git checkout")
+    return out.stdout.split()
+
+
+def test_wall_times_are_outside_every_hash():
+    """timing.json and wall.csv differ between byte-identical runs: DVC must not hash them,
+    or a rerun that reproduces every result would look changed downstream."""
+    import subprocess
+    import shutil
+
+    walls = [p for p in _git_files("data") if Path(p).name in ("timing.json", "wall.csv")]
+    assert len(walls) >= 8, walls  # one per train run at least: the committed pipeline's
+    dvc = shutil.which("dvc")
+    if dvc is None:
+        pytest.skip("dvc not installed")
+    out = subprocess.run([dvc, "check-ignore", "--stdin"], cwd=ROOT, input="\n".join(walls), capture_output=True, text=True)
+    assert sorted(out.stdout.split()) == sorted(walls)
+    results = [p for p in _git_files("data") if Path(p).name in ("curves.csv", "summary.json", "policy.pt")][:50]
+    out = subprocess.run([dvc, "check-ignore", "--stdin"], cwd=ROOT, input="\n".join(results), capture_output=True, text=True)
+    assert out.stdout.split() == []  # results are hashed
+
+
+@pytest.mark.slow
+def test_the_committed_pipeline_is_up_to_date():
+    """`dvc status` of the checkout: every committed output is what dvc.lock says, and no
+    stage is stale against the code and params (a fresh clone in CI is exactly that)."""
+    import json
+    import shutil
+    import subprocess
+
+    dvc = shutil.which("dvc")
+    if dvc is None or not _git_files("dvc.lock"):
+        pytest.skip("dvc not installed or not a git checkout")
+    out = subprocess.run([dvc, "status", "--json"], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout) == {}, out.stdout[:2000]
