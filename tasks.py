@@ -2,7 +2,7 @@
 """One-command entry points that set themselves up from a fresh clone.
 
     python3 tasks.py repro    # create .venv if needed, install, run the whole pipeline (dvc repro)
-    python3 tasks.py test     # create .venv if needed, install, run the test suite
+    python3 tasks.py test     # create .venv if needed, install, run the test suite (a worker per core)
     python3 tasks.py test --fast  # the fast tier (tests not marked slow; about a minute)
     python3 tasks.py bench    # the throughput benchmarks (not part of `test`)
     python3 tasks.py verify   # does this machine reproduce the committed arithmetic? (~30 s)
@@ -63,6 +63,8 @@ def main(argv: list[str]) -> int:
     if task == "test":
         if "--fast" in rest:  # the fast tier: the tests not marked slow (the full suite is what CI runs)
             rest = ["-m", "not slow", *[a for a in rest if a != "--fast"]]
+        if not any(a == "-n" or a.startswith(("-n", "--numprocesses")) for a in rest):
+            rest = ["-n", "auto", *rest]  # pytest-xdist, a worker per core: no test shares state with another
         return _run([str(BIN / "python"), "-m", "pytest", *rest], env=_env())
     if task == "verify":
         return _run([str(BIN / "cpreplicate"), "verify", *rest], env=_env())

@@ -351,7 +351,7 @@ def interruptible(command: str) -> Iterator["InterruptFlag"]:
             yield flag
         except StageInterrupted as exc:
             typer.echo(f"{command}: {exc}. Run the same command again to resume.", err=True)
-            raise typer.Exit(exc.exit_code)
+            raise typer.Exit(exc.exit_code) from None
 
 
 @app.command(cls=_Command)

@@ -47,13 +47,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import numba
 import numpy as np
 import torch
 from gymnasium.utils import seeding
 from torch import nn
 
-from cpreplicate import compiled, physics
+from cpreplicate import compiled
 from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
 from cpreplicate import formats as F

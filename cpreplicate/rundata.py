@@ -445,3 +445,35 @@ def eval_per_seed(evaluation: F.EvalRun | None, mode: str) -> dict[int, F.SeedEv
     if m is None:
         return {}
     return {int(k): v for k, v in sorted(m.per_seed.items(), key=lambda kv: int(kv[0]))}
+
+
+def solved_share(summary: F.TrainSummary | None, at: Sequence[int]) -> list[float]:
+    """Share of the run's seeds that met Gym's rule within each episode count of `at`
+    (episodes trained, as time_to_solve counts them): an empirical CDF that needs no value
+    for an unsolved seed, which never counts. Empty without a summary."""
+    times = time_to_solve(summary)
+    if not times:
+        return []
+    done = np.sort([t for t, solved in times.values() if solved])
+    return [float(np.searchsorted(done, a, side="right")) / len(times) for a in at]
+
+
+def median_to_solve(summary: F.TrainSummary | None) -> float:
+    """The median over seeds of Gym's episodes before solve, an unsolved or diverged seed
+    ranked last (+inf when the middle falls among them; NaN without seeds): the report's
+    "median, unsolved ranked last", not the median of the solved runs alone."""
+    vals = list(solve_episodes(summary).values())
+    return float(np.median(vals)) if vals else math.nan
+
+
+def run_metrics(summary: F.TrainSummary | None, evaluation: F.EvalRun | None) -> dict[str, float | None]:
+    """The few numbers of one gamma's run that `dvc metrics` shows (data/metrics/gamma-G.json):
+    the share of seeds that met Gym's rule, median_to_solve (None when it falls among the
+    unsolved), and the mean over seeds of the sampled policy's evaluation (None without one).
+    Per-seed data stay out: they are in summary.json and the evaluation file."""
+    vals = list(solve_episodes(summary).values())
+    med = median_to_solve(summary)
+    across = eval_across(evaluation, "sample")
+    return {"solved": round(sum(map(math.isfinite, vals)) / len(vals), 4) if vals else None,
+            "median_episodes": None if not math.isfinite(med) else med,
+            "eval_mean": None if across is None else round(across.mean, 2)}
