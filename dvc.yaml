@@ -221,12 +221,7 @@ stages:
     outs:
       - paper/figures:
           cache: false
-    plots:
       - data/plots:
-          x: episode
-          y: median_sma
-          x_label: episode
-          y_label: steps, median over seeds of the moving average
           cache: false
 
   report:
@@ -273,3 +268,28 @@ stages:
           cache: false
       - paper/report.tex:
           cache: false
+
+# `dvc plots show` (offline: .dvc/config points it at .dvc/plots/offline.html, which carries
+# Vega itself) overlays the gammas; paper/figures/ has the same curves as PNG and PDF.
+plots:
+  - learning-curves:
+      title: "REINFORCE: episode length, median over seeds of the moving average"
+      x: episode
+      x_label: episode
+      y_label: steps
+      y:
+        data/plots/gamma-1.0.csv: median_sma
+        data/plots/gamma-0.99.csv: median_sma
+        data/plots/gamma-0.95.csv: median_sma
+        data/plots/gamma-0.9.csv: median_sma
+        data/plots/gamma-0.75.csv: median_sma
+        data/plots/gamma-0.5.csv: median_sma
+        data/plots/gamma-0.25.csv: median_sma
+        data/plots/gamma-0.1.csv: median_sma
+  - solved-by-episode:
+      title: "Share of seeds that met Gym's rule, by episodes trained"
+      x: episode
+      x_label: episodes trained
+      y_label: share of seeds
+      y:
+        data/plots/solved.csv: [gamma-1.0, gamma-0.99, gamma-0.95, gamma-0.9, gamma-0.75, gamma-0.5, gamma-0.25, gamma-0.1]

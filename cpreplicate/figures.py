@@ -30,9 +30,11 @@ from cpreplicate.leaderdata import REFERENCE, LeaderRun, read_leader  # noqa: E4
 from cpreplicate.rundata import (  # noqa: E402
     REPRESENTATIVE_RULE,
     RunData,
+    budget,
     episodes_to_solve,
     representative_seed,
     solved_map,
+    solved_share,
 )
 from cpreplicate.stats import bootstrap_ci, trailing_means  # noqa: E402
 
@@ -158,14 +160,28 @@ def seed_bands(curves: dict, window: int) -> tuple[np.ndarray, np.ndarray, np.nd
     return np.arange(1, length + 1), q25, q50, q75
 
 
+SOLVED_PLOT, SOLVED_STEP, CURVE_STEP = "solved.csv", 50, 10
+
+
 def write_plot_data(run: RunData, gammas: list[float], window: int, plots_dir: Path) -> list[Path]:
     """data/plots/gamma-G.csv: the all-seeds learning curve as DVC plots reads it
-    (`dvc plots show`: x episode, y median_sma)."""
+    (`dvc plots show`: x episode, y median_sma), every CURVE_STEP-th episode and the last
+    (the whole curve would make an HTML page of megabytes); data/plots/solved.csv: per gamma, the share
+    of seeds that met Gym's rule within each multiple of SOLVED_STEP episodes trained
+    (rundata.solved_share). dvc.yaml's top-level plots overlay the gammas."""
     written = []
     for g in gammas:
         ep, q25, q50, q75 = seed_bands(run.curves(g), window)
-        rows = ((int(e), f"{a:.4f}", f"{b:.4f}", f"{c:.4f}") for e, a, b, c in zip(ep, q50, q25, q75))
+        keep = (ep % CURVE_STEP == 0) | (ep == ep[-1])  # a moving average of `window`: every 10th episode shows it all
+        rows = ((int(e), f"{a:.4f}", f"{b:.4f}", f"{c:.4f}") for e, a, b, c in zip(ep[keep], q50[keep], q25[keep], q75[keep]))
         written.append(write_csv_atomic(plots_dir / f"{gamma_dirname(g)}.csv", ["episode", "median_sma", "q25_sma", "q75_sma"], rows))
+    summaries = {g: run.summary(g) for g in gammas if run.summary(g) is not None}
+    if summaries:  # solved.csv: share of seeds that met Gym's rule by each episode, a column per gamma
+        top = int(max(budget(s) for s in summaries.values()))
+        at = list(range(0, top + 1, SOLVED_STEP)) + ([top] if top % SOLVED_STEP else [])
+        shares = {g: solved_share(s, at) for g, s in summaries.items()}
+        rows = ([a, *(f"{shares[g][i]:.4f}" for g in summaries)] for i, a in enumerate(at))
+        written.append(write_csv_atomic(plots_dir / SOLVED_PLOT, ["episode", *map(gamma_dirname, summaries)], rows))
     return written
 
 

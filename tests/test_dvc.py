@@ -187,3 +187,23 @@ def test_the_committed_pipeline_is_up_to_date():
         pytest.skip("dvc not installed or not a git checkout")
     out = subprocess.run([dvc, "status", "--json"], cwd=ROOT, capture_output=True, text=True, check=True)
     assert json.loads(out.stdout) == {}, out.stdout[:2000]
+
+
+def test_top_level_plots_overlay_every_gamma_and_open_offline():
+    """dvc.yaml's plots overlay the gammas params.yaml trains (a gamma added there must be
+    added here), and the HTML template .dvc/config names carries Vega itself: no script
+    from a CDN, so `dvc plots show` opens without a network."""
+    import configparser
+
+    doc = yaml.safe_load((ROOT / "dvc.yaml").read_text())
+    gammas = yaml.safe_load((ROOT / "params.yaml").read_text())["train"]["gammas"]
+    names = [f"gamma-{float(g)!r}" for g in gammas]
+    plots = {k: v for p in doc["plots"] for k, v in p.items()}
+    assert list(plots["learning-curves"]["y"]) == [f"data/plots/{n}.csv" for n in names]
+    assert plots["solved-by-episode"]["y"] == {"data/plots/solved.csv": names}
+    cfg = configparser.ConfigParser()
+    cfg.read(ROOT / ".dvc" / "config")
+    page = (ROOT / ".dvc" / cfg["plots"]["html_template"]).read_text()
+    assert "{plot_divs}" in page and "{scripts}" not in page  # DVC's CDN <script> tags go into {scripts}
+    assert not re.search(r"<script[^>]+src=", page)
+    assert page.count("<script>") == 3 and "vegaEmbed" in page
