@@ -294,9 +294,9 @@ def _algorithms_figure(run: RunData, leader: dict[str, LeaderRun], window: int, 
 
 
 # one colour per verdict, colour-blind safe (Okabe-Ito) and in the order of formats.SCORE_VERDICTS
-VERDICT_COLORS = {formats.Label.REPRODUCED: "#009E73", formats.Label.NOT_REPRODUCED: "#D55E00",
-                  formats.Label.INCONCLUSIVE: "#F0E442", formats.Label.CONSISTENT: "#56B4E9",
-                  formats.Label.INCONSISTENT: "#CC79A7", formats.Label.NOT_RUN: "#DDDDDD"}
+VERDICT_COLORS = {formats.Label.CONFIRMED: "#009E73", formats.Label.CONSISTENT: "#56B4E9",
+                  formats.Label.CONTRADICTED: "#D55E00", formats.Label.UNDETERMINED: "#F0E442",
+                  formats.Label.UNTESTABLE: "#CC79A7", formats.Label.NOT_TESTED: "#DDDDDD"}
 
 
 def _sensitivity_figure(scores: formats.SensitivityScores) -> plt.Figure:

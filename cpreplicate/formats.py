@@ -46,16 +46,21 @@ StopRule = Literal[STOP_RULES]
 class Label(StrEnum):
     """Every label a claim's check can give (cpreplicate.analysis), each spelled here once.
 
-    A test (a single-run or population claim) is reproduced, not reproduced or inconclusive;
-    an arithmetic or hardware claim consistent or inconsistent; an external one not tested.
-    NOT_RUN: the check's data are absent (the report shows such a claim as inconclusive; the
-    sensitivity study's scores.json says not run)."""
+    One vocabulary of five words for every claim (cpreplicate.analysis.verdict states what
+    each means and which checks can give which):
+    confirmed: a test rejects the claim's negation, or an equivalence holds within a stated margin;
+    consistent: the paper's outcome is typical among our runs, and the check could have called it atypical;
+    contradicted: the data reject the claim;
+    undetermined: with these seeds the check could not have contradicted it (or neither side is rejected);
+    untestable as stated: nothing here could test it (another algorithm's number, not re-run).
+    NOT_TESTED: the check's data are absent (a partial run), so no word applies.
+    NOT_RUN is not a verdict: the text a table shows for a value whose data are absent."""
 
-    REPRODUCED = "reproduced"
-    NOT_REPRODUCED = "not reproduced"
-    INCONCLUSIVE = "inconclusive"
+    CONFIRMED = "confirmed"
     CONSISTENT = "consistent"
-    INCONSISTENT = "inconsistent"
+    CONTRADICTED = "contradicted"
+    UNDETERMINED = "undetermined"
+    UNTESTABLE = "untestable as stated"
     NOT_TESTED = "not tested"
     NOT_RUN = "not run"
 
@@ -1090,9 +1095,9 @@ def read_wall(path: Path | str, episodes: dict[int, int]) -> dict[int, np.ndarra
 
 SENSITIVITY_DIR = "sensitivity"
 SCORES_NAME = "scores.json"
-SCORE_VERDICTS = tuple(label.value for label in Label if label is not Label.NOT_TESTED)
-"""A test's three verdicts, the hardware claim's consistent / inconsistent, and "not run" (the
-cell lacks the data, e.g. a gamma ordering in a cell trained at gamma = 1 only)."""
+SCORE_VERDICTS = tuple(label.value for label in Label if label is not Label.NOT_RUN)
+"""The five verdict words and "not tested" (the cell lacks the data, e.g. a gamma ordering in
+a cell trained at gamma = 1 only)."""
 ScoreVerdict = Literal[SCORE_VERDICTS]
 Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
 Choice = str | int | float | bool | None
@@ -1107,6 +1112,8 @@ class ScoreVerdictRow(_Format):
     """Its verdict under this cell and rule."""
     reproduced: str
     """The reproduced value, as text (analysis.verdict.Verdict.reproduced)."""
+    detect: str
+    """What its check could detect with this cell's seeds (analysis.verdict.Verdict.detect)."""
     evidence: str
     """Why, in a sentence or two."""
 
@@ -1179,7 +1186,7 @@ class ClaimHolds(_Format):
     claim: str
     """The claim's id."""
     rules: list[StopRule]
-    """The rules under which it holds (reproduced, or consistent) in every cell where it was run."""
+    """The rules under which it holds (confirmed, or consistent) in every cell where it was run."""
     cells_run: NonNegInt
     """Cells in which it was run under some rule."""
     everywhere: bool
@@ -1215,14 +1222,14 @@ class OrderingEntry(_Format):
 
 
 class ScoreOrdering(_Format):
-    """scores.json `ordering`: where gamma1-fastest is reproduced, not reproduced or inconclusive."""
+    """scores.json `ordering`: where gamma1-fastest is confirmed, contradicted or undetermined."""
 
-    reproduced: list[OrderingEntry]
-    """(cell, rule) pairs where it is reproduced."""
-    not_reproduced: list[OrderingEntry]
-    """Where it is not reproduced."""
-    inconclusive: list[OrderingEntry]
-    """Where it is inconclusive."""
+    confirmed: list[OrderingEntry]
+    """(cell, rule) pairs where it is confirmed."""
+    contradicted: list[OrderingEntry]
+    """Where it is contradicted."""
+    undetermined: list[OrderingEntry]
+    """Where it is undetermined."""
 
 
 class SensitivityScores(_Format):

@@ -35,11 +35,10 @@ from cpreplicate.analysis.seeds import fate_shares, seed_rows
 from cpreplicate.analysis.verdict import (
     CLAIM_KINDS,
     COLLAPSE_STEPS,
+    LABELS,
     NEVER_BALANCES_MAX_MEAN,
-    OTHER_OUTCOMES,
     RULES,
     TESTABLE,
-    VERDICTS,
 )
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import (
@@ -404,8 +403,9 @@ def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
 # =========================================================================================
 
 # Short verdict labels, so a cell x claim table fits the page; the report prints the key.
-VERDICT_ABBREV = {Label.REPRODUCED: "R", Label.NOT_REPRODUCED: "NR", Label.INCONCLUSIVE: "I", Label.CONSISTENT: "C",
-                  Label.INCONSISTENT: "IC", Label.NOT_RUN: "-"}
+VERDICT_ABBREV = {Label.CONFIRMED: "CF", Label.CONSISTENT: "CS", Label.CONTRADICTED: "X", Label.UNDETERMINED: "U",
+                  Label.UNTESTABLE: "UT", Label.NOT_TESTED: "-"}
+assert set(VERDICT_ABBREV) == set(LABELS)
 
 
 def _score(x: float | None, ci: Sequence[float] | None) -> str:
@@ -440,7 +440,7 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
               for (claim, cell, choice, dv, cv), rules in grouped.items()]
     od = scores["ordering"]
     ordering = "; ".join(f"{k.replace('_', ' ')} in " + (", ".join(f"{e['cell']}/{e['rule']}" for e in od[k]) or "none")
-                         for k in ("reproduced", "not_reproduced", "inconclusive"))
+                         for k in od)
     return {
         "ran": True, "missing": "", "path": str(path), "figure": figure,
         "confidence": pct(scores["confidence"]), "resamples": str(scores["resamples"]),
@@ -496,18 +496,20 @@ def build_context(
         v = claims.decide(c, evidence)
         printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
         row = {"id": c.id, "section": c.section, "what": c.what if c.what is not None else c.id,
-               "quote": " ".join(c.quote.split()), "kind": c.kind, "check": c.check,
+               "quote": " ".join(c.quote.split()), "kind": c.kind, "check": c.check or "",
                "parents": ", ".join(c.parents) or "none",
                "testable": c.kind in TESTABLE, "verdict": v.verdict.value,
-               "reproduced": v.reproduced, "difference": v.difference, "evidence": v.evidence,
+               "reproduced": v.reproduced, "difference": v.difference, "evidence": v.evidence, "detect": v.detect,
                "sensitivity": "; ".join(f"{t}: {r}" for t, r in v.sensitivity) or "n/a",
                "published": str(printed)}
         claim_rows.append(row)
         if c.value is not None:
             headline.append(row)
     tested = [c for c in claim_rows if c["testable"]]
-    counts = {k.value: sum(c["verdict"] == k for c in tested) for k in VERDICTS}
-    others = {k.value: sum(c["verdict"] == k for c in claim_rows if not c["testable"]) for k in OTHER_OUTCOMES}
+    # the tally: every claim, each word counted on its own (a "consistent" that could have been
+    # "contradicted" is not added to a "confirmed"), and "not tested" where data are absent
+    counts = {k.value: sum(c["verdict"] == k for c in claim_rows) for k in LABELS}
+    tests_counts = {k.value: sum(c["verdict"] == k for c in tested) for k in LABELS}
     kinds_count = {k: sum(c["kind"] == k for c in claim_rows) for k in CLAIM_KINDS}
 
     gammas = sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True)
@@ -542,7 +544,7 @@ def build_context(
         f"At {len(params.train.seeds)} seeds a Clopper-Pearson interval of a share is at most "
         f"{_max_cp_width(len(params.train.seeds), confidence):.2f} wide (at a share of one half), narrow enough for "
         f"the yes/no outcomes and the paired gamma comparisons that are not borderline; the claims that stay "
-        f"inconclusive say how many seeds would decide."
+        f"undetermined say how many seeds would decide."
     )
 
     return {
@@ -551,10 +553,10 @@ def build_context(
         "confidence": pct(confidence),
         "alpha": f"{1.0 - confidence:.3g}",
         "counts": counts,
-        "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items()),
+        "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items() if n or k != Label.NOT_TESTED),
         "n_claims": len(claim_rows),
         "n_tested": len(tested),
-        "others_text": ", ".join(f"{n} {k}" for k, n in others.items()),
+        "tests_text": ", ".join(f"{n} {k}" for k, n in tests_counts.items() if n),
         "kinds": [{"kind": k, "meaning": m, "claims": str(kinds_count[k]), "tested": "yes" if k in TESTABLE else "no"}
                   for k, m in CLAIM_KINDS.items()],
         "collapse": collapse,

@@ -17,8 +17,10 @@
 #               arithmetic   the paper's own numbers checked against each other
 #               external     another algorithm's number, not re-run
 #               hardware     a wall time, normalised by a straightforward loop timed on this machine
-#             Only single-run and population claims are tests; the tally counts only them.
-#   check     the rule that decides it (cpreplicate/analysis/verdict.py CHECK_KINDS); RULES states each
+#             Every claim ends as confirmed, consistent, contradicted, undetermined or untestable as
+#             stated (verdict.py says what each means); the tally counts each word.
+#   check     the rule that decides it (cpreplicate/analysis/verdict.py CHECK_KINDS); RULES states each.
+#             An external claim names none: it is untestable as stated
 #   parents   the claims it is a function of (arithmetic on them, or a claim split into parts)
 #   printed   the number as the paper prints it (shown in the headline table)
 #   value     the published number (claims with a value get a row in the headline table)
@@ -76,11 +78,13 @@ claims:
   - id: reinforce-eval-gamma1
     section: "4"
     printed: "200.0 ± 0.0"
-    what: "REINFORCE (gamma = 1), 100 evaluation trials all perfect"
+    what: "REINFORCE (gamma = 1), 100 evaluation trials all perfect after its 6,579 episodes"
     quote: "The REINFORCE algorithm achieved an average reward of 200.0 ± 0.0 after training for 6,579 episodes."
     kind: single-run
     check: outcome_share
-    outcome: perfect_eval     # the seed's evaluation: every trial at the 200-step cap
+    outcome: published_run    # one outcome per seed: it stops near the published episodes and every trial hits the cap
+    parents: [reinforce-train-episodes]
+    episodes_from: reinforce-train-episodes
     value: 200.0
     spread: 0.0
     unit: steps

@@ -1,5 +1,7 @@
-"""The pure checks of single-run and population claims, and of arithmetic and external ones:
-numbers in, a Verdict out (verdict.RULES states each rule). They read no files; gather.py and
+"""The pure checks of single-run, population and arithmetic claims: numbers in, a Verdict
+out (verdict.RULES states each rule). Each says what it could have detected with the data it
+was given (Verdict.detect): the smallest discrepancy, or the range of published values, it
+would have flagged, and how many seeds would decide. They read no files; gather.py and
 study.py hand them the numbers."""
 
 from __future__ import annotations
@@ -8,6 +10,7 @@ import math
 from typing import Collection, Mapping, Sequence
 
 import numpy as np
+from scipy import optimize
 from scipy import stats as scipy_stats
 
 from cpreplicate.analysis.prose import decide_text, fmt, fmt_ci, fmt_p, pct, unsolved
@@ -25,7 +28,6 @@ from cpreplicate.rundata import max_trailing_mean
 from cpreplicate.stats import (
     bootstrap_ci,
     bootstrap_diff_ci,
-    km_survival,
     median_ci,
     min_rank_n,
     proportion_ci,
@@ -38,26 +40,45 @@ _EPS = 1e-9
 # --- single-run checks ---------------------------------------------------------------------
 
 
+def _welch_p(m: float, sd: float, n: int, published: float, spread: float, n_published: int) -> float:
+    return float(scipy_stats.ttest_ind_from_stats(m, sd, n, published, spread, n_published, equal_var=False).pvalue)
+
+
 def check_trial_mean(published: float, values: Sequence[float], *, spread: float | None, n_published: int,
                      alpha: float = 0.05, unit: str = "", over: str = "trials") -> Verdict:
     """The published mean of `n_published` trials (± `spread`, its standard deviation) against
-    our trials: Welch's two-sample t-test from summary statistics. reproduced if p > alpha."""
+    our trials: Welch's two-sample t-test from summary statistics. contradicted if p <= alpha,
+    consistent otherwise; undetermined with fewer than 2 trials (no standard error)."""
     if len(values) == 0:
         return not_run(f"no reproduced values over {over}")
     arr = np.asarray(values, dtype=np.float64)
     m, sd, n = float(arr.mean()), float(arr.std(ddof=0)), arr.size
     u = f" {unit}" if unit else ""
-    if spread is None or n < 2:
-        p = float(scipy_stats.ttest_1samp(arr, published).pvalue) if n > 1 and sd > 0 else (1.0 if abs(m - published) < _EPS else 0.0)
+    if n < 2:
+        return Verdict(Label.UNDETERMINED, f"{fmt(m)}{u} (n = {n} {over})", f"{m - published:+.2f}{u}",
+                       f"One {over[:-1] if over.endswith('s') else over} gives no standard error, so no difference can be "
+                       "told from chance.", detect=f"nothing with {n} {over}: 2 or more would decide")
+    sd1 = float(arr.std(ddof=1))
+    if spread is None:
+        p = float(scipy_stats.ttest_1samp(arr, published).pvalue) if sd1 > 0 else (1.0 if abs(m - published) < _EPS else 0.0)
         how = "one-sample t-test (no published spread)"
-        se = sd / math.sqrt(max(n, 1))
+        se = sd1 / math.sqrt(n)
+
+        def crit(a: float) -> float:  # the difference at which p = a
+            return float(scipy_stats.t.isf(a / 2, n - 1)) * se
     else:
-        p = float(scipy_stats.ttest_ind_from_stats(m, float(arr.std(ddof=1)), n, published, float(spread), int(n_published),
-                                          equal_var=False).pvalue)
+        p = _welch_p(m, sd1, n, published, float(spread), int(n_published))
         how = f"Welch's t-test against the published {published:g} ± {spread:g} over {n_published} trials"
         se = math.sqrt(arr.var(ddof=1) / n + float(spread) ** 2 / n_published)
+
+        def crit(a: float) -> float:  # the difference at which Welch's p = a (scipy's own test, solved for it)
+            if se == 0:
+                return 0.0
+            return float(optimize.brentq(lambda d: _welch_p(published + d, sd1, n, published, float(spread),
+                                                            int(n_published)) - a, 0.0, 100 * se))
     lo, hi = bootstrap_ci(arr, "mean", 1.0 - alpha)
-    verdict = Label.REPRODUCED if p > alpha else Label.NOT_REPRODUCED
+    verdict = Label.CONSISTENT if p > alpha else Label.CONTRADICTED
+    d = crit(alpha)
     return Verdict(
         verdict,
         f"{fmt(m)} ± {fmt(sd)}{u} ({pct(1 - alpha)} CI of the mean {fmt_ci((lo, hi))}, n = {n} {over})",
@@ -65,129 +86,157 @@ def check_trial_mean(published: float, values: Sequence[float], *, spread: float
         f"{how}: p = {fmt_p(p)} ({'above' if p > alpha else 'at or below'} alpha {alpha:g}). The difference "
         f"{m - published:+.2f} is {abs(m - published) / se if se > 0 else 0:.2f} standard errors of the difference; "
         "both means carry sampling error, so agreement to the second decimal is luck, not precision.",
-        tuple((f"alpha {a:g}", Label.REPRODUCED if p > a else Label.NOT_REPRODUCED) for a in alphas(1 - alpha)),
+        tuple((f"alpha {a:g}", Label.CONSISTENT if p > a else Label.CONTRADICTED) for a in alphas(1 - alpha)),
+        detect=(f"a published mean more than {fmt(d)}{u} from ours (outside {fmt(m - d)} to {fmt(m + d)}{u}), "
+                f"with these {n} {over}"),
     )
 
 
-def check_below_threshold(threshold: float, values: Sequence[float], *, confidence: float = 0.95,
-                          over: str = "trials", unit: str = "") -> Verdict:
-    """The claim "the mean does not reach `threshold`": whole bootstrap CI below ->
-    reproduced; whole CI at or above -> not reproduced; straddling -> inconclusive, with
-    about how many values would decide (normal approximation at the observed mean and sd)."""
-    if len(values) == 0:
-        return not_run(f"no reproduced values over {over}")
-    arr = np.asarray(values, dtype=np.float64)
-    mean = float(arr.mean())
-    u = f" {unit}" if unit else ""
+def _outcome_word(k: int, n: int, conf: float) -> tuple[Label, tuple[float, float]]:
+    """A single-run yes/no outcome seen in k of n seeds: contradicted if rare (CP upper bound
+    below PLAUSIBLE_SHARE); consistent if not rare and 0 of n would have been (the check could
+    have said otherwise); else undetermined."""
+    lo, hi = proportion_ci(k, n, conf)
+    if hi < PLAUSIBLE_SHARE:
+        return Label.CONTRADICTED, (lo, hi)
+    if proportion_ci(0, n, conf)[1] >= PLAUSIBLE_SHARE:
+        return Label.UNDETERMINED, (lo, hi)  # not even 0 of n would have been called rare
+    if lo >= PLAUSIBLE_SHARE:
+        return Label.CONSISTENT, (lo, hi)
+    return Label.UNDETERMINED, (lo, hi)
 
-    def decide(conf: float) -> tuple[str, str, tuple[float, float]]:
-        lo, hi = bootstrap_ci(arr, "mean", conf)
-        if hi < threshold:
-            return Label.REPRODUCED, "lies entirely below", (lo, hi)
-        if lo >= threshold:
-            return Label.NOT_REPRODUCED, "lies entirely at or above", (lo, hi)
-        return Label.INCONCLUSIVE, "straddles", (lo, hi)
 
-    verdict, how, (lo, hi) = decide(confidence)
-    evidence = f"The {pct(confidence)} bootstrap CI {fmt_ci((lo, hi))} of the mean over {arr.size} {over} {how} the threshold {threshold:g}."
-    if verdict == Label.INCONCLUSIVE:
-        d, sd = abs(mean - threshold), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
-        z = scipy_stats.norm.isf((1 - confidence) / 2)
-        need = int(math.ceil((z * sd / d) ** 2)) if d > 0 and sd > 0 else None
-        evidence += f" {decide_text(need, over, arr.size).capitalize()}."
-    return Verdict(verdict, f"{fmt(mean)}{u} ({pct(confidence)} CI {fmt_ci((lo, hi))}, n = {arr.size} {over})",
-                   f"{mean - threshold:+.2f}{u}", evidence,
-                   tuple((f"alpha {a:g}", decide(1 - a)[0]) for a in alphas(confidence)))
+def share_floor_n(confidence: float) -> int:
+    """The fewest seeds for which 0 of n has a Clopper-Pearson upper bound below PLAUSIBLE_SHARE:
+    below it an outcome share cannot be called rare whatever the data."""
+    n = seeds_to_decide(lambda m: proportion_ci(0, m, confidence)[1] < PLAUSIBLE_SHARE, 1, DECIDE_LIMIT)
+    assert n is not None
+    return n
+
+
+def outcome_detect(n: int, confidence: float) -> str:
+    """What an outcome share over n seeds could detect: the largest count it calls rare."""
+    rare = [k for k in range(n + 1) if proportion_ci(k, n, confidence)[1] < PLAUSIBLE_SHARE]
+    if not rare:
+        return (f"nothing with {n} seeds: even 0 of {n} has a Clopper-Pearson upper bound of "
+                f"{proportion_ci(0, n, confidence)[1]:.3f}, not below {PLAUSIBLE_SHARE:g}; {share_floor_n(confidence)} "
+                f"seeds would let it call the paper's outcome rare")
+    return (f"the paper's outcome as rare (contradicted) if at most {max(rare)} of {n} seeds showed it "
+            f"(Clopper-Pearson upper bound below {PLAUSIBLE_SHARE:g})")
 
 
 def check_outcome_share(outcomes: Sequence[bool | None], *, outcome: str, confidence: float = 0.95,
                         sensitivity: Sequence[tuple[str, Sequence[bool | None]]] = ()) -> Verdict:
     """A yes/no single-run outcome. outcomes[i]: whether seed i shows the paper's outcome
     (None: cannot tell, not counted). The share k/n and its Clopper-Pearson interval against
-    PLAUSIBLE_SHARE. `sensitivity`: (threshold label, outcomes under that threshold)."""
+    PLAUSIBLE_SHARE (see _outcome_word). `sensitivity`: (label, outcomes under that reading)."""
     known = [o for o in outcomes if o is not None]
     if not known:
         return not_run("no seed's outcome can be told")
-
-    def decide(k: int, n: int, conf: float) -> tuple[str, tuple[float, float]]:
-        lo, hi = proportion_ci(k, n, conf)
-        if hi < PLAUSIBLE_SHARE:
-            return Label.NOT_REPRODUCED, (lo, hi)
-        if lo >= PLAUSIBLE_SHARE:
-            return Label.REPRODUCED, (lo, hi)
-        return Label.INCONCLUSIVE, (lo, hi)
-
     k, n = int(sum(known)), len(known)
-    verdict, (lo, hi) = decide(k, n, confidence)
+    verdict, (lo, hi) = _outcome_word(k, n, confidence)
     unknown = len(outcomes) - n
+    where = ("below" if verdict == Label.CONTRADICTED else "at or above" if lo >= PLAUSIBLE_SHARE else "across")
     evidence = (f"{k} of {n} seeds {outcome} ({k / n:.0%}); the paper's run is a plausible draw unless this "
                 f"outcome is rarer than {PLAUSIBLE_SHARE:.0%} of runs: the {pct(confidence)} Clopper-Pearson interval "
-                f"{fmt_ci((lo, hi), 3)} lies {'at or above' if verdict == Label.REPRODUCED else 'below' if verdict == Label.NOT_REPRODUCED else 'across'} "
-                f"{PLAUSIBLE_SHARE:g}.")
+                f"{fmt_ci((lo, hi), 3)} lies {where} {PLAUSIBLE_SHARE:g}.")
     if unknown:
         evidence += f" {unknown} seed{'s' if unknown > 1 else ''} not counted (the data cannot tell)."
-    if verdict == Label.INCONCLUSIVE:
+    detect = outcome_detect(n, confidence)
+    if verdict == Label.UNDETERMINED:
         rate = k / n
-        need = seeds_to_decide(lambda m: decide(int(round(rate * m)), m, confidence)[0] != Label.INCONCLUSIVE, n, DECIDE_LIMIT)
-        evidence += f" {decide_text(need, 'seeds', n).capitalize()}."
+        need = seeds_to_decide(lambda m: _outcome_word(int(round(rate * m)), m, confidence)[0] != Label.UNDETERMINED,
+                               n, DECIDE_LIMIT)
+        detect += f"; {decide_text(need, 'seeds', n)}"
     sens = []
     for label, outs in sensitivity:
         kn = [o for o in outs if o is not None]
         if kn:
-            v, _ = decide(int(sum(kn)), len(kn), confidence)
+            v, _ = _outcome_word(int(sum(kn)), len(kn), confidence)
             sens.append((label, f"{int(sum(kn))}/{len(kn)}: {v}"))
     return Verdict(verdict, f"{k} of {n} seeds {outcome} ({pct(confidence)} CI {fmt_ci((lo, hi), 3)})", "n/a",
-                   evidence, tuple(sens))
+                   evidence, tuple(sens), detect=detect)
+
+
+def _rank_p(x: float, values: np.ndarray, lower: np.ndarray | None = None) -> tuple[float, float]:
+    """stats.rank_pvalues of x among `values` (known exactly) and runs known only to exceed
+    `lower` (learned at some unknown episode after their censoring)."""
+    lo = values if lower is None else np.concatenate([values, lower])
+    hi = values if lower is None else np.concatenate([values, np.full(lower.size, np.inf)])
+    return rank_pvalues(x, lo, hi)
 
 
 def check_single_run_time(published: float, times: Sequence[float], solved: Sequence[bool], *,
                           confidence: float = 0.95, unit: str = "episodes") -> Verdict:
-    """The published time to solve of one run among ours: times[i] is run i's time if
-    solved[i], else the time it is censored at (not solved by then). Kaplan-Meier gives
-    P(T > published); the distribution-free rank p-value decides (see RULES)."""
+    """The published time to solve of one run among ours, conditionally: times[i] is run i's
+    time if solved[i], else where it was censored (not solved by then). A run that never met
+    the rule is a competing outcome (it never learned), not a slow solver; the paper's run
+    learned, so it is placed among our runs that learned: percentile with an exact interval
+    and a two-sided rank p-value, whose floor 2 / (m + 1) decides whether the check could have
+    said contradicted (see RULES)."""
     if len(times) == 0:
         return not_run("no training runs")
     t = np.asarray(times, dtype=np.float64)
     e = np.asarray(solved, dtype=bool)
-    n = t.size
-    upper = np.where(e, t, np.inf)
-    p, p_best = rank_pvalues(published, t, upper)
-    s, s_lo, s_hi = km_survival(t, e, published, confidence)
-    beyond = bool(np.all(upper < published) or np.all(t > published))
-    # censored runs known only to exceed values below `published` may all lie above it: then the
-    # published value would be beyond every run, which too few runs cannot reject, and the
-    # verdict hinges on values nobody saw (e.g. every run censored just short of it)
-    maybe_beyond = bool(np.all(upper > published) or np.all(t < published))
-    censored = t[~e]
+    n, alpha = t.size, 1.0 - confidence
+    x = np.sort(t[e])
+    m = x.size
+    cens = t[~e]
+    unknown = cens[cens < published]  # stopped before the published value: might yet have learned before it
+    never = int(cens.size - unknown.size)
+    l_lo, l_hi = proportion_ci(m, n, confidence)
+    learned = f"{m} of {n} runs learned (met Gym's rule; {pct(confidence)} CI {fmt_ci((l_lo, l_hi))})"
+    n_need = min_rank_n(alpha)
+    at_rate = int(math.ceil(n_need * n / m)) if m else None
+    decide = (f"{n_need} runs that learn would let it (about {at_rate} seeds at the observed share that learns)"
+              if at_rate else f"{n_need} runs that learn would let it")
+    if m == 0:
+        return Verdict(Label.UNDETERMINED, f"{learned}; the paper's run learned, so there is nothing to place it among",
+                       "n/a", f"No run met Gym's rule within its budget ({fmt(float(cens.min()), 0)} {unit} or more); "
+                       "a run that never learned is a competing outcome, not a slow solver.",
+                       tuple((f"alpha {a:g}", Label.UNDETERMINED) for a in alphas(confidence)),
+                       detect=f"nothing: no run learned; {decide}")
+    p, _ = _rank_p(published, x)  # unknown runs never learned
+    p_in, p_in_best = _rank_p(published, x, unknown) if unknown.size else (p, p)  # or all learned after censoring
+    p_hi, p_lo = max(p, p_in), min(p, p_in_best)
+    floor = min(1.0, 2.0 / (m + 1))
+    below = int(np.sum(x < published)) + 0.5 * int(np.sum(x == published))
+    q_lo, q_hi = proportion_ci(int(np.sum(x < published)), m, confidence)
+    one_sided = min(int(np.sum(x >= published)) + 1, int(np.sum(x <= published)) + 1) / (m + 1)
 
-    def decide(alpha: float) -> tuple[str, str]:
-        if p <= alpha:
-            return Label.NOT_REPRODUCED, f"rank p = {fmt_p(p)} <= {alpha:g}: the published value is an implausible single run here"
-        if p_best <= alpha:
-            return Label.INCONCLUSIVE, (f"censored runs (at {fmt(float(censored.min()), 0)}) hide its rank; a budget above "
-                                  f"{published:g} would decide")
-        if beyond:
-            return Label.INCONCLUSIVE, (f"it lies beyond every one of the {n} runs, but a rank p-value can reach {alpha:g} only "
-                                  f"with {min_rank_n(alpha)} or more runs; {min_rank_n(alpha)} seeds would decide")
-        if maybe_beyond:
-            return Label.INCONCLUSIVE, (f"censored runs hide its rank: it may lie beyond every one of the {n} runs, which a "
-                                  f"rank p-value cannot tell from a plausible run with fewer than {min_rank_n(alpha)} runs; "
-                                  f"a larger budget and {min_rank_n(alpha)} seeds would decide")
-        return Label.REPRODUCED, f"rank p = {fmt_p(p)} > {alpha:g}: a plausible single run"
+    def word(a: float) -> tuple[Label, str]:
+        if p_hi <= a:
+            return Label.CONTRADICTED, f"rank p = {fmt_p(p_hi)} <= {a:g}: an atypical run among those that learned"
+        if 2.0 / (m + 1) > a:
+            return Label.UNDETERMINED, (f"with {m} runs that learned the two-sided rank p-value cannot fall below "
+                                        f"{fmt_p(2.0 / (m + 1))}, above alpha {a:g}")
+        if p_lo <= a:
+            return Label.UNDETERMINED, (f"{unknown.size} runs stopped before {published:g} {unit} without learning; "
+                                        f"whether they would have learned before it decides (a budget above "
+                                        f"{published:g} would)")
+        return Label.CONSISTENT, f"rank p = {fmt_p(p_lo)} > {a:g}: a typical run among those that learned"
 
-    verdict, why = decide(1 - confidence)
-    solved_t = t[e]
-    med = median_ci(np.where(e, t, np.inf), confidence)
+    verdict, why = word(alpha)
+    j = int(math.floor(alpha * (m + 1) / 2 + _EPS)) - 1  # at most j runs beyond it on its side: p <= alpha
+    if j < 0:
+        detect = (f"nothing: with {m} runs that learned the two-sided rank p-value cannot fall below {fmt_p(floor)} "
+                  f"(above alpha {alpha:g}); {decide}")
+    else:
+        detect = (f"a published value below {fmt(float(x[j]), 0)} or above {fmt(float(x[m - 1 - j]), 0)} {unit} "
+                  f"(at most {j} of the {m} runs that learned beyond it)")
+    med = median_ci(x, confidence)
     return Verdict(
         verdict,
-        (f"P(T > {published:g}) = {s:.2f}, {pct(confidence)} CI [{s_lo:.2f}, {s_hi:.2f}] (Kaplan-Meier, n = {n} seeds, "
-         f"{int((~e).sum())} unsolved, censored); rank p = {fmt_p(p)}"),
+        (f"{learned}; among them {published:g} lies at percentile {100 * below / m:.0f} "
+         f"[{100 * q_lo:.0f}, {100 * q_hi:.0f}], rank p = {fmt_p(p)}"),
         "n/a",
-        (f"{int(e.sum())} of {n} seeds solved"
-         + (f" (from {fmt(float(solved_t.min()), 0)} to {fmt(float(solved_t.max()), 0)} {unit})" if solved_t.size else "")
-         + f"; median {unsolved(float(np.median(np.where(e, t, np.inf))), 1)} "
-         f"with exact {pct(confidence)} CI [{unsolved(med[0], 1)}, {unsolved(med[1], 1)}]. {why[:1].upper() + why[1:]}."),
-        tuple((f"alpha {a:g}", decide(a)[0]) for a in alphas(confidence)),
+        (f"{never} run{'s' if never != 1 else ''} never met Gym's rule within the budget: a competing outcome "
+         f"(it never learned), not a slow solver, so it is not ranked against {published:g}. The {m} that learned took "
+         f"from {fmt(float(x[0]), 0)} to {fmt(float(x[-1]), 0)} {unit}, median {fmt(float(np.median(x)), 1)} with "
+         f"exact {pct(confidence)} CI [{unsolved(med[0], 1)}, {unsolved(med[1], 1)}]; one-sided p on the side it lies "
+         f"{fmt_p(one_sided)}. {why[:1].upper() + why[1:]}."),
+        tuple((f"alpha {a:g}", word(a)[0]) for a in alphas(confidence)),
+        detect=detect,
     )
 
 
@@ -230,6 +279,55 @@ def _scale_n(n: int, p: float, alpha: float) -> int | None:
     return int(math.ceil(n * (scipy_stats.norm.isf(alpha) / z) ** 2))
 
 
+def _alpha_words(decide, confidence: float) -> tuple[tuple[str, str], ...]:
+    return tuple((f"alpha {a:g}", decide(a)) for a in alphas(confidence))
+
+
+def check_below_threshold(threshold: float, values: Sequence[float], *, confidence: float = 0.95,
+                          over: str = "trials", unit: str = "") -> Verdict:
+    """The claim "the mean does not reach `threshold`": whole bootstrap CI below ->
+    confirmed; whole CI at or above -> contradicted; straddling -> undetermined, with
+    about how many values would decide (normal approximation at the observed mean and sd)."""
+    if len(values) == 0:
+        return not_run(f"no reproduced values over {over}")
+    arr = np.asarray(values, dtype=np.float64)
+    mean = float(arr.mean())
+    u = f" {unit}" if unit else ""
+
+    def decide(conf: float) -> tuple[Label, str, tuple[float, float]]:
+        lo, hi = bootstrap_ci(arr, "mean", conf)
+        if hi < threshold:
+            return Label.CONFIRMED, "lies entirely below", (lo, hi)
+        if lo >= threshold:
+            return Label.CONTRADICTED, "lies entirely at or above", (lo, hi)
+        return Label.UNDETERMINED, "straddles", (lo, hi)
+
+    verdict, how, (lo, hi) = decide(confidence)
+    evidence = f"The {pct(confidence)} bootstrap CI {fmt_ci((lo, hi))} of the mean over {arr.size} {over} {how} the threshold {threshold:g}."
+    half = (hi - lo) / 2
+    detect = (f"a mean more than about {fmt(half)}{u} from {threshold:g} (the CI's half-width with {arr.size} {over}): "
+              f"below {fmt(threshold - half)} confirms, above {fmt(threshold + half)} contradicts")
+    if verdict == Label.UNDETERMINED:
+        d, sd = abs(mean - threshold), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+        z = scipy_stats.norm.isf((1 - confidence) / 2)
+        need = int(math.ceil((z * sd / d) ** 2)) if d > 0 and sd > 0 else None
+        detect += f"; {decide_text(need, over, arr.size)}"
+    return Verdict(verdict, f"{fmt(mean)}{u} ({pct(confidence)} CI {fmt_ci((lo, hi))}, n = {arr.size} {over})",
+                   f"{mean - threshold:+.2f}{u}", evidence, _alpha_words(lambda a: decide(1 - a)[0], confidence),
+                   detect=detect)
+
+
+def page_floor(n: int, k: int) -> float:
+    """Page's test's smallest one-sided p-value with n seeds x k gammas: every seed in the claimed order."""
+    return float(scipy_stats.page_trend_test(np.tile(np.arange(1.0, k + 1), (n, 1)), ranked=True).pvalue)
+
+
+def _mean_spearman(L: float, n: int, k: int) -> float:
+    """Page's L as the mean Spearman correlation between a seed's ranks and the claimed order
+    (L = sum over seeds of sum_j j r_j, so rho = 12 L / (n k (k^2 - 1)) - 3 (k + 1) / (k - 1))."""
+    return 12.0 * L / (n * k * (k * k - 1)) - 3.0 * (k + 1) / (k - 1)
+
+
 def check_trend(table: Sequence[Sequence[float]], gammas: Sequence[float], *, claimed: str,
                 confidence: float = 0.95, label: str = "statistic") -> Verdict:
     """Page's trend test on a seeds x gammas table (rows: seeds present at every gamma).
@@ -245,23 +343,33 @@ def check_trend(table: Sequence[Sequence[float]], gammas: Sequence[float], *, cl
     ranked = scipy_stats.rankdata(data, axis=1)  # +inf (unsolved) ties above every solved value
     fwd = scipy_stats.page_trend_test(ranked[:, order], ranked=True)
     rev = scipy_stats.page_trend_test(ranked[:, order[::-1]], ranked=True)
-    n = data.shape[0]
-
-    def decide(alpha: float) -> str:
-        if fwd.pvalue <= alpha:
-            return Label.REPRODUCED
-        if rev.pvalue <= alpha:
-            return Label.NOT_REPRODUCED
-        return Label.INCONCLUSIVE
-
+    n, k = data.shape
     alpha = 1 - confidence
+    floor = page_floor(n, k)
+
+    def decide(a: float) -> Label:
+        if fwd.pvalue <= a:
+            return Label.CONFIRMED
+        if rev.pvalue <= a:
+            return Label.CONTRADICTED
+        return Label.UNDETERMINED
+
     verdict = decide(alpha)
-    ev = (f"Page's L = {fwd.statistic:g} over {n} seeds x {data.shape[1]} gammas, one-sided p = {fmt_p(fwd.pvalue)} for "
-          f"the claimed order ({label} {claimed} in gamma), {fmt_p(rev.pvalue)} for the opposite.")
-    if verdict == Label.INCONCLUSIVE:
-        ev += f" {decide_text(_scale_n(n, min(fwd.pvalue, rev.pvalue), alpha), 'seeds', n).capitalize()}."
-    return Verdict(verdict, f"Page p = {fmt_p(fwd.pvalue)} (n = {n} seeds, {data.shape[1]} gammas)", "n/a", ev,
-                   tuple((f"alpha {a:g}", decide(a)) for a in alphas(confidence)))
+    rho = _mean_spearman(float(fwd.statistic), n, k)
+    ev = (f"Page's L = {fwd.statistic:g} over {n} seeds x {k} gammas (mean Spearman correlation with the claimed "
+          f"order {rho:+.2f}), one-sided p = {fmt_p(fwd.pvalue)} for the claimed order ({label} {claimed} in gamma), "
+          f"{fmt_p(rev.pvalue)} for the opposite.")
+    if floor > alpha:
+        detect = f"nothing: with {n} seeds x {k} gammas Page's p cannot fall below {fmt_p(floor)}"
+    else:
+        # the normal approximation of Page's L: the mean Spearman correlation has sd 1 / sqrt(n (k - 1))
+        r = float(scipy_stats.norm.isf(alpha)) / math.sqrt(n * (k - 1))
+        detect = (f"an order whose seeds' ranks correlate with it (mean Spearman) by more than about {r:.2f} either "
+                  f"way, with {n} seeds x {k} gammas")
+    if verdict == Label.UNDETERMINED:
+        detect += f"; {decide_text(_scale_n(n, min(fwd.pvalue, rev.pvalue), alpha), 'seeds', n)}"
+    return Verdict(verdict, f"Page p = {fmt_p(fwd.pvalue)} (n = {n} seeds, {k} gammas)", "n/a", ev,
+                   _alpha_words(decide, confidence), detect=detect)
 
 
 def win_probability(best: Sequence[float], others: Sequence[Sequence[float]]) -> float:
@@ -273,6 +381,15 @@ def win_probability(best: Sequence[float], others: Sequence[Sequence[float]]) ->
         arr = np.asarray(o, dtype=np.float64)[None, :]
         prob *= np.mean(arr > b[:, None], axis=1) + 0.5 * np.mean(arr == b[:, None], axis=1)
     return float(prob.mean())
+
+
+def sign_wins_needed(k: int, m: int, alpha: float) -> int | None:
+    """The fewest wins of k decisive seeds that an exact one-sided sign test calls significant
+    after Bonferroni over m comparisons (None: not even k of k)."""
+    for w in range(k + 1):
+        if scipy_stats.binom.sf(w - 1, k, 0.5) * m <= alpha:
+            return w
+    return None
 
 
 def check_fastest(per_gamma: Mapping[float, Mapping[int, float]], *, best_gamma: float, among: Sequence[float],
@@ -297,13 +414,13 @@ def check_fastest(per_gamma: Mapping[float, Mapping[int, float]], *, best_gamma:
         pl = scipy_stats.binomtest(wins, k, 0.5, alternative="less").pvalue if k else 1.0
         rows.append((g, wins, losses, len(common), float(pg), float(pl)))
 
-    def decide(alpha: float) -> tuple[str, str]:
+    def decide(alpha: float) -> tuple[Label, str]:
         beaten = [r for r in rows if r[5] * m <= alpha]
         if beaten:
-            return Label.NOT_REPRODUCED, "gamma " + ", ".join(repr(r[0]) for r in beaten) + f" faster than gamma {best_gamma!r}"
+            return Label.CONTRADICTED, "gamma " + ", ".join(repr(r[0]) for r in beaten) + f" faster than gamma {best_gamma!r}"
         if all(r[4] * m <= alpha for r in rows):
-            return Label.REPRODUCED, f"gamma {best_gamma!r} faster than each"
-        return Label.INCONCLUSIVE, "no ordering significant"
+            return Label.CONFIRMED, f"gamma {best_gamma!r} faster than each"
+        return Label.UNDETERMINED, "no ordering significant"
 
     alpha = 1 - confidence
     verdict, short = decide(alpha)
@@ -313,7 +430,16 @@ def check_fastest(per_gamma: Mapping[float, Mapping[int, float]], *, best_gamma:
     ev = (f"Paired sign tests on {label} (Bonferroni over {m} gammas, alpha {alpha:g}): {listing}. With one draw per "
           f"gamma, as the paper had, gamma {best_gamma!r} is fastest with probability {win:.2f} "
           f"(chance: {1 / (m + 1):.2f}).")
-    if verdict == Label.INCONCLUSIVE:
+    needs_w = [(g, sign_wins_needed(w + lo, m, alpha), w + lo) for g, w, lo, _, _, _ in rows]
+    if all(x is None for _, x, _ in needs_w):
+        detect = (f"nothing: with these seeds no comparison can reach alpha {alpha:g} after Bonferroni over {m} "
+                  f"(each needs at least {math.ceil(math.log2(m / alpha))} decisive seeds)")
+    else:
+        detect = ("a gamma faster or slower than gamma " + repr(best_gamma) + " in at least: "
+                  + "; ".join(f"{x} of the {kk} seeds where it differs from gamma {g!r}" if x is not None
+                              else f"(no count of {kk} seeds vs gamma {g!r})" for g, x, kk in needs_w)
+                  + f" (exact sign tests, Bonferroni over {m})")
+    if verdict == Label.UNDETERMINED:
         needs = []
         for g, w, lo, n, pg, pl in rows:
             if w + lo == 0:
@@ -329,16 +455,16 @@ def check_fastest(per_gamma: Mapping[float, Mapping[int, float]], *, best_gamma:
                 pls = scipy_stats.binomtest(ww, kk, 0.5, alternative="less").pvalue
                 return min(pgr, pls) * m <= alpha
             needs.append(seeds_to_decide(ok, n, DECIDE_LIMIT))
-        # decided once one other gamma is significantly faster (not reproduced), or once best_gamma
-        # is significantly faster than every other (reproduced)
+        # decided once one other gamma is significantly faster (contradicted), or once best_gamma
+        # is significantly faster than every other (confirmed)
         toward_not = [x for x, r in zip(needs, rows) if r[1] < r[2] and x is not None]
         toward_rep = [x for x, r in zip(needs, rows) if r[4] * m > alpha]
         rep = None if any(r[1] <= r[2] for r in rows) or any(x is None for x in toward_rep) else max(toward_rep, default=None)
         cands = [x for x in (min(toward_not, default=None), rep) if x is not None]
         need = min(cands) if cands else None
-        ev += f" {decide_text(need, 'seeds', rows[0][3]).capitalize()}."
+        detect += f"; {decide_text(need, 'seeds', rows[0][3])}"
     return Verdict(verdict, f"{short}; P(gamma {best_gamma!r} fastest with one draw each) = {win:.2f}", "n/a", ev,
-                   tuple((f"alpha {a:g}", decide(a)[0]) for a in alphas(confidence)))
+                   _alpha_words(lambda a: decide(a)[0], confidence), detect=detect)
 
 
 def check_low_fails(solved: Mapping[float, tuple[int, int]], *, low: Sequence[float], moderate: float,
@@ -360,12 +486,12 @@ def check_low_fails(solved: Mapping[float, tuple[int, int]], *, low: Sequence[fl
         pg = float(scipy_stats.fisher_exact(table, alternative="greater").pvalue)
         rows.append((g, k, n, pl, pg))
 
-    def decide(alpha: float) -> str:
+    def decide(alpha: float) -> Label:
         if any(r[4] * m <= alpha for r in rows):
-            return Label.NOT_REPRODUCED
+            return Label.CONTRADICTED
         if all(r[3] * m <= alpha for r in rows):
-            return Label.REPRODUCED
-        return Label.INCONCLUSIVE
+            return Label.CONFIRMED
+        return Label.UNDETERMINED
 
     alpha = 1 - confidence
     verdict = decide(alpha)
@@ -374,7 +500,19 @@ def check_low_fails(solved: Mapping[float, tuple[int, int]], *, low: Sequence[fl
                         for g, k, n, pl, _ in rows)
     ev = (f"Fisher's exact test (one-sided, Bonferroni over {m}) against gamma {moderate!r}: {km_}/{nm} solved "
           f"{fmt_ci(ci_m, 2)}. {listing}.")
-    if verdict == Label.INCONCLUSIVE:
+
+    def fisher(k: int, n: int, side: str) -> float:
+        return float(scipy_stats.fisher_exact([[k, n - k], [km_, nm - km_]], alternative=side).pvalue) * m
+
+    parts = []
+    for g, k, n, _, _ in rows:
+        fewer = [x for x in range(n + 1) if fisher(x, n, "less") <= alpha]
+        more = [x for x in range(n + 1) if fisher(x, n, "greater") <= alpha]
+        parts.append(f"gamma {g!r} " + (f"solving at most {max(fewer)} of {n}" if fewer else f"(no count of {n} is fewer)")
+                     + (f" or at least {min(more)}" if more else ""))
+    detect = (f"against gamma {moderate!r}'s {km_}/{nm}: " + "; ".join(parts)
+              + f" (Fisher, Bonferroni over {m}; fewer confirms, more contradicts)")
+    if verdict == Label.UNDETERMINED:
         def ok(N: int) -> bool:
             kk = int(round(km_ / nm * N))
             res = []
@@ -384,9 +522,9 @@ def check_low_fails(solved: Mapping[float, tuple[int, int]], *, low: Sequence[fl
                 res.append(min(scipy_stats.fisher_exact(t, alternative="less").pvalue,
                                scipy_stats.fisher_exact(t, alternative="greater").pvalue) * m <= alpha)
             return all(res)
-        ev += f" {decide_text(seeds_to_decide(ok, nm, 2000), 'seeds per gamma', nm).capitalize()}."
+        detect += f"; {decide_text(seeds_to_decide(ok, nm, 2000), 'seeds per gamma', nm)}"
     return Verdict(verdict, "; ".join(f"gamma {g!r}: {k}/{n}" for g, k, n, _, _ in rows) + f" vs gamma {moderate!r}: {km_}/{nm} solved",
-                   "n/a", ev, tuple((f"alpha {a:g}", decide(a)) for a in alphas(confidence)))
+                   "n/a", ev, _alpha_words(decide, confidence), detect=detect)
 
 
 def check_beats_reference(values: Sequence[float], reference: float, *, label: str, reference_label: str,
@@ -398,25 +536,32 @@ def check_beats_reference(values: Sequence[float], reference: float, *, label: s
     arr = np.asarray(values, dtype=np.float64)
     k, n = int(np.sum(arr > reference)), arr.size
 
-    def decide(kk: int, nn: int, conf: float) -> tuple[str, tuple[float, float]]:
+    def decide(kk: int, nn: int, conf: float) -> tuple[Label, tuple[float, float]]:
         lo, hi = proportion_ci(kk, nn, conf)
         if lo > BEATS_SHARE:
-            return Label.REPRODUCED, (lo, hi)
+            return Label.CONFIRMED, (lo, hi)
         if hi < BEATS_SHARE:
-            return Label.NOT_REPRODUCED, (lo, hi)
-        return Label.INCONCLUSIVE, (lo, hi)
+            return Label.CONTRADICTED, (lo, hi)
+        return Label.UNDETERMINED, (lo, hi)
 
     verdict, (lo, hi) = decide(k, n, confidence)
     mlo, mhi = bootstrap_ci(arr, "mean", confidence)
     ev = (f"{k} of {n} {over} of {label} beat {reference_label}'s mean {fmt(reference)}: share {k / n:.0%}, "
           f"{pct(confidence)} Clopper-Pearson {fmt_ci((lo, hi), 3)} against {BEATS_SHARE:g}. Mean over {over} "
           f"{fmt(float(arr.mean()))} {fmt_ci((mlo, mhi))}, median {fmt(float(np.median(arr)))}.")
-    if verdict == Label.INCONCLUSIVE:
+    yes = [x for x in range(n + 1) if decide(x, n, confidence)[0] == Label.CONFIRMED]
+    no = [x for x in range(n + 1) if decide(x, n, confidence)[0] == Label.CONTRADICTED]
+    if not yes and not no:
+        detect = f"nothing with {n} {over}: no count of {n} has a Clopper-Pearson interval clear of {BEATS_SHARE:g}"
+    else:
+        detect = (f"with {n} {over}: " + (f"at least {min(yes)} above the reference confirms" if yes else "no count confirms")
+                  + (f", at most {max(no)} contradicts" if no else ", no count contradicts"))
+    if verdict == Label.UNDETERMINED:
         rate = k / n
-        need = seeds_to_decide(lambda N: decide(int(round(rate * N)), N, confidence)[0] != Label.INCONCLUSIVE, n, DECIDE_LIMIT)
-        ev += f" {decide_text(need, over, n).capitalize()}."
+        need = seeds_to_decide(lambda N: decide(int(round(rate * N)), N, confidence)[0] != Label.UNDETERMINED, n, DECIDE_LIMIT)
+        detect += f"; {decide_text(need, over, n)}"
     return Verdict(verdict, f"{k} of {n} {over} above {fmt(reference)}", f"{float(arr.mean()) - reference:+.2f} (means)", ev,
-                   tuple((f"alpha {a:g}", decide(k, n, 1 - a)[0]) for a in alphas(confidence)))
+                   _alpha_words(lambda a: decide(k, n, 1 - a)[0], confidence), detect=detect)
 
 
 def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better_label: str, worse_label: str,
@@ -428,20 +573,23 @@ def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better
     b, w = np.asarray(better, dtype=np.float64), np.asarray(worse, dtype=np.float64)
     diff = float(b.mean() - w.mean())
 
-    def decide(conf: float) -> tuple[str, tuple[float, float]]:
+    def decide(conf: float) -> tuple[Label, tuple[float, float]]:
         lo, hi = bootstrap_diff_ci(b, w, conf)
         if lo > 0:
-            return Label.REPRODUCED, (lo, hi)
+            return Label.CONFIRMED, (lo, hi)
         if hi <= 0:
-            return Label.NOT_REPRODUCED, (lo, hi)
-        return Label.INCONCLUSIVE, (lo, hi)
+            return Label.CONTRADICTED, (lo, hi)
+        return Label.UNDETERMINED, (lo, hi)
 
     verdict, (lo, hi) = decide(confidence)
     ev = (f"Difference of means {better_label} - {worse_label}: {diff:+.2f}, {pct(confidence)} bootstrap CI "
           f"{fmt_ci((lo, hi))} (n = {b.size} {better_over} and {w.size} {worse_over}).")
-    if verdict == Label.INCONCLUSIVE and abs(diff) > 0:
-        need = int(math.ceil(max(b.size, w.size) * ((hi - lo) / 2 / abs(diff)) ** 2))
-        ev += f" About {need} {worse_over} each would decide at the observed difference."
+    half = (hi - lo) / 2
+    over = better_over if better_over == worse_over else f"{better_over} and {worse_over}"
+    detect = f"a difference of means beyond about ±{fmt(half)} (the CI's half-width with these {b.size} + {w.size} {over})"
+    if verdict == Label.UNDETERMINED and abs(diff) > 0:
+        need = int(math.ceil(max(b.size, w.size) * (half / abs(diff)) ** 2))
+        detect += f"; about {need} {worse_over} each would decide at the observed difference"
     refs = []
     for label, values, over in references:
         if values is None or len(values) == 0:
@@ -452,28 +600,24 @@ def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better
     if refs:
         ev += " For reference: " + "; ".join(refs) + "."
     return Verdict(verdict, f"{fmt(float(b.mean()))} vs {fmt(float(w.mean()))}", f"{diff:+.2f}", ev,
-                   tuple((f"alpha {a:g}", decide(1 - a)[0]) for a in alphas(confidence)))
+                   _alpha_words(lambda a: decide(1 - a)[0], confidence), detect=detect)
 
 
-# --- arithmetic, external (not tests; hardware: comparisons.py) -------------------------
+# --- arithmetic (hardware: comparisons.py; external claims have no check) ---------------
 
 
 def check_arithmetic(printed: float, computed: float, *, relation: str, digits: int, what: str) -> Verdict:
     """The paper's own numbers: `computed` rounds to `printed` at `digits` decimals
-    (relation "approx"), or is below it ("lt")."""
+    (relation "approx": an equivalence within the printed precision), or is below it ("lt")."""
     if relation == "approx":
         ok = round(computed, digits) == round(printed, digits)
         text = f"{what} = {computed:.4g}, which {'rounds' if ok else 'does not round'} to the printed {printed:g}"
+        detect = f"a computed value that does not round to {printed:g} at {digits} decimals"
     elif relation == "lt":
         ok = computed < printed
         text = f"{what} = {computed:.4g}, {'below' if ok else 'not below'} the printed bound {printed:g}"
+        detect = f"a computed value at or above {printed:g}"
     else:
         raise ValueError(f"unknown arithmetic relation {relation!r}")
-    return Verdict(Label.CONSISTENT if ok else Label.INCONSISTENT, f"{computed:.4g} (the paper's own numbers)", "n/a", text + ".")
-
-
-def check_external(published: float, unit: str = "") -> Verdict:
-    """A number about another algorithm (the Gym leaderboard entry); not re-run."""
-    return Verdict(Label.NOT_TESTED, "not re-run", "n/a",
-                   f"An external leaderboard number ({published:g}{' ' + unit if unit else ''}); this project does not "
-                   "re-run that algorithm and uses the number only as a reference of the arithmetic claims.")
+    return Verdict(Label.CONFIRMED if ok else Label.CONTRADICTED, f"{computed:.4g} (the paper's own numbers)", "n/a",
+                   text + ".", detect=detect)

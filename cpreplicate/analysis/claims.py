@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from cpreplicate.analysis.verdict import CHECK_KINDS, CheckName, ClaimKind, Verdict
+from cpreplicate.analysis.verdict import CHECK_KINDS, UNCHECKED_KINDS, CheckName, ClaimKind, Verdict, untestable
 from cpreplicate.config import CONTROLLER_NAMES
 from cpreplicate.errors import BadInput
 from cpreplicate.formats import EvalMode
@@ -32,8 +32,11 @@ Measure = Literal["episodes", "trained_episodes", "seconds"]
 measure, the leaderboard entry's), episodes trained (those plus the 100 of the solving
 window), or training wall seconds (the leader stage's timing.json; per run, each alone in a
 process)."""
-Outcome = Literal["perfect_eval", "never_perfect", "never_balances"]
-"""The yes/no single-run outcomes of outcome_share claims."""
+Outcome = Literal["perfect_eval", "published_run", "never_perfect", "never_balances"]
+"""The yes/no single-run outcomes of outcome_share claims. published_run: the paper's gamma = 1
+run as one outcome per seed, its episodes and its evaluation judged jointly (it stops within a
+factor verdict.EPISODE_BAND of `episodes_from`'s published episodes and then evaluates
+perfectly)."""
 Metric = Literal["episodes_to_solve", "eval_mean"]
 Direction = Literal["increasing", "decreasing"]
 Relation = Literal["approx", "lt"]
@@ -94,7 +97,6 @@ REQUIRED: dict[CheckName, tuple[str, ...]] = {
     "beats_reference": ("better", "worse"), "outperforms": ("better", "worse"),
     "ratio": ("numerator", "denominator", "bound", "value"),
     "hardware": ("value", "episodes_from", "subject"), "arithmetic": ("value", "of", "relation"),
-    "external": ("value",),
 }
 assert tuple(REQUIRED) == get_args(CheckName)
 
@@ -107,7 +109,7 @@ class ClaimSpec(BaseModel):
     section: str
     quote: str
     kind: ClaimKind
-    check: CheckName
+    check: CheckName | None = None  # None only for an external claim (verdict.UNCHECKED_KINDS)
     what: str | None = None
     printed: str | None = None
     parents: list[str] = Field(default_factory=list)
@@ -141,6 +143,12 @@ class ClaimSpec(BaseModel):
 
     @model_validator(mode="after")
     def _check_fits(self) -> ClaimSpec:
+        if self.check is None:
+            if self.kind not in UNCHECKED_KINDS:
+                raise ValueError(f"a {self.kind} claim needs a 'check'")
+            return self
+        if self.kind in UNCHECKED_KINDS:
+            raise ValueError(f"a {self.kind} claim names no check: nothing here can test it")
         if self.kind not in CHECK_KINDS[self.check]:
             raise ValueError(f"check {self.check!r} cannot decide a {self.kind} claim; it decides "
                              f"{', '.join(CHECK_KINDS[self.check])} claims")
@@ -149,6 +157,8 @@ class ClaimSpec(BaseModel):
             raise ValueError(f"check {self.check!r} needs {', '.join(repr(k) for k in missing)}")
         if self.outcome == "never_perfect" and self.value is None:
             raise ValueError("outcome 'never_perfect' needs 'value' (its horizon in episodes)")
+        if self.outcome == "published_run" and self.episodes_from is None:
+            raise ValueError("outcome 'published_run' needs 'episodes_from' (the claim of its published episodes)")
         return self
 
 
@@ -269,7 +279,11 @@ class Evidence:
 def decide(claim: ClaimSpec, evidence: Evidence) -> Verdict:
     """A claim's verdict: the method of `evidence` that its check names gathers the numbers
     and applies the pure check. The report and the sensitivity study both decide through
-    here."""
+    here. An external claim (no check) is untestable as stated."""
+    if claim.check is None:
+        return untestable(f"Another algorithm's number ({claim.value:g}{' ' + claim.unit if claim.unit else ''}), not "
+                          "re-run here: a reference only." if claim.value is not None else
+                          "Another algorithm's claim, not re-run here: a reference only.")
     if claim.check not in evidence.checks():
         raise BadInput(f"published.yaml: claim {claim.id}: check {claim.check!r} cannot be decided from "
                        f"{evidence.source}; it decides {', '.join(evidence.checks())}")

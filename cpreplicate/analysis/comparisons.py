@@ -1,6 +1,9 @@
 """The checks that compare times and counts: the paper's wall times against loops timed on
 this machine (hardware claims), and Section 4.2's two methods against each other from
-independent runs with censored ones (Censored, check_ratio). Pure: numbers in, a Verdict out."""
+independent runs with censored ones (Censored, check_ratio). Pure: numbers in, a Verdict out.
+A hardware claim is consistent (a straightforward loop on a machine within HARDWARE_FACTOR of
+this one takes that long) or contradicted; it states the range of published minutes it would
+have flagged."""
 
 from __future__ import annotations
 
@@ -23,8 +26,7 @@ def check_hardware(published_minutes: float, published_episodes: float, steps_pe
     """The paper's time per episode against the reference loop on this machine over our
     episode-length mix (the median over seeds of each run's mean steps per episode)."""
     if reference_seconds_per_step is None:
-        return Verdict(Label.INCONCLUSIVE, Label.NOT_RUN.value, "n/a", f"No reference-loop timing: {where} missing "
-                       "(python benchmarks/reference_timing.py writes it).", ran=False)
+        return not_run(f"No reference-loop timing: {where} missing (python benchmarks/reference_timing.py writes it).")
     if len(steps_per_episode) == 0:
         return not_run("no gamma = 1 learning curves for the episode-length mix")
     mix = float(np.median(steps_per_episode))
@@ -37,11 +39,13 @@ def check_hardware(published_minutes: float, published_episodes: float, steps_pe
           f"{reference_seconds_per_step * 1e3:.3f} ms per step x "
           f"{mix:.1f} steps per episode (median over our gamma = 1 runs) = {ours * 1000:.1f} ms per episode. So the "
           f"paper's time is that loop on a machine k = {k:.2f} times slower than this one; "
-          f"{'consistent' if ok else 'inconsistent'} with a straightforward loop (k in {HARDWARE_FACTOR[0]:g} to "
+          f"{'consistent' if ok else 'not consistent'} with a straightforward loop (k in {HARDWARE_FACTOR[0]:g} to "
           f"{HARDWARE_FACTOR[1]:g}).")
     if engine_seconds_per_episode is not None:
         ev += f" This project's batched engine took {engine_seconds_per_episode * 1000:.2f} ms per learner-episode."
-    return Verdict(Label.CONSISTENT if ok else Label.INCONSISTENT, f"k = {k:.2f} (reference loop, this machine)", "n/a", ev)
+    lo_min, hi_min = (f * ours * published_episodes / 60.0 for f in HARDWARE_FACTOR)
+    return Verdict(Label.CONSISTENT if ok else Label.CONTRADICTED, f"k = {k:.2f} (reference loop, this machine)", "n/a", ev,
+                   detect=f"a published time outside {lo_min:.2f} to {hi_min:.2f} minutes for {published_episodes:g} episodes")
 
 
 
@@ -96,10 +100,10 @@ def check_ratio(num: Censored, den: Censored, *, bound: float, published: float 
     def decide(n_: Censored, d_: Censored, conf: float) -> tuple[str, dict[str, float]]:
         r = ratio_ci(n_.lower, n_.upper, d_.lower, d_.upper, conf)
         if r["hi"] < bound:
-            return Label.REPRODUCED, r
+            return Label.CONFIRMED, r
         if r["lo"] >= bound:
-            return Label.NOT_REPRODUCED, r
-        return Label.INCONCLUSIVE, r
+            return Label.CONTRADICTED, r
+        return Label.UNDETERMINED, r
 
     verdict, r = decide(num, den, confidence)
     est = (fmt(r["est_lo"], 3) if r["est_lo"] == r["est_hi"]
@@ -108,7 +112,8 @@ def check_ratio(num: Censored, den: Censored, *, bound: float, published: float 
              and r["lo"] == 0.0 else f"exact coverage {r['coverage']:.3f}")
     ci = fmt_ci((r["lo"], r["hi"]), 3)
     inside = published is not None and r["lo"] <= published <= r["hi"]
-    how = {Label.REPRODUCED: "lies entirely below", Label.NOT_REPRODUCED: "lies entirely at or above", Label.INCONCLUSIVE: "straddles"}[verdict]
+    how = {Label.CONFIRMED: "lies entirely below", Label.CONTRADICTED: "lies entirely at or above",
+           Label.UNDETERMINED: "straddles"}[verdict]
     ev = (f"{num.solved_text()} ({num.median_text(confidence)}); {den.solved_text()} ({den.median_text(confidence)}). "
           f"{what[:1].upper() + what[1:]}: median of the {num.n * den.n} pairwise ratios {est}; Moses' "
           f"{pct(confidence)} interval {ci} ({where}) {how} {bound:g}.")
@@ -116,7 +121,7 @@ def check_ratio(num: Censored, den: Censored, *, bound: float, published: float 
         ev += (f" The paper's printed {published:g} (one run per side) lies {'inside' if inside else 'outside'} "
                "the interval.")
     censored = num.solved < num.n or den.solved < den.n
-    if verdict == Label.INCONCLUSIVE and censored:
+    if verdict == Label.UNDETERMINED and censored:
         ev += (" Censored runs leave the interval open at the least favourable end; a larger budget "
                f"({num.budget or 'numerator'}, {den.budget or 'denominator'}) would narrow it.")
     sens = [(f"alpha {a:g}", decide(num, den, 1 - a)[0]) for a in alphas(confidence)]
@@ -127,9 +132,20 @@ def check_ratio(num: Censored, den: Censored, *, bound: float, published: float 
             changed = "; ".join(x.solved_text() for x, main in ((n_, num), (d_, den)) if x != main)
             ev += f" With {label}: {changed}; interval {fmt_ci((r2['lo'], r2['hi']), 3)}, {v2}."
         else:
-            sens.append((label, Label.NOT_RUN))
+            sens.append((label, Label.NOT_TESTED))
+    if r["lo"] == 0.0 and r["hi"] == math.inf:
+        detect = (f"nothing: with {num.n} x {den.n} runs{' (censored ones at their least favourable completion)' if censored else ''} "
+                  f"the interval is unbounded at this confidence; more runs, or a budget that lets them solve, would decide")
+    elif 0.0 < r["lo"] and r["hi"] < math.inf:
+        detect = (f"a ratio more than a factor {r['hi'] / r['lo']:.2f} (the interval's spread) from {bound:g}, "
+                  f"with {num.n} x {den.n} runs")
+    else:
+        # open above: "below the bound" can never be confirmed, only contradicted (and vice versa)
+        side, word = ("above", "contradicted") if r["hi"] == math.inf else ("below", "confirmed")
+        detect = (f"with {num.n} x {den.n} runs the interval is unbounded {side} ({ci}), so the claim could only be "
+                  f"{word}: by an interval clear of {bound:g} on its finite side")
     return Verdict(verdict, f"median pairwise ratio {est}; {pct(confidence)} CI {ci} ({num.n} x {den.n} runs)", "n/a", ev,
-                   tuple(sens))
+                   tuple(sens), detect=detect)
 
 
 def check_leader_hardware(published_minutes: float, published_episodes: float, seconds_per_step: float | None,
@@ -155,10 +171,15 @@ def check_leader_hardware(published_minutes: float, published_episodes: float, s
         k = paper / (seconds_per_step * steps)
         ok = HARDWARE_FACTOR[0] <= k <= HARDWARE_FACTOR[1]
         ev += (f" With our solved runs' median {steps:,.0f} steps to Gym's rule ({len(solved_steps)} of {n_runs} runs): "
-               f"k = {k:.2f}, {'consistent' if ok else 'inconsistent'} with a straightforward implementation "
+               f"k = {k:.2f}, {'consistent' if ok else 'not consistent'} with a straightforward implementation "
                f"(k in {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}).")
-        return Verdict(Label.CONSISTENT if ok else Label.INCONSISTENT, f"k = {k:.2f} ({label}, this machine)", "n/a", ev)
+        lo_min, hi_min = (f * seconds_per_step * steps / 60.0 for f in HARDWARE_FACTOR)
+        return Verdict(Label.CONSISTENT if ok else Label.CONTRADICTED, f"k = {k:.2f} ({label}, this machine)", "n/a", ev,
+                       detect=f"a published time outside {lo_min:.2f} to {hi_min:.2f} minutes")
     ok = k_lo <= HARDWARE_FACTOR[1] and k_hi >= HARDWARE_FACTOR[0]
     ev += (f" {solved_text or 'No run met Gym rule'}, so only the range decides: it "
            f"{'overlaps' if ok else 'misses'} k = {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}.")
-    return Verdict(Label.CONSISTENT if ok else Label.INCONSISTENT, f"k = {k_lo:.2f} to {k_hi:.2f} ({label}, this machine)", "n/a", ev)
+    lo_min = HARDWARE_FACTOR[0] * seconds_per_step * lo_steps / 60.0
+    hi_min = HARDWARE_FACTOR[1] * seconds_per_step * hi_steps / 60.0
+    return Verdict(Label.CONSISTENT if ok else Label.CONTRADICTED, f"k = {k_lo:.2f} to {k_hi:.2f} ({label}, this machine)",
+                   "n/a", ev, detect=f"a published time outside {lo_min:.2f} to {hi_min:.2f} minutes (the steps' range)")

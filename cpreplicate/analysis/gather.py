@@ -20,7 +20,6 @@ from cpreplicate.analysis.checks import (
     check_arithmetic,
     check_below_threshold,
     check_beats_reference,
-    check_external,
     check_fastest,
     check_low_fails,
     check_outcome_share,
@@ -34,7 +33,13 @@ from cpreplicate.analysis.checks import (
 from cpreplicate.analysis.claims import ClaimSpec, Evidence, Measure, Published, Subject
 from cpreplicate.analysis.comparisons import Censored, check_hardware, check_leader_hardware, check_ratio
 from cpreplicate.analysis.prose import diverged_note, pct, unsolved
-from cpreplicate.analysis.verdict import NEVER_BALANCES_MAX_MEAN, NEVER_BALANCES_SENSITIVITY, Verdict, not_run
+from cpreplicate.analysis.verdict import (
+    EPISODE_BAND,
+    NEVER_BALANCES_MAX_MEAN,
+    NEVER_BALANCES_SENSITIVITY,
+    Verdict,
+    not_run,
+)
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.errors import BadInput
 from cpreplicate.formats import Label
@@ -210,6 +215,8 @@ class RunEvidence(Evidence):
         run, subj, outcome = self.run, claim.subject, claim.outcome
         g = _gamma(subj)
         div = _div(g, rundata.diverged_seeds(run.summary(g)))
+        if outcome == "published_run":
+            return _with(self._published_run(claim), div)
         if outcome == "perfect_eval":
             mode = subj.mode
             if not rundata.eval_per_seed(run.evaluation(g), mode):
@@ -238,6 +245,39 @@ class RunEvidence(Evidence):
                                         f"{NEVER_BALANCES_MAX_MEAN:g} steps",
                                 confidence=self.confidence, sensitivity=sens)
         return _with(v, div)
+
+    def _published_run(self, claim: ClaimSpec) -> Verdict:
+        """The paper's gamma = 1 run as one outcome per seed: it met Gym's rule within a factor
+        EPISODE_BAND of the published episodes trained and its evaluation was perfect (every
+        trial at the cap). The evaluation alone and wider bands are the sensitivity."""
+        run, subj = self.run, claim.subject
+        g, mode = _gamma(subj), subj.mode
+        per = rundata.eval_per_seed(run.evaluation(g), mode)
+        summary = run.summary(g)
+        if not per or summary is None:
+            return not_run(f"{run.eval_path(g)} (mode {mode!r}) or {run.train_dir(g) / 'summary.json'} missing")
+        published = float(self.published.claim(_or(claim.episodes_from, "")).value)
+        tt = rundata.time_to_solve(summary)
+        seeds = sorted(set(per) & set(tt))
+
+        def joint(band: float | None, perfect: str = "all") -> list[bool]:
+            out = []
+            for s in seeds:
+                t, solved = tt[s]
+                near = band is None or (solved and published / band <= t <= published * band)
+                good = per[s].perfect_fraction >= 1.0 if perfect == "all" else per[s].mean >= SOLVE_THRESHOLD
+                out.append(bool(near and good))
+            return out
+
+        sens = [(f"band x{EPISODE_BAND:g}, all trials at {MAX_STEPS}", joint(EPISODE_BAND)),
+                (f"band x{EPISODE_BAND ** 2:g}, all trials at {MAX_STEPS}", joint(EPISODE_BAND ** 2)),
+                (f"band x{EPISODE_BAND:g}, mean >= {SOLVE_THRESHOLD:g}", joint(EPISODE_BAND, "gym")),
+                (f"evaluation alone (all trials at {MAX_STEPS})", joint(None))]
+        lo, hi = published / EPISODE_BAND, published * EPISODE_BAND
+        return check_outcome_share(sens[0][1], outcome=(f"both meet Gym's rule after {lo:,.0f} to {hi:,.0f} episodes "
+                                                        f"trained (a factor {EPISODE_BAND:g} of {published:,.0f}) and "
+                                                        f"evaluate perfectly ({mode} mode)"),
+                                   confidence=self.confidence, sensitivity=sens)
 
     def single_run_time(self, claim: ClaimSpec) -> Verdict:
         if claim.subject.source == "leader":
@@ -365,7 +405,7 @@ class RunEvidence(Evidence):
                         "stage started: " + "; ".join(loads) + ").")
         return v
 
-    # --- hardware, arithmetic, external ------------------------------------------------
+    # --- hardware, arithmetic ------------------------------------------------------------
 
     def hardware(self, claim: ClaimSpec) -> Verdict:
         if claim.subject.source == "leader":
@@ -393,9 +433,6 @@ class RunEvidence(Evidence):
         return check_arithmetic(float(claim.value), num / den, relation=_or(claim.relation, "approx"),
                                 digits=claim.digits, what=f"{a} / {b} = {num:g} / {den:g}")
 
-    def external(self, claim: ClaimSpec) -> Verdict:
-        return check_external(float(claim.value), _or(claim.unit, ""))
-
     # --- Section 4.2 -----------------------------------------------------------------------
 
     def _leader_single_run(self, claim: ClaimSpec) -> Verdict:
@@ -420,7 +457,7 @@ class RunEvidence(Evidence):
         for cfg in subj.sensitivity:
             v2, cen2, _ = one(cfg)
             if v2 is None or cen2 is None:
-                sens.append((f"{cfg} config", Label.NOT_RUN))
+                sens.append((f"{cfg} config", Label.NOT_TESTED))
                 continue
             sens.append((f"{cfg} config", v2.verdict))
             ev += f" Sensitivity, {cen2.label}: {cen2.solved_text()}; {v2.reproduced}; {v2.verdict}."

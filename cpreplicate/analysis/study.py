@@ -42,7 +42,7 @@ from cpreplicate.analysis.checks import (
 )
 from cpreplicate.analysis.claims import ClaimSpec, Evidence, Published
 from cpreplicate.analysis.comparisons import check_hardware
-from cpreplicate.analysis.verdict import HOLDS, NEVER_BALANCES_MAX_MEAN, Verdict, not_run
+from cpreplicate.analysis.verdict import EPISODE_BAND, HOLDS, NEVER_BALANCES_MAX_MEAN, Verdict, not_run
 from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.config import STOP_RULES
 from cpreplicate.errors import BadInput
@@ -61,11 +61,8 @@ CLAIMS = (
     "low-gamma-fails",
 )
 
-# "Stopping near the paper's episode count": the paper's run is one draw, so the score uses the
-# probability of a band around it, not of the exact episode. A ratio band, because firing
-# episodes spread multiplicatively between seeds; 1.25 tells ~6,500 from ~600 or from the
-# budget, yet at 20 seeds a plausible cell still has several seeds inside it.
-EPISODE_BAND = 1.25
+# "Stopping near the paper's episode count" uses verdict.EPISODE_BAND, the band the report's
+# joint outcome uses too (a ratio band around the paper's episodes; see there why).
 BOOTSTRAP_B = 1000
 TERMS = ("stop_near_published", "perfect_eval", "gamma025_never_perfect", "gamma01_never_balances",
          "gamma1_fastest")
@@ -183,6 +180,18 @@ class CellEvidence(Evidence):
 
     def outcome_share(self, claim: ClaimSpec) -> Verdict:
         d, confidence = self.d, self.confidence
+        if claim.outcome == "published_run":
+            # the paper's run as one outcome per seed: the rule fired within the band of the
+            # published episodes and that snapshot evaluated perfectly
+            value = float(self.published.claim(claim.episodes_from or "").value or 0)
+            g1 = _gamma_of(claim)
+            at = d.episodes.get(g1, {})
+            joint = [value / EPISODE_BAND <= at.get(s, math.inf) <= value * EPISODE_BAND and ok
+                     for s, ok in d.perfect.items()]
+            return (check_outcome_share(joint, outcome=(f"stop within a factor {EPISODE_BAND:g} of {value:,.0f} episodes "
+                                                        f"and evaluate perfectly (all trials at {MAX_STEPS})"),
+                                        confidence=confidence)
+                    if d.perfect else not_run("no gamma = 1 evaluations"))
         if claim.outcome == "perfect_eval":
             return (check_outcome_share(list(d.perfect.values()), outcome=f"evaluate perfectly (all trials at {MAX_STEPS})",
                                         confidence=confidence)
@@ -229,7 +238,8 @@ class CellEvidence(Evidence):
 
 
 def _row(claim: str, v: Verdict) -> dict:
-    return {"claim": claim, "verdict": v.label.value, "reproduced": v.reproduced, "evidence": v.evidence}
+    return {"claim": claim, "verdict": v.label.value, "reproduced": v.reproduced, "detect": v.detect,
+            "evidence": v.evidence}
 
 
 def km_cdf(d: RuleData, at: float, gamma: float, confidence: float) -> tuple[float, float, float] | None:
@@ -366,7 +376,7 @@ def holds_everywhere(cells: Sequence[dict]) -> list[dict]:
         held, run_cells, rules_run = [], set(), []
         for rule in STOP_RULES:
             got = [(c["name"], r["verdicts"][i]["verdict"]) for c in cells for r in c["rules"] if r["rule"] == rule]
-            got = [(n, v) for n, v in got if v != Label.NOT_RUN]
+            got = [(n, v) for n, v in got if v != Label.NOT_TESTED]
             if not got:
                 continue
             rules_run.append(rule)
@@ -392,17 +402,18 @@ def hinges(cells: Sequence[dict], default: str) -> list[dict]:
             continue
         for rb, rc in zip(base["rules"], c["rules"]):
             for vb, vc in zip(rb["verdicts"], rc["verdicts"]):
-                if Label.NOT_RUN not in (vb["verdict"], vc["verdict"]) and vb["verdict"] != vc["verdict"]:
+                if Label.NOT_TESTED not in (vb["verdict"], vc["verdict"]) and vb["verdict"] != vc["verdict"]:
                     out.append({"claim": vb["claim"], "rule": rb["rule"], "cell": c["name"], "choice": diff[0],
                                 "default_verdict": vb["verdict"], "cell_verdict": vc["verdict"]})
     return out
 
 
 def ordering(cells: Sequence[dict]) -> dict[str, list[dict]]:
-    """The cells and rules in which gamma1-fastest is reproduced / not / inconclusive."""
+    """The cells and rules in which gamma1-fastest is confirmed / contradicted / undetermined."""
     i = CLAIMS.index("gamma1-fastest")
-    out: dict[str, list[dict]] = {"reproduced": [], "not_reproduced": [], "inconclusive": []}
-    key = {Label.REPRODUCED: "reproduced", Label.NOT_REPRODUCED: "not_reproduced", Label.INCONCLUSIVE: "inconclusive"}
+    words = (Label.CONFIRMED, Label.CONTRADICTED, Label.UNDETERMINED)
+    out: dict[str, list[dict]] = {w.value: [] for w in words}
+    key = {w: w.value for w in words}
     for c in cells:
         for r in c["rules"]:
             v = r["verdicts"][i]["verdict"]
@@ -549,12 +560,12 @@ def explain_paragraph(scores: Mapping[str, Any], top: int = 3) -> str:
         shown = sorted({(h["claim"], h["cell"], h["choice"]) for h in hinge})
         text += " Claims that hinge on one choice: " + _join(
             [f"{cl} (changing {ch}, cell {ce})" for cl, ce, ch in shown]) + "."
-    od = scores["ordering"]
-    parts = [f"{len(od[k])} {k.replace('_', ' ')}" for k in ("reproduced", "not_reproduced", "inconclusive") if od[k]]
+    od = scores["ordering"]  # word -> (cell, rule) pairs, in the order the study wrote them
+    parts = [f"{len(v)} {k.replace('_', ' ')}" for k, v in od.items() if v]
     if parts:
-        rep_cells = sorted({x["cell"] for x in od["reproduced"]})
+        held_cells = sorted({x["cell"] for x in od.get(Label.CONFIRMED.value, [])})
         text += (f" Gamma = 1 learning fastest is, over the swept cells' (cell, rule) pairs, {_join(parts)}"
-                 + (f" (reproduced in {_join(rep_cells)})." if rep_cells else "."))
+                 + (f" (confirmed in {_join(held_cells)})." if held_cells else "."))
         text += _win_sentence(scores)
     return text
 

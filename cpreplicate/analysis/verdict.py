@@ -23,9 +23,28 @@ two ratios (REINFORCE's share of its time, its share of REINFORCE's episodes) as
 comparing the two methods on this machine, with a distribution-free interval of the ratio
 (comparisons.check_ratio).
 
-Only single-run and population claims are tests (TESTABLE); the others get outcome labels
-of their own (consistent / inconsistent / not tested) and are not counted in the tally. A
-claim that is a function of others names them as `parents`.
+Every claim ends as one of five words (VERDICTS), whatever its kind:
+
+- confirmed: a test rejects the claim's negation (population claims), or an equivalence holds
+  within a stated margin (arithmetic: the paper's numbers agree to their printed precision);
+- consistent: the paper's outcome is typical among our runs, and the check could have called it
+  atypical with these seeds (single-run claims; a hardware claim: the wall time is that of a
+  straightforward loop on a machine within HARDWARE_FACTOR of this one, a range the check
+  states and would have flagged outside);
+- contradicted: the data reject the claim (or the paper's run is atypical among ours);
+- undetermined: with these seeds the check could not have contradicted it, or neither the claim
+  nor its negation is rejected. A check whose smallest attainable p-value (its floor) is above
+  alpha returns undetermined whatever the data; a population verdict that neither side rejects
+  says how many seeds would decide;
+- untestable as stated: nothing here can test it (an external claim: another algorithm's
+  number, not re-run).
+
+Label.NOT_TESTED is not a sixth word: it marks a claim whose data are absent. Every verdict
+also states what its check could detect (`Verdict.detect`): the smallest discrepancy, or the
+range of published values, it would have flagged with our seeds, and how many seeds would
+decide. CHECK_WORDS lists the words each check can give; a check that can give only one
+is an error (tests/analysis/test_checks.py builds data giving each). The tally counts each
+word separately. A claim that is a function of others names them as `parents`.
 
 Every threshold is a named constant below, and `RULES` states them for the report. Unsolved
 runs are right-censored (their rank is known, their value is not): no verdict uses a value
@@ -41,12 +60,12 @@ from cpreplicate.formats import Label
 from cpreplicate.stats import min_rank_n
 
 # --- labels (formats.Label) ---------------------------------------------------------------
-VERDICTS = (Label.REPRODUCED, Label.NOT_REPRODUCED, Label.INCONCLUSIVE)
-"""The verdicts of a test (single-run and population claims)."""
-OTHER_OUTCOMES = (Label.CONSISTENT, Label.INCONSISTENT, Label.NOT_TESTED)
-"""What an arithmetic, hardware or external claim gets instead (not a test of the method)."""
-HOLDS = (Label.REPRODUCED, Label.CONSISTENT)
-"""A claim holds: reproduced (or, for a hardware claim, consistent)."""
+VERDICTS = (Label.CONFIRMED, Label.CONSISTENT, Label.CONTRADICTED, Label.UNDETERMINED, Label.UNTESTABLE)
+"""The five words every claim ends as (see the module's docstring)."""
+LABELS = VERDICTS + (Label.NOT_TESTED,)
+"""What a claim's row shows: a word, or "not tested" when its data are absent."""
+HOLDS = (Label.CONFIRMED, Label.CONSISTENT)
+"""A claim holds: confirmed, or consistent (and the check could have said otherwise)."""
 
 # --- claim kinds and checks ---------------------------------------------------------------
 ClaimKind = Literal["single-run", "population", "arithmetic", "external", "hardware"]
@@ -59,25 +78,49 @@ CLAIM_KINDS: dict[ClaimKind, str] = {
 }
 assert tuple(CLAIM_KINDS) == get_args(ClaimKind)
 TESTABLE: tuple[ClaimKind, ...] = ("single-run", "population")
+"""The kinds that are tests of the method across our seeds (the others are still given a word)."""
 
 CheckName = Literal["trial_mean", "below_threshold", "outcome_share", "single_run_time", "trend", "fastest",
-                    "low_fails", "beats_reference", "outperforms", "ratio", "hardware", "arithmetic", "external"]
+                    "low_fails", "beats_reference", "outperforms", "ratio", "hardware", "arithmetic"]
 CHECK_KINDS: dict[CheckName, tuple[ClaimKind, ...]] = {
     "trial_mean": ("single-run",), "below_threshold": ("population",), "outcome_share": ("single-run",),
     "single_run_time": ("single-run",), "trend": ("population",), "fastest": ("population",),
     "low_fails": ("population",), "beats_reference": ("population",), "outperforms": ("population",),
     "ratio": ("population",),
-    "hardware": ("hardware",), "arithmetic": ("arithmetic",), "external": ("external",),
+    "hardware": ("hardware",), "arithmetic": ("arithmetic",),
 }
 """Every check published.yaml may name -> the claim kinds it may decide (a single-run claim
-needs a single-run test)."""
+needs a single-run test). An external claim names no check: no check can give it anything but
+`untestable as stated`, and a check that can give only one word is an error."""
 assert tuple(CHECK_KINDS) == get_args(CheckName)
+UNCHECKED_KINDS: tuple[ClaimKind, ...] = ("external",)
+"""The kinds decided without a check: always `untestable as stated`."""
+
+_SINGLE = (Label.CONSISTENT, Label.CONTRADICTED, Label.UNDETERMINED)
+_POPULATION = (Label.CONFIRMED, Label.CONTRADICTED, Label.UNDETERMINED)
+CHECK_WORDS: dict[CheckName, tuple[Label, ...]] = {
+    "trial_mean": _SINGLE, "below_threshold": _POPULATION, "outcome_share": _SINGLE,
+    "single_run_time": _SINGLE, "trend": _POPULATION, "fastest": _POPULATION, "low_fails": _POPULATION,
+    "beats_reference": _POPULATION, "outperforms": _POPULATION, "ratio": _POPULATION,
+    "hardware": (Label.CONSISTENT, Label.CONTRADICTED), "arithmetic": (Label.CONFIRMED, Label.CONTRADICTED),
+}
+"""The words each check can give (besides "not tested" when its data are absent). A single-run
+check places the paper's run among ours (consistent, or contradicted when atypical); a
+population check tests the claim and its negation (confirmed or contradicted); both say
+undetermined when they could not have decided."""
+assert tuple(CHECK_WORDS) == tuple(CHECK_KINDS) and all(len(w) >= 2 for w in CHECK_WORDS.values())
 
 # --- thresholds -----------------------------------------------------------------------------
 # A yes/no outcome seen in fewer than this share of runs makes the paper's run an implausible
-# draw: not reproduced if the Clopper-Pearson interval of the share lies below it, reproduced
-# if it lies at or above it, inconclusive if it straddles it.
+# draw: contradicted if the Clopper-Pearson interval of the share lies below it, consistent if
+# it lies at or above it and the check could have said contradicted (0 of n would lie below:
+# n >= 72 at 95%), else undetermined.
 PLAUSIBLE_SHARE = 0.05
+# "Stopping near the paper's episode count": the paper's run is one draw, so a single-run outcome
+# uses a band around it, not the exact episode. A ratio band, because episodes to solve spread
+# multiplicatively between seeds; 1.25 tells ~6,500 from ~600 or from the budget. Used by the
+# joint outcome (stop within the band and evaluate perfectly) and by the sensitivity study's score.
+EPISODE_BAND = 1.25
 # "A beats a fixed reference": more than this share of A's runs beat it (CP interval above).
 BEATS_SHARE = 0.5
 # "Fails to balance even for a few steps": the trailing mean over the Gym window never
@@ -98,91 +141,118 @@ DECIDE_LIMIT = 10_000
 RULES: tuple[tuple[str, str, str], ...] = (
     ("trial_mean", "two-sided alpha",
      "single-run, 100 trials each side: Welch's t-test of our trials' mean against the published mean "
-     "and spread (scipy ttest_ind_from_stats); reproduced if p > alpha, else not reproduced. The published "
-     "mean has a sampling error of its own, which 'inside our CI' ignores"),
+     "and spread (scipy ttest_ind_from_stats); contradicted if p <= alpha, else consistent; undetermined "
+     "with fewer than 2 trials (no standard error). Could detect: a difference of means beyond the critical "
+     "t times the standard error of the difference"),
     ("below_threshold", "whole CI below",
-     "reproduced if the bootstrap CI of the mean lies below the threshold, not reproduced if at or "
-     "above it, else inconclusive (with the number of trials that would decide at the observed mean "
-     "and spread)"),
+     "population: confirmed if the bootstrap CI of the mean lies below the threshold, contradicted if at or "
+     "above it, else undetermined (with the trials that would decide at the observed mean and spread). "
+     "Could detect: a mean more than the CI's half-width from the threshold"),
     ("outcome_share", f"share {PLAUSIBLE_SHARE:g}",
-     "single-run yes/no outcome: the share of seeds with the paper's outcome and its Clopper-Pearson "
-     f"interval; reproduced if the interval lies at or above {PLAUSIBLE_SHARE:g} (the paper's outcome "
-     "is not rare here), not reproduced if below, else inconclusive (with the seeds that would decide "
-     "at the observed share)"),
+     "single-run yes/no outcome (for gamma = 1, the joint outcome of one seed: it stops within a factor "
+     f"{EPISODE_BAND:g} of the published episodes and then evaluates perfectly): the share of seeds with the "
+     "paper's outcome and its Clopper-Pearson interval; contradicted if the interval lies below "
+     f"{PLAUSIBLE_SHARE:g} (the paper's outcome is rare here); consistent if it lies at or above it and 0 of n "
+     f"would have lain below (the check could have said contradicted: n >= 72 at 95%); else undetermined. "
+     "Could detect: the largest count of n seeds that it would call rare, and the seeds that would decide"),
     ("single_run_time", "two-sided alpha",
-     "single-run time to solve: Kaplan-Meier with unsolved runs censored at the budget gives P(T > "
-     "published); the distribution-free rank p-value of the published value among our runs decides: "
-     "not reproduced if p <= alpha; inconclusive if the value lies (or, for all the censored runs show, "
-     f"may lie) beyond every run but there are too few runs for p <= alpha ({min_rank_n(0.05)} at alpha "
-     "0.05), or if censored runs hide its rank; else reproduced"),
+     "single-run time to solve, judged conditionally: a run that never met Gym's rule within its budget is a "
+     "competing outcome (it never learned; its share is stated with its Clopper-Pearson interval), not a slow "
+     "solver. Among the runs that learned, the published value is placed by its percentile (exact interval) "
+     "and a two-sided distribution-free rank p-value (no direction was stated before looking): contradicted "
+     "if p <= alpha; undetermined if the p-value floor 2 / (m + 1) of m learned runs is above alpha (m >= "
+     f"{min_rank_n(0.05)} at alpha 0.05), if no run learned, or if runs censored below the published value "
+     "leave the verdict open; else consistent"),
     ("trend", "one-sided alpha",
      "population: Page's trend test (scipy page_trend_test) on the seeds x gammas table, paired by "
-     "seed, ranks within a seed (so unsolved runs need no value); reproduced if the claimed order is "
-     "significant, not reproduced if the opposite order is, else inconclusive"),
+     "seed, ranks within a seed (so unsolved runs need no value); confirmed if the claimed order is "
+     "significant, contradicted if the opposite order is, else undetermined. Could detect: a mean Spearman "
+     "correlation between a seed's ranks and the claimed order beyond the critical value shown (normal "
+     "approximation of Page's L); undetermined whatever the data if the smallest attainable p is above alpha"),
     ("fastest", "one-sided alpha, Bonferroni",
      "population: for every other gamma of the range, an exact paired sign test (binomtest on the seeds "
-     "where the two differ; ranks only, so no value stands in for unsolved runs); reproduced if the "
-     "claimed gamma is faster than each, not reproduced if some gamma is faster than it, else inconclusive. "
-     "Shown: the probability that it wins when each gamma gets one draw, as the paper had"),
+     "where the two differ; ranks only, so no value stands in for unsolved runs); confirmed if the "
+     "claimed gamma is faster than each, contradicted if some gamma is faster than it, else undetermined. "
+     "Could detect: the wins of k decisive seeds each comparison needs. Shown: the probability that it wins "
+     "when each gamma gets one draw, as the paper had"),
     ("low_fails", "one-sided alpha, Bonferroni",
      "population: Fisher's exact test (scipy fisher_exact) of each low gamma's solved share against "
-     "the moderate gamma's; reproduced if every low gamma solves less often, not reproduced if one "
-     "solves more often, else inconclusive"),
+     "the moderate gamma's; confirmed if every low gamma solves less often, contradicted if one "
+     "solves more often, else undetermined. Could detect: the most solved seeds of a low gamma that still "
+     "count as fewer, at the moderate gamma's observed count"),
     ("beats_reference", f"share {BEATS_SHARE:g}",
      "population: the share of seeds whose evaluation mean beats the reference's mean, Clopper-Pearson "
-     f"interval; reproduced if above {BEATS_SHARE:g}, not reproduced if below, else inconclusive"),
+     f"interval; confirmed if above {BEATS_SHARE:g}, contradicted if below, else undetermined. Could detect: "
+     "the counts of n seeds that decide either way"),
     ("outperforms", "CI of the difference",
-     "population: percentile bootstrap CI of the difference of means (scipy bootstrap); reproduced "
-     "if above 0, not reproduced if at or below 0, else inconclusive"),
+     "population: percentile bootstrap CI of the difference of means (scipy bootstrap); confirmed "
+     "if above 0, contradicted if at or below 0, else undetermined. Could detect: a difference beyond about "
+     "the CI's half-width"),
     ("ratio", "CI of the ratio against the bound",
      "two methods compared on this machine (Section 4.2): per run a time or an episode count to Gym's "
      "rule, a run that never meets it right-censored (known only to exceed its last value); the ratio "
      "numerator / denominator under a scale model, estimated by the median of all pairwise ratios with "
      "Moses' exact distribution-free interval (Mann-Whitney null distribution), each end taken at the "
      "censored runs' least favourable completion, so no number stands in for them. The claim 'ratio "
-     "below the bound': reproduced if the whole interval lies below it, not reproduced if at or above "
-     "it, else inconclusive. A printed ratio of two single runs (the time share) is not itself tested: "
-     "it is one draw per side, taken on two machines; the report says whether it lies in the interval"),
+     "below the bound': confirmed if the whole interval lies below it, contradicted if at or above "
+     "it, else undetermined (always, when the runs are too few for a finite interval). Could detect: a ratio "
+     "more than the interval's spread from the bound. A printed ratio of two single runs (the time share) is "
+     "not itself tested: it is one draw per side, taken on two machines; the report says whether it lies in "
+     "the interval"),
     ("hardware", f"factor {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}",
-     "hardware: the paper's time per episode against the paper-style reference loop (cpreplicate/reference.py) "
-     "timed on this machine over our gamma = 1 runs' episode-length mix: consistent if it equals that "
-     "loop on a machine k times slower than this one with k in the range, else inconsistent. The leaderboard "
-     "DQN's minutes: against stable-baselines3's DQN time per step measured here over the leader runs, "
-     "times the steps the paper's run took (our solved runs' median steps to Gym's rule; if none solved, "
-     "the range the rule allows: at least 100 x 195 steps in the solving window, at most 200 per episode), "
-     "consistent if k (or part of its range) lies in the range. Not a test"),
+     "hardware, not a test across seeds: the paper's time per episode against the paper-style reference loop "
+     "(cpreplicate/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix: consistent "
+     "if it equals that loop on a machine k times slower than this one with k in the range, else contradicted "
+     "(no straightforward loop on a plausible machine takes that long). Could detect: a published time "
+     "outside the range of minutes shown. The leaderboard DQN's minutes: against stable-baselines3's DQN time "
+     "per step measured here over the leader runs, times the steps the paper's run took (our solved runs' "
+     "median steps to Gym's rule; if none solved, the range the rule allows: at least 100 x 195 steps in the "
+     "solving window, at most 200 per episode), consistent if k (or part of its range) lies in the range"),
     ("arithmetic", "printed precision",
-     "arithmetic: the paper's own numbers give the printed value (to its printed precision, or the "
-     "printed bound holds): consistent, else inconsistent. Not a test"),
+     "arithmetic: the paper's own numbers give the printed value to its printed precision (an equivalence "
+     "within half a unit of the last printed digit), or the printed bound holds: confirmed, else contradicted"),
     ("external", "not re-run",
-     "external: another algorithm's number, used as a reference only: not tested"),
+     "external (no check): another algorithm's number, used as a reference only: untestable as stated"),
 )
 """Each check's threshold and rule, in words, for the report."""
 
 
 @dataclass(frozen=True)
 class Verdict:
-    verdict: Label  # one of VERDICTS, or OTHER_OUTCOMES for claims that are not tests
-    reproduced: str  # the reproduced value, as text
-    difference: str  # reproduced minus published, as text ("n/a" when meaningless)
+    verdict: Label  # one of LABELS
+    reproduced: str  # our value, as text
+    difference: str  # ours minus published, as text ("n/a" when meaningless)
     evidence: str  # one or two sentences saying why
     sensitivity: tuple[tuple[str, str], ...] = field(default=())  # (threshold, verdict there)
-    ran: bool = True  # False: the check's data are absent (see `label`)
+    ran: bool = True  # False: the check's data are absent (verdict "not tested")
+    detect: str = ""  # what the check could detect with our seeds, and how many seeds would decide
 
     def __post_init__(self) -> None:
-        if self.verdict not in VERDICTS + OTHER_OUTCOMES:
-            raise ValueError(f"verdict {self.verdict!r} is not one of {VERDICTS + OTHER_OUTCOMES}")
+        if self.verdict not in LABELS:
+            raise ValueError(f"verdict {self.verdict!r} is not one of {', '.join(LABELS)}")
+        if (self.verdict == Label.NOT_TESTED) == self.ran:
+            raise ValueError("'not tested' is the verdict of a check whose data are absent, and only of it")
+        # a verdict that does not say what its check could detect cannot be read: is a "consistent"
+        # a finding, or a check that could not have said otherwise?
+        if not self.detect.strip():
+            raise ValueError("a verdict must state what its check could detect (detect)")
 
     @property
     def label(self) -> Label:
-        """The verdict, or Label.NOT_RUN when the check could not run (the report counts such
-        a claim as inconclusive and shows `reproduced` "not run")."""
-        return self.verdict if self.ran else Label.NOT_RUN
+        """The verdict ("not tested" when the check could not run)."""
+        return self.verdict
 
 
 def not_run(reason: str) -> Verdict:
-    """The data a check needs are absent."""
-    return Verdict(Label.INCONCLUSIVE, Label.NOT_RUN.value, "n/a", reason, ran=False)
+    """The data a check needs are absent: "not tested"."""
+    return Verdict(Label.NOT_TESTED, Label.NOT_RUN.value, "n/a", reason, ran=False,
+                   detect="nothing: its data are absent")
+
+
+def untestable(what: str) -> Verdict:
+    """A claim no data here can test (an external claim): `what` says why."""
+    return Verdict(Label.UNTESTABLE, "not re-run", "n/a", what,
+                   detect="nothing: no run here could disagree with it")
 
 
 def alphas(confidence: float) -> list[float]:

@@ -22,10 +22,17 @@ def old_mean_in_ci(published: float, values) -> bool:
     return lo - 1e-9 <= published <= hi + 1e-9
 
 
-def test_verdict_rejects_unknown_label():
+def test_verdict_rejects_unknown_label_and_a_verdict_that_says_not_what_it_could_detect():
     with pytest.raises(ValueError):
-        verdict.Verdict("maybe", "", "", "")
-    assert verdict.Verdict(Label.CONSISTENT, "", "", "").verdict == Label.CONSISTENT
+        verdict.Verdict("reproduced", "", "", "", detect="x")  # the old words are gone
+    with pytest.raises(ValueError, match="could detect"):
+        verdict.Verdict(Label.CONSISTENT, "", "", "")
+    with pytest.raises(ValueError, match="not tested"):
+        verdict.Verdict(Label.NOT_TESTED, "", "", "", detect="x")  # only a check without data says it
+    assert verdict.Verdict(Label.CONSISTENT, "", "", "", detect="x").verdict == Label.CONSISTENT
+    assert verdict.not_run("absent").label == Label.NOT_TESTED
+    assert [w.value for w in verdict.VERDICTS] == ["confirmed", "consistent", "contradicted", "undetermined",
+                                                   "untestable as stated"]
 
 
 # --- trial_mean (single-run, 100 trials) ------------------------------------------------
@@ -37,20 +44,27 @@ def test_trial_mean_counts_the_published_runs_own_error():
     just_out = hi + 0.5
     assert not old_mean_in_ci(just_out, vals)  # old rule: not reproduced
     v = checks.check_trial_mean(just_out, vals, spread=12.0, n_published=100)
-    assert v.verdict == Label.REPRODUCED  # the published mean's own standard error is 1.2 steps
+    assert v.verdict == Label.CONSISTENT  # the published mean's own standard error is 1.2 steps
     far = checks.check_trial_mean(hi + 8.0, vals, spread=12.0, n_published=100)
-    assert far.verdict == Label.NOT_REPRODUCED and "p = " in far.evidence
+    assert far.verdict == Label.CONTRADICTED and "p = " in far.evidence
+    # it states the smallest difference it flags: just beyond it is contradicted, just inside consistent
+    d = float(re.search(r"more than ([\d.]+) steps", checks.check_trial_mean(190.0, vals, spread=12.0, n_published=100,
+                                                                           unit="steps").detect).group(1))
+    m = float(np.mean(vals))
+    assert checks.check_trial_mean(m + d + 0.02, vals, spread=12.0, n_published=100).verdict == Label.CONTRADICTED
+    assert checks.check_trial_mean(m + d - 0.02, vals, spread=12.0, n_published=100).verdict == Label.CONSISTENT
     assert [s[0] for s in far.sensitivity] == ["alpha 0.1", "alpha 0.05", "alpha 0.01"]
     assert checks.check_trial_mean(1.0, [], spread=1.0, n_published=100).reproduced == "not run"
 
 
-@pytest.mark.parametrize("level, expected", [(180.0, Label.REPRODUCED), (210.0, Label.NOT_REPRODUCED), (195.0, Label.INCONCLUSIVE)])
+@pytest.mark.parametrize("level, expected", [(180.0, Label.CONFIRMED), (210.0, Label.CONTRADICTED), (195.0, Label.UNDETERMINED)])
 def test_below_threshold(level, expected):
     vals = np.random.default_rng(1).normal(level, 3.0, size=100)
     v = checks.check_below_threshold(195.0, vals)
     assert v.verdict == expected
-    if expected == Label.INCONCLUSIVE:
-        assert re.search(r"About \d+ trials would decide", v.evidence)
+    assert "the CI's half-width with 100 trials" in v.detect
+    if expected == Label.UNDETERMINED:
+        assert re.search(r"about \d+ trials would decide", v.detect)
 
 
 # --- outcome_share (single-run yes/no) ------------------------------------------------------
@@ -68,17 +82,25 @@ def test_perfect_evaluation_share_is_stable_where_the_old_rule_flips(perfect, n)
     old = old_mean_in_ci(float(MAX_STEPS), vals)
     assert old == (perfect == 7 and n == 10)
     v = checks.check_outcome_share([x >= MAX_STEPS for x in vals], outcome="evaluate perfectly")
-    assert v.verdict == Label.REPRODUCED
+    # not "reproduced": with fewer than 72 seeds not even 0 of n would have been called rare
+    assert v.verdict == Label.UNDETERMINED and v.detect.startswith(f"nothing with {n} seeds")
     assert f"{perfect} of {n} seeds" in v.reproduced
+    many = checks.check_outcome_share([True] * (perfect * 8) + [False] * ((n - perfect) * 8), outcome="x")
+    assert many.verdict == Label.CONSISTENT  # 80 or 320 seeds could have said contradicted
 
 
 def test_outcome_share_rare_and_undecided():
     none = checks.check_outcome_share([False] * 80, outcome="x")
-    assert none.verdict == Label.NOT_REPRODUCED
+    assert none.verdict == Label.CONTRADICTED
+    assert "at most 0 of 80 seeds" in none.detect  # 1 of 80 has an upper bound of 0.068 already
     few = checks.check_outcome_share([False] * 10, outcome="x")
-    assert few.verdict == Label.INCONCLUSIVE
-    n = int(re.search(r"About (\d+) seeds would decide", few.evidence).group(1))
+    assert few.verdict == Label.UNDETERMINED
+    n = int(re.search(r"about (\d+) seeds would decide", few.detect).group(1))
     assert proportion_ci(0, n)[1] < verdict.PLAUSIBLE_SHARE <= proportion_ci(0, n - 1)[1]
+    assert n == checks.share_floor_n(0.95) == 72
+    # k = 0 is contradicted from 72 seeds on, never below
+    assert checks.check_outcome_share([False] * 71, outcome="x").verdict == Label.UNDETERMINED
+    assert checks.check_outcome_share([False] * 72, outcome="x").verdict == Label.CONTRADICTED
     assert checks.check_outcome_share([None, None], outcome="x").reproduced == "not run"
     unknown = checks.check_outcome_share([True, None, True, True], outcome="x")
     assert "1 seed not counted" in unknown.evidence and "3 of 3" in unknown.reproduced
@@ -94,7 +116,7 @@ def test_never_balances_one_of_40_briefly_above():
     assert not old
     sens = [(f"{lv:g} steps", checks.never_balances_outcomes(curves, lv)) for lv in verdict.NEVER_BALANCES_SENSITIVITY]
     v = checks.check_outcome_share(outs, outcome="never balance", sensitivity=sens)
-    assert v.verdict == Label.REPRODUCED and "39 of 40" in v.reproduced
+    assert v.verdict == Label.UNDETERMINED and "39 of 40" in v.reproduced  # 40 seeds cannot say rare
     assert [s[0] for s in v.sensitivity] == ["25 steps", "30 steps", "40 steps"]
     # a level above the blip: all 40 never exceed it
     assert v.sensitivity[-1][1].startswith("39/40") and all(checks.never_balances_outcomes(curves, 61.0))
@@ -118,8 +140,9 @@ def test_single_run_time_does_not_hinge_on_the_budget_placeholder(placeholder):
     times = SOLVED_T + [placeholder]
     solved = [True] * 9 + [False]
     v = checks.check_single_run_time(6579.0, times, solved)
-    assert v.verdict == Label.REPRODUCED  # 1 of 10 runs lasts longer: a plausible single run
-    assert "P(T > 6579) = 0.10" in v.reproduced
+    # 9 runs learned: a two-sided rank p cannot fall below 2 / 10, so the check could not have said contradicted
+    assert v.verdict == Label.UNDETERMINED and "9 of 10 runs learned" in v.reproduced
+    assert "39 runs that learn would let it" in v.detect
 
 
 def test_the_old_rule_flips_with_the_placeholder():
@@ -127,15 +150,44 @@ def test_the_old_rule_flips_with_the_placeholder():
     assert old_mean_in_ci(6579.0, SOLVED_T + [20_000.0])
 
 
+def test_a_run_that_never_learned_is_a_competing_outcome_not_a_slow_solver():
+    """35 runs learn (all well before 6,579), 5 never do: the Kaplan-Meier tail beyond 6,579
+    is made only of the 5 that never learned, which made 6,579 look plausible. Among the runs
+    that learned it lies beyond all 35 (one-sided p 1/36): with 35 the two-sided floor 2/36 is
+    above 0.05 (undetermined); with 39 that learn the same placement is contradicted."""
+    learned = list(np.linspace(300, 1900, 35))
+    v = checks.check_single_run_time(6579.0, learned + [10_000.0] * 5, [True] * 35 + [False] * 5)
+    assert v.verdict == Label.UNDETERMINED
+    assert "percentile 100" in v.reproduced and "one-sided p on the side it lies 0.0278" in v.evidence
+    assert "cannot fall below 0.0556" in v.detect
+    more = list(np.linspace(300, 1900, 39))
+    w = checks.check_single_run_time(6579.0, more + [10_000.0] * 5, [True] * 39 + [False] * 5)
+    assert w.verdict == Label.CONTRADICTED
+    # the never-learned runs do not count as slower: more of them change nothing
+    w2 = checks.check_single_run_time(6579.0, more + [10_000.0] * 30, [True] * 39 + [False] * 30)
+    assert w2.verdict == Label.CONTRADICTED
+
+
+def test_single_run_time_states_the_range_of_published_values_it_flags():
+    many = list(np.linspace(300, 2000, 40))
+    v = checks.check_single_run_time(1000.0, many, [True] * 40)
+    assert v.verdict == Label.CONSISTENT
+    assert "below 300 or above 2000 episodes" in v.detect  # at most 0 of 40 beyond: p = 2/41 <= 0.05
+    assert checks.check_single_run_time(2001.0, many, [True] * 40).verdict == Label.CONTRADICTED
+    assert checks.check_single_run_time(299.0, many, [True] * 40).verdict == Label.CONTRADICTED
+    assert checks.check_single_run_time(1999.0, many, [True] * 40).verdict == Label.CONSISTENT
+
+
 def test_single_run_time_extremes():
     few = checks.check_single_run_time(5000.0, SOLVED_T, [True] * 9)
-    assert few.verdict == Label.INCONCLUSIVE and "39 seeds would decide" in few.evidence
+    assert few.verdict == Label.UNDETERMINED and "39 runs that learn would let it" in few.detect
     many = list(np.linspace(300, 2000, 40))
-    assert checks.check_single_run_time(5000.0, many, [True] * 40).verdict == Label.NOT_REPRODUCED
-    assert checks.check_single_run_time(1000.0, many, [True] * 40).verdict == Label.REPRODUCED
-    # censored at 300 < 5000: the rank is hidden, a larger budget would decide
-    hidden = checks.check_single_run_time(5000.0, many[:20] + [300.0] * 20, [True] * 20 + [False] * 20)
-    assert hidden.verdict == Label.INCONCLUSIVE and "budget above 5000" in hidden.evidence
+    assert checks.check_single_run_time(5000.0, many, [True] * 40).verdict == Label.CONTRADICTED
+    # stopped at 300 < 5000 without learning: they might have learned before 5000, so it stays open
+    hidden = checks.check_single_run_time(5000.0, many[:39] + [300.0] * 20, [True] * 39 + [False] * 20)
+    assert hidden.verdict == Label.UNDETERMINED and "a budget above 5000" in hidden.evidence
+    none = checks.check_single_run_time(306.0, [900.0] * 10, [False] * 10)
+    assert none.verdict == Label.UNDETERMINED and "0 of 10 runs learned" in none.reproduced
 
 
 # --- population: trend, fastest, low_fails ------------------------------------------------------
@@ -147,11 +199,12 @@ def test_trend_page():
     base = rng.uniform(100, 3000, size=(20, 1))
     table = base * np.array([4.0, 3.0, 2.0, 1.0])  # fewer episodes at higher gamma, every seed
     table[:, 0] = np.inf  # gamma 0.1 never solves: ranks only
-    assert checks.check_trend(table, gammas, claimed="decreasing").verdict == Label.REPRODUCED
-    assert checks.check_trend(table[:, ::-1], gammas, claimed="decreasing").verdict == Label.NOT_REPRODUCED
+    assert checks.check_trend(table, gammas, claimed="decreasing").verdict == Label.CONFIRMED
+    assert checks.check_trend(table[:, ::-1], gammas, claimed="decreasing").verdict == Label.CONTRADICTED
     noise = rng.permuted(np.tile([1.0, 2.0, 3.0, 4.0], (20, 1)), axis=1)
     v = checks.check_trend(noise, gammas, claimed="decreasing")
-    assert v.verdict in (Label.INCONCLUSIVE, Label.NOT_REPRODUCED) and "Page's L" in v.evidence
+    assert v.verdict in (Label.UNDETERMINED, Label.CONTRADICTED) and "Page's L" in v.evidence
+    assert "mean Spearman" in v.detect and "by more than about 0.21" in v.detect  # 1.645 / sqrt(20 x 3)
     assert checks.check_trend(table[:, :2], gammas[:2], claimed="decreasing").reproduced == "not run"
 
 
@@ -163,13 +216,16 @@ def test_fastest_paired_beats_overlapping_intervals():
     b1, b9 = bootstrap_ci(list(per[1.0].values())), bootstrap_ci(list(per[0.9].values()))
     assert b1[1] > b9[0]  # overlapping: the old rule could not tell
     v = checks.check_fastest(per, best_gamma=1.0, among=[1.0, 0.9, 0.75])
-    assert v.verdict == Label.REPRODUCED
+    assert v.verdict == Label.CONFIRMED
+    assert "at least: 15 of the 20 seeds" in v.detect  # Bonferroni over 2: P(X >= 15) = 0.021, P(X >= 14) = 0.058
+    from scipy.stats import binom
+    assert 2 * binom.sf(14, 20, 0.5) <= 0.05 < 2 * binom.sf(13, 20, 0.5)
     per[0.9] = dict(enumerate(base - 5))
     v = checks.check_fastest(per, best_gamma=1.0, among=[1.0, 0.9, 0.75])
-    assert v.verdict == Label.NOT_REPRODUCED and "gamma 0.9 faster" in v.reproduced
+    assert v.verdict == Label.CONTRADICTED and "gamma 0.9 faster" in v.reproduced
     # unsolved (+inf) at gamma 1 loses to any solved value, whatever number would stand in for it
     per[1.0] = {s: np.inf for s in range(20)}
-    assert checks.check_fastest(per, best_gamma=1.0, among=[1.0, 0.9, 0.75]).verdict == Label.NOT_REPRODUCED
+    assert checks.check_fastest(per, best_gamma=1.0, among=[1.0, 0.9, 0.75]).verdict == Label.CONTRADICTED
 
 
 def test_win_probability():
@@ -179,35 +235,40 @@ def test_win_probability():
 
 
 def test_low_fails_fisher():
-    assert checks.check_low_fails({0.1: (0, 20), 0.25: (1, 20), 0.5: (18, 20)}, low=[0.25, 0.1], moderate=0.5).verdict == Label.REPRODUCED
-    assert checks.check_low_fails({0.1: (20, 20), 0.5: (2, 20)}, low=[0.1], moderate=0.5).verdict == Label.NOT_REPRODUCED
+    assert checks.check_low_fails({0.1: (0, 20), 0.25: (1, 20), 0.5: (18, 20)}, low=[0.25, 0.1], moderate=0.5).verdict == Label.CONFIRMED
+    assert checks.check_low_fails({0.1: (20, 20), 0.5: (2, 20)}, low=[0.1], moderate=0.5).verdict == Label.CONTRADICTED
     even = checks.check_low_fails({0.1: (10, 20), 0.5: (10, 20)}, low=[0.1], moderate=0.5)
-    assert even.verdict == Label.INCONCLUSIVE and "No number of seeds per gamma" in even.evidence
+    assert even.verdict == Label.UNDETERMINED and "no number of seeds per gamma" in even.detect
+    # the largest count still called "fewer" is itself confirmed, one more is not
+    k = int(re.search(r"gamma 0.1 solving at most (\d+) of 20", even.detect).group(1))
+    assert checks.check_low_fails({0.1: (k, 20), 0.5: (10, 20)}, low=[0.1], moderate=0.5).verdict == Label.CONFIRMED
+    assert checks.check_low_fails({0.1: (k + 1, 20), 0.5: (10, 20)}, low=[0.1], moderate=0.5).verdict == Label.UNDETERMINED
     assert checks.check_low_fails({0.1: (0, 2)}, low=[0.1], moderate=0.5).reproduced == "not run"
 
 
 def test_beats_reference_and_outperforms():
-    assert checks.check_beats_reference([200.0] * 20, 193.0, label="A", reference_label="B").verdict == Label.REPRODUCED
-    assert checks.check_beats_reference([150.0] * 20, 193.0, label="A", reference_label="B").verdict == Label.NOT_REPRODUCED
+    assert checks.check_beats_reference([200.0] * 20, 193.0, label="A", reference_label="B").verdict == Label.CONFIRMED
+    assert checks.check_beats_reference([150.0] * 20, 193.0, label="A", reference_label="B").verdict == Label.CONTRADICTED
     mid = checks.check_beats_reference([200.0] * 8 + [9.0] * 2, 193.0, label="A", reference_label="B")
-    assert mid.verdict == Label.INCONCLUSIVE and re.search(r"About \d+ seeds would decide", mid.evidence)
+    assert mid.verdict == Label.UNDETERMINED and re.search(r"about \d+ seeds would decide", mid.detect)
+    assert "at least 9 above the reference confirms, at most 1 contradicts" in mid.detect
     rng = np.random.default_rng(2)
     high, low = rng.normal(199, 1, 100), rng.normal(185, 3, 100)
     v = checks.check_outperforms(high, low, better_label="A", worse_label="B", references=[("LQR", [200.0] * 10, "trials")])
-    assert v.verdict == Label.REPRODUCED and "LQR: 200.00" in v.evidence
-    assert checks.check_outperforms(low, high, better_label="A", worse_label="B").verdict == Label.NOT_REPRODUCED
+    assert v.verdict == Label.CONFIRMED and "LQR: 200.00" in v.evidence
+    assert checks.check_outperforms(low, high, better_label="A", worse_label="B").verdict == Label.CONTRADICTED
     same = checks.check_outperforms(rng.normal(190, 5, 50), rng.normal(190, 5, 50), better_label="A", worse_label="B")
-    assert same.verdict == Label.INCONCLUSIVE
+    assert same.verdict == Label.UNDETERMINED and "a difference of means beyond about ±" in same.detect
 
 
 # --- arithmetic, hardware, external -------------------------------------------------------------
 
 
 def test_arithmetic():
-    assert checks.check_arithmetic(0.74, 8.86 / 12, relation="approx", digits=2, what="a/b").verdict == Label.CONSISTENT
-    assert checks.check_arithmetic(0.70, 8.86 / 12, relation="approx", digits=2, what="a/b").verdict == Label.INCONSISTENT
-    assert checks.check_arithmetic(0.05, 306 / 6579, relation="lt", digits=2, what="a/b").verdict == Label.CONSISTENT
-    assert checks.check_arithmetic(0.04, 306 / 6579, relation="lt", digits=2, what="a/b").verdict == Label.INCONSISTENT
+    assert checks.check_arithmetic(0.74, 8.86 / 12, relation="approx", digits=2, what="a/b").verdict == Label.CONFIRMED
+    assert checks.check_arithmetic(0.70, 8.86 / 12, relation="approx", digits=2, what="a/b").verdict == Label.CONTRADICTED
+    assert checks.check_arithmetic(0.05, 306 / 6579, relation="lt", digits=2, what="a/b").verdict == Label.CONFIRMED
+    assert checks.check_arithmetic(0.04, 306 / 6579, relation="lt", digits=2, what="a/b").verdict == Label.CONTRADICTED
 
 
 def test_hardware_factor():
@@ -215,9 +276,12 @@ def test_hardware_factor():
     v = comparisons.check_hardware(8.86, 6579, [90.0, 100.0, 120.0], 1e-4)
     k = 8.86 * 60 / 6579 / (100.0 * 1e-4)
     assert v.verdict == Label.CONSISTENT and f"k = {k:.2f}" in v.reproduced
-    assert comparisons.check_hardware(8.86, 6579, [100.0], 1e-6).verdict == Label.INCONSISTENT  # k = 808
-    assert comparisons.check_hardware(8.86, 6579, [100.0], None).reproduced == "not run"
-    assert checks.check_external(306, "episodes").verdict == Label.NOT_TESTED
+    # the range of published minutes it would flag: 0.5 to 10 times this machine's 10 ms x 6579 episodes
+    assert "outside 0.55 to 10.97 minutes" in comparisons.check_hardware(8.86, 6579, [100.0], 1e-4).detect
+    assert comparisons.check_hardware(11.0, 6579, [100.0], 1e-4).verdict == Label.CONTRADICTED
+    assert comparisons.check_hardware(8.86, 6579, [100.0], 1e-6).verdict == Label.CONTRADICTED  # k = 808
+    missing = comparisons.check_hardware(8.86, 6579, [100.0], None)
+    assert missing.reproduced == "not run" and missing.label == Label.NOT_TESTED
 
 
 def test_trailing_means_partial_window():
@@ -242,11 +306,11 @@ def test_ratio_decides_the_direction_and_places_the_printed_share():
     reinforce = _cen("REINFORCE", list(np.linspace(40, 60, 10)), budget="3,000 episodes")
     dqn = _cen("leaderboard DQN", list(np.linspace(80, 120, 10)))
     v = comparisons.check_ratio(reinforce, dqn, bound=1.0, published=0.74)
-    assert v.verdict == Label.REPRODUCED and "lies entirely below 1" in v.evidence
+    assert v.verdict == Label.CONFIRMED and "lies entirely below 1" in v.evidence
     assert "printed 0.74 (one run per side) lies outside the interval" in v.evidence  # the ratio here is about 0.5
-    assert comparisons.check_ratio(dqn, reinforce, bound=1.0, published=0.74).verdict == Label.NOT_REPRODUCED
+    assert comparisons.check_ratio(dqn, reinforce, bound=1.0, published=0.74).verdict == Label.CONTRADICTED
     # the same ratio is judged whatever the printed share: only the direction decides
-    assert comparisons.check_ratio(reinforce, dqn, bound=1.0, published=0.5).verdict == Label.REPRODUCED
+    assert comparisons.check_ratio(reinforce, dqn, bound=1.0, published=0.5).verdict == Label.CONFIRMED
     assert "lies inside" in comparisons.check_ratio(reinforce, dqn, bound=1.0, published=0.5).evidence
 
 
@@ -254,32 +318,33 @@ def test_ratio_with_a_leader_that_never_solves_says_so_and_uses_the_censoring():
     reinforce = _cen("REINFORCE", list(np.linspace(40, 60, 10)), budget="3,000 episodes")
     early = _cen("leaderboard DQN", [], [30.0] * 10)  # stopped at its budget after 30 s: could be anything above
     v = comparisons.check_ratio(reinforce, early, bound=1.0, published=0.74)
-    assert v.verdict == Label.INCONCLUSIVE
+    assert v.verdict == Label.UNDETERMINED
     assert "0 of 10 leaderboard DQN runs meet Gym's rule within 50,000 steps" in v.evidence
     assert "a larger budget" in v.evidence
     late = _cen("leaderboard DQN", [], [200.0] * 10)  # unsolved after 200 s: already 3x REINFORCE's time
-    assert comparisons.check_ratio(reinforce, late, bound=1.0, published=0.74).verdict == Label.REPRODUCED
+    assert comparisons.check_ratio(reinforce, late, bound=1.0, published=0.74).verdict == Label.CONFIRMED
 
 
 def test_episode_share_not_reproduced_when_even_censored_leaders_exceed_it():
     reinforce = _cen("REINFORCE (gamma = 1.0)", list(np.linspace(400, 1400, 40)), [9901.0] * 5, "10,000 episodes")
     never = _cen("leaderboard DQN", [], [4900.0] * 10)
     v = comparisons.check_ratio(never, reinforce, bound=0.05, published=None)
-    assert v.verdict == Label.NOT_REPRODUCED and "printed" not in v.evidence
+    assert v.verdict == Label.CONTRADICTED and "printed" not in v.evidence
+    assert "unbounded above" in v.detect and "could only be contradicted" in v.detect
     fast = _cen("leaderboard DQN", [20.0, 22.0, 25.0, 30.0, 18.0, 21.0, 24.0, 27.0, 19.0, 23.0])
-    assert comparisons.check_ratio(fast, reinforce, bound=0.05, published=None).verdict == Label.REPRODUCED
+    assert comparisons.check_ratio(fast, reinforce, bound=0.05, published=None).verdict == Label.CONFIRMED
     mid = _cen("leaderboard DQN", [30.0, 50.0, 60.0])  # about 5% of a median of 900
-    assert comparisons.check_ratio(mid, reinforce, bound=0.05, published=None).verdict == Label.INCONCLUSIVE
+    assert comparisons.check_ratio(mid, reinforce, bound=0.05, published=None).verdict == Label.UNDETERMINED
     one = comparisons.check_ratio(_cen("a", [1.0]), _cen("b", [2.0]), bound=1.0, published=0.74)
-    assert one.verdict == Label.INCONCLUSIVE and "too few runs" in one.evidence
+    assert one.verdict == Label.UNDETERMINED and "too few runs" in one.evidence and one.detect.startswith("nothing")
 
 
 def test_leader_hardware_bounds_the_paper_runs_steps():
     # 12 min over 19,806 to 81,200 steps; at 1 ms per step here, k = 8.87 to 36.4: overlaps 0.5 to 10
     v = comparisons.check_leader_hardware(12, 306, 1e-3, [], label="DQN", n_runs=10, solved_text="0 of 10 runs meet Gym's rule")
     assert v.verdict == Label.CONSISTENT and "k = 8.87 to 36.35" in v.reproduced and "0 of 10" in v.evidence
-    assert comparisons.check_leader_hardware(12, 306, 1e-4, [], label="DQN", n_runs=10).verdict == Label.INCONSISTENT
-    assert comparisons.check_leader_hardware(12, 306, 1e-3, [30_000.0], label="DQN", n_runs=10).verdict == Label.INCONSISTENT  # k = 24
+    assert comparisons.check_leader_hardware(12, 306, 1e-4, [], label="DQN", n_runs=10).verdict == Label.CONTRADICTED
+    assert comparisons.check_leader_hardware(12, 306, 1e-3, [30_000.0], label="DQN", n_runs=10).verdict == Label.CONTRADICTED  # k = 24
     assert comparisons.check_leader_hardware(12, 306, 1e-2, [30_000.0], label="DQN", n_runs=10).verdict == Label.CONSISTENT  # k = 2.4
     assert comparisons.check_leader_hardware(12, 306, None, [], label="DQN", n_runs=10).reproduced == "not run"
 
@@ -300,3 +365,119 @@ def test_the_highest_trailing_mean_counts_full_windows_only():
 def test_never_balances_is_judged_on_full_windows_and_unknown_without_one():
     curves = {0: [40] * 5 + [10] * 200, 1: [10] * 50 + [45] * 100, 2: [60] * 30}
     assert checks.never_balances_outcomes(curves, 30.0) == [True, False, None]
+
+
+# --- every check can give each of its words, and more than one ------------------------------------
+
+_SPREAD = list(np.random.default_rng(5).normal(190.0, 12.0, size=100))
+_LEARNED = list(np.linspace(300, 2000, 40))
+_ORDERED = np.tile([4.0, 3.0, 2.0, 1.0], (20, 1)) * np.linspace(100, 500, 20)[:, None]  # decreasing in gamma
+_G = [0.1, 0.5, 0.9, 1.0]
+_BASE = np.linspace(100, 5000, 20)
+_REINFORCE = _cen("REINFORCE", list(np.linspace(40, 60, 10)), budget="3,000 episodes")
+_DQN = _cen("leaderboard DQN", list(np.linspace(80, 120, 10)))
+
+
+def _fastest(delta: float) -> verdict.Verdict:
+    per = {1.0: dict(enumerate(_BASE)), 0.9: dict(enumerate(_BASE + delta)), 0.75: dict(enumerate(_BASE + abs(delta) + 2))}
+    return checks.check_fastest(per, best_gamma=1.0, among=[1.0, 0.9, 0.75])
+
+
+# check -> (the word it must give, data that give it); each row is data a reader can check by hand
+WORD_CASES: dict[str, list[tuple[Label, object]]] = {
+    "trial_mean": [
+        (Label.CONSISTENT, lambda: checks.check_trial_mean(float(np.mean(_SPREAD)), _SPREAD, spread=12.0, n_published=100)),
+        (Label.CONTRADICTED, lambda: checks.check_trial_mean(float(np.mean(_SPREAD)) + 20, _SPREAD, spread=12.0, n_published=100)),
+        (Label.UNDETERMINED, lambda: checks.check_trial_mean(190.0, [190.0], spread=12.0, n_published=100)),
+    ],
+    "below_threshold": [
+        (Label.CONFIRMED, lambda: checks.check_below_threshold(195.0, [180.0, 181.0, 179.0] * 30)),
+        (Label.CONTRADICTED, lambda: checks.check_below_threshold(195.0, [210.0, 211.0, 209.0] * 30)),
+        (Label.UNDETERMINED, lambda: checks.check_below_threshold(195.0, [185.0, 205.0] * 30)),
+    ],
+    "outcome_share": [
+        (Label.CONSISTENT, lambda: checks.check_outcome_share([True] * 60 + [False] * 20, outcome="x")),
+        (Label.CONTRADICTED, lambda: checks.check_outcome_share([False] * 80, outcome="x")),
+        (Label.UNDETERMINED, lambda: checks.check_outcome_share([True] * 20, outcome="x")),  # 20 seeds: floor
+    ],
+    "single_run_time": [
+        (Label.CONSISTENT, lambda: checks.check_single_run_time(1000.0, _LEARNED, [True] * 40)),
+        (Label.CONTRADICTED, lambda: checks.check_single_run_time(6579.0, _LEARNED, [True] * 40)),
+        (Label.UNDETERMINED, lambda: checks.check_single_run_time(6579.0, _LEARNED[:35], [True] * 35)),
+    ],
+    "trend": [
+        (Label.CONFIRMED, lambda: checks.check_trend(_ORDERED, _G, claimed="decreasing")),
+        (Label.CONTRADICTED, lambda: checks.check_trend(_ORDERED[:, ::-1], _G, claimed="decreasing")),
+        # perfectly ordered, but 2 seeds x 3 gammas cannot give p below 1/36: the floor decides
+        (Label.UNDETERMINED, lambda: checks.check_trend(_ORDERED[:2, 1:], _G[1:], claimed="decreasing", confidence=0.99)),
+    ],
+    "fastest": [
+        (Label.CONFIRMED, lambda: _fastest(5.0)),
+        (Label.CONTRADICTED, lambda: _fastest(-5.0)),
+        (Label.UNDETERMINED, lambda: _fastest(0.0)),  # no seed where gamma 1 and 0.9 differ
+    ],
+    "low_fails": [
+        (Label.CONFIRMED, lambda: checks.check_low_fails({0.1: (0, 20), 0.5: (18, 20)}, low=[0.1], moderate=0.5)),
+        (Label.CONTRADICTED, lambda: checks.check_low_fails({0.1: (20, 20), 0.5: (2, 20)}, low=[0.1], moderate=0.5)),
+        (Label.UNDETERMINED, lambda: checks.check_low_fails({0.1: (10, 20), 0.5: (10, 20)}, low=[0.1], moderate=0.5)),
+    ],
+    "beats_reference": [
+        (Label.CONFIRMED, lambda: checks.check_beats_reference([200.0] * 20, 193.0, label="A", reference_label="B")),
+        (Label.CONTRADICTED, lambda: checks.check_beats_reference([150.0] * 20, 193.0, label="A", reference_label="B")),
+        (Label.UNDETERMINED, lambda: checks.check_beats_reference([200.0] * 10 + [9.0] * 10, 193.0, label="A",
+                                                                  reference_label="B")),
+    ],
+    "outperforms": [
+        (Label.CONFIRMED, lambda: checks.check_outperforms([199.0, 200.0] * 50, [185.0, 186.0] * 50, better_label="A",
+                                                           worse_label="B")),
+        (Label.CONTRADICTED, lambda: checks.check_outperforms([185.0, 186.0] * 50, [199.0, 200.0] * 50, better_label="A",
+                                                              worse_label="B")),
+        (Label.UNDETERMINED, lambda: checks.check_outperforms([180.0, 200.0] * 50, [180.0, 200.0] * 50, better_label="A",
+                                                              worse_label="B")),
+    ],
+    "ratio": [
+        (Label.CONFIRMED, lambda: comparisons.check_ratio(_REINFORCE, _DQN, bound=1.0, published=0.74)),
+        (Label.CONTRADICTED, lambda: comparisons.check_ratio(_DQN, _REINFORCE, bound=1.0, published=0.74)),
+        (Label.UNDETERMINED, lambda: comparisons.check_ratio(_REINFORCE, _REINFORCE, bound=1.0, published=0.74)),
+    ],
+    "hardware": [
+        (Label.CONSISTENT, lambda: comparisons.check_hardware(8.86, 6579, [100.0], 1e-4)),
+        (Label.CONTRADICTED, lambda: comparisons.check_hardware(8.86, 6579, [100.0], 1e-6)),
+    ],
+    "arithmetic": [
+        (Label.CONFIRMED, lambda: checks.check_arithmetic(0.74, 8.86 / 12, relation="approx", digits=2, what="a/b")),
+        (Label.CONTRADICTED, lambda: checks.check_arithmetic(0.70, 8.86 / 12, relation="approx", digits=2, what="a/b")),
+    ],
+}
+
+
+@pytest.mark.parametrize("check, word, make", [(c, w, m) for c, rows in WORD_CASES.items() for w, m in rows],
+                         ids=lambda x: x if isinstance(x, str) else None)
+def test_each_check_gives_each_of_its_words(check, word, make):
+    v = make()
+    assert v.verdict == word, (check, v.verdict, v.evidence, v.detect)
+    assert v.detect and v.detect != "nothing: its data are absent"
+
+
+def test_every_check_has_data_for_every_word_it_can_give_and_gives_more_than_one():
+    """A check that could give only one word would be no check: every check published.yaml may
+    name has cases above for each word of verdict.CHECK_WORDS, and at least two of them."""
+    assert set(WORD_CASES) == set(verdict.CHECK_KINDS)
+    for check, rows in WORD_CASES.items():
+        words = {w for w, _ in rows}
+        assert words == set(verdict.CHECK_WORDS[check]), check
+        assert len(words) >= 2, check
+    # every word of the vocabulary is some check's (untestable as stated: the claims without a check)
+    given = {w for ws in verdict.CHECK_WORDS.values() for w in ws}
+    assert given | {Label.UNTESTABLE} == set(verdict.VERDICTS)
+
+
+def test_a_check_whose_floor_is_above_alpha_never_says_consistent_or_confirmed():
+    """With 2 seeds x 3 gammas Page's smallest p is 1/36: at alpha 0.01 even a perfect order is
+    undetermined; with 20 seeds an outcome share's best case (20 of 20) is undetermined too."""
+    assert checks.page_floor(2, 3) == pytest.approx(1 / 36)
+    v = checks.check_trend(_ORDERED[:2, 1:], _G[1:], claimed="decreasing", confidence=0.99)
+    assert v.detect.startswith("nothing: with 2 seeds x 3 gammas")
+    assert checks.check_trend(_ORDERED[:2, 1:], _G[1:], claimed="decreasing", confidence=0.95).verdict == Label.CONFIRMED
+    for k in range(21):
+        assert checks.check_outcome_share([True] * k + [False] * (20 - k), outcome="x").verdict == Label.UNDETERMINED
