@@ -152,7 +152,7 @@ def test_the_study_follows_each_claims_check(tmp_path):
 
 def test_not_run_is_a_state_not_a_text():
     v = not_run("no data")
-    assert not v.ran and v.label is Label.NOT_RUN and v.verdict is Label.INCONCLUSIVE
+    assert not v.ran and v.label is Label.NOT_TESTED and v.verdict is Label.NOT_TESTED
     assert v.reproduced == Label.NOT_RUN.value  # what the report shows
 
 

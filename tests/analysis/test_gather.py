@@ -41,27 +41,29 @@ def test_section_42_claims_follow_the_leader_data(make_data):
     # 300 episodes is far above 5% of REINFORCE's 40-175
     near = _leader_tree(make_data, "near", [290 + 3 * s for s in range(10)], [50, 60, 70])
     v = _decide(near, "leaderboard-episodes")
-    assert v.verdict == Label.REPRODUCED and "10 of 10 leaderboard DQN runs meet Gym's rule" in v.evidence
-    assert ("zoo config", Label.REPRODUCED) in v.sensitivity
-    assert _decide(near, "episode-share-leader").verdict == Label.NOT_REPRODUCED
+    # 10 runs that learn: a two-sided rank p cannot fall below 2/11, so the check could not have said contradicted
+    assert v.verdict == Label.UNDETERMINED and "10 of 10 leaderboard DQN runs meet Gym's rule" in v.evidence
+    assert "percentile" in v.reproduced and "39 runs that learn would let it" in v.detect
+    assert ("zoo config", Label.UNDETERMINED) in v.sensitivity
+    assert _decide(near, "episode-share-leader").verdict == Label.CONTRADICTED
     # reference loop 10-20 s against DQN 30-39 s, both to Gym's rule on this machine
     share = _decide(near, "time-share-vs-leader")
-    assert share.verdict == Label.REPRODUCED and ("zoo DQN as the leader", Label.REPRODUCED) in share.sensitivity
-    assert _decide(near, "leaderboard-minutes").verdict in (Label.CONSISTENT, Label.INCONSISTENT)
+    assert share.verdict == Label.CONFIRMED and ("zoo DQN as the leader", Label.CONFIRMED) in share.sensitivity
+    assert _decide(near, "leaderboard-minutes").verdict in (Label.CONSISTENT, Label.CONTRADICTED)
 
     # the leader never meets Gym's rule: said plainly; 10 runs cannot reject one run beyond all of them
     never = _leader_tree(make_data, "never", [None] * 10, [50, 60, None])
     v = _decide(never, "leaderboard-episodes")
-    assert v.verdict == Label.INCONCLUSIVE
+    assert v.verdict == Label.UNDETERMINED and v.detect.startswith("nothing: no run learned")
     assert v.evidence.startswith("0 of 10 leaderboard DQN runs meet Gym's rule within 50,000 steps")
     assert "k = " in _decide(never, "leaderboard-minutes").reproduced
-    assert _decide(never, "episode-share-leader").verdict == Label.NOT_REPRODUCED  # censored at 301 > 5% of 40-175
+    assert _decide(never, "episode-share-leader").verdict == Label.CONTRADICTED  # censored at 301 > 5% of 40-175
 
     # a fast leader: 0 or 1 episodes before solve are under 5% of REINFORCE's 43-181 (two censored)
     fast = _leader_tree(make_data, "fast", [2, 3] * 5, [50, 60, 70])
-    assert _decide(fast, "episode-share-leader").verdict == Label.REPRODUCED
+    assert _decide(fast, "episode-share-leader").verdict == Label.CONFIRMED
     v = _decide(fast, "leaderboard-episodes")  # 306 beyond all 10 runs: p = 2/11, too few runs to reject
-    assert v.verdict == Label.INCONCLUSIVE and "39 seeds would decide" in v.evidence
+    assert v.verdict == Label.UNDETERMINED and "39 runs that learn would let it" in v.detect
 
 
 def test_section_42_claims_without_the_leader_stage_say_not_run(make_data):

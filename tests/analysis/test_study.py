@@ -11,7 +11,7 @@ from conftest import REPO
 from cpreplicate import formats
 from cpreplicate.analysis import study
 from cpreplicate.analysis.loading import load_published
-from cpreplicate.analysis.verdict import OTHER_OUTCOMES, VERDICTS
+from cpreplicate.analysis.verdict import LABELS
 from cpreplicate.config import STOP_RULES
 from cpreplicate.formats import Label
 from study_synth import DEFAULT, cell
@@ -19,6 +19,7 @@ from study_synth import study as make_study
 
 PUBLISHED = load_published(REPO / "paper" / "published.yaml")
 TIMING = {"seconds_per_step": 1e-4}
+N1 = 80  # gamma-1 seeds per cell of the module's study
 B = 200  # fewer resamples than the default keeps the tests fast; the logic is the same
 
 
@@ -34,9 +35,11 @@ def _verdict(scores: dict, name: str, claim: str, rule: str = "gym") -> str:
 @pytest.fixture(scope="module")
 def scores() -> dict:
     near = int(PUBLISHED.claim("reinforce-train-episodes").value)
-    st = make_study(default=cell("default", DEFAULT, near - 100, swept=True),
-               raw=cell("raw", {**DEFAULT, "normalize_returns": False}, near // 10),
-               slow=cell("slow", {**DEFAULT, "lr": 1e-3}, None, perfect=False))
+    # 80 seeds at gamma = 1: with fewer than 72 an outcome share, and with fewer than 39 a rank p,
+    # could not have said contradicted, so every single-run verdict would be undetermined
+    st = make_study(default=cell("default", DEFAULT, near - 100, swept=True, seeds=N1, swept_seeds=N1),
+               raw=cell("raw", {**DEFAULT, "normalize_returns": False}, near // 10, seeds=N1),
+               slow=cell("slow", {**DEFAULT, "lr": 1e-3}, None, perfect=False, seeds=N1))
     return study.score_study(st, PUBLISHED, TIMING, resamples=B)
 
 
@@ -45,36 +48,41 @@ def test_stopping_near_the_paper_scores_above_stopping_early(scores):
     assert near > early > never
     assert 0.0 < _rule(scores, "default")["km_cdf"] < 1.0 == _rule(scores, "raw")["km_cdf"]  # raw stops before it
     assert scores["best"] == "default"
-    assert _verdict(scores, "default", "reinforce-train-episodes") == "reproduced"
+    assert _verdict(scores, "default", "reinforce-train-episodes") == "consistent"
+    assert _verdict(scores, "raw", "reinforce-train-episodes") == "contradicted"  # 6,579 beyond all 80 that learned
+    assert _verdict(scores, "default", "reinforce-eval-gamma1") == "consistent"  # stops near it, then perfect
+    assert _verdict(scores, "raw", "reinforce-eval-gamma1") == "contradicted"  # perfect, but far from 6,579: 0 of 80
+    row = next(v for v in _rule(scores, "raw")["verdicts"] if v["claim"] == "reinforce-eval-gamma1")
+    assert "at most 0 of 80 seeds" in row["detect"]
 
 
 def test_smoothing_keeps_unseen_outcomes_finite(scores):
     t = _rule(scores, "slow")["terms"]  # never fires, never perfect: k = 0 for both terms
-    assert t["stop_near_published"] == t["perfect_eval"] == pytest.approx(math.log(0.5 / 21))
+    assert t["stop_near_published"] == t["perfect_eval"] == pytest.approx(math.log(0.5 / (N1 + 1)))
     assert all(math.isfinite(_rule(scores, c["name"], r)["gamma1_score"]) for c in scores["cells"] for r in STOP_RULES)
     assert study.smoothed(0, 20) > 0 and study.smoothed(20, 20) < 1
 
 
 def test_swept_cell_gets_the_gamma_claims_and_unswept_cells_say_not_run(scores):
-    assert _verdict(scores, "default", "gamma1-fastest") == "reproduced"
-    assert _verdict(scores, "default", "gamma-ordering-episodes") == "reproduced"
-    assert _verdict(scores, "default", "gamma025-never-perfect") == "reproduced"
-    assert _verdict(scores, "default", "low-gamma-fails") == "reproduced"
+    assert _verdict(scores, "default", "gamma1-fastest") == "confirmed"
+    assert _verdict(scores, "default", "gamma-ordering-episodes") == "confirmed"
+    assert _verdict(scores, "default", "gamma025-never-perfect") == "undetermined"  # 10 swept seeds: cannot say rare
+    assert _verdict(scores, "default", "low-gamma-fails") == "confirmed"
     assert _rule(scores, "default")["win_probability"] == 1.0
     assert _rule(scores, "default")["full_score"] is not None
     for claim in ("gamma1-fastest", "gamma-ordering-episodes", "gamma01-never-balances"):
-        assert _verdict(scores, "raw", claim) == "not run"
+        assert _verdict(scores, "raw", claim) == "not tested"
     assert _rule(scores, "raw")["full_score"] is None and _rule(scores, "raw")["full_ci"] is None
-    assert {(e["cell"], e["rule"]) for e in scores["ordering"]["reproduced"]} == {("default", r) for r in STOP_RULES}
+    assert {(e["cell"], e["rule"]) for e in scores["ordering"]["confirmed"]} == {("default", r) for r in STOP_RULES}
 
 
-def test_gamma1_not_fastest_is_not_reproduced():
+def test_gamma1_not_fastest_is_contradicted():
     # stops shrink below gamma = 1 (negative step): lower gammas are faster
     st = make_study(default=cell("default", DEFAULT, 3000, swept=True, step=-300))
     sc = study.score_study(st, PUBLISHED, None, resamples=50)
-    assert _verdict(sc, "default", "gamma1-fastest") == "not reproduced"
+    assert _verdict(sc, "default", "gamma1-fastest") == "contradicted"
     assert _rule(sc, "default")["win_probability"] == 0.0
-    assert _verdict(sc, "default", "reinforce-train-minutes") == "not run"  # no reference timing
+    assert _verdict(sc, "default", "reinforce-train-minutes") == "not tested"  # no reference timing
 
 
 def test_holds_and_hinges(scores):
@@ -123,7 +131,7 @@ def test_scores_file_round_trip(scores, tmp_path):
     bad["best"] = "no-such-cell"
     with pytest.raises(Exception, match="not a cell"):
         formats.validate(formats.SensitivityScores, bad, "x")
-    assert set(formats.SCORE_VERDICTS) == set(VERDICTS) | set(OTHER_OUTCOMES) - {Label.NOT_TESTED} | {Label.NOT_RUN}
+    assert set(formats.SCORE_VERDICTS) == set(LABELS) and Label.NOT_RUN not in formats.SCORE_VERDICTS
 
 
 def test_paragraph_numbers_come_from_the_scores(scores):
@@ -139,4 +147,8 @@ def test_paragraph_numbers_come_from_the_scores(scores):
     assert f"{len(scores['cells'])} training cells" in text
     # the swept cell's full score, and the counts of the ordering, are there too
     assert f"{best['full_score']:.2f}" in text
-    assert f"{len(scores['ordering']['reproduced'])} reproduced" in text
+    assert f"{len(scores['ordering']['confirmed'])} confirmed" in text
+    # an older scores.json, written with other words, still reads: the paragraph names its keys
+    old = json.loads(json.dumps(scores))
+    old["ordering"] = {"reproduced": [], "not_reproduced": [], "inconclusive": old["ordering"]["confirmed"]}
+    assert f"{len(scores['ordering']['confirmed'])} inconclusive" in study.explain_paragraph(old)
