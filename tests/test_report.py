@@ -77,12 +77,15 @@ def test_tables_are_well_formed(synthetic_data, paper_dir, tmp_path):
     assert [r[3] for r in headline[1:]] == [str(c["printed"]) for c in numbers]
     assert [r[2] for r in headline[1:]] == [c["kind"] for c in numbers]
     assert len(tables["Claims checklist"]) - 1 == len(PUBLISHED["claims"])
-    testable = ("reproduced", "not reproduced", "inconclusive")
+    words = ("confirmed", "consistent", "contradicted", "undetermined", "untestable as stated", "not tested")
     for r, c in zip(headline[1:], numbers):
-        if c["kind"] in ("single-run", "population"):
-            assert r[-1] in testable, r
-        else:
-            assert r[-1] in testable + ("consistent", "inconsistent", "not tested"), r
+        assert r[-1] in words, r
+        if c["kind"] == "single-run":  # a single run is placed among ours: never "confirmed"
+            assert r[-1] != "confirmed", r
+    # every claim says what its check could detect
+    checklist = tables["Claims checklist"]
+    col = checklist[0].index("Could detect")
+    assert all(r[col] for r in checklist[1:])
 
 
 def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
@@ -93,7 +96,7 @@ def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
     train = {r[0]: r for r in pipe_tables(md)["Training"][1:]}
     assert train["0.25"][1] == "not run"  # in params' default gammas, not in the data
     assert train["1.0"][2].startswith("3/3 (100%) [") and train["0.1"][2].startswith("0/3 (0%) [")
-    assert verdicts_of(md)["gamma025-never-perfect"] == "inconclusive"
+    assert verdicts_of(md)["gamma025-never-perfect"] == "not tested"
     assert "## Errata" not in md
 
 
@@ -102,14 +105,14 @@ def test_verdicts_follow_the_data(make_data, paper_dir, tmp_path):
     ten = tuple(range(10))
     base = make_data("base", seeds=ten)
     v = verdicts_of(render(base, paper_dir, tmp_path))
-    assert v["baseline-mean"] == "not reproduced"  # fixture's baseline mean 185, sd 4: Welch p tiny
-    assert v["baseline-below-gym"] == "reproduced"
-    assert v["reinforce-eval-gamma1"] == "reproduced"  # 10 of 10 perfect
-    assert v["gamma01-never-balances"] == "reproduced"  # 10 of 10 never above 30 steps
-    assert v["gamma-ordering-episodes"] == "reproduced"  # every seed: 1.0 before 0.5 before 0.1
-    assert v["reinforce-beats-physics"] == "reproduced"  # 10 of 10 seeds above 185
-    assert v["cart-velocity-benchmark"] == "reproduced"
-    assert v["low-gamma-fails"] == "reproduced"  # 0/10 solved at gamma 0.1, most seeds at 0.5
+    assert v["baseline-mean"] == "contradicted"  # fixture's baseline mean 185, sd 4: Welch p tiny
+    assert v["baseline-below-gym"] == "confirmed"
+    assert v["reinforce-eval-gamma1"] == "undetermined"  # 10 seeds: not even 0 of 10 would be rare
+    assert v["gamma01-never-balances"] == "undetermined"  # 10 of 10 never above 30 steps, but only 10
+    assert v["gamma-ordering-episodes"] == "confirmed"  # every seed: 1.0 before 0.5 before 0.1
+    assert v["reinforce-beats-physics"] == "confirmed"  # 10 of 10 seeds above 185
+    assert v["cart-velocity-benchmark"] == "confirmed"
+    assert v["low-gamma-fails"] == "confirmed"  # 0/10 solved at gamma 0.1, most seeds at 0.5
 
     flipped = make_data(
         "flipped",
@@ -120,33 +123,41 @@ def test_verdicts_follow_the_data(make_data, paper_dir, tmp_path):
     )
     md = render(flipped, paper_dir, tmp_path)
     v2 = verdicts_of(md)
-    assert v2["baseline-mean"] == "reproduced"
+    assert v2["baseline-mean"] == "consistent"
     # 0 of 10 perfect / never balancing: rare, but 10 seeds cannot show it is rarer than 5%
-    assert v2["reinforce-eval-gamma1"] == "inconclusive"
-    assert v2["gamma01-never-balances"] == "inconclusive"
-    ev = evidence_of(md)
-    assert "About 72 seeds would decide" in ev["reinforce-eval-gamma1"]
-    assert v2["gamma-ordering-episodes"] == "not reproduced"  # gamma 0.1 now learns fastest
-    assert v2["low-gamma-fails"] == "not reproduced"  # 10/10 solved at 0.1, 0/10 at 0.5
-    assert v2["reinforce-beats-physics"] == "not reproduced"
-    assert v2["cart-velocity-benchmark"] == "not reproduced"
+    assert v2["reinforce-eval-gamma1"] == "undetermined"
+    assert v2["gamma01-never-balances"] == "undetermined"
+    detect = detect_of(md)
+    assert "72 seeds would let it call the paper's outcome rare" in detect["reinforce-eval-gamma1"]
+    assert v2["gamma-ordering-episodes"] == "contradicted"  # gamma 0.1 now learns fastest
+    assert v2["low-gamma-fails"] == "contradicted"  # 10/10 solved at 0.1, 0/10 at 0.5
+    assert v2["reinforce-beats-physics"] == "contradicted"
+    assert v2["cart-velocity-benchmark"] == "contradicted"
 
 
-def evidence_of(md: str) -> dict[str, str]:
+def evidence_of(md: str, column: str = "Evidence") -> dict[str, str]:
     rows = pipe_tables(md)["Claims checklist"]
     head = rows[0]
-    return {re.match(r"`([^`]+)`", r[0]).group(1): r[head.index("Evidence")] for r in rows[1:]}
+    return {re.match(r"`([^`]+)`", r[0]).group(1): r[head.index(column)] for r in rows[1:]}
 
 
-def test_tally_counts_testable_claims_only(synthetic_data, paper_dir, tmp_path):
+def detect_of(md: str) -> dict[str, str]:
+    return evidence_of(md, "Could detect")
+
+
+def test_tally_counts_each_word_separately(synthetic_data, paper_dir, tmp_path):
     md = render(synthetic_data, paper_dir, tmp_path)
     testable = [c for c in PUBLISHED["claims"] if c["kind"] in ("single-run", "population")]
-    m = re.search(r"\*\*Verdicts over the (\d+) testable claims\*\*.*?: (\d+) reproduced, (\d+) not reproduced, "
-                  r"(\d+) inconclusive\.", md, re.S)
-    assert m and int(m.group(1)) == len(testable) < len(PUBLISHED["claims"])
-    assert sum(int(m.group(i)) for i in (2, 3, 4)) == len(testable)
+    words = ("confirmed", "consistent", "contradicted", "undetermined", "untestable as stated")
+    m = re.search(r"\*\*Verdicts over all (\d+) claims\*\*, each word counted on its own: (.*?)\.\n", md, re.S)
+    assert m and int(m.group(1)) == len(PUBLISHED["claims"])
+    counts = dict((w, int(n)) for n, w in re.findall(r"(\d+) ([a-z ]+?)(?:,|$)", " ".join(m.group(2).split())))
+    assert set(words) <= set(counts)  # every word is counted, even at 0
     v = verdicts_of(md)
-    assert int(m.group(2)) == sum(v[c["id"]] == "reproduced" for c in testable)
+    for w in set(counts):
+        assert counts[w] == sum(x == w for x in v.values()), w
+    assert sum(counts.values()) == len(PUBLISHED["claims"])
+    assert f"Of these, the {len(testable)} single-run and population claims" in md
     kinds = {r[0]: r for r in pipe_tables(md)["Claim kinds"][1:]}
     assert kinds["external"][3] == "no" and kinds["single-run"][3] == "yes"
     assert int(kinds["external"][2]) == sum(c["kind"] == "external" for c in PUBLISHED["claims"])
@@ -388,7 +399,7 @@ def test_unknown_claim_kind_names_the_allowed_ones(synthetic_data, paper_dir, tm
     pub["claims"][0]["kind"] = "single-run"
     pub["claims"][0]["check"] = "mean_in_ci"
     (paper_dir / "published.yaml").write_text(yaml.safe_dump(pub))
-    with pytest.raises(BadInput, match=r"check: 'mean_in_ci' is not allowed; allowed: 'trial_mean', .*'external'$"):
+    with pytest.raises(BadInput, match=r"check: 'mean_in_ci' is not allowed; allowed: 'trial_mean', .*'arithmetic'$"):
         render(synthetic_data, paper_dir, tmp_path)
     published = Published.model_validate(PUBLISHED)  # the committed file passes the schema
     # every single-run claim is judged by a single-run check
@@ -459,7 +470,7 @@ def test_sensitivity_section_from_scores(synthetic_data, paper_dir, tmp_path):
     top = tables["Most consistent cells"]
     assert [r[0] for r in top[1:]] == ["default", "raw"]  # the cell stopping near the paper ranks first
     assert top[0][7:] == list(study.CLAIMS)
-    assert top[1][top[0].index("gamma1-fastest")] == "R" and top[2][top[0].index("gamma1-fastest")] == "-"
+    assert top[1][top[0].index("gamma1-fastest")] == "CF" and top[2][top[0].index("gamma1-fastest")] == "-"
     per_rule = tables["Score per stop rule"]
     assert per_rule[0][1:] == list(STOP_RULES) and len(per_rule) == 3
     assert "normalize_returns" in md  # the hinge on one choice is named
@@ -484,7 +495,7 @@ def test_section_42_table_and_verdicts_from_the_leader_stage(make_data, paper_di
     data = make_data("leader", seeds=tuple(range(10)))  # REINFORCE gamma 1 solves after 43-181 episodes, 2 censored
     md = render(data, paper_dir, tmp_path)
     assert "The leader stage was not run" in md
-    assert verdicts_of(md)["episode-share-leader"] == "inconclusive"  # not run
+    assert verdicts_of(md)["episode-share-leader"] == "not tested"  # its data are absent
     # the leaderboard DQN never meets Gym's rule (400 10-step episodes); the reference loop does, fast
     write_leader_config(data, "leaderboard", {s: leader_curve(None, 400) for s in range(10)},
                         {s: 30.0 for s in range(10)}, budget=50_000)
@@ -497,11 +508,12 @@ def test_section_42_table_and_verdicts_from_the_leader_stage(make_data, paper_di
     assert rows["reference"][4].startswith("3/3 [") and rows["reference"][7] != "not run"
     v, ev = verdicts_of(md), evidence_of(md)
     assert ev["leaderboard-episodes"].startswith("0 of 10 leaderboard DQN runs meet Gym's rule within 50,000 steps")
-    assert v["leaderboard-episodes"] == "inconclusive"  # may lie beyond all 10 runs: too few to reject
-    assert v["episode-share-leader"] == "not reproduced"  # censored at 301 episodes: far above 5% of 43-181
+    assert v["leaderboard-episodes"] == "undetermined"  # no run learned: nothing to place the paper's run among
+    assert detect_of(md)["leaderboard-episodes"].startswith("nothing: no run learned")
+    assert v["episode-share-leader"] == "contradicted"  # censored at 301 episodes: far above 5% of 43-181
     # REINFORCE 100-102 s against DQN unsolved after 30 s: the censored DQN could take any time above
-    assert v["time-share-vs-leader"] == "inconclusive"
-    assert v["leaderboard-minutes"] in ("consistent", "inconsistent")
+    assert v["time-share-vs-leader"] == "undetermined"
+    assert v["leaderboard-minutes"] in ("consistent", "contradicted")
 
 
 def test_an_evaluation_of_an_older_run_is_refused(paper_dir, tmp_path, monkeypatch):

@@ -75,7 +75,9 @@ def check_trial_mean(published: float, values: Sequence[float], *, spread: float
             if se == 0:
                 return 0.0
             return float(optimize.brentq(lambda d: _welch_p(published + d, sd1, n, published, float(spread),
-                                                            int(n_published)) - a, 0.0, 100 * se))
+                                                            int(n_published)) - a, 0.0,
+                                         # no t quantile exceeds the one at 1 degree of freedom
+                                         2 * se * float(scipy_stats.t.isf(a / 2, 1))))
     lo, hi = bootstrap_ci(arr, "mean", 1.0 - alpha)
     verdict = Label.CONSISTENT if p > alpha else Label.CONTRADICTED
     d = crit(alpha)

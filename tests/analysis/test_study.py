@@ -66,9 +66,11 @@ def test_smoothing_keeps_unseen_outcomes_finite(scores):
 def test_swept_cell_gets_the_gamma_claims_and_unswept_cells_say_not_run(scores):
     assert _verdict(scores, "default", "gamma1-fastest") == "confirmed"
     assert _verdict(scores, "default", "gamma-ordering-episodes") == "confirmed"
-    assert _verdict(scores, "default", "gamma025-never-perfect") == "undetermined"  # 10 swept seeds: cannot say rare
+    assert _verdict(scores, "default", "gamma025-never-perfect") == "consistent"  # 80 of 80: 80 seeds could say rare
     assert _verdict(scores, "default", "low-gamma-fails") == "confirmed"
-    assert _rule(scores, "default")["win_probability"] == 1.0
+    # one draw per gamma: gamma-1 seeds spread over 790 episodes, the gammas step by 300, so gamma 1
+    # (first in every seed) is fastest with one draw each more often than not, but not always
+    assert 0.5 < _rule(scores, "default")["win_probability"] < 1.0
     assert _rule(scores, "default")["full_score"] is not None
     for claim in ("gamma1-fastest", "gamma-ordering-episodes", "gamma01-never-balances"):
         assert _verdict(scores, "raw", claim) == "not tested"
