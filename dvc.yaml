@@ -24,10 +24,9 @@ stages:
       params:
         - baseline.trials
         - baseline.seed
-      metrics:
+      outs:
         - data/baseline/${item}/metrics.json:
             cache: false
-      outs:
         - data/baseline/${item}/returns.csv:
             cache: false
 
@@ -94,7 +93,7 @@ stages:
         - evaluate.trials
         - evaluate.mode
         - evaluate.seed
-      metrics:
+      outs:
         - data/eval/gamma-${item}.json:
             cache: false
 
@@ -193,7 +192,6 @@ stages:
           cache: false
       - data/sensitivity/evals.json:
           cache: false
-    metrics:
       - data/sensitivity/scores.json:
           cache: false
 
@@ -267,6 +265,10 @@ stages:
       - paper/report.md:
           cache: false
       - paper/report.tex:
+          cache: false
+    # a small file per gamma and the verdict tally: `dvc metrics show` fits 120 columns
+    metrics:
+      - paper/metrics:
           cache: false
 
 # `dvc plots show` (offline: .dvc/config points it at .dvc/plots/offline.html, which carries

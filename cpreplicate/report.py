@@ -48,10 +48,11 @@ from cpreplicate.config import (
     Params,
     ReportParams,
     TrainParams,
+    gamma_dirname,
     load_params,
 )
 from cpreplicate.errors import BadInput
-from cpreplicate.files import write_text_atomic
+from cpreplicate.files import write_json_atomic, write_text_atomic
 from cpreplicate.formats import Label
 from cpreplicate.leaderdata import DIRS as LEADER_DIRS
 from cpreplicate.rundata import (
@@ -61,6 +62,7 @@ from cpreplicate.rundata import (
     budget,
     eval_across,
     representative_seed,
+    run_metrics,
     seeds_of,
     solve_episodes,
     solved_map,
@@ -672,4 +674,24 @@ def render_report(
     md_text = md_env.get_template("report.md.j2").render(**ctx)
     tex_text = tex_env.get_template("report.tex.j2").render(**ctx)
     return [write_text_atomic(paper_dir / "report.md", md_text),
-            write_text_atomic(paper_dir / "report.tex", tex_text)]
+            write_text_atomic(paper_dir / "report.tex", tex_text),
+            *write_metrics(RunData(Path(data_dir)), ctx["counts"], paper_dir / METRICS_DIR)]
+
+
+METRICS_DIR = "metrics"
+"""paper/metrics/: what `dvc metrics show` lists (dvc.yaml's report stage declares it)."""
+
+
+def write_metrics(run: RunData, counts: dict[str, int], out: Path) -> list[Path]:
+    """out/gamma-G.json per gamma with a training run (rundata.run_metrics: solved share,
+    median episodes before solve, evaluation mean) and out/tally.json, the report's count
+    of each verdict word that some claim got (a word no claim got is left out, so the
+    table stays within 120 columns)."""
+    written = []
+    for g in run.gammas():
+        if run.summary(g) is not None:
+            written.append(write_json_atomic(out / f"{gamma_dirname(g)}.json",
+                                                     run_metrics(run.summary(g), run.evaluation(g))))
+    tally = {Label(word).name.lower(): n for word, n in counts.items() if n}
+    written.append(write_json_atomic(out / "tally.json", tally))
+    return written

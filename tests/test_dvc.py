@@ -207,3 +207,16 @@ def test_top_level_plots_overlay_every_gamma_and_open_offline():
     assert "{plot_divs}" in page and "{scripts}" not in page  # DVC's CDN <script> tags go into {scripts}
     assert not re.search(r"<script[^>]+src=", page)
     assert page.count("<script>") == 3 and "vegaEmbed" in page
+
+
+def test_metrics_show_fits_120_columns():
+    """`dvc metrics show` of the committed metrics is a small table: no per-seed fields."""
+    import shutil
+    import subprocess
+
+    dvc = shutil.which("dvc")
+    if dvc is None or not _git_files("paper/metrics"):
+        pytest.skip("dvc not installed, or no committed metrics")
+    out = subprocess.run([dvc, "metrics", "show"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    lines = out.splitlines()
+    assert len(lines) >= 9 and max(map(len, lines)) <= 120, out  # a row per gamma and the tally

@@ -20,10 +20,13 @@ def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
     a = [p for p in a if p.suffix not in (".csv", ".json")]
     b = [p for p in b if p.suffix not in (".csv", ".json")]
     names = sorted(p.name for p in a)
-    # the DVC plots data: one all-seeds learning curve per gamma
-    assert sorted(p.name for p in csvs) == sorted({f"gamma-{g!r}.csv" for g in RunData(synthetic_data).gammas()})
+    # the DVC plots data: one all-seeds learning curve per gamma, and the solved shares
+    gammas = RunData(synthetic_data).gammas()
+    assert sorted(p.name for p in csvs) == sorted({f"gamma-{g!r}.csv" for g in gammas} | {"solved.csv"})
     header, first = csvs[0].read_text().splitlines()[:2]
-    assert header == "episode,median_sma,q25_sma,q75_sma" and first.startswith("1,")
+    assert header == "episode,median_sma,q25_sma,q75_sma" and first.startswith("10,")  # every 10th episode
+    solved = (tmp_path / "a-plots" / "solved.csv").read_text().splitlines()
+    assert solved[0] == "episode," + ",".join(f"gamma-{g!r}" for g in gammas) and solved[1].startswith("0,")
     expected = sorted(f"{f['name']}.{ext}" for f in figure_catalog() if f["name"] not in ("algorithms", "sensitivity") for ext in ("png", "pdf"))
     assert names == expected  # the fixture has high and low gammas, summaries and baselines (no data/leader)
     assert [p.name for p in a] == [p.name for p in b]

@@ -90,7 +90,10 @@ def test_pipeline_end_to_end(repo):
     assert _ran(_sh("dvc", "repro", cwd=repo)) == set()
 
     metrics = _sh("dvc", "metrics", "show", cwd=repo)
-    assert "data/eval/gamma-1.0.json" in metrics and "data/baseline/lqr/metrics.json" in metrics
+    lines = metrics.splitlines()
+    assert {"paper/metrics/gamma-1.0.json", "paper/metrics/gamma-0.5.json", "paper/metrics/tally.json"} <= {
+        ln.split()[0] for ln in lines if ln.strip()}
+    assert "solved" in lines[0] and "per_seed" not in metrics and max(map(len, lines)) <= 120
 
     _sh("git", "add", "-A", cwd=repo)
     _sh("git", "commit", "-qm", "tiny pipeline", cwd=repo)

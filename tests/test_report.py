@@ -47,8 +47,9 @@ def pipe_tables(md: str) -> dict[str, list[list[str]]]:
 
 def render(data: Path, paper: Path, tmp_path: Path) -> str:
     params = tmp_path / "params.yaml"
-    md, tex = render_report(data, paper, params if params.exists() else None, published=paper / "published.yaml")
+    md, tex, *metrics = render_report(data, paper, params if params.exists() else None, published=paper / "published.yaml")
     assert md == paper / "report.md" and tex == paper / "report.tex"
+    assert metrics and all(p.parent == paper / "metrics" for p in metrics)
     return md.read_text()
 
 
@@ -288,7 +289,7 @@ def test_hardware_claim_reads_the_reference_timing(synthetic_data, paper_dir, tm
 def test_rendering_twice_gives_identical_files(synthetic_data, paper_dir, tmp_path):
     first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
     second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
-    assert first == second and all(len(b) > 1000 for b in first)
+    assert first == second and all(len(b) > 1000 for b in first[:2])  # the report; then the small metrics files
 
 
 # --- diverged learners (item 5) ----------------------------------------------------------
@@ -540,3 +541,26 @@ def test_an_evaluation_of_an_older_run_is_refused(paper_dir, tmp_path, monkeypat
     assert {p: p.read_bytes() for p in paper_dir.glob("report.*")} == before
     assert run("evaluate", "--gamma", "0.9", "--trials", "2").exit_code == 0
     assert run("report", "--paper-dir", str(paper_dir)).exit_code == 0
+
+
+def test_metrics_are_the_reports_own_numbers(synthetic_data, paper_dir):
+    """paper/metrics/: a file per gamma with a run (solved share, median episodes, evaluation
+    mean) and the tally of the words the report gave, each as the report counts them."""
+    import json
+
+    from cpreplicate.rundata import RunData, run_metrics
+
+    render_report(synthetic_data, paper_dir, None)
+    run = RunData(synthetic_data)
+    out = paper_dir / "metrics"
+    assert sorted(p.name for p in out.iterdir()) == sorted([*(f"gamma-{g!r}.json" for g in run.gammas()), "tally.json"])
+    for g in run.gammas():
+        got = json.loads((out / f"gamma-{g!r}.json").read_text())
+        assert got == run_metrics(run.summary(g), run.evaluation(g)) and set(got) == {"solved", "median_ep", "eval_mean"}
+    tally = json.loads((out / "tally.json").read_text())
+    from collections import Counter
+
+    from cpreplicate.formats import Label
+
+    words = Counter(verdicts_of((paper_dir / "report.md").read_text()).values())
+    assert tally == {Label(w).name.lower(): n for w, n in words.items()}
