@@ -21,6 +21,7 @@ stages:
         - cpreplicate/controllers.py
         - cpreplicate/baseline.py
         - cpreplicate/stats.py
+        - cpreplicate/episodes.py
       params:
         - baseline.trials
         - baseline.seed
@@ -78,16 +79,13 @@ stages:
         - cpreplicate/cartpole.py
         - cpreplicate/formats.py
         - cpreplicate/physics.py
-        - cpreplicate/controllers.py
-        - cpreplicate/baseline.py
-        - cpreplicate/signals.py
         - cpreplicate/backprop.py
         - cpreplicate/compiled.py
-        - cpreplicate/reinforce.py
-        - cpreplicate/executors.py
         - cpreplicate/stats.py
         - cpreplicate/rundata.py
         - cpreplicate/evaluate.py
+        - cpreplicate/episodes.py
+        - cpreplicate/policy.py
         - data/train/gamma-${item}
       params:
         - evaluate.trials
@@ -108,8 +106,6 @@ stages:
       - cpreplicate/cartpole.py
       - cpreplicate/formats.py
       - cpreplicate/physics.py
-      - cpreplicate/controllers.py
-      - cpreplicate/baseline.py
       - cpreplicate/signals.py
       - cpreplicate/backprop.py
       - cpreplicate/compiled.py
@@ -121,6 +117,8 @@ stages:
       - cpreplicate/reference.py
       - cpreplicate/leaderdata.py
       - cpreplicate/leader.py
+      - cpreplicate/episodes.py
+      - cpreplicate/policy.py
     params:
       - leader
       - train.seeds
@@ -147,8 +145,6 @@ stages:
       - cpreplicate/cartpole.py
       - cpreplicate/formats.py
       - cpreplicate/physics.py
-      - cpreplicate/controllers.py
-      - cpreplicate/baseline.py
       - cpreplicate/signals.py
       - cpreplicate/backprop.py
       - cpreplicate/compiled.py
@@ -167,6 +163,8 @@ stages:
       - cpreplicate/analysis/loading.py
       - cpreplicate/analysis/study.py
       - cpreplicate/sensitivity.py
+      - cpreplicate/episodes.py
+      - cpreplicate/policy.py
       - paper/published.yaml
       - paper/reference_timing.json
     params:

@@ -11,16 +11,15 @@ Outputs (docs/formats.md), written atomically after every episode has run:
 from __future__ import annotations
 
 import numbers
-import warnings
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
-import gymnasium as gym
 import numpy as np
 
-from cpreplicate.cartpole import ENV_ID, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.cartpole import MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import CONTROLLER_NAMES, MAX_SEED, MAX_TRIALS
 from cpreplicate.controllers import get_controller
+from cpreplicate.episodes import run_episodes
 from cpreplicate.errors import BadInput
 from cpreplicate import formats as F
 from cpreplicate.files import BASELINE_RUN, claim_output_dir, staged_dir, write_csv_atomic
@@ -43,31 +42,6 @@ def derive_env_seed(seed: int, i: int) -> int:
     algorithm) and differs between pairs except for ~2^-32 hash collisions (none among
     seeds 0-99 x trials 0-999; tests check a sample)."""
     return int(np.random.SeedSequence([int(seed), int(i)]).generate_state(1)[0])
-
-
-def run_episodes(act: Callable[[np.ndarray], int], env_seeds: Sequence[int]) -> list[int]:
-    """Play one CartPole-v0 episode per entry of ``env_seeds`` (``env.reset(seed=...)``),
-    choosing every action with ``act(obs)``; return each episode's return (1..200).
-
-    ``obs`` is gymnasium's float32 observation of shape (4,); ``act`` must return 0 or 1."""
-    with warnings.catch_warnings():
-        # gymnasium flags v0 as out of date; the paper's 200-step, 195-threshold v0 is the point.
-        warnings.filterwarnings("ignore", message=".*CartPole-v0 is out of date.*")
-        env = gym.make(ENV_ID)
-    returns: list[int] = []
-    try:
-        for env_seed in env_seeds:
-            obs, _ = env.reset(seed=int(env_seed))
-            total = 0.0
-            done = False
-            while not done:
-                obs, reward, terminated, truncated, _ = env.step(int(act(obs)))
-                total += float(reward)
-                done = terminated or truncated
-            returns.append(int(round(total)))
-    finally:
-        env.close()
-    return returns
 
 
 def _is_int(value: Any) -> bool:

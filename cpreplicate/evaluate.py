@@ -41,11 +41,11 @@ from gymnasium.utils import seeding
 from cpreplicate import formats as F
 from cpreplicate import compiled, physics
 from cpreplicate.backprop import PARAM_SHAPES
-from cpreplicate.baseline import run_episodes
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS
 from cpreplicate.config import MAX_SEED, MAX_TRIALS
+from cpreplicate.episodes import run_episodes
 from cpreplicate.errors import BadInput
-from cpreplicate.reinforce import logit_gap
+from cpreplicate.policy import logit_gap
 from cpreplicate.rundata import check_curves, check_seed_dirs, read_summary, run_digest
 from cpreplicate.stats import across_seeds, describe
 

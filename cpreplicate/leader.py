@@ -228,7 +228,7 @@ def greedy_actor(model):
 
 def evaluate_model(model, trials: int, eval_seed: int, seed: int) -> list[int]:
     """REINFORCE's evaluation environments for learner `seed` (evaluate.eval_env_seed)."""
-    from cpreplicate.baseline import run_episodes
+    from cpreplicate.episodes import run_episodes
     from cpreplicate.evaluate import eval_env_seed
 
     return run_episodes(greedy_actor(model), [eval_env_seed(eval_seed, seed, i) for i in range(trials)])

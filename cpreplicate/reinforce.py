@@ -161,18 +161,6 @@ def state_dict_of(row: torch.Tensor) -> dict[str, torch.Tensor]:
     return {k: v[0].to(torch.float32).clone().contiguous() for k, v in views.items()}
 
 
-def logit_gap(params: dict, obs: np.ndarray, dropout_scale: np.ndarray | None = None) -> np.ndarray:
-    """logit(action 1) - logit(action 0) for every learner: obs (N, 4) -> (N,).
-    With two actions softmax is the logistic of this gap: P(a=1) = 1 / (1 + exp(-gap))."""
-    h = np.matmul(params["0.weight"], obs[:, :, None])[:, :, 0]
-    h += params["0.bias"]
-    np.maximum(h, 0, out=h)
-    if dropout_scale is not None:
-        h *= dropout_scale
-    logits = np.matmul(params["2.weight"], h[:, :, None])[:, :, 0] + params["2.bias"]
-    return logits[:, 1] - logits[:, 0]
-
-
 def log_probs_torch(params: dict, obs: torch.Tensor, actions: torch.Tensor, drop: torch.Tensor | None) -> torch.Tensor:
     """log pi(a_t | s_t) for the padded batch: obs (N,T,4), actions (N,T) -> (N,T).
 

@@ -123,9 +123,11 @@ def test_every_params_key_a_stage_reads_exists_and_checkpoints_are_dvcignored():
 
 def test_closure_finds_function_level_imports():
     """The check itself: evaluate's command imports evaluate.py inside its function, and
-    evaluate.py needs reinforce.py (logit_gap): both must be found."""
+    evaluate.py needs policy.py (logit_gap): both must be found. The evaluation borrows
+    nothing from a sibling stage or the training engine: editing them leaves it current."""
     got = command_closure("evaluate")
-    assert {"cpreplicate.evaluate", "cpreplicate.reinforce", "cpreplicate.config"} <= got
+    assert {"cpreplicate.evaluate", "cpreplicate.policy", "cpreplicate.config"} <= got
+    assert not got & {"cpreplicate.reinforce", "cpreplicate.executors", "cpreplicate.baseline"}
     assert "cpreplicate.figures" not in command_closure("baseline")
 
 

@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from cpreplicate import reinforce as R
+from cpreplicate.policy import logit_gap
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
 
@@ -111,7 +112,7 @@ def test_policy_pt_loads_into_plain_sequential_and_acts_like_the_engine(tmp_path
     obs = np.random.default_rng(0).uniform(-0.2, 0.2, size=(64, 4)).astype(np.float32)
     probs = torch.softmax(net(torch.from_numpy(obs)), -1)[:, 1].detach().numpy()
     params = {k: v.numpy()[None].repeat(64, axis=0) for k, v in sd.items()}
-    gap = R.logit_gap(params, obs)
+    gap = logit_gap(params, obs)
     np.testing.assert_allclose(1 / (1 + np.exp(-gap)), probs, rtol=1e-5)
 
 
