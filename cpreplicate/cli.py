@@ -117,7 +117,7 @@ def _default_text(param, value, source: str | None) -> str:
 
 app = typer.Typer(
     cls=_OneLineErrors,
-    add_completion=False,
+    add_completion=True,  # --install-completion and --show-completion
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     # plain click help: rich markup would swallow "[default: ...]" and, at 80 columns, cut
@@ -373,7 +373,8 @@ def baseline(
     if controller is None and out is not None:
         raise BadInput("--out needs --controller: without it each controller writes data/baseline/NAME")
     for name in [controller] if controller is not None else p.controllers:
-        typer.echo(summary_line(run_baseline(name, trials=p.trials, seed=p.seed, out=out)))
+        where = out if out is not None else Path("data/baseline") / name
+        typer.echo(f"{summary_line(run_baseline(name, trials=p.trials, seed=p.seed, out=out))}; wrote {where}")
 
 
 # ------------------------------------------------------------------------------- train
@@ -704,7 +705,7 @@ def _removed_if_left_empty(out_dir: Path) -> Iterator[None]:
 def figures(
     data_dir: Path = typer.Option(Path("data"), "--data-dir",
                                   help="Pipeline outputs to draw (train/, baseline/, leader/, sensitivity/); read only."),
-    out_dir: Optional[Path] = typer.Option(None, "--out-dir",
+    out_dir: Optional[Path] = typer.Option(None, "--out-dir", "--out",
                                            help="Where the PNG and PDF files and manifest.json go.  [default: paper/figures]"),
     plots_dir: Optional[Path] = typer.Option(
         None, "--plots-dir",
@@ -712,7 +713,11 @@ def figures(
     gammas: Optional[str] = typer.Option(
         None, "--gammas",
         help="Gammas to draw, comma-separated; each needs DATA_DIR/train/gamma-G/curves.csv.  "
-             "[default: those of train.gammas that have one]"),
+             "[default: train.gammas]"),
+    allow_partial: bool = typer.Option(
+        False, "--allow-partial",
+        help="Draw what the data present allow when an input is missing (a gamma's training run, a baseline, "
+             "the leader runs, the sensitivity scores), instead of refusing."),
     params_path: Optional[Path] = PARAMS_OPTION,
     overrides: dict = {},
 ) -> None:
@@ -726,7 +731,7 @@ def figures(
     check_output_dir(out_dir, "--out-dir", kind=FIGURES)  # writes only into a figures directory
     check_output_dir(plots_dir, "--plots-dir")
     wanted = parse_gammas(gammas) if gammas is not None else [float(g) for g in p.train.gammas]
-    from cpreplicate.figures import present_gammas, render_figures
+    from cpreplicate.figures import needed_inputs, present_gammas, render_figures
 
     present = present_gammas(data_dir, wanted)
     absent = [g for g in wanted if g not in present]
@@ -734,14 +739,17 @@ def figures(
         raise BadInput(f"--gammas {gammas!r}: no learning curves for gamma {', '.join(map(repr, absent))} "
                        f"({data_dir / 'train' / 'gamma-G' / 'curves.csv'}); present: "
                        f"{', '.join(map(repr, present_gammas(data_dir, _all_gammas(data_dir)))) or 'none'}")
-    if absent:
-        typer.echo(f"figures: drawing {len(present)} of the {len(wanted)} gammas of train.gammas; absent from "
-                   f"{data_dir / 'train'}: gamma {', '.join(map(repr, absent))}", err=True)
+    missing = needed_inputs(data_dir, wanted, p)
+    if missing and allow_partial:
+        typer.echo(f"figures: --allow-partial: drawing without {'; '.join(map(str, missing))}", err=True)
     with output_lock(out_dir, "--out-dir"), _removed_if_left_empty(out_dir):
-        paths = render_figures(data_dir=data_dir, out_dir=out_dir, window=p.figures.window, gammas=present,
-                               plots_dir=plots_dir)
+        paths = render_figures(data_dir=data_dir, out_dir=out_dir, window=p.figures.window,
+                               gammas=wanted if gammas is not None else None, plots_dir=plots_dir, params=p,
+                               allow_partial=allow_partial)
     images = [q for q in paths if q.suffix in (".png", ".pdf")]
     csvs = [q for q in paths if q.suffix == ".csv"]
+    for q in paths:
+        typer.echo(f"wrote {q}")
     typer.echo(f"wrote {len(images)} figure files ({len({q.stem for q in images})} figures, PNG and PDF) "
                f"and manifest.json to {out_dir}")
     if csvs:
@@ -773,8 +781,16 @@ def _all_gammas(data_dir: Path) -> list[float]:
 @app.command(cls=_Command)
 @handles_bad_input
 def report(
-    data_dir: Path = typer.Option(Path("data"), "--data-dir"),
-    paper_dir: Path = typer.Option(Path("paper"), "--paper-dir"),
+    data_dir: Path = typer.Option(Path("data"), "--data-dir", help="Pipeline outputs to report on; read only."),
+    paper_dir: Path = typer.Option(Path("paper"), "--paper-dir",
+                                   help="Holds templates/, figures/ and published.yaml; report.md and report.tex go here."),
+    gammas: Optional[str] = typer.Option(
+        None, "--gammas", help="Gammas to report on, comma-separated.  [default: train.gammas]"),
+    allow_partial: bool = typer.Option(
+        False, "--allow-partial",
+        help="Write the report when an input is missing (a gamma's training run or evaluation, a baseline, the "
+             "leader runs, the sensitivity scores, the figures), each claim without data marked not tested and "
+             "the top saying so, instead of refusing."),
     params_path: Optional[Path] = PARAMS_OPTION,
 ) -> None:
     """Render paper/report.md and paper/report.tex: published vs reproduced, with verdicts."""
@@ -782,9 +798,11 @@ def report(
     from cpreplicate.files import check_output_dir
 
     check_output_dir(paper_dir, "--paper-dir")
+    wanted = parse_gammas(gammas) if gammas is not None else None
     from cpreplicate.report import render_report
 
-    for path in render_report(data_dir=data_dir, paper_dir=paper_dir, params_path=resolve_params_path(params_path)):
+    for path in render_report(data_dir=data_dir, paper_dir=paper_dir, params_path=resolve_params_path(params_path),
+                              gammas=wanted, allow_partial=allow_partial):
         typer.echo(f"wrote {path}")
 
 

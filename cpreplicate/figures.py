@@ -23,14 +23,17 @@ import numpy as np  # noqa: E402
 
 from cpreplicate import formats  # noqa: E402
 from cpreplicate.cartpole import MAX_STEPS, SOLVE_THRESHOLD  # noqa: E402
-from cpreplicate.config import CONTROLLER_NAMES, gamma_dirname  # noqa: E402
+from cpreplicate.config import CONTROLLER_NAMES, Params, gamma_dirname  # noqa: E402
 from cpreplicate.errors import BadInput  # noqa: E402
 from cpreplicate.files import write_bytes_atomic, write_csv_atomic  # noqa: E402
-from cpreplicate.leaderdata import REFERENCE, LeaderRun, read_leader  # noqa: E402
+from cpreplicate.leaderdata import REFERENCE, LeaderRun, expected_configs, read_leader  # noqa: E402
 from cpreplicate.rundata import (  # noqa: E402
     REPRESENTATIVE_RULE,
+    MissingInput,
     RunData,
     episodes_to_solve,
+    missing_inputs,
+    refuse_partial,
     representative_seed,
     solved_map,
 )
@@ -331,29 +334,50 @@ def present_gammas(data_dir: Path, gammas: Sequence[float]) -> list[float]:
     return [float(g) for g in gammas if float(g) in have and run.curves(float(g))]
 
 
+def needed_inputs(data_dir: Path, gammas: Sequence[float], params: Params) -> list[MissingInput]:
+    """What the figures need that data_dir lacks: each gamma's training run, each of
+    baseline.controllers' returns, each leader configuration's run and the sensitivity
+    study's scores."""
+    return missing_inputs(data_dir, gammas, controllers=params.baseline.controllers,
+                          leader_configs=expected_configs(params),
+                          sensitivity=True)
+
+
 def render_figures(
     data_dir: Path = Path("data"),
     out_dir: Path = Path("paper/figures"),
     window: int = 10,
     gammas: list[float] | None = None,
     plots_dir: Path | None = None,
+    *,
+    params: Params | None = None,
+    allow_partial: bool = False,
 ) -> list[Path]:
     """Render every figure the data allow into out_dir as <name>.png and <name>.pdf, list
     them in out_dir/manifest.json, and write the all-seeds learning curves as CSV into
     plots_dir (None: no CSV; nothing is ever written into data_dir).
 
-    gammas: restrict to these (each must have data/train/gamma-<G>/curves.csv); default all.
+    gammas: draw these (each must have data/train/gamma-<G>/curves.csv); default: params'
+    train.gammas. Every input the figures need (`needed_inputs`: params' gammas, baseline
+    controllers and leader configurations, the sensitivity scores) must be present, or
+    BadInput names what is missing and nothing is written; with allow_partial, the figures
+    the data present allow are drawn (the gammas present of train.gammas) and the manifest
+    says what was not. params: default the built-in ones.
     Returns the written paths (the manifest last)."""
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     if window < 1:
         raise BadInput(f"window: must be >= 1 (got {window})")
+    params = params if params is not None else Params()
     run = RunData(data_dir)
     have = [g for g in run.gammas() if run.curves(g)]
     if gammas is not None:
         for g in gammas:
             if float(g) not in have:
                 raise BadInput(f"{data_dir / 'train' / gamma_dirname(g) / 'curves.csv'}: not found")
-        have = sorted({float(g) for g in gammas}, reverse=True)
+    wanted = [float(g) for g in (gammas if gammas is not None else params.train.gammas)]
+    if not allow_partial:
+        refuse_partial("figures", needed_inputs(data_dir, wanted, params), "the figures")
+    have = sorted({g for g in wanted if g in have}, reverse=True)
     controllers = [c for c in list(CONTROLLER_NAMES) + sorted(set(run.controllers()) - set(CONTROLLER_NAMES))
                    if run.baseline(c) is not None and run.baseline(c).returns is not None]
     if not have and not controllers:

@@ -66,3 +66,9 @@ def read_leader(data_dir: Path) -> dict[str, LeaderRun]:
             raise BadInput(f"{p}: not a leader configuration's directory ({', '.join(DIRS)})")
         out[p.name] = read_config_dir(p)
     return out
+
+
+def expected_configs(params) -> list[str]:
+    """The leader stage's directories params call for: leader.configs, and the reference loop
+    when leader.reference_seeds > 0 (params: a config.Params)."""
+    return [*params.leader.configs, *([REFERENCE] if params.leader.reference_seeds else [])]

@@ -55,12 +55,16 @@ from cpreplicate.errors import BadInput
 from cpreplicate.files import write_text_atomic
 from cpreplicate.formats import Label
 from cpreplicate.leaderdata import DIRS as LEADER_DIRS
+from cpreplicate.leaderdata import expected_configs
 from cpreplicate.rundata import (
     REPRESENTATIVE_RULE,
+    MissingInput,
     RunData,
     diverged_seeds,
     budget,
     eval_across,
+    missing_inputs,
+    refuse_partial,
     representative_seed,
     seeds_of,
     solve_episodes,
@@ -454,6 +458,42 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
 
 
 # =========================================================================================
+# Partial reports
+# =========================================================================================
+
+
+def report_inputs(data_dir: Path | str, paper_dir: Path | str, params: Params, gammas: Sequence[float],
+                  reference_timing: Path | str | None) -> list[MissingInput]:
+    """What the report needs that is absent: per gamma its training run and evaluation, the
+    baselines of baseline.controllers, the leader runs, the sensitivity scores, the figures'
+    manifest (<paper_dir>/figures/manifest.json) and the reference loop's timing."""
+    out = missing_inputs(data_dir, gammas, controllers=params.baseline.controllers,
+                         leader_configs=expected_configs(params), evaluations=True, baseline_metrics=True,
+                         sensitivity=True)
+    manifest = Path(paper_dir) / "figures" / formats.MANIFEST_NAME
+    if not manifest.is_file():
+        out.append(MissingInput("no figures", manifest))
+    if reference_timing is not None and not Path(reference_timing).is_file():
+        out.append(MissingInput("no reference-loop timing", Path(reference_timing)))
+    return out
+
+
+def partial_text(missing: Sequence[MissingInput], untested: Sequence[dict]) -> str:
+    """The sentence at the top of a partial report ("" for a complete one): what is missing
+    and which claims are therefore not tested."""
+    if not missing and not untested:
+        return ""
+    parts = []
+    if missing:
+        parts.append(f"{len(missing)} input{'s are' if len(missing) != 1 else ' is'} missing: "
+                     + "; ".join(map(str, missing)) + ".")
+    if untested:
+        parts.append(f"{len(untested)} claim{'s have' if len(untested) != 1 else ' has'} no data and {'are' if len(untested) != 1 else 'is'} marked {Label.NOT_TESTED}: "
+                     + ", ".join(c["id"] for c in untested) + ".")
+    return " ".join(parts)
+
+
+# =========================================================================================
 # The context
 # =========================================================================================
 
@@ -469,6 +509,8 @@ def build_context(
     errata_path: Path | str | None = None,
     repo_dir: Path | str | None = None,
     reference_timing: Path | str | None = None,
+    gammas: Sequence[float] | None = None,
+    missing: Sequence[MissingInput] = (),
 ) -> dict:
     """Everything both report templates show, as pre-formatted strings.
 
@@ -477,8 +519,13 @@ def build_context(
     paths are relative to it. errata_path defaults to <paper_dir>/errata.yaml. repo_dir
     (default: the working directory) is the git checkout whose code state is reported.
     reference_timing is the reference loop's measured time per step (hardware claims);
-    None or absent: those claims say "not run"."""
-    run = RunData(data_dir)
+    None or absent: those claims say "not run". gammas: report on these only (the data's
+    other gammas are left out); default every gamma of train.gammas and of the data.
+    missing: the inputs known to be absent (`report_inputs`), named at the top.
+
+    A claim whose check found no data is "not tested" (Label.NOT_TESTED); when one is, or
+    an input is missing, `partial` says so (the templates put it at the top)."""
+    run = RunData(data_dir, gammas)
     run.check_all()
     published_path = Path(published_path if published_path is not None else params.report.published)
     pub = load_published(published_path)
@@ -494,11 +541,13 @@ def build_context(
     claim_rows, headline = [], []
     for c in pub.claims:
         v = claims.decide(c, evidence)
+        ran = v.ran and v.reproduced != Label.NOT_RUN.value  # a check without its data says "not run"
+        label = v.verdict if ran else Label.NOT_TESTED  # no data: not tested, whatever the check's kind
         printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
         row = {"id": c.id, "section": c.section, "what": c.what if c.what is not None else c.id,
                "quote": " ".join(c.quote.split()), "kind": c.kind, "check": c.check,
                "parents": ", ".join(c.parents) or "none",
-               "testable": c.kind in TESTABLE, "verdict": v.verdict.value,
+               "testable": c.kind in TESTABLE, "verdict": label.value, "ran": ran,
                "reproduced": v.reproduced, "difference": v.difference, "evidence": v.evidence,
                "sensitivity": "; ".join(f"{t}: {r}" for t, r in v.sensitivity) or "n/a",
                "published": str(printed)}
@@ -507,10 +556,13 @@ def build_context(
             headline.append(row)
     tested = [c for c in claim_rows if c["testable"]]
     counts = {k.value: sum(c["verdict"] == k for c in tested) for k in VERDICTS}
+    untested = [c for c in claim_rows if not c["ran"]]
+    n_untested_tests = sum(not c["ran"] for c in tested)
     others = {k.value: sum(c["verdict"] == k for c in claim_rows if not c["testable"]) for k in OTHER_OUTCOMES}
     kinds_count = {k: sum(c["kind"] == k for c in claim_rows) for k in CLAIM_KINDS}
 
-    gammas = sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True)
+    gammas = (sorted({float(g) for g in gammas}, reverse=True) if gammas is not None
+              else sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True))
     sweep_train, sweep_eval = sweep_rows(run, gammas, confidence)
     collapse, appendix = collapse_rows(run, gammas, confidence), appendix_tables(run, gammas)
     leader, leader_missing = leader_rows(run, confidence)
@@ -551,7 +603,9 @@ def build_context(
         "confidence": pct(confidence),
         "alpha": f"{1.0 - confidence:.3g}",
         "counts": counts,
-        "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items()),
+        "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items())
+                       + (f", {n_untested_tests} {Label.NOT_TESTED} (no data)" if n_untested_tests else ""),
+        "partial": partial_text(missing, untested),
         "n_claims": len(claim_rows),
         "n_tested": len(tested),
         "others_text": ", ".join(f"{n} {k}" for k, n in others.items()),
@@ -650,22 +704,42 @@ def render_report(
     params_path: Path | str | None = None,
     reference_timing: Path | str | None = None,
     published: Path | str | None = None,
+    *,
+    gammas: Sequence[float] | None = None,
+    allow_partial: bool = False,
 ) -> list[Path]:
     """Write <paper_dir>/report.md and <paper_dir>/report.tex from <paper_dir>/templates/,
     with the published numbers of `published` (default: params report.published), the
     figures of <paper_dir>/figures/ and the reference loop's timing `reference_timing`
-    (default: params report.reference_timing). Returns the two paths."""
+    (default: params report.reference_timing). Returns the two paths.
+
+    gammas: report on these (default: train.gammas). An input the report needs that is
+    absent (`report_inputs`), or a claim left without data, is a BadInput naming it, and
+    nothing is written; with allow_partial the report is written, each claim without data
+    marked not tested and the top saying what is missing."""
     paper_dir = Path(paper_dir)
     templates = paper_dir / "templates"
     for name in ("report.md.j2", "report.tex.j2"):
         if not (templates / name).is_file():
             raise BadInput(f"{templates / name}: report template not found")
+    if not Path(data_dir).is_dir():
+        raise BadInput(f"{data_dir}: data directory not found")
     params = load_params(params_path)
+    timing = reference_timing if reference_timing is not None else params.report.reference_timing
+    wanted = [float(g) for g in (gammas if gammas is not None else params.train.gammas)]
+    missing = report_inputs(data_dir, paper_dir, params, wanted, timing)
+    writes = f"a partial report (claims without data marked {Label.NOT_TESTED})"
+    if not allow_partial:
+        refuse_partial("report", missing, writes)
     ctx = build_context(data_dir, params, published if published is not None else params.report.published,
                         paper_dir / "figures",
                         params_path=params_path, paper_dir=paper_dir,
-                        reference_timing=reference_timing if reference_timing is not None
-                        else params.report.reference_timing)
+                        reference_timing=timing, gammas=gammas, missing=missing)
+    untested = [c["id"] for c in ctx["claims"] if not c["ran"]]
+    if untested and not allow_partial:
+        shown = ", ".join(untested[:5]) + (f" and {len(untested) - 5} more" if len(untested) > 5 else "")
+        raise BadInput(f"report: {len(untested)} claim{'s' if len(untested) != 1 else ''} without data ({shown}); "
+                       f"give --allow-partial to write {writes}")
     md_env, tex_env = _environments(templates)
     md_text = md_env.get_template("report.md.j2").render(**ctx)
     tex_text = tex_env.get_template("report.tex.j2").render(**ctx)

@@ -141,25 +141,36 @@ def _gamma_of(path: Path, suffix: str) -> float:
 
 
 class RunData:
-    """Lazy, cached, validated access to one data/ tree. Absent parts read as None."""
+    """Lazy, cached, validated access to one data/ tree. Absent parts read as None.
 
-    def __init__(self, data_dir: Path | str):
+    gammas: read only these gammas' training runs and evaluations (the others read as
+    absent); None: every gamma of the tree."""
+
+    def __init__(self, data_dir: Path | str, gammas: Sequence[float] | None = None):
         self.root = Path(data_dir)
         if not self.root.is_dir():
             raise BadInput(f"{self.root}: data directory not found")
+        self.only = None if gammas is None else frozenset(float(g) for g in gammas)
         self.train_dirs: dict[float, Path] = {}
         train = self.root / "train"
         if train.is_dir():
             for p in sorted(train.glob("gamma-*")):
                 if not p.is_dir():
                     raise BadInput(f"{p}: expected a training run's directory")
-                self.train_dirs[_gamma_of(p, "")] = p
+                g = _gamma_of(p, "")
+                if self._wanted(g):
+                    self.train_dirs[g] = p
         self.eval_files: dict[float, Path] = {}
         ev = self.root / "eval"
         if ev.is_dir():
             for p in sorted(ev.glob("gamma-*.json")):
-                self.eval_files[_gamma_of(p, ".json")] = p
+                g = _gamma_of(p, ".json")
+                if self._wanted(g):
+                    self.eval_files[g] = p
         self._cache: dict[tuple, Any] = {}
+
+    def _wanted(self, gamma: float) -> bool:
+        return self.only is None or float(gamma) in self.only
 
     # ---- paths ----
     def train_dir(self, gamma: float) -> Path:
@@ -205,7 +216,7 @@ class RunData:
         d = self.train_dir(gamma)
 
         def load() -> F.TrainSummary | None:
-            if not d.is_dir():
+            if not d.is_dir() or not self._wanted(gamma):
                 return None
             s = read_summary(d)
             _check_gamma_matches(d / F.SUMMARY_NAME, s.gamma, float(gamma))
@@ -246,7 +257,7 @@ class RunData:
         path = self.eval_path(gamma)
 
         def load() -> F.EvalRun | None:
-            if not path.is_file():
+            if not path.is_file() or not self._wanted(gamma):
                 return None
             ev = F.load(F.EvalRun, path)
             _check_gamma_matches(path, ev.gamma, float(gamma))
@@ -445,3 +456,77 @@ def eval_per_seed(evaluation: F.EvalRun | None, mode: str) -> dict[int, F.SeedEv
     if m is None:
         return {}
     return {int(k): v for k, v in sorted(m.per_seed.items(), key=lambda kv: int(kv[0]))}
+
+
+# =========================================================================================
+# What a stage needs that is absent (figures and report refuse without --allow-partial)
+# =========================================================================================
+
+
+@dataclass(frozen=True)
+class MissingInput:
+    """An input a stage needs that is absent: what it is, and where it should be."""
+
+    what: str
+    path: Path
+
+    def __str__(self) -> str:
+        return f"{self.what} ({self.path})"
+
+
+def missing_inputs(
+    data_dir: Path | str,
+    gammas: Sequence[float],
+    *,
+    controllers: Sequence[str] = (),
+    leader_configs: Sequence[str] = (),
+    evaluations: bool = False,
+    baseline_metrics: bool = False,
+    sensitivity: bool = False,
+) -> list[MissingInput]:
+    """The inputs under data_dir that are absent, in pipeline order: per gamma its training
+    run (summary.json and curves.csv) and, with `evaluations`, eval/gamma-G.json; per
+    controller its returns.csv (and metrics.json with `baseline_metrics`); per leader
+    configuration its summary.json; with `sensitivity`, sensitivity/scores.json. Only
+    presence is checked here; what is present is validated when it is read."""
+    root = Path(data_dir)
+    out: list[MissingInput] = []
+    for g in gammas:
+        d = root / "train" / gamma_dirname(g)
+        for name in (F.SUMMARY_NAME, F.CURVES_NAME):
+            if not (d / name).is_file():
+                out.append(MissingInput(f"no training data for gamma {float(g)!r}", d / name))
+                break
+    if evaluations:
+        for g in gammas:
+            p = root / "eval" / f"{gamma_dirname(g)}.json"
+            if not p.is_file():
+                out.append(MissingInput(f"no evaluation for gamma {float(g)!r}", p))
+    for c in controllers:
+        names = (F.RETURNS_NAME, F.METRICS_NAME) if baseline_metrics else (F.RETURNS_NAME,)
+        for name in names:
+            p = root / "baseline" / c / name
+            if not p.is_file():
+                out.append(MissingInput(f"no baseline for controller {c}", p))
+                break
+    for cfg in leader_configs:
+        p = root / "leader" / cfg / F.SUMMARY_NAME
+        if not p.is_file():
+            out.append(MissingInput(f"no leader data for {cfg}", p))
+    if sensitivity:
+        p = root / F.SENSITIVITY_DIR / F.SCORES_NAME
+        if not p.is_file():
+            out.append(MissingInput("no sensitivity scores", p))
+    return out
+
+
+def refuse_partial(stage: str, missing: Sequence[MissingInput], writes: str, shown: int = 3) -> None:
+    """BadInput (one line, exit 2 on the command line) naming what is missing and that
+    --allow-partial exists; nothing returned when nothing is missing."""
+    if not missing:
+        return
+    listed = "; ".join(map(str, missing[:shown])) + (f"; and {len(missing) - shown} more" if len(missing) > shown else "")
+    n = len(missing)
+    raise BadInput(f"{stage}: {n} input{'s' if n != 1 else ''} missing: {listed}. Run the stages that write "
+                   f"{'them' if n != 1 else 'it'} (dvc repro), or give --allow-partial to write {writes} from "
+                   "the data present")

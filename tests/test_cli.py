@@ -114,6 +114,7 @@ def test_baseline_command_prints_summary_and_writes_files(tmp_path):
     r = run("baseline", "--controller", "lqr", "--trials", "3", "--out", str(tmp_path / "b"))
     assert r.exit_code == 0
     assert r.stdout.startswith("lqr: 200.0 ± 0.0 over 3 trials")
+    assert r.stdout.strip().endswith(f"; wrote {tmp_path / 'b'}")  # every command names what it wrote
     assert json.loads((tmp_path / "b" / "metrics.json").read_text())["trials"] == 3
 
 

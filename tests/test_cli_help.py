@@ -129,3 +129,14 @@ def test_a_flag_takes_no_value():
     r = runner.invoke(app, ["train", "--gamma", "1", "--fresh", "true"])
     assert r.exit_code == 2 and "true" in r.stderr
     assert "--fresh " in help_of("train") and "--fresh <" not in help_of("train")
+
+
+def test_typer_completion_is_on():
+    """`--install-completion` and `--show-completion` are in the top-level help, and the
+    completion hook answers (click's bash protocol, as the installed script calls it)."""
+    recs = records(help_of())
+    assert "--install-completion" in recs and "--show-completion" in recs
+    p = subprocess.run([CLI], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "_CPREPLICATE_COMPLETE": "complete_bash",
+                            "COMP_WORDS": "cpreplicate figures --allow", "COMP_CWORD": "2"})
+    assert p.returncode == 0 and p.stdout.split() == ["--allow-partial"], (p.stdout, p.stderr)

@@ -47,9 +47,10 @@ def test_figures_draw_a_subset_of_gammas_and_name_the_absent(synthetic_data, tmp
     (train/gamma-0.99/curves.csv not found)."""
     before = tree(synthetic_data)
     out = tmp_path / "figs"
-    r = run("figures", "--data-dir", str(synthetic_data), "--out-dir", str(out), "--params", str(_params(tmp_path)))
+    r = run("figures", "--data-dir", str(synthetic_data), "--out-dir", str(out), "--params", str(_params(tmp_path)),
+            "--allow-partial")
     assert r.exit_code == 0, r.output
-    assert "absent" in r.stderr and "0.99" in r.stderr and "0.25" in r.stderr
+    assert "--allow-partial: drawing without" in r.stderr and "gamma 0.99" in r.stderr and "gamma 0.25" in r.stderr
     assert tree(synthetic_data) == before  # nothing written into the input directory (no plots/)
     images = [p for p in out.iterdir() if p.suffix in (".png", ".pdf")]
     assert f"wrote {len(images)} figure files ({len(images) // 2} figures, PNG and PDF)" in r.stdout
@@ -67,10 +68,10 @@ def _params(tmp_path: Path) -> Path:
 @pytest.mark.slow
 def test_figures_plots_dir_and_gammas(synthetic_data, tmp_path):
     r = run("figures", "--data-dir", str(synthetic_data), "--out-dir", str(tmp_path / "f"),
-            "--plots-dir", str(tmp_path / "p"), "--gammas", "1.0,0.5")
+            "--plots-dir", str(tmp_path / "p"), "--gammas", "1.0,0.5", "--allow-partial")  # no leader data
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["gamma-0.5.csv", "gamma-1.0.csv"]
-    assert not (tmp_path / "f" / "plots").exists() and "absent" not in r.stderr
+    assert not (tmp_path / "f" / "plots").exists() and "gamma" not in r.stderr  # only the gammas asked for
 
 
 @pytest.mark.parametrize("spec, needles", [

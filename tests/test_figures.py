@@ -13,8 +13,8 @@ from cpreplicate.figures import figure_catalog, moving_average, render_figures, 
 
 @pytest.mark.slow
 def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
-    a = render_figures(synthetic_data, tmp_path / "a", window=10, plots_dir=tmp_path / "a-plots")
-    b = render_figures(synthetic_data, tmp_path / "b", window=10, plots_dir=tmp_path / "b-plots")
+    a = render_figures(synthetic_data, tmp_path / "a", window=10, plots_dir=tmp_path / "a-plots", allow_partial=True)
+    b = render_figures(synthetic_data, tmp_path / "b", window=10, plots_dir=tmp_path / "b-plots", allow_partial=True)
     csvs = [p for p in a if p.suffix == ".csv"]
     assert a[-1].name == b[-1].name == "manifest.json" and a[-1].read_bytes() == b[-1].read_bytes()
     a = [p for p in a if p.suffix not in (".csv", ".json")]
@@ -39,16 +39,16 @@ def test_render_twice_is_bit_identical(synthetic_data, tmp_path):
 @pytest.mark.slow
 def test_gamma_selection_and_missing_gamma(make_data, tmp_path):
     data = make_data(learn_at={1.0: 40, 0.99: 50})
-    out = render_figures(data, tmp_path / "figs", gammas=[1.0])
+    out = render_figures(data, tmp_path / "figs", gammas=[1.0], allow_partial=True)
     names = {p.name for p in out}
     assert "figure4.png" in names and "figure5.png" not in names
     with pytest.raises(BadInput, match="gamma-0.25"):
-        render_figures(data, tmp_path / "figs", gammas=[0.25])
+        render_figures(data, tmp_path / "figs", gammas=[0.25], allow_partial=True)
 
 
 def test_missing_data_dir_names_the_path(tmp_path):
     with pytest.raises(BadInput, match="nowhere"):
-        render_figures(tmp_path / "nowhere", tmp_path / "figs")
+        render_figures(tmp_path / "nowhere", tmp_path / "figs", allow_partial=True)
 
 
 def test_representative_seed_is_the_median():
@@ -79,7 +79,7 @@ def test_manifest_lists_what_was_written_and_why_not(make_data, tmp_path):
     from cpreplicate import formats as F
 
     data = make_data(learn_at={1.0: 40, 0.99: 50}, diverged={0.99: [2]})
-    out = render_figures(data, tmp_path / "figs")
+    out = render_figures(data, tmp_path / "figs", allow_partial=True)
     manifest = F.load(F.FigureManifest, tmp_path / "figs" / "manifest.json")
     catalog = {f["name"]: f for f in figure_catalog()}
     names = [f.name for f in manifest.figures]
@@ -102,14 +102,14 @@ def test_sensitivity_heat_map_from_scores(synthetic_data, tmp_path):
     from study_synth import DEFAULT, cell
     from study_synth import study as make_study
 
-    out = render_figures(synthetic_data, tmp_path / "none")
+    out = render_figures(synthetic_data, tmp_path / "none", allow_partial=True)
     manifest = json.loads(out[-1].read_text())
     assert "sensitivity" not in [f["name"] for f in manifest["figures"] + manifest["not_rendered"]]
     st = make_study(default=cell("default", DEFAULT, 6000, swept=True), raw=cell("raw", {**DEFAULT, "lr": 1e-3}, 600))
     scores = study.score_study(st, load_published(REPO / "paper" / "published.yaml"), None, resamples=20)
     study.write_scores(synthetic_data / "sensitivity" / "scores.json", scores)
-    a = render_figures(synthetic_data, tmp_path / "a")
-    render_figures(synthetic_data, tmp_path / "b")
+    a = render_figures(synthetic_data, tmp_path / "a", allow_partial=True)
+    render_figures(synthetic_data, tmp_path / "b", allow_partial=True)
     names = [f["name"] for f in json.loads(a[-1].read_text())["figures"]]
     assert names[-1] == "sensitivity"
     for ext in ("png", "pdf"):

@@ -198,7 +198,7 @@ def test_report_refuses_a_cut_curves_file(make_data, paper_dir, tmp_path):
     lines = path.read_text().splitlines(keepends=True)
     path.write_text("".join(lines[: len(lines) // 2]))
     with pytest.raises(BadInput, match=r"gamma-0\.5/curves\.csv: seed"):
-        render_report(data, paper_dir, None)
+        render_report(data, paper_dir, None, allow_partial=True)
     assert not (paper_dir / "report.md").exists()
 
 

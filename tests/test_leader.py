@@ -183,7 +183,7 @@ def test_algorithms_figure_reads_the_stage_outputs(stage, make_data, tmp_path):
 
     data = make_data(learn_at={1.0: 40})
     shutil.copytree(stage, data / "leader")
-    render_figures(data, tmp_path / "figs")
+    render_figures(data, tmp_path / "figs", allow_partial=True)
     manifest = F.load(F.FigureManifest, tmp_path / "figs" / F.MANIFEST_NAME)
     assert "algorithms" in [f.name for f in manifest.figures]
     assert (tmp_path / "figs" / "algorithms.png").stat().st_size > 1000

@@ -47,7 +47,8 @@ def pipe_tables(md: str) -> dict[str, list[list[str]]]:
 
 def render(data: Path, paper: Path, tmp_path: Path) -> str:
     params = tmp_path / "params.yaml"
-    md, tex = render_report(data, paper, params if params.exists() else None, published=paper / "published.yaml")
+    md, tex = render_report(data, paper, params if params.exists() else None, published=paper / "published.yaml",
+                            allow_partial=True)
     assert md == paper / "report.md" and tex == paper / "report.tex"
     return md.read_text()
 
@@ -79,7 +80,9 @@ def test_tables_are_well_formed(synthetic_data, paper_dir, tmp_path):
     assert len(tables["Claims checklist"]) - 1 == len(PUBLISHED["claims"])
     testable = ("reproduced", "not reproduced", "inconclusive")
     for r, c in zip(headline[1:], numbers):
-        if c["kind"] in ("single-run", "population"):
+        if r[4] == "not run":  # the fixture has no data for it (no leader stage)
+            assert r[-1] == "not tested", r
+        elif c["kind"] in ("single-run", "population"):
             assert r[-1] in testable, r
         else:
             assert r[-1] in testable + ("consistent", "inconsistent", "not tested"), r
@@ -93,7 +96,7 @@ def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
     train = {r[0]: r for r in pipe_tables(md)["Training"][1:]}
     assert train["0.25"][1] == "not run"  # in params' default gammas, not in the data
     assert train["1.0"][2].startswith("3/3 (100%) [") and train["0.1"][2].startswith("0/3 (0%) [")
-    assert verdicts_of(md)["gamma025-never-perfect"] == "inconclusive"
+    assert verdicts_of(md)["gamma025-never-perfect"] == "not tested"  # no data: not tested, not inconclusive
     assert "## Errata" not in md
 
 
@@ -142,10 +145,11 @@ def test_tally_counts_testable_claims_only(synthetic_data, paper_dir, tmp_path):
     md = render(synthetic_data, paper_dir, tmp_path)
     testable = [c for c in PUBLISHED["claims"] if c["kind"] in ("single-run", "population")]
     m = re.search(r"\*\*Verdicts over the (\d+) testable claims\*\*.*?: (\d+) reproduced, (\d+) not reproduced, "
-                  r"(\d+) inconclusive\.", md, re.S)
+                  r"(\d+) inconclusive, (\d+) not tested \(no data\)\.", md, re.S)
     assert m and int(m.group(1)) == len(testable) < len(PUBLISHED["claims"])
-    assert sum(int(m.group(i)) for i in (2, 3, 4)) == len(testable)
+    assert sum(int(m.group(i)) for i in (2, 3, 4, 5)) == len(testable)
     v = verdicts_of(md)
+    assert int(m.group(5)) == sum(v[c["id"]] == "not tested" for c in testable) > 0  # the fixture is partial
     assert int(m.group(2)) == sum(v[c["id"]] == "reproduced" for c in testable)
     kinds = {r[0]: r for r in pipe_tables(md)["Claim kinds"][1:]}
     assert kinds["external"][3] == "no" and kinds["single-run"][3] == "yes"
@@ -206,7 +210,7 @@ def test_errata_section(synthetic_data, paper_dir, tmp_path):
 
 def test_missing_inputs_raise_badinput(synthetic_data, paper_dir, tmp_path):
     with pytest.raises(BadInput, match="no-such-data"):
-        render_report(tmp_path / "no-such-data", paper_dir, None)
+        render_report(tmp_path / "no-such-data", paper_dir, None, allow_partial=True)
     with pytest.raises(BadInput, match="published.yaml"):
         build_context(synthetic_data, Params(), tmp_path / "nope" / "published.yaml", tmp_path / "figs")
 
@@ -236,8 +240,8 @@ def test_no_published_number_is_restated_in_code_or_templates():
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     (paper_dir / "errata.yaml").write_text("- {where: 'Sec. 4', printed: '50% & #1', corrected: 'x_1', why: '~ test {a}'}\n")
-    render_figures(synthetic_data, paper_dir / "figures")
-    render_report(synthetic_data, paper_dir, None)
+    render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
+    render_report(synthetic_data, paper_dir, None, allow_partial=True)
     tex = (paper_dir / "report.tex").read_text()
     assert tex.count(r"\includegraphics") == 6
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
@@ -258,25 +262,25 @@ def test_hardware_claim_reads_the_reference_timing(synthetic_data, paper_dir, tm
 
     timing = tmp_path / "timing.json"
     timing.write_text(json.dumps({"seconds_per_step": 2e-4}))
-    render_report(synthetic_data, paper_dir, None, reference_timing=timing)
+    render_report(synthetic_data, paper_dir, None, reference_timing=timing, allow_partial=True)
     headline = {r[0]: r for r in pipe_tables((paper_dir / "report.md").read_text())["Headline numbers"][1:]}
     row = headline[CLAIMS["reinforce-train-minutes"]["what"]]
     mix = np.median([np.mean(c) for c in RunData(synthetic_data).curves(1.0).values()])
     k = CLAIMS["reinforce-train-minutes"]["value"] * 60 / CLAIMS["reinforce-train-episodes"]["value"] / (mix * 2e-4)
     assert row[4] == f"k = {k:.2f} (reference loop, this machine)"
     assert row[-1] == ("consistent" if 0.5 <= k <= 10 else "inconsistent")
-    render_report(synthetic_data, paper_dir, None, reference_timing=tmp_path / "absent.json")
+    render_report(synthetic_data, paper_dir, None, reference_timing=tmp_path / "absent.json", allow_partial=True)
     headline = {r[0]: r for r in pipe_tables((paper_dir / "report.md").read_text())["Headline numbers"][1:]}
     assert headline[CLAIMS["reinforce-train-minutes"]["what"]][4] == "not run"
     timing.write_text(json.dumps({"seconds_per_step": "fast"}))
     with pytest.raises(BadInput, match="seconds_per_step"):
-        render_report(synthetic_data, paper_dir, None, reference_timing=timing)
+        render_report(synthetic_data, paper_dir, None, reference_timing=timing, allow_partial=True)
 
 
 @pytest.mark.slow
 def test_rendering_twice_gives_identical_files(synthetic_data, paper_dir, tmp_path):
-    first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
-    second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
+    first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None, allow_partial=True)]
+    second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None, allow_partial=True)]
     assert first == second and all(len(b) > 1000 for b in first)
 
 
@@ -360,7 +364,7 @@ def test_report_and_figures_do_not_import_each_other(module, forbidden):
 
 @pytest.mark.slow
 def test_report_reads_the_figures_manifest(synthetic_data, paper_dir, tmp_path):
-    render_figures(synthetic_data, paper_dir / "figures")
+    render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
     manifest = json.loads((paper_dir / "figures" / "manifest.json").read_text())
     md = render(synthetic_data, paper_dir, tmp_path)
     for f in manifest["figures"]:
@@ -469,8 +473,8 @@ def test_sensitivity_section_from_scores(synthetic_data, paper_dir, tmp_path):
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_latex_compiles_with_the_sensitivity_section(synthetic_data, paper_dir, tmp_path):
     _write_synthetic_scores(synthetic_data)
-    render_figures(synthetic_data, paper_dir / "figures")
-    render_report(synthetic_data, paper_dir, None)
+    render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
+    render_report(synthetic_data, paper_dir, None, allow_partial=True)
     tex = (paper_dir / "report.tex").read_text()
     assert "Which choices explain the paper" in tex and "sensitivity.pdf" in tex
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
@@ -484,7 +488,7 @@ def test_section_42_table_and_verdicts_from_the_leader_stage(make_data, paper_di
     data = make_data("leader", seeds=tuple(range(10)))  # REINFORCE gamma 1 solves after 43-181 episodes, 2 censored
     md = render(data, paper_dir, tmp_path)
     assert "The leader stage was not run" in md
-    assert verdicts_of(md)["episode-share-leader"] == "inconclusive"  # not run
+    assert verdicts_of(md)["episode-share-leader"] == "not tested"  # not run
     # the leaderboard DQN never meets Gym's rule (400 10-step episodes); the reference loop does, fast
     write_leader_config(data, "leaderboard", {s: leader_curve(None, 400) for s in range(10)},
                         {s: 30.0 for s in range(10)}, budget=50_000)
@@ -519,12 +523,12 @@ def test_an_evaluation_of_an_older_run_is_refused(paper_dir, tmp_path, monkeypat
     assert run("evaluate", "--gamma", "0.9", "--trials", "2").exit_code == 0
     ev = json.loads(Path("data/eval/gamma-0.9.json").read_text())
     assert re.fullmatch(r"[0-9a-f]{64}", ev["train_run"])
-    r = run("report", "--paper-dir", str(paper_dir))
+    r = run("report", "--paper-dir", str(paper_dir), "--allow-partial")
     assert r.exit_code == 0, r.output
     assert run(*train, "--optimizer", "sgd", "--lr", "0.001").exit_code == 0  # same seeds and stops, new policies
     before = {p: p.read_bytes() for p in paper_dir.glob("report.*")}
-    assert_usage_error(run("report", "--paper-dir", str(paper_dir)), "gamma-0.9.json",
+    assert_usage_error(run("report", "--paper-dir", str(paper_dir), "--allow-partial"), "gamma-0.9.json",
                        "evaluation of an older run; rerun evaluate")
     assert {p: p.read_bytes() for p in paper_dir.glob("report.*")} == before
     assert run("evaluate", "--gamma", "0.9", "--trials", "2").exit_code == 0
-    assert run("report", "--paper-dir", str(paper_dir)).exit_code == 0
+    assert run("report", "--paper-dir", str(paper_dir), "--allow-partial").exit_code == 0
