@@ -201,13 +201,22 @@ stages:
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
       - cpreplicate/leaderdata.py
+      - cpreplicate/analysis/__init__.py
+      - cpreplicate/analysis/verdict.py
+      - cpreplicate/analysis/claims.py
+      - cpreplicate/analysis/loading.py
       - cpreplicate/figures.py
+      - paper/published.yaml
       - data/train
       - data/baseline
       - data/leader
       - data/sensitivity/scores.json
     params:
       - train.gammas
+      - baseline.controllers
+      - leader.configs
+      - leader.reference_seeds
+      - report.published
       - figures.window
     outs:
       - paper/figures:

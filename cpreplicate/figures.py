@@ -22,8 +22,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cpreplicate import formats  # noqa: E402
-from cpreplicate.cartpole import MAX_STEPS, SOLVE_THRESHOLD  # noqa: E402
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD  # noqa: E402
 from cpreplicate.config import CONTROLLER_NAMES, Params, gamma_dirname  # noqa: E402
+from cpreplicate.analysis.loading import load_published  # noqa: E402
 from cpreplicate.errors import BadInput  # noqa: E402
 from cpreplicate.files import write_bytes_atomic, write_csv_atomic  # noqa: E402
 from cpreplicate.leaderdata import REFERENCE, LeaderRun, expected_configs, read_leader  # noqa: E402
@@ -31,11 +32,15 @@ from cpreplicate.rundata import (  # noqa: E402
     REPRESENTATIVE_RULE,
     MissingInput,
     RunData,
+    budget,
     episodes_to_solve,
+    is_solved,
     missing_inputs,
     refuse_partial,
     representative_seed,
+    seeds_of,
     solved_map,
+    time_to_solve,
 )
 from cpreplicate.stats import bootstrap_ci, trailing_means  # noqa: E402
 
@@ -57,12 +62,15 @@ def figure_catalog(window: int = 10) -> list[dict]:
     """Names, titles and captions of every figure render_figures may write."""
     rep = (f"One representative seed per gamma, the median seed: {REPRESENTATIVE_RULE}; "
            "the seed is named in each panel's title.")
-    band = (f"Median over seeds of the {window}-episode moving average, with the interquartile band; "
-            "a seed that stopped training keeps its last moving-average value.")
+    rule = (f"The dashed line is Gym's threshold ({SOLVE_THRESHOLD:g} steps); a red dot marks where a seed meets "
+            f"Gym's rule (its last {GYM_WINDOW} episodes average at least {SOLVE_THRESHOLD:g}).")
+    band = (f"Each seed's {window}-episode moving average (grey) runs to that seed's stop; the median over seeds "
+            "and the interquartile band (a seed that stopped keeps its last value) are drawn to the last episode "
+            f"at which a seed met Gym's rule. {rule} Episodes on a log scale; panels share their axes.")
     return [
         {"name": "figure4", "title": "Learning curves, high discount factors (the paper's Figure 4)",
          "caption": f"Steps per training episode (blue) and their {window}-episode simple moving average "
-                    f"(orange), one panel per gamma >= {HIGH_GAMMA:g}. {rep}"},
+                    f"(orange), one panel per gamma >= {HIGH_GAMMA:g}; panels share their axes. {rule} {rep}"},
         {"name": "figure5", "title": "Learning curves, low discount factors (the paper's Figure 5)",
          "caption": f"As the paper's Figure 4, for gamma < {HIGH_GAMMA:g}. {rep}"},
         {"name": "figure4-all-seeds", "title": "Learning curves over all seeds, high discount factors",
@@ -70,17 +78,22 @@ def figure_catalog(window: int = 10) -> list[dict]:
         {"name": "figure5-all-seeds", "title": "Learning curves over all seeds, low discount factors",
          "caption": f"Beyond the paper: the panels of the paper's Figure 5 over all seeds. {band}"},
         {"name": "episodes-to-solve", "title": "Episodes to solve against gamma",
-         "caption": "Beyond the paper: Gym episodes before solve per seed (points; unsolved or diverged seeds as "
-                    "open triangles at the episode budget) and their median with a 95% bootstrap CI of the median."},
+         "caption": "Beyond the paper: per seed, the episodes trained until Gym's rule is met (points; unsolved or "
+                    "diverged seeds as open triangles at the episode budget, where they are censored), their median "
+                    "with a 95% bootstrap CI of the median, and the paper's single run (star; its number from "
+                    "paper/published.yaml). Log scale: the counts span two decades."},
         {"name": "baseline-returns", "title": "Baseline controllers' returns",
-         "caption": "Beyond the paper: histogram of the returns of every baseline controller's trials."},
+         "caption": "Beyond the paper: histogram of the returns of every baseline controller's trials, on the range "
+                    "the returns take (panels share their axes), with the mean and Gym's threshold."},
         {"name": "algorithms", "title": "REINFORCE beside the Gym leaderboard's DQN, zoo's DQN and PPO",
          "caption": f"Section 4.2 re-run. Median over seeds of the {window}-episode moving average of steps per "
-                    "training episode, with the interquartile band, against episodes (left; REINFORCE is the "
-                    "engine's gamma = 1 run) and against wall time on this machine (right; REINFORCE is the "
-                    "paper-style per-step loop run to Gym's rule, the engine trains its seeds batched and has no "
-                    "per-learner time). A run stops at Gym's rule or at its budget and keeps its last value "
-                    "after that; both axes are logarithmic."},
+                    "training episode, with the interquartile band, against episodes (left) and against wall time "
+                    "on this machine (right). Two REINFORCE loops appear: this package's engine (the gamma = 1 run "
+                    "of the figures above; it trains its seeds batched and has no per-learner time, so it is on the "
+                    "left only) and the paper-style loop (PyTorch, one forward pass and one Gym step at a time, as "
+                    "the paper's code and SB3 run; the leader stage runs it to Gym's rule). A run stops at Gym's rule "
+                    "or at its budget and keeps its last value after that; on the left the bands end at the last "
+                    "episode a seed met the rule. Both axes are logarithmic."},
         {"name": "sensitivity", "title": "Which choices explain the paper: verdicts per cell and stop rule",
          "caption": "The sensitivity study (data/sensitivity/scores.json): one row per training cell and stop rule, "
                     "one column per claim of the paper; the colour is the claim's verdict under that cell and rule "
@@ -89,13 +102,33 @@ def figure_catalog(window: int = 10) -> list[dict]:
 
 
 def _grid(n: int) -> tuple[plt.Figure, list[plt.Axes]]:
+    """n panels, two a row, sharing both axes (so panels compare at a glance); every panel
+    keeps its tick labels."""
     ncols = 1 if n == 1 else 2
     nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(PANEL_W * ncols, PANEL_H * nrows), dpi=DPI, squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(PANEL_W * ncols, PANEL_H * nrows), dpi=DPI, squeeze=False,
+                             sharex=True, sharey=True)
     flat = list(axes.ravel())
     for ax in flat[n:]:
         ax.remove()
+    for ax in flat[:n]:
+        ax.tick_params(labelbottom=True, labelleft=True)
     return fig, flat[:n]
+
+
+THRESHOLD_STYLE = {"color": "0.45", "linestyle": "--", "linewidth": 0.8, "zorder": 1}
+SOLVE_STYLE = {"marker": "o", "s": 16, "color": "C3", "edgecolors": "white", "linewidths": 0.4, "zorder": 4}
+
+
+def _threshold(ax: plt.Axes, label: bool = True) -> None:
+    ax.axhline(SOLVE_THRESHOLD, label=f"Gym's threshold ({SOLVE_THRESHOLD:g} steps)" if label else None,
+               **THRESHOLD_STYLE)
+
+
+def solve_episode(seed: formats.TrainSeed) -> int | None:
+    """The episode (1-based) at whose end Gym's rule is met: the last of the first
+    GYM_WINDOW episodes averaging >= 195; None if the seed never met it (or diverged)."""
+    return seed.solved_gym + GYM_WINDOW if is_solved(seed) else None
 
 
 def _ylim(ax: plt.Axes, cap: int | None) -> None:
@@ -121,31 +154,51 @@ def _save(fig: plt.Figure, out_dir: Path, name: str, entries: dict[str, formats.
     return paths
 
 
-def _finish(fig: plt.Figure, ax: plt.Axes, title: str) -> plt.Figure:
-    """Suptitle, and one legend below the panels so it never hides a curve."""
-    handles, labels = ax.get_legend_handles_labels()
+def _finish(fig: plt.Figure, axes: plt.Axes | Sequence[plt.Axes], title: str) -> plt.Figure:
+    """Suptitle, and one legend below the panels so it never hides a curve (each label
+    once, from whichever panel has it)."""
+    handles, labels = [], []
+    for ax in ([axes] if isinstance(axes, plt.Axes) else axes):
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
     fig.suptitle(title)
-    h = fig.get_size_inches()[1]
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize="small", frameon=False)
-    fig.tight_layout(rect=(0, 0.35 / h, 1, 1))
+    w, h = fig.get_size_inches()
+    # as many entries a row as fit the width (about 13 characters an inch at this font size,
+    # and a marker's width each)
+    ncol = max(1, min(len(labels), int(w * 13 // max(len(lab) + 6 for lab in labels)))) if labels else 1
+    rows = math.ceil(len(labels) / ncol) if labels else 0
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize="small", frameon=False)
+    fig.tight_layout(rect=(0, (0.1 + 0.22 * rows) / h, 1, 1))
     return fig
 
 
 def _curve_panels(run: RunData, gammas: list[float], window: int, cap: int | None, title: str) -> plt.Figure:
     fig, axes = _grid(len(gammas))
+    longest = 1
     for ax, g in zip(axes, gammas):
         curves = run.curves(g) or {}
+        seeds = seeds_of(run.summary(g))
         seed = representative_seed(solved_map(run.summary(g)), list(curves))
         steps = curves[seed]
         ep = np.arange(1, steps.size + 1)
-        ax.plot(ep, steps, color="C0", linewidth=0.6, label="steps per episode")
-        ax.plot(ep, moving_average(steps, window), color="C1", linewidth=1.2,
-                label=f"{window}-episode moving average")
-        ax.set_title(f"γ = {g!r} (seed {seed}, the median of {len(curves)})")
+        ax.plot(ep, steps, color="C0", linewidth=0.5, label="steps per episode")
+        ma = moving_average(steps, window)
+        ax.plot(ep, ma, color="C1", linewidth=1.2, label=f"{window}-episode moving average")
+        _threshold(ax)
+        at = solve_episode(seeds[seed]) if seed in seeds else None
+        if at is not None:
+            ax.axvline(at, color="C3", linestyle=":", linewidth=1.0, zorder=1)
+            ax.scatter([at], [SOLVE_THRESHOLD], label="Gym's rule met (100-episode mean >= 195)", **SOLVE_STYLE)
+        when = f"solved at episode {at}" if at is not None else "unsolved"
+        ax.set_title(f"γ = {g!r}: seed {seed}, the median of {len(curves)}; {when}", fontsize="medium")
         ax.set_xlabel("episode")
         ax.set_ylabel("steps balanced")
         _ylim(ax, cap)
-    return _finish(fig, axes[0], title)
+        longest = max(longest, steps.size)
+    axes[0].set_xlim(0, longest * 1.02)  # shared by every panel
+    return _finish(fig, axes, title)
 
 
 def seed_bands(curves: dict, window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -172,22 +225,56 @@ def write_plot_data(run: RunData, gammas: list[float], window: int, plots_dir: P
     return written
 
 
+def band_end(curves: dict, solved: dict[int, int | None]) -> int:
+    """Where an all-seeds band stops: the last episode at which a seed met Gym's rule (after
+    it, the band would only hold stopped seeds' last values flat); the longest curve when
+    none solved."""
+    ends = [v for v in solved.values() if v is not None]
+    return max(ends) if ends else max(c.size for c in curves.values())
+
+
 def _band_panels(run: RunData, gammas: list[float], window: int, cap: int | None, title: str) -> plt.Figure:
     fig, axes = _grid(len(gammas))
+    longest = 1
     for ax, g in zip(axes, gammas):
         curves = run.curves(g) or {}
+        seeds = seeds_of(run.summary(g))
+        solved = {s: solve_episode(seeds[s]) if s in seeds else None for s in curves}
+        for i, s in enumerate(sorted(curves)):  # each seed to its own stop
+            ma = moving_average(curves[s], window)
+            ax.plot(np.arange(1, ma.size + 1), ma, color="0.55", alpha=0.35, linewidth=0.5, zorder=1,
+                    label="one seed, to its stop" if i == 0 else None)
         ep, q25, q50, q75 = seed_bands(curves, window)
-        ax.fill_between(ep, q25, q75, color="C1", alpha=0.3, linewidth=0, label="interquartile range")
-        ax.plot(ep, q50, color="C1", linewidth=1.2, label=f"median {window}-episode moving average")
-        ax.set_title(f"γ = {g!r} ({len(curves)} seeds)")
-        ax.set_xlabel("episode")
+        end = band_end(curves, solved)
+        ax.fill_between(ep[:end], q25[:end], q75[:end], color="C1", alpha=0.25, linewidth=0, zorder=2,
+                        label="interquartile range over seeds")
+        ax.plot(ep[:end], q50[:end], color="C1", linewidth=1.4, zorder=3, label="median over seeds")
+        at = sorted(v for v in solved.values() if v is not None)
+        if at:
+            ax.scatter(at, [SOLVE_THRESHOLD] * len(at), label="a seed meets Gym's rule", **{**SOLVE_STYLE, "s": 10})
+        _threshold(ax)
+        ax.set_title(f"γ = {g!r}: {len(at)} of {len(curves)} seeds solved", fontsize="medium")
+        ax.set_xscale("log")
+        ax.set_xlabel("episode (log scale)")
         ax.set_ylabel("steps balanced")
         _ylim(ax, cap)
-    return _finish(fig, axes[0], title)
+        longest = max(longest, ep.size)
+    axes[0].set_xlim(1, longest * 1.1)  # shared by every panel
+    return _finish(fig, axes, title)
 
 
-def _solve_figure(run: RunData, gammas: list[float]) -> plt.Figure:
-    fig, ax = plt.subplots(figsize=(PANEL_W * 1.4, PANEL_H * 1.2), dpi=DPI)
+def published_runs(published) -> dict[float, tuple[float, str]]:
+    """gamma -> (value, printed) of each single-run time claim on a training run in
+    published.yaml (the paper's episodes at gamma = 1): what the figure marks."""
+    out = {}
+    for c in published.claims if published is not None else ():
+        if c.check == "single_run_time" and c.subject is not None and c.subject.source == "train":
+            out[float(c.subject.gamma)] = (float(c.value), c.printed or f"{c.value:g}")
+    return out
+
+
+def _solve_figure(run: RunData, gammas: list[float], paper: dict[float, tuple[float, str]]) -> plt.Figure:
+    fig, ax = plt.subplots(figsize=(PANEL_W * 1.4, PANEL_H * 1.3), dpi=DPI)
     asc = sorted(gammas)
     budgets = []
     shown: set[str] = set()
@@ -198,47 +285,64 @@ def _solve_figure(run: RunData, gammas: list[float]) -> plt.Figure:
         shown.add(label)
         return label
     for x, g in enumerate(asc):
-        vals, b = episodes_to_solve(run.summary(g))
-        if not vals:
+        tt = time_to_solve(run.summary(g))
+        if not tt:
             continue
+        b = budget(run.summary(g))
         budgets.append(b)
-        arr = np.array([vals[s] for s in sorted(vals)], dtype=np.float64)
-        offs = np.linspace(-0.15, 0.15, arr.size) if arr.size > 1 else np.zeros(1)
-        solved = arr < b
-        ax.scatter(x + offs[solved], arr[solved], s=12, color="0.5", zorder=2,
-                   label=once("seed (solved)") if solved.any() else None)
+        arr = np.array([tt[s][0] for s in sorted(tt)], dtype=np.float64)
+        solved = np.array([tt[s][1] for s in sorted(tt)])
+        offs = np.linspace(-0.18, 0.18, arr.size) if arr.size > 1 else np.zeros(1)
+        ax.scatter(x + offs[solved], arr[solved], s=12, color="0.45", alpha=0.8, zorder=2,
+                   label=once("one seed (solved)") if solved.any() else None)
         ax.scatter(x + offs[~solved], arr[~solved], s=18, marker="v", facecolors="none", edgecolors="0.3",
-                   zorder=2, label=once("seed (unsolved, at budget)") if (~solved).any() else None)
+                   zorder=2, label=once("one seed, unsolved (at the budget)") if (~solved).any() else None)
         med = float(np.median(arr))
         lo, hi = bootstrap_ci(arr, "median")
         ax.errorbar([x], [med], yerr=[[med - lo], [hi - med]], fmt="o", color="C3", capsize=4, zorder=3,
-                    label=once("median, 95% CI"))
+                    label=once("median over seeds, 95% CI"))
+        if float(g) in paper:
+            value, printed = paper[float(g)]
+            ax.scatter([x + 0.28], [value], marker="*", s=110, color="C0", edgecolors="black", linewidths=0.5,
+                       zorder=4, label=once("the paper's single run"))
+            ax.annotate(f"paper: {printed}", (x + 0.28, value), xytext=(-8, -3), textcoords="offset points",
+                        ha="right", va="top", fontsize="small", color="C0")
     if budgets:
-        ax.axhline(max(budgets), color="0.6", linestyle="--", linewidth=0.8, zorder=1)
+        ax.axhline(max(budgets), color="0.6", linestyle="--", linewidth=0.8, zorder=1,
+                   label=f"episode budget ({max(budgets):,.0f})")
     ax.set_xticks(range(len(asc)), [repr(g) for g in asc])
+    ax.set_xlim(-0.5, len(asc) - 0.35)
     ax.set_xlabel("discount factor γ")
-    ax.set_ylabel("episodes before solve (Gym rule)")
-    ax.set_ylim(bottom=0)
+    ax.set_yscale("log")
+    ax.set_ylabel("episodes until Gym's rule is met")
+    ax.set_ylim(GYM_WINDOW * 0.8, max(budgets, default=GYM_WINDOW * 10) * 1.6)
     return _finish(fig, ax, "Episodes to solve against γ")
+
+
+def baseline_bins(all_returns: Sequence[np.ndarray], cap: int) -> np.ndarray:
+    """Histogram edges over the range the returns take (not from 0): whole steps per bin,
+    about 25 bins from the lowest return (rounded down to 5) to the cap."""
+    low = min(float(r.min()) for r in all_returns)
+    lo = max(0.0, math.floor(min(low, SOLVE_THRESHOLD - 5) / 5) * 5)
+    width = max(1, math.ceil((cap - lo) / 25))
+    return np.arange(lo, cap + width + 1, width) - 0.5  # integer returns sit mid-bin; the cap is inside the last
 
 
 def _baseline_figure(run: RunData, controllers: list[str], cap: int | None, threshold: float | None) -> plt.Figure:
     fig, axes = _grid(len(controllers))
     all_returns = [run.baseline(c).returns for c in controllers]
-    top = cap or max(float(r.max()) for r in all_returns)
-    bins = np.linspace(0, top, 21)
+    top = cap or int(max(float(r.max()) for r in all_returns))
+    bins = baseline_bins(all_returns, top)
     for ax, c, r in zip(axes, controllers, all_returns):
         ax.hist(r, bins=bins, color="C0", edgecolor="white", linewidth=0.5)
+        ax.axvline(r.mean(), color="C1", linewidth=1.2, label="mean of the trials")
         if threshold is not None:
-            ax.axvline(threshold, color="C3", linestyle="--", linewidth=0.8, label="Gym solved threshold")
-            ax.legend(loc="upper left", fontsize="small")
-        ax.set_title(f"{c}: mean {r.mean():.2f} over {r.size} trials")
+            ax.axvline(threshold, label=f"Gym's threshold ({threshold:g} steps)", **THRESHOLD_STYLE)
+        ax.set_title(f"{c}: mean {r.mean():.2f} over {r.size} trials", fontsize="medium")
         ax.set_xlabel("return (steps balanced)")
         ax.set_ylabel("trials")
-        ax.set_xlim(0, top * 1.025)
-    fig.suptitle("Baseline controllers")
-    fig.tight_layout()
-    return fig
+        ax.set_xlim(bins[0] - 1, bins[-1] + 1)
+    return _finish(fig, axes, "Baseline controllers")
 
 
 ALGO_LABELS = {"leaderboard": "DQN, leaderboard setup", "zoo": "DQN, zoo's tuned setup", "ppo": "PPO, SB3 defaults"}
@@ -262,38 +366,50 @@ def time_bands(curves: dict, wall_ms: dict, window: int, points: int = 300) -> t
     return grid, q25, q50, q75
 
 
+ENGINE_LABEL = "REINFORCE, this package's engine (γ = 1)"
+REFERENCE_LABEL = "REINFORCE, paper-style loop (PyTorch, per step)"
+
+
 def _algorithms_figure(run: RunData, leader: dict[str, LeaderRun], window: int, cap: int) -> plt.Figure:
-    fig, (ax_ep, ax_t) = plt.subplots(1, 2, figsize=(PANEL_W * 2, PANEL_H * 1.3), dpi=DPI)
-    reinforce = run.curves(1.0) if 1.0 in run.gammas() else None
-    series = [("REINFORCE", "C0", reinforce, None)]
+    fig, (ax_ep, ax_t) = plt.subplots(1, 2, figsize=(PANEL_W * 2, PANEL_H * 1.45), dpi=DPI, sharey=True)
+    engine = run.curves(1.0) if 1.0 in run.gammas() else None
+    engine_solved = ({s: solve_episode(v) for s, v in seeds_of(run.summary(1.0)).items()} if engine else {})
+    series = [(ENGINE_LABEL, "C0", engine, None, engine_solved)]  # the engine has no per-learner wall time
+    series_t = []
     ref = leader.get(REFERENCE)
-    series_t = [("REINFORCE", "C0", ref.curves, ref.wall)] if ref is not None else []
+    if ref is not None:
+        solved = {int(k): solve_episode(v) for k, v in ref.summary.seeds.items()}
+        series.append((REFERENCE_LABEL, "C4", ref.curves, ref.wall, solved))
+        series_t.append(series[-1])
     for i, c in enumerate(ALGO_LABELS):
         if c in leader:
-            series.append((ALGO_LABELS[c], f"C{i + 1}", leader[c].curves, None))
-            series_t.append((ALGO_LABELS[c], f"C{i + 1}", leader[c].curves, leader[c].wall))
-    for label, color, curves, _ in series:
+            solved = {int(k): solve_episode(v) for k, v in leader[c].summary.seeds.items()}
+            series.append((ALGO_LABELS[c], f"C{i + 1}", leader[c].curves, leader[c].wall, solved))
+            series_t.append(series[-1])
+
+    def named(label: str, curves: dict) -> str:
+        return f"{label} ({len(curves)} seed{'s' if len(curves) != 1 else ''})"
+    for label, color, curves, _, solved in series:
         if not curves:
             continue
         ep, q25, q50, q75 = seed_bands(curves, window)
-        ax_ep.fill_between(ep, q25, q75, color=color, alpha=0.2, linewidth=0)
-        ax_ep.plot(ep, q50, color=color, linewidth=1.2, label=f"{label} ({len(curves)} seed{'s' if len(curves) != 1 else ''})")
-    for label, color, curves, wall in series_t:
+        end = band_end(curves, solved)
+        ax_ep.fill_between(ep[:end], q25[:end], q75[:end], color=color, alpha=0.18, linewidth=0)
+        ax_ep.plot(ep[:end], q50[:end], color=color, linewidth=1.2, label=named(label, curves))
+    for label, color, curves, wall, solved in series_t:
         t, q25, q50, q75 = time_bands(curves, wall, window)
-        ax_t.fill_between(t, q25, q75, color=color, alpha=0.2, linewidth=0)
-        ax_t.plot(t, q50, color=color, linewidth=1.2, label=f"{label} ({len(curves)} seed{'s' if len(curves) != 1 else ''})")
-    for ax, xlabel in ((ax_ep, "training episode"), (ax_t, "wall time since the run started (s)")):
+        ax_t.fill_between(t, q25, q75, color=color, alpha=0.18, linewidth=0)
+        ax_t.plot(t, q50, color=color, linewidth=1.2, label=named(label, curves))
+    for ax, xlabel in ((ax_ep, "training episode (log scale)"), (ax_t, "wall time since the run started (s, log scale)")):
         ax.set_xscale("log")
-        ax.axhline(SOLVE_THRESHOLD, color="0.6", linestyle="--", linewidth=0.8)
+        _threshold(ax, label=ax is ax_ep)
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("steps balanced")
-        ax.legend(loc="upper left", fontsize="x-small")
+        ax.tick_params(labelleft=True)
         _ylim(ax, cap)
-    ax_ep.set_title("against episodes")
-    ax_t.set_title("against wall time")
-    fig.suptitle("REINFORCE beside DQN and PPO (stable-baselines3)")
-    fig.tight_layout()
-    return fig
+    ax_ep.set_ylabel("steps balanced")
+    ax_ep.set_title("against episodes", fontsize="medium")
+    ax_t.set_title("against wall time (the engine trains its seeds batched: no per-seed time)", fontsize="small")
+    return _finish(fig, [ax_ep, ax_t], "REINFORCE beside DQN and PPO (stable-baselines3)")
 
 
 # one colour per verdict, colour-blind safe (Okabe-Ito) and in the order of formats.SCORE_VERDICTS
@@ -335,12 +451,15 @@ def present_gammas(data_dir: Path, gammas: Sequence[float]) -> list[float]:
 
 
 def needed_inputs(data_dir: Path, gammas: Sequence[float], params: Params) -> list[MissingInput]:
-    """What the figures need that data_dir lacks: each gamma's training run, each of
+    """What the figures need that is absent: each gamma's training run, each of
     baseline.controllers' returns, each leader configuration's run and the sensitivity
-    study's scores."""
-    return missing_inputs(data_dir, gammas, controllers=params.baseline.controllers,
-                          leader_configs=expected_configs(params),
-                          sensitivity=True)
+    study's scores under data_dir, and the published numbers (report.published)."""
+    missing = missing_inputs(data_dir, gammas, controllers=params.baseline.controllers,
+                             leader_configs=expected_configs(params), sensitivity=True)
+    published = Path(params.report.published)
+    if not published.is_file():  # the paper's numbers the figures mark (report.published)
+        missing.append(MissingInput("no published numbers", published))
+    return missing
 
 
 def render_figures(
@@ -401,7 +520,9 @@ def render_figures(
             written += _save(_band_panels(run, sel, window, cap, f"REINFORCE learning curves over seeds, {label} γ"),
                              out_dir, f"{name}-all-seeds", entries, catalog)
         if any(episodes_to_solve(run.summary(g))[0] for g in have):
-            written += _save(_solve_figure(run, [g for g in have if run.summary(g)]), out_dir, "episodes-to-solve",
+            published_path = Path(params.report.published)
+            paper = published_runs(load_published(published_path) if published_path.is_file() else None)
+            written += _save(_solve_figure(run, [g for g in have if run.summary(g)], paper), out_dir, "episodes-to-solve",
                              entries, catalog)
         else:
             skipped["episodes-to-solve"] = "no training summaries"

@@ -48,7 +48,7 @@ class Label(StrEnum):
 
     A test (a single-run or population claim) is reproduced, not reproduced or inconclusive;
     an arithmetic or hardware claim consistent or inconsistent; an external one not tested.
-    NOT_RUN: the check's data are absent (the report shows such a claim as inconclusive; the
+    NOT_RUN: the check's data are absent (the report marks such a claim NOT_TESTED; the
     sensitivity study's scores.json says not run)."""
 
     REPRODUCED = "reproduced"
