@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 import pytest
 
 from cpreplicate.errors import BadInput
@@ -115,3 +117,110 @@ def test_sensitivity_heat_map_from_scores(synthetic_data, tmp_path):
     for ext in ("png", "pdf"):
         pa, pb = tmp_path / "a" / f"sensitivity.{ext}", tmp_path / "b" / f"sensitivity.{ext}"
         assert pa.stat().st_size > 1000 and pa.read_bytes() == pb.read_bytes()
+
+
+# --- what a reader of the paper needs to see (issue 22) ------------------------------------
+def _lines_at(ax, y: float) -> list:
+    return [ln for ln in ax.get_lines() if len(set(ln.get_ydata())) == 1 and float(ln.get_ydata()[0]) == y]
+
+
+def _points(ax) -> list[tuple[float, float]]:
+    return [tuple(map(float, xy)) for c in ax.collections for xy in c.get_offsets()]
+
+
+def test_learning_curve_panels_share_axes_and_mark_195_and_the_solve(synthetic_data):
+    import matplotlib.pyplot as plt
+
+    from cpreplicate.figures import _band_panels, _curve_panels, solve_episode
+
+    run = RunData(synthetic_data)
+    for draw in (_curve_panels, _band_panels):
+        fig = draw(run, [1.0, 0.5, 0.1], 10, 200, "t")
+        axes = fig.get_axes()
+        assert len(axes) == 3
+        assert all(a.get_shared_x_axes().joined(axes[0], a) and a.get_shared_y_axes().joined(axes[0], a) for a in axes)
+        assert all(_lines_at(a, 195.0) for a in axes)  # Gym's threshold in every panel
+        labels = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert any("Gym's rule" in lab for lab in labels) and any("195" in lab for lab in labels)
+        plt.close(fig)
+    # each solved seed's solve point, at the episode the rule is met (all-seeds panels)
+    fig = _band_panels(run, [1.0], 10, 200, "t")
+    want = sorted(e for e in (solve_episode(v) for v in run.summary(1.0).seeds.values()) if e is not None)
+    assert want and sorted(x for x, y in _points(fig.get_axes()[0]) if y == 195.0) == want
+    assert fig.get_axes()[0].get_xscale() == "log"  # 1 to the budget: decades
+    plt.close(fig)
+
+
+def test_all_seeds_bands_stop_at_the_last_solve(make_data):
+    import matplotlib.pyplot as plt
+
+    from cpreplicate.figures import _band_panels, band_end, solve_episode
+
+    run = RunData(make_data(learn_at={0.5: 150}, seeds=tuple(range(6))))  # the slowest seeds never solve in 300
+    seeds = run.summary(0.5).seeds
+    solved = {int(k): solve_episode(v) for k, v in seeds.items()}
+    assert None in solved.values() and any(solved.values())
+    end = band_end(run.curves(0.5), solved)
+    assert end == max(v for v in solved.values() if v is not None) < 300
+    assert band_end({0: np.ones(7), 1: np.ones(9)}, {0: None, 1: None}) == 9  # none solved: the longest
+    fig = _band_panels(run, [0.5], 10, 200, "t")
+    median = next(ln for ln in fig.get_axes()[0].get_lines() if ln.get_label() == "median over seeds")
+    assert max(median.get_xdata()) == end  # not flat to the budget
+    plt.close(fig)
+
+
+def test_episodes_to_solve_is_log_and_marks_the_paper_from_published_yaml(synthetic_data):
+    import matplotlib.pyplot as plt
+    import yaml
+
+    from conftest import REPO
+    from cpreplicate.analysis.loading import load_published
+    from cpreplicate.figures import _solve_figure, published_runs
+
+    raw = yaml.safe_load((REPO / "paper" / "published.yaml").read_text())
+    claim = next(c for c in raw["claims"] if c["id"] == "reinforce-train-episodes")
+    paper = published_runs(load_published(REPO / "paper" / "published.yaml"))
+    assert paper == {float(claim["subject"]["gamma"]): (float(claim["value"]), claim["printed"])}
+    fig = _solve_figure(RunData(synthetic_data), [1.0, 0.5, 0.1], paper)
+    ax = fig.get_axes()[0]
+    assert ax.get_yscale() == "log"
+    assert any(y == float(claim["value"]) for _, y in _points(ax))  # the paper's run, plotted
+    assert any(claim["printed"] in t.get_text() for t in ax.texts)
+    plt.close(fig)
+
+
+def test_baseline_histograms_cover_the_range_with_data(synthetic_data):
+    import matplotlib.pyplot as plt
+
+    from cpreplicate.figures import _baseline_figure, baseline_bins
+
+    bins = baseline_bins([np.array([150, 180, 200]), np.array([200])], 200)
+    assert bins[0] == 149.5 and bins[-1] >= 200.5 and np.all(np.diff(bins) == 2)  # whole steps, 150 to the cap
+    run = RunData(synthetic_data)  # the fixture's returns lie around 185, 199 and 200
+    fig = _baseline_figure(run, ["paper", "pole-and-cart", "lqr"], 200, 195.0)
+    axes = fig.get_axes()
+    low = min(float(run.baseline(c).returns.min()) for c in ("paper", "pole-and-cart", "lqr"))
+    assert all(a.get_xlim() == axes[0].get_xlim() for a in axes)
+    assert low - 10 <= axes[0].get_xlim()[0] <= low and axes[0].get_xlim()[1] > 200
+    plt.close(fig)
+
+
+def test_the_algorithms_figure_names_both_reinforce_loops(make_data):
+    import matplotlib.pyplot as plt
+
+    from conftest import leader_curve, write_leader_config
+    from cpreplicate.figures import ENGINE_LABEL, REFERENCE_LABEL, _algorithms_figure
+    from cpreplicate.leaderdata import read_leader
+
+    data = make_data(learn_at={1.0: 40})
+    write_leader_config(data, "reference", {s: leader_curve(50 + 10 * s) for s in range(2)}, {0: 5.0, 1: 6.0},
+                        budget=300)
+    write_leader_config(data, "leaderboard", {s: leader_curve(None, 40) for s in range(2)}, {0: 2.0, 1: 2.0},
+                        budget=400)
+    fig = _algorithms_figure(RunData(data), read_leader(data), 10, 200)
+    ax_ep, ax_t = fig.get_axes()
+    names = lambda ax: {ln.get_label().rsplit(" (", 1)[0] for ln in ax.get_lines()}  # noqa: E731
+    assert {ENGINE_LABEL, REFERENCE_LABEL} <= names(ax_ep)  # both loops, each named, against episodes
+    assert REFERENCE_LABEL in names(ax_t) and ENGINE_LABEL not in names(ax_t)  # only the timed loop
+    assert "paper-style" in REFERENCE_LABEL and "engine" in ENGINE_LABEL
+    plt.close(fig)
