@@ -325,7 +325,7 @@ def test_a_failed_figures_run_leaves_no_empty_out_dir(make_data, tmp_path, monke
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     monkeypatch.setattr(FG, "write_bytes_atomic", full)
-    r = run("figures", "--data-dir", str(data), "--out-dir", str(tmp_path / "figs"))
+    r = run("figures", "--data-dir", str(data), "--out-dir", str(tmp_path / "figs"), "--allow-partial")
     assert r.exit_code == 1 and "No space left on device" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "params.yaml"]  # no figs/, no lock
 
