@@ -479,17 +479,18 @@ def report_inputs(data_dir: Path | str, paper_dir: Path | str, params: Params, g
 
 
 def partial_text(missing: Sequence[MissingInput], untested: Sequence[dict]) -> str:
-    """The sentence at the top of a partial report ("" for a complete one): what is missing
-    and which claims are therefore not tested."""
+    """The sentences at the top of a partial report ("" for a complete one): what is missing
+    (the report was written with --allow-partial) and which claims have no data."""
     if not missing and not untested:
         return ""
     parts = []
     if missing:
-        parts.append(f"{len(missing)} input{'s are' if len(missing) != 1 else ' is'} missing: "
-                     + "; ".join(map(str, missing)) + ".")
+        parts.append(f"Written with --allow-partial: {len(missing)} input{'s are' if len(missing) != 1 else ' is'} "
+                     "missing: " + "; ".join(map(str, missing)) + ".")
     if untested:
-        parts.append(f"{len(untested)} claim{'s have' if len(untested) != 1 else ' has'} no data and {'are' if len(untested) != 1 else 'is'} marked {Label.NOT_TESTED}: "
-                     + ", ".join(c["id"] for c in untested) + ".")
+        n = len(untested)
+        parts.append(f"{n} claim{'s have' if n != 1 else ' has'} no data and {'are' if n != 1 else 'is'} marked "
+                     f"{Label.NOT_TESTED}: " + ", ".join(c["id"] for c in untested) + ".")
     return " ".join(parts)
 
 
@@ -606,6 +607,7 @@ def build_context(
         "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items())
                        + (f", {n_untested_tests} {Label.NOT_TESTED} (no data)" if n_untested_tests else ""),
         "partial": partial_text(missing, untested),
+        "partial_tex": RawLatex(latex_escape(partial_text(missing, untested)).replace("--", "-{}-")),  # no en dash
         "n_claims": len(claim_rows),
         "n_tested": len(tested),
         "others_text": ", ".join(f"{n} {k}" for k, n in others.items()),
@@ -714,9 +716,10 @@ def render_report(
     (default: params report.reference_timing). Returns the two paths.
 
     gammas: report on these (default: train.gammas). An input the report needs that is
-    absent (`report_inputs`), or a claim left without data, is a BadInput naming it, and
-    nothing is written; with allow_partial the report is written, each claim without data
-    marked not tested and the top saying what is missing."""
+    absent (`report_inputs`: what params, or `gammas`, call for) is a BadInput naming it,
+    and nothing is written; with allow_partial the report is written from the data present.
+    Either way a claim without data (its gamma absent, or not among those reported on) is
+    marked not tested, and the top of the report says so."""
     paper_dir = Path(paper_dir)
     templates = paper_dir / "templates"
     for name in ("report.md.j2", "report.tex.j2"):
@@ -735,11 +738,6 @@ def render_report(
                         paper_dir / "figures",
                         params_path=params_path, paper_dir=paper_dir,
                         reference_timing=timing, gammas=gammas, missing=missing)
-    untested = [c["id"] for c in ctx["claims"] if not c["ran"]]
-    if untested and not allow_partial:
-        shown = ", ".join(untested[:5]) + (f" and {len(untested) - 5} more" if len(untested) > 5 else "")
-        raise BadInput(f"report: {len(untested)} claim{'s' if len(untested) != 1 else ''} without data ({shown}); "
-                       f"give --allow-partial to write {writes}")
     md_env, tex_env = _environments(templates)
     md_text = md_env.get_template("report.md.j2").render(**ctx)
     tex_text = tex_env.get_template("report.tex.j2").render(**ctx)

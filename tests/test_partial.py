@@ -96,14 +96,16 @@ def test_report_refuses_a_missing_input_in_one_line(synthetic_data, paper_dir, t
     assert (paper_dir / "report.md").read_text() == "committed" and not (paper_dir / "report.tex").exists()
 
 
-def test_report_refuses_claims_left_without_data(synthetic_data, paper_dir, monkeypatch):
-    """Every input present (as if), but --gammas leaves claims without their gammas: refused too."""
+def test_a_report_on_fewer_gammas_says_which_claims_it_leaves_untested(synthetic_data, paper_dir, monkeypatch):
+    """Every input the params (or --gammas) call for present (as if): the report is written,
+    without --allow-partial, and says at the top which claims have no data."""
     from cpreplicate import report
 
     monkeypatch.setattr(report, "report_inputs", lambda *a, **k: [])
-    with pytest.raises(BadInput, match=r"report: \d+ claims without data \(.*gamma025-never-perfect"):
-        render_report(synthetic_data, paper_dir, None, gammas=[1.0, 0.5])
-    assert not (paper_dir / "report.md").exists()
+    md, _ = render_report(synthetic_data, paper_dir, None, gammas=[1.0, 0.5])
+    banner = next(ln for ln in md.read_text().split("\n## ", 1)[0].splitlines() if ln.startswith("**Partial report.**"))
+    assert "gamma01-never-balances" in banner and "--allow-partial" not in banner  # nothing missing, fewer gammas
+    assert _verdicts(md.read_text())["gamma01-never-balances"][1] == "not tested"
 
 
 def _verdicts(md: str) -> dict[str, tuple[str, str]]:
@@ -124,7 +126,7 @@ def test_a_partial_report_marks_claims_without_data_and_says_so(synthetic_data, 
     assert r.stdout.splitlines() == [f"wrote {paper_dir / 'report.md'}", f"wrote {paper_dir / 'report.tex'}"]
     md = (paper_dir / "report.md").read_text()
     top = md.split("\n## ", 1)[0]
-    banner = next(ln for ln in top.splitlines() if ln.startswith("**Partial report**"))
+    banner = next(ln for ln in top.splitlines() if ln.startswith("**Partial report.** Written with --allow-partial"))
     for needle in ("no training data for gamma 0.25", "no evaluation for gamma 0.1", "no leader data for leaderboard",
                    "no sensitivity scores", "no figures", "gamma025-never-perfect", "leaderboard-episodes"):
         assert needle in banner, needle
@@ -136,7 +138,8 @@ def test_a_partial_report_marks_claims_without_data_and_says_so(synthetic_data, 
     assert f"{len(untested)} claims have no data" in banner
     tex = (paper_dir / "report.tex").read_text()
     head = tex.split(r"\section", 1)[0]
-    assert r"\textbf{Partial report}" in head and "gamma025-never-perfect" in head
+    assert r"\textbf{Partial report.}" in head and "gamma025-never-perfect" in head
+    assert r"-{}-allow-partial" in head  # two hyphens in print, not an en dash
 
 
 def test_report_gammas_picks_the_sweep(synthetic_data, paper_dir, tmp_path):
