@@ -55,12 +55,16 @@ from cpreplicate.errors import BadInput
 from cpreplicate.files import write_json_atomic, write_text_atomic
 from cpreplicate.formats import Label
 from cpreplicate.leaderdata import DIRS as LEADER_DIRS
+from cpreplicate.leaderdata import expected_configs
 from cpreplicate.rundata import (
     REPRESENTATIVE_RULE,
+    MissingInput,
     RunData,
     diverged_seeds,
     budget,
     eval_across,
+    missing_inputs,
+    refuse_partial,
     representative_seed,
     run_metrics,
     seeds_of,
@@ -456,6 +460,43 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
 
 
 # =========================================================================================
+# Partial reports
+# =========================================================================================
+
+
+def report_inputs(data_dir: Path | str, paper_dir: Path | str, params: Params, gammas: Sequence[float],
+                  reference_timing: Path | str | None) -> list[MissingInput]:
+    """What the report needs that is absent: per gamma its training run and evaluation, the
+    baselines of baseline.controllers, the leader runs, the sensitivity scores, the figures'
+    manifest (<paper_dir>/figures/manifest.json) and the reference loop's timing."""
+    out = missing_inputs(data_dir, gammas, controllers=params.baseline.controllers,
+                         leader_configs=expected_configs(params), evaluations=True, baseline_metrics=True,
+                         sensitivity=True)
+    manifest = Path(paper_dir) / "figures" / formats.MANIFEST_NAME
+    if not manifest.is_file():
+        out.append(MissingInput("no figures", manifest))
+    if reference_timing is not None and not Path(reference_timing).is_file():
+        out.append(MissingInput("no reference-loop timing", Path(reference_timing)))
+    return out
+
+
+def partial_text(missing: Sequence[MissingInput], untested: Sequence[dict]) -> str:
+    """The sentences at the top of a partial report ("" for a complete one): what is missing
+    (the report was written with --allow-partial) and which claims have no data."""
+    if not missing and not untested:
+        return ""
+    parts = []
+    if missing:
+        parts.append(f"Written with --allow-partial: {len(missing)} input{'s are' if len(missing) != 1 else ' is'} "
+                     "missing: " + "; ".join(map(str, missing)) + ".")
+    if untested:
+        n = len(untested)
+        parts.append(f"{n} claim{'s have' if n != 1 else ' has'} no data and {'are' if n != 1 else 'is'} marked "
+                     f"{Label.NOT_TESTED}: " + ", ".join(c["id"] for c in untested) + ".")
+    return " ".join(parts)
+
+
+# =========================================================================================
 # The context
 # =========================================================================================
 
@@ -471,6 +512,8 @@ def build_context(
     errata_path: Path | str | None = None,
     repo_dir: Path | str | None = None,
     reference_timing: Path | str | None = None,
+    gammas: Sequence[float] | None = None,
+    missing: Sequence[MissingInput] = (),
 ) -> dict:
     """Everything both report templates show, as pre-formatted strings.
 
@@ -479,8 +522,13 @@ def build_context(
     paths are relative to it. errata_path defaults to <paper_dir>/errata.yaml. repo_dir
     (default: the working directory) is the git checkout whose code state is reported.
     reference_timing is the reference loop's measured time per step (hardware claims);
-    None or absent: those claims say "not run"."""
-    run = RunData(data_dir)
+    None or absent: those claims say "not run". gammas: report on these only (the data's
+    other gammas are left out); default every gamma of train.gammas and of the data.
+    missing: the inputs known to be absent (`report_inputs`), named at the top.
+
+    A claim whose check found no data is "not tested" (Label.NOT_TESTED); when one is, or
+    an input is missing, `partial` says so (the templates put it at the top)."""
+    run = RunData(data_dir, gammas)
     run.check_all()
     published_path = Path(published_path if published_path is not None else params.report.published)
     pub = load_published(published_path)
@@ -496,11 +544,13 @@ def build_context(
     claim_rows, headline = [], []
     for c in pub.claims:
         v = claims.decide(c, evidence)
+        ran = v.ran and v.reproduced != Label.NOT_RUN.value  # a check without its data says "not run"
+        label = v.verdict if ran else Label.NOT_TESTED  # no data: not tested, whatever the check's kind
         printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
         row = {"id": c.id, "section": c.section, "what": c.what if c.what is not None else c.id,
                "quote": " ".join(c.quote.split()), "kind": c.kind, "check": c.check or "",
                "parents": ", ".join(c.parents) or "none",
-               "testable": c.kind in TESTABLE, "verdict": v.verdict.value,
+               "testable": c.kind in TESTABLE, "verdict": label.value, "ran": ran,
                "reproduced": v.reproduced, "difference": v.difference, "evidence": v.evidence, "detect": v.detect,
                "sensitivity": "; ".join(f"{t}: {r}" for t, r in v.sensitivity) or "n/a",
                "published": str(printed)}
@@ -512,9 +562,11 @@ def build_context(
     # "contradicted" is not added to a "confirmed"), and "not tested" where data are absent
     counts = {k.value: sum(c["verdict"] == k for c in claim_rows) for k in LABELS}
     tests_counts = {k.value: sum(c["verdict"] == k for c in tested) for k in LABELS}
+    untested = [c for c in claim_rows if not c["ran"]]
     kinds_count = {k: sum(c["kind"] == k for c in claim_rows) for k in CLAIM_KINDS}
 
-    gammas = sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True)
+    gammas = (sorted({float(g) for g in gammas}, reverse=True) if gammas is not None
+              else sorted(set(float(g) for g in params.train.gammas) | set(run.gammas()), reverse=True))
     sweep_train, sweep_eval = sweep_rows(run, gammas, confidence)
     collapse, appendix = collapse_rows(run, gammas, confidence), appendix_tables(run, gammas)
     leader, leader_missing = leader_rows(run, confidence)
@@ -555,7 +607,10 @@ def build_context(
         "confidence": pct(confidence),
         "alpha": f"{1.0 - confidence:.3g}",
         "counts": counts,
-        "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items() if n or k != Label.NOT_TESTED),
+        "counts_text": ", ".join(f"{n} {k}" + (" (no data)" if k == Label.NOT_TESTED else "")
+                                 for k, n in counts.items() if n or k != Label.NOT_TESTED),
+        "partial": partial_text(missing, untested),
+        "partial_tex": RawLatex(latex_escape(partial_text(missing, untested)).replace("--", "-{}-")),  # no en dash
         "n_claims": len(claim_rows),
         "n_tested": len(tested),
         "tests_text": ", ".join(f"{n} {k}" for k, n in tests_counts.items() if n),
@@ -654,22 +709,39 @@ def render_report(
     params_path: Path | str | None = None,
     reference_timing: Path | str | None = None,
     published: Path | str | None = None,
+    *,
+    gammas: Sequence[float] | None = None,
+    allow_partial: bool = False,
 ) -> list[Path]:
     """Write <paper_dir>/report.md and <paper_dir>/report.tex from <paper_dir>/templates/,
     with the published numbers of `published` (default: params report.published), the
     figures of <paper_dir>/figures/ and the reference loop's timing `reference_timing`
-    (default: params report.reference_timing). Returns the two paths."""
+    (default: params report.reference_timing), and paper/metrics/ (write_metrics). Returns
+    the paths written, the two reports first.
+
+    gammas: report on these (default: train.gammas). An input the report needs that is
+    absent (`report_inputs`: what params, or `gammas`, call for) is a BadInput naming it,
+    and nothing is written; with allow_partial the report is written from the data present.
+    Either way a claim without data (its gamma absent, or not among those reported on) is
+    marked not tested, and the top of the report says so."""
     paper_dir = Path(paper_dir)
     templates = paper_dir / "templates"
     for name in ("report.md.j2", "report.tex.j2"):
         if not (templates / name).is_file():
             raise BadInput(f"{templates / name}: report template not found")
+    if not Path(data_dir).is_dir():
+        raise BadInput(f"{data_dir}: data directory not found")
     params = load_params(params_path)
+    timing = reference_timing if reference_timing is not None else params.report.reference_timing
+    wanted = [float(g) for g in (gammas if gammas is not None else params.train.gammas)]
+    missing = report_inputs(data_dir, paper_dir, params, wanted, timing)
+    writes = f"a partial report (claims without data marked {Label.NOT_TESTED})"
+    if not allow_partial:
+        refuse_partial("report", missing, writes)
     ctx = build_context(data_dir, params, published if published is not None else params.report.published,
                         paper_dir / "figures",
                         params_path=params_path, paper_dir=paper_dir,
-                        reference_timing=reference_timing if reference_timing is not None
-                        else params.report.reference_timing)
+                        reference_timing=timing, gammas=gammas, missing=missing)
     md_env, tex_env = _environments(templates)
     md_text = md_env.get_template("report.md.j2").render(**ctx)
     tex_text = tex_env.get_template("report.tex.j2").render(**ctx)

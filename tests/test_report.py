@@ -47,7 +47,8 @@ def pipe_tables(md: str) -> dict[str, list[list[str]]]:
 
 def render(data: Path, paper: Path, tmp_path: Path) -> str:
     params = tmp_path / "params.yaml"
-    md, tex, *metrics = render_report(data, paper, params if params.exists() else None, published=paper / "published.yaml")
+    md, tex, *metrics = render_report(data, paper, params if params.exists() else None, published=paper / "published.yaml",
+                                      allow_partial=True)
     assert md == paper / "report.md" and tex == paper / "report.tex"
     assert metrics and all(p.parent == paper / "metrics" for p in metrics)
     return md.read_text()
@@ -81,6 +82,8 @@ def test_tables_are_well_formed(synthetic_data, paper_dir, tmp_path):
     words = ("confirmed", "consistent", "contradicted", "undetermined", "untestable as stated", "not tested")
     for r, c in zip(headline[1:], numbers):
         assert r[-1] in words, r
+        if r[4] == "not run":  # the fixture has no data for it (no leader stage)
+            assert r[-1] == "not tested", r
         if c["kind"] == "single-run":  # a single run is placed among ours: never "confirmed"
             assert r[-1] != "confirmed", r
     # every claim says what its check could detect
@@ -97,7 +100,7 @@ def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
     train = {r[0]: r for r in pipe_tables(md)["Training"][1:]}
     assert train["0.25"][1] == "not run"  # in params' default gammas, not in the data
     assert train["1.0"][2].startswith("3/3 (100%) [") and train["0.1"][2].startswith("0/3 (0%) [")
-    assert verdicts_of(md)["gamma025-never-perfect"] == "not tested"
+    assert verdicts_of(md)["gamma025-never-perfect"] == "not tested"  # no data: not tested, not inconclusive
     assert "## Errata" not in md
 
 
@@ -158,6 +161,7 @@ def test_tally_counts_each_word_separately(synthetic_data, paper_dir, tmp_path):
     for w in set(counts):
         assert counts[w] == sum(x == w for x in v.values()), w
     assert sum(counts.values()) == len(PUBLISHED["claims"])
+    assert counts.get("not tested", 0) == sum(x == "not tested" for x in v.values()) > 0  # the fixture is partial
     assert f"Of these, the {len(testable)} single-run and population claims" in md
     kinds = {r[0]: r for r in pipe_tables(md)["Claim kinds"][1:]}
     assert kinds["external"][3] == "no" and kinds["single-run"][3] == "yes"
@@ -218,7 +222,7 @@ def test_errata_section(synthetic_data, paper_dir, tmp_path):
 
 def test_missing_inputs_raise_badinput(synthetic_data, paper_dir, tmp_path):
     with pytest.raises(BadInput, match="no-such-data"):
-        render_report(tmp_path / "no-such-data", paper_dir, None)
+        render_report(tmp_path / "no-such-data", paper_dir, None, allow_partial=True)
     with pytest.raises(BadInput, match="published.yaml"):
         build_context(synthetic_data, Params(), tmp_path / "nope" / "published.yaml", tmp_path / "figs")
 
@@ -248,8 +252,8 @@ def test_no_published_number_is_restated_in_code_or_templates():
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     (paper_dir / "errata.yaml").write_text("- {where: 'Sec. 4', printed: '50% & #1', corrected: 'x_1', why: '~ test {a}'}\n")
-    render_figures(synthetic_data, paper_dir / "figures")
-    render_report(synthetic_data, paper_dir, None)
+    render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
+    render_report(synthetic_data, paper_dir, None, allow_partial=True)
     tex = (paper_dir / "report.tex").read_text()
     assert tex.count(r"\includegraphics") == 6
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
@@ -270,25 +274,25 @@ def test_hardware_claim_reads_the_reference_timing(synthetic_data, paper_dir, tm
 
     timing = tmp_path / "timing.json"
     timing.write_text(json.dumps({"seconds_per_step": 2e-4}))
-    render_report(synthetic_data, paper_dir, None, reference_timing=timing)
+    render_report(synthetic_data, paper_dir, None, reference_timing=timing, allow_partial=True)
     headline = {r[0]: r for r in pipe_tables((paper_dir / "report.md").read_text())["Headline numbers"][1:]}
     row = headline[CLAIMS["reinforce-train-minutes"]["what"]]
     mix = np.median([np.mean(c) for c in RunData(synthetic_data).curves(1.0).values()])
     k = CLAIMS["reinforce-train-minutes"]["value"] * 60 / CLAIMS["reinforce-train-episodes"]["value"] / (mix * 2e-4)
     assert row[4] == f"k = {k:.2f} (reference loop, this machine)"
     assert row[-1] == ("consistent" if 0.5 <= k <= 10 else "inconsistent")
-    render_report(synthetic_data, paper_dir, None, reference_timing=tmp_path / "absent.json")
+    render_report(synthetic_data, paper_dir, None, reference_timing=tmp_path / "absent.json", allow_partial=True)
     headline = {r[0]: r for r in pipe_tables((paper_dir / "report.md").read_text())["Headline numbers"][1:]}
     assert headline[CLAIMS["reinforce-train-minutes"]["what"]][4] == "not run"
     timing.write_text(json.dumps({"seconds_per_step": "fast"}))
     with pytest.raises(BadInput, match="seconds_per_step"):
-        render_report(synthetic_data, paper_dir, None, reference_timing=timing)
+        render_report(synthetic_data, paper_dir, None, reference_timing=timing, allow_partial=True)
 
 
 @pytest.mark.slow
 def test_rendering_twice_gives_identical_files(synthetic_data, paper_dir, tmp_path):
-    first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
-    second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None)]
+    first = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None, allow_partial=True)]
+    second = [p.read_bytes() for p in render_report(synthetic_data, paper_dir, None, allow_partial=True)]
     assert first == second and all(len(b) > 1000 for b in first[:2])  # the report; then the small metrics files
 
 
@@ -372,7 +376,7 @@ def test_report_and_figures_do_not_import_each_other(module, forbidden):
 
 @pytest.mark.slow
 def test_report_reads_the_figures_manifest(synthetic_data, paper_dir, tmp_path):
-    render_figures(synthetic_data, paper_dir / "figures")
+    render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
     manifest = json.loads((paper_dir / "figures" / "manifest.json").read_text())
     md = render(synthetic_data, paper_dir, tmp_path)
     for f in manifest["figures"]:
@@ -481,8 +485,8 @@ def test_sensitivity_section_from_scores(synthetic_data, paper_dir, tmp_path):
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_latex_compiles_with_the_sensitivity_section(synthetic_data, paper_dir, tmp_path):
     _write_synthetic_scores(synthetic_data)
-    render_figures(synthetic_data, paper_dir / "figures")
-    render_report(synthetic_data, paper_dir, None)
+    render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
+    render_report(synthetic_data, paper_dir, None, allow_partial=True)
     tex = (paper_dir / "report.tex").read_text()
     assert "Which choices explain the paper" in tex and "sensitivity.pdf" in tex
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
@@ -532,15 +536,15 @@ def test_an_evaluation_of_an_older_run_is_refused(paper_dir, tmp_path, monkeypat
     assert run("evaluate", "--gamma", "0.9", "--trials", "2").exit_code == 0
     ev = json.loads(Path("data/eval/gamma-0.9.json").read_text())
     assert re.fullmatch(r"[0-9a-f]{64}", ev["train_run"])
-    r = run("report", "--paper-dir", str(paper_dir))
+    r = run("report", "--paper-dir", str(paper_dir), "--allow-partial")
     assert r.exit_code == 0, r.output
     assert run(*train, "--optimizer", "sgd", "--lr", "0.001").exit_code == 0  # same seeds and stops, new policies
     before = {p: p.read_bytes() for p in paper_dir.glob("report.*")}
-    assert_usage_error(run("report", "--paper-dir", str(paper_dir)), "gamma-0.9.json",
+    assert_usage_error(run("report", "--paper-dir", str(paper_dir), "--allow-partial"), "gamma-0.9.json",
                        "evaluation of an older run; rerun evaluate")
     assert {p: p.read_bytes() for p in paper_dir.glob("report.*")} == before
     assert run("evaluate", "--gamma", "0.9", "--trials", "2").exit_code == 0
-    assert run("report", "--paper-dir", str(paper_dir)).exit_code == 0
+    assert run("report", "--paper-dir", str(paper_dir), "--allow-partial").exit_code == 0
 
 
 def test_metrics_are_the_reports_own_numbers(synthetic_data, paper_dir):
@@ -550,7 +554,7 @@ def test_metrics_are_the_reports_own_numbers(synthetic_data, paper_dir):
 
     from cpreplicate.rundata import RunData, run_metrics
 
-    render_report(synthetic_data, paper_dir, None)
+    render_report(synthetic_data, paper_dir, None, allow_partial=True)
     run = RunData(synthetic_data)
     out = paper_dir / "metrics"
     assert sorted(p.name for p in out.iterdir()) == sorted([*(f"gamma-{g!r}.json" for g in run.gammas()), "tally.json"])
