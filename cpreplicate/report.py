@@ -607,8 +607,7 @@ def build_context(
         "confidence": pct(confidence),
         "alpha": f"{1.0 - confidence:.3g}",
         "counts": counts,
-        "counts_text": ", ".join(f"{n} {k}" + (" (no data)" if k == Label.NOT_TESTED else "")
-                                 for k, n in counts.items() if n or k != Label.NOT_TESTED),
+        "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items() if n or k != Label.NOT_TESTED),
         "partial": partial_text(missing, untested),
         "partial_tex": RawLatex(latex_escape(partial_text(missing, untested)).replace("--", "-{}-")),  # no en dash
         "n_claims": len(claim_rows),

@@ -101,18 +101,18 @@ def test_a_report_on_fewer_gammas_says_which_claims_it_leaves_untested(synthetic
     from cpreplicate import report
 
     monkeypatch.setattr(report, "report_inputs", lambda *a, **k: [])
-    md, _ = render_report(synthetic_data, paper_dir, None, gammas=[1.0, 0.5])
+    md, *_ = render_report(synthetic_data, paper_dir, None, gammas=[1.0, 0.5])
     banner = next(ln for ln in md.read_text().split("\n## ", 1)[0].splitlines() if ln.startswith("**Partial report.**"))
     assert "gamma01-never-balances" in banner and "--allow-partial" not in banner  # nothing missing, fewer gammas
     assert _verdicts(md.read_text())["gamma01-never-balances"][1] == "not tested"
 
 
 def _verdicts(md: str) -> dict[str, tuple[str, str]]:
-    """Claims checklist: id -> (reproduced, verdict)."""
+    """Claims checklist: id -> (ours, verdict)."""
     lines = md.split("## Claims checklist", 1)[1].split("\n#", 1)[0].splitlines()
     rows = [[c.strip() for c in re.split(r"(?<!\\)\|", ln)[1:-1]] for ln in lines if ln.startswith("|")]
     head = rows[0]
-    return {re.match(r"`([^`]+)`", r[head.index("Claim")]).group(1): (r[head.index("Reproduced")],
+    return {re.match(r"`([^`]+)`", r[head.index("Claim")]).group(1): (r[head.index("Ours")],
                                                                       r[head.index("Verdict")]) for r in rows[2:]}
 
 
@@ -122,7 +122,8 @@ def test_a_partial_report_marks_claims_without_data_and_says_so(synthetic_data, 
     r = runner.invoke(app, ["report", "--data-dir", str(synthetic_data), "--paper-dir", str(paper_dir),
                             "--params", str(_params(tmp_path, gammas=(1.0, 0.5, 0.25, 0.1))), "--allow-partial"])
     assert r.exit_code == 0, r.output
-    assert r.stdout.splitlines() == [f"wrote {paper_dir / 'report.md'}", f"wrote {paper_dir / 'report.tex'}"]
+    assert r.stdout.splitlines()[:2] == [f"wrote {paper_dir / 'report.md'}", f"wrote {paper_dir / 'report.tex'}"]
+    assert r.stdout.splitlines()[-1] == f"wrote {paper_dir / 'metrics' / 'tally.json'}"
     md = (paper_dir / "report.md").read_text()
     top = md.split("\n## ", 1)[0]
     banner = next(ln for ln in top.splitlines() if ln.startswith("**Partial report.** Written with --allow-partial"))
@@ -132,7 +133,7 @@ def test_a_partial_report_marks_claims_without_data_and_says_so(synthetic_data, 
     verdicts = _verdicts(md)
     untested = {cid for cid, (rep, v) in verdicts.items() if rep == "not run"}
     assert untested and {cid for cid, (_, v) in verdicts.items() if v == "not tested" and cid in untested} == untested
-    assert all(v != "inconclusive" for cid, (_, v) in verdicts.items() if cid in untested)
+    assert all(v == "not tested" for cid, (_, v) in verdicts.items() if cid in untested)
     assert verdicts["gamma-ordering-episodes"][1] != "not tested"  # the data present still decide it
     assert f"{len(untested)} claims have no data" in banner
     tex = (paper_dir / "report.tex").read_text()
@@ -142,7 +143,7 @@ def test_a_partial_report_marks_claims_without_data_and_says_so(synthetic_data, 
 
 
 def test_report_gammas_picks_the_sweep(synthetic_data, paper_dir, tmp_path):
-    md, _ = render_report(synthetic_data, paper_dir, None, gammas=[1.0, 0.5], allow_partial=True)
+    md, *_ = render_report(synthetic_data, paper_dir, None, gammas=[1.0, 0.5], allow_partial=True)
     training = md.read_text().split("### Training", 1)[1].split("\n#", 1)[0]
     gammas = [ln.split("|")[1].strip() for ln in training.splitlines() if re.match(r"\| [0-9.]+ \|", ln)]
     assert gammas == ["1.0", "0.5"]
