@@ -86,6 +86,7 @@ stages:
         - cpreplicate/evaluate.py
         - cpreplicate/episodes.py
         - cpreplicate/policy.py
+        - cpreplicate/trials.py
         - data/train/gamma-${item}
       params:
         - evaluate.trials
@@ -112,13 +113,12 @@ stages:
       - cpreplicate/executors.py
       - cpreplicate/reinforce.py
       - cpreplicate/stats.py
-      - cpreplicate/rundata.py
-      - cpreplicate/evaluate.py
       - cpreplicate/reference.py
       - cpreplicate/leaderdata.py
       - cpreplicate/leader.py
       - cpreplicate/episodes.py
       - cpreplicate/policy.py
+      - cpreplicate/trials.py
     params:
       - leader
       - train.seeds
@@ -153,7 +153,6 @@ stages:
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
       - cpreplicate/leaderdata.py
-      - cpreplicate/evaluate.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/verdict.py
       - cpreplicate/analysis/prose.py
@@ -165,6 +164,7 @@ stages:
       - cpreplicate/sensitivity.py
       - cpreplicate/episodes.py
       - cpreplicate/policy.py
+      - cpreplicate/trials.py
       - paper/published.yaml
       - paper/reference_timing.json
     params:

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from cpreplicate.backprop import PARAM_SHAPES
-from cpreplicate.evaluate import MODES, evaluate_batch, evaluate_policy, load_policy
+from cpreplicate.policy import MODES, load_policy
+from cpreplicate.trials import evaluate_batch, evaluate_policy
 
 POLICIES = sorted((Path(__file__).parents[1] / "tests" / "data" / "policies").glob("*.pt"))
 N, TRIALS = 20, 100

@@ -838,9 +838,3 @@ def verify(
         typer.echo(line)
     if not ok:
         raise typer.Exit(1)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from cpreplicate.__main__ import main as _main
-
-    _main()

@@ -22,7 +22,7 @@ each on the first `n_seeds` of REINFORCE's seeds (train.seeds). Per run:
   threads 1, and the training environment reset with `reinforce.train_env_seed(s)` (even,
   as REINFORCE's); a run is bit-reproducible (tests/test_leader.py);
 * the evaluation is REINFORCE's 100 trials (evaluate.trials, evaluate.seed), on the same
-  environments: trial i of seed s resets with `evaluate.eval_env_seed(S, s, i)`. Mode
+  environments: trial i of seed s resets with `trials.eval_env_seed(S, s, i)`. Mode
   greedy only, acting as SB3 does with deterministic=True (DQN: argmax of Q, ties to
   action 0; PPO: the likelier action);
 * wall time: the run's own (each run alone in a worker process, `workers` of them side by
@@ -227,9 +227,9 @@ def greedy_actor(model):
 
 
 def evaluate_model(model, trials: int, eval_seed: int, seed: int) -> list[int]:
-    """REINFORCE's evaluation environments for learner `seed` (evaluate.eval_env_seed)."""
+    """REINFORCE's evaluation environments for learner `seed` (trials.eval_env_seed)."""
     from cpreplicate.episodes import run_episodes
-    from cpreplicate.evaluate import eval_env_seed
+    from cpreplicate.trials import eval_env_seed
 
     return run_episodes(greedy_actor(model), [eval_env_seed(eval_seed, seed, i) for i in range(trials)])
 
@@ -337,7 +337,7 @@ def _seed_summary(steps: list[int], stopped: str) -> dict:
 def build_outputs(config: str, jobs: list[Job], results: list[RunResult], workers: int, load: list[float],
                   out: Path) -> dict[str, Any]:
     """The validated models and rows of one configuration's directory (nothing written)."""
-    from cpreplicate.evaluate import ENV_SEED_DERIVATION, per_seed_stats
+    from cpreplicate.trials import ENV_SEED_DERIVATION, per_seed_stats
     from cpreplicate.stats import across_seeds
 
     hyper = jobs[0].hyper

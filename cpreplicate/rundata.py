@@ -481,7 +481,7 @@ def run_metrics(summary: F.TrainSummary | None, evaluation: F.EvalRun | None) ->
     """The few numbers of one gamma's run that `dvc metrics show` lists (paper/metrics/
     gamma-G.json): `solved`, the share of seeds that met Gym's rule; `median_ep`, Gym's
     episodes before solve, median with unsolved seeds ranked last (median_to_solve; None
-    when it falls among them); `eval_mean`, the mean over seeds of the sampled policy's
+    when it falls among them); `return`, the mean over seeds of the sampled policy's
     evaluation return (None without an evaluation). Short keys: the table fits 120 columns.
     Per-seed data stay out: they are in summary.json and the evaluation file."""
     vals = list(solve_episodes(summary).values())
@@ -489,7 +489,7 @@ def run_metrics(summary: F.TrainSummary | None, evaluation: F.EvalRun | None) ->
     across = eval_across(evaluation, "sample")
     return {"solved": round(sum(map(math.isfinite, vals)) / len(vals), 4) if vals else None,
             "median_ep": None if not math.isfinite(med) else med,
-            "eval_mean": None if across is None else round(across.mean, 1)}
+            "return": None if across is None else round(across.mean, 1)}
 
 
 # =========================================================================================

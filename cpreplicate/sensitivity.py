@@ -171,7 +171,8 @@ def evaluate_snapshots(run_dir: Path, trials: int, eval_seed: int) -> dict[str, 
     """rule -> seed -> the 100-trial returns (sample mode) of that rule's snapshot, for
     every seed whose summary.json entry says the rule fired (its seed-N/ directories checked
     as `cpreplicate evaluate` checks them)."""
-    from cpreplicate.evaluate import evaluate_batch, load_policies
+    from cpreplicate.policy import load_policies
+    from cpreplicate.trials import evaluate_batch
 
     summary = read_summary(run_dir)
     policies_of = check_seed_dirs(run_dir, summary, require_policies=True)
@@ -286,9 +287,16 @@ def _merge(a: dict, b: dict) -> dict:
 
 
 def _echo(progress: Callable[[str], None]):
+    last = [""]
+
     def report(prog: reinforce.Progress) -> None:
+        # every 1000th episode and the end; a block of episodes (or a second group) can
+        # report the same state again, which would print the same line twice
         if prog.episode % 1000 == 0 or prog.active == 0:
-            progress(f"episode {prog.episode}/{prog.max_episodes}, still learning {prog.active} of {prog.total}")
+            line = f"episode {prog.episode}/{prog.max_episodes}, still learning {prog.active} of {prog.total}"
+            if line != last[0]:
+                last[0] = line
+                progress(line)
 
     return report
 

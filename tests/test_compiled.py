@@ -176,7 +176,7 @@ def test_kernels_contain_no_fused_multiply_add(tmp_path):
     in a fresh cache (cached code cannot be inspected)."""
     code = textwrap.dedent("""
         import re, numpy as np
-        from cpreplicate import compiled, reinforce as R, evaluate as E
+        from cpreplicate import compiled, reinforce as R, trials as E
         from cpreplicate.backprop import init_params
         for dt in (np.float32, np.float64):
             p = init_params(2, 0, dt)

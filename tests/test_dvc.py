@@ -222,3 +222,50 @@ def test_metrics_show_fits_120_columns():
     out = subprocess.run([dvc, "metrics", "show"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
     lines = out.splitlines()
     assert len(lines) >= 9 and max(map(len, lines)) <= 120, out  # a row per gamma and the tally
+
+
+def _module_imports() -> dict[str, set[str]]:
+    """Every cpreplicate module -> the cpreplicate modules it imports, lazy ones included."""
+    found = {}
+    for path in sorted(PKG.rglob("*.py")):
+        name = ".".join(("cpreplicate", *path.relative_to(PKG).with_suffix("").parts)).removesuffix(".__init__")
+        found[name] = _imports(ast.parse(path.read_text())) - {name}
+    return found
+
+
+STAGES = {f"cpreplicate.{s}" for s in ("baseline", "evaluate", "leader", "sensitivity", "figures", "report")}
+
+
+def test_no_stage_imports_a_stage():
+    """A stage's module borrows nothing from a sibling stage: what two stages share lives
+    in a module of its own (episodes, policy, trials), so editing one stage leaves the other
+    stage's outputs current."""
+    imports = _module_imports()
+    assert STAGES <= set(imports)
+    assert {s: sorted(imports[s] & STAGES) for s in sorted(STAGES) if imports[s] & STAGES} == {}
+
+
+def test_import_circles_are_only_the_known_one():
+    """The package's import graph, lazy imports included, has one circle left: the training
+    run (reinforce.train) hands its shards to executors.py, which runs them with reinforce's
+    engine. Splitting reinforce.py into engine and run modules removes it; a new circle
+    fails here."""
+    imports = _module_imports()
+    circles = set()
+    for a in imports:
+        for b in imports[a]:
+            if a in imports.get(b, ()):  # two modules importing each other
+                circles.add(frozenset((a, b)))
+    # longer circles: a module reaching itself through others
+    def reaches(start: str) -> set[str]:
+        seen, todo = set(), list(imports[start])
+        while todo:
+            m = todo.pop()
+            if m not in seen and m in imports:
+                seen.add(m)
+                todo += imports[m]
+        return seen
+
+    in_circle = {m for m in imports if m in reaches(m)}
+    assert circles == {frozenset(("cpreplicate.reinforce", "cpreplicate.executors"))}
+    assert in_circle == {"cpreplicate.reinforce", "cpreplicate.executors"}

@@ -14,7 +14,9 @@ import torch
 from conftest import REPO
 from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.errors import BadInput
-from cpreplicate.evaluate import evaluate_policy, evaluate_run, evaluate_single, load_policy
+from cpreplicate.evaluate import evaluate_run, evaluate_single
+from cpreplicate.policy import load_policy
+from cpreplicate.trials import evaluate_policy
 
 TRIALS = 3  # random-ish policies end their episodes in ~10-60 steps: fast
 
@@ -186,7 +188,7 @@ def test_environment_and_sampler_streams_share_no_seed_words(monkeypatch):
     class Recording(real):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
-            if sys._getframe(1).f_code.co_filename.endswith("evaluate.py"):  # not gymnasium's own
+            if sys._getframe(1).f_code.co_filename.endswith("trials.py"):  # not gymnasium's own
                 made.append(self)
 
     monkeypatch.setattr(np.random, "SeedSequence", Recording)
@@ -204,7 +206,7 @@ def load_policy_from(sd: dict) -> dict:
 
 
 def test_seed_derivation_is_documented_everywhere():
-    import cpreplicate.evaluate as E
+    import cpreplicate.trials as E
 
     for text in (E.__doc__, E.ENV_SEED_DERIVATION, (REPO / "docs" / "formats.md").read_text()):
         assert "spawn_key=(0, i)" in text and "spawn_key=(1,)" in text

@@ -17,7 +17,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import cpreplicate.evaluate as E
+import cpreplicate.trials as E
+from cpreplicate import evaluate as stage
+from cpreplicate import policy
 from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.cartpole import MAX_STEPS
 
@@ -28,7 +30,7 @@ TRIALS = 10
 
 
 def _params(name: str) -> dict[str, np.ndarray]:
-    return E.load_policy(POLICIES / f"{name}.pt")
+    return policy.load_policy(POLICIES / f"{name}.pt")
 
 
 def _seed(name: str) -> int:
@@ -84,14 +86,14 @@ def test_kernel_gaps_are_logit_gaps(monkeypatch):
     """Decisions rarely show a small error in the gap (a missing float32 cast of the
     observation, say): the kernel's closest greedy call must be the reference's min |gap|."""
     gaps: list[float] = []
-    real_logit_gap = E.logit_gap
+    real_logit_gap = policy.logit_gap
 
     def recording(params, obs):
         gap = real_logit_gap(params, obs)
         gaps.append(float(gap[0]))
         return gap
 
-    monkeypatch.setattr(E, "logit_gap", recording)
+    monkeypatch.setattr(policy, "logit_gap", recording)
     for name in ("gamma-0.5-seed-3", "gamma-1.0-seed-35"):
         gaps.clear()
         E.evaluate_policy(_params(name), TRIALS, "greedy", 0, _seed(name))
@@ -164,8 +166,8 @@ def test_evaluate_run_and_single_use_the_compiled_path(make_data, tmp_path, monk
     expected = {m: [E.evaluate_policy(_params(n), TRIALS, m, 0, s) for s, n in enumerate(names)] for m in E.MODES}
     single = E.evaluate_policy(_params(names[1]), TRIALS, "sample", 0, 0)  # evaluate_single: learner seed 0
     monkeypatch.setattr(E, "evaluate_policy", _no_reference)
-    result = E.evaluate_run(run, 1.0, trials=TRIALS, mode="both")
+    result = stage.evaluate_run(run, 1.0, trials=TRIALS, mode="both")
     for m in E.MODES:
         assert [result["modes"][m]["per_seed"][str(s)]["returns"] for s in (0, 1)] == expected[m]
-    one = E.evaluate_single(POLICIES / f"{names[1]}.pt", trials=TRIALS, mode="sample")
+    one = stage.evaluate_single(POLICIES / f"{names[1]}.pt", trials=TRIALS, mode="sample")
     assert one["modes"]["sample"]["returns"] == single

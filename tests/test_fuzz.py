@@ -283,7 +283,7 @@ def test_fuzz_checkpoints(data, checkpoint_blob, tmp_path_factory):
         summary = F.load(F.TrainSummary, root / "run" / F.SUMMARY_NAME)
         curves = F.read_curves(root / "run" / F.CURVES_NAME, {int(k): v.episodes for k, v in summary.seeds.items()})
         from cpreplicate.rundata import check_curves, check_seed_dirs
-        from cpreplicate.evaluate import load_policy
+        from cpreplicate.policy import load_policy
 
         check_curves(root / "run" / F.CURVES_NAME, summary, curves)
         for p in check_seed_dirs(root / "run", summary, require_policies=True).values():

@@ -94,7 +94,7 @@ def test_a_short_sb3_run_is_deterministic_for_a_fixed_seed(stage, tmp_path):
 
 @pytest.mark.slow
 def test_evaluation_uses_reinforces_environment_seeds(stage):
-    from cpreplicate.evaluate import ENV_SEED_DERIVATION
+    from cpreplicate.trials import ENV_SEED_DERIVATION
 
     ev = json.loads((stage / "zoo" / F.EVAL_NAME).read_text())
     assert ev["env_seeds"] == ENV_SEED_DERIVATION and ev["seed"] == Params().evaluate.seed

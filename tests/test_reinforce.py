@@ -205,7 +205,7 @@ def test_checkpoint_of_another_config_is_kept_and_refused_until_fresh(tmp_path, 
 
 def _cli(*args: str, cwd: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "cpreplicate.cli", *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [sys.executable, "-m", "cpreplicate", *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
 
 

@@ -560,7 +560,7 @@ def test_metrics_are_the_reports_own_numbers(synthetic_data, paper_dir):
     assert sorted(p.name for p in out.iterdir()) == sorted([*(f"gamma-{g!r}.json" for g in run.gammas()), "tally.json"])
     for g in run.gammas():
         got = json.loads((out / f"gamma-{g!r}.json").read_text())
-        assert got == run_metrics(run.summary(g), run.evaluation(g)) and set(got) == {"solved", "median_ep", "eval_mean"}
+        assert got == run_metrics(run.summary(g), run.evaluation(g)) and set(got) == {"solved", "median_ep", "return"}
     tally = json.loads((out / "tally.json").read_text())
     from collections import Counter
 

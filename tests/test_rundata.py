@@ -31,8 +31,8 @@ def test_median_ranks_unsolved_last_and_is_infinite_among_them():
 
 def test_run_metrics_are_few_and_null_where_undefined():
     m = rundata.run_metrics(_summary([10, 30, None, None], diverged=(3,)), None)
-    assert m == {"solved": 0.5, "median_ep": None, "eval_mean": None}
+    assert m == {"solved": 0.5, "median_ep": None, "return": None}
     across = SimpleNamespace(mean=187.256)
     ev = SimpleNamespace(modes={"sample": SimpleNamespace(across_seeds=across)})
     m = rundata.run_metrics(_summary([10, 30, 50]), ev)
-    assert m == {"solved": 1.0, "median_ep": 30.0, "eval_mean": pytest.approx(187.3)}
+    assert m == {"solved": 1.0, "median_ep": 30.0, "return": pytest.approx(187.3)}

@@ -102,7 +102,8 @@ def test_snapshots_are_evaluated_rule_by_rule(tmp_path):
     reinforce.train(1.0, [4, 5], TrainParams(workers=1, max_episodes=270, stop="none"), tmp_path / "run")
     got = sensitivity.evaluate_snapshots(tmp_path / "run", 20, 0)
     assert set(got["ema"]) == {"4"} and set(got["gym"]) == {"4"} and got["perfect-100"] == {}
-    from cpreplicate.evaluate import evaluate_policy, load_policy
+    from cpreplicate.policy import load_policy
+    from cpreplicate.trials import evaluate_policy
 
     ref = evaluate_policy(load_policy(tmp_path / "run/seed-4/policy-ema.pt"), 20, "sample", 0, 4)
     assert got["ema"]["4"] == [int(x) for x in np.asarray(ref)]
@@ -166,3 +167,16 @@ def test_a_signal_during_evaluation_or_scoring_ends_the_study_at_once(phase, tmp
         sensitivity.run_study(TINY, tmp_path / "s", PUBLISHED, None, 0.95)
     assert info.value.exit_code == 130 and time.monotonic() - started < 60
     assert work_dir(tmp_path / "s").is_dir() and not (tmp_path / "s").exists()
+
+
+def test_progress_never_prints_a_line_twice():
+    """A block of episodes, or a second group, can report the same state again: the
+    plain progress (no terminal) says each line once."""
+    from cpreplicate.reinforce import Progress
+
+    lines: list[str] = []
+    report = sensitivity._echo(lines.append)
+    for episode, active in ((999, 5), (1000, 5), (1000, 5), (1000, 4), (2000, 0), (2000, 0)):
+        report(Progress(episode=episode, max_episodes=10000, active=active, solved=0, total=5, recent_mean=0.0))
+    assert lines == ["episode 1000/10000, still learning 5 of 5", "episode 1000/10000, still learning 4 of 5",
+                     "episode 2000/10000, still learning 0 of 5"]
