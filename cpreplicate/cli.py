@@ -753,7 +753,7 @@ def figures(
     typer.echo(f"wrote {len(images)} figure files ({len({q.stem for q in images})} figures, PNG and PDF) "
                f"and manifest.json to {out_dir}")
     if csvs:
-        typer.echo(f"wrote {len(csvs)} learning-curve CSV files to {plots_dir}")
+        typer.echo(f"wrote {len(csvs)} CSV files for dvc plots (learning curves, solved shares) to {plots_dir}")
 
 
 def parse_gammas(spec: str) -> list[float]:

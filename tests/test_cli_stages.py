@@ -55,8 +55,8 @@ def test_figures_draw_a_subset_of_gammas_and_name_the_absent(synthetic_data, tmp
     images = [p for p in out.iterdir() if p.suffix in (".png", ".pdf")]
     assert f"wrote {len(images)} figure files ({len(images) // 2} figures, PNG and PDF)" in r.stdout
     csvs = sorted(p.name for p in (out / "plots").iterdir())
-    assert csvs == ["gamma-0.1.csv", "gamma-0.5.csv", "gamma-1.0.csv"]
-    assert f"wrote 3 learning-curve CSV files to {out / 'plots'}" in r.stdout
+    assert csvs == ["gamma-0.1.csv", "gamma-0.5.csv", "gamma-1.0.csv", "solved.csv"]
+    assert f"wrote 4 CSV files for dvc plots (learning curves, solved shares) to {out / 'plots'}" in r.stdout
 
 
 def _params(tmp_path: Path) -> Path:
@@ -70,7 +70,7 @@ def test_figures_plots_dir_and_gammas(synthetic_data, tmp_path):
     r = run("figures", "--data-dir", str(synthetic_data), "--out-dir", str(tmp_path / "f"),
             "--plots-dir", str(tmp_path / "p"), "--gammas", "1.0,0.5", "--allow-partial")  # no leader data
     assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["gamma-0.5.csv", "gamma-1.0.csv"]
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["gamma-0.5.csv", "gamma-1.0.csv", "solved.csv"]
     assert not (tmp_path / "f" / "plots").exists() and "gamma" not in r.stderr  # only the gammas asked for
 
 
