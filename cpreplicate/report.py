@@ -30,7 +30,7 @@ from cpreplicate.analysis import claims, study
 from cpreplicate.analysis.claims import Subject
 from cpreplicate.analysis.gather import RunEvidence, gather_censored, leader_run
 from cpreplicate.analysis.loading import load_published, load_reference_timing
-from cpreplicate.analysis.prose import fmt, fmt_ci, pct
+from cpreplicate.analysis.prose import fmt, fmt_ci, fmt_p, pct
 from cpreplicate.analysis.seeds import fate_shares, seed_rows
 from cpreplicate.analysis.verdict import (
     CLAIM_KINDS,
@@ -71,7 +71,7 @@ from cpreplicate.rundata import (
     solve_episodes,
     solved_map,
 )
-from cpreplicate.stats import bootstrap_ci, iqm, median_ci, min_rank_n, proportion_ci
+from cpreplicate.stats import bootstrap_ci, holm, iqm, median_ci, min_rank_n, proportion_ci
 
 # =========================================================================================
 # Context pieces
@@ -496,6 +496,37 @@ def partial_text(missing: Sequence[MissingInput], untested: Sequence[dict]) -> s
     return " ".join(parts)
 
 
+def multiplicity_text(rows: list[dict], alpha: float) -> str:
+    """The report-wide statement on multiple comparisons. Sets each row's "p": its test's p-value
+    and, as a sensitivity, Holm's step-down adjustment over every claim whose verdict rests on a
+    test p-value (stats.holm); says which decided verdicts would not keep their word under it."""
+    family = [r for r in rows if r["p_value"] is not None]
+    adjusted = holm([r["p_value"] for r in family])
+    for r in rows:
+        r["p"] = "no test"
+    for r, a in zip(family, adjusted):
+        r["p"] = f"{fmt_p(r['p_value'])} (Holm {fmt_p(a)})"
+        r["holm"] = a
+    decided = [r for r in family if r["verdict"] in (Label.CONFIRMED, Label.CONTRADICTED)]
+    lost = [r for r in decided if r["holm"] > alpha]
+    m = len(family)
+    text = (f"Each claim is judged on its own at alpha = {alpha:.3g}, without a correction for the {m} claims whose verdict "
+            "rests on a test: each is a separate statement of the paper, which a reader asks about on its own, and a "
+            "check that makes several comparisons corrects within itself (Bonferroni or Holm over its gammas). So "
+            f"across the report about {m * alpha:.1f} of the {m} tests would reject by chance if every null held. As a "
+            f"sensitivity the checklist's p column gives each test's p-value and Holm's step-down adjustment over the {m} "
+            f"(familywise error {alpha:.3g}): ")
+    if not decided:
+        return text + "no verdict here is decided by a test."
+    if not lost:
+        return text + f"every verdict decided by a test (confirmed or contradicted; {len(decided)}) keeps its word under it."
+    kept = len(decided) - len(lost)
+    return (text + f"{kept} of the {len(decided)} verdicts decided by a test (confirmed or contradicted) "
+            + ("keeps its" if kept == 1 else "keep their") + " word under it; "
+            + ", ".join(f"{r['id']} ({r['verdict']}, Holm p {fmt_p(r['holm'])})" for r in lost)
+            + f" would be {Label.UNDETERMINED}.")
+
+
 # =========================================================================================
 # The context
 # =========================================================================================
@@ -553,10 +584,11 @@ def build_context(
                "testable": c.kind in TESTABLE, "verdict": label.value, "ran": ran,
                "reproduced": v.reproduced, "difference": v.difference, "evidence": v.evidence, "detect": v.detect,
                "sensitivity": "; ".join(f"{t}: {r}" for t, r in v.sensitivity) or "n/a",
-               "published": str(printed)}
+               "published": str(printed), "p_value": v.p if ran else None}
         claim_rows.append(row)
         if c.value is not None:
             headline.append(row)
+    multiplicity = multiplicity_text(claim_rows, 1.0 - confidence)  # adds each row's "p" (with Holm's)
     tested = [c for c in claim_rows if c["testable"]]
     # the tally: every claim, each word counted on its own (a "consistent" that could have been
     # "contradicted" is not added to a "confirmed"), and "not tested" where data are absent
@@ -608,6 +640,7 @@ def build_context(
         "alpha": f"{1.0 - confidence:.3g}",
         "counts": counts,
         "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items() if n or k != Label.NOT_TESTED),
+        "multiplicity": multiplicity,
         "partial": partial_text(missing, untested),
         "partial_tex": RawLatex(latex_escape(partial_text(missing, untested)).replace("--", "-{}-")),  # no en dash
         "n_claims": len(claim_rows),

@@ -46,9 +46,11 @@ def bootstrap_ci(
     confidence: float = 0.95,
     resamples: int = BOOTSTRAP_RESAMPLES,
     seed: int = BOOTSTRAP_SEED,
+    method: str = "percentile",
 ) -> tuple[float, float]:
-    """Percentile bootstrap confidence interval of the mean, median or IQM of `values`
-    (scipy.stats.bootstrap, method "percentile").
+    """Bootstrap confidence interval of the mean, median or IQM of `values` (scipy.stats.bootstrap,
+    method "percentile", or "BCa" where percentile intervals under-cover: a bimodal mean over 20
+    to 40 seeds; where BCa is undefined, the percentile interval).
 
     Deterministic: the resampling generator has a fixed seed. With one value, or values all
     equal, the interval collapses to that value (nothing to resample). For a median prefer
@@ -62,9 +64,14 @@ def bootstrap_ci(
         raise ValueError(f"unknown statistic {statistic!r}; allowed: mean, median, iqm")
     if arr.size == 1 or np.all(arr == arr[0]):
         return float(arr[0]), float(arr[0])
-    res = st.bootstrap((arr,), funcs[statistic], n_resamples=resamples, method="percentile",
-                       confidence_level=confidence, vectorized=True, rng=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+    with warnings.catch_warnings():  # BCa warns where it is undefined; the fallback below handles it
+        warnings.simplefilter("ignore")
+        res = st.bootstrap((arr,), funcs[statistic], n_resamples=resamples, method=method,
+                           confidence_level=confidence, vectorized=True, rng=np.random.default_rng(seed))
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if method != "percentile" and not (math.isfinite(lo) and math.isfinite(hi)):
+        return bootstrap_ci(values, statistic, confidence, resamples, seed)
+    return lo, hi
 
 
 def bootstrap_diff_ci(
@@ -73,16 +80,88 @@ def bootstrap_diff_ci(
     confidence: float = 0.95,
     resamples: int = BOOTSTRAP_RESAMPLES,
     seed: int = BOOTSTRAP_SEED,
+    method: str = "percentile",
 ) -> tuple[float, float]:
-    """Percentile bootstrap CI of mean(a) - mean(b), two independent samples."""
+    """Bootstrap CI of mean(a) - mean(b), two independent samples, both resampled (scipy.stats.bootstrap;
+    method "percentile" or "BCa"). BCa corrects the bias and skew that make percentile intervals of a
+    bimodal mean over 20 to 40 seeds under-cover; where its acceleration is undefined (a degenerate
+    resample distribution) scipy returns NaN and the percentile interval is used."""
     x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if np.all(x == x[0]) and np.all(y == y[0]):
         d = float(x[0] - y[0])
         return d, d
-    res = st.bootstrap((x, y), lambda u, v, axis=-1: np.mean(u, axis=axis) - np.mean(v, axis=axis),
-                       n_resamples=resamples, method="percentile", confidence_level=confidence,
+
+    def stat(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
+        return np.mean(u, axis=axis) - np.mean(v, axis=axis)
+
+    with warnings.catch_warnings():  # BCa warns where it is undefined; the fallback below handles it
+        warnings.simplefilter("ignore")
+        res = st.bootstrap((x, y), stat, n_resamples=resamples, method=method, confidence_level=confidence,
+                           vectorized=True, rng=np.random.default_rng(seed))
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if method != "percentile" and not (math.isfinite(lo) and math.isfinite(hi)):
+        return bootstrap_diff_ci(a, b, confidence, resamples, seed, "percentile")
+    return lo, hi
+
+
+def improvement_probability(x: Sequence[float], reference: Sequence[float], confidence: float = 0.95,
+                            resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """The probability of improvement (Agarwal et al. 2021) of runs `x` over a reference known by
+    its trials: P(a run's score > the reference's mean), a tie counting half, with a percentile
+    bootstrap interval resampling both the runs and the reference's trials (its mean has its own
+    error). The reference is one fixed controller, so its one "run" is its mean over trials.
+    Returns (estimate, lo, hi)."""
+    xa, ya = np.asarray(x, dtype=np.float64), np.asarray(reference, dtype=np.float64)
+
+    def stat(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
+        m = np.mean(v, axis=axis)[..., None]
+        return np.mean((u > m) + 0.5 * (u == m), axis=axis)
+
+    est = float(stat(xa, ya))
+    if np.all(xa == xa[0]) and np.all(ya == ya[0]):
+        return est, est, est
+    res = st.bootstrap((xa, ya), stat, n_resamples=resamples, method="percentile", confidence_level=confidence,
                        vectorized=True, rng=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return est, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def ci_pvalue(interval: Callable[[float], tuple[float, float]], null: float, floor: float = 1e-4) -> float:
+    """The two-sided p-value an interval method implies for `null`: the smallest alpha at which the
+    (1 - alpha) interval `interval(confidence)` excludes it (intervals nested in the confidence, as a
+    bootstrap with a fixed seed gives). Bisection to 1e-3 relative; `floor`: the p reported when even
+    the (1 - floor) interval excludes it (a bootstrap of 10,000 resamples resolves no smaller)."""
+    def excludes(alpha: float) -> bool:
+        lo, hi = interval(1.0 - alpha)
+        return lo > null or hi < null
+
+    if not excludes(1.0 - 1e-9):  # not excluded even by a near-empty interval
+        return 1.0
+    if excludes(floor):
+        return floor
+    lo, hi = floor, 1.0 - 1e-9  # excludes(hi) is True, excludes(lo) is False
+    while hi - lo > 1e-3 * hi:
+        mid = math.sqrt(lo * hi)
+        if excludes(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's (1979) step-down adjusted p-values, in the order given: the i-th smallest p times
+    (m - i + 1), made non-decreasing, capped at 1. statsmodels (multipletests, method "holm") is not a
+    dependency and scipy has no Holm (its false_discovery_control is Benjamini-Hochberg); this is the
+    textbook formula, tested against a hand example."""
+    p = np.asarray(pvalues, dtype=np.float64)
+    m = p.size
+    if m == 0:
+        return []
+    order = np.argsort(p, kind="stable")
+    adj = np.minimum(1.0, np.maximum.accumulate(p[order] * (m - np.arange(m))))
+    out = np.empty(m)
+    out[order] = adj
+    return [float(v) for v in out]
 
 
 # --- distribution-free intervals -----------------------------------------------------------
@@ -126,15 +205,21 @@ def km_survival(times: Sequence[float], events: Sequence[bool], at: float,
                 confidence: float = 0.95) -> tuple[float, float, float]:
     """Kaplan-Meier estimate of P(T > at) with its pointwise CI (scipy.stats.ecdf on
     CensoredData; "log-log" interval). `events[i]` False: run i is right-censored at times[i]
-    (it had not happened by then). Returns (S, lo, hi)."""
+    (it had not happened by then). Returns (S, lo, hi).
+
+    With no event up to `at` the estimate is 1 and the log-log interval is undefined (it would
+    read [1, 1], a certainty ten runs cannot give): the interval is then the exact Clopper-Pearson
+    one for the n of n runs still under observation at `at` surviving it, [(alpha/2)^(1/n), 1]
+    ([0.69, 1] for 10 of 10); with none under observation nothing is known: [0, 1]."""
     t = np.asarray(times, dtype=np.float64)
     e = np.asarray(events, dtype=bool)
-    if not e.any():  # no event: S = 1 up to the censoring times
-        return 1.0, 1.0, 1.0
+    if not np.any(e & (t <= at)):  # no event up to `at`: S = 1 there
+        n = int(np.sum(t >= at))  # censored at c means T > c: those at or beyond `at` survived it
+        return (1.0, 0.0, 1.0) if n == 0 else (1.0, proportion_ci(n, n, confidence)[0], 1.0)
     data = st.CensoredData(uncensored=t[e], right=t[~e])
     res = st.ecdf(data)
     s = float(res.sf.evaluate(at))
-    with warnings.catch_warnings():  # undefined where S is 0 or 1: the estimate itself is used there
+    with warnings.catch_warnings():  # undefined where S is 0: the estimate itself is used there
         warnings.simplefilter("ignore", RuntimeWarning)
         ci = res.sf.confidence_interval(confidence_level=confidence, method="log-log")
     lo, hi = float(ci.low.evaluate(at)), float(ci.high.evaluate(at))

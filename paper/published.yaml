@@ -203,7 +203,7 @@ claims:
     check: trend
     metric: episodes_to_solve   # Gym's episodes before solve per seed; unsolved: ranked last, no value
     direction: decreasing
-    also_from: 0.5              # the evidence repeats the test among gamma >= 0.5
+    among_from: 0.5             # tested among gamma >= 0.5: below it the failure is low-gamma-fails' claim
     subject: {source: train}
 
   - id: gamma1-fastest
@@ -236,8 +236,17 @@ claims:
     check: trend
     metric: eval_mean           # mean evaluation return per seed (sample mode)
     direction: increasing
-    also_from: 0.5
+    among_from: 0.5             # tested among gamma >= 0.5: below it the failure is low-gamma-fails' claim
     subject: {source: eval, mode: sample}
+
+  - id: gamma1-perfect-reward   # the second half of gamma-ordering-reward's sentence, judged on its own
+    section: "5"
+    what: "gamma = 1 yields the perfect average reward"
+    quote: "It was found that higher discount factors lead to higher average rewards, with a discount factor of one yielding the perfect average reward."
+    kind: population          # about the method: a typical gamma = 1 run evaluates perfectly
+    check: perfect_share
+    parents: [gamma-ordering-reward]
+    subject: {source: eval, gamma: 1.0, mode: sample}
 
   - id: reinforce-beats-physics
     section: "abstract, 5"

@@ -84,12 +84,31 @@ def test_tables_are_well_formed(synthetic_data, paper_dir, tmp_path):
         assert r[-1] in words, r
         if r[4] == "not run":  # the fixture has no data for it (no leader stage)
             assert r[-1] == "not tested", r
-        if c["kind"] == "single-run":  # a single run is placed among ours: never "confirmed"
+        # a single run is placed among ours: never "confirmed", unless by an equivalence test (TOST)
+        if c["kind"] == "single-run" and c["check"] != "trial_mean":
             assert r[-1] != "confirmed", r
     # every claim says what its check could detect
     checklist = tables["Claims checklist"]
     col = checklist[0].index("Could detect")
     assert all(r[col] for r in checklist[1:])
+    # the multiplicity sensitivity: each test's p and its Holm adjustment, and a statement above the table
+    pcol = checklist[0].index("p (Holm)")
+    cells = [r[pcol] for r in checklist[1:]]
+    assert all(re.fullmatch(r"no test|\S+ \(Holm \S+\)", c) for c in cells), cells
+    assert any(c != "no test" for c in cells)
+    assert "Holm's step-down adjustment over the" in md.split("## Claims checklist", 1)[1]
+
+
+def test_multiplicity_names_the_verdicts_holm_would_undo():
+    from cpreplicate.report import multiplicity_text
+
+    rows = [{"id": "a", "verdict": "confirmed", "p_value": 0.001}, {"id": "b", "verdict": "contradicted", "p_value": 0.04},
+            {"id": "c", "verdict": "undetermined", "p_value": 0.3}, {"id": "d", "verdict": "consistent", "p_value": None}]
+    text = multiplicity_text(rows, 0.05)
+    assert "1 of the 2 verdicts decided by a test (confirmed or contradicted) keeps its word under it; b (contradicted, " \
+           "Holm p 0.08) would be undetermined." in text
+    assert [r["p"] for r in rows] == ["0.001 (Holm 0.003)", "0.04 (Holm 0.08)", "0.3 (Holm 0.3)", "no test"]
+    assert "every verdict decided by a test (confirmed or contradicted; 1) keeps its word" in multiplicity_text(rows[:1], 0.05)
 
 
 def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
@@ -109,12 +128,13 @@ def test_verdicts_follow_the_data(make_data, paper_dir, tmp_path):
     ten = tuple(range(10))
     base = make_data("base", seeds=ten)
     v = verdicts_of(render(base, paper_dir, tmp_path))
-    assert v["baseline-mean"] == "contradicted"  # fixture's baseline mean 185, sd 4: Welch p tiny
+    assert v["baseline-mean"] == "contradicted"  # fixture's baseline mean 185, sd 4: 8 steps beyond the 3.4 margin
     assert v["baseline-below-gym"] == "confirmed"
     assert v["reinforce-eval-gamma1"] == "undetermined"  # 10 seeds: not even 0 of 10 would be rare
     assert v["gamma01-never-balances"] == "undetermined"  # 10 of 10 never above 30 steps, but only 10
     assert v["gamma-ordering-episodes"] == "confirmed"  # every seed: 1.0 before 0.5 before 0.1
-    assert v["reinforce-beats-physics"] == "confirmed"  # 10 of 10 seeds above 185
+    assert v["reinforce-beats-physics"] == "confirmed"  # expected return 200 against 185
+    assert v["gamma1-perfect-reward"] == "confirmed"  # 10 of 10 seeds perfect: CP lower bound 0.69 > 0.5
     assert v["cart-velocity-benchmark"] == "confirmed"
     assert v["low-gamma-fails"] == "confirmed"  # 0/10 solved at gamma 0.1, most seeds at 0.5
 
@@ -127,13 +147,15 @@ def test_verdicts_follow_the_data(make_data, paper_dir, tmp_path):
     )
     md = render(flipped, paper_dir, tmp_path)
     v2 = verdicts_of(md)
-    assert v2["baseline-mean"] == "consistent"
+    assert v2["baseline-mean"] == "confirmed"  # equivalent to the published mean within its TOST margin
     # 0 of 10 perfect / never balancing: rare, but 10 seeds cannot show it is rarer than 5%
     assert v2["reinforce-eval-gamma1"] == "undetermined"
     assert v2["gamma01-never-balances"] == "undetermined"
     detect = detect_of(md)
     assert "72 seeds would let it call the paper's outcome rare" in detect["reinforce-eval-gamma1"]
-    assert v2["gamma-ordering-episodes"] == "contradicted"  # gamma 0.1 now learns fastest
+    # gamma 0.1 now learns fastest, but that is low-gamma-fails' business: among gamma >= 0.5, 1.0 beats 0.5
+    assert v2["gamma-ordering-episodes"] == "confirmed"
+    assert v2["gamma1-perfect-reward"] == "contradicted"  # 0 of 10 seeds perfect
     assert v2["low-gamma-fails"] == "contradicted"  # 10/10 solved at 0.1, 0/10 at 0.5
     assert v2["reinforce-beats-physics"] == "contradicted"
     assert v2["cart-velocity-benchmark"] == "contradicted"

@@ -45,7 +45,40 @@ def test_km_survival_uncensored_is_the_empirical_tail_and_censoring_matters():
     assert s == pytest.approx(0.5) and lo < s < hi
     # the censoring time of unsolved runs beyond the point asked does not matter
     assert S.km_survival([1.0, 2.0, 20.0, 20.0], [True, True, False, False], 5.0) == (s, lo, hi)
-    assert S.km_survival([5.0, 6.0], [False, False], 1.0) == (1.0, 1.0, 1.0)
+
+
+def test_km_survival_without_an_event_gives_the_exact_bound():
+    """No event: the log-log interval is undefined and read [1, 1]; n of n surviving has the exact
+    Clopper-Pearson interval [(alpha/2)^(1/n), 1]: [0.69, 1] for 10 of 10."""
+    s, lo, hi = S.km_survival([50_000.0] * 10, [False] * 10, 306.0)
+    assert (s, hi) == (1.0, 1.0) and lo == pytest.approx(0.025 ** 0.1) and f"{lo:.2f}" == "0.69"
+    # events only after the point asked: the runs still observed there are the n
+    s, lo, hi = S.km_survival([400.0, 500.0, 600.0, 100.0], [True, True, False, False], 300.0)
+    assert s == 1.0 and lo == pytest.approx(S.proportion_ci(3, 3)[0])
+    assert S.km_survival([5.0, 6.0], [False, False], 10.0) == (1.0, 0.0, 1.0)  # none observed at 10: nothing known
+
+
+def test_holm_against_a_hand_example():
+    # sorted: 0.005 x 4 = 0.02, 0.01 x 3 = 0.03, 0.03 x 2 = 0.06, 0.04 x 1 -> 0.06 (non-decreasing)
+    assert S.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert S.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0]) and S.holm([]) == []
+    assert S.holm([0.2]) == [0.2]
+
+
+def test_ci_pvalue_inverts_an_interval():
+    def normal_ci(conf: float) -> tuple[float, float]:
+        z = st.norm.isf((1 - conf) / 2)
+        return 1.0 - z, 1.0 + z  # estimate 1, standard error 1
+
+    assert S.ci_pvalue(normal_ci, 0.0) == pytest.approx(2 * st.norm.sf(1.0), rel=2e-3)
+    assert S.ci_pvalue(normal_ci, 1.0) == 1.0
+    assert S.ci_pvalue(normal_ci, 100.0) == 1e-4  # beyond what the floor resolves
+
+
+def test_improvement_probability():
+    est, lo, hi = S.improvement_probability([200.0] * 30 + [9.0] * 10, [190.0, 196.0] * 50)
+    assert est == pytest.approx(0.75) and lo < 0.75 < hi
+    assert S.improvement_probability([193.0] * 4, [193.0] * 4) == (0.5, 0.5, 0.5)  # ties count half
 
 
 def test_rank_pvalues():

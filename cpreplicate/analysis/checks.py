@@ -7,27 +7,31 @@ study.py hand them the numbers."""
 from __future__ import annotations
 
 import math
-from typing import Collection, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Collection, Mapping, Sequence
 
 import numpy as np
-from scipy import optimize
 from scipy import stats as scipy_stats
 
 from cpreplicate.analysis.prose import decide_text, fmt, fmt_ci, fmt_p, pct, unsolved
 from cpreplicate.analysis.verdict import (
-    BEATS_SHARE,
     DECIDE_LIMIT,
+    MOST_SHARE,
     PLAUSIBLE_SHARE,
     Verdict,
     alphas,
     not_run,
 )
-from cpreplicate.cartpole import GYM_WINDOW
+from cpreplicate.cartpole import GYM_WINDOW, SOLVE_THRESHOLD
 from cpreplicate.formats import Label
 from cpreplicate.rundata import max_trailing_mean
 from cpreplicate.stats import (
     bootstrap_ci,
     bootstrap_diff_ci,
+    ci_pvalue,
+    holm,
+    improvement_probability,
+    iqm,
     median_ci,
     min_rank_n,
     proportion_ci,
@@ -40,15 +44,41 @@ _EPS = 1e-9
 # --- single-run checks ---------------------------------------------------------------------
 
 
-def _welch_p(m: float, sd: float, n: int, published: float, spread: float, n_published: int) -> float:
-    return float(scipy_stats.ttest_ind_from_stats(m, sd, n, published, spread, n_published, equal_var=False).pvalue)
+def _welch_p(m: float, sd: float, n: int, published: float, spread: float, n_published: int,
+             alternative: str = "two-sided") -> float:
+    return float(scipy_stats.ttest_ind_from_stats(m, sd, n, published, spread, n_published, equal_var=False,
+                                                  alternative=alternative).pvalue)
+
+
+def _equivalence(m: float, sd: float, n: int, published: float, spread: float, n_published: int,
+                 margin: float) -> tuple[float, float]:
+    """(TOST p, non-equivalence p) of ours (m, sd, n) against the published mean within +-margin:
+    TOST p = the larger of the one-sided Welch p-values against -margin and +margin (both must
+    reject); non-equivalence p = twice the smaller one-sided p of |difference| > margin."""
+    args = (m, sd, n)
+    tost = max(_welch_p(*args, published - margin, spread, n_published, "greater"),
+               _welch_p(*args, published + margin, spread, n_published, "less"))
+    beyond = 2 * min(_welch_p(*args, published + margin, spread, n_published, "greater"),
+                     _welch_p(*args, published - margin, spread, n_published, "less"))
+    return tost, min(1.0, beyond)
+
+
+def _equivalence_word(tost: float, beyond: float, alpha: float) -> Label:
+    if tost <= alpha:
+        return Label.CONFIRMED
+    if beyond <= alpha:
+        return Label.CONTRADICTED
+    return Label.UNDETERMINED
 
 
 def check_trial_mean(published: float, values: Sequence[float], *, spread: float | None, n_published: int,
-                     alpha: float = 0.05, unit: str = "", over: str = "trials") -> Verdict:
+                     margin: float, alpha: float = 0.05, unit: str = "", over: str = "trials",
+                     margins: Sequence[tuple[str, float]] = ()) -> Verdict:
     """The published mean of `n_published` trials (± `spread`, its standard deviation) against
-    our trials: Welch's two-sample t-test from summary statistics. contradicted if p <= alpha,
-    consistent otherwise; undetermined with fewer than 2 trials (no standard error)."""
+    our trials, by equivalence within +-`margin` (TOST of two one-sided Welch t-tests from summary
+    statistics; a one-sample test when no spread is published): confirmed if TOST holds,
+    contradicted if the difference lies beyond the margin, else undetermined (always with fewer
+    than 2 trials: no standard error). `margins`: (label, margin) shown as the sensitivity."""
     if len(values) == 0:
         return not_run(f"no reproduced values over {over}")
     arr = np.asarray(values, dtype=np.float64)
@@ -59,38 +89,56 @@ def check_trial_mean(published: float, values: Sequence[float], *, spread: float
                        f"One {over[:-1] if over.endswith('s') else over} gives no standard error, so no difference can be "
                        "told from chance.", detect=f"nothing with {n} {over}: 2 or more would decide")
     sd1 = float(arr.std(ddof=1))
-    if spread is None:
-        p = float(scipy_stats.ttest_1samp(arr, published).pvalue) if sd1 > 0 else (1.0 if abs(m - published) < _EPS else 0.0)
-        how = "one-sample t-test (no published spread)"
-        se = sd1 / math.sqrt(n)
+    if spread is None:  # no published spread: the published mean is taken as exact (one-sample tests)
+        se, df = sd1 / math.sqrt(n), float(n - 1)
+        how = "one-sample t-tests (no published spread)"
 
-        def crit(a: float) -> float:  # the difference at which p = a
-            return float(scipy_stats.t.isf(a / 2, n - 1)) * se
-    else:
-        p = _welch_p(m, sd1, n, published, float(spread), int(n_published))
-        how = f"Welch's t-test against the published {published:g} ± {spread:g} over {n_published} trials"
-        se = math.sqrt(arr.var(ddof=1) / n + float(spread) ** 2 / n_published)
-
-        def crit(a: float) -> float:  # the difference at which Welch's p = a (scipy's own test, solved for it)
+        def tests(mg: float) -> tuple[float, float]:
             if se == 0:
-                return 0.0
-            return float(optimize.brentq(lambda d: _welch_p(published + d, sd1, n, published, float(spread),
-                                                            int(n_published)) - a, 0.0,
-                                         # no t quantile exceeds the one at 1 degree of freedom
-                                         2 * se * float(scipy_stats.t.isf(a / 2, 1))))
+                inside = abs(m - published) < mg
+                return (0.0, 1.0) if inside else (1.0, 0.0)
+            t_lo, t_hi = (m - published + mg) / se, (m - published - mg) / se
+            tost = max(float(scipy_stats.t.sf(t_lo, df)), float(scipy_stats.t.cdf(t_hi, df)))
+            beyond = 2 * min(float(scipy_stats.t.sf(t_hi, df)), float(scipy_stats.t.cdf(t_lo, df)))
+            return tost, min(1.0, beyond)
+        p_diff = float(scipy_stats.ttest_1samp(arr, published).pvalue) if sd1 > 0 else (1.0 if abs(m - published) < _EPS else 0.0)
+    else:
+        se = math.sqrt(arr.var(ddof=1) / n + float(spread) ** 2 / n_published)
+        v1, v2 = arr.var(ddof=1) / n, float(spread) ** 2 / n_published
+        df = (v1 + v2) ** 2 / (v1 ** 2 / (n - 1) + v2 ** 2 / (n_published - 1)) if se > 0 else float(n - 1)
+        how = f"Welch's t-tests against the published {published:g} ± {spread:g} over {n_published} trials"
+
+        def tests(mg: float) -> tuple[float, float]:
+            return _equivalence(m, sd1, n, published, float(spread), int(n_published), mg)
+        p_diff = _welch_p(m, sd1, n, published, float(spread), int(n_published))
+    tost, beyond = tests(margin)
+    verdict = _equivalence_word(tost, beyond, alpha)
     lo, hi = bootstrap_ci(arr, "mean", 1.0 - alpha)
-    verdict = Label.CONSISTENT if p > alpha else Label.CONTRADICTED
-    d = crit(alpha)
+    d = m - published
+    t1, t2 = float(scipy_stats.t.isf(alpha, df)), float(scipy_stats.t.isf(alpha / 2, df))
+    p = tost if verdict == Label.CONFIRMED else beyond if verdict == Label.CONTRADICTED else min(tost, beyond)
+    # with our trials unlimited the difference keeps the published mean's error (n_published - 1 df)
+    floor = (float(scipy_stats.t.isf(alpha, n_published - 1)) * float(spread) / math.sqrt(n_published)
+             if spread is not None and n_published > 1 else 0.0)
+    reach = (f"; the published mean's own standard error ({fmt(float(spread) / math.sqrt(n_published))}{u}) means no "
+             f"number of our {over} could confirm a margin below {fmt(floor)}{u}" if spread is not None else "")
+    if margin - t1 * se > 0:
+        detect = (f"equivalence within ±{fmt(margin)}{u} if our mean is within {fmt(margin - t1 * se)}{u} of the published "
+                  f"one; a difference beyond {fmt(margin + t2 * se)}{u} contradicts (with these {n} {over}){reach}")
+    else:
+        detect = (f"no equivalence within ±{fmt(margin)}{u} whatever our mean: the {pct(1 - 2 * alpha)} interval of the "
+                  f"difference is ±{fmt(t1 * se)}{u} wide; a difference beyond {fmt(margin + t2 * se)}{u} contradicts{reach}")
+    sens = [(f"alpha {a:g}", _equivalence_word(*tests(margin), a)) for a in alphas(1 - alpha)]
+    sens += [(f"{label} (±{fmt(mg)})", _equivalence_word(*tests(mg), alpha)) for label, mg in margins if mg != margin]
     return Verdict(
         verdict,
         f"{fmt(m)} ± {fmt(sd)}{u} ({pct(1 - alpha)} CI of the mean {fmt_ci((lo, hi))}, n = {n} {over})",
-        f"{m - published:+.2f}{u} (standard error of the difference {fmt(se)})",
-        f"{how}: p = {fmt_p(p)} ({'above' if p > alpha else 'at or below'} alpha {alpha:g}). The difference "
-        f"{m - published:+.2f} is {abs(m - published) / se if se > 0 else 0:.2f} standard errors of the difference; "
-        "both means carry sampling error, so agreement to the second decimal is luck, not precision.",
-        tuple((f"alpha {a:g}", Label.CONSISTENT if p > a else Label.CONTRADICTED) for a in alphas(1 - alpha)),
-        detect=(f"a published mean more than {fmt(d)}{u} from ours (outside {fmt(m - d)} to {fmt(m + d)}{u}), "
-                f"with these {n} {over}"),
+        f"{d:+.2f}{u} (standard error of the difference {fmt(se)})",
+        f"Equivalence within ±{fmt(margin)}{u} by {how}: TOST p = {fmt_p(tost)} ({pct(1 - 2 * alpha)} CI of the difference "
+        f"{fmt_ci((d - t1 * se, d + t1 * se))}, {'within' if tost <= alpha else 'not within'} the margin); p = "
+        f"{fmt_p(beyond)} that it lies beyond the margin; the plain difference test gives p = {fmt_p(p_diff)}. Both means "
+        "carry sampling error, so agreement to the second decimal is luck, not precision.",
+        tuple(sens), detect=detect, p=p,
     )
 
 
@@ -156,8 +204,10 @@ def check_outcome_share(outcomes: Sequence[bool | None], *, outcome: str, confid
         if kn:
             v, _ = _outcome_word(int(sum(kn)), len(kn), confidence)
             sens.append((label, f"{int(sum(kn))}/{len(kn)}: {v}"))
+    # the Clopper-Pearson upper bound lies below PLAUSIBLE_SHARE exactly when this exact binomial p <= alpha
+    p = min(1.0, 2.0 * float(scipy_stats.binom.cdf(k, n, PLAUSIBLE_SHARE)))
     return Verdict(verdict, f"{k} of {n} seeds {outcome} ({pct(confidence)} CI {fmt_ci((lo, hi), 3)})", "n/a",
-                   evidence, tuple(sens), detect=detect)
+                   evidence, tuple(sens), detect=detect, p=p)
 
 
 def _rank_p(x: float, values: np.ndarray, lower: np.ndarray | None = None) -> tuple[float, float]:
@@ -238,7 +288,7 @@ def check_single_run_time(published: float, times: Sequence[float], solved: Sequ
          f"exact {pct(confidence)} CI [{unsolved(med[0], 1)}, {unsolved(med[1], 1)}]; one-sided p on the side it lies "
          f"{fmt_p(one_sided)}. {why[:1].upper() + why[1:]}."),
         tuple((f"alpha {a:g}", word(a)[0]) for a in alphas(confidence)),
-        detect=detect,
+        detect=detect, p=p_hi,
     )
 
 
@@ -314,9 +364,10 @@ def check_below_threshold(threshold: float, values: Sequence[float], *, confiden
         z = scipy_stats.norm.isf((1 - confidence) / 2)
         need = int(math.ceil((z * sd / d) ** 2)) if d > 0 and sd > 0 else None
         detect += f"; {decide_text(need, over, arr.size)}"
+    p = ci_pvalue(lambda c: bootstrap_ci(arr, "mean", c), threshold)  # the alpha at which the CI leaves it
     return Verdict(verdict, f"{fmt(mean)}{u} ({pct(confidence)} CI {fmt_ci((lo, hi))}, n = {arr.size} {over})",
                    f"{mean - threshold:+.2f}{u}", evidence, _alpha_words(lambda a: decide(1 - a)[0], confidence),
-                   detect=detect)
+                   detect=detect, p=p)
 
 
 def page_floor(n: int, k: int) -> float:
@@ -330,48 +381,110 @@ def _mean_spearman(L: float, n: int, k: int) -> float:
     return 12.0 * L / (n * k * (k * k - 1)) - 3.0 * (k + 1) / (k - 1)
 
 
-def check_trend(table: Sequence[Sequence[float]], gammas: Sequence[float], *, claimed: str,
+@dataclass(frozen=True)
+class _Test:
+    """A test's statistic and one-sided p-value (the shape of scipy's results)."""
+
+    statistic: float
+    pvalue: float
+
+
+def _paired(per_gamma: Mapping[float, Mapping[int, float]], gammas: Sequence[float]) -> np.ndarray:
+    """The seeds x gammas table of the seeds present at every gamma of `gammas` (in that order)."""
+    common = sorted(set.intersection(*(set(per_gamma[g]) for g in gammas))) if gammas else []
+    return np.asarray([[per_gamma[g][s] for g in gammas] for s in common], dtype=np.float64).reshape(len(common), len(gammas))
+
+
+def _page(data: np.ndarray, gammas: np.ndarray, claimed: str) -> tuple[Any, Any]:
+    """Page's test of the claimed order and of the opposite one on a seeds x gammas table."""
+    order = np.argsort(gammas) if claimed == "increasing" else np.argsort(-gammas)  # values expected to increase
+    ranked = scipy_stats.rankdata(data, axis=1)  # +inf (unsolved) ties above every solved value
+    return (scipy_stats.page_trend_test(ranked[:, order], ranked=True),
+            scipy_stats.page_trend_test(ranked[:, order[::-1]], ranked=True))
+
+
+def check_trend(per_gamma: Mapping[float, Mapping[int, float]], *, claimed: str, among_from: float,
                 confidence: float = 0.95, label: str = "statistic") -> Verdict:
-    """Page's trend test on a seeds x gammas table (rows: seeds present at every gamma).
-    claimed: "increasing" or "decreasing" (the statistic against gamma). Ranks within a row,
-    so +inf (unsolved) works as a value."""
+    """The statistic is monotone in gamma (claimed: "increasing" or "decreasing") among the gammas
+    from `among_from` up, per seed (+inf: unsolved; ranks only, so no value stands in for it),
+    paired by seed: Page's trend test, and an exact sign test for each adjacent pair of gammas
+    (Holm over the pairs) that finds a reversal. Gammas below `among_from` are left out (their
+    failure is another claim's); Page's test over every gamma is shown, not used."""
     if claimed not in ("increasing", "decreasing"):
         raise ValueError(f"unknown direction {claimed!r}")
-    data = np.asarray(table, dtype=np.float64)
-    g = np.asarray(gammas, dtype=np.float64)
-    if data.ndim != 2 or data.shape[1] < 3 or data.shape[0] < 2:
-        return not_run("the trend needs at least 3 gammas and 2 seeds present at all of them")
-    order = np.argsort(g) if claimed == "increasing" else np.argsort(-g)  # values expected to increase
-    ranked = scipy_stats.rankdata(data, axis=1)  # +inf (unsolved) ties above every solved value
-    fwd = scipy_stats.page_trend_test(ranked[:, order], ranked=True)
-    rev = scipy_stats.page_trend_test(ranked[:, order[::-1]], ranked=True)
+    gammas = sorted(float(g) for g in per_gamma if float(g) >= among_from and per_gamma[g])
+    data = _paired(per_gamma, gammas) if gammas else np.zeros((0, 0))
+    if len(gammas) < 2 or data.shape[0] < 2:
+        return not_run(f"the trend needs at least 2 gammas from {among_from:g} up and 2 seeds present at all of them")
+    g = np.asarray(gammas)
     n, k = data.shape
     alpha = 1 - confidence
-    floor = page_floor(n, k)
+    if k >= 3:
+        fwd, rev = _page(data, g, claimed)
+        floor = page_floor(n, k)
+        test = "Page's L"
+    else:  # two gammas: Page's test is undefined; the order of one pair is its exact sign test
+        up = int(np.sum(data[:, 1] > data[:, 0])) if claimed == "increasing" else int(np.sum(data[:, 1] < data[:, 0]))
+        down = int(np.sum(data[:, 1] != data[:, 0])) - up
+        def sign_p(x: int) -> float:
+            return float(scipy_stats.binomtest(x, up + down, 0.5, alternative="greater").pvalue) if up + down else 1.0
+        fwd, rev = _Test(float(up), sign_p(up)), _Test(float(up), sign_p(down))
+        floor = 0.5 ** n
+        test = "the sign test's count"
+    # adjacent pairs, lower gamma first: "better" is the claimed direction at the higher gamma
+    pairs = []
+    for i in range(k - 1):
+        lo_v, hi_v = data[:, i], data[:, i + 1]
+        up = int(np.sum(hi_v > lo_v)) if claimed == "increasing" else int(np.sum(hi_v < lo_v))
+        down = int(np.sum(hi_v < lo_v)) if claimed == "increasing" else int(np.sum(hi_v > lo_v))
+        p_rev = float(scipy_stats.binomtest(down, up + down, 0.5, alternative="greater").pvalue) if up + down else 1.0
+        pairs.append((gammas[i], gammas[i + 1], up, down, p_rev))
+    m = len(pairs)
+    rev_holm = holm([r[4] for r in pairs])
 
     def decide(a: float) -> Label:
+        if rev.pvalue <= a or min(rev_holm) <= a:
+            return Label.CONTRADICTED
         if fwd.pvalue <= a:
             return Label.CONFIRMED
-        if rev.pvalue <= a:
-            return Label.CONTRADICTED
         return Label.UNDETERMINED
 
     verdict = decide(alpha)
-    rho = _mean_spearman(float(fwd.statistic), n, k)
-    ev = (f"Page's L = {fwd.statistic:g} over {n} seeds x {k} gammas (mean Spearman correlation with the claimed "
-          f"order {rho:+.2f}), one-sided p = {fmt_p(fwd.pvalue)} for the claimed order ({label} {claimed} in gamma), "
-          f"{fmt_p(rev.pvalue)} for the opposite.")
+    p_contra = min(float(rev.pvalue), min(rev_holm))
+    p = {Label.CONFIRMED: float(fwd.pvalue), Label.CONTRADICTED: p_contra}.get(verdict, min(float(fwd.pvalue), p_contra))
+    order = (f"mean Spearman correlation with the claimed order {_mean_spearman(float(fwd.statistic), n, k):+.2f}"
+             if k >= 3 else f"{int(fwd.statistic)} of {n} seeds in the claimed order")
+    listing = "; ".join(f"{a!r} -> {b!r}: {u} seeds in the claimed direction, {d} against (Holm p of a reversal "
+                        f"{fmt_p(h)})" for (a, b, u, d, _), h in zip(pairs, rev_holm))
+    ev = (f"Among gamma >= {among_from:g} ({k} gammas, {n} seeds; lower gammas are left out, their failure is a "
+          f"separate claim): {test} = {fwd.statistic:g} ({order}), "
+          f"one-sided p = {fmt_p(fwd.pvalue)} for the claimed order ({label} {claimed} in gamma), {fmt_p(rev.pvalue)} for "
+          f"the opposite. Adjacent gammas, exact paired sign tests: {listing}.")
+    every = sorted(float(x) for x in per_gamma if per_gamma[x])
+    if len(every) > k:
+        full = _paired(per_gamma, every)
+        if full.shape[0] >= 2:
+            fall, _ = _page(full, np.asarray(every), claimed)
+            ev += (f" Over all {len(every)} gammas, with those below {among_from:g} whose failure another claim judges, "
+                   f"Page's p would be {fmt_p(fall.pvalue)}: not used here.")
     if floor > alpha:
-        detect = f"nothing: with {n} seeds x {k} gammas Page's p cannot fall below {fmt_p(floor)}"
-    else:
+        detect = f"nothing: with {n} seeds x {k} gammas the trend's p cannot fall below {fmt_p(floor)}"
+    elif k >= 3:
         # the normal approximation of Page's L: the mean Spearman correlation has sd 1 / sqrt(n (k - 1))
         r = float(scipy_stats.norm.isf(alpha)) / math.sqrt(n * (k - 1))
         detect = (f"an order whose seeds' ranks correlate with it (mean Spearman) by more than about {r:.2f} either "
                   f"way, with {n} seeds x {k} gammas")
+    else:
+        detect = f"an order shown by at least {sign_wins_needed(n, 1, alpha)} of {n} seeds either way (exact sign test)"
+    need = [sign_wins_needed(u + d, m, alpha) for _, _, u, d, _ in pairs]  # Holm's first step is Bonferroni's
+    shown = [f"{x} of {u + d} ({a!r} -> {b!r})" for (a, b, u, d, _), x in zip(pairs, need) if x is not None]
+    detect += ("; a reversal of adjacent gammas in at least " + ", ".join(shown) + " decisive seeds" if shown
+               else f"; no adjacent reversal: each pair has too few decisive seeds for alpha {alpha:g} / {m}")
     if verdict == Label.UNDETERMINED:
         detect += f"; {decide_text(_scale_n(n, min(fwd.pvalue, rev.pvalue), alpha), 'seeds', n)}"
-    return Verdict(verdict, f"Page p = {fmt_p(fwd.pvalue)} (n = {n} seeds, {k} gammas)", "n/a", ev,
-                   _alpha_words(decide, confidence), detect=detect)
+    return Verdict(verdict, f"{'Page' if k >= 3 else 'sign test'} p = {fmt_p(fwd.pvalue)} among gamma >= {among_from:g} "
+                   f"(n = {n} seeds, {k} gammas)",
+                   "n/a", ev, _alpha_words(decide, confidence), detect=detect, p=p)
 
 
 def win_probability(best: Sequence[float], others: Sequence[Sequence[float]]) -> float:
@@ -465,8 +578,11 @@ def check_fastest(per_gamma: Mapping[float, Mapping[int, float]], *, best_gamma:
         cands = [x for x in (min(toward_not, default=None), rep) if x is not None]
         need = min(cands) if cands else None
         detect += f"; {decide_text(need, 'seeds', rows[0][3])}"
+    p_conf = min(1.0, max(r[4] for r in rows) * m)  # confirmed needs every comparison (Bonferroni)
+    p_contra = min(1.0, min(r[5] for r in rows) * m)  # contradicted needs one
+    p = {Label.CONFIRMED: p_conf, Label.CONTRADICTED: p_contra}.get(verdict, min(p_conf, p_contra))
     return Verdict(verdict, f"{short}; P(gamma {best_gamma!r} fastest with one draw each) = {win:.2f}", "n/a", ev,
-                   _alpha_words(lambda a: decide(a)[0], confidence), detect=detect)
+                   _alpha_words(lambda a: decide(a)[0], confidence), detect=detect, p=p)
 
 
 def check_low_fails(solved: Mapping[float, tuple[int, int]], *, low: Sequence[float], moderate: float,
@@ -525,45 +641,102 @@ def check_low_fails(solved: Mapping[float, tuple[int, int]], *, low: Sequence[fl
                                scipy_stats.fisher_exact(t, alternative="greater").pvalue) * m <= alpha)
             return all(res)
         detect += f"; {decide_text(seeds_to_decide(ok, nm, 2000), 'seeds per gamma', nm)}"
+    p_conf = min(1.0, max(r[3] for r in rows) * m)
+    p_contra = min(1.0, min(r[4] for r in rows) * m)
+    p = {Label.CONFIRMED: p_conf, Label.CONTRADICTED: p_contra}.get(verdict, min(p_conf, p_contra))
     return Verdict(verdict, "; ".join(f"gamma {g!r}: {k}/{n}" for g, k, n, _, _ in rows) + f" vs gamma {moderate!r}: {km_}/{nm} solved",
-                   "n/a", ev, _alpha_words(decide, confidence), detect=detect)
+                   "n/a", ev, _alpha_words(decide, confidence), detect=detect, p=p)
 
 
-def check_beats_reference(values: Sequence[float], reference: float, *, label: str, reference_label: str,
-                          confidence: float = 0.95, over: str = "seeds") -> Verdict:
-    """Most of `values` (per-seed scores) beat a fixed `reference` score: the share above it
-    and its Clopper-Pearson interval against BEATS_SHARE."""
-    if len(values) == 0:
-        return not_run(f"no data for {label}")
-    arr = np.asarray(values, dtype=np.float64)
-    k, n = int(np.sum(arr > reference)), arr.size
+def _share_word(k: int, n: int, conf: float, share: float) -> tuple[Label, tuple[float, float]]:
+    """k of n against `share`: confirmed if the Clopper-Pearson interval lies above it, contradicted if below."""
+    lo, hi = proportion_ci(k, n, conf)
+    if lo > share:
+        return Label.CONFIRMED, (lo, hi)
+    if hi < share:
+        return Label.CONTRADICTED, (lo, hi)
+    return Label.UNDETERMINED, (lo, hi)
 
-    def decide(kk: int, nn: int, conf: float) -> tuple[Label, tuple[float, float]]:
-        lo, hi = proportion_ci(kk, nn, conf)
-        if lo > BEATS_SHARE:
-            return Label.CONFIRMED, (lo, hi)
-        if hi < BEATS_SHARE:
-            return Label.CONTRADICTED, (lo, hi)
-        return Label.UNDETERMINED, (lo, hi)
 
-    verdict, (lo, hi) = decide(k, n, confidence)
-    mlo, mhi = bootstrap_ci(arr, "mean", confidence)
-    ev = (f"{k} of {n} {over} of {label} beat {reference_label}'s mean {fmt(reference)}: share {k / n:.0%}, "
-          f"{pct(confidence)} Clopper-Pearson {fmt_ci((lo, hi), 3)} against {BEATS_SHARE:g}. Mean over {over} "
-          f"{fmt(float(arr.mean()))} {fmt_ci((mlo, mhi))}, median {fmt(float(np.median(arr)))}.")
-    yes = [x for x in range(n + 1) if decide(x, n, confidence)[0] == Label.CONFIRMED]
-    no = [x for x in range(n + 1) if decide(x, n, confidence)[0] == Label.CONTRADICTED]
-    if not yes and not no:
-        detect = f"nothing with {n} {over}: no count of {n} has a Clopper-Pearson interval clear of {BEATS_SHARE:g}"
-    else:
-        detect = (f"with {n} {over}: " + (f"at least {min(yes)} above the reference confirms" if yes else "no count confirms")
-                  + (f", at most {max(no)} contradicts" if no else ", no count contradicts"))
+def _diff_word(lo: float, hi: float) -> Label:
+    return Label.CONFIRMED if lo > 0 else Label.CONTRADICTED if hi <= 0 else Label.UNDETERMINED
+
+
+def check_beats_reference(values: Sequence[float], reference: Sequence[float], *, label: str, reference_label: str,
+                          confidence: float = 0.95, over: str = "seeds", reference_over: str = "trials") -> Verdict:
+    """`values` (per-seed evaluation means) beat a fixed reference known by its trials (`reference`):
+    the difference of expected returns mean(values) - mean(reference) with a BCa bootstrap interval,
+    both samples resampled; confirmed above 0, contradicted at or below 0. The probability of
+    improvement and the IQM over seeds are shown beside it (see verdict.RULES)."""
+    if len(values) == 0 or len(reference) == 0:
+        return not_run(f"no data for {label if len(values) == 0 else reference_label}")
+    arr, ref = np.asarray(values, dtype=np.float64), np.asarray(reference, dtype=np.float64)
+    diff, rmean = float(arr.mean() - ref.mean()), float(ref.mean())
+
+    def ci(conf: float) -> tuple[float, float]:
+        return bootstrap_diff_ci(arr, ref, conf, method="BCa")
+
+    lo, hi = ci(confidence)
+    verdict = _diff_word(lo, hi)
+    poi, poi_lo, poi_hi = improvement_probability(arr, ref, confidence)
+    q, (q_lo, q_hi) = iqm(arr), bootstrap_ci(arr, "iqm", confidence)
+    dead = int(np.sum(arr < rmean))
+    ev = (f"Difference of expected returns, {label} (mean over {arr.size} {over} of the evaluation means, "
+          f"{fmt(float(arr.mean()))}) - {reference_label} (mean over {ref.size} {reference_over}, {fmt(rmean)}): "
+          f"{diff:+.2f}, {pct(confidence)} BCa bootstrap CI {fmt_ci((lo, hi))}. Probability of improvement (a seed's "
+          f"evaluation mean above {fmt(rmean)}, ties half) {poi:.2f} {fmt_ci((poi_lo, poi_hi))}; IQM over {over} "
+          f"{fmt(q)} {fmt_ci((q_lo, q_hi))}; median {fmt(float(np.median(arr)))}. {dead} of {arr.size} {over} score below "
+          f"{reference_label}'s mean (lowest {fmt(float(arr.min()))}): the mean counts them at their own return, so a share "
+          "of seeds that win, or the IQM, which drops the worst quarter, can say 'beats' where the expected return does not.")
+    half = (hi - lo) / 2
+    detect = f"a difference of expected returns beyond about ±{fmt(half)} (the BCa CI's half-width with these {arr.size} {over})"
+    if verdict == Label.UNDETERMINED and abs(diff) > 0:
+        need = int(math.ceil(arr.size * (half / abs(diff)) ** 2))
+        detect += f"; about {need} {over} would decide at the observed difference"
+    p = ci_pvalue(ci, 0.0)
+    return Verdict(verdict, f"{diff:+.2f} {fmt_ci((lo, hi))} (expected returns {fmt(float(arr.mean()))} vs {fmt(rmean)})",
+                   f"{diff:+.2f} (means)", ev, _alpha_words(lambda a: _diff_word(*ci(1 - a)), confidence),
+                   detect=detect, p=p)
+
+
+def check_perfect_share(per_seed: Sequence[tuple[float, float]], *, cap: float, label: str, confidence: float = 0.95,
+                        over: str = "seeds") -> Verdict:
+    """"A typical run evaluates perfectly": per seed (share of trials at the cap, evaluation mean);
+    the share of seeds with every trial at the cap against MOST_SHARE, Clopper-Pearson. Beside it
+    the strict reading (every seed) and the expected return over seeds (BCa interval)."""
+    if len(per_seed) == 0:
+        return not_run(f"no evaluations for {label}")
+    frac = np.asarray([f for f, _ in per_seed], dtype=np.float64)
+    means = np.asarray([mm for _, mm in per_seed], dtype=np.float64)
+    k, n = int(np.sum(frac >= 1.0)), frac.size
+    verdict, (lo, hi) = _share_word(k, n, confidence, MOST_SHARE)
+    e_lo, e_hi = bootstrap_ci(means, "mean", confidence, method="BCa")
+    ev = (f"{k} of {n} {over} of {label} evaluate perfectly (every trial at {cap:g}): share {k / n:.0%}, {pct(confidence)} "
+          f"Clopper-Pearson {fmt_ci((lo, hi), 3)} against {MOST_SHARE:g} (a typical run perfect). Read strictly (every run "
+          f"perfect), {n - k} imperfect {over} {'contradict it' if k < n else 'do not occur'}; read as the expected return "
+          f"over {over}, {fmt(float(means.mean()))} {fmt_ci((e_lo, e_hi))} (BCa) is {'below' if e_hi < cap else 'not below'} "
+          f"{cap:g}.")
+    yes = [x for x in range(n + 1) if _share_word(x, n, confidence, MOST_SHARE)[0] == Label.CONFIRMED]
+    no = [x for x in range(n + 1) if _share_word(x, n, confidence, MOST_SHARE)[0] == Label.CONTRADICTED]
+    detect = (f"with {n} {over}: " + (f"at least {min(yes)} perfect confirms" if yes else "no count confirms")
+              + (f", at most {max(no)} contradicts" if no else ", no count contradicts"))
     if verdict == Label.UNDETERMINED:
         rate = k / n
-        need = seeds_to_decide(lambda N: decide(int(round(rate * N)), N, confidence)[0] != Label.UNDETERMINED, n, DECIDE_LIMIT)
+        need = seeds_to_decide(lambda N: _share_word(int(round(rate * N)), N, confidence, MOST_SHARE)[0] != Label.UNDETERMINED,
+                               n, DECIDE_LIMIT)
         detect += f"; {decide_text(need, over, n)}"
-    return Verdict(verdict, f"{k} of {n} {over} above {fmt(reference)}", f"{float(arr.mean()) - reference:+.2f} (means)", ev,
-                   _alpha_words(lambda a: decide(k, n, 1 - a)[0], confidence), detect=detect)
+    # the interval leaves MOST_SHARE exactly when this exact binomial p <= alpha
+    p_conf = min(1.0, 2.0 * float(scipy_stats.binom.sf(k - 1, n, MOST_SHARE)))
+    p_contra = min(1.0, 2.0 * float(scipy_stats.binom.cdf(k, n, MOST_SHARE)))
+    p = {Label.CONFIRMED: p_conf, Label.CONTRADICTED: p_contra}.get(verdict, min(p_conf, p_contra))
+    # no finite sample shows that every run is perfect, but one imperfect run refutes it
+    sens = [("strict: every seed perfect", Label.UNDETERMINED if k == n else Label.CONTRADICTED),
+            ("expected return over seeds at the cap", Label.CONTRADICTED if e_hi < cap else Label.UNDETERMINED)]
+    sens += [(f"mean >= {lv:g} as perfect", _share_word(int(np.sum(means >= lv)), n, confidence, MOST_SHARE)[0])
+             for lv in (cap - 1, SOLVE_THRESHOLD)]
+    return Verdict(verdict, f"{k} of {n} {over} perfect ({pct(confidence)} CI {fmt_ci((lo, hi), 3)})", "n/a", ev,
+                   _alpha_words(lambda a: _share_word(k, n, 1 - a, MOST_SHARE)[0], confidence) + tuple(sens),
+                   detect=detect, p=p)
 
 
 def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better_label: str, worse_label: str,
@@ -601,8 +774,9 @@ def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better
                         f"(n = {len(values)} {over})")
     if refs:
         ev += " For reference: " + "; ".join(refs) + "."
+    p = ci_pvalue(lambda c: bootstrap_diff_ci(b, w, c), 0.0)
     return Verdict(verdict, f"{fmt(float(b.mean()))} vs {fmt(float(w.mean()))}", f"{diff:+.2f}", ev,
-                   _alpha_words(lambda a: decide(1 - a)[0], confidence), detect=detect)
+                   _alpha_words(lambda a: decide(1 - a)[0], confidence), detect=detect, p=p)
 
 
 # --- arithmetic (hardware: comparisons.py; external claims have no check) ---------------

@@ -93,8 +93,8 @@ class Alternative(BaseModel):
 REQUIRED: dict[CheckName, tuple[str, ...]] = {
     "trial_mean": ("value", "subject"), "below_threshold": ("threshold", "subject"),
     "outcome_share": ("outcome", "subject"), "single_run_time": ("value", "subject"),
-    "trend": ("metric", "direction"), "fastest": ("best_gamma", "among_from"), "low_fails": ("low", "moderate"),
-    "beats_reference": ("better", "worse"), "outperforms": ("better", "worse"),
+    "trend": ("metric", "direction", "among_from"), "fastest": ("best_gamma", "among_from"), "low_fails": ("low", "moderate"),
+    "beats_reference": ("better", "worse"), "perfect_share": ("subject",), "outperforms": ("better", "worse"),
     "ratio": ("numerator", "denominator", "bound", "value"),
     "hardware": ("value", "episodes_from", "subject"), "arithmetic": ("value", "of", "relation"),
 }
@@ -123,9 +123,8 @@ class ClaimSpec(BaseModel):
     outcome: Outcome | None = None
     metric: Metric | None = None
     direction: Direction | None = None
-    also_from: Number | None = None
     best_gamma: Number | None = None
-    among_from: Number | None = None
+    among_from: Number | None = None  # trend, fastest: the gammas from this one up
     low: list[Number] = Field(default_factory=list)
     moderate: Number | None = None
     better: Subject | None = None

@@ -17,7 +17,7 @@ from cpreplicate.analysis.prose import fmt, fmt_ci, pct, unsolved
 from cpreplicate.analysis.verdict import HARDWARE_FACTOR, Verdict, alphas, not_run
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.formats import Label
-from cpreplicate.stats import median_ci, ratio_ci
+from cpreplicate.stats import ci_pvalue, median_ci, ratio_ci
 
 
 def check_hardware(published_minutes: float, published_episodes: float, steps_per_episode: Sequence[float],
@@ -144,8 +144,14 @@ def check_ratio(num: Censored, den: Censored, *, bound: float, published: float 
         side, word = ("above", "contradicted") if r["hi"] == math.inf else ("below", "confirmed")
         detect = (f"with {num.n} x {den.n} runs the interval is unbounded {side} ({ci}), so the claim could only be "
                   f"{word}: by an interval clear of {bound:g} on its finite side")
+    def interval(conf: float) -> tuple[float, float]:
+        rr = ratio_ci(num.lower, num.upper, den.lower, den.upper, conf)
+        return rr["lo"], rr["hi"]
+
+    # the alpha at which Moses' exact interval leaves the bound (no resampling limits its resolution)
+    p = ci_pvalue(interval, bound, floor=1e-8)
     return Verdict(verdict, f"median pairwise ratio {est}; {pct(confidence)} CI {ci} ({num.n} x {den.n} runs)", "n/a", ev,
-                   tuple(sens), detect=detect)
+                   tuple(sens), detect=detect, p=p)
 
 
 def check_leader_hardware(published_minutes: float, published_episodes: float, seconds_per_step: float | None,

@@ -24,6 +24,7 @@ from cpreplicate.analysis.checks import (
     check_low_fails,
     check_outcome_share,
     check_outperforms,
+    check_perfect_share,
     check_single_run_time,
     check_trend,
     check_trial_mean,
@@ -35,9 +36,11 @@ from cpreplicate.analysis.comparisons import Censored, check_hardware, check_lea
 from cpreplicate.analysis.prose import diverged_note, pct, unsolved
 from cpreplicate.analysis.verdict import (
     EPISODE_BAND,
+    EQUIVALENCE_SENSITIVITY,
     NEVER_BALANCES_MAX_MEAN,
     NEVER_BALANCES_SENSITIVITY,
     Verdict,
+    equivalence_margin,
     not_run,
 )
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
@@ -105,11 +108,6 @@ def perfect_eval_outcomes(run: rundata.RunData, gamma: float, mode: str) -> dict
         f"mean >= {MAX_STEPS - 1}": [v.mean >= MAX_STEPS - 1 for v in per.values()],
         f"mean >= {SOLVE_THRESHOLD:g}": [v.mean >= SOLVE_THRESHOLD for v in per.values()],
     }
-
-
-def _paired_table(per: Mapping[float, Mapping[int, float]], gammas: Sequence[float]) -> tuple[list[list[float]], list[int]]:
-    common = sorted(set.intersection(*(set(per[g]) for g in gammas))) if gammas else []
-    return [[per[g][s] for g in gammas] for s in common], common
 
 
 def _medians_text(per: Mapping[float, Mapping[int, float]], confidence: float, digits: int = 1) -> str:
@@ -200,9 +198,11 @@ class RunEvidence(Evidence):
         vals, where = _baseline_returns(self.run, _or(claim.subject.controller, ""))
         if vals is None:
             return not_run(where)
-        return check_trial_mean(float(claim.value), vals, spread=claim.spread,
+        value = float(claim.value)
+        margins = [(f"margin {f:g} x gap", equivalence_margin(value, f)) for f in EQUIVALENCE_SENSITIVITY]
+        return check_trial_mean(value, vals, spread=claim.spread, margin=equivalence_margin(value),
                                 n_published=int(_or(claim.trials, len(vals))), alpha=1.0 - self.confidence,
-                                unit=_or(claim.unit, ""))
+                                unit=_or(claim.unit, ""), margins=margins)
 
     def below_threshold(self, claim: ClaimSpec) -> Verdict:
         vals, where = _baseline_returns(self.run, _or(claim.subject.controller, ""))
@@ -313,21 +313,12 @@ class RunEvidence(Evidence):
     def trend(self, claim: ClaimSpec) -> Verdict:
         metric = _or(claim.metric, "episodes_to_solve")
         per, diverged = self._per_gamma_metric(claim, metric)
-        gammas = sorted(per)
-        table, _ = _paired_table(per, gammas)
         label = "episodes to solve" if metric == "episodes_to_solve" else "evaluation mean"
-        v = check_trend(table, gammas, claimed=_or(claim.direction, "decreasing"), confidence=self.confidence,
-                        label=label)
+        v = check_trend(per, claimed=_or(claim.direction, "decreasing"), among_from=float(_or(claim.among_from, 0.0)),
+                        confidence=self.confidence, label=label)
         if not v.ran:
             return v
-        extra = ""
-        sub = [g for g in gammas if g >= float(_or(claim.also_from, 2.0))]
-        if len(sub) >= 3:
-            t2, _ = _paired_table(per, sub)
-            v2 = check_trend(t2, sub, claimed=_or(claim.direction, "decreasing"), confidence=self.confidence,
-                             label=label)
-            extra = f" Among gamma >= {float(_or(claim.also_from, 2.0)):g} only: {v2.reproduced}, {v2.verdict}."
-        ev = (v.evidence + extra + f" Medians with exact (order-statistic) {pct(self.confidence)} CIs: "
+        ev = (v.evidence + f" Medians with exact (order-statistic) {pct(self.confidence)} CIs: "
               + _medians_text(per, self.confidence) + ".")
         return _with(replace(v, evidence=ev), diverged)
 
@@ -360,9 +351,19 @@ class RunEvidence(Evidence):
         ref, rwhere = _baseline_returns(self.run, _or(w.controller, ""))
         if ref is None:
             return not_run(rwhere)
-        v = check_beats_reference(vals, float(np.mean(ref)), label=_or(b.label, "better"),
-                                  reference_label=_or(w.label, "reference"), confidence=self.confidence)
+        v = check_beats_reference(vals, ref, label=_or(b.label, "better"), reference_label=_or(w.label, "reference"),
+                                  confidence=self.confidence)
         return _with(v, _div(_gamma(b), rundata.eval_diverged(self.run.evaluation(_gamma(b)))))
+
+    def perfect_share(self, claim: ClaimSpec) -> Verdict:
+        g, mode = _gamma(claim.subject), claim.subject.mode
+        ev = self.run.evaluation(g)
+        per = rundata.eval_per_seed(ev, mode)
+        if not per:
+            return not_run(f"{self.run.eval_path(g)} missing or without mode {mode!r}")
+        v = check_perfect_share([(x.perfect_fraction, x.mean) for _, x in sorted(per.items())], cap=float(MAX_STEPS),
+                                label=f"REINFORCE (gamma = {g!r}, {mode} mode)", confidence=self.confidence)
+        return _with(v, _div(g, rundata.eval_diverged(ev)))
 
     def outperforms(self, claim: ClaimSpec) -> Verdict:
         b, bo = _gather_scores(self.run, claim.better)

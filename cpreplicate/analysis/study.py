@@ -217,12 +217,8 @@ class CellEvidence(Evidence):
         if claim.metric != "episodes_to_solve":
             raise BadInput(f"published.yaml: claim {claim.id}: the sensitivity study records episodes to each stop "
                            f"rule, not metric {claim.metric!r}")
-        d = self.d
-        gammas = sorted(d.episodes)
-        common = sorted(set.intersection(*(set(d.episodes[g]) for g in gammas))) if gammas else []
-        table = [[d.episodes[g][s] for g in gammas] for s in common]
-        return check_trend(table, gammas, claimed=claim.direction or "decreasing", confidence=self.confidence,
-                           label="episodes to the rule's stop")
+        return check_trend(self.d.episodes, claimed=claim.direction or "decreasing", among_from=float(claim.among_from or 0),
+                           confidence=self.confidence, label="episodes to the rule's stop")
 
     def fastest(self, claim: ClaimSpec) -> Verdict:
         d = self.d

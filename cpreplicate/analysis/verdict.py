@@ -26,7 +26,8 @@ comparing the two methods on this machine, with a distribution-free interval of 
 Every claim ends as one of five words (VERDICTS), whatever its kind:
 
 - confirmed: a test rejects the claim's negation (population claims), or an equivalence holds
-  within a stated margin (arithmetic: the paper's numbers agree to their printed precision);
+  within a stated margin (a published mean: TOST within EQUIVALENCE_FRACTION of its gap to the
+  cap; arithmetic: the paper's numbers agree to their printed precision);
 - consistent: the paper's outcome is typical among our runs, and the check could have called it
   atypical with these seeds (single-run claims; a hardware claim: the wall time is that of a
   straightforward loop on a machine within HARDWARE_FACTOR of this one, a range the check
@@ -38,6 +39,11 @@ Every claim ends as one of five words (VERDICTS), whatever its kind:
   says how many seeds would decide;
 - untestable as stated: nothing here can test it (an external claim: another algorithm's
   number, not re-run).
+
+Each claim is judged at its own alpha (1 - report.confidence): each is a separate statement of
+the paper, and a reader asks of each whether it holds. A verdict that rests on a test carries
+its p-value (`Verdict.p`); the report adds Holm's step-down adjustment over every claim with one
+as a sensitivity (stats.holm), and says which decided verdicts would not survive it.
 
 Label.NOT_TESTED is not a sixth word: it marks a claim whose data are absent. Every verdict
 also states what its check could detect (`Verdict.detect`): the smallest discrepancy, or the
@@ -56,6 +62,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
+from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.formats import Label
 from cpreplicate.stats import min_rank_n
 
@@ -81,12 +88,12 @@ TESTABLE: tuple[ClaimKind, ...] = ("single-run", "population")
 """The kinds that are tests of the method across our seeds (the others are still given a word)."""
 
 CheckName = Literal["trial_mean", "below_threshold", "outcome_share", "single_run_time", "trend", "fastest",
-                    "low_fails", "beats_reference", "outperforms", "ratio", "hardware", "arithmetic"]
+                    "low_fails", "beats_reference", "perfect_share", "outperforms", "ratio", "hardware", "arithmetic"]
 CHECK_KINDS: dict[CheckName, tuple[ClaimKind, ...]] = {
     "trial_mean": ("single-run",), "below_threshold": ("population",), "outcome_share": ("single-run",),
     "single_run_time": ("single-run",), "trend": ("population",), "fastest": ("population",),
-    "low_fails": ("population",), "beats_reference": ("population",), "outperforms": ("population",),
-    "ratio": ("population",),
+    "low_fails": ("population",), "beats_reference": ("population",), "perfect_share": ("population",),
+    "outperforms": ("population",), "ratio": ("population",),
     "hardware": ("hardware",), "arithmetic": ("arithmetic",),
 }
 """Every check published.yaml may name -> the claim kinds it may decide (a single-run claim
@@ -99,15 +106,17 @@ UNCHECKED_KINDS: tuple[ClaimKind, ...] = ("external",)
 _SINGLE = (Label.CONSISTENT, Label.CONTRADICTED, Label.UNDETERMINED)
 _POPULATION = (Label.CONFIRMED, Label.CONTRADICTED, Label.UNDETERMINED)
 CHECK_WORDS: dict[CheckName, tuple[Label, ...]] = {
-    "trial_mean": _SINGLE, "below_threshold": _POPULATION, "outcome_share": _SINGLE,
+    # a published mean of one run is judged by equivalence (TOST): confirmed, not merely consistent
+    "trial_mean": _POPULATION, "below_threshold": _POPULATION, "outcome_share": _SINGLE,
     "single_run_time": _SINGLE, "trend": _POPULATION, "fastest": _POPULATION, "low_fails": _POPULATION,
-    "beats_reference": _POPULATION, "outperforms": _POPULATION, "ratio": _POPULATION,
+    "beats_reference": _POPULATION, "perfect_share": _POPULATION, "outperforms": _POPULATION, "ratio": _POPULATION,
     "hardware": (Label.CONSISTENT, Label.CONTRADICTED), "arithmetic": (Label.CONFIRMED, Label.CONTRADICTED),
 }
 """The words each check can give (besides "not tested" when its data are absent). A single-run
-check places the paper's run among ours (consistent, or contradicted when atypical); a
-population check tests the claim and its negation (confirmed or contradicted); both say
-undetermined when they could not have decided."""
+check places the paper's run among ours (consistent, or contradicted when atypical), except
+trial_mean, an equivalence test of a published mean (confirmed within its margin, contradicted
+beyond it); a population check tests the claim and its negation (confirmed or contradicted);
+all say undetermined when they could not have decided."""
 assert tuple(CHECK_WORDS) == tuple(CHECK_KINDS) and all(len(w) >= 2 for w in CHECK_WORDS.values())
 
 # --- thresholds -----------------------------------------------------------------------------
@@ -121,8 +130,27 @@ PLAUSIBLE_SHARE = 0.05
 # multiplicatively between seeds; 1.25 tells ~6,500 from ~600 or from the budget. Used by the
 # joint outcome (stop within the band and evaluate perfectly) and by the sensitivity study's score.
 EPISODE_BAND = 1.25
-# "A beats a fixed reference": more than this share of A's runs beat it (CP interval above).
-BEATS_SHARE = 0.5
+# "gamma = 1 yields the perfect average reward", a statement about the method from one run: read
+# as "a typical (median) gamma = 1 run evaluates perfectly", i.e. more than this share of seeds
+# do (Clopper-Pearson interval above it). The strict reading (every run) and the expected return
+# over seeds are shown beside it.
+MOST_SHARE = 0.5
+# The equivalence margin of a published mean (TOST, check trial_mean), fixed from the paper's own
+# numbers before looking at ours: this fraction of the gap between the published mean and the
+# best attainable mean (the 200-step cap). The paper uses its physics baseline as the mark that
+# REINFORCE's perfect evaluation beats; a reproduction within half that gap is nearer the paper's
+# baseline than a perfect controller, so it supports the comparison the paper makes with it.
+# The paper's own standard error (its spread over sqrt of its 100 trials, about 1.3 steps) cannot
+# serve: the 90% interval of a difference carries that error and ours (together about 1.8 steps,
+# so a half-width near 3), so TOST could never hold within it whatever our data.
+EQUIVALENCE_FRACTION = 0.5
+EQUIVALENCE_SENSITIVITY = (0.25, 0.5, 1.0)
+EQUIVALENCE_BEST = float(MAX_STEPS)  # the best attainable mean return: the task's 200-step cap
+
+
+def equivalence_margin(published: float, fraction: float = EQUIVALENCE_FRACTION) -> float:
+    """The TOST margin of a published mean: `fraction` of its gap to the best attainable mean."""
+    return fraction * abs(EQUIVALENCE_BEST - published)
 # "Fails to balance even for a few steps": the trailing mean over the Gym window never
 # exceeds this many steps (a uniformly random policy lasts about 22 steps).
 NEVER_BALANCES_MAX_MEAN = 30.0
@@ -139,11 +167,14 @@ ALPHA_SENSITIVITY = (0.10, 0.05, 0.01)
 DECIDE_LIMIT = 10_000
 
 RULES: tuple[tuple[str, str, str], ...] = (
-    ("trial_mean", "two-sided alpha",
-     "single-run, 100 trials each side: Welch's t-test of our trials' mean against the published mean "
-     "and spread (scipy ttest_ind_from_stats); contradicted if p <= alpha, else consistent; undetermined "
-     "with fewer than 2 trials (no standard error). Could detect: a difference of means beyond the critical "
-     "t times the standard error of the difference"),
+    ("trial_mean", f"TOST, margin {EQUIVALENCE_FRACTION:g} x gap to the cap",
+     "single-run mean of 100 trials, our 100 trials against the published mean and spread: an equivalence "
+     "test (TOST: two one-sided Welch t-tests, scipy ttest_ind_from_stats) with margin M = "
+     f"{EQUIVALENCE_FRACTION:g} x (cap - published mean), fixed from the paper's numbers (verdict.py says why); "
+     "confirmed if both one-sided tests reject at alpha (the 1 - 2 alpha CI of the difference lies within "
+     "+-M); contradicted if the difference lies beyond +-M (the 1 - alpha CI outside it); else undetermined "
+     "(always with fewer than 2 trials). Could detect: equivalence if the difference is within M minus the "
+     "critical t times its standard error, a difference beyond M plus that"),
     ("below_threshold", "whole CI below",
      "population: confirmed if the bootstrap CI of the mean lies below the threshold, contradicted if at or "
      "above it, else undetermined (with the trials that would decide at the observed mean and spread). "
@@ -163,12 +194,17 @@ RULES: tuple[tuple[str, str, str], ...] = (
      "if p <= alpha; undetermined if the p-value floor 2 / (m + 1) of m learned runs is above alpha (m >= "
      f"{min_rank_n(0.05)} at alpha 0.05), if no run learned, or if runs censored below the published value "
      "leave the verdict open; else consistent"),
-    ("trend", "one-sided alpha",
-     "population: Page's trend test (scipy page_trend_test) on the seeds x gammas table, paired by "
-     "seed, ranks within a seed (so unsolved runs need no value); confirmed if the claimed order is "
-     "significant, contradicted if the opposite order is, else undetermined. Could detect: a mean Spearman "
-     "correlation between a seed's ranks and the claimed order beyond the critical value shown (normal "
-     "approximation of Page's L); undetermined whatever the data if the smallest attainable p is above alpha"),
+    ("trend", "one-sided alpha, Holm over adjacent pairs",
+     "population, among the gammas from the claim's `among_from` up only (below it the low-gamma failure is "
+     "the separate low-gamma-fails claim, not counted twice): Page's trend test (scipy page_trend_test) on the "
+     "seeds x gammas table, paired by seed, ranks within a seed (so unsolved runs need no value), and an exact "
+     "paired sign test (binomtest on the seeds where they differ) for each pair of adjacent gammas, Holm over "
+     "the pairs; confirmed if the claimed order is significant and no adjacent pair is significantly reversed, "
+     "contradicted if the opposite order is significant or some adjacent pair is significantly reversed (the "
+     "monotone form fails), else undetermined. Could detect: a mean Spearman correlation between a seed's "
+     "ranks and the claimed order beyond the critical value shown (normal approximation of Page's L), and a "
+     "reversal in the count of decisive seeds shown; undetermined whatever the data if the smallest "
+     "attainable p is above alpha"),
     ("fastest", "one-sided alpha, Bonferroni",
      "population: for every other gamma of the range, an exact paired sign test (binomtest on the seeds "
      "where the two differ; ranks only, so no value stands in for unsolved runs); confirmed if the "
@@ -180,10 +216,20 @@ RULES: tuple[tuple[str, str, str], ...] = (
      "the moderate gamma's; confirmed if every low gamma solves less often, contradicted if one "
      "solves more often, else undetermined. Could detect: the most solved seeds of a low gamma that still "
      "count as fewer, at the moderate gamma's observed count"),
-    ("beats_reference", f"share {BEATS_SHARE:g}",
-     "population: the share of seeds whose evaluation mean beats the reference's mean, Clopper-Pearson "
-     f"interval; confirmed if above {BEATS_SHARE:g}, contradicted if below, else undetermined. Could detect: "
-     "the counts of n seeds that decide either way"),
+    ("beats_reference", "BCa CI of the difference of expected returns",
+     "population: the difference of expected returns, the mean over seeds of the method's evaluation means "
+     "minus the reference's mean over its trials, with a BCa bootstrap interval (scipy bootstrap, both "
+     "samples resampled; percentile intervals under-cover a bimodal mean over 20 to 40 seeds); confirmed if "
+     "it lies above 0, contradicted if at or below 0, else undetermined. A dead policy counts at its own "
+     "return, so the share of seeds that win cannot hide it. Shown, not deciding: the probability of "
+     "improvement (a seed's evaluation mean above the reference's mean, ties half, percentile bootstrap) and "
+     "the IQM over seeds (Agarwal et al. 2021). 'Greatly' is given no size by the paper: the check tests "
+     "the direction and states the size. Could detect: a difference beyond about the CI's half-width"),
+    ("perfect_share", f"share {MOST_SHARE:g}",
+     "population: the share of seeds whose evaluation is perfect (every trial at the cap), Clopper-Pearson "
+     f"interval; confirmed if it lies above {MOST_SHARE:g} (a typical run is perfect), contradicted if below, "
+     "else undetermined. Shown beside it: the strict reading (every seed perfect) and the expected return "
+     "over seeds with its BCa interval. Could detect: the counts of n seeds that decide either way"),
     ("outperforms", "CI of the difference",
      "population: percentile bootstrap CI of the difference of means (scipy bootstrap); confirmed "
      "if above 0, contradicted if at or below 0, else undetermined. Could detect: a difference beyond about "
@@ -226,6 +272,10 @@ class Verdict:
     sensitivity: tuple[tuple[str, str], ...] = field(default=())  # (threshold, verdict there)
     ran: bool = True  # False: the check's data are absent (verdict "not tested")
     detect: str = ""  # what the check could detect with our seeds, and how many seeds would decide
+    # the p-value of the test behind the word: against the claim's negation (confirmed), against the
+    # claim (contradicted), else the smaller of the two (how near it came); None for a check with no
+    # test (hardware, arithmetic, external, not tested). The report's Holm column adjusts these.
+    p: float | None = None
 
     def __post_init__(self) -> None:
         if self.verdict not in LABELS:

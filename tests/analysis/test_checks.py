@@ -38,23 +38,37 @@ def test_verdict_rejects_unknown_label_and_a_verdict_that_says_not_what_it_could
 # --- trial_mean (single-run, 100 trials) ------------------------------------------------
 
 
-def test_trial_mean_counts_the_published_runs_own_error():
+def test_trial_mean_is_an_equivalence_test_within_its_stated_margin():
+    """TOST: the published mean and ours agree within the margin (confirmed), differ beyond it
+    (contradicted), or neither is shown; the detect text gives both edges, and the check obeys them."""
     vals = np.random.default_rng(0).normal(190.0, 12.0, size=100)
-    lo, hi = bootstrap_ci(vals, "mean")
-    just_out = hi + 0.5
-    assert not old_mean_in_ci(just_out, vals)  # old rule: not reproduced
-    v = checks.check_trial_mean(just_out, vals, spread=12.0, n_published=100)
-    assert v.verdict == Label.CONSISTENT  # the published mean's own standard error is 1.2 steps
-    far = checks.check_trial_mean(hi + 8.0, vals, spread=12.0, n_published=100)
-    assert far.verdict == Label.CONTRADICTED and "p = " in far.evidence
-    # it states the smallest difference it flags: just beyond it is contradicted, just inside consistent
-    d = float(re.search(r"more than ([\d.]+) steps", checks.check_trial_mean(190.0, vals, spread=12.0, n_published=100,
-                                                                           unit="steps").detect).group(1))
     m = float(np.mean(vals))
-    assert checks.check_trial_mean(m + d + 0.02, vals, spread=12.0, n_published=100).verdict == Label.CONTRADICTED
-    assert checks.check_trial_mean(m + d - 0.02, vals, spread=12.0, n_published=100).verdict == Label.CONSISTENT
-    assert [s[0] for s in far.sensitivity] == ["alpha 0.1", "alpha 0.05", "alpha 0.01"]
-    assert checks.check_trial_mean(1.0, [], spread=1.0, n_published=100).reproduced == "not run"
+    margin = verdict.equivalence_margin(193.17)
+    assert margin == pytest.approx((200 - 193.17) / 2)  # half the published baseline's gap to the cap
+
+    def at(published: float, mg: float = margin) -> verdict.Verdict:
+        return checks.check_trial_mean(published, vals, spread=12.0, n_published=100, margin=mg, unit="steps")
+
+    same = at(m)
+    assert same.verdict == Label.CONFIRMED and same.p is not None and same.p <= 0.05 and "TOST p = " in same.evidence
+    edge = float(re.search(r"within ([\d.]+) steps of the published one", same.detect).group(1))
+    beyond = float(re.search(r"a difference beyond ([\d.]+) steps contradicts", same.detect).group(1))
+    assert at(m + edge - 0.02).verdict == Label.CONFIRMED
+    assert at(m + edge + 0.02).verdict == Label.UNDETERMINED  # inside the margin, but not shown to be
+    assert at(m + beyond - 0.02).verdict == Label.UNDETERMINED
+    assert at(m + beyond + 0.02).verdict == Label.CONTRADICTED and at(m - beyond - 0.02).verdict == Label.CONTRADICTED
+    # a margin below the interval's half-width: TOST cannot hold whatever our mean, and it says so
+    small = at(m, 1.0)
+    assert small.verdict == Label.UNDETERMINED and small.detect.startswith("no equivalence within ±1.00 steps whatever")
+    # the published mean's own error bounds what any number of our trials could confirm (t(0.05, 99) x 1.2)
+    assert "could confirm a margin below 1.99 steps" in same.detect
+    assert [x[0] for x in same.sensitivity] == ["alpha 0.1", "alpha 0.05", "alpha 0.01"]
+    wide = checks.check_trial_mean(m, vals, spread=12.0, n_published=100, margin=margin, margins=[("half", margin / 2)])
+    assert wide.sensitivity[-1][0].startswith("half (±")
+    assert checks.check_trial_mean(1.0, [], spread=1.0, n_published=100, margin=1.0).reproduced == "not run"
+    # no published spread: one-sample tests, the same three words
+    assert checks.check_trial_mean(m, vals, spread=None, n_published=100, margin=margin).verdict == Label.CONFIRMED
+    assert checks.check_trial_mean(m + 20, vals, spread=None, n_published=100, margin=margin).verdict == Label.CONTRADICTED
 
 
 @pytest.mark.parametrize("level, expected", [(180.0, Label.CONFIRMED), (210.0, Label.CONTRADICTED), (195.0, Label.UNDETERMINED)])
@@ -193,19 +207,67 @@ def test_single_run_time_extremes():
 # --- population: trend, fastest, low_fails ------------------------------------------------------
 
 
-def test_trend_page():
+def _per(table, gammas) -> dict[float, dict[int, float]]:
+    """A seeds x gammas table as gamma -> seed -> value."""
+    arr = np.asarray(table, dtype=np.float64)
+    return {float(g): {s: float(arr[s, j]) for s in range(arr.shape[0])} for j, g in enumerate(gammas)}
+
+
+def test_trend_page_among_the_gammas_it_is_about():
     rng = np.random.default_rng(3)
     gammas = [0.1, 0.5, 0.9, 1.0]
     base = rng.uniform(100, 3000, size=(20, 1))
     table = base * np.array([4.0, 3.0, 2.0, 1.0])  # fewer episodes at higher gamma, every seed
     table[:, 0] = np.inf  # gamma 0.1 never solves: ranks only
-    assert checks.check_trend(table, gammas, claimed="decreasing").verdict == Label.CONFIRMED
-    assert checks.check_trend(table[:, ::-1], gammas, claimed="decreasing").verdict == Label.CONTRADICTED
+    v = checks.check_trend(_per(table, gammas), claimed="decreasing", among_from=0.5)
+    assert v.verdict == Label.CONFIRMED and "among gamma >= 0.5 (n = 20 seeds, 3 gammas)" in v.reproduced
+    assert v.p == pytest.approx(float(re.search(r"one-sided p = ([\d.e-]+) for the claimed", v.evidence).group(1)), rel=0.01)
+    flipped = checks.check_trend(_per(table[:, ::-1], gammas), claimed="decreasing", among_from=0.5)
+    assert flipped.verdict == Label.CONTRADICTED
     noise = rng.permuted(np.tile([1.0, 2.0, 3.0, 4.0], (20, 1)), axis=1)
-    v = checks.check_trend(noise, gammas, claimed="decreasing")
+    v = checks.check_trend(_per(noise, gammas), claimed="decreasing", among_from=0.1)
     assert v.verdict in (Label.UNDETERMINED, Label.CONTRADICTED) and "Page's L" in v.evidence
     assert "mean Spearman" in v.detect and "by more than about 0.21" in v.detect  # 1.645 / sqrt(20 x 3)
-    assert checks.check_trend(table[:, :2], gammas[:2], claimed="decreasing").reproduced == "not run"
+    assert checks.check_trend(_per(table[:, :2], gammas[:2]), claimed="decreasing", among_from=0.5).reproduced == "not run"
+
+
+def test_the_low_gamma_failure_is_not_counted_again():
+    """gamma 0.1 and 0.25 never solve, the gammas from 0.5 up are in no order (U-shaped): over all
+    gammas Page's test is significant, carried by the low gammas; among gamma >= 0.5 it is not."""
+    rng = np.random.default_rng(8)
+    gammas = [0.1, 0.25, 0.5, 0.75, 0.9, 1.0]
+    table = np.column_stack([np.full(20, np.inf), np.full(20, np.inf), rng.permuted(np.tile([1.0, 2.0, 3.0, 4.0], (20, 1)), axis=1)])
+    per = _per(table, gammas)
+    every = checks.check_trend(per, claimed="decreasing", among_from=0.0)
+    assert every.verdict == Label.CONFIRMED  # the old contrast: the low gammas' failure decides it
+    v = checks.check_trend(per, claimed="decreasing", among_from=0.5)
+    assert v.verdict == Label.UNDETERMINED
+    assert "Over all 6 gammas, with those below 0.5" in v.evidence and "not used here" in v.evidence
+
+
+def test_an_adjacent_reversal_contradicts_the_monotone_form():
+    """Episodes fall from gamma 0.5 to 0.9 in every seed, so Page's trend is significant, but gamma 1
+    is slower than 0.9 in every seed: the monotone claim is contradicted (Holm over the 3 pairs)."""
+    base = np.linspace(100, 2000, 20)[:, None]
+    table = base * np.array([4.0, 3.0, 1.0, 1.5])
+    v = checks.check_trend(_per(table, [0.5, 0.75, 0.9, 1.0]), claimed="decreasing", among_from=0.5)
+    assert v.verdict == Label.CONTRADICTED
+    assert "0.9 -> 1.0: 0 seeds in the claimed direction, 20 against" in v.evidence
+    assert "a reversal of adjacent gammas in at least" in v.detect
+    # without the reversal it is confirmed
+    table[:, 3] = base[:, 0] * 0.5
+    assert checks.check_trend(_per(table, [0.5, 0.75, 0.9, 1.0]), claimed="decreasing", among_from=0.5).verdict == Label.CONFIRMED
+
+
+def test_trend_of_two_gammas_is_the_sign_test_of_the_pair():
+    per = {1.0: {s: 10.0 for s in range(10)}, 0.5: {s: 20.0 for s in range(10)}}
+    v = checks.check_trend(per, claimed="decreasing", among_from=0.5)
+    assert v.verdict == Label.CONFIRMED and v.p == pytest.approx(0.5 ** 10)
+    assert "at least 9 of 10 seeds either way" in v.detect
+    per[0.5] = {s: 5.0 for s in range(10)}
+    assert checks.check_trend(per, claimed="decreasing", among_from=0.5).verdict == Label.CONTRADICTED
+    per[0.5] = {s: 10.0 for s in range(10)}  # no seed tells them apart
+    assert checks.check_trend(per, claimed="decreasing", among_from=0.5).verdict == Label.UNDETERMINED
 
 
 def test_fastest_paired_beats_overlapping_intervals():
@@ -246,19 +308,57 @@ def test_low_fails_fisher():
     assert checks.check_low_fails({0.1: (0, 2)}, low=[0.1], moderate=0.5).reproduced == "not run"
 
 
-def test_beats_reference_and_outperforms():
-    assert checks.check_beats_reference([200.0] * 20, 193.0, label="A", reference_label="B").verdict == Label.CONFIRMED
-    assert checks.check_beats_reference([150.0] * 20, 193.0, label="A", reference_label="B").verdict == Label.CONTRADICTED
-    mid = checks.check_beats_reference([200.0] * 8 + [9.0] * 2, 193.0, label="A", reference_label="B")
+_BASELINE = list(np.clip(np.random.default_rng(4).normal(193.2, 12.6, 100), 0, MAX_STEPS))
+
+
+def test_beats_reference_judges_the_expected_return_not_the_share_of_seeds():
+    """32 perfect policies and 8 dead ones (9.4 steps) against a 193-step baseline: 32 of 40 seeds
+    beat it (the old share rule: confirmed), but the expected return over seeds is below it."""
+    vals = [200.0] * 32 + [9.4] * 8
+    assert proportion_ci(32, 40)[0] > 0.5  # the old rule's confirmation
+    v = checks.check_beats_reference(vals, _BASELINE, label="A", reference_label="B")
+    assert v.verdict == Label.CONTRADICTED and "BCa bootstrap CI" in v.evidence
+    assert "Probability of improvement (a seed's evaluation mean above" in v.evidence and " 0.80 [" in v.evidence
+    assert "IQM over seeds 200.00" in v.evidence and "8 of 40 seeds score below" in v.evidence
+    assert v.p is not None and v.p <= 0.05
+    good = checks.check_beats_reference([200.0] * 20, _BASELINE, label="A", reference_label="B")
+    assert good.verdict == Label.CONFIRMED and good.p <= 0.05
+    mid = checks.check_beats_reference([200.0] * 37 + [9.4] * 3, _BASELINE, label="A", reference_label="B")
     assert mid.verdict == Label.UNDETERMINED and re.search(r"about \d+ seeds would decide", mid.detect)
-    assert "at least 9 above the reference confirms, at most 1 contradicts" in mid.detect
+    assert mid.p > 0.05
+    assert checks.check_beats_reference([], _BASELINE, label="A", reference_label="B").reproduced == "not run"
+
+
+def test_bca_interval_is_not_the_percentile_one_for_a_bimodal_mean():
+    from cpreplicate.stats import bootstrap_diff_ci
+    vals = [200.0] * 32 + [9.4] * 8
+    assert bootstrap_diff_ci(vals, _BASELINE, method="BCa") != bootstrap_diff_ci(vals, _BASELINE)
+
+
+def test_perfect_share_reads_the_claim_as_a_typical_run_and_shows_the_strict_reading():
+    def frac(k: int, n: int) -> list[tuple[float, float]]:
+        return [(1.0, 200.0)] * k + [(0.0, 9.4)] * (n - k)
+
+    v = checks.check_perfect_share(frac(30, 40), cap=200.0, label="A")
+    assert v.verdict == Label.CONFIRMED and "30 of 40 seeds perfect" in v.reproduced
+    sens = dict(v.sensitivity)
+    assert sens["strict: every seed perfect"] == Label.CONTRADICTED  # 10 imperfect seeds refute "every run"
+    assert sens["expected return over seeds at the cap"] == Label.CONTRADICTED
+    assert checks.check_perfect_share(frac(5, 40), cap=200.0, label="A").verdict == Label.CONTRADICTED
+    mid = checks.check_perfect_share(frac(22, 40), cap=200.0, label="A")
+    assert mid.verdict == Label.UNDETERMINED and "at least 27 perfect confirms, at most 13 contradicts" in mid.detect
+    assert proportion_ci(27, 40)[0] > 0.5 >= proportion_ci(26, 40)[0] and proportion_ci(13, 40)[1] < 0.5 <= proportion_ci(14, 40)[1]
+    assert checks.check_perfect_share([], cap=200.0, label="A").reproduced == "not run"
+
+
+def test_outperforms():
     rng = np.random.default_rng(2)
     high, low = rng.normal(199, 1, 100), rng.normal(185, 3, 100)
     v = checks.check_outperforms(high, low, better_label="A", worse_label="B", references=[("LQR", [200.0] * 10, "trials")])
-    assert v.verdict == Label.CONFIRMED and "LQR: 200.00" in v.evidence
+    assert v.verdict == Label.CONFIRMED and "LQR: 200.00" in v.evidence and v.p <= 0.05
     assert checks.check_outperforms(low, high, better_label="A", worse_label="B").verdict == Label.CONTRADICTED
     same = checks.check_outperforms(rng.normal(190, 5, 50), rng.normal(190, 5, 50), better_label="A", worse_label="B")
-    assert same.verdict == Label.UNDETERMINED and "a difference of means beyond about ±" in same.detect
+    assert same.verdict == Label.UNDETERMINED and "a difference of means beyond about ±" in same.detect and same.p > 0.05
 
 
 # --- arithmetic, hardware, external -------------------------------------------------------------
@@ -386,9 +486,14 @@ def _fastest(delta: float) -> verdict.Verdict:
 # check -> (the word it must give, data that give it); each row is data a reader can check by hand
 WORD_CASES: dict[str, list[tuple[Label, object]]] = {
     "trial_mean": [
-        (Label.CONSISTENT, lambda: checks.check_trial_mean(float(np.mean(_SPREAD)), _SPREAD, spread=12.0, n_published=100)),
-        (Label.CONTRADICTED, lambda: checks.check_trial_mean(float(np.mean(_SPREAD)) + 20, _SPREAD, spread=12.0, n_published=100)),
-        (Label.UNDETERMINED, lambda: checks.check_trial_mean(190.0, [190.0], spread=12.0, n_published=100)),
+        (Label.CONFIRMED, lambda: checks.check_trial_mean(float(np.mean(_SPREAD)), _SPREAD, spread=12.0, n_published=100,
+                                                          margin=5.0)),
+        (Label.CONTRADICTED, lambda: checks.check_trial_mean(float(np.mean(_SPREAD)) + 20, _SPREAD, spread=12.0,
+                                                             n_published=100, margin=5.0)),
+        (Label.UNDETERMINED, lambda: checks.check_trial_mean(190.0, [190.0], spread=12.0, n_published=100, margin=5.0)),
+        # 100 trials each side: the 90% interval of the difference is about ±2.8, wider than a margin of 1
+        (Label.UNDETERMINED, lambda: checks.check_trial_mean(float(np.mean(_SPREAD)), _SPREAD, spread=12.0, n_published=100,
+                                                             margin=1.0)),
     ],
     "below_threshold": [
         (Label.CONFIRMED, lambda: checks.check_below_threshold(195.0, [180.0, 181.0, 179.0] * 30)),
@@ -406,10 +511,14 @@ WORD_CASES: dict[str, list[tuple[Label, object]]] = {
         (Label.UNDETERMINED, lambda: checks.check_single_run_time(6579.0, _LEARNED[:35], [True] * 35)),
     ],
     "trend": [
-        (Label.CONFIRMED, lambda: checks.check_trend(_ORDERED, _G, claimed="decreasing")),
-        (Label.CONTRADICTED, lambda: checks.check_trend(_ORDERED[:, ::-1], _G, claimed="decreasing")),
+        (Label.CONFIRMED, lambda: checks.check_trend(_per(_ORDERED, _G), claimed="decreasing", among_from=0.1)),
+        (Label.CONTRADICTED, lambda: checks.check_trend(_per(_ORDERED[:, ::-1], _G), claimed="decreasing", among_from=0.1)),
         # perfectly ordered, but 2 seeds x 3 gammas cannot give p below 1/36: the floor decides
-        (Label.UNDETERMINED, lambda: checks.check_trend(_ORDERED[:2, 1:], _G[1:], claimed="decreasing", confidence=0.99)),
+        (Label.UNDETERMINED, lambda: checks.check_trend(_per(_ORDERED[:2, 1:], _G[1:]), claimed="decreasing", among_from=0.5,
+                                                        confidence=0.99)),
+        # ordered from 0.5 up except an adjacent reversal (1.0 slower than 0.9 in every seed)
+        (Label.CONTRADICTED, lambda: checks.check_trend(_per(_ORDERED * np.array([1.0, 1.0, 1.0, 3.0]), _G),
+                                                        claimed="decreasing", among_from=0.5)),
     ],
     "fastest": [
         (Label.CONFIRMED, lambda: _fastest(5.0)),
@@ -422,10 +531,20 @@ WORD_CASES: dict[str, list[tuple[Label, object]]] = {
         (Label.UNDETERMINED, lambda: checks.check_low_fails({0.1: (10, 20), 0.5: (10, 20)}, low=[0.1], moderate=0.5)),
     ],
     "beats_reference": [
-        (Label.CONFIRMED, lambda: checks.check_beats_reference([200.0] * 20, 193.0, label="A", reference_label="B")),
-        (Label.CONTRADICTED, lambda: checks.check_beats_reference([150.0] * 20, 193.0, label="A", reference_label="B")),
-        (Label.UNDETERMINED, lambda: checks.check_beats_reference([200.0] * 10 + [9.0] * 10, 193.0, label="A",
+        (Label.CONFIRMED, lambda: checks.check_beats_reference([200.0] * 20, _BASELINE, label="A", reference_label="B")),
+        (Label.CONTRADICTED, lambda: checks.check_beats_reference([150.0] * 20, _BASELINE, label="A", reference_label="B")),
+        # 32 of 40 seeds beat the baseline, 8 are dead: the expected return is below it
+        (Label.CONTRADICTED, lambda: checks.check_beats_reference([200.0] * 32 + [9.4] * 8, _BASELINE, label="A",
                                                                   reference_label="B")),
+        (Label.UNDETERMINED, lambda: checks.check_beats_reference([200.0] * 37 + [9.4] * 3, _BASELINE, label="A",
+                                                                  reference_label="B")),
+    ],
+    "perfect_share": [
+        (Label.CONFIRMED, lambda: checks.check_perfect_share([(1.0, 200.0)] * 30 + [(0.0, 9.4)] * 10, cap=200.0, label="A")),
+        (Label.CONTRADICTED, lambda: checks.check_perfect_share([(1.0, 200.0)] * 5 + [(0.9, 199.0)] * 35, cap=200.0,
+                                                                label="A")),
+        (Label.UNDETERMINED, lambda: checks.check_perfect_share([(1.0, 200.0)] * 22 + [(0.0, 9.4)] * 18, cap=200.0,
+                                                                label="A")),
     ],
     "outperforms": [
         (Label.CONFIRMED, lambda: checks.check_outperforms([199.0, 200.0] * 50, [185.0, 186.0] * 50, better_label="A",
@@ -457,6 +576,9 @@ def test_each_check_gives_each_of_its_words(check, word, make):
     v = make()
     assert v.verdict == word, (check, v.verdict, v.evidence, v.detect)
     assert v.detect and v.detect != "nothing: its data are absent"
+    # a word decided by a test carries that test's p-value, at or below alpha (the Holm column adjusts it)
+    if word in (Label.CONFIRMED, Label.CONTRADICTED) and check not in ("hardware", "arithmetic"):
+        assert v.p is not None and v.p <= 0.05 * 1.002, (check, v.p)
 
 
 def test_every_check_has_data_for_every_word_it_can_give_and_gives_more_than_one():
@@ -476,8 +598,9 @@ def test_a_check_whose_floor_is_above_alpha_never_says_consistent_or_confirmed()
     """With 2 seeds x 3 gammas Page's smallest p is 1/36: at alpha 0.01 even a perfect order is
     undetermined; with 20 seeds an outcome share's best case (20 of 20) is undetermined too."""
     assert checks.page_floor(2, 3) == pytest.approx(1 / 36)
-    v = checks.check_trend(_ORDERED[:2, 1:], _G[1:], claimed="decreasing", confidence=0.99)
+    v = checks.check_trend(_per(_ORDERED[:2, 1:], _G[1:]), claimed="decreasing", among_from=0.5, confidence=0.99)
     assert v.detect.startswith("nothing: with 2 seeds x 3 gammas")
-    assert checks.check_trend(_ORDERED[:2, 1:], _G[1:], claimed="decreasing", confidence=0.95).verdict == Label.CONFIRMED
+    assert checks.check_trend(_per(_ORDERED[:2, 1:], _G[1:]), claimed="decreasing", among_from=0.5,
+                              confidence=0.95).verdict == Label.CONFIRMED
     for k in range(21):
         assert checks.check_outcome_share([True] * k + [False] * (20 - k), outcome="x").verdict == Label.UNDETERMINED
