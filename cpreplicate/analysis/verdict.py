@@ -7,10 +7,13 @@ decides it (CHECK_KINDS):
 - single-run: one published run (its episodes, its evaluation, the gamma = 0.25 / 0.1
   outcomes). The question is "is the paper's run a plausible draw under this
   configuration?": the published value is placed among our single runs (a distribution-free
-  rank p-value, Kaplan-Meier for censored times; the fraction of seeds with the paper's
-  yes/no outcome and its Clopper-Pearson interval).
+  rank p-value among the runs that learned; the fraction of seeds with the paper's yes/no
+  outcome and its Clopper-Pearson interval). A published mean over trials (the baseline's) is
+  instead tested for equivalence with ours within a stated margin (TOST).
 - population: a statement about the method ("higher gamma learns faster"): tests across
-  seeds, paired by seed across gammas.
+  seeds, paired by seed across gammas, on the contrast the claim is about (an ordering among
+  the gammas it concerns, not re-counting another claim's failure; the expected return, not
+  the share of seeds that win).
 - arithmetic: the paper's own numbers checked against each other.
 - external: another algorithm's number, not re-run.
 - hardware: wall time, normalised by a straightforward loop timed on this machine (the
