@@ -499,13 +499,15 @@ def partial_text(missing: Sequence[MissingInput], untested: Sequence[dict]) -> s
 def multiplicity_text(rows: list[dict], alpha: float) -> str:
     """The report-wide statement on multiple comparisons. Sets each row's "p": its test's p-value
     and, as a sensitivity, Holm's step-down adjustment over every claim whose verdict rests on a
-    test p-value (stats.holm); says which decided verdicts would not keep their word under it."""
+    test p-value (stats.holm); says which decided verdicts would not keep their word under it.
+    "p_sentence" says the same in words (the LaTeX report's prose)."""
     family = [r for r in rows if r["p_value"] is not None]
     adjusted = holm([r["p_value"] for r in family])
     for r in rows:
-        r["p"] = "no test"
+        r["p"], r["p_sentence"] = "no test", "no test p-value"
     for r, a in zip(family, adjusted):
         r["p"] = f"{fmt_p(r['p_value'])} (Holm {fmt_p(a)})"
+        r["p_sentence"] = f"p = {fmt_p(r['p_value'])}, Holm-adjusted {fmt_p(a)}"
         r["holm"] = a
     decided = [r for r in family if r["verdict"] in (Label.CONFIRMED, Label.CONTRADICTED)]
     lost = [r for r in decided if r["holm"] > alpha]

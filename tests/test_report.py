@@ -108,6 +108,7 @@ def test_multiplicity_names_the_verdicts_holm_would_undo():
     assert "1 of the 2 verdicts decided by a test (confirmed or contradicted) keeps its word under it; b (contradicted, " \
            "Holm p 0.08) would be undetermined." in text
     assert [r["p"] for r in rows] == ["0.001 (Holm 0.003)", "0.04 (Holm 0.08)", "0.3 (Holm 0.3)", "no test"]
+    assert rows[1]["p_sentence"] == "p = 0.04, Holm-adjusted 0.08" and rows[3]["p_sentence"] == "no test p-value"
     assert "every verdict decided by a test (confirmed or contradicted; 1) keeps its word" in multiplicity_text(rows[:1], 0.05)
 
 
