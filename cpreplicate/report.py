@@ -65,6 +65,7 @@ from cpreplicate.rundata import (
     eval_across,
     missing_inputs,
     refuse_partial,
+    median_to_solve,
     representative_seed,
     run_metrics,
     seeds_of,
@@ -107,7 +108,7 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
             def show(x: float) -> str:
                 return "unsolved" if math.isinf(x) else fmt(x, 1)
 
-            med = float(np.median(arr))
+            med = median_to_solve(summary)  # unsolved ranked last: the metrics' median_ep too
             lo, hi = median_ci(arr, confidence)
             q = iqm(arr) if n else math.nan
             klo, khi = proportion_ci(k, n, confidence)
