@@ -578,8 +578,8 @@ def build_context(
     claim_rows, headline = [], []
     for c in pub.claims:
         v = claims.decide(c, evidence)
-        ran = v.ran and v.reproduced != Label.NOT_RUN.value  # a check without its data says "not run"
-        label = v.verdict if ran else Label.NOT_TESTED  # no data: not tested, whatever the check's kind
+        ran = v.ran  # False only from verdict.not_run, whose verdict is NOT_TESTED (Verdict checks both agree)
+        label = v.verdict
         printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
         row = {"id": c.id, "section": c.section, "what": c.what if c.what is not None else c.id,
                "quote": " ".join(c.quote.split()), "kind": c.kind, "check": c.check or "",
