@@ -22,16 +22,22 @@ import sys
 _exiting: list[int] = []  # the exit code, once the process is on its way out
 
 
-def _exit(signum: int, frame) -> None:  # noqa: ARG001
+class SignalExit(SystemExit):
+    """A signal's exit, 128 + its number: a command may say what it kept (cli.handles_bad_input)."""
+
+    def __init__(self, signum: int):
+        super().__init__(128 + signum)
+        self.signum = signum
+
+
+def _exit(signum: int, frame) -> None:
     if _exiting:
         os._exit(_exiting[0])
     _exiting.append(128 + signum)
-    exc = SystemExit(128 + signum)
-    exc.signum = signum  # a signal's exit: a command may say what it kept (cli.handles_bad_input)
-    raise exc
+    raise SignalExit(signum)
 
 
-def _exit_now(signum: int, frame) -> None:  # noqa: ARG001
+def _exit_now(signum: int, frame) -> None:
     os._exit(_exiting[0] if _exiting else 128 + signum)
 
 

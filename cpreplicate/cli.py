@@ -17,14 +17,13 @@ import time
 import types
 import typing
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterator, Literal, Optional
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Optional
 
 import typer
-from typer.core import TyperCommand, TyperGroup
+from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from cpreplicate import __version__
 from cpreplicate.config import (
-    CONTROLLER_NAMES,
     MAX_SEED,
     MAX_SEEDS,
     BaselineParams,
@@ -34,12 +33,15 @@ from cpreplicate.config import (
     SensitivityParams,
     TrainParams,
     check_gamma,
+    ControllerName,
     check_seeds,
     gamma_dirname,
 )
 from cpreplicate.errors import BadInput
 
 if TYPE_CHECKING:
+    from pydantic import BaseModel
+
     from cpreplicate.signals import InterruptFlag
 
 
@@ -79,9 +81,9 @@ class _Command(TyperCommand):
             block, fields = blocks
             values, source = _help_defaults(block, ctx.meta.get("cpreplicate.args", []))
             for param in self.params:
-                if param.name in fields:
+                if param.name in fields and isinstance(param, TyperOption):
                     shown = _default_text(param, values.get(param.name, fields[param.name].default), source)
-                    param.help = f"{param.help.split('  [default: ')[0]}  [default: {shown}]"  # once
+                    param.help = f"{(param.help or '').split('  [default: ')[0]}  [default: {shown}]"  # once
         super().format_help(ctx, formatter)
 
 
@@ -283,7 +285,7 @@ def _block_of(model: type) -> str:
     return block
 
 
-def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
+def with_params_options(model: type[BaseModel], skip: tuple[str, ...] = ()) -> Callable:
     """Give a command one option per field of a params block (pydantic model): the type,
     the allowed values and the help text all come from the model, so `--help` lists every
     choice of params.yaml, and shows the value params.yaml gives as the default
@@ -295,7 +297,8 @@ def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
     def option(name: str, field) -> inspect.Parameter:
         flag = "--" + name.replace("_", "-")
         doc = SHORT_HELP.get((block, name)) or " ".join((field.description or "").split())
-        ann, kw = _optional_base(field.annotation), {}
+        ann = _optional_base(field.annotation)
+        kw: dict[str, Any] = {}
         if typing.get_origin(ann) is typing.Literal:
             pass  # the metavar lists the choices
         elif ann is bool:
@@ -319,8 +322,9 @@ def with_params_options(model: type, skip: tuple[str, ...] = ()) -> Callable:
             overrides = {n: kwargs.pop(n) for n in fields}
             return fn(**kwargs, overrides={k: v for k, v in overrides.items() if v is not None})
 
-        wrapper.__signature__ = sig.replace(parameters=own + [option(n, f) for n, f in fields.items()])
-        wrapper.__params_options__ = (block, fields)  # copied onto the outer wrappers by functools.wraps
+        marked = typing.cast(Any, wrapper)  # a function object takes attributes its type does not declare
+        marked.__signature__ = sig.replace(parameters=own + [option(n, f) for n, f in fields.items()])
+        marked.__params_options__ = (block, fields)  # copied onto the outer wrappers by functools.wraps
         return wrapper
 
     return decorate
@@ -358,7 +362,7 @@ def interruptible(command: str) -> Iterator["InterruptFlag"]:
 @handles_bad_input
 @with_params_options(BaselineParams, skip=("controllers",))
 def baseline(
-    controller: Optional[Literal[CONTROLLER_NAMES]] = typer.Option(
+    controller: Optional[ControllerName] = typer.Option(
         None, "--controller",
         help="The controller to run.  [default: every one of baseline.controllers]",
     ),
@@ -447,7 +451,7 @@ class _Reporter:
 
     def _say_start(self) -> None:
         with self.lock:
-            if not self.started:
+            if not self.started and self.start_line is not None:
                 self.started = True
                 with contextlib.suppress(Exception):  # a closed stderr: the run goes on
                     self._echo(self.start_line)
@@ -603,6 +607,7 @@ def evaluate(
             raise BadInput(f"--gamma {gamma} contradicts {train_dir / 'summary.json'}, which records gamma "
                            f"{recorded!r}; drop --gamma or give --gamma {recorded!r}")
         gamma = recorded
+    assert gamma is not None  # given, or read from the run's summary.json above
     name = gamma_dirname(gamma)
     train_dir = train_dir or Path("data/train") / name
     gammas = params.train.gammas

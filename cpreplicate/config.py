@@ -13,14 +13,17 @@ import numbers
 import re
 from collections import Counter
 from pathlib import Path
-from typing import Annotated, Any, Collection, Iterable, Literal
+from typing import Annotated, Any, Collection, Iterable, Literal, Sized, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cpreplicate.errors import BadInput
 
-CONTROLLER_NAMES = ("paper", "pole-and-cart", "lqr")
-EVAL_MODES = ("sample", "greedy")
+# Each vocabulary is a Literal, defined once; its tuple of names is derived from it.
+ControllerName = Literal["paper", "pole-and-cart", "lqr"]
+CONTROLLER_NAMES: tuple[ControllerName, ...] = get_args(ControllerName)
+EvalMode = Literal["sample", "greedy"]
+EVAL_MODES: tuple[EvalMode, ...] = get_args(EvalMode)
 """Evaluation modes: sample acts as the stochastic policy does (the paper); greedy takes the
 likelier action."""
 DEFAULT_PARAMS = Path("params.yaml")
@@ -56,7 +59,7 @@ def check_seeds(seeds: Iterable[int], what: str = "") -> list[int]:
     1 to MAX_SEEDS integers >= 0, each once. Returns them sorted; BadInput (one line,
     prefixed by `what`) otherwise. A repeated seed would train the same learner twice."""
     pre = f"{what}: " if what else ""
-    if hasattr(seeds, "__len__") and len(seeds) > MAX_SEEDS:  # before a huge list exists
+    if isinstance(seeds, Sized) and len(seeds) > MAX_SEEDS:  # before a huge list exists
         raise BadInput(f"{pre}{len(seeds)} seeds given; at most {MAX_SEEDS} seeds per run (split the set over several runs)")
     seeds = list(seeds)
     if not seeds:
@@ -78,7 +81,8 @@ def gamma_dirname(gamma: float) -> str:
     return f"gamma-{float(gamma)!r}"
 
 
-STOP_RULES = ("gym", "ema", "ema-2017", "perfect-100")
+StopRule = Literal["gym", "ema", "ema-2017", "perfect-100"]
+STOP_RULES: tuple[StopRule, ...] = get_args(StopRule)
 """The stop rules a learner's run records (reinforce.RuleState): the first episode at which
 each fires, and with stop none or all a snapshot of the policy then."""
 
@@ -91,7 +95,7 @@ class _Block(BaseModel):
 class BaselineParams(_Block):
     """`baseline:` block."""
 
-    controllers: list[Literal[CONTROLLER_NAMES]] = list(CONTROLLER_NAMES)
+    controllers: list[ControllerName] = list(CONTROLLER_NAMES)
     """Controllers the baseline stage evaluates."""
     trials: int = Field(100, ge=1, le=MAX_TRIALS)
     """Episodes per controller (the paper used 100)."""
@@ -125,7 +129,7 @@ class TrainParams(_Block):
     discount_weights: bool = False
     """Weight step t's term of Eq. 23 by gamma^t, as the policy-gradient theorem has it
     (the PyTorch example, and so the default, leave it out)."""
-    stop: Literal[(*STOP_RULES, "none", "all")] = "gym"
+    stop: Literal[StopRule, "none", "all"] = "gym"
     """When a learner stops learning: gym (trailing 100-episode mean >= 195, the rule the
     paper cites as "solved"), ema (running reward 0.05 R + 0.95 running, from 10, > 195; the
     PyTorch example's rule in February 2019), ema-2017 (running = 0.99 running + 0.01 t with
@@ -177,7 +181,8 @@ class TrainParams(_Block):
         own = sorted(self.seeds)
         if float(gamma) != 1.0 or self.gamma1_seeds <= len(own):
             return own
-        extra, s = [], own[-1] + 1
+        extra: list[int] = []
+        s = own[-1] + 1
         while len(own) + len(extra) < self.gamma1_seeds:
             extra.append(s)
             s += 1
@@ -189,7 +194,7 @@ class EvaluateParams(_Block):
 
     trials: int = Field(100, ge=1, le=MAX_TRIALS)
     """Evaluation episodes per seed and mode (the paper's 100 trials)."""
-    mode: Literal[(*EVAL_MODES, "both")] = "both"
+    mode: Literal[EvalMode, "both"] = "both"
     """sample: act as the stochastic policy does (the paper); greedy: the likelier action."""
     seed: int = Field(0, ge=0, le=MAX_SEED)
     """Base seed of the evaluation environments (disjoint from every training stream)."""
@@ -215,7 +220,8 @@ class ReportParams(_Block):
     and the sensitivity study)."""
 
 
-LEADER_CONFIGS = ("leaderboard", "zoo", "ppo")
+LeaderConfig = Literal["leaderboard", "zoo", "ppo"]
+LEADER_CONFIGS: tuple[LeaderConfig, ...] = get_args(LeaderConfig)
 """The leader stage's configurations: the Gym leaderboard's DQN as far as it is published,
 rl-baselines3-zoo's tuned CartPole DQN, and SB3's PPO with its defaults."""
 ZOO_SOURCE = ("DLR-RM/rl-baselines3-zoo hyperparams/dqn.yml, entry CartPole-v1 (the file has no CartPole-v0 "
@@ -296,7 +302,7 @@ def _with_defaults(name: str, base: type[_Block], doc: str, **defaults) -> type[
 
     fields = {k: (base.model_fields[k].annotation, FieldInfo.merge_field_infos(base.model_fields[k], default=v))
               for k, v in defaults.items()}
-    return create_model(name, __base__=base, __doc__=doc, **fields)
+    return create_model(name, __base__=base, __doc__=doc, **fields)  # type: ignore[call-overload]  # fields built at run time
 
 
 # The Gym leaderboard entry (docs/sources.md): 16-16 ReLU, Adam 1e-3, gamma 0.99,
@@ -326,7 +332,7 @@ ZooDQN = _with_defaults(
 class LeaderParams(_Block):
     """`leader:` block: the Gym leaderboard's DQN, zoo's DQN and PPO beside REINFORCE."""
 
-    configs: list[Literal[LEADER_CONFIGS]] = list(LEADER_CONFIGS)
+    configs: list[LeaderConfig] = list(LEADER_CONFIGS)
     """Configurations the leader stage trains (leaderboard, zoo, ppo)."""
     n_seeds: int = Field(10, ge=1, le=MAX_SEEDS)
     """Seeds per configuration: the first n_seeds of train.seeds (REINFORCE's seeds)."""
@@ -341,9 +347,9 @@ class LeaderParams(_Block):
     path: the leader outputs are reproducible on CPUs of the same instruction sets only) or
     pinned (ATEN_CPU_CAPABILITY=default and MKL_CBWR=COMPATIBLE before torch loads: the same
     bytes on every x86-64 CPU, but about 2x the stage's time here, zoo's DQN 2.4x)."""
-    leaderboard: LeaderboardDQN = LeaderboardDQN()
+    leaderboard: LeaderboardDQN = LeaderboardDQN()  # type: ignore[valid-type]  # a class create_model makes at import
     """The leaderboard entry's DQN: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1,000; the unknowns are documented choices."""
-    zoo: ZooDQN = ZooDQN()
+    zoo: ZooDQN = ZooDQN()  # type: ignore[valid-type]  # a class create_model makes at import
     """rl-baselines3-zoo's tuned CartPole DQN hyperparameters."""
     ppo: PPOConfig = PPOConfig()
     """SB3's PPO with its defaults."""

@@ -19,28 +19,27 @@ import math
 import re
 from pathlib import Path
 from enum import StrEnum
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar, get_args
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
-from cpreplicate.config import CONTROLLER_NAMES, EVAL_MODES, STOP_RULES, TrainParams, check_gamma
+from cpreplicate.config import STOP_RULES, ControllerName, EvalMode, StopRule, TrainParams, check_gamma
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_json_atomic
 
 # --- vocabularies, defined once --------------------------------------------------------
 
-EvalMode = Literal[EVAL_MODES]
+EVAL_MODES: tuple[EvalMode, ...] = get_args(EvalMode)  # config.EVAL_MODES, the same tuple
 
 DIVERGED = "diverged"
-STOPPED = (*STOP_RULES, "all", "max_episodes", DIVERGED, "max_steps")
+Stopped = Literal[StopRule, "all", "max_episodes", "diverged", "max_steps"]
+STOPPED: tuple[Stopped, ...] = get_args(Stopped)
 """Why a learner stopped: its stop rule met (config.STOP_RULES), every rule met (stop all),
 the episode budget used up, or its parameters became non-finite (then policy.pt holds its
 last finite parameters); or, for the leader stage's stable-baselines3 runs only, the
 environment-step budget used up."""
-Stopped = Literal[STOPPED]
-StopRule = Literal[STOP_RULES]
 
 
 class Label(StrEnum):
@@ -474,7 +473,7 @@ class EvalSingle(_Format):
 class BaselineMetrics(_Format):
     """data/baseline/<controller>/metrics.json."""
 
-    controller: Literal[CONTROLLER_NAMES]
+    controller: ControllerName
     """The controller (paper, pole-and-cart, lqr)."""
     trials: PosInt
     """Episodes run (rows of returns.csv)."""

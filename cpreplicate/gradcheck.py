@@ -57,6 +57,12 @@ def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), _TINY))
 
 
+def _grad_of(p: Any) -> np.ndarray:
+    """A parameter's .grad after backward() as an array (every parameter takes part in the loss)."""
+    assert p.grad is not None
+    return p.grad.detach().numpy().copy()
+
+
 def _record(net: Any, episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
     """Roll out ``episodes`` CartPole-v0 episodes sampling from the net's softmax."""
     import gymnasium
@@ -141,7 +147,7 @@ def run_gradcheck(episodes: int = 3, seed: int = 0) -> dict[str, Any]:
     idx = torch.from_numpy(actions)
     loss = -(logp[torch.arange(len(actions)), idx] * torch.from_numpy(returns)).sum()
     loss.backward()
-    auto = {k: p.grad.detach().numpy().copy() for k, p in net.named_parameters()}
+    auto = {k: _grad_of(p) for k, p in net.named_parameters()}
 
     # 3. central finite differences over every parameter
     fd: dict[str, np.ndarray] = {}

@@ -169,12 +169,13 @@ def make_model(config: str, hyper: dict, seed: int):
     _quiet()
     h = {k: v for k, v in hyper.items() if k != "total_timesteps"}
     env = gym.make(ENV_ID)
+    model: DQN | PPO
     if ALGORITHM[config] == "dqn":
         arch = h.pop("net_arch")
         model = DQN("MlpPolicy", env, policy_kwargs={"net_arch": list(arch)}, seed=seed, device="cpu", **h)
     else:
         model = PPO("MlpPolicy", env, seed=seed, device="cpu", **h)
-    model.env.seed(train_env_seed(seed))  # read at learn()'s first reset
+    model.env.seed(train_env_seed(seed))  # type: ignore[union-attr]  # read at learn()'s first reset; set, as env was given
     # a logger of no outputs and no folder: learn() would otherwise configure its own, and
     # SB3's configure() makes a directory $TMPDIR/SB3-<timestamp> for every run, even with
     # no output formats (what it would log at verbose 0 is nothing either way)
@@ -572,7 +573,8 @@ def _run_jobs_and_write(params: Params, jobs: list[Job], out: Path, work: Path, 
         run_jobs([jobs[i] for i in todo], workers, finished, interrupt)
     except _Abandoned:
         done = sum(r is not None for r in results)
-        raise LeaderInterrupted(interrupt.signum, done, len(jobs), work) from None  # type: ignore[union-attr]
+        assert interrupt is not None and interrupt.signum is not None  # only a signal abandons the jobs
+        raise LeaderInterrupted(interrupt.signum, done, len(jobs), work) from None
     by_config: dict[str, tuple[list[Job], list[RunResult]]] = {}
     for j, r in zip(jobs, results):
         js, rs = by_config.setdefault(j.config, ([], []))

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from typing import Iterator
+from typing import Generator
 
 import gymnasium as gym
 import numpy as np
@@ -24,7 +24,7 @@ from torch.distributions import Categorical
 from cpreplicate.cartpole import ENV_ID, GYM_WINDOW, SOLVE_THRESHOLD
 
 
-def reference_episodes(gamma: float = 1.0, seed: int = 0, lr: float = 1e-2) -> Iterator[int]:
+def reference_episodes(gamma: float = 1.0, seed: int = 0, lr: float = 1e-2) -> Generator[int, None, None]:
     """Train one learner episode after episode, without end; yields each episode's steps."""
     torch.manual_seed(seed)
     policy = nn.Sequential(nn.Linear(4, 128), nn.ReLU(), nn.Linear(128, 2), nn.Softmax(dim=-1))
@@ -47,9 +47,9 @@ def reference_episodes(gamma: float = 1.0, seed: int = 0, lr: float = 1e-2) -> I
                 if terminated or truncated:
                     break
             state, _ = env.reset()
-            R, returns = 0.0, []
+            R, returns = 0.0, list[float]()
             for r in reversed(rewards):
-                R = r + gamma * R
+                R = float(r) + gamma * R
                 returns.insert(0, R)
             returns_t = torch.tensor(returns)
             returns_t = (returns_t - returns_t.mean()) / (returns_t.std() + eps)

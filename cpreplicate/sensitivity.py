@@ -63,14 +63,16 @@ def run_pilot(p: Params, work: Path, interrupt: InterruptFlag) -> dict:
     pilot = p.sensitivity.pilot
     runs = [reinforce.Run(1.0, pilot.seeds, pilot_params(p, lr), work / "pilot" / f"lr-{lr!r}") for lr in pilot.lrs]
     done = _train_round(runs, work / "pilot.ckpt", interrupt, None)
-    rows = []
+    rows: list[dict] = []
+    ok: list[float] = []
     for lr, run in zip(pilot.lrs, done):
         summary, curves = read_run(run.out)
         diverged = sorted(int(k) for k, v in summary.seeds.items() if v.stopped == formats.DIVERGED)
         fell = sorted(s for s, steps in curves.items() if s not in diverged and collapsed(np.asarray(steps)))
         rows.append({"lr": lr, "diverged": diverged, "collapsed": fell,
                      "last_mean": {str(s): float(np.mean(steps[-PILOT_TAIL:])) for s, steps in sorted(curves.items())}})
-    ok = [r["lr"] for r in rows if not r["diverged"] and not r["collapsed"]]
+        if not diverged and not fell:
+            ok.append(lr)
     if not ok:
         raise BadInput(f"sensitivity.pilot: every step of {pilot.lrs} diverged or collapsed; add smaller steps")
     return formats.validate(formats.Pilot, {

@@ -37,7 +37,7 @@ class InterruptFlag:
                 pass
         return self
 
-    def _handle(self, signum: int, frame: FrameType | None) -> None:  # noqa: ARG002
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.signum = signum
 
     def __exit__(self, *exc: object) -> None:
@@ -57,7 +57,7 @@ class InterruptFlag:
         phase ends. Only around numpy, numba and torch work that calls no Python back from
         C++, where an exception raised between bytecodes is safe."""
 
-        def stop(signum: int, frame: FrameType | None) -> None:  # noqa: ARG001
+        def stop(signum: int, frame: FrameType | None) -> None:
             self.signum = signum
             raise StageInterrupted(message, signum)
 

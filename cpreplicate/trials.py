@@ -192,7 +192,7 @@ def evaluate_batch(
         returns[rows], closest = compiled_returns(part, learner_seeds[rows], trials, mode, eval_seed)
         for k in np.flatnonzero(closest < MARGIN):
             one = {key: v[k : k + 1] for key, v in part.items()}
-            returns[start + k] = evaluate_policy(one, trials, mode, eval_seed, learner_seeds[start + k])
+            returns[start + k] = evaluate_policy(one, trials, mode, eval_seed, learner_seeds[start + int(k)])
     return returns
 
 
