@@ -21,7 +21,7 @@ from cpreplicate.config import CONTROLLER_NAMES, MAX_SEED, MAX_TRIALS
 from cpreplicate.controllers import get_controller
 from cpreplicate.episodes import run_episodes
 from cpreplicate.errors import BadInput
-from cpreplicate import formats as F
+from cpreplicate import formats
 from cpreplicate.files import BASELINE_RUN, claim_output_dir, staged_dir, write_csv_atomic
 from cpreplicate.stats import describe
 
@@ -94,11 +94,11 @@ def run_baseline(controller: str, trials: int = 100, seed: int = 0, out: Path | 
         env_seeds = [derive_env_seed(seed, i) for i in range(trials)]
         returns = run_episodes(act, env_seeds)
         metrics = metrics_from_returns(controller, trials, seed, returns)
-        checked = F.validate(F.BaselineMetrics, metrics, out / F.METRICS_NAME)
+        checked = formats.validate(formats.BaselineMetrics, metrics, out / formats.METRICS_NAME)
 
         with staged_dir(out) as tmp:  # both files replace the old ones together
-            write_csv_atomic(tmp / F.RETURNS_NAME, F.RETURNS_HEADER, [(i, s, r) for i, (s, r) in enumerate(zip(env_seeds, returns))])
-            F.write(tmp / F.METRICS_NAME, checked)
+            write_csv_atomic(tmp / formats.RETURNS_NAME, formats.RETURNS_HEADER, [(i, s, r) for i, (s, r) in enumerate(zip(env_seeds, returns))])
+            formats.write(tmp / formats.METRICS_NAME, checked)
     return metrics
 
 

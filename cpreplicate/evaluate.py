@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cpreplicate import formats as F
+from cpreplicate import formats
 from cpreplicate.cartpole import GYM_WINDOW
 from cpreplicate.config import MAX_SEED, MAX_TRIALS
 from cpreplicate.errors import BadInput
@@ -55,13 +55,13 @@ def evaluate_run(
     train_dir = Path(train_dir)
     summary = read_summary(train_dir)
     if gamma is not None and float(gamma) != summary.gamma:
-        raise BadInput(f"{train_dir / F.SUMMARY_NAME}: gamma {summary.gamma!r}, but gamma {gamma!r} was asked for")
+        raise BadInput(f"{train_dir / formats.SUMMARY_NAME}: gamma {summary.gamma!r}, but gamma {gamma!r} was asked for")
     paths = check_seed_dirs(train_dir, summary, require_policies=True)
     seeds = sorted(paths)
     _validate(trials, mode, seed, len(seeds))
-    curves = train_dir / F.CURVES_NAME
+    curves = train_dir / formats.CURVES_NAME
     if curves.is_file():  # the run is checked as the report will check it: summary.json against its curves
-        check_curves(curves, summary, F.read_curves(curves, {int(k): v.episodes for k, v in summary.seeds.items()}))
+        check_curves(curves, summary, formats.read_curves(curves, {int(k): v.episodes for k, v in summary.seeds.items()}))
     digest = run_digest(train_dir, summary)  # which run this evaluates: the report pairs only that run with it
     batch = load_policies([paths[s] for s in seeds])
     stopped = {int(k): v.stopped for k, v in summary.seeds.items()}
@@ -71,9 +71,9 @@ def evaluate_run(
         returns = evaluate_batch(batch, seeds, trials, m, seed)
         per_seed = {str(s): {**per_seed_stats(returns[i].tolist()), "stopped": stopped[s]} for i, s in enumerate(seeds)}
         result["modes"][m] = {"per_seed": per_seed, "across_seeds": across_seeds([v["mean"] for v in per_seed.values()])}
-    checked = F.validate(F.EvalRun, result, out if out is not None else "evaluation")
+    checked = formats.validate(formats.EvalRun, result, out if out is not None else "evaluation")
     if out is not None:
-        F.write(out, checked)
+        formats.write(out, checked)
     return checked.model_dump(mode="json")
 
 
@@ -84,7 +84,7 @@ def evaluate_single(policy: Path, trials: int = GYM_WINDOW, mode: str = "both", 
     result: dict = {"policy": str(policy), "trials": trials, "seed": seed, "env_seeds": ENV_SEED_DERIVATION, "modes": {}}
     for m in modes:
         result["modes"][m] = per_seed_stats(evaluate_batch(params, [0], trials, m, seed)[0].tolist())
-    checked = F.validate(F.EvalSingle, result, out if out is not None else "evaluation")
+    checked = formats.validate(formats.EvalSingle, result, out if out is not None else "evaluation")
     if out is not None:
-        F.write(out, checked)
+        formats.write(out, checked)
     return checked.model_dump(mode="json")

@@ -72,7 +72,7 @@ from typing import Any, Callable
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
-from cpreplicate import formats as F
+from cpreplicate import formats
 from cpreplicate.cartpole import ENV_ID, GYM_WINDOW, SOLVE_THRESHOLD
 from cpreplicate.config import BASELINES_DQN_SOURCE, LEADER_CONFIGS, ZOO_PPO_SOURCE, ZOO_SOURCE, LeaderParams, Params, check_seeds
 from cpreplicate.errors import BadInput
@@ -359,15 +359,15 @@ def build_outputs(config: str, jobs: list[Job], results: list[RunResult], worker
               "threads": THREADS, "workers": workers, "load_average": load}
     d = out / config
     models: dict[str, Any] = {
-        F.SUMMARY_NAME: F.validate(F.LeaderSummary, summary, d / F.SUMMARY_NAME),
-        F.TIMING_NAME: F.validate(F.LeaderTiming, timing, d / F.TIMING_NAME),
+        formats.SUMMARY_NAME: formats.validate(formats.LeaderSummary, summary, d / formats.SUMMARY_NAME),
+        formats.TIMING_NAME: formats.validate(formats.LeaderTiming, timing, d / formats.TIMING_NAME),
     }
     if sb3 and jobs[0].trials:
         per = {str(r.seed): {**per_seed_stats(r.eval_returns), "stopped": r.stopped} for r in results}
         ev = {"gamma": float(hyper["gamma"]), "trials": jobs[0].trials, "seed": jobs[0].eval_seed,
               "env_seeds": ENV_SEED_DERIVATION,
               "modes": {"greedy": {"per_seed": per, "across_seeds": across_seeds([v["mean"] for v in per.values()])}}}
-        models[F.EVAL_NAME] = F.validate(F.EvalRun, ev, d / F.EVAL_NAME)
+        models[formats.EVAL_NAME] = formats.validate(formats.EvalRun, ev, d / formats.EVAL_NAME)
     curves = [(r.seed, i, s) for r in results for i, s in enumerate(r.steps, start=1)]
     wall = [(r.seed, i, int(round(e * 1000))) for r in results for i, e in enumerate(r.elapsed, start=1)]
     return {"models": models, "curves": curves, "wall": wall}
@@ -585,8 +585,8 @@ def _run_jobs_and_write(params: Params, jobs: list[Job], out: Path, work: Path, 
         for c, b in built.items():
             d = staging / c
             for name, model in b["models"].items():
-                F.write(d / name, model)
-            write_csv_atomic(d / F.CURVES_NAME, F.CURVES_HEADER, b["curves"])
-            write_csv_atomic(d / F.WALL_NAME, F.WALL_HEADER, b["wall"])
+                formats.write(d / name, model)
+            write_csv_atomic(d / formats.CURVES_NAME, formats.CURVES_HEADER, b["curves"])
+            write_csv_atomic(d / formats.WALL_NAME, formats.WALL_HEADER, b["wall"])
     shutil.rmtree(work, ignore_errors=True)
-    return {c: b["models"][F.SUMMARY_NAME].model_dump(mode="json") for c, b in built.items()}
+    return {c: b["models"][formats.SUMMARY_NAME].model_dump(mode="json") for c, b in built.items()}

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cpreplicate import formats as F
+from cpreplicate import formats
 from cpreplicate.config import LEADER_CONFIGS
 from cpreplicate.errors import BadInput
 
@@ -24,32 +24,32 @@ DIRS = (*LEADER_CONFIGS, REFERENCE)
 class LeaderRun:
     """One configuration's directory, validated across its files."""
 
-    summary: F.LeaderSummary
+    summary: formats.LeaderSummary
     curves: dict[int, np.ndarray]  # seed -> steps per episode
     wall: dict[int, np.ndarray]  # seed -> elapsed ms at the end of each episode
-    timing: F.LeaderTiming | None
-    evaluation: F.EvalRun | None
+    timing: formats.LeaderTiming | None
+    evaluation: formats.EvalRun | None
 
 
 def read_config_dir(d: Path) -> LeaderRun:
     d = Path(d)
-    summary = F.load(F.LeaderSummary, d / F.SUMMARY_NAME)
+    summary = formats.load(formats.LeaderSummary, d / formats.SUMMARY_NAME)
     if summary.config != d.name:
-        raise BadInput(f"{d / F.SUMMARY_NAME}: config {summary.config!r} in the directory {d.name!r}")
+        raise BadInput(f"{d / formats.SUMMARY_NAME}: config {summary.config!r} in the directory {d.name!r}")
     episodes = {int(k): v.episodes for k, v in summary.seeds.items()}
-    curves = F.read_curves(d / F.CURVES_NAME, episodes)
+    curves = formats.read_curves(d / formats.CURVES_NAME, episodes)
     for k, v in summary.seeds.items():
         if int(curves[int(k)].sum()) != v.env_steps:
-            raise BadInput(f"{d / F.CURVES_NAME}: seed {k}'s steps do not sum to summary.json's env_steps {v.env_steps}")
-    wall = F.read_wall(d / F.WALL_NAME, episodes)
-    timing = F.load(F.LeaderTiming, d / F.TIMING_NAME) if (d / F.TIMING_NAME).is_file() else None
+            raise BadInput(f"{d / formats.CURVES_NAME}: seed {k}'s steps do not sum to summary.json's env_steps {v.env_steps}")
+    wall = formats.read_wall(d / formats.WALL_NAME, episodes)
+    timing = formats.load(formats.LeaderTiming, d / formats.TIMING_NAME) if (d / formats.TIMING_NAME).is_file() else None
     if timing is not None and set(timing.per_seed) != set(summary.seeds):
-        raise BadInput(f"{d / F.TIMING_NAME}: its seeds are not summary.json's")
-    evaluation = F.load(F.EvalRun, d / F.EVAL_NAME) if (d / F.EVAL_NAME).is_file() else None
+        raise BadInput(f"{d / formats.TIMING_NAME}: its seeds are not summary.json's")
+    evaluation = formats.load(formats.EvalRun, d / formats.EVAL_NAME) if (d / formats.EVAL_NAME).is_file() else None
     if evaluation is not None:
         for m, r in evaluation.modes.items():
             if {k: v.stopped for k, v in r.per_seed.items()} != {k: v.stopped for k, v in summary.seeds.items()}:
-                raise BadInput(f"{d / F.EVAL_NAME}: modes.{m} does not evaluate summary.json's seeds")
+                raise BadInput(f"{d / formats.EVAL_NAME}: modes.{m} does not evaluate summary.json's seeds")
     return LeaderRun(summary, curves, wall, timing, evaluation)
 
 

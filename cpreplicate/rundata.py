@@ -22,7 +22,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from cpreplicate import formats as F
+from cpreplicate import formats
 from cpreplicate.cartpole import GYM_WINDOW, SOLVE_THRESHOLD
 from cpreplicate.config import STOP_RULES, check_gamma, gamma_dirname
 from cpreplicate.errors import BadInput
@@ -32,16 +32,16 @@ from cpreplicate.errors import BadInput
 # =========================================================================================
 
 
-def read_summary(train_dir: Path) -> F.TrainSummary:
+def read_summary(train_dir: Path) -> formats.TrainSummary:
     """<train_dir>/summary.json, validated; BadInput if it is missing."""
-    path = Path(train_dir) / F.SUMMARY_NAME
+    path = Path(train_dir) / formats.SUMMARY_NAME
     if not path.is_file():
         raise BadInput(f"{path}: not found; a training run's directory holds its summary.json "
                        f"(which lists its seeds)")
-    return F.load(F.TrainSummary, path)
+    return formats.load(formats.TrainSummary, path)
 
 
-def check_seed_dirs(train_dir: Path, summary: F.TrainSummary, *, require_policies: bool) -> dict[int, Path]:
+def check_seed_dirs(train_dir: Path, summary: formats.TrainSummary, *, require_policies: bool) -> dict[int, Path]:
     """The seed-N/ directories of a training run must be exactly summary.json's seeds (an
     older, larger run's leftovers would otherwise be read as part of this one). With
     `require_policies`, every listed seed needs its seed-N/policy.pt. Returns seed -> policy path."""
@@ -50,18 +50,18 @@ def check_seed_dirs(train_dir: Path, summary: F.TrainSummary, *, require_policie
     listed = ", ".join(map(str, summary.seed_ids()))
     for p in sorted(train_dir.glob("seed-*")):
         if p.name not in expected:
-            raise BadInput(f"{p}: not a seed of {train_dir / F.SUMMARY_NAME} (its seeds: {listed}); "
+            raise BadInput(f"{p}: not a seed of {train_dir / formats.SUMMARY_NAME} (its seeds: {listed}); "
                            "a leftover of another run? remove it or train again")
     policies = {}
     for name, s in expected.items():
-        policy = train_dir / name / F.POLICY_NAME
+        policy = train_dir / name / formats.POLICY_NAME
         if require_policies and not policy.is_file():
-            raise BadInput(f"{policy}: not found, but {train_dir / F.SUMMARY_NAME} lists seed {s}")
+            raise BadInput(f"{policy}: not found, but {train_dir / formats.SUMMARY_NAME} lists seed {s}")
         policies[s] = policy
     return policies
 
 
-def run_digest(train_dir: Path, summary: F.TrainSummary) -> str:
+def run_digest(train_dir: Path, summary: formats.TrainSummary) -> str:
     """SHA-256 (hex) of what a training run's evaluation depends on: its summary.json and
     every seed's policy files (policy.pt and the stop rules' snapshots), each named and
     length-prefixed so no two runs share a digest. Recorded in the evaluation (EvalRun
@@ -69,11 +69,11 @@ def run_digest(train_dir: Path, summary: F.TrainSummary) -> str:
     evaluation of the old one. timing.json is left out: wall time is not a result."""
     train_dir = Path(train_dir)
     h = hashlib.sha256()
-    names = [F.SUMMARY_NAME] + [f"seed-{s}/{name}" for s in summary.seed_ids()
-                                for name in (F.POLICY_NAME, *map(F.snapshot_name, STOP_RULES))]
+    names = [formats.SUMMARY_NAME] + [f"seed-{s}/{name}" for s in summary.seed_ids()
+                                for name in (formats.POLICY_NAME, *map(formats.snapshot_name, STOP_RULES))]
     for name in names:
         path = train_dir / name
-        if name != F.SUMMARY_NAME and not path.is_file():
+        if name != formats.SUMMARY_NAME and not path.is_file():
             continue  # a snapshot of a rule that never fired
         try:
             with open(path, "rb") as fh:
@@ -90,10 +90,10 @@ def run_digest(train_dir: Path, summary: F.TrainSummary) -> str:
 MAX_DIGEST_BYTES = 1 << 28  # summary.json of 10,000 seeds is about 3 MB, a policy 8 KB
 
 
-derived_from_curve = F.derived_from_curve  # what TrainSeed holds that follows from a curve
+derived_from_curve = formats.derived_from_curve  # what TrainSeed holds that follows from a curve
 
 
-def check_curves(path: Path, summary: F.TrainSummary, curves: Mapping[int, np.ndarray]) -> None:
+def check_curves(path: Path, summary: formats.TrainSummary, curves: Mapping[int, np.ndarray]) -> None:
     """Each seed's summary.json numbers must be what its curve gives (derived_from_curve)."""
     for k, v in summary.seeds.items():
         want = derived_from_curve(curves[int(k)])
@@ -120,7 +120,7 @@ def _check_gamma_matches(where: Path, stated: float, expected: float) -> None:
 class Baseline:
     """One controller's baseline outputs; either part may be absent (None)."""
 
-    metrics: F.BaselineMetrics | None
+    metrics: formats.BaselineMetrics | None
     env_seeds: np.ndarray | None
     returns: np.ndarray | None
 
@@ -210,16 +210,16 @@ class RunData:
             self.baseline(c)
 
     # ---- training ----
-    def summary(self, gamma: float) -> F.TrainSummary | None:
+    def summary(self, gamma: float) -> formats.TrainSummary | None:
         """summary.json of gamma's training run, or None if the run is absent. The run's
         seed-N/ directories must be its seeds."""
         d = self.train_dir(gamma)
 
-        def load() -> F.TrainSummary | None:
+        def load() -> formats.TrainSummary | None:
             if not d.is_dir() or not self._wanted(gamma):
                 return None
             s = read_summary(d)
-            _check_gamma_matches(d / F.SUMMARY_NAME, s.gamma, float(gamma))
+            _check_gamma_matches(d / formats.SUMMARY_NAME, s.gamma, float(gamma))
             check_seed_dirs(d, s, require_policies=False)
             return s
 
@@ -227,39 +227,39 @@ class RunData:
 
     def curves(self, gamma: float) -> dict[int, np.ndarray] | None:
         """seed -> steps of every episode, in episode order; checked against summary.json."""
-        path = self.train_dir(gamma) / F.CURVES_NAME
+        path = self.train_dir(gamma) / formats.CURVES_NAME
 
         def load() -> dict[int, np.ndarray] | None:
             summary = self.summary(gamma)
             if summary is None or not path.is_file():
                 return None
-            curves = F.read_curves(path, {int(k): v.episodes for k, v in summary.seeds.items()})
+            curves = formats.read_curves(path, {int(k): v.episodes for k, v in summary.seeds.items()})
             check_curves(path, summary, curves)
             return curves
 
         return self._cached(("curves", float(gamma)), load)
 
-    def timing(self, gamma: float) -> F.Timing | None:
+    def timing(self, gamma: float) -> formats.Timing | None:
         """timing.json: wall time of the whole, batched training run."""
-        path = self.train_dir(gamma) / F.TIMING_NAME
+        path = self.train_dir(gamma) / formats.TIMING_NAME
 
-        def load() -> F.Timing | None:
+        def load() -> formats.Timing | None:
             if self.summary(gamma) is None or not path.is_file():
                 return None
-            return F.load(F.Timing, path)
+            return formats.load(formats.Timing, path)
 
         return self._cached(("timing", float(gamma)), load)
 
     # ---- evaluation ----
-    def evaluation(self, gamma: float) -> F.EvalRun | None:
+    def evaluation(self, gamma: float) -> formats.EvalRun | None:
         """eval/gamma-<G>.json; when the training run is present, its seeds and their
         `stopped` must be the summary's (an evaluation of an older run is an error)."""
         path = self.eval_path(gamma)
 
-        def load() -> F.EvalRun | None:
+        def load() -> formats.EvalRun | None:
             if not path.is_file() or not self._wanted(gamma):
                 return None
-            ev = F.load(F.EvalRun, path)
+            ev = formats.load(formats.EvalRun, path)
             _check_gamma_matches(path, ev.gamma, float(gamma))
             summary = self.summary(gamma)
             if summary is not None and ev.train_run is not None \
@@ -272,7 +272,7 @@ class RunData:
                     if got != want:
                         raise BadInput(
                             f"{path}: modes.{m} evaluates seeds {_seed_list(got)} but "
-                            f"{self.train_dir(gamma) / F.SUMMARY_NAME} lists {_seed_list(want)}"
+                            f"{self.train_dir(gamma) / formats.SUMMARY_NAME} lists {_seed_list(want)}"
                             + (" (same seeds, different stopped)" if set(got) == set(want) else "")
                             + "; evaluate again")
             return ev
@@ -285,13 +285,13 @@ class RunData:
         d = self.baseline_dir(controller)
 
         def load() -> Baseline | None:
-            mpath, rpath = d / F.METRICS_NAME, d / F.RETURNS_NAME
-            metrics = F.load(F.BaselineMetrics, mpath) if mpath.is_file() else None
+            mpath, rpath = d / formats.METRICS_NAME, d / formats.RETURNS_NAME
+            metrics = formats.load(formats.BaselineMetrics, mpath) if mpath.is_file() else None
             if metrics is not None and metrics.controller != controller:
                 raise BadInput(f"{mpath}: controller {metrics.controller!r} in the directory of {controller!r}")
             env_seeds = returns = None
             if rpath.is_file():
-                env_seeds, returns = F.read_returns(rpath, metrics.trials if metrics is not None else None)
+                env_seeds, returns = formats.read_returns(rpath, metrics.trials if metrics is not None else None)
             if metrics is not None and returns is not None:
                 _check_baseline(mpath, metrics, returns)
             if metrics is None and returns is None:
@@ -301,9 +301,9 @@ class RunData:
         return self._cached(("baseline", controller), load)
 
 
-def _check_baseline(path: Path, metrics: F.BaselineMetrics, returns: np.ndarray) -> None:
+def _check_baseline(path: Path, metrics: formats.BaselineMetrics, returns: np.ndarray) -> None:
     """metrics.json's numbers must be what returns.csv gives."""
-    want = F.describe_returns(returns.tolist())
+    want = formats.describe_returns(returns.tolist())
     want.update(gym_error=want["std"] / (math.sqrt(GYM_WINDOW) - 1))  # baseline.GYM_ERROR_DIVISOR, Gym's std / 9
     for name, value in want.items():
         if not math.isclose(getattr(metrics, name), value, rel_tol=1e-9, abs_tol=1e-9):
@@ -321,24 +321,24 @@ def _seed_list(d: Mapping[str, Any]) -> str:
 # =========================================================================================
 
 
-def seeds_of(summary: F.TrainSummary | None) -> dict[int, F.TrainSeed]:
+def seeds_of(summary: formats.TrainSummary | None) -> dict[int, formats.TrainSeed]:
     if summary is None:
         return {}
     return {int(k): v for k, v in sorted(summary.seeds.items(), key=lambda kv: int(kv[0]))}
 
 
-def is_solved(seed: F.TrainSeed) -> bool:
+def is_solved(seed: formats.TrainSeed) -> bool:
     """Solved by Gym's rule. A diverged learner is a result, and counts as not solved: its
     policy is whatever its last finite parameters were, whatever it reached before."""
-    return seed.solved_gym is not None and seed.stopped != F.DIVERGED
+    return seed.solved_gym is not None and seed.stopped != formats.DIVERGED
 
 
-def budget(summary: F.TrainSummary) -> float:
+def budget(summary: formats.TrainSummary) -> float:
     """Episode budget of a training run (params.max_episodes)."""
     return float(summary.params["max_episodes"])
 
 
-def episodes_to_solve(summary: F.TrainSummary | None) -> tuple[dict[int, float], float]:
+def episodes_to_solve(summary: formats.TrainSummary | None) -> tuple[dict[int, float], float]:
     """Per seed, Gym's episodes before solve (solved_gym); an unsolved or diverged seed
     counts as the budget (censored, larger than any solved value). Returns (values, budget)."""
     if summary is None:
@@ -347,16 +347,16 @@ def episodes_to_solve(summary: F.TrainSummary | None) -> tuple[dict[int, float],
     return {s: (float(v.solved_gym) if is_solved(v) else b) for s, v in seeds_of(summary).items()}, b
 
 
-def solved_map(summary: F.TrainSummary | None) -> dict[int, int | None]:
+def solved_map(summary: formats.TrainSummary | None) -> dict[int, int | None]:
     """seed -> solved_gym, None for an unsolved or diverged seed."""
     return {s: (v.solved_gym if is_solved(v) else None) for s, v in seeds_of(summary).items()}
 
 
-def diverged_seeds(summary: F.TrainSummary | None) -> list[int]:
-    return [s for s, v in seeds_of(summary).items() if v.stopped == F.DIVERGED]
+def diverged_seeds(summary: formats.TrainSummary | None) -> list[int]:
+    return [s for s, v in seeds_of(summary).items() if v.stopped == formats.DIVERGED]
 
 
-def seed_episodes(summary: F.TrainSummary | None) -> list[float]:
+def seed_episodes(summary: formats.TrainSummary | None) -> list[float]:
     return [float(v.episodes) for v in seeds_of(summary).values()]
 
 
@@ -371,24 +371,24 @@ def wall_minutes(run: RunData, gamma: float) -> tuple[list[float], str]:
     return [timing.wall_seconds / 60.0], f"run, {n} seeds trained together"
 
 
-def eval_seed_means(evaluation: F.EvalRun | None, mode: str) -> list[float]:
+def eval_seed_means(evaluation: formats.EvalRun | None, mode: str) -> list[float]:
     m = evaluation.modes.get(mode) if evaluation is not None else None
     if m is None:
         return []
     return [v.mean for _, v in sorted(m.per_seed.items(), key=lambda kv: int(kv[0]))]
 
 
-def eval_across(evaluation: F.EvalRun | None, mode: str) -> F.AcrossSeeds | None:
+def eval_across(evaluation: formats.EvalRun | None, mode: str) -> formats.AcrossSeeds | None:
     m = evaluation.modes.get(mode) if evaluation is not None else None
     return m.across_seeds if m is not None else None
 
 
-def eval_diverged(evaluation: F.EvalRun | None) -> list[int]:
+def eval_diverged(evaluation: formats.EvalRun | None) -> list[int]:
     """Seeds the eval file marks as diverged in training (the same in every mode)."""
     if evaluation is None:
         return []
     first = next(iter(evaluation.modes.values()))
-    return sorted(int(k) for k, v in first.per_seed.items() if v.stopped == F.DIVERGED)
+    return sorted(int(k) for k, v in first.per_seed.items() if v.stopped == formats.DIVERGED)
 
 
 # =========================================================================================
@@ -422,14 +422,14 @@ def representative_seed(solved: Mapping[int | str, int | float | None], seeds: S
 # =========================================================================================
 
 
-def solve_episodes(summary: F.TrainSummary | None) -> dict[int, float]:
+def solve_episodes(summary: formats.TrainSummary | None) -> dict[int, float]:
     """seed -> Gym's episodes before solve; +inf for an unsolved or diverged seed (only its
     rank is used: it is later than every solved one). Unlike `episodes_to_solve`, no budget
     stands in for the unknown value."""
     return {s: (float(v.solved_gym) if is_solved(v) else math.inf) for s, v in seeds_of(summary).items()}
 
 
-def time_to_solve(summary: F.TrainSummary | None) -> dict[int, tuple[float, bool]]:
+def time_to_solve(summary: formats.TrainSummary | None) -> dict[int, tuple[float, bool]]:
     """seed -> (episodes trained until Gym's rule is met, True), or (the budget, False) for a
     seed that did not meet it within the budget: right-censored there (a diverged seed never
     will; it is censored at the budget too)."""
@@ -451,14 +451,14 @@ def max_trailing_mean(steps: Sequence[float], window: int = GYM_WINDOW, horizon:
     return float(np.max(c[window:] - c[:-window]) / window)
 
 
-def eval_per_seed(evaluation: F.EvalRun | None, mode: str) -> dict[int, F.SeedEval]:
+def eval_per_seed(evaluation: formats.EvalRun | None, mode: str) -> dict[int, formats.SeedEval]:
     m = evaluation.modes.get(mode) if evaluation is not None else None
     if m is None:
         return {}
     return {int(k): v for k, v in sorted(m.per_seed.items(), key=lambda kv: int(kv[0]))}
 
 
-def solved_share(summary: F.TrainSummary | None, at: Sequence[int]) -> list[float]:
+def solved_share(summary: formats.TrainSummary | None, at: Sequence[int]) -> list[float]:
     """Share of the run's seeds that met Gym's rule within each episode count of `at`
     (episodes trained, as time_to_solve counts them): an empirical CDF that needs no value
     for an unsolved seed, which never counts. Empty without a summary."""
@@ -469,7 +469,7 @@ def solved_share(summary: F.TrainSummary | None, at: Sequence[int]) -> list[floa
     return [float(np.searchsorted(done, a, side="right")) / len(times) for a in at]
 
 
-def median_to_solve(summary: F.TrainSummary | None) -> float:
+def median_to_solve(summary: formats.TrainSummary | None) -> float:
     """The median over seeds of Gym's episodes before solve, an unsolved or diverged seed
     ranked last (+inf when the middle falls among them; NaN without seeds): the report's
     "median, unsolved ranked last", not the median of the solved runs alone."""
@@ -477,7 +477,7 @@ def median_to_solve(summary: F.TrainSummary | None) -> float:
     return float(np.median(vals)) if vals else math.nan
 
 
-def run_metrics(summary: F.TrainSummary | None, evaluation: F.EvalRun | None) -> dict[str, float | None]:
+def run_metrics(summary: formats.TrainSummary | None, evaluation: formats.EvalRun | None) -> dict[str, float | None]:
     """The few numbers of one gamma's run that `dvc metrics show` lists (paper/metrics/
     gamma-G.json): `solved`, the share of seeds that met Gym's rule; `median_ep`, Gym's
     episodes before solve, median with unsolved seeds ranked last (median_to_solve; None
@@ -527,7 +527,7 @@ def missing_inputs(
     out: list[MissingInput] = []
     for g in gammas:
         d = root / "train" / gamma_dirname(g)
-        for name in (F.SUMMARY_NAME, F.CURVES_NAME):
+        for name in (formats.SUMMARY_NAME, formats.CURVES_NAME):
             if not (d / name).is_file():
                 out.append(MissingInput(f"no training data for gamma {float(g)!r}", d / name))
                 break
@@ -537,18 +537,18 @@ def missing_inputs(
             if not p.is_file():
                 out.append(MissingInput(f"no evaluation for gamma {float(g)!r}", p))
     for c in controllers:
-        names = (F.RETURNS_NAME, F.METRICS_NAME) if baseline_metrics else (F.RETURNS_NAME,)
+        names = (formats.RETURNS_NAME, formats.METRICS_NAME) if baseline_metrics else (formats.RETURNS_NAME,)
         for name in names:
             p = root / "baseline" / c / name
             if not p.is_file():
                 out.append(MissingInput(f"no baseline for controller {c}", p))
                 break
     for cfg in leader_configs:
-        p = root / "leader" / cfg / F.SUMMARY_NAME
+        p = root / "leader" / cfg / formats.SUMMARY_NAME
         if not p.is_file():
             out.append(MissingInput(f"no leader data for {cfg}", p))
     if sensitivity:
-        p = root / F.SENSITIVITY_DIR / F.SCORES_NAME
+        p = root / formats.SENSITIVITY_DIR / formats.SCORES_NAME
         if not p.is_file():
             out.append(MissingInput("no sensitivity scores", p))
     return out
