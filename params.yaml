@@ -2,7 +2,7 @@
 # Every field is documented in cpreplicate/config.py; unknown keys are errors.
 baseline:
   controllers: [paper, pole-and-cart, lqr]
-  trials: 100
+  trials: 1000
   seed: 0
 
 train:

@@ -98,7 +98,7 @@ class BaselineParams(_Block):
     controllers: list[ControllerName] = list(CONTROLLER_NAMES)
     """Controllers the baseline stage evaluates."""
     trials: int = Field(100, ge=1, le=MAX_TRIALS)
-    """Episodes per controller (the paper used 100)."""
+    """Episodes per controller (the paper used 100; params.yaml takes 1,000, enough for the mean's interval to tell 194 from Gym's 195 and to estimate how often a fresh 100-trial evaluation passes)."""
     seed: int = Field(0, ge=0, le=MAX_SEED)
     """Base seed; trial i resets CartPole-v0 with a seed derived from (seed, i)."""
 

@@ -26,6 +26,8 @@
 #   value     the published number (claims with a value get a row in the headline table)
 #   subject   which reproduced data the check reads (see cpreplicate/analysis/gather.py); source leader
 #             is the leader stage's data/leader/<config>/ (the Section 4.2 claims)
+#   readings  (outperforms) other controllers that also do what the claim describes: each is judged
+#             as `better` is and shown beside the verdict, which stays the literal reading's
 
 paper: "Using the REINFORCE Algorithm to Solve the Cartpole Problem"
 
@@ -265,6 +267,9 @@ claims:
     check: outperforms
     better: {source: baseline, controller: pole-and-cart, label: "pole-and-cart rule"}
     worse: {source: baseline, controller: paper, label: "physics baseline"}
+    # the verdict is the literal reading (a one-step rule scoring both velocities); LQR, which
+    # regulates the pole's and the cart's velocity among the whole state, is the reading that does what it recommends
+    readings:
+      - {source: baseline, controller: lqr, label: "LQR (damps both velocities)"}
     references:
-      - {source: baseline, controller: lqr, label: "LQR (strong physics reference)"}
       - {source: eval, gamma: 1.0, mode: sample, label: "REINFORCE (gamma = 1)"}

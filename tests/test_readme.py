@@ -82,3 +82,16 @@ def test_readme_python_api_example_runs(tmp_path, monkeypatch, capsys):
     exec(compile(code, "README.md", "exec"), {})
     printed = capsys.readouterr().out
     assert "mean" in printed and (tmp_path / "run" / "seed-1" / "policy.pt").is_file()
+
+
+def test_readme_tally_is_the_committed_reports():
+    """The README's count of each verdict word is paper/metrics/tally.json's."""
+    import json
+
+    tally = json.loads((ROOT / "paper" / "metrics" / "tally.json").read_text())
+    text = " ".join(README.read_text().split())
+    m = re.search(r"Of (\d+) claims: (\d+) confirmed, (\d+) consistent, (\d+) contradicted, (\d+) undetermined", text)
+    assert m, "the README states the tally"
+    said = dict(zip(("confirmed", "consistent", "contradicted", "undetermined"), map(int, m.groups()[1:])))
+    assert said == {k: tally.get(k, 0) for k in said}
+    assert int(m.group(1)) == sum(tally.values())

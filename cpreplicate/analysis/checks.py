@@ -335,11 +335,22 @@ def _alpha_words(decide, confidence: float) -> tuple[tuple[str, str], ...]:
     return tuple((f"alpha {a:g}", decide(a)) for a in alphas(confidence))
 
 
+def pass_probability(values: Sequence[float], threshold: float, window: int, resamples: int = 20_000) -> float:
+    """The probability that a fresh evaluation of `window` trials averages at least
+    `threshold` (Gym's rule: 195 over 100 trials), estimated by drawing `window`-trial
+    evaluations from the observed trials. Deterministic: the generator has a fixed seed."""
+    arr = np.asarray(values, dtype=np.float64)
+    draws = np.random.default_rng(0).choice(arr, size=(resamples, window), replace=True)
+    return float(np.mean(draws.mean(axis=1) >= threshold))
+
+
 def check_below_threshold(threshold: float, values: Sequence[float], *, confidence: float = 0.95,
-                          over: str = "trials", unit: str = "") -> Verdict:
+                          over: str = "trials", unit: str = "", window: int | None = None) -> Verdict:
     """The claim "the mean does not reach `threshold`": whole bootstrap CI below ->
     confirmed; whole CI at or above -> contradicted; straddling -> undetermined, with
-    about how many values would decide (normal approximation at the observed mean and sd)."""
+    about how many values would decide (normal approximation at the observed mean and sd).
+    With `window` (Gym's 100 trials), the evidence adds how often a fresh `window`-trial
+    evaluation would pass, the way Gym judges a controller."""
     if len(values) == 0:
         return not_run(f"no reproduced values over {over}")
     arr = np.asarray(values, dtype=np.float64)
@@ -356,6 +367,9 @@ def check_below_threshold(threshold: float, values: Sequence[float], *, confiden
 
     verdict, how, (lo, hi) = decide(confidence)
     evidence = f"The {pct(confidence)} bootstrap CI {fmt_ci((lo, hi))} of the mean over {arr.size} {over} {how} the threshold {threshold:g}."
+    if window is not None:
+        evidence += (f" A fresh {window}-trial evaluation, as Gym judges, would average {threshold:g} or more with "
+                     f"probability {pass_probability(arr, threshold, window):.3f} (drawn from these {arr.size} {over}).")
     half = (hi - lo) / 2
     detect = (f"a mean more than about {fmt(half)}{u} from {threshold:g} (the CI's half-width with {arr.size} {over}): "
               f"below {fmt(threshold - half)} confirms, above {fmt(threshold + half)} contradicts")

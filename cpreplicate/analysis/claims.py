@@ -130,6 +130,9 @@ class ClaimSpec(BaseModel):
     better: Subject | None = None
     worse: Subject | None = None
     references: list[Subject] = Field(default_factory=list)
+    # outperforms: other subjects that also do what the claim describes, each judged against
+    # `worse` as `better` is and shown beside the verdict (which stays `better`'s: the literal reading)
+    readings: list[Subject] = Field(default_factory=list)
     episodes_from: str | None = None
     ratio: str | None = None
     numerator: Subject | None = None

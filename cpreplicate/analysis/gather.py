@@ -209,7 +209,7 @@ class RunEvidence(Evidence):
         if vals is None:
             return not_run(where)
         return check_below_threshold(float(claim.threshold), vals, confidence=self.confidence,
-                                     unit=_or(claim.unit, ""))
+                                     unit=_or(claim.unit, ""), window=GYM_WINDOW)
 
     def outcome_share(self, claim: ClaimSpec) -> Verdict:
         run, subj, outcome = self.run, claim.subject, claim.outcome
@@ -374,9 +374,20 @@ class RunEvidence(Evidence):
         for r in claim.references:
             vals, over = _gather_scores(self.run, r)
             refs.append((_or(r.label, _or(r.controller, "reference")), vals, over))
-        return check_outperforms(b, w, better_label=_or(claim.better.label, "better"),
-                                 worse_label=_or(claim.worse.label, "worse"), confidence=self.confidence,
-                                 better_over=bo, worse_over=wo, references=refs)
+        worse_label = _or(claim.worse.label, "worse")
+        v = check_outperforms(b, w, better_label=_or(claim.better.label, "better"), worse_label=worse_label,
+                              confidence=self.confidence, better_over=bo, worse_over=wo, references=refs)
+        for reading in claim.readings:
+            vals, over = _gather_scores(self.run, reading)
+            label = _or(reading.label, _or(reading.controller, "reading"))
+            if vals is None:
+                v = replace(v, sensitivity=(*v.sensitivity, (label, Label.NOT_TESTED.value)))
+                continue
+            r = check_outperforms(vals, w, better_label=label, worse_label=worse_label, confidence=self.confidence,
+                                  better_over=over, worse_over=wo)
+            v = replace(v, sensitivity=(*v.sensitivity, (label, r.verdict.value)),
+                        evidence=f"{v.evidence} Read as {label}: {r.verdict.value}; {r.evidence}")
+        return v
 
     def ratio(self, claim: ClaimSpec) -> Verdict:
         run = self.run

@@ -81,6 +81,20 @@ def test_below_threshold(level, expected):
         assert re.search(r"about \d+ trials would decide", v.detect)
 
 
+def test_pass_probability_is_gyms_100_trial_rule():
+    """How often a fresh 100-trial evaluation averages 195 or more: certain, impossible, and
+    near the normal approximation for the physics baseline's spread."""
+    assert checks.pass_probability([200.0] * 50, 195.0, 100) == 1.0
+    assert checks.pass_probability([190.0] * 50, 195.0, 100) == 0.0
+    vals = np.random.default_rng(2).normal(193.2, 12.6, size=1000)
+    mean, se = vals.mean(), vals.std(ddof=0) / 10
+    from scipy.stats import norm
+    assert abs(checks.pass_probability(vals, 195.0, 100) - norm.sf((195.0 - mean) / se)) < 0.02
+    v = checks.check_below_threshold(195.0, vals, window=100)
+    assert re.search(r"fresh 100-trial evaluation, as Gym judges, would average 195 or more with probability 0\.\d{3}", v.evidence)
+    assert "fresh" not in checks.check_below_threshold(195.0, vals).evidence
+
+
 # --- outcome_share (single-run yes/no) ------------------------------------------------------
 
 

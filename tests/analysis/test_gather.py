@@ -71,3 +71,14 @@ def test_section_42_claims_without_the_leader_stage_say_not_run(make_data):
     for cid in ("leaderboard-episodes", "leaderboard-minutes", "time-share-vs-leader", "episode-share-leader"):
         v = _decide(run, cid)
         assert v.reproduced == "not run" and "cpreplicate leader" in v.evidence, cid
+
+
+@pytest.mark.parametrize("lqr, word", [(199.0, Label.CONFIRMED), (170.0, Label.CONTRADICTED)])
+def test_cart_velocity_claim_is_also_read_with_lqr(make_data, lqr, word):
+    """The cart-velocity recommendation: the verdict is the literal one-step rule's, and LQR,
+    the controller that damps both velocities, is judged beside it, each from its own data."""
+    run = rundata.RunData(make_data(f"lqr-{lqr:g}", baseline_means={"paper": 190.0, "pole-and-cart": 180.0, "lqr": lqr}))
+    v = _decide(run, "cart-velocity-benchmark")
+    assert v.verdict == Label.CONTRADICTED  # 180 against 190: the one-step rule is worse
+    assert ("LQR (damps both velocities)", word.value) in v.sensitivity
+    assert f"Read as LQR (damps both velocities): {word.value}" in v.evidence
