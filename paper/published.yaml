@@ -26,6 +26,8 @@
 #   value     the published number (claims with a value get a row in the headline table)
 #   subject   which reproduced data the check reads (see cpreplicate/analysis/gather.py); source leader
 #             is the leader stage's data/leader/<config>/ (the Section 4.2 claims)
+#   untestable  why the claim as stated cannot be tested here: its verdict is "untestable as stated",
+#             and its check's comparison on this machine is reported as its parts
 #   readings  (outperforms) other controllers that also do what the claim describes: each is judged
 #             as `better` is and shown beside the verdict, which stays the literal reading's
 
@@ -153,6 +155,7 @@ claims:
     numerator: {source: leader, config: reference, measure: seconds}
     denominator: {source: leader, config: leaderboard, measure: seconds}
     bound: 1.0                # the claim's direction: REINFORCE takes less time (the printed 74% is one run per side)
+    untestable: "the 74% divides the paper's REINFORCE time, taken on its machine, by the leaderboard entry's 12 minutes, taken with another codebase on another machine, and neither can be re-run here"
     sensitivity:
       - {label: "zoo DQN as the leader", denominator: {config: zoo}}
     value: 0.74

@@ -90,8 +90,10 @@ def test_readme_tally_is_the_committed_reports():
 
     tally = json.loads((ROOT / "paper" / "metrics" / "tally.json").read_text())
     text = " ".join(README.read_text().split())
-    m = re.search(r"Of (\d+) claims: (\d+) confirmed, (\d+) consistent, (\d+) contradicted, (\d+) undetermined", text)
+    m = re.search(r"Of (\d+) claims: (\d+) confirmed, (\d+) consistent, (\d+) contradicted, (\d+) undetermined"
+                  r"(?:, (\d+) untestable as stated)?", text)
     assert m, "the README states the tally"
-    said = dict(zip(("confirmed", "consistent", "contradicted", "undetermined"), map(int, m.groups()[1:])))
+    said = dict(zip(("confirmed", "consistent", "contradicted", "undetermined", "untestable"),
+                    (int(g or 0) for g in m.groups()[1:])))
     assert said == {k: tally.get(k, 0) for k in said}
     assert int(m.group(1)) == sum(tally.values())

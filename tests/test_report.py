@@ -539,8 +539,10 @@ def test_section_42_table_and_verdicts_from_the_leader_stage(make_data, paper_di
     assert v["leaderboard-episodes"] == "undetermined"  # no run learned: nothing to place the paper's run among
     assert detect_of(md)["leaderboard-episodes"].startswith("nothing: no run learned")
     assert v["episode-share-leader"] == "contradicted"  # censored at 301 episodes: far above 5% of 43-181
-    # REINFORCE 100-102 s against DQN unsolved after 30 s: the censored DQN could take any time above
-    assert v["time-share-vs-leader"] == "undetermined"
+    # two machines' times: untestable as stated; here REINFORCE 100-102 s against DQN unsolved after
+    # 30 s, and the censored DQN could take any time above
+    assert v["time-share-vs-leader"] == "untestable as stated"
+    assert "the same comparison on this machine: undetermined" in evidence_of(md, "Sensitivity to the threshold")["time-share-vs-leader"]
     assert v["leaderboard-minutes"] in ("consistent", "contradicted")
 
 

@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from cpreplicate.analysis.verdict import CHECK_KINDS, UNCHECKED_KINDS, CheckName, ClaimKind, Verdict, untestable
 from cpreplicate.config import CONTROLLER_NAMES
 from cpreplicate.errors import BadInput
-from cpreplicate.formats import EvalMode
+from cpreplicate.formats import EvalMode, Label
 from cpreplicate.leaderdata import DIRS as LEADER_DIRS
 
 Source = Literal["baseline", "eval", "train", "curves", "leader"]
@@ -133,6 +133,9 @@ class ClaimSpec(BaseModel):
     # outperforms: other subjects that also do what the claim describes, each judged against
     # `worse` as `better` is and shown beside the verdict (which stays `better`'s: the literal reading)
     readings: list[Subject] = Field(default_factory=list)
+    # why the claim as the paper states it cannot be tested here (e.g. it divides times taken on two
+    # machines); its check still runs and reports the parts this machine can measure
+    untestable: str | None = None
     episodes_from: str | None = None
     ratio: str | None = None
     numerator: Subject | None = None
@@ -281,7 +284,8 @@ class Evidence:
 def decide(claim: ClaimSpec, evidence: Evidence) -> Verdict:
     """A claim's verdict: the method of `evidence` that its check names gathers the numbers
     and applies the pure check. The report and the sensitivity study both decide through
-    here. An external claim (no check) is untestable as stated."""
+    here. An external claim (no check) is untestable as stated; so is a claim whose `untestable`
+    says why, with what its check measured here as its evidence."""
     if claim.check is None:
         return untestable(f"Another algorithm's number ({claim.value:g}{' ' + claim.unit if claim.unit else ''}), not "
                           "re-run here: a reference only." if claim.value is not None else
@@ -290,4 +294,10 @@ def decide(claim: ClaimSpec, evidence: Evidence) -> Verdict:
         raise BadInput(f"published.yaml: claim {claim.id}: check {claim.check!r} cannot be decided from "
                        f"{evidence.source}; it decides {', '.join(evidence.checks())}")
     method = getattr(evidence, claim.check)
-    return method(claim)
+    v = method(claim)
+    if claim.untestable is None or not v.ran:
+        return v
+    return Verdict(Label.UNTESTABLE, v.reproduced, v.difference,
+                   f"Untestable as stated: {claim.untestable}. Its parts, measured here: {v.evidence}",
+                   sensitivity=(("the same comparison on this machine", v.verdict.value), *v.sensitivity),
+                   detect=f"nothing, as stated; on this machine the comparison could detect {v.detect}")

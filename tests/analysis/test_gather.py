@@ -47,8 +47,11 @@ def test_section_42_claims_follow_the_leader_data(make_data):
     assert ("zoo config", Label.UNDETERMINED) in v.sensitivity
     assert _decide(near, "episode-share-leader").verdict == Label.CONTRADICTED
     # reference loop 10-20 s against DQN 30-39 s, both to Gym's rule on this machine
+    # the 74% divides times from two machines: untestable as stated, its parts measured here
     share = _decide(near, "time-share-vs-leader")
-    assert share.verdict == Label.CONFIRMED and ("zoo DQN as the leader", Label.CONFIRMED) in share.sensitivity
+    assert share.verdict == Label.UNTESTABLE and share.evidence.startswith("Untestable as stated: the 74% divides")
+    assert ("the same comparison on this machine", Label.CONFIRMED) in share.sensitivity
+    assert ("zoo DQN as the leader", Label.CONFIRMED) in share.sensitivity and share.p is None
     assert _decide(near, "leaderboard-minutes").verdict in (Label.CONSISTENT, Label.CONTRADICTED)
 
     # the leader never meets Gym's rule: said plainly; 10 runs cannot reject one run beyond all of them
