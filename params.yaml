@@ -85,8 +85,8 @@ leader:
   configs: [leaderboard, zoo, ppo]
   n_seeds: 10
   workers: 2
-  reference_seeds: 3
-  reference_max_episodes: 3000
+  reference_seeds: 10
+  reference_max_episodes: 10000  # train.max_episodes: censors as REINFORCE's own runs do
   arithmetic: native  # pinned: the same bytes on every CPU, about 2x the stage's time
   leaderboard:  # published: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1000; the rest chosen
     total_timesteps: 50000

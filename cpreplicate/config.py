@@ -338,10 +338,10 @@ class LeaderParams(_Block):
     """Seeds per configuration: the first n_seeds of train.seeds (REINFORCE's seeds)."""
     workers: int = Field(2, ge=1, le=MAX_WORKERS)
     """Worker processes (one run each at a time, torch threads 1)."""
-    reference_seeds: int = Field(3, ge=0, le=MAX_SEEDS)
+    reference_seeds: int = Field(10, ge=0, le=MAX_SEEDS)
     """Seeds (the first of train.seeds) of the paper-style REINFORCE loop run to Gym's rule for the wall-time comparison; 0: none."""
-    reference_max_episodes: int = Field(3_000, ge=1, le=MAX_EPISODES)
-    """Episode budget of each reference REINFORCE run (censored there)."""
+    reference_max_episodes: int = Field(10_000, ge=1, le=MAX_EPISODES)
+    """Episode budget of each reference REINFORCE run (censored there): REINFORCE's own train.max_episodes, so that it censors no more of them than REINFORCE's runs are."""
     arithmetic: Literal["native", "pinned"] = "native"
     """torch's kernels for every run: native (this CPU's AVX2/AVX-512 ATen kernels and MKL
     path: the leader outputs are reproducible on CPUs of the same instruction sets only) or

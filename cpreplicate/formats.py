@@ -25,7 +25,7 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError, field_validator, model_validator
 
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
-from cpreplicate.config import STOP_RULES, ControllerName, EvalMode, StopRule, TrainParams, check_gamma
+from cpreplicate.config import STOP_RULES, ControllerName, EvalMode, LeaderConfig, StopRule, TrainParams, check_gamma
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_json_atomic
 
@@ -232,7 +232,7 @@ class Timing(_Format):
 
 # --- data/leader/<config>/ ---------------------------------------------------------------
 
-LeaderConfigName = Literal["leaderboard", "zoo", "ppo", "reference"]
+LeaderConfigName = Literal[LeaderConfig, "reference"]  # the leader stage's configurations and its reference loop
 
 
 class LeaderSummary(_Format):

@@ -9,15 +9,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 
 from cpreplicate import formats
-from cpreplicate.config import LEADER_CONFIGS
 from cpreplicate.errors import BadInput
 
 REFERENCE = "reference"
-DIRS = (*LEADER_CONFIGS, REFERENCE)
+DIRS: tuple[formats.LeaderConfigName, ...] = get_args(formats.LeaderConfigName)  # LEADER_CONFIGS, then REFERENCE
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ def read_leader(data_dir: Path) -> dict[str, LeaderRun]:
     root = Path(data_dir) / "leader"
     if not root.is_dir():
         return {}
-    out = {}
+    out: dict[str, LeaderRun] = {}
     for p in sorted(root.iterdir()):
         if p.name.startswith("."):
             continue

@@ -19,10 +19,9 @@ from typing import Any, ClassVar, Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from cpreplicate.analysis.verdict import CHECK_KINDS, UNCHECKED_KINDS, CheckName, ClaimKind, Verdict, untestable
-from cpreplicate.config import CONTROLLER_NAMES
+from cpreplicate.config import ControllerName
 from cpreplicate.errors import BadInput
-from cpreplicate.formats import EvalMode, Label
-from cpreplicate.leaderdata import DIRS as LEADER_DIRS
+from cpreplicate.formats import EvalMode, Label, LeaderConfigName
 
 Source = Literal["baseline", "eval", "train", "curves", "leader"]
 """Where a subject's data come from: data/baseline/, data/eval/, data/train/ (summary.json),
@@ -40,8 +39,8 @@ perfectly)."""
 Metric = Literal["episodes_to_solve", "eval_mean"]
 Direction = Literal["increasing", "decreasing"]
 Relation = Literal["approx", "lt"]
-LeaderConfig = Literal[LEADER_DIRS]
-Controller = Literal[CONTROLLER_NAMES]
+LeaderConfig = LeaderConfigName
+Controller = ControllerName
 Number = int | float  # int stays int: the report prints published numbers as written
 
 _SCHEMA = ConfigDict(extra="forbid", strict=True, frozen=True)
