@@ -327,10 +327,16 @@ def seeds_of(summary: formats.TrainSummary | None) -> dict[int, formats.TrainSee
     return {int(k): v for k, v in sorted(summary.seeds.items(), key=lambda kv: int(kv[0]))}
 
 
+def solved_at(seed: formats.TrainSeed) -> int | None:
+    """Gym's episodes before solve, or None when not solved. A diverged learner is a result,
+    and counts as not solved: its policy is whatever its last finite parameters were,
+    whatever it reached before."""
+    return seed.solved_gym if seed.stopped != formats.DIVERGED else None
+
+
 def is_solved(seed: formats.TrainSeed) -> bool:
-    """Solved by Gym's rule. A diverged learner is a result, and counts as not solved: its
-    policy is whatever its last finite parameters were, whatever it reached before."""
-    return seed.solved_gym is not None and seed.stopped != formats.DIVERGED
+    """Solved by Gym's rule (`solved_at`)."""
+    return solved_at(seed) is not None
 
 
 def budget(summary: formats.TrainSummary) -> float:
@@ -344,7 +350,7 @@ def episodes_to_solve(summary: formats.TrainSummary | None) -> tuple[dict[int, f
     if summary is None:
         return {}, math.nan
     b = budget(summary)
-    return {s: (float(v.solved_gym) if is_solved(v) else b) for s, v in seeds_of(summary).items()}, b
+    return {s: (b if (at := solved_at(v)) is None else float(at)) for s, v in seeds_of(summary).items()}, b
 
 
 def solved_map(summary: formats.TrainSummary | None) -> dict[int, int | None]:
@@ -371,14 +377,14 @@ def wall_minutes(run: RunData, gamma: float) -> tuple[list[float], str]:
     return [timing.wall_seconds / 60.0], f"run, {n} seeds trained together"
 
 
-def eval_seed_means(evaluation: formats.EvalRun | None, mode: str) -> list[float]:
+def eval_seed_means(evaluation: formats.EvalRun | None, mode: formats.EvalMode) -> list[float]:
     m = evaluation.modes.get(mode) if evaluation is not None else None
     if m is None:
         return []
     return [v.mean for _, v in sorted(m.per_seed.items(), key=lambda kv: int(kv[0]))]
 
 
-def eval_across(evaluation: formats.EvalRun | None, mode: str) -> formats.AcrossSeeds | None:
+def eval_across(evaluation: formats.EvalRun | None, mode: formats.EvalMode) -> formats.AcrossSeeds | None:
     m = evaluation.modes.get(mode) if evaluation is not None else None
     return m.across_seeds if m is not None else None
 
@@ -426,7 +432,7 @@ def solve_episodes(summary: formats.TrainSummary | None) -> dict[int, float]:
     """seed -> Gym's episodes before solve; +inf for an unsolved or diverged seed (only its
     rank is used: it is later than every solved one). Unlike `episodes_to_solve`, no budget
     stands in for the unknown value."""
-    return {s: (float(v.solved_gym) if is_solved(v) else math.inf) for s, v in seeds_of(summary).items()}
+    return {s: (math.inf if (at := solved_at(v)) is None else float(at)) for s, v in seeds_of(summary).items()}
 
 
 def time_to_solve(summary: formats.TrainSummary | None) -> dict[int, tuple[float, bool]]:
@@ -436,7 +442,7 @@ def time_to_solve(summary: formats.TrainSummary | None) -> dict[int, tuple[float
     if summary is None:
         return {}
     b = budget(summary)
-    return {s: ((float(v.solved_gym + GYM_WINDOW), True) if is_solved(v) else (b, False))
+    return {s: ((b, False) if (at := solved_at(v)) is None else (float(at + GYM_WINDOW), True))
             for s, v in seeds_of(summary).items()}
 
 
@@ -451,7 +457,7 @@ def max_trailing_mean(steps: Sequence[float], window: int = GYM_WINDOW, horizon:
     return float(np.max(c[window:] - c[:-window]) / window)
 
 
-def eval_per_seed(evaluation: formats.EvalRun | None, mode: str) -> dict[int, formats.SeedEval]:
+def eval_per_seed(evaluation: formats.EvalRun | None, mode: formats.EvalMode) -> dict[int, formats.SeedEval]:
     m = evaluation.modes.get(mode) if evaluation is not None else None
     if m is None:
         return {}
