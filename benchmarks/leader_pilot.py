@@ -22,9 +22,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "leader_pilot.json"
-PILOT_SEEDS = (100, 101, 102, 103)  # disjoint from train.seeds (0-19, 0-39 at gamma = 1)
-CEILING = 300_000  # environment steps: six times the old budget
-CONFIGS = ("leaderboard", "zoo")  # PPO met the rule within 36,000 steps in every stage run
+PILOT_SEEDS = (100, 101)  # disjoint from train.seeds (0-19, 0-39 at gamma = 1)
+CEILING = 200_000  # environment steps: four times the old budget
+CONFIGS = ("zoo", "leaderboard")  # PPO met the rule within 36,000 steps in every stage run
 
 
 def main() -> None:

@@ -579,7 +579,8 @@ def _run_jobs_and_write(params: Params, jobs: list[Job], out: Path, work: Path, 
     for j, r in zip(jobs, results):
         js, rs = by_config.setdefault(j.config, ([], []))
         js.append(j)
-        rs.append(r)  # type: ignore[arg-type]
+        assert r is not None  # every job has run by now (kept or just finished)
+        rs.append(r)
     built = {c: build_outputs(c, js, sorted(rs, key=lambda r: r.seed), workers, load, out) for c, (js, rs) in by_config.items()}
     with staged_dir(out) as staging:
         for c, b in built.items():

@@ -42,7 +42,7 @@ class InterruptFlag:
 
     def __exit__(self, *exc: object) -> None:
         for sig, old in self._old.items():
-            signal.signal(sig, old)  # type: ignore[arg-type]
+            signal.signal(sig, old)  # type: ignore[arg-type]  # typeshed omits None, which getsignal returns for a C handler
         self._old.clear()
 
     @property

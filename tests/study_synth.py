@@ -32,7 +32,10 @@ def cell(name: str, choices: dict, g1_stop: int | None, *, seeds: int = 20, perf
          swept: bool = False, step: int = 300, swept_seeds: int = 10) -> Cell:
     """gamma-1 seeds stop at g1_stop + 10 * seed; swept cells also get every gamma of GAMMAS,
     with stops growing by `step` per gamma below 1 down to 0.5, and 0.25 / 0.1 never learning."""
-    jitter = lambda s: None if g1_stop is None else g1_stop + 10 * s  # noqa: E731
+
+    def jitter(s: int) -> int | None:
+        return None if g1_stop is None else g1_stop + 10 * s
+
     runs = {1.0: cell_run(1.0, {s: jitter(s) for s in range(seeds)}, perfect)}
     if swept:
         for i, g in enumerate(GAMMAS[1:], start=1):

@@ -20,8 +20,8 @@ from cpreplicate import reinforce as R
 from cpreplicate.config import TrainParams
 
 ray = pytest.importorskip("ray")
-from ray import cloudpickle  # noqa: E402
-from ray.cluster_utils import Cluster  # noqa: E402
+from ray import cloudpickle  # noqa: E402 - after importorskip: the module is skipped without Ray
+from ray.cluster_utils import Cluster  # noqa: E402 - likewise
 
 P = TrainParams(max_episodes=130, stop="gym", checkpoint_every=10, executor="ray", workers=2)  # a split, however small
 SEEDS = list(range(4))

@@ -222,7 +222,10 @@ def test_the_algorithms_figure_names_both_reinforce_loops(make_data):
                         budget=400)
     fig = _algorithms_figure(RunData(data), read_leader(data), 10, 200)
     ax_ep, ax_t = fig.get_axes()
-    names = lambda ax: {ln.get_label().rsplit(" (", 1)[0] for ln in ax.get_lines()}  # noqa: E731
+
+    def names(ax) -> set[str]:
+        return {ln.get_label().rsplit(" (", 1)[0] for ln in ax.get_lines()}
+
     assert {ENGINE_LABEL, REFERENCE_LABEL} <= names(ax_ep)  # both loops, each named, against episodes
     assert REFERENCE_LABEL in names(ax_t) and ENGINE_LABEL not in names(ax_t)  # only the timed loop
     assert "paper-style" in REFERENCE_LABEL and "engine" in ENGINE_LABEL

@@ -555,7 +555,10 @@ def test_an_evaluation_of_an_older_run_is_refused(paper_dir, tmp_path, monkeypat
     from conftest import assert_usage_error
 
     monkeypatch.chdir(tmp_path)
-    run = lambda *a: CliRunner().invoke(app, list(a))  # noqa: E731
+
+    def run(*a: str):
+        return CliRunner().invoke(app, list(a))
+
     train = ("train", "--gamma", "0.9", "--seeds", "0,1", "--max-episodes", "3", "--workers", "1")
     assert run(*train).exit_code == 0
     assert run("evaluate", "--gamma", "0.9", "--trials", "2").exit_code == 0
