@@ -104,13 +104,48 @@ def bootstrap_diff_ci(
     return lo, hi
 
 
+def _bootstrap_interval(samples: Sequence[np.ndarray], statistic: Callable[..., np.ndarray], confidence: float,
+                        resamples: int, seed: int, method: str = "BCa") -> tuple[float, float]:
+    """scipy.stats.bootstrap's interval of `statistic` (vectorized, axis=-1) over independent
+    `samples`, each resampled within itself (with several samples, a stratified bootstrap).
+    BCa by default; where BCa is undefined (a degenerate resample distribution, or a jackknife
+    without spread: scipy returns NaN) the percentile interval of the same resamples. A sample
+    of one value has nothing to resample: it is held fixed (scipy needs two or more)."""
+    samples = [np.asarray(x, dtype=np.float64) for x in samples]
+    free = [i for i, x in enumerate(samples) if x.size > 1]
+    if not free:
+        v = float(statistic(*samples, axis=-1))
+        return v, v
+
+    def stat(*drawn: np.ndarray, axis: int = -1) -> np.ndarray:  # the free samples drawn, the fixed ones kept
+        full = list(samples)
+        for i, x in zip(free, drawn):
+            full[i] = x
+        batch = np.broadcast_shapes(*(x.shape[:-1] for x in drawn))
+        return statistic(*(np.broadcast_to(x, batch + x.shape[-1:]) for x in full), axis=-1)
+
+    def interval(how: str) -> tuple[float, float]:
+        with warnings.catch_warnings():  # BCa warns where it is undefined; the fallback below handles it
+            warnings.simplefilter("ignore")
+            res = st.bootstrap(tuple(samples[i] for i in free), stat, n_resamples=resamples, method=how,
+                               confidence_level=confidence, vectorized=True, rng=np.random.default_rng(seed))
+        return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+    lo, hi = interval(method)
+    if method != "percentile" and not (math.isfinite(lo) and math.isfinite(hi)):
+        lo, hi = interval("percentile")
+    return lo, hi
+
+
 def improvement_probability(x: Sequence[float], reference: Sequence[float], confidence: float = 0.95,
-                            resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+                            resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED,
+                            method: str = "BCa") -> tuple[float, float, float]:
     """The probability of improvement (Agarwal et al. 2021) of runs `x` over a reference known by
-    its trials: P(a run's score > the reference's mean), a tie counting half, with a percentile
-    bootstrap interval resampling both the runs and the reference's trials (its mean has its own
-    error). The reference is one fixed controller, so its one "run" is its mean over trials.
-    Returns (estimate, lo, hi)."""
+    its trials: P(a run's score > the reference's mean), a tie counting half, with a bootstrap
+    interval resampling both the runs and the reference's trials (its mean has its own error);
+    BCa (percentile where BCa is undefined, e.g. every resample the same). The reference is one
+    fixed controller, so its one "run" is its mean over trials (between two sets of runs use
+    `probability_of_improvement`). Returns (estimate, lo, hi)."""
     xa, ya = np.asarray(x, dtype=np.float64), np.asarray(reference, dtype=np.float64)
 
     def stat(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -120,9 +155,88 @@ def improvement_probability(x: Sequence[float], reference: Sequence[float], conf
     est = float(stat(xa, ya))
     if np.all(xa == xa[0]) and np.all(ya == ya[0]):
         return est, est, est
-    res = st.bootstrap((xa, ya), stat, n_resamples=resamples, method="percentile", confidence_level=confidence,
-                       vectorized=True, rng=np.random.default_rng(seed))
-    return est, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    lo, hi = _bootstrap_interval((xa, ya), stat, confidence, resamples, seed, method)
+    return est, lo, hi
+
+
+def iqm_ci(scores: Sequence[float], confidence: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES,
+           seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """The interquartile mean of per-run scores (scipy.stats.trim_mean(x, 0.25), as rliable's
+    aggregate_iqm) with its BCa bootstrap interval (scipy.stats.bootstrap; the percentile one
+    where BCa is undefined). Returns (iqm, lo, hi); one value, or all equal: (v, v, v)."""
+    arr = np.asarray(scores, dtype=np.float64)
+    if arr.size == 0:
+        raise ValueError("iqm_ci needs at least one value")
+    q = iqm(arr)
+    if np.all(arr == arr[0]):
+        return q, q, q
+    lo, hi = _bootstrap_interval((arr,), _iqm_axis, confidence, resamples, seed)
+    return q, lo, hi
+
+
+def stratified_iqm_ci(groups: Sequence[Sequence[float]], confidence: float = 0.95,
+                      resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """The IQM over the runs of several groups pooled (rliable's aggregate IQM across tasks;
+    here across gammas, scores in the same units), with a stratified BCa bootstrap interval:
+    each group's runs are resampled within the group, so every resample keeps each group's
+    count (Agarwal et al. 2021). Returns (iqm, lo, hi)."""
+    arrs = [np.asarray(g, dtype=np.float64) for g in groups if len(g)]
+    if not arrs:
+        raise ValueError("stratified_iqm_ci needs at least one value")
+    pooled = np.concatenate(arrs)
+    q = iqm(pooled)
+    if np.all(pooled == pooled[0]):
+        return q, q, q
+
+    def stat(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
+        b = np.broadcast_shapes(*(s.shape[:-1] for s in samples))
+        return _iqm_axis(np.concatenate([np.broadcast_to(s, b + s.shape[-1:]) for s in samples], axis=-1))
+
+    lo, hi = _bootstrap_interval(arrs, stat, confidence, resamples, seed)
+    return q, lo, hi
+
+
+def _poi_axis(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Mann-Whitney U of u against v over n m, along the last axis: P(X > Y) + P(X = Y) / 2."""
+    n, m = u.shape[axis], v.shape[axis]
+    return st.mannwhitneyu(u, v, axis=axis, method="asymptotic").statistic / (n * m)
+
+
+def probability_of_improvement(x: Sequence[float], y: Sequence[float], confidence: float = 0.95,
+                               resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """P(X > Y) for a run X of `x` and a run Y of `y`, a tie counting half (Agarwal et al. 2021's
+    probability of improvement): the Mann-Whitney U statistic of x over n m
+    (scipy.stats.mannwhitneyu), with a BCa bootstrap interval resampling both sets of runs
+    independently (the percentile one where BCa is undefined: samples that never overlap give
+    [1, 1], as any bootstrap does). Returns (p, lo, hi)."""
+    xa, ya = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if xa.size == 0 or ya.size == 0:
+        raise ValueError("probability_of_improvement needs at least one value on each side")
+    p = float(_poi_axis(xa, ya))
+    if np.all(xa == xa[0]) and np.all(ya == ya[0]):
+        return p, p, p
+    lo, hi = _bootstrap_interval((xa, ya), _poi_axis, confidence, resamples, seed)
+    return p, lo, hi
+
+
+def iqm_diff_ci(x: Sequence[float], y: Sequence[float], confidence: float = 0.95,
+                resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED,
+                y_statistic: str = "iqm") -> tuple[float, float, float]:
+    """IQM(x) - IQM(y) (y_statistic "mean": IQM(x) - mean(y), for a reference whose one run is its
+    mean over trials) with a BCa bootstrap interval, both samples resampled. Returns (d, lo, hi)."""
+    xa, ya = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if y_statistic not in ("iqm", "mean"):
+        raise ValueError(f"unknown y_statistic {y_statistic!r}; allowed: iqm, mean")
+    other = _iqm_axis if y_statistic == "iqm" else np.mean
+
+    def stat(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
+        return _iqm_axis(u, axis=axis) - other(v, axis=axis)
+
+    d = float(stat(xa, ya))
+    if np.all(xa == xa[0]) and np.all(ya == ya[0]):
+        return d, d, d
+    lo, hi = _bootstrap_interval((xa, ya), stat, confidence, resamples, seed)
+    return d, lo, hi
 
 
 def ci_pvalue(interval: Callable[[float], tuple[float, float]], null: float, floor: float = 1e-4) -> float:
@@ -226,6 +340,21 @@ def km_survival(times: Sequence[float], events: Sequence[bool], at: float,
     lo = s if math.isnan(lo) else lo
     hi = s if math.isnan(hi) else hi
     return s, lo, hi
+
+
+def km_curve(times: Sequence[float], events: Sequence[bool], confidence: float = 0.95
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The whole Kaplan-Meier curve of `km_survival`: (t, S, lo, hi) with t = 0 and then each
+    distinct event time, S the estimate of P(T > t) from t on (a right-continuous step), lo/hi
+    its pointwise interval there, each as km_survival(times, events, t) gives it. Draw it
+    with steps-post up to the last censoring time."""
+    t = np.asarray(times, dtype=np.float64)
+    e = np.asarray(events, dtype=bool)
+    if t.size == 0:
+        raise ValueError("km_curve needs at least one time")
+    at = np.concatenate([[0.0], np.unique(t[e])])
+    s, lo, hi = (np.array(v) for v in zip(*(km_survival(t, e, float(x), confidence) for x in at)))
+    return at, s, lo, hi
 
 
 def rank_pvalues(x: float, lower: Sequence[float], upper: Sequence[float]) -> tuple[float, float]:

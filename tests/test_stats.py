@@ -145,3 +145,66 @@ def test_ratio_ci_covers_a_scale_model_and_censoring_only_widens_it():
     assert cens["lo"] <= full["lo"] and cens["hi"] >= full["hi"] and cens["est_lo"] <= cens["est_hi"]
     tiny = S.ratio_ci([1.0], [1.0], [2.0], [2.0])
     assert (tiny["lo"], tiny["hi"]) == (0.0, math.inf)  # one run per side: no 95% interval exists
+
+
+# --- IQM and probability of improvement (Agarwal et al. 2021) ------------------------------
+
+
+def test_iqm_ci_of_a_known_array():
+    # 1..8: the middle half is 3, 4, 5, 6
+    q, lo, hi = S.iqm_ci(np.arange(1.0, 9.0))
+    assert q == pytest.approx(4.5) and q == pytest.approx(st.trim_mean(np.arange(1.0, 9.0), 0.25))
+    assert 1.0 <= lo < q < hi <= 8.0
+    assert S.iqm_ci([7.0] * 5) == (7.0, 7.0, 7.0)
+    # the IQM ignores a dead quarter, the mean does not
+    x = [200.0] * 15 + [9.0] * 5
+    assert S.iqm_ci(x)[0] == 200.0 and np.mean(x) < 200.0
+    # deterministic: a fixed resampling seed
+    assert S.iqm_ci(np.arange(20.0)) == S.iqm_ci(np.arange(20.0))
+
+
+def test_probability_of_improvement_is_mann_whitney_u_over_nm():
+    assert S.probability_of_improvement([3.0, 4.0, 5.0], [0.0, 1.0, 2.0]) == (1.0, 1.0, 1.0)  # disjoint
+    assert S.probability_of_improvement([0.0, 1.0, 2.0], [3.0, 4.0, 5.0])[0] == 0.0
+    assert S.probability_of_improvement([1.0, 3.0], [2.0])[0] == 0.5
+    assert S.probability_of_improvement([2.0, 2.0], [2.0, 1.0])[0] == 0.75  # a tie counts half
+    rng = np.random.default_rng(1)
+    x, y = rng.normal(1.0, 1.0, 20), rng.normal(0.0, 1.0, 30)
+    p, lo, hi = S.probability_of_improvement(x, y)
+    assert p == pytest.approx(st.mannwhitneyu(x, y).statistic / (20 * 30))
+    assert p == pytest.approx(np.mean(x[:, None] > y[None, :]))
+    assert lo < p < hi and 0.5 < p
+    assert S.probability_of_improvement(y, x)[0] == pytest.approx(1.0 - p)
+    with pytest.raises(ValueError):
+        S.probability_of_improvement([], [1.0])
+
+
+def test_stratified_iqm_keeps_each_groups_count():
+    # pooled, 10 zeros and 10 ones: IQM 0.5. Resampling within each group keeps 10 of each, so the
+    # interval is the point; a bootstrap of the pooled runs would move the count and the IQM.
+    assert S.stratified_iqm_ci([[0.0] * 10, [1.0] * 10]) == (0.5, 0.5, 0.5)
+    pooled = [0.0] * 10 + [1.0] * 10
+    lo, hi = S.bootstrap_ci(pooled, "iqm")
+    assert lo < 0.5 < hi
+    rng = np.random.default_rng(2)
+    groups = [rng.normal(g, 1.0, 20) for g in range(4)]
+    q, lo, hi = S.stratified_iqm_ci(groups)
+    assert q == pytest.approx(st.trim_mean(np.concatenate(groups), 0.25)) and lo < q < hi
+
+
+def test_iqm_diff_ci_against_a_mean_or_an_iqm():
+    x, y = [200.0] * 16 + [9.0] * 4, [190.0, 195.0, 200.0, 200.0]
+    d, lo, hi = S.iqm_diff_ci(x, y, y_statistic="mean")
+    assert d == pytest.approx(200.0 - 196.25) and lo <= d <= hi
+    assert S.iqm_diff_ci(x, y)[0] == pytest.approx(200.0 - st.trim_mean(y, 0.25))
+    assert S.iqm_diff_ci([5.0] * 3, [2.0] * 3) == (3.0, 3.0, 3.0)
+
+
+def test_improvement_probability_over_a_reference_mean_uses_bca():
+    rng = np.random.default_rng(3)
+    x, ref = [200.0] * 30 + [9.0] * 10, list(rng.normal(193.0, 12.0, 100))
+    p, lo, hi = S.improvement_probability(x, ref)
+    assert p == 0.75 and lo < p < hi
+    # only x's dead share moves it here (every perfect seed beats every resampled reference mean)
+    assert S.improvement_probability(x, [150.0, 160.0]) == S.improvement_probability(x, ref)
+    assert S.improvement_probability([200.0] * 5, [150.0, 160.0]) == (1.0, 1.0, 1.0)

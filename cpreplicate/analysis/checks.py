@@ -31,7 +31,8 @@ from cpreplicate.stats import (
     ci_pvalue,
     holm,
     improvement_probability,
-    iqm,
+    iqm_ci,
+    iqm_diff_ci,
     median_ci,
     min_rank_n,
     proportion_ci,
@@ -337,7 +338,7 @@ def _alpha_words(decide, confidence: float) -> tuple[tuple[str, str], ...]:
 
 def check_below_threshold(threshold: float, values: Sequence[float], *, confidence: float = 0.95,
                           over: str = "trials", unit: str = "") -> Verdict:
-    """The claim "the mean does not reach `threshold`": whole bootstrap CI below ->
+    """The claim "the mean does not reach `threshold`": whole BCa bootstrap CI below ->
     confirmed; whole CI at or above -> contradicted; straddling -> undetermined, with
     about how many values would decide (normal approximation at the observed mean and sd)."""
     if len(values) == 0:
@@ -347,7 +348,7 @@ def check_below_threshold(threshold: float, values: Sequence[float], *, confiden
     u = f" {unit}" if unit else ""
 
     def decide(conf: float) -> tuple[Label, str, tuple[float, float]]:
-        lo, hi = bootstrap_ci(arr, "mean", conf)
+        lo, hi = bootstrap_ci(arr, "mean", conf, method="BCa")
         if hi < threshold:
             return Label.CONFIRMED, "lies entirely below", (lo, hi)
         if lo >= threshold:
@@ -355,7 +356,7 @@ def check_below_threshold(threshold: float, values: Sequence[float], *, confiden
         return Label.UNDETERMINED, "straddles", (lo, hi)
 
     verdict, how, (lo, hi) = decide(confidence)
-    evidence = f"The {pct(confidence)} bootstrap CI {fmt_ci((lo, hi))} of the mean over {arr.size} {over} {how} the threshold {threshold:g}."
+    evidence = f"The {pct(confidence)} BCa bootstrap CI {fmt_ci((lo, hi))} of the mean over {arr.size} {over} {how} the threshold {threshold:g}."
     half = (hi - lo) / 2
     detect = (f"a mean more than about {fmt(half)}{u} from {threshold:g} (the CI's half-width with {arr.size} {over}): "
               f"below {fmt(threshold - half)} confirms, above {fmt(threshold + half)} contradicts")
@@ -364,7 +365,7 @@ def check_below_threshold(threshold: float, values: Sequence[float], *, confiden
         z = scipy_stats.norm.isf((1 - confidence) / 2)
         need = int(math.ceil((z * sd / d) ** 2)) if d > 0 and sd > 0 else None
         detect += f"; {decide_text(need, over, arr.size)}"
-    p = ci_pvalue(lambda c: bootstrap_ci(arr, "mean", c), threshold)  # the alpha at which the CI leaves it
+    p = ci_pvalue(lambda c: bootstrap_ci(arr, "mean", c, method="BCa"), threshold)  # the alpha at which the CI leaves it
     return Verdict(verdict, f"{fmt(mean)}{u} ({pct(confidence)} CI {fmt_ci((lo, hi))}, n = {arr.size} {over})",
                    f"{mean - threshold:+.2f}{u}", evidence, _alpha_words(lambda a: decide(1 - a)[0], confidence),
                    detect=detect, p=p)
@@ -679,13 +680,16 @@ def check_beats_reference(values: Sequence[float], reference: Sequence[float], *
     lo, hi = ci(confidence)
     verdict = _diff_word(lo, hi)
     poi, poi_lo, poi_hi = improvement_probability(arr, ref, confidence)
-    q, (q_lo, q_hi) = iqm(arr), bootstrap_ci(arr, "iqm", confidence)
+    q, q_lo, q_hi = iqm_ci(arr, confidence)
+    dq, dq_lo, dq_hi = iqm_diff_ci(arr, ref, confidence, y_statistic="mean")
     dead = int(np.sum(arr < rmean))
     ev = (f"Difference of expected returns, {label} (mean over {arr.size} {over} of the evaluation means, "
           f"{fmt(float(arr.mean()))}) - {reference_label} (mean over {ref.size} {reference_over}, {fmt(rmean)}): "
-          f"{diff:+.2f}, {pct(confidence)} BCa bootstrap CI {fmt_ci((lo, hi))}. Probability of improvement (a seed's "
-          f"evaluation mean above {fmt(rmean)}, ties half) {poi:.2f} {fmt_ci((poi_lo, poi_hi))}; IQM over {over} "
-          f"{fmt(q)} {fmt_ci((q_lo, q_hi))}; median {fmt(float(np.median(arr)))}. {dead} of {arr.size} {over} score below "
+          f"{diff:+.2f}, {pct(confidence)} BCa bootstrap CI {fmt_ci((lo, hi))}. Beside it, not deciding (BCa intervals, both "
+          f"samples resampled): probability of improvement (a seed's evaluation mean above {reference_label}'s mean, "
+          f"ties half) {poi:.2f} {fmt_ci((poi_lo, poi_hi))}; IQM over {over} {fmt(q)} {fmt_ci((q_lo, q_hi))}, "
+          f"{dq:+.2f} {fmt_ci((dq_lo, dq_hi))} from {reference_label}'s mean (IQM difference); median "
+          f"{fmt(float(np.median(arr)))}. {dead} of {arr.size} {over} score below "
           f"{reference_label}'s mean (lowest {fmt(float(arr.min()))}): the mean counts them at their own return, so a share "
           "of seeds that win, or the IQM, which drops the worst quarter, can say 'beats' where the expected return does not.")
     half = (hi - lo) / 2
@@ -742,14 +746,15 @@ def check_perfect_share(per_seed: Sequence[tuple[float, float]], *, cap: float, 
 def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better_label: str, worse_label: str,
                       confidence: float = 0.95, better_over: str = "trials", worse_over: str = "trials",
                       references: Sequence[tuple[str, Sequence[float] | None, str]] = ()) -> Verdict:
-    """`better` has the higher mean: percentile bootstrap CI of the difference of means."""
+    """`better` has the higher mean: BCa bootstrap CI of the difference of means (both samples
+    resampled; the percentile interval where BCa is undefined)."""
     if len(better) == 0 or len(worse) == 0:
         return not_run(f"no data for {better_label if len(better) == 0 else worse_label}")
     b, w = np.asarray(better, dtype=np.float64), np.asarray(worse, dtype=np.float64)
     diff = float(b.mean() - w.mean())
 
     def decide(conf: float) -> tuple[Label, tuple[float, float]]:
-        lo, hi = bootstrap_diff_ci(b, w, conf)
+        lo, hi = bootstrap_diff_ci(b, w, conf, method="BCa")
         if lo > 0:
             return Label.CONFIRMED, (lo, hi)
         if hi <= 0:
@@ -757,7 +762,7 @@ def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better
         return Label.UNDETERMINED, (lo, hi)
 
     verdict, (lo, hi) = decide(confidence)
-    ev = (f"Difference of means {better_label} - {worse_label}: {diff:+.2f}, {pct(confidence)} bootstrap CI "
+    ev = (f"Difference of means {better_label} - {worse_label}: {diff:+.2f}, {pct(confidence)} BCa bootstrap CI "
           f"{fmt_ci((lo, hi))} (n = {b.size} {better_over} and {w.size} {worse_over}).")
     half = (hi - lo) / 2
     over = better_over if better_over == worse_over else f"{better_over} and {worse_over}"
@@ -770,11 +775,11 @@ def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better
         if values is None or len(values) == 0:
             refs.append(f"{label}: not run")
         else:
-            refs.append(f"{label}: {fmt(float(np.mean(values)))} {fmt_ci(bootstrap_ci(values, 'mean', confidence))} "
+            refs.append(f"{label}: {fmt(float(np.mean(values)))} {fmt_ci(bootstrap_ci(values, 'mean', confidence, method='BCa'))} "
                         f"(n = {len(values)} {over})")
     if refs:
         ev += " For reference: " + "; ".join(refs) + "."
-    p = ci_pvalue(lambda c: bootstrap_diff_ci(b, w, c), 0.0)
+    p = ci_pvalue(lambda c: bootstrap_diff_ci(b, w, c, method="BCa"), 0.0)
     return Verdict(verdict, f"{fmt(float(b.mean()))} vs {fmt(float(w.mean()))}", f"{diff:+.2f}", ev,
                    _alpha_words(lambda a: decide(1 - a)[0], confidence), detect=detect, p=p)
 

@@ -22,9 +22,15 @@ from cpreplicate.stats import ci_pvalue, median_ci, ratio_ci
 
 def check_hardware(published_minutes: float, published_episodes: float, steps_per_episode: Sequence[float],
                    reference_seconds_per_step: float | None, *, engine_seconds_per_episode: float | None = None,
-                   where: str = "", measured: str = "") -> Verdict:
+                   where: str = "", measured: str = "", repeats: Sequence[tuple[str, float]] = ()) -> Verdict:
     """The paper's time per episode against the reference loop on this machine over our
-    episode-length mix (the median over seeds of each run's mean steps per episode)."""
+    episode-length mix (the median over seeds of each run's mean steps per episode).
+
+    `repeats`: further timings of the same loop on this machine, (what, seconds per step)
+    (the leader stage's reference runs, one per seed). With them the hardware factor is a
+    range, k from the slowest timing to the fastest, not a point: consistent if that range
+    overlaps HARDWARE_FACTOR (some timing of the loop here puts the paper's machine within
+    it), contradicted if it lies wholly outside."""
     if reference_seconds_per_step is None:
         return not_run(f"No reference-loop timing: {where} missing (python benchmarks/reference_timing.py writes it).")
     if len(steps_per_episode) == 0:
@@ -33,18 +39,31 @@ def check_hardware(published_minutes: float, published_episodes: float, steps_pe
     paper = published_minutes * 60.0 / published_episodes
     ours = reference_seconds_per_step * mix
     k = paper / ours
-    ok = HARDWARE_FACTOR[0] <= k <= HARDWARE_FACTOR[1]
+    timings = [reference_seconds_per_step, *(float(sps) for _, sps in repeats)]
+    fast, slow = min(timings), max(timings)
+    k_lo, k_hi = paper / (slow * mix), paper / (fast * mix)
+    ok = k_lo <= HARDWARE_FACTOR[1] and k_hi >= HARDWARE_FACTOR[0]
     ev = (f"The paper: {published_minutes:g} min / {published_episodes:g} episodes = {paper * 1000:.1f} ms per episode. "
           f"The paper-style loop (cpreplicate/reference.py) here{' (' + measured + ')' if measured else ''}: "
           f"{reference_seconds_per_step * 1e3:.3f} ms per step x "
           f"{mix:.1f} steps per episode (median over our gamma = 1 runs) = {ours * 1000:.1f} ms per episode. So the "
-          f"paper's time is that loop on a machine k = {k:.2f} times slower than this one; "
-          f"{'consistent' if ok else 'not consistent'} with a straightforward loop (k in {HARDWARE_FACTOR[0]:g} to "
-          f"{HARDWARE_FACTOR[1]:g}).")
+          f"paper's time is that loop on a machine k = {k:.2f} times slower than this one")
+    if repeats:
+        ev += (f". The same loop timed again on this machine ({'; '.join(f'{w}: {sps * 1e3:.3f} ms' for w, sps in repeats)} "
+               f"per step) gives {len(timings)} timings from {fast * 1e3:.3f} to {slow * 1e3:.3f} ms per step, so k = "
+               f"{k_lo:.2f} to {k_hi:.2f} (the machine's own spread, load and all); the range "
+               f"{'overlaps' if ok else 'misses'} a straightforward loop (k in {HARDWARE_FACTOR[0]:g} to "
+               f"{HARDWARE_FACTOR[1]:g}).")
+    else:
+        ev += (f"; {'consistent' if ok else 'not consistent'} with a straightforward loop (k in {HARDWARE_FACTOR[0]:g} to "
+               f"{HARDWARE_FACTOR[1]:g}).")
     if engine_seconds_per_episode is not None:
         ev += f" This project's batched engine took {engine_seconds_per_episode * 1000:.2f} ms per learner-episode."
-    lo_min, hi_min = (f * ours * published_episodes / 60.0 for f in HARDWARE_FACTOR)
-    return Verdict(Label.CONSISTENT if ok else Label.CONTRADICTED, f"k = {k:.2f} (reference loop, this machine)", "n/a", ev,
+    lo_min = HARDWARE_FACTOR[0] * fast * mix * published_episodes / 60.0
+    hi_min = HARDWARE_FACTOR[1] * slow * mix * published_episodes / 60.0
+    shown = f"k = {k:.2f}" if not repeats else f"k = {k_lo:.2f} to {k_hi:.2f}"
+    how = "reference loop, this machine" + (f", {len(timings)} timings" if repeats else "")
+    return Verdict(Label.CONSISTENT if ok else Label.CONTRADICTED, f"{shown} ({how})", "n/a", ev,
                    detect=f"a published time outside {lo_min:.2f} to {hi_min:.2f} minutes for {published_episodes:g} episodes")
 
 
@@ -155,37 +174,46 @@ def check_ratio(num: Censored, den: Censored, *, bound: float, published: float 
 
 
 def check_leader_hardware(published_minutes: float, published_episodes: float, seconds_per_step: float | None,
-                          solved_steps: Sequence[float], *, label: str, n_runs: int, solved_text: str = "") -> Verdict:
+                          solved_steps: Sequence[float], *, label: str, n_runs: int, solved_text: str = "",
+                          per_run: Sequence[float] = ()) -> Verdict:
     """The leaderboard entry's minutes against stable-baselines3's time per step on this
     machine: k = the paper's time / (our time per step x the steps of its run). Its steps are
     unknown; they are taken as our solved runs' median steps to Gym's rule, or, with no solved
     run, bounded by the rule itself: a run solved after `published_episodes` episodes before
     solve played at least GYM_WINDOW x SOLVE_THRESHOLD steps in its solving window plus one
-    per earlier episode, and at most MAX_STEPS per episode."""
+    per earlier episode, and at most MAX_STEPS per episode.
+
+    `per_run`: each run's own seconds per step; with them the time per step is the range
+    from the fastest run to the slowest (and the pooled value), not the pooled point, so k's
+    range also carries the machine's spread between runs."""
     if seconds_per_step is None:
         return not_run(f"no {label} timing.json")
     paper = published_minutes * 60.0
+    fast, slow = min([seconds_per_step, *per_run]), max([seconds_per_step, *per_run])
     lo_steps = GYM_WINDOW * SOLVE_THRESHOLD + published_episodes
     hi_steps = (published_episodes + GYM_WINDOW) * MAX_STEPS
-    k_lo, k_hi = paper / (seconds_per_step * hi_steps), paper / (seconds_per_step * lo_steps)
+    k_lo, k_hi = paper / (slow * hi_steps), paper / (fast * lo_steps)
+    spread = (f"; per run {fast * 1e3:.3f} to {slow * 1e3:.3f} ms, the range used below" if per_run else "")
     ev = (f"{label} here: {seconds_per_step * 1e3:.3f} ms per environment step (training time over steps, all "
-          f"{n_runs} runs). The paper's run took between {lo_steps:,.0f} and {hi_steps:,.0f} steps (Gym's rule after "
+          f"{n_runs} runs{spread}). The paper's run took between {lo_steps:,.0f} and {hi_steps:,.0f} steps (Gym's rule after "
           f"{published_episodes:g} episodes before solve), so its {published_minutes:g} min is {label} on a machine "
           f"k = {k_lo:.2f} to {k_hi:.2f} times slower than this one.")
     if solved_steps:
         steps = float(np.median(solved_steps))
         k = paper / (seconds_per_step * steps)
-        ok = HARDWARE_FACTOR[0] <= k <= HARDWARE_FACTOR[1]
+        ks = (paper / (slow * steps), paper / (fast * steps))
+        ok = ks[0] <= HARDWARE_FACTOR[1] and ks[1] >= HARDWARE_FACTOR[0]
+        shown = f"k = {k:.2f}" if not per_run else f"k = {ks[0]:.2f} to {ks[1]:.2f}"
         ev += (f" With our solved runs' median {steps:,.0f} steps to Gym's rule ({len(solved_steps)} of {n_runs} runs): "
-               f"k = {k:.2f}, {'consistent' if ok else 'not consistent'} with a straightforward implementation "
+               f"{shown}, {'consistent' if ok else 'not consistent'} with a straightforward implementation "
                f"(k in {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}).")
-        lo_min, hi_min = (f * seconds_per_step * steps / 60.0 for f in HARDWARE_FACTOR)
-        return Verdict(Label.CONSISTENT if ok else Label.CONTRADICTED, f"k = {k:.2f} ({label}, this machine)", "n/a", ev,
+        lo_min, hi_min = HARDWARE_FACTOR[0] * fast * steps / 60.0, HARDWARE_FACTOR[1] * slow * steps / 60.0
+        return Verdict(Label.CONSISTENT if ok else Label.CONTRADICTED, f"{shown} ({label}, this machine)", "n/a", ev,
                        detect=f"a published time outside {lo_min:.2f} to {hi_min:.2f} minutes")
     ok = k_lo <= HARDWARE_FACTOR[1] and k_hi >= HARDWARE_FACTOR[0]
     ev += (f" {solved_text or 'No run met Gym rule'}, so only the range decides: it "
            f"{'overlaps' if ok else 'misses'} k = {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}.")
-    lo_min = HARDWARE_FACTOR[0] * seconds_per_step * lo_steps / 60.0
-    hi_min = HARDWARE_FACTOR[1] * seconds_per_step * hi_steps / 60.0
+    lo_min = HARDWARE_FACTOR[0] * fast * lo_steps / 60.0
+    hi_min = HARDWARE_FACTOR[1] * slow * hi_steps / 60.0
     return Verdict(Label.CONSISTENT if ok else Label.CONTRADICTED, f"k = {k_lo:.2f} to {k_hi:.2f} ({label}, this machine)",
                    "n/a", ev, detect=f"a published time outside {lo_min:.2f} to {hi_min:.2f} minutes (the steps' range)")

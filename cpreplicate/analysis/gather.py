@@ -46,7 +46,7 @@ from cpreplicate.analysis.verdict import (
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.errors import BadInput
 from cpreplicate.formats import Label
-from cpreplicate.leaderdata import LeaderRun, read_config_dir
+from cpreplicate.leaderdata import REFERENCE, LeaderRun, read_config_dir
 from cpreplicate.stats import median_ci
 
 T = TypeVar("T")
@@ -127,6 +127,22 @@ def leader_run(run: rundata.RunData, config: str) -> LeaderRun | None:
     """data/leader/<config>/, validated across its files (cached); None if absent."""
     d = run.leader_dir(config)
     return run.cached(("leader", config), lambda: read_config_dir(d) if d.is_dir() else None)
+
+
+def seconds_per_step(lr: LeaderRun | None) -> dict[int, float]:
+    """seed -> its training seconds over its environment steps (timing.json, summary.json);
+    {} without timing.json."""
+    if lr is None or lr.timing is None:
+        return {}
+    steps = {int(k): v.env_steps for k, v in lr.summary.seeds.items()}
+    return {int(k): t.train_seconds / steps[int(k)] for k, t in sorted(lr.timing.per_seed.items(), key=lambda kv: int(kv[0]))
+            if steps.get(int(k))}
+
+
+def reference_repeats(run: rundata.RunData) -> list[tuple[str, float]]:
+    """The paper-style loop's timings in the leader stage (data/leader/reference/, one per
+    seed), as check_hardware's `repeats`: [("leader stage, seed 0", seconds per step), ...]."""
+    return [(f"leader stage, seed {s}", sps) for s, sps in seconds_per_step(leader_run(run, REFERENCE)).items()]
 
 
 def _bounds(seeds: Mapping[int, Any], measure: Measure, seconds: Mapping[int, float] | None, label: str,
@@ -426,7 +442,8 @@ class RunEvidence(Evidence):
                               engine_seconds_per_episode=engine,
                               where=self.reference_timing_path or "the reference timing",
                               measured="" if ref is None else ", ".join(str(ref[k]) for k in ("sample", "machine")
-                                                                        if k in ref))
+                                                                        if k in ref),
+                              repeats=reference_repeats(self.run))
 
     def arithmetic(self, claim: ClaimSpec) -> Verdict:
         a, b = claim.of
@@ -481,4 +498,5 @@ class RunEvidence(Evidence):
                                      [float(v.env_steps) for v in seeds.values() if rundata.is_solved(v)],
                                      label=f"stable-baselines3's {label}" if lr.summary.algorithm != "reinforce"
                                      else label,
-                                     n_runs=len(seeds), solved_text=cen.solved_text() if cen else "")
+                                     n_runs=len(seeds), solved_text=cen.solved_text() if cen else "",
+                                     per_run=list(seconds_per_step(lr).values()))

@@ -179,7 +179,7 @@ RULES: tuple[tuple[str, str, str], ...] = (
      "(always with fewer than 2 trials). Could detect: equivalence if the difference is within M minus the "
      "critical t times its standard error, a difference beyond M plus that"),
     ("below_threshold", "whole CI below",
-     "population: confirmed if the bootstrap CI of the mean lies below the threshold, contradicted if at or "
+     "population: confirmed if the BCa bootstrap CI of the mean lies below the threshold, contradicted if at or "
      "above it, else undetermined (with the trials that would decide at the observed mean and spread). "
      "Could detect: a mean more than the CI's half-width from the threshold"),
     ("outcome_share", f"share {PLAUSIBLE_SHARE:g}",
@@ -224,9 +224,9 @@ RULES: tuple[tuple[str, str, str], ...] = (
      "minus the reference's mean over its trials, with a BCa bootstrap interval (scipy bootstrap, both "
      "samples resampled; percentile intervals under-cover a bimodal mean over 20 to 40 seeds); confirmed if "
      "it lies above 0, contradicted if at or below 0, else undetermined. A dead policy counts at its own "
-     "return, so the share of seeds that win cannot hide it. Shown, not deciding: the probability of "
-     "improvement (a seed's evaluation mean above the reference's mean, ties half, percentile bootstrap) and "
-     "the IQM over seeds (Agarwal et al. 2021). 'Greatly' is given no size by the paper: the check tests "
+     "return, so the share of seeds that win cannot hide it. Shown, not deciding (BCa intervals): the "
+     "probability of improvement (a seed's evaluation mean above the reference's mean, ties half), the IQM "
+     "over seeds and its difference from the reference's mean (Agarwal et al. 2021). 'Greatly' is given no size by the paper: the check tests "
      "the direction and states the size. Could detect: a difference beyond about the CI's half-width"),
     ("perfect_share", f"share {MOST_SHARE:g}",
      "population: the share of seeds whose evaluation is perfect (every trial at the cap), Clopper-Pearson "
@@ -234,7 +234,7 @@ RULES: tuple[tuple[str, str, str], ...] = (
      "else undetermined. Shown beside it: the strict reading (every seed perfect) and the expected return "
      "over seeds with its BCa interval. Could detect: the counts of n seeds that decide either way"),
     ("outperforms", "CI of the difference",
-     "population: percentile bootstrap CI of the difference of means (scipy bootstrap); confirmed "
+     "population: BCa bootstrap CI of the difference of means (scipy bootstrap); confirmed "
      "if above 0, contradicted if at or below 0, else undetermined. Could detect: a difference beyond about "
      "the CI's half-width"),
     ("ratio", "CI of the ratio against the bound",
@@ -250,13 +250,15 @@ RULES: tuple[tuple[str, str, str], ...] = (
      "the interval"),
     ("hardware", f"factor {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}",
      "hardware, not a test across seeds: the paper's time per episode against the paper-style reference loop "
-     "(cpreplicate/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix: consistent "
-     "if it equals that loop on a machine k times slower than this one with k in the range, else contradicted "
-     "(no straightforward loop on a plausible machine takes that long). Could detect: a published time "
-     "outside the range of minutes shown. The leaderboard DQN's minutes: against stable-baselines3's DQN time "
-     "per step measured here over the leader runs, times the steps the paper's run took (our solved runs' "
-     "median steps to Gym's rule; if none solved, the range the rule allows: at least 100 x 195 steps in the "
-     "solving window, at most 200 per episode), consistent if k (or part of its range) lies in the range"),
+     "(cpreplicate/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix. k is a "
+     "range, from the slowest to the fastest of the loop's repeated timings here (paper/reference_timing.json "
+     "and the leader stage's reference runs): consistent if the paper's time is that loop on a machine k times "
+     "slower than this one with some k of the range in the factor range, else contradicted (no straightforward "
+     "loop on a plausible machine takes that long). Could detect: a published time outside the range of "
+     "minutes shown. The leaderboard DQN's minutes: against stable-baselines3's DQN time per step measured here "
+     "over the leader runs (from the fastest run to the slowest), times the steps the paper's run took (our "
+     "solved runs' median steps to Gym's rule; if none solved, the range the rule allows: at least 100 x 195 "
+     "steps in the solving window, at most 200 per episode), consistent if part of k's range lies in the range"),
     ("arithmetic", "printed precision",
      "arithmetic: the paper's own numbers give the printed value to its printed precision (an equivalence "
      "within half a unit of the last printed digit), or the printed bound holds: confirmed, else contradicted"),

@@ -318,11 +318,19 @@ def test_beats_reference_judges_the_expected_return_not_the_share_of_seeds():
     assert proportion_ci(32, 40)[0] > 0.5  # the old rule's confirmation
     v = checks.check_beats_reference(vals, _BASELINE, label="A", reference_label="B")
     assert v.verdict == Label.CONTRADICTED and "BCa bootstrap CI" in v.evidence
-    assert "Probability of improvement (a seed's evaluation mean above" in v.evidence and " 0.80 [" in v.evidence
+    assert "probability of improvement (a seed's evaluation mean above B's mean" in v.evidence and " 0.80 [" in v.evidence
     assert "IQM over seeds 200.00" in v.evidence and "8 of 40 seeds score below" in v.evidence
+    # the IQM drops the dead fifth: it beats B's mean by 200 - mean(B); but a resample with more
+    # than a quarter dead drags it down, so its BCa interval reaches below 0
+    iqm_diff = r"([+-]\d+\.\d+) \[([+-]?\d+\.\d+), ([+-]?\d+\.\d+)\] from B's mean \(IQM difference\)"
+    m = re.search(iqm_diff, v.evidence)
+    assert m is not None and float(m.group(1)) == pytest.approx(200.0 - float(np.mean(_BASELINE)), abs=0.006)
+    assert float(m.group(2)) < 0 < float(m.group(1)) <= float(m.group(3))
     assert v.p is not None and v.p <= 0.05
     good = checks.check_beats_reference([200.0] * 20, _BASELINE, label="A", reference_label="B")
     assert good.verdict == Label.CONFIRMED and good.p <= 0.05
+    m = re.search(iqm_diff, good.evidence)  # every seed perfect: only B's mean varies, the interval is above 0
+    assert m is not None and 0 < float(m.group(2)) < float(m.group(1)) < float(m.group(3))
     mid = checks.check_beats_reference([200.0] * 37 + [9.4] * 3, _BASELINE, label="A", reference_label="B")
     assert mid.verdict == Label.UNDETERMINED and re.search(r"about \d+ seeds would decide", mid.detect)
     assert mid.p > 0.05
@@ -382,6 +390,34 @@ def test_hardware_factor():
     assert comparisons.check_hardware(8.86, 6579, [100.0], 1e-6).verdict == Label.CONTRADICTED  # k = 808
     missing = comparisons.check_hardware(8.86, 6579, [100.0], None)
     assert missing.reproduced == "not run" and missing.label == Label.NOT_TESTED
+
+
+def test_hardware_factor_is_a_range_over_repeated_timings():
+    """Repeated timings of the reference loop make k a range, from the slowest timing to the
+    fastest; consistent while the range overlaps 0.5 to 10, and the flagged minutes widen."""
+    paper = 8.86 * 60 / 6579  # seconds per episode
+    v = comparisons.check_hardware(8.86, 6579, [100.0], 1e-4, repeats=[("seed 0", 2e-4), ("seed 1", 1.5e-4)])
+    k_fast, k_slow = paper / (100 * 1e-4), paper / (100 * 2e-4)
+    assert v.verdict == Label.CONSISTENT and f"k = {k_slow:.2f} to {k_fast:.2f}" in v.reproduced
+    assert "3 timings" in v.reproduced and "seed 1: 0.150 ms" in v.evidence
+    assert f"outside {0.5 * 1e-2 * 6579 / 60:.2f} to {10 * 2e-2 * 6579 / 60:.2f} minutes" in v.detect
+    # a point without repeats, as before
+    assert "to" not in comparisons.check_hardware(8.86, 6579, [100.0], 1e-4).reproduced.split("(")[0]
+    # k = 80.8 at 1e-5 s per step; a slower repeat brings the range into 0.5 to 10
+    assert comparisons.check_hardware(8.86, 6579, [100.0], 1e-5).verdict == Label.CONTRADICTED
+    assert comparisons.check_hardware(8.86, 6579, [100.0], 1e-5, repeats=[("slow", 1e-4)]).verdict == Label.CONSISTENT
+    # every timing far too fast: still contradicted
+    assert comparisons.check_hardware(8.86, 6579, [100.0], 1e-6, repeats=[("x", 2e-6)]).verdict == Label.CONTRADICTED
+
+
+def test_leader_hardware_range_carries_the_spread_between_runs():
+    point = comparisons.check_leader_hardware(12, 306, 1e-3, [], label="DQN", n_runs=10)
+    spread = comparisons.check_leader_hardware(12, 306, 1e-3, [], label="DQN", n_runs=10, per_run=[0.8e-3, 1.25e-3])
+    lo_steps, hi_steps = 100 * 195 + 306, (306 + 100) * 200
+    assert f"k = {720 / (1.25e-3 * hi_steps):.2f} to {720 / (0.8e-3 * lo_steps):.2f}" in spread.reproduced
+    assert "per run 0.800 to 1.250 ms" in spread.evidence and point.reproduced != spread.reproduced
+    solved = comparisons.check_leader_hardware(12, 306, 1e-3, [30_000.0], label="DQN", n_runs=10, per_run=[0.5e-3, 5e-3])
+    assert solved.verdict == Label.CONSISTENT and "k = 4.80 to 48.00" in solved.reproduced  # k = 24 at the pooled time
 
 
 def test_trailing_means_partial_window():
