@@ -213,6 +213,7 @@ stages:
       - cpreplicate/figures.py
       - paper/published.yaml
       - data/train
+      - data/eval
       - data/baseline
       - data/leader
       - data/sensitivity/scores.json

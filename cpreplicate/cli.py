@@ -704,7 +704,7 @@ def _removed_if_left_empty(out_dir: Path) -> Iterator[None]:
 @with_params_options(FiguresParams)
 def figures(
     data_dir: Path = typer.Option(Path("data"), "--data-dir",
-                                  help="Pipeline outputs to draw (train/, baseline/, leader/, sensitivity/); read only."),
+                                  help="Pipeline outputs to draw (train/, eval/, baseline/, leader/, sensitivity/); read only."),
     out_dir: Optional[Path] = typer.Option(None, "--out-dir", "--out",
                                            help="Where the PNG and PDF files and manifest.json go.  [default: paper/figures]"),
     plots_dir: Optional[Path] = typer.Option(
@@ -716,8 +716,8 @@ def figures(
              "[default: train.gammas]"),
     allow_partial: bool = typer.Option(
         False, "--allow-partial",
-        help="Draw what the data present allow when an input is missing (a gamma's training run, a baseline, "
-             "the leader runs, the sensitivity scores), instead of refusing."),
+        help="Draw what the data present allow when an input is missing (a gamma's training run or "
+             "evaluation, a baseline, the leader runs, the sensitivity scores), instead of refusing."),
     params_path: Optional[Path] = PARAMS_OPTION,
     overrides: dict = {},
 ) -> None:

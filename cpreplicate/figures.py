@@ -34,6 +34,7 @@ from cpreplicate.rundata import (  # noqa: E402
     RunData,
     budget,
     episodes_to_solve,
+    eval_seed_means,
     is_solved,
     missing_inputs,
     refuse_partial,
@@ -43,9 +44,10 @@ from cpreplicate.rundata import (  # noqa: E402
     solved_share,
     time_to_solve,
 )
-from cpreplicate.stats import bootstrap_ci, trailing_means  # noqa: E402
+from cpreplicate.stats import km_curve, median_ci, proportion_ci, trailing_means  # noqa: E402
 
-__all__ = ["render_figures", "figure_catalog", "representative_seed", "moving_average", "HIGH_GAMMA"]
+__all__ = ["render_figures", "figure_catalog", "representative_seed", "moving_average", "HIGH_GAMMA",
+           "performance_profile", "profile_band", "km_curves", "PROFILE_MODE"]
 
 DPI = 150
 PANEL_W, PANEL_H = 5.0, 3.2  # inches per panel
@@ -57,6 +59,9 @@ PDF_METADATA = {"CreationDate": None, "ModDate": None, "Producer": None, "Creato
 def moving_average(steps: Sequence[float], window: int) -> np.ndarray:
     """Simple moving average of the last `window` episodes (fewer for the first ones)."""
     return trailing_means(steps, window)
+
+
+PROFILE_MODE = "sample"  # the evaluation mode the claims judge (published.yaml's eval subjects)
 
 
 def figure_catalog(window: int = 10) -> list[dict]:
@@ -81,8 +86,27 @@ def figure_catalog(window: int = 10) -> list[dict]:
         {"name": "episodes-to-solve", "title": "Episodes to solve against gamma",
          "caption": "Beyond the paper: per seed, the episodes trained until Gym's rule is met (points; unsolved or "
                     "diverged seeds as open triangles at the episode budget, where they are censored), their median "
-                    "with a 95% bootstrap CI of the median, and the paper's single run (star; its number from "
-                    "paper/published.yaml). Log scale: the counts span two decades."},
+                    "with its exact 95% order-statistic CI (distribution-free; censored seeds rank last), and the "
+                    "paper's single run (star; its number from paper/published.yaml). Log scale: the counts span two "
+                    "decades."},
+        {"name": "performance-profile", "title": "Performance profiles of the evaluation scores",
+         "caption": f"Beyond the paper (Agarwal et al. 2021): for each gamma, the share of seeds whose evaluation score "
+                    f"(the mean return over its evaluation trials, {PROFILE_MODE} mode) exceeds tau, as tau sweeps 0 to "
+                    f"the episode cap ({MAX_STEPS} steps; no score exceeds it), with its exact pointwise 95% "
+                    "Clopper-Pearson band (a bootstrap band of a share of 20 seeds under-covers); one panel per "
+                    "gamma, gamma = 1's profile in grey for comparison; panels share their axes. A curve above "
+                    "another at every tau dominates it. The scores are bimodal: each curve steps down near 10 "
+                    "steps (seeds whose policy never balances) and again near the cap."},
+        {"name": "km-episodes", "title": "Kaplan-Meier curves of the episodes to Gym's rule",
+         "caption": "Beyond the paper: for each gamma, the Kaplan-Meier estimate of the share of seeds that have not "
+                    "yet met Gym's rule after a number of training episodes (episodes trained, as in the "
+                    "episodes-to-solve figure), with its pointwise 95% log-log band (before the first seed meets "
+                    "it, where that band is undefined, the exact Clopper-Pearson bound of n of n still unsolved); "
+                    "a seed that never met it (or "
+                    "diverged) is right-censored at its episode budget (marked |), so no number stands in for it. "
+                    "One panel per gamma, gamma = 1's curve in grey for comparison; panels share their axes; "
+                    "episodes on a log scale, as in the episodes-to-solve figure. The dotted line is the paper's "
+                    "single run (its number from paper/published.yaml)."},
         {"name": "baseline-returns", "title": "Baseline controllers' returns",
          "caption": "Beyond the paper: histogram of the returns of every baseline controller's trials, on the range "
                     "the returns take (panels share their axes), with the mean and Gym's threshold."},
@@ -313,9 +337,11 @@ def _solve_figure(run: RunData, gammas: list[float], paper: dict[float, tuple[fl
         ax.scatter(x + offs[~solved], arr[~solved], s=18, marker="v", facecolors="none", edgecolors="0.3",
                    zorder=2, label=once("one seed, unsolved (at the budget)") if (~solved).any() else None)
         med = float(np.median(arr))
-        lo, hi = bootstrap_ci(arr, "median")
+        lo, hi = median_ci(arr)  # exact order-statistic interval; the budget ranks censored seeds last
+        # too few seeds for a bounded interval (n < 6 at 95%): the bar runs to the frame's edge
+        lo, hi = (lo if math.isfinite(lo) else GYM_WINDOW * 0.8), (hi if math.isfinite(hi) else b * 1.6)
         ax.errorbar([x], [med], yerr=[[med - lo], [hi - med]], fmt="o", color="C3", capsize=4, zorder=3,
-                    label=once("median over seeds, 95% CI"))
+                    label=once("median over seeds, exact 95% CI"))
         if float(g) in paper:
             value, printed = paper[float(g)]
             ax.scatter([x + 0.28], [value], marker="*", s=110, color="C0", edgecolors="black", linewidths=0.5,
@@ -332,6 +358,123 @@ def _solve_figure(run: RunData, gammas: list[float], paper: dict[float, tuple[fl
     ax.set_ylabel("episodes until Gym's rule is met")
     ax.set_ylim(GYM_WINDOW * 0.8, max(budgets, default=GYM_WINDOW * 10) * 1.6)
     return _finish(fig, ax, "Episodes to solve against γ")
+
+
+def performance_profile(scores: Sequence[float], taus: Sequence[float]) -> np.ndarray:
+    """The share of `scores` strictly above each tau (Agarwal et al. 2021's run-score
+    distribution): non-increasing in tau; 1 below the lowest score, 0 from the highest on."""
+    x = np.sort(np.asarray(scores, dtype=np.float64))
+    if x.size == 0:
+        raise ValueError("performance_profile needs at least one score")
+    return 1.0 - np.searchsorted(x, np.asarray(taus, dtype=np.float64), side="right") / x.size
+
+
+def profile_band(scores: Sequence[float], taus: Sequence[float], confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Pointwise exact (Clopper-Pearson, stats.proportion_ci) interval of performance_profile:
+    at each tau, k of n seeds above it."""
+    n = len(scores)
+    k = np.rint(performance_profile(scores, taus) * n).astype(int)
+    cache = {int(v): proportion_ci(int(v), n, confidence) for v in np.unique(k)}
+    return np.array([cache[int(v)][0] for v in k]), np.array([cache[int(v)][1] for v in k])
+
+
+GAMMA_COLORS = ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C8", "C9")  # the default cycle without its grey (C7)
+
+
+def _gamma_colors(gammas: Sequence[float]) -> dict[float, str]:
+    """One colour per gamma, highest first, none of them the grey of the comparison curve."""
+    return {g: GAMMA_COLORS[i % len(GAMMA_COLORS)] for i, g in enumerate(sorted(gammas, reverse=True))}
+
+
+REFERENCE_GAMMA = 1.0  # drawn in grey in every other gamma's panel, as the comparison the report makes
+REFERENCE_STYLE = {"color": "0.55", "linewidth": 1.0, "zorder": 2}
+
+
+PROFILE_TAUS = np.linspace(0.0, float(MAX_STEPS), 4 * MAX_STEPS + 1)
+
+
+def _profile_figure(run: RunData, gammas: list[float], colors: dict[float, str]) -> plt.Figure:
+    """One panel per gamma: its profile and exact band, and gamma = 1's profile in grey."""
+    fig, axes = _grid(len(gammas))
+    scores = {g: eval_seed_means(run.evaluation(g), PROFILE_MODE) for g in gammas}
+    ref = scores.get(REFERENCE_GAMMA)
+    for ax, g in zip(axes, gammas):
+        x = scores[g]
+        prof = performance_profile(x, PROFILE_TAUS)
+        lo, hi = profile_band(x, PROFILE_TAUS)
+        if ref and g != REFERENCE_GAMMA:
+            ax.step(PROFILE_TAUS, performance_profile(ref, PROFILE_TAUS), where="post",
+                    label=f"γ = {REFERENCE_GAMMA!r}, for comparison", **REFERENCE_STYLE)
+        ax.fill_between(PROFILE_TAUS, lo, hi, step="post", color=colors[g], alpha=0.2, linewidth=0,
+                        label="exact 95% band (Clopper-Pearson, pointwise)")
+        ax.step(PROFILE_TAUS, prof, where="post", color=colors[g], linewidth=1.5, zorder=3, label="this γ")
+        ax.axvline(SOLVE_THRESHOLD, label=f"Gym's threshold ({SOLVE_THRESHOLD:g} steps)", **THRESHOLD_STYLE)
+        above = int(np.sum(np.asarray(x) > SOLVE_THRESHOLD))
+        ax.set_title(f"γ = {g!r}: {above} of {len(x)} seeds score above {SOLVE_THRESHOLD:g}", fontsize="medium")
+        ax.set_xlabel("τ: evaluation score (mean steps over the trials)")
+        ax.set_ylabel("share of seeds above τ")
+    axes[0].set_xlim(0, MAX_STEPS * 1.02)
+    axes[0].set_ylim(-0.02, 1.02)
+    return _finish(fig, axes, f"Performance profiles of the evaluation scores ({PROFILE_MODE} mode)")
+
+
+def km_curves(run: RunData, gammas: Sequence[float], confidence: float = 0.95) -> dict[float, dict[str, np.ndarray]]:
+    """Per gamma with a training summary: the Kaplan-Meier curve of the episodes trained until
+    Gym's rule is met (rundata.time_to_solve: a seed that never met it is censored at the
+    budget), as stats.km_curve gives it (t, s, lo, hi) extended to the last censoring time
+    (`end`), and the censoring times (`censored`)."""
+    out = {}
+    for g in gammas:
+        tt = time_to_solve(run.summary(g))
+        if not tt:
+            continue
+        times = np.array([v[0] for v in tt.values()], dtype=np.float64)
+        events = np.array([v[1] for v in tt.values()], dtype=bool)
+        t, s, lo, hi = km_curve(times, events, confidence)
+        out[float(g)] = {"t": t, "s": s, "lo": lo, "hi": hi, "censored": np.sort(times[~events]),
+                         "end": np.array(max(float(times.max()), float(t[-1])))}
+    return out
+
+
+def _km_figure(run: RunData, gammas: list[float], colors: dict[float, str], paper: dict[float, tuple[float, str]]) -> plt.Figure:
+    """One panel per gamma: its Kaplan-Meier step curve and band, and gamma = 1's in grey."""
+    curves = km_curves(run, gammas)
+    shown = [g for g in gammas if g in curves]
+    fig, axes = _grid(len(shown))
+    left = GYM_WINDOW * 0.8  # no seed can meet the rule before GYM_WINDOW episodes: t = 0 is drawn here
+
+    def xs(c: dict) -> np.ndarray:
+        return np.append(np.maximum(c["t"], left), float(c["end"]))
+
+    def ys(v: np.ndarray) -> np.ndarray:
+        return np.append(v, v[-1])
+
+    ref = curves.get(REFERENCE_GAMMA)
+    for ax, g in zip(axes, shown):
+        c = curves[g]
+        n = len(time_to_solve(run.summary(g)))
+        if ref is not None and g != REFERENCE_GAMMA:
+            ax.step(xs(ref), ys(ref["s"]), where="post", label=f"γ = {REFERENCE_GAMMA!r}, for comparison", **REFERENCE_STYLE)
+        ax.fill_between(xs(c), ys(c["lo"]), ys(c["hi"]), step="post", color=colors[g], alpha=0.2, linewidth=0,
+                        label="95% pointwise band (log-log)")
+        ax.step(xs(c), ys(c["s"]), where="post", color=colors[g], linewidth=1.5, zorder=3, label="Kaplan-Meier, this γ")
+        if c["censored"].size:
+            ax.scatter([float(c["end"])], [c["s"][-1]], marker="|", s=120, color=colors[g], zorder=4,
+                       label="censored at the budget (never met the rule)")
+        if g in paper:
+            value, printed = paper[g]
+            ax.axvline(value, color="C3", linestyle=":", linewidth=1.2, label="the paper's single run")
+            ax.annotate(f"paper: {printed}", (value, 0.97), xytext=(-4, 0), textcoords="offset points", ha="right",
+                        va="top", fontsize="small", color="C3")
+        solved = n - c["censored"].size
+        ax.set_title(f"γ = {g!r}: {solved} of {n} seeds met Gym's rule", fontsize="medium")
+        ax.set_xscale("log")
+        ax.set_xlabel("episodes trained (log scale)")
+        ax.set_ylabel("share not yet solved")
+    ends = [float(c["end"]) for c in curves.values()]
+    axes[0].set_xlim(left, max(ends, default=GYM_WINDOW * 10) * 1.6)
+    axes[0].set_ylim(-0.02, 1.02)
+    return _finish(fig, axes, "Kaplan-Meier: episodes to Gym's rule, unsolved seeds censored at the budget")
 
 
 def baseline_bins(all_returns: Sequence[np.ndarray], cap: int) -> np.ndarray:
@@ -466,11 +609,11 @@ def present_gammas(data_dir: Path, gammas: Sequence[float]) -> list[float]:
 
 
 def needed_inputs(data_dir: Path, gammas: Sequence[float], params: Params) -> list[MissingInput]:
-    """What the figures need that is absent: each gamma's training run, each of
-    baseline.controllers' returns, each leader configuration's run and the sensitivity
+    """What the figures need that is absent: each gamma's training run and evaluation, each
+    of baseline.controllers' returns, each leader configuration's run and the sensitivity
     study's scores under data_dir, and the published numbers (report.published)."""
     missing = missing_inputs(data_dir, gammas, controllers=params.baseline.controllers,
-                             leader_configs=expected_configs(params), sensitivity=True)
+                             leader_configs=expected_configs(params), evaluations=True, sensitivity=True)
     published = Path(params.report.published)
     if not published.is_file():  # the paper's numbers the figures mark (report.published)
         missing.append(MissingInput("no published numbers", published))
@@ -540,7 +683,16 @@ def render_figures(
             written += _save(_solve_figure(run, [g for g in have if run.summary(g)], paper), out_dir, "episodes-to-solve",
                              entries, catalog)
         else:
-            skipped["episodes-to-solve"] = "no training summaries"
+            skipped["episodes-to-solve"] = skipped["km-episodes"] = "no training summaries"
+        colors = _gamma_colors(have)
+        evaluated = [g for g in have if eval_seed_means(run.evaluation(g), PROFILE_MODE)]
+        if evaluated:
+            written += _save(_profile_figure(run, evaluated, colors), out_dir, "performance-profile", entries, catalog)
+        else:
+            skipped["performance-profile"] = f"no evaluations ({PROFILE_MODE} mode)"
+        if "episodes-to-solve" in entries:
+            written += _save(_km_figure(run, [g for g in have if run.summary(g)], colors, paper), out_dir, "km-episodes",
+                             entries, catalog)
         if controllers:
             written += _save(_baseline_figure(run, controllers, cap, threshold), out_dir, "baseline-returns",
                              entries, catalog)

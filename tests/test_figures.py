@@ -88,7 +88,8 @@ def test_manifest_lists_what_was_written_and_why_not(make_data, tmp_path):
     manifest = F.load(F.FigureManifest, tmp_path / "figs" / "manifest.json")
     catalog = {f["name"]: f for f in figure_catalog()}
     names = [f.name for f in manifest.figures]
-    assert names == ["figure4", "figure4-all-seeds", "episodes-to-solve", "baseline-returns"]
+    assert names == ["figure4", "figure4-all-seeds", "episodes-to-solve", "performance-profile", "km-episodes",
+                     "baseline-returns"]
     assert {p.name for p in out} >= {f"{n}.{ext}" for n in names for ext in ("png", "pdf")}
     for f in manifest.figures:
         assert (f.title, f.caption) == (catalog[f.name]["title"], catalog[f.name]["caption"])
@@ -227,3 +228,81 @@ def test_the_algorithms_figure_names_both_reinforce_loops(make_data):
     assert REFERENCE_LABEL in names(ax_t) and ENGINE_LABEL not in names(ax_t)  # only the timed loop
     assert "paper-style" in REFERENCE_LABEL and "engine" in ENGINE_LABEL
     plt.close(fig)
+
+
+def test_performance_profile_is_the_share_above_tau_and_non_increasing():
+    from cpreplicate.figures import PROFILE_TAUS, performance_profile, profile_band
+    from cpreplicate.stats import proportion_ci
+
+    x = [9.0, 9.5, 150.0, 200.0, 200.0]
+    assert list(performance_profile(x, [0, 9, 9.2, 149.9, 150, 199.9, 200])) == [1.0, 0.8, 0.8, 0.6, 0.4, 0.4, 0.0]
+    rng = np.random.default_rng(5)
+    scores = np.concatenate([rng.normal(9.4, 0.3, 6), np.minimum(200, rng.normal(195, 6, 14))])
+    prof = performance_profile(scores, PROFILE_TAUS)
+    assert np.all(np.diff(prof) <= 0) and prof[0] == 1.0 and prof[-1] == 0.0
+    lo, hi = profile_band(scores, PROFILE_TAUS)
+    assert np.all(lo <= prof) and np.all(prof <= hi) and np.all(np.diff(lo) <= 0) and np.all(np.diff(hi) <= 0)
+    k = int(np.sum(scores > 100))
+    i = int(np.searchsorted(PROFILE_TAUS, 100))
+    assert (lo[i], hi[i]) == proportion_ci(k, 20)  # exact, not a bootstrap
+
+
+def test_km_figure_draws_rundatas_survival(make_data):
+    """The figure's curve is stats.km_survival of rundata.time_to_solve at every event time;
+    unsolved seeds are censored at the budget, and the axis is logarithmic."""
+    import matplotlib.pyplot as plt
+
+    from cpreplicate.figures import _gamma_colors, _km_figure, km_curves
+    from cpreplicate.rundata import budget, time_to_solve
+    from cpreplicate.stats import km_survival
+
+    data = make_data(learn_at={1.0: 40, 0.5: 120, 0.1: None}, seeds=(0, 1, 2, 3, 4, 5), episodes=300)
+    run = RunData(data)
+    curves = km_curves(run, [1.0, 0.5, 0.1])
+    for g, c in curves.items():
+        tt = time_to_solve(run.summary(g))
+        times, events = [v[0] for v in tt.values()], [v[1] for v in tt.values()]
+        assert c["t"][0] == 0.0 and c["s"][0] == 1.0 and np.all(np.diff(c["s"]) <= 0)
+        assert list(c["t"][1:]) == sorted({t for t, e in tt.values() if e})
+        for t, s_, lo, hi in zip(c["t"], c["s"], c["lo"], c["hi"]):
+            assert (s_, lo, hi) == pytest.approx(km_survival(times, events, t))
+        assert list(c["censored"]) == [budget(run.summary(g))] * sum(not e for e in events)
+    assert curves[0.1]["t"].tolist() == [0.0] and curves[0.1]["s"].tolist() == [1.0]  # nothing solved
+    assert curves[1.0]["s"][-1] < 1.0
+    fig = _km_figure(run, [1.0, 0.5, 0.1], _gamma_colors([1.0, 0.5, 0.1]), {})
+    axes = fig.get_axes()
+    assert len(axes) == 3 and all(ax.get_xscale() == "log" for ax in axes)
+    # the step drawn in gamma = 1's panel ends at the budget on the curve's last value
+    line = next(ln for ln in axes[0].get_lines() if ln.get_label() == "Kaplan-Meier, this γ")
+    assert line.get_xdata()[-1] == float(curves[1.0]["end"]) and line.get_ydata()[-1] == curves[1.0]["s"][-1]
+    assert list(line.get_ydata()[:-1]) == list(curves[1.0]["s"])
+    plt.close(fig)
+
+
+def test_profile_figure_one_panel_per_evaluated_gamma_and_skipped_without_evaluations(make_data, tmp_path):
+    import matplotlib.pyplot as plt
+
+    from cpreplicate import formats as F
+    from cpreplicate.figures import _gamma_colors, _profile_figure, performance_profile, PROFILE_TAUS
+
+    data = make_data(learn_at={1.0: 40, 0.5: 60}, eval_means={0.5: 120.0})
+    run = RunData(data)
+    fig = _profile_figure(run, [1.0, 0.5], _gamma_colors([1.0, 0.5]))
+    ax1, ax5 = fig.get_axes()
+    own = next(ln for ln in ax5.get_lines() if ln.get_label() == "this γ")
+    want = performance_profile(rundata_scores(run, 0.5), PROFILE_TAUS)
+    assert np.array_equal(own.get_ydata(), want)
+    assert any("for comparison" in ln.get_label() for ln in ax5.get_lines())  # gamma = 1 beside it
+    assert not any("for comparison" in ln.get_label() for ln in ax1.get_lines())
+    plt.close(fig)
+    none = make_data("noeval", learn_at={1.0: 40}, eval_gammas=[])
+    render_figures(none, tmp_path / "figs", allow_partial=True)
+    manifest = F.load(F.FigureManifest, tmp_path / "figs" / "manifest.json")
+    assert {s.name: s.reason for s in manifest.not_rendered}["performance-profile"] == "no evaluations (sample mode)"
+    assert "km-episodes" in [f.name for f in manifest.figures]
+
+
+def rundata_scores(run, g):
+    from cpreplicate.rundata import eval_seed_means
+
+    return eval_seed_means(run.evaluation(g), "sample")

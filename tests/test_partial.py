@@ -48,7 +48,9 @@ def test_complete_inputs_are_not_missing(synthetic_data, tmp_path):
     (synthetic_data / "sensitivity").mkdir()
     (synthetic_data / "sensitivity" / "scores.json").write_text("{}")
     params = load_params(_params(tmp_path, gammas=(1.0, 0.5), leader=True))
-    assert needed_inputs(synthetic_data, [1.0, 0.5, 0.1], params) == []
+    assert needed_inputs(synthetic_data, [1.0, 0.5], params) == []
+    # the performance profile draws each gamma's evaluation: 0.1 has none
+    assert [m.what for m in needed_inputs(synthetic_data, [1.0, 0.5, 0.1], params)] == ["no evaluation for gamma 0.1"]
     paper = tmp_path / "paper"
     (paper / "figures").mkdir(parents=True)
     (paper / "figures" / "manifest.json").write_text("{}")

@@ -278,7 +278,7 @@ def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
     render_report(synthetic_data, paper_dir, None, allow_partial=True)
     tex = (paper_dir / "report.tex").read_text()
-    assert tex.count(r"\includegraphics") == 6
+    assert tex.count(r"\includegraphics") == 8  # every figure the fixture allows (performance-profile, km-episodes too)
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
                        cwd=paper_dir, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout[-3000:]
