@@ -114,7 +114,7 @@ def check_trial_mean(published: float, values: Sequence[float], *, spread: float
         p_diff = _welch_p(m, sd1, n, published, float(spread), int(n_published))
     tost, beyond = tests(margin)
     verdict = _equivalence_word(tost, beyond, alpha)
-    lo, hi = bootstrap_ci(arr, "mean", 1.0 - alpha)
+    lo, hi = bootstrap_ci(arr, "mean", 1.0 - alpha, method="BCa")
     d = m - published
     t1, t2 = float(scipy_stats.t.isf(alpha, df)), float(scipy_stats.t.isf(alpha / 2, df))
     p = tost if verdict == Label.CONFIRMED else beyond if verdict == Label.CONTRADICTED else min(tost, beyond)
@@ -133,7 +133,7 @@ def check_trial_mean(published: float, values: Sequence[float], *, spread: float
     sens += [(f"{label} (±{fmt(mg)})", _equivalence_word(*tests(mg), alpha)) for label, mg in margins if mg != margin]
     return Verdict(
         verdict,
-        f"{fmt(m)} ± {fmt(sd)}{u} ({pct(1 - alpha)} CI of the mean {fmt_ci((lo, hi))}, n = {n} {over})",
+        f"{fmt(m)} ± {fmt(sd)}{u} ({pct(1 - alpha)} BCa CI of the mean {fmt_ci((lo, hi))}, n = {n} {over})",
         f"{d:+.2f}{u} (standard error of the difference {fmt(se)})",
         f"Equivalence within ±{fmt(margin)}{u} by {how}: TOST p = {fmt_p(tost)} ({pct(1 - 2 * alpha)} CI of the difference "
         f"{fmt_ci((d - t1 * se, d + t1 * se))}, {'within' if tost <= alpha else 'not within'} the margin); p = "
