@@ -208,3 +208,23 @@ def test_improvement_probability_over_a_reference_mean_uses_bca():
     # only x's dead share moves it here (every perfect seed beats every resampled reference mean)
     assert S.improvement_probability(x, [150.0, 160.0]) == S.improvement_probability(x, ref)
     assert S.improvement_probability([200.0] * 5, [150.0, 160.0]) == (1.0, 1.0, 1.0)
+
+
+@pytest.mark.slow
+def test_bca_covers_a_bimodal_mean_of_20_seeds_where_the_percentile_interval_does_not():
+    """Why the verdicts' mean intervals are BCa: 20 seeds, 30% of them dead (9.4 steps), the rest
+    near the 200 cap. Over 1000 such samples the 95% percentile interval covers the true mean
+    less often than nominal; BCa about nominally. (With 10% dead, a sample of 20 often has no dead
+    seed at all, and neither interval can cover: more seeds are the only cure there.)"""
+    rng = np.random.default_rng(1)
+    p, n, reps = 0.3, 20, 1000
+    true = p * 9.4 + (1 - p) * 199.0
+    hits = {"percentile": 0, "BCa": 0}
+    for r in range(reps):
+        dead = rng.random(n) < p
+        x = np.where(dead, rng.normal(9.4, 0.3, n), np.minimum(200.0, rng.normal(199.0, 2.0, n)))
+        for method in hits:
+            lo, hi = S.bootstrap_ci(x, "mean", resamples=2000, seed=r, method=method)
+            hits[method] += lo <= true <= hi
+    assert hits["BCa"] / reps >= 0.945 and hits["percentile"] / reps < 0.945
+    assert hits["BCa"] > hits["percentile"]
