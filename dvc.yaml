@@ -273,6 +273,11 @@ stages:
           cache: false
       - paper/report.tex:
           cache: false
+      # the per-seed tables (the report's Appendix A points there)
+      - paper/seeds.md:
+          cache: false
+      - paper/seeds.tex:
+          cache: false
     # a small file per gamma and the verdict tally: `dvc metrics show` fits 120 columns
     metrics:
       - paper/metrics:

@@ -1,4 +1,12 @@
-"""The replication report: paper/report.md and paper/report.tex from one shared context.
+"""The replication report: paper/report.md and paper/report.tex from one shared context, and
+the per-seed tables it points to, paper/seeds.md and paper/seeds.tex.
+
+The report has the shape of a ReScience C / ML Reproducibility Challenge paper: a summary
+(scope, each claim in a plain sentence with its verdict, what the sensitivity study says
+explains the differences), the claims with their kinds, the method, one subsection per claim
+(published, ours, verdict, what the check could detect, its figures: published.yaml's
+`figures`, each drawn at the first claim naming it; a claim row's `tables` holds any further
+table of its subsection), what goes beyond the paper, the limitations and the appendices.
 
 `build_context` reads the data tree (through cpreplicate.rundata; formats:
 docs/formats.md), the published numbers (params report.published: paper/published.yaml), the
@@ -35,6 +43,7 @@ from cpreplicate.analysis.seeds import fate_shares, seed_rows
 from cpreplicate.analysis.verdict import (
     CLAIM_KINDS,
     COLLAPSE_STEPS,
+    HARDWARE_FACTOR,
     LABELS,
     NEVER_BALANCES_MAX_MEAN,
     RULES,
@@ -394,7 +403,7 @@ def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
         total = sum(t.train_seconds for t in lr.timing.per_seed.values()) if lr.timing else None
         greedy = eval_across(lr.evaluation, "greedy")
         rows.append({
-            "config": cfg, "algorithm": lr.summary.algorithm, "runs": str(n),
+            "config": cfg, "algorithm": lr.summary.algorithm, "runs": str(n), "k": k, "n": n,
             "budget": f"{lr.summary.budget:,} {lr.summary.budget_unit}",
             "solved": f"{k}/{n} [{klo:.2f}, {khi:.2f}]",
             "episodes": ep.median_text(confidence).removeprefix("median "),
@@ -403,6 +412,141 @@ def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
             "greedy": Label.NOT_RUN if greedy is None else f"{fmt(greedy.mean)} {fmt_ci(greedy.ci95)} (n = {greedy.n})",
         })
     return rows, ""
+
+
+CONTROLLERS = {
+    "paper": "the paper's physics baseline: one-step lookahead, the push that minimises the pole's next angular velocity",
+    "pole-and-cart": "one-step lookahead on a cost of both the pole's and the cart's next velocities",
+    "lqr": "a linear-quadratic regulator about upright rest, its force snapped to the nearer allowed push",
+}
+"""What each baseline controller is (cpreplicate/controllers.py), for the baselines table."""
+
+
+def baseline_rows(run: RunData, confidence: float) -> list[dict]:
+    """One row per baseline controller with data: its trials, mean return with the bootstrap
+    CI of the mean, spread, range, share of perfect (200-step) trials."""
+    rows = []
+    for name in run.controllers():
+        b = run.baseline(name)
+        if b is None or b.metrics is None:
+            continue
+        m = b.metrics
+        ci = bootstrap_ci(list(b.returns), "mean", confidence) if b.returns is not None and len(b.returns) > 1 else None
+        rows.append({"controller": name, "what": CONTROLLERS.get(name, name), "trials": str(m.trials),
+                     "mean": f"{fmt(m.mean)} ± {fmt(m.std)}" + (f" {fmt_ci(ci)}" if ci is not None else ""),
+                     "range": f"{fmt(m.min, 0)} to {fmt(m.max, 0)}", "perfect": f"{m.perfect_fraction:.0%}",
+                     "solved": "yes" if m.solved else "no"})
+    return rows
+
+
+def place_figures(claim_rows: list[dict], figs: list[dict], sensitivity: dict) -> tuple[list[dict], list[dict], dict | None]:
+    """Number the figures in the order the report draws them: each at the first claim whose
+    `figures` names it (later claims refer to it), then the sensitivity study's, then the
+    Section 4.2 algorithms figure if no claim drew it, then the rest ("further figures", where
+    a figure no claim names goes). Sets each claim row's "figures" (drawn there) and
+    "figure_refs" (drawn earlier); returns (all figures in order, further figures, the
+    leader section's figure or None)."""
+    by_name = {f["name"]: f for f in figs}
+    order: list[dict] = []
+
+    def place(f: dict) -> dict:
+        f["number"] = str(len(order) + 1)
+        f["label"] = RawLatex("fig:" + re.sub(r"[^A-Za-z0-9-]", "-", f["name"]))
+        order.append(f)
+        return f
+
+    for row in claim_rows:
+        row["figures"], row["figure_refs"] = [], []
+        for name in row.pop("figure_names"):
+            f = by_name.get(name)
+            if f is None:
+                continue  # not rendered: the figures' manifest says so
+            if "number" in f:
+                if f not in row["figures"] and f not in row["figure_refs"]:
+                    row["figure_refs"].append(f)
+            else:
+                row["figures"].append(place(f))
+    if sensitivity.get("figure") is not None:
+        place(sensitivity["figure"])
+    leader_fig = by_name.get("algorithms")
+    leader_fig = place(leader_fig) if leader_fig is not None and "number" not in leader_fig else None
+    further = [place(f) for f in figs if "number" not in f]
+    return order, further, leader_fig
+
+
+def _ids(rows: Sequence[dict]) -> str:
+    return ", ".join(r["id"] for r in rows)
+
+
+def scope_text(run: RunData, sweep_train: Sequence[dict], baselines: Sequence[dict], leader: Sequence[dict],
+               sensitivity: dict, n_claims: int) -> str:
+    """The summary's first paragraph: what was re-run, every count from the data."""
+    by_count: dict[str, list[str]] = {}
+    for r in sweep_train:
+        if r["seeds"] != Label.NOT_RUN:
+            by_count.setdefault(r["seeds"], []).append(r["gamma"])
+    seeds = "; ".join(f"{n} seeds at gamma {', '.join(gs)}" for n, gs in by_count.items())
+    parts = [f"This report checks the {n_claims} claims of the paper's Sections 4 and 5 (and its abstract) against a "
+             f"re-run of every experiment. REINFORCE was trained at {sum(map(len, by_count.values()))} discount factors "
+             f"({seeds or 'none'}), where the paper trained one run per gamma"]
+    if baselines:
+        trials = sorted({b["trials"] for b in baselines})
+        parts.append(f"the paper's physics baseline and {len(baselines) - 1} stronger controllers ran "
+                     f"{' or '.join(trials)} trials each" if len(baselines) > 1 else
+                     f"the baseline controller ran {trials[0]} trials")
+    if leader:
+        lb = [r for r in leader if r["config"] == "leaderboard"]
+        others = [f"{r['config']} ({r['algorithm']}, {r['runs']} runs)" for r in leader if r["config"] != "leaderboard"]
+        parts.append("the Gym leaderboard's DQN was re-run in its published setup"
+                     + (f" ({lb[0]['runs']} runs)" if lb else "") + (" beside " + ", ".join(others) if others else ""))
+    if sensitivity.get("ran"):
+        parts.append(f"a sensitivity study trained {len(sensitivity['per_rule'])} cells of the choices the paper "
+                     f"leaves unsaid under {len(sensitivity['rules'])} stop rules")
+    return "; ".join(parts) + "."
+
+
+def limitation_items(claim_rows: Sequence[dict], alpha: float, leader: Sequence[dict], provenance: dict,
+                     sensitivity: dict) -> list[str]:
+    """What the verdicts cannot say, each item from the data."""
+    items = []
+    und = [c for c in claim_rows if c["verdict"] == Label.UNDETERMINED]
+    if und:
+        items.append(f"{len(und)} of the {len(claim_rows)} claims are {Label.UNDETERMINED} with these seeds ({_ids(und)}): "
+                     "neither the claim nor its negation is rejected, or the check could not have contradicted it. Each "
+                     "one's 'could detect' says what it would have flagged and how many seeds would decide.")
+    single = [c for c in claim_rows if c["kind"] == "single-run"]
+    if single:
+        items.append(f"The paper reports one run per gamma, so its {len(single)} single-run claims ({_ids(single)}) are judged by "
+                     f"where that run falls among ours: such a claim can be {Label.CONSISTENT} or {Label.CONTRADICTED}, "
+                     f"never {Label.CONFIRMED} (except a published mean, by an equivalence test).")
+    lost = [c for c in claim_rows if c.get("holm") is not None and c["verdict"] in (Label.CONFIRMED, Label.CONTRADICTED)
+            and c["holm"] > alpha]
+    if lost:
+        items.append(f"Each claim is tested at alpha = {alpha:.3g} on its own; under Holm's adjustment over every test "
+                     f"{len(lost)} decided verdict{'s' if len(lost) != 1 else ''} ({_ids(lost)}) would be "
+                     f"{Label.UNDETERMINED} (Method).")
+    hw = [c for c in claim_rows if c["kind"] == "hardware"]
+    if hw:
+        items.append(f"The {len(hw)} wall-time claims ({_ids(hw)}) are not tests: they say whether a straightforward loop on "
+                     f"a machine {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g} times slower than this one takes the "
+                     "published time.")
+    unsolved = [r for r in leader if r["n"] and not r["k"]]
+    if unsolved:
+        items.append("No run of " + ", ".join(f"{r['config']} ({r['algorithm']}, {r['runs']} runs)" for r in unsolved)
+                     + " met Gym's rule within its budget: the Section 4.2 comparisons with it rest on censored runs.")
+    if provenance["leader_arithmetic"].startswith("native"):
+        items.append("The leader stage ran with this CPU's native torch kernels: its outputs reproduce only on CPUs of the "
+                     "same vector instruction sets (Provenance).")
+    if sensitivity.get("ran"):
+        items.append(f"The sensitivity study covers {len(sensitivity['per_rule'])} cells and {len(sensitivity['rules'])} "
+                     "stop rules; a choice outside that grid is untested.")
+    untested = [c for c in claim_rows if not c["ran"]]
+    if untested:
+        items.append(f"{len(untested)} claim{'s' if len(untested) != 1 else ''} could not be tested, "
+                     f"their data being absent: {_ids(untested)}.")
+    if provenance["dirty"]:
+        items.append(f"The code had uncommitted changes when this report was written ({provenance['dirty']}).")
+    return items
 
 
 # =========================================================================================
@@ -576,18 +720,22 @@ def build_context(
 
     evidence = RunEvidence(run, pub, confidence, ref_timing, str(timing_path) if timing_path else "")
     claim_rows, headline = [], []
-    for c in pub.claims:
+    for i, c in enumerate(pub.claims, 1):
         v = claims.decide(c, evidence)
         ran = v.ran  # False only from verdict.not_run, whose verdict is NOT_TESTED (Verdict checks both agree)
         label = v.verdict
         printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
-        row = {"id": c.id, "section": c.section, "what": c.what if c.what is not None else c.id,
+        what = c.what if c.what is not None else c.id
+        row = {"no": f"C{i}", "id": c.id, "section": c.section, "what": what,
+               "plain": c.plain if c.plain is not None else what, "figure_names": list(c.figures),
+               # further tables of a claim's subsection: {"title", "caption", "header": [...], "rows": [[...]]}
+               "tables": [],
                "quote": " ".join(c.quote.split()), "kind": c.kind, "check": c.check or "",
                "parents": ", ".join(c.parents) or "none",
                "testable": c.kind in TESTABLE, "verdict": label.value, "ran": ran,
                "reproduced": v.reproduced, "difference": v.difference, "evidence": v.evidence, "detect": v.detect,
                "sensitivity": "; ".join(f"{t}: {r}" for t, r in v.sensitivity) or "n/a",
-               "published": str(printed), "p_value": v.p if ran else None}
+               "published": str(printed) or "stated, no number", "p_value": v.p if ran else None}
         claim_rows.append(row)
         if c.value is not None:
             headline.append(row)
@@ -608,7 +756,9 @@ def build_context(
 
     figs, figures_missing = figure_rows(figures_dir, paper_dir)
     sensitivity = sensitivity_context(Path(data_dir), figs)
-    figs = [f for f in figs if f["name"] != "sensitivity"]  # shown in its own section
+    figs, further_figures, leader_figure = place_figures(
+        claim_rows, [f for f in figs if f["name"] != "sensitivity"], sensitivity)  # sensitivity: its own section
+    baselines = baseline_rows(run, confidence)
 
     rules = [{"kind": k, "threshold": t, "rule": r} for k, t, r in RULES]
     rules.append({"kind": "representative seed", "threshold": "lower median",
@@ -636,8 +786,18 @@ def build_context(
         f"undetermined say how many seeds would decide."
     )
 
+    choices = choice_rows(params, run)
+    prov = provenance(run, Path(params_path) if params_path is not None else None, repo_dir)
+    seed_files = {"md": SEEDS_NAME + ".md", "tex": SEEDS_NAME + ".tex"}
     return {
         "paper": pub.paper,
+        "scope": scope_text(run, sweep_train, baselines, leader, sensitivity, len(claim_rows)),
+        "limitations": limitation_items(claim_rows, alpha, leader, prov, sensitivity),
+        "baselines": baselines,
+        "further_figures": further_figures,
+        "leader_figure": leader_figure,
+        "seed_files": seed_files,
+        "seed_rows": str(sum(len(t["rows"]) for t in appendix)),
         "data_dir": str(data_dir),
         "confidence": pct(confidence),
         "alpha": f"{1.0 - confidence:.3g}",
@@ -660,10 +820,12 @@ def build_context(
         "claims": claim_rows,
         "sweep_train": sweep_train,
         "sweep_eval": sweep_eval,
-        "choices": choice_rows(params, run),
+        "choices": choices,
+        "choice_blocks": [{"block": b, "rows": [r for r in choices if r["block"] == b]}
+                          for b in dict.fromkeys(r["block"] for r in choices)],
         "rules": rules,
         "errata": load_errata(errata_path),
-        "provenance": provenance(run, Path(params_path) if params_path is not None else None, repo_dir),
+        "provenance": prov,
         "figures": figs,
         "figures_missing": figures_missing,
         "sensitivity": sensitivity,
@@ -696,10 +858,18 @@ class RawLatex(str):
 
 
 def latex_escape(value: Any) -> str:
+    """LaTeX for a plain string: special characters escaped, Unicode spelled in ASCII LaTeX, and
+    `code` spans (the Markdown the shared strings carry) set in \\texttt."""
     if isinstance(value, RawLatex):
         return value
+    parts = re.split(r"`([^`\n]+)`", str(value))
+    return RawLatex("".join(_escape_chars(p) if i % 2 == 0 else r"\texttt{" + _escape_chars(p) + "}"
+                            for i, p in enumerate(parts)))
+
+
+def _escape_chars(text: str) -> str:
     out = []
-    for ch in str(value):
+    for ch in text:
         if ch in _LATEX_SPECIAL:
             out.append(_LATEX_SPECIAL[ch])
         elif ch in _LATEX_UNICODE:
@@ -708,8 +878,8 @@ def latex_escape(value: Any) -> str:
             out.append(ch)
         else:
             plain = unicodedata.normalize("NFKD", ch).encode("ascii", "ignore").decode()
-            out.append(latex_escape(plain) if plain else "?")
-    return RawLatex("".join(out))
+            out.append(_escape_chars(plain) if plain else "?")
+    return "".join(out)
 
 
 def md_cell(value: Any) -> str:
@@ -748,11 +918,12 @@ def render_report(
     gammas: Sequence[float] | None = None,
     allow_partial: bool = False,
 ) -> list[Path]:
-    """Write <paper_dir>/report.md and <paper_dir>/report.tex from <paper_dir>/templates/,
+    """Write <paper_dir>/report.md and <paper_dir>/report.tex, and the per-seed tables
+    <paper_dir>/seeds.md and seeds.tex, from <paper_dir>/templates/ (TEMPLATES),
     with the published numbers of `published` (default: params report.published), the
     figures of <paper_dir>/figures/ and the reference loop's timing `reference_timing`
     (default: params report.reference_timing), and paper/metrics/ (write_metrics). Returns
-    the paths written, the two reports first.
+    the paths written: the two reports first, then the per-seed files, then the metrics.
 
     gammas: report on these (default: train.gammas). An input the report needs that is
     absent (`report_inputs`: what params, or `gammas`, call for) is a BadInput naming it,
@@ -761,9 +932,9 @@ def render_report(
     marked not tested, and the top of the report says so."""
     paper_dir = Path(paper_dir)
     templates = paper_dir / "templates"
-    for name in ("report.md.j2", "report.tex.j2"):
-        if not (templates / name).is_file():
-            raise BadInput(f"{templates / name}: report template not found")
+    for name in TEMPLATES:
+        if not (templates / f"{name}.j2").is_file():
+            raise BadInput(f"{templates / name}.j2: report template not found")
     if not Path(data_dir).is_dir():
         raise BadInput(f"{data_dir}: data directory not found")
     params = load_params(params_path)
@@ -778,11 +949,16 @@ def render_report(
                         params_path=params_path, paper_dir=paper_dir,
                         reference_timing=timing, gammas=gammas, missing=missing)
     md_env, tex_env = _environments(templates)
-    md_text = md_env.get_template("report.md.j2").render(**ctx)
-    tex_text = tex_env.get_template("report.tex.j2").render(**ctx)
-    return [write_text_atomic(paper_dir / "report.md", md_text),
-            write_text_atomic(paper_dir / "report.tex", tex_text),
+    texts = {name: (md_env if name.endswith(".md") else tex_env).get_template(f"{name}.j2").render(**ctx)
+             for name in TEMPLATES}
+    return [*(write_text_atomic(paper_dir / name, text) for name, text in texts.items()),
             *write_metrics(RunData(Path(data_dir)), ctx["counts"], paper_dir / METRICS_DIR)]
+
+
+SEEDS_NAME = "seeds"
+"""paper/seeds.md and paper/seeds.tex: the per-seed tables (the report's appendix points there)."""
+TEMPLATES = ("report.md", "report.tex", f"{SEEDS_NAME}.md", f"{SEEDS_NAME}.tex")
+"""What render_report writes into paper_dir, each from templates/<name>.j2, in this order."""
 
 
 METRICS_DIR = "metrics"

@@ -10,6 +10,9 @@
 #   section   where the text comes from
 #   quote     the paper's words (verbatim, LaTeX markup of the extracted text replaced by Unicode)
 #   what      a short label for tables
+#   plain     the claim in one plain sentence (the report's summary); default: what
+#   figures   the figures (names in paper/figures/manifest.json) that show its data, best first;
+#             the report draws each figure at the first claim naming it, a name not rendered is skipped
 #   kind      what sort of statement it is (cpreplicate/analysis/verdict.py CLAIM_KINDS):
 #               single-run   one published run (the paper ran one per gamma): judged by where it
 #                            falls among our single runs
@@ -53,6 +56,8 @@ claims:
     section: "4"
     printed: "193.17 ± 12.90"
     what: "Physics baseline (minimise next angular velocity), mean return over 100 trials"
+    plain: "The physics baseline (push the way that minimises the pole's next angular velocity) averages 193.17 ± 12.90 steps over 100 trials."
+    figures: [baseline-returns]
     quote: "The physical approach to the cartpole problem which minimized the angular velocity of the cartpole pendulum achieved an average reward of 193.17 ± 12.90."
     kind: single-run          # one published evaluation run of 100 trials
     check: trial_mean
@@ -66,6 +71,8 @@ claims:
     section: "4, 5"
     printed: "mean below 195.0"
     what: "Physics baseline does not meet Gym's solved threshold"
+    plain: "The physics baseline does not meet Gym's solved threshold (a mean of 195 steps)."
+    figures: [baseline-returns]
     quote: "A priori physical solutions do not appear to solve the cartpole problem to OpenAI Gym's standards."
     kind: population          # about the controller: its expected return is below the threshold
     check: below_threshold
@@ -79,6 +86,8 @@ claims:
     section: "4"
     printed: "200.0 ± 0.0"
     what: "REINFORCE (gamma = 1), 100 evaluation trials all perfect after its 6,579 episodes"
+    plain: "REINFORCE with gamma = 1, trained for 6,579 episodes, scores 200.0 ± 0.0: every one of 100 evaluation trials lasts the full 200 steps."
+    figures: [figure4]
     quote: "The REINFORCE algorithm achieved an average reward of 200.0 ± 0.0 after training for 6,579 episodes."
     kind: single-run
     check: outcome_share
@@ -94,6 +103,8 @@ claims:
     section: "4"
     printed: "6,579 episodes"
     what: "Episodes REINFORCE (gamma = 1) trained for"
+    plain: "REINFORCE with gamma = 1 trained for 6,579 episodes."
+    figures: [episodes-to-solve]
     quote: "The REINFORCE algorithm achieved an average reward of 200.0 ± 0.0 after training for 6,579 episodes."
     kind: single-run
     check: single_run_time    # episodes until Gym's rule is met; unsolved runs censored at the budget
@@ -105,6 +116,7 @@ claims:
     section: "4"
     printed: "8.86 minutes"
     what: "REINFORCE (gamma = 1) training wall time"
+    plain: "That training took 8.86 minutes."
     quote: "It took the REINFORCE algorithm 8.86 minutes to train."
     kind: hardware
     check: hardware
@@ -118,6 +130,8 @@ claims:
     section: "4.2"
     printed: "306 episodes (200.00 ± 0.00)"
     what: "Leading Gym-leaderboard algorithm (DQN): episodes before solve"
+    plain: "The Gym leaderboard's leading algorithm (a DQN) scores 200.00 ± 0.00 after 306 episodes."
+    figures: [algorithms]
     quote: "The leading algorithm for the cartpole problem on OpenAI Gym achieved an average reward of 200.00 ± 0.00 after 306 episodes."
     kind: single-run          # one published run of the leaderboard's DQN, re-run by the leader stage
     check: single_run_time    # Gym's episodes before solve (the leaderboard's measure); unsolved runs censored
@@ -130,6 +144,8 @@ claims:
     section: "4.2"
     printed: "12 minutes"
     what: "Leading Gym-leaderboard algorithm (DQN): training time"
+    plain: "The leading DQN took 12 minutes to train."
+    figures: [algorithms]
     quote: "This algorithm took 12 minutes to train."
     kind: hardware            # normalised by stable-baselines3's DQN timed on this machine
     check: hardware
@@ -143,6 +159,8 @@ claims:
     section: "4.2"
     printed: "74%"
     what: "REINFORCE training time as a share of the leader's"
+    plain: "REINFORCE trains in 74% of the leading DQN's time."
+    figures: [algorithms]
     quote: "The REINFORCE algorithm competes well with the leading algorithm in terms of average reward, and takes only 74% of the time to train."
     kind: population          # the two methods on equal terms: both straightforward per-step loops, this machine
     check: ratio
@@ -160,6 +178,8 @@ claims:
     section: "4.2"
     printed: "less than 5%"
     what: "Leader's episodes as a share of REINFORCE's"
+    plain: "The leading DQN needs less than 5% of REINFORCE's training episodes."
+    figures: [algorithms]
     quote: "Still, the leading algorithm takes less than 5% of the training episodes of REINFORCE to achieve the perfect average reward."
     kind: population          # the two methods' episodes to Gym's rule, like with like
     check: ratio
@@ -178,6 +198,8 @@ claims:
     section: "Figure 5 caption"
     printed: "no perfect score after 10,000 episodes"
     what: "gamma = 0.25: no perfect (200-step) episode within 10,000 episodes"
+    plain: "With gamma = 0.25, no episode reaches 200 steps within 10,000 episodes."
+    figures: [figure5, figure5-all-seeds]
     quote: "For γ = .25, the REINFORCE algorithm does not achieve a perfect score even after 10,000 training episodes."
     kind: single-run
     check: outcome_share
@@ -189,6 +211,8 @@ claims:
   - id: gamma01-never-balances
     section: "4.1, Figure 5 caption"
     what: "gamma = 0.1 never balances the pole for more than a few steps"
+    plain: "With gamma = 0.1, the pole is never balanced for more than a few steps."
+    figures: [figure5, figure5-all-seeds]
     quote: "When γ = 0.1, the REINFORCE algorithm fails to stabilize the pendulum even for a few time steps."
     kind: single-run
     check: outcome_share
@@ -198,6 +222,8 @@ claims:
   - id: gamma-ordering-episodes
     section: "4.1, Figure 4 caption, abstract"
     what: "Higher gamma learns in fewer episodes (monotone form)"
+    plain: "The higher the discount factor, the fewer the episodes REINFORCE needs to learn."
+    figures: [figure4, figure4-all-seeds, episodes-to-solve]
     quote: "The higher discount factors achieve a higher number of steps over fewer episodes of training. [...] Lower discount factors result in the REINFORCE algorithm taking more training episodes to achieve near perfect rewards (200 steps). [...] Performance was best when using a discount factor of one, and worse with lower discount factors."
     kind: population
     check: trend
@@ -209,6 +235,8 @@ claims:
   - id: gamma1-fastest
     section: "4.1, Figure 4 caption, abstract"
     what: "gamma = 1 learns fastest among gamma >= 0.5"
+    plain: "Among gamma >= 0.5, gamma = 1 learns fastest."
+    figures: [episodes-to-solve]
     quote: "Performance was best when using a discount factor of one, and worse with lower discount factors."
     kind: population
     check: fastest
@@ -220,6 +248,8 @@ claims:
   - id: low-gamma-fails
     section: "4.1, Figure 5 caption"
     what: "Low gamma (<= 0.25) fails where moderate gamma (0.5) learns"
+    plain: "Low discount factors (gamma = 0.25 and 0.1) fail where gamma = 0.5 learns."
+    figures: [figure5-all-seeds, episodes-to-solve]
     quote: "Lower discount factors result in the REINFORCE algorithm taking more training episodes to achieve near perfect rewards (200 steps)."
     kind: population
     check: low_fails
@@ -231,6 +261,7 @@ claims:
   - id: gamma-ordering-reward
     section: "5"
     what: "Higher gamma gives higher average reward"
+    plain: "The higher the discount factor, the higher the average reward."
     quote: "It was found that higher discount factors lead to higher average rewards, with a discount factor of one yielding the perfect average reward."
     kind: population
     check: trend
@@ -242,6 +273,7 @@ claims:
   - id: gamma1-perfect-reward   # the second half of gamma-ordering-reward's sentence, judged on its own
     section: "5"
     what: "gamma = 1 yields the perfect average reward"
+    plain: "Gamma = 1 yields the perfect average reward."
     quote: "It was found that higher discount factors lead to higher average rewards, with a discount factor of one yielding the perfect average reward."
     kind: population          # about the method: a typical gamma = 1 run evaluates perfectly
     check: perfect_share
@@ -251,6 +283,8 @@ claims:
   - id: reinforce-beats-physics
     section: "abstract, 5"
     what: "REINFORCE greatly outperforms the physics solution"
+    plain: "REINFORCE greatly outperforms the physics baseline."
+    figures: [baseline-returns]
     quote: "The REINFORCE algorithm greatly outperformed the physical solution and was competitive with other reinforcement learning algorithms. [...] Solutions found through reinforcement learning can achieve better average rewards than an algorithm which solely aims to minimize the angular velocity of the cartpole pendulum."
     kind: population
     check: beats_reference
@@ -260,6 +294,8 @@ claims:
   - id: cart-velocity-benchmark
     section: "5"
     what: "A rule that also damps cart velocity is a more competitive benchmark"
+    plain: "A rule that also damps the cart's velocity is a more competitive benchmark than the physics baseline."
+    figures: [baseline-returns]
     quote: "A physical solution which aims to minimize both the angular velocity of the pole and the velocity of the cart should be used as a more competitive benchmark in future research."
     kind: population
     check: outperforms

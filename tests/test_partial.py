@@ -108,8 +108,8 @@ def test_a_report_on_fewer_gammas_says_which_claims_it_leaves_untested(synthetic
 
 
 def _verdicts(md: str) -> dict[str, tuple[str, str]]:
-    """Claims checklist: id -> (ours, verdict)."""
-    lines = md.split("## Claims checklist", 1)[1].split("\n#", 1)[0].splitlines()
+    """The results table (every claim, published and ours): id -> (ours, verdict)."""
+    lines = md.split("### Published and reproduced", 1)[1].split("\n#", 1)[0].splitlines()
     rows = [[c.strip() for c in re.split(r"(?<!\\)\|", ln)[1:-1]] for ln in lines if ln.startswith("|")]
     head = rows[0]
     return {re.match(r"`([^`]+)`", r[head.index("Claim")]).group(1): (r[head.index("Ours")],
@@ -136,8 +136,10 @@ def test_a_partial_report_marks_claims_without_data_and_says_so(synthetic_data, 
     assert all(v == "not tested" for cid, (_, v) in verdicts.items() if cid in untested)
     assert verdicts["gamma-ordering-episodes"][1] != "not tested"  # the data present still decide it
     assert f"{len(untested)} claims have no data" in banner
+    summary = md.split("\n## Summary", 1)[1].split("\n## ", 1)[0]  # the summary gives each its word too
+    assert all(re.search(rf"\(`{re.escape(cid)}`\)\. \| not tested \|", summary) for cid in untested)
     tex = (paper_dir / "report.tex").read_text()
-    head = tex.split(r"\section", 1)[0]
+    head = tex.split(r"\section{", 1)[0]
     assert r"\textbf{Partial report.}" in head and "gamma025-never-perfect" in head
     assert r"-{}-allow-partial" in head  # two hyphens in print, not an en dash
 

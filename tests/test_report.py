@@ -47,56 +47,166 @@ def pipe_tables(md: str) -> dict[str, list[list[str]]]:
 
 def render(data: Path, paper: Path, tmp_path: Path) -> str:
     params = tmp_path / "params.yaml"
-    md, tex, *metrics = render_report(data, paper, params if params.exists() else None, published=paper / "published.yaml",
-                                      allow_partial=True)
+    md, tex, seeds_md, seeds_tex, *metrics = render_report(
+        data, paper, params if params.exists() else None, published=paper / "published.yaml", allow_partial=True)
     assert md == paper / "report.md" and tex == paper / "report.tex"
+    assert seeds_md == paper / "seeds.md" and seeds_tex == paper / "seeds.tex"
     assert metrics and all(p.parent == paper / "metrics" for p in metrics)
     return md.read_text()
 
 
-def verdicts_of(md: str) -> dict[str, str]:
-    rows = pipe_tables(md)["Claims checklist"]
+RESULTS = "Published and reproduced"  # the table of every claim: published, ours, verdict, p
+
+
+def results_of(md: str) -> dict[str, dict[str, str]]:
+    """The results table: claim id -> {column: cell}."""
+    rows = pipe_tables(md)[RESULTS]
     head = rows[0]
+    return {re.match(r"`([^`]+)`", r[head.index("Claim")]).group(1): dict(zip(head, r)) for r in rows[1:]}
+
+
+def verdicts_of(md: str) -> dict[str, str]:
+    return {cid: r["Verdict"] for cid, r in results_of(md).items()}
+
+
+def sections(md: str, level: int = 2) -> list[tuple[str, str]]:
+    """(heading, body) of each heading of exactly this level, in order; the body runs to the
+    next heading of this level or higher."""
+    marks = "#" * level
+    parts = re.split(rf"^({marks} .*)$", md, flags=re.M)
+    out = []
+    for i in range(1, len(parts), 2):
+        body = re.split(rf"^#{{1,{level}}} ", parts[i + 1], maxsplit=1, flags=re.M)[0]
+        out.append((parts[i][level + 1:].strip(), body))
+    return out
+
+
+def claim_sections(md: str) -> dict[str, dict[str, str]]:
+    """Each claim's subsection: id -> {"heading", "quote", and each "- **Field:** text" item}."""
     out = {}
-    for r in rows[1:]:
-        cid = re.match(r"`([^`]+)`", r[head.index("Claim")]).group(1)
-        out[cid] = r[head.index("Verdict")]
+    for heading, body in sections(md, 3):
+        m = re.match(r"C\d+\. ", heading)
+        if not m:
+            continue
+        quote = next(ln for ln in body.splitlines() if ln.startswith("> "))
+        cid = re.search(r"\(Section [^;]*; `([^`]+)`", quote).group(1)
+        fields = {"heading": heading, "quote": quote, "body": body}
+        fields |= {f: v for f, v in re.findall(r"^- \*\*([^*]+):\*\* (.*)$", body, flags=re.M)}
+        out[cid] = fields
     return out
 
 
 def test_tables_are_well_formed(synthetic_data, paper_dir, tmp_path):
     md = render(synthetic_data, paper_dir, tmp_path)
     tables = pipe_tables(md)
-    for heading in ("Headline numbers", "Training", "Final evaluation", "Claims checklist",
-                    "What the paper left unspecified, and what this run chose", "Provenance"):
+    for heading in (RESULTS, "Training", "Final evaluation", "Claims checklist", "Claim kinds", "Appendix D. Provenance",
+                    "The baselines and LQR"):
         assert heading in tables, heading
     for heading, rows in tables.items():
         for r in rows:
             assert len(r) == len(rows[0]), (heading, r)
-    headline = tables["Headline numbers"]
-    numbers = [c for c in PUBLISHED["claims"] if "value" in c]
-    assert len(headline) - 1 == len(numbers)
-    assert [r[3] for r in headline[1:]] == [str(c["printed"]) for c in numbers]
-    assert [r[2] for r in headline[1:]] == [c["kind"] for c in numbers]
-    assert len(tables["Claims checklist"]) - 1 == len(PUBLISHED["claims"])
+    results = tables[RESULTS]
+    claims = PUBLISHED["claims"]
+    assert [r[0] for r in results[1:]] == [f"C{i}" for i in range(1, len(claims) + 1)]  # numbered, in the paper's order
+    assert [r[2] for r in results[1:]] == [str(c.get("printed", c.get("value", "stated, no number"))) for c in claims]
+    checklist = tables["Claims checklist"]
+    assert [r[3] for r in checklist[1:]] == [c["kind"] for c in claims]
+    assert [r[1].split("`")[1] for r in checklist[1:]] == [c["id"] for c in claims]
     words = ("confirmed", "consistent", "contradicted", "undetermined", "untestable as stated", "not tested")
-    for r, c in zip(headline[1:], numbers):
-        assert r[-1] in words, r
-        if r[4] == "not run":  # the fixture has no data for it (no leader stage)
-            assert r[-1] == "not tested", r
+    for r, c in zip(results[1:], claims):
+        assert r[4] in words, r
+        if r[3] == "not run":  # the fixture has no data for it (no leader stage)
+            assert r[4] == "not tested", r
         # a single run is placed among ours: never "confirmed", unless by an equivalence test (TOST)
         if c["kind"] == "single-run" and c["check"] != "trial_mean":
-            assert r[-1] != "confirmed", r
-    # every claim says what its check could detect
-    checklist = tables["Claims checklist"]
-    col = checklist[0].index("Could detect")
-    assert all(r[col] for r in checklist[1:])
-    # the multiplicity sensitivity: each test's p and its Holm adjustment, and a statement above the table
-    pcol = checklist[0].index("p (Holm)")
-    cells = [r[pcol] for r in checklist[1:]]
+            assert r[4] != "confirmed", r
+    # every claim has its subsection, which quotes the paper and says what its check could detect
+    subs = claim_sections(md)
+    assert list(subs) == [c["id"] for c in claims]
+    for c in claims:
+        s = subs[c["id"]]
+        assert " ".join(c["quote"].split()) in s["quote"]
+        assert s["Verdict"].split(" (")[0] == verdicts_of(md)[c["id"]]
+        assert s["Could detect"].strip() and s["Ours"] == results_of(md)[c["id"]]["Ours"]
+    # the multiplicity sensitivity: each test's p and its Holm adjustment, and a statement in the method
+    cells = [r[5] for r in results[1:]]
     assert all(re.fullmatch(r"no test|\S+ \(Holm \S+\)", c) for c in cells), cells
     assert any(c != "no test" for c in cells)
-    assert "Holm's step-down adjustment over the" in md.split("## Claims checklist", 1)[1]
+    assert "Holm's step-down adjustment over the" in dict(sections(md, 3))["How a claim is judged"]
+
+
+def test_the_summary_comes_first_and_gives_every_claims_verdict(synthetic_data, paper_dir, tmp_path):
+    """A ReScience-style report: the summary is the first section and names each claim (in a
+    plain sentence) with its verdict word; the sections follow in the paper's order."""
+    md = render(synthetic_data, paper_dir, tmp_path)
+    heads = [h for h, _ in sections(md)]
+    assert heads[0] == "Summary"
+    order = ["Summary", "The claims", "Method", "The gamma sweep", "Results, claim by claim", "Beyond the paper",
+             "Limitations", "Appendix A. Every seed", "Appendix B. How the verdicts are decided"]
+    assert [h for h in heads if h in order] == order
+    summary = dict(sections(md))["Summary"]
+    rows = pipe_tables("## Summary\n" + summary)["Summary"]
+    verdicts = verdicts_of(md)
+    got = {re.search(r"\(`([^`]+)`\)\.$", r[1]).group(1): r[2] for r in rows[1:]}
+    assert got == verdicts and list(got) == [c["id"] for c in PUBLISHED["claims"]]
+    for r, c in zip(rows[1:], PUBLISHED["claims"]):
+        assert r[1].startswith(c.get("plain", c.get("what", c["id"])).rstrip("."))
+    assert "What explains the differences." in summary and "The sensitivity study was not run" in summary
+    _write_synthetic_scores(synthetic_data)
+    from cpreplicate.analysis import study
+
+    md = render(synthetic_data, paper_dir, tmp_path)
+    summary = dict(sections(md))["Summary"]
+    assert study.explain_paragraph(json.loads((synthetic_data / "sensitivity" / "scores.json").read_text())) in summary
+    assert len(summary.split()) < 900  # about a page
+    # the limitations come from the data: the undetermined claims are named there
+    und = [cid for cid, v in verdicts_of(md).items() if v == "undetermined"]
+    assert und and all(cid in dict(sections(md))["Limitations"] for cid in und)
+
+
+MAX_CELL = 300
+
+
+def _all_cells(md: str) -> list[tuple[str, str]]:
+    return [(h, c) for h, rows in pipe_tables(md).items() for r in rows for c in r]
+
+
+def test_no_table_cell_is_longer_than_a_short_paragraph(synthetic_data, paper_dir, tmp_path):
+    """Long text goes into prose (the claim subsections, the appendix lists), not into a table
+    cell: in the generated reports and in the committed ones."""
+    _write_synthetic_scores(synthetic_data)
+    (paper_dir / "errata.yaml").write_text(
+        "- {where: Eq. 1, printed: 'a', corrected: 'b', why: '" + "a long reason " * 40 + "'}\n")
+    render(synthetic_data, paper_dir, tmp_path)
+    for path in [paper_dir / "report.md", paper_dir / "seeds.md", REPO / "paper" / "report.md", REPO / "paper" / "seeds.md"]:
+        md = path.read_text()
+        cells = _all_cells(md)
+        assert cells, path
+        long = [(h, len(c), c[:80]) for h, c in cells if len(c) > MAX_CELL]
+        assert not long, (path, long)
+
+
+def test_the_per_seed_tables_live_in_their_own_file(make_data, paper_dir, tmp_path):
+    """seeds.md (and seeds.tex) hold one row per seed of every gamma trained; report.md none."""
+    from cpreplicate.rundata import RunData, seeds_of
+
+    data = make_data(seeds=(0, 1, 2, 5))
+    paths = render_report(data, paper_dir, None, published=paper_dir / "published.yaml", allow_partial=True)
+    assert [p.name for p in paths[:4]] == ["report.md", "report.tex", "seeds.md", "seeds.tex"]
+    seeds_md, report_md = (paper_dir / "seeds.md").read_text(), (paper_dir / "report.md").read_text()
+    seeds_tex = (paper_dir / "seeds.tex").read_text()
+    run = RunData(data)
+    tables = pipe_tables(seeds_md)
+    for g in run.gammas():
+        want = sorted(str(s) for s in seeds_of(run.summary(g)))
+        assert sorted(r[0] for r in tables[f"gamma = {g!r}"][1:]) == want
+        assert f"$\\gamma$ = {g!r}" in seeds_tex
+    n = sum(len(seeds_of(run.summary(g))) for g in run.gammas())
+    assert seeds_tex.count(r"\tabularnewline") == n + len(run.gammas())  # a header per gamma, a row per seed
+    seed_header = re.compile(r"^\| seed \| episodes \|", re.M)
+    assert len(seed_header.findall(seeds_md)) == len(run.gammas()) and not seed_header.search(report_md)
+    assert not any(h.startswith("gamma = ") for h in pipe_tables(report_md))
+    assert f"({n} rows)" in report_md and "(seeds.md)" in report_md
 
 
 def test_multiplicity_names_the_verdicts_holm_would_undo():
@@ -121,7 +231,7 @@ def test_missing_parts_say_not_run(synthetic_data, paper_dir, tmp_path):
     assert train["0.25"][1] == "not run"  # in params' default gammas, not in the data
     assert train["1.0"][2].startswith("3/3 (100%) [") and train["0.1"][2].startswith("0/3 (0%) [")
     assert verdicts_of(md)["gamma025-never-perfect"] == "not tested"  # no data: not tested, not inconclusive
-    assert "## Errata" not in md
+    assert not re.search(r"^## .*Errata", md, re.M)
 
 
 @pytest.mark.slow
@@ -163,9 +273,7 @@ def test_verdicts_follow_the_data(make_data, paper_dir, tmp_path):
 
 
 def evidence_of(md: str, column: str = "Evidence") -> dict[str, str]:
-    rows = pipe_tables(md)["Claims checklist"]
-    head = rows[0]
-    return {re.match(r"`([^`]+)`", r[0]).group(1): r[head.index(column)] for r in rows[1:]}
+    return {cid: s[column] for cid, s in claim_sections(md).items()}
 
 
 def detect_of(md: str) -> dict[str, str]:
@@ -212,7 +320,7 @@ def test_collapse_and_appendix(make_data, paper_dir, tmp_path):
     rows = {r[0]: r for r in pipe_tables(md)["Collapse"][1:]}
     assert rows["1.0"][2].startswith("3/3 [") and rows["1.0"][3].startswith("0/3")
     assert rows["0.5"][2].startswith("0/3") and rows["0.1"][1] == "not run"
-    tables = pipe_tables(md)
+    tables = pipe_tables((paper_dir / "seeds.md").read_text())
     for g in ("1.0", "0.5", "0.1"):
         t = tables[f"gamma = {g}"]
         assert [r[0] for r in t[1:]] == ["0", "1", "2"]
@@ -223,11 +331,12 @@ def test_collapse_and_appendix(make_data, paper_dir, tmp_path):
 def test_choices_come_from_params_and_docstrings(synthetic_data, paper_dir, tmp_path):
     (tmp_path / "params.yaml").write_text("train:\n  lr: 0.005\n  gammas: [1.0, 0.5, 0.1]\n")
     md = render(synthetic_data, paper_dir, tmp_path)
-    rows = {r[1].strip("`"): r for r in pipe_tables(md)["What the paper left unspecified, and what this run chose"][1:]}
+    appendix = dict(sections(md))["Appendix C. What the paper left unspecified, and what this run chose"]
+    train = appendix.split("**train**", 1)[1].split("\n**", 1)[0]
+    rows = {k: v for k, v in re.findall(r"^- `([^`]+)` = (.*)$", train, flags=re.M)}
     docs = field_docs(TrainParams)
     assert set(TrainParams.model_fields) <= set(rows)
-    assert rows["lr"][2].startswith("0.005 (the data: 0.01)")  # params differ from the data's
-    assert rows["lr"][3] == docs["lr"] and docs["lr"]
+    assert rows["lr"] == f"0.005 (the data: 0.01): {docs['lr']}" and docs["lr"]  # params differ from the data's
     assert "0.25" not in {r[0] for r in pipe_tables(md)["Training"][1:]}
     prov = "\n".join(l for l in md.splitlines() if "sha256" in l)
     assert re.search(r"sha256 `[0-9a-f]{64}`", prov)
@@ -237,8 +346,8 @@ def test_errata_section(synthetic_data, paper_dir, tmp_path):
     (paper_dir / "errata.yaml").write_text(
         "- where: Eq. 20\n  printed: W^[l]T\n  corrected: W^[l+1]T\n  why: the layer index | is off by one\n")
     md = render(synthetic_data, paper_dir, tmp_path)
-    rows = pipe_tables(md)["Errata"]
-    assert rows[1][0] == "Eq. 20" and rows[1][2] == "W^[l+1]T"
+    errata = dict(sections(md))["Appendix E. Errata"]
+    assert "- **Eq. 20.** Printed: `W^[l]T`. Corrected: `W^[l+1]T`. the layer index | is off by one" in errata
     tex = (paper_dir / "report.tex").read_text()
     assert r"W\textasciicircum{}[l+1]T" in tex
 
@@ -278,13 +387,20 @@ def test_latex_compiles_with_figures(synthetic_data, paper_dir, tmp_path):
     render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
     render_report(synthetic_data, paper_dir, None, allow_partial=True)
     tex = (paper_dir / "report.tex").read_text()
-    assert tex.count(r"\includegraphics") == 6
-    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
-                       cwd=paper_dir, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stdout[-3000:]
-    assert (paper_dir / "report.pdf").stat().st_size > 10_000
-    used = set(re.findall(r"\\usepackage(?:\[[^]]*\])?\{([^}]*)\}", tex))
-    assert used <= {"booktabs", "graphicx"}
+    manifest = json.loads((paper_dir / "figures" / "manifest.json").read_text())
+    for f in manifest["figures"]:  # each figure drawn once, with its own label
+        assert tex.count(f"figures/{f['pdf']}}}") == 1, f["name"]
+    assert tex.count(r"\includegraphics") == len(manifest["figures"])
+    for name in ("report", "seeds"):
+        r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", f"{name}.tex"],
+                           cwd=paper_dir, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stdout[-3000:]
+        assert (paper_dir / f"{name}.pdf").stat().st_size > 10_000
+        used = set(re.findall(r"\\usepackage(?:\[[^]]*\])?\{([^}]*)\}", (paper_dir / f"{name}.tex").read_text()))
+        assert used <= {"booktabs", "graphicx", "longtable"}
+    # no Markdown leaks into the LaTeX: code spans became \texttt, no bold or link syntax
+    body = tex.split(r"\begin{document}", 1)[1]
+    assert "`" not in body.replace("``", "").replace("`{}", "") and "**" not in body and "](" not in body
 
 
 @pytest.mark.slow
@@ -298,15 +414,13 @@ def test_hardware_claim_reads_the_reference_timing(synthetic_data, paper_dir, tm
     timing = tmp_path / "timing.json"
     timing.write_text(json.dumps({"seconds_per_step": 2e-4}))
     render_report(synthetic_data, paper_dir, None, reference_timing=timing, allow_partial=True)
-    headline = {r[0]: r for r in pipe_tables((paper_dir / "report.md").read_text())["Headline numbers"][1:]}
-    row = headline[CLAIMS["reinforce-train-minutes"]["what"]]
+    row = results_of((paper_dir / "report.md").read_text())["reinforce-train-minutes"]
     mix = np.median([np.mean(c) for c in RunData(synthetic_data).curves(1.0).values()])
     k = CLAIMS["reinforce-train-minutes"]["value"] * 60 / CLAIMS["reinforce-train-episodes"]["value"] / (mix * 2e-4)
-    assert row[4] == f"k = {k:.2f} (reference loop, this machine)"
-    assert row[-1] == ("consistent" if 0.5 <= k <= 10 else "inconsistent")
+    assert row["Ours"] == f"k = {k:.2f} (reference loop, this machine)"
+    assert row["Verdict"] == ("consistent" if 0.5 <= k <= 10 else "inconsistent")
     render_report(synthetic_data, paper_dir, None, reference_timing=tmp_path / "absent.json", allow_partial=True)
-    headline = {r[0]: r for r in pipe_tables((paper_dir / "report.md").read_text())["Headline numbers"][1:]}
-    assert headline[CLAIMS["reinforce-train-minutes"]["what"]][4] == "not run"
+    assert results_of((paper_dir / "report.md").read_text())["reinforce-train-minutes"]["Ours"] == "not run"
     timing.write_text(json.dumps({"seconds_per_step": "fast"}))
     with pytest.raises(BadInput, match="seconds_per_step"):
         render_report(synthetic_data, paper_dir, None, reference_timing=timing, allow_partial=True)
@@ -402,11 +516,21 @@ def test_report_reads_the_figures_manifest(synthetic_data, paper_dir, tmp_path):
     render_figures(synthetic_data, paper_dir / "figures", allow_partial=True)
     manifest = json.loads((paper_dir / "figures" / "manifest.json").read_text())
     md = render(synthetic_data, paper_dir, tmp_path)
-    for f in manifest["figures"]:
-        assert f"### {f['title']}" in md and f"*{f['caption']}*" in md and f"(figures/{f['png']})" in md
+    numbers = []
+    for f in manifest["figures"]:  # each drawn once, numbered in the order drawn
+        assert md.count(f"(figures/{f['png']})") == 1 and md.count(f"*{f['caption']}*") == 1, f["name"]
+        numbers.append(int(re.search(rf"!\[Figure (\d+): {re.escape(f['title'])}\]", md).group(1)))
+    assert sorted(numbers) == list(range(1, len(numbers) + 1))
+    drawn = [int(n) for n in re.findall(r"^!\[Figure (\d+):", md, flags=re.M)]
+    assert drawn == sorted(drawn)
+    # a claim shows the figure its published.yaml entry names, drawn at its first claim
+    subs = claim_sections(md)
+    assert "(figures/baseline-returns.png)" in subs["baseline-mean"]["body"]
+    assert "(figures/baseline-returns.png)" not in subs["reinforce-beats-physics"]["body"]
+    assert re.match(r"Figure \d+ \(Baseline controllers' returns\)", subs["reinforce-beats-physics"]["Figures"])
     manifest["figures"][0]["title"] = "A title only the manifest knows"
     (paper_dir / "figures" / "manifest.json").write_text(json.dumps(manifest))
-    assert "### A title only the manifest knows" in render(synthetic_data, paper_dir, tmp_path)
+    assert ": A title only the manifest knows](" in render(synthetic_data, paper_dir, tmp_path)
     (paper_dir / "figures" / "figure4.pdf").unlink()
     with pytest.raises(BadInput, match=r"manifest\.json: lists figure4\.pdf, but .* does not exist"):
         render(synthetic_data, paper_dir, tmp_path)
@@ -492,7 +616,7 @@ def test_sensitivity_section_from_scores(synthetic_data, paper_dir, tmp_path):
     assert "## Which choices explain the paper" in md and "The sensitivity study was not run" in md
     scores = _write_synthetic_scores(synthetic_data)
     md = render(synthetic_data, paper_dir, tmp_path)
-    assert "was not run" not in md.split("## Which choices explain the paper")[1].split("\n## ")[0]
+    assert "was not run" not in md.split("## Which choices explain the paper")[1].split("\n### ")[0]
     assert study.explain_paragraph(scores) in md
     tables = pipe_tables(md)
     top = tables["Most consistent cells"]

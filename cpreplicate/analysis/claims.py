@@ -111,6 +111,8 @@ class ClaimSpec(BaseModel):
     kind: ClaimKind
     check: CheckName | None = None  # None only for an external claim (verdict.UNCHECKED_KINDS)
     what: str | None = None
+    plain: str | None = None  # the claim in one plain sentence (the report's summary); default: what
+    figures: list[str] = Field(default_factory=list)  # figure names (the figures' manifest) showing its data
     printed: str | None = None
     parents: list[str] = Field(default_factory=list)
     value: Number | None = None
