@@ -485,23 +485,23 @@ def scope_text(run: RunData, sweep_train: Sequence[dict], baselines: Sequence[di
     for r in sweep_train:
         if r["seeds"] != Label.NOT_RUN:
             by_count.setdefault(r["seeds"], []).append(r["gamma"])
-    seeds = "; ".join(f"{n} seeds at gamma {', '.join(gs)}" for n, gs in by_count.items())
-    parts = [f"This report checks the {n_claims} claims of the paper's Sections 4 and 5 (and its abstract) against a "
-             f"re-run of every experiment. REINFORCE was trained at {sum(map(len, by_count.values()))} discount factors "
-             f"({seeds or 'none'}), where the paper trained one run per gamma"]
+    seeds = "; ".join(f"{n} {'seeds ' if i == 0 else ''}at gamma {', '.join(gs)}"
+                      for i, (n, gs) in enumerate(by_count.items()))
+    parts = [f"This report checks the {n_claims} claims of the paper's Sections 4 and 5 against a re-run of every "
+             f"experiment: REINFORCE at {sum(map(len, by_count.values()))} discount factors ({seeds or 'none'}), where the "
+             "paper trained one run each"]
     if baselines:
-        trials = sorted({b["trials"] for b in baselines})
-        parts.append(f"the paper's physics baseline and {len(baselines) - 1} stronger controllers ran "
-                     f"{' or '.join(trials)} trials each" if len(baselines) > 1 else
-                     f"the baseline controller ran {trials[0]} trials")
+        trials = " or ".join(sorted({b["trials"] for b in baselines}))
+        parts.append(f"the physics baseline and {len(baselines) - 1} stronger controllers, {trials} trials each"
+                     if len(baselines) > 1 else f"the baseline controller, {trials} trials")
     if leader:
         lb = [r for r in leader if r["config"] == "leaderboard"]
-        others = [f"{r['config']} ({r['algorithm']}, {r['runs']} runs)" for r in leader if r["config"] != "leaderboard"]
-        parts.append("the Gym leaderboard's DQN was re-run in its published setup"
-                     + (f" ({lb[0]['runs']} runs)" if lb else "") + (" beside " + ", ".join(others) if others else ""))
+        others = [f"{r['config']} ({r['algorithm']})" for r in leader if r["config"] != "leaderboard"]
+        parts.append("the Gym leaderboard's DQN" + (f" ({lb[0]['runs']} runs)" if lb else "")
+                     + (" beside " + ", ".join(others) if others else ""))
     if sensitivity.get("ran"):
-        parts.append(f"a sensitivity study trained {len(sensitivity['per_rule'])} cells of the choices the paper "
-                     f"leaves unsaid under {len(sensitivity['rules'])} stop rules")
+        parts.append(f"and a sensitivity study of {len(sensitivity['per_rule'])} cells of the choices the paper leaves "
+                     f"unsaid under {len(sensitivity['rules'])} stop rules")
     return "; ".join(parts) + "."
 
 

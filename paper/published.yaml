@@ -56,7 +56,7 @@ claims:
     section: "4"
     printed: "193.17 ± 12.90"
     what: "Physics baseline (minimise next angular velocity), mean return over 100 trials"
-    plain: "The physics baseline (push the way that minimises the pole's next angular velocity) averages 193.17 ± 12.90 steps over 100 trials."
+    plain: "The physics baseline (minimise the pole's next angular velocity) averages 193.17 ± 12.90 steps over 100 trials."
     figures: [baseline-returns]
     quote: "The physical approach to the cartpole problem which minimized the angular velocity of the cartpole pendulum achieved an average reward of 193.17 ± 12.90."
     kind: single-run          # one published evaluation run of 100 trials
@@ -86,7 +86,7 @@ claims:
     section: "4"
     printed: "200.0 ± 0.0"
     what: "REINFORCE (gamma = 1), 100 evaluation trials all perfect after its 6,579 episodes"
-    plain: "REINFORCE with gamma = 1, trained for 6,579 episodes, scores 200.0 ± 0.0: every one of 100 evaluation trials lasts the full 200 steps."
+    plain: "After 6,579 episodes REINFORCE with gamma = 1 scores 200.0 ± 0.0: all 100 evaluation trials are perfect."
     figures: [figure4]
     quote: "The REINFORCE algorithm achieved an average reward of 200.0 ± 0.0 after training for 6,579 episodes."
     kind: single-run
@@ -130,7 +130,7 @@ claims:
     section: "4.2"
     printed: "306 episodes (200.00 ± 0.00)"
     what: "Leading Gym-leaderboard algorithm (DQN): episodes before solve"
-    plain: "The Gym leaderboard's leading algorithm (a DQN) scores 200.00 ± 0.00 after 306 episodes."
+    plain: "The Gym leaderboard's leading algorithm, a DQN, scores 200.00 ± 0.00 after 306 episodes."
     figures: [algorithms]
     quote: "The leading algorithm for the cartpole problem on OpenAI Gym achieved an average reward of 200.00 ± 0.00 after 306 episodes."
     kind: single-run          # one published run of the leaderboard's DQN, re-run by the leader stage
@@ -294,7 +294,7 @@ claims:
   - id: cart-velocity-benchmark
     section: "5"
     what: "A rule that also damps cart velocity is a more competitive benchmark"
-    plain: "A rule that also damps the cart's velocity is a more competitive benchmark than the physics baseline."
+    plain: "A rule that also damps the cart's velocity would be a more competitive benchmark."
     figures: [baseline-returns]
     quote: "A physical solution which aims to minimize both the angular velocity of the pole and the velocity of the cart should be used as a more competitive benchmark in future research."
     kind: population
