@@ -426,7 +426,8 @@ def baseline_rows(run: RunData, confidence: float) -> list[dict]:
     """One row per baseline controller with data: its trials, mean return with the bootstrap
     CI of the mean, spread, range, share of perfect (200-step) trials."""
     rows = []
-    for name in run.controllers():
+    known = list(CONTROLLERS)  # the paper's baseline first
+    for name in sorted(run.controllers(), key=lambda n: (known.index(n) if n in known else len(known), n)):
         b = run.baseline(name)
         if b is None or b.metrics is None:
             continue
@@ -492,7 +493,7 @@ def scope_text(run: RunData, sweep_train: Sequence[dict], baselines: Sequence[di
              "paper trained one run each"]
     if baselines:
         trials = " or ".join(sorted({b["trials"] for b in baselines}))
-        parts.append(f"the physics baseline and {len(baselines) - 1} stronger controllers, {trials} trials each"
+        parts.append(f"the physics baseline and {len(baselines) - 1} other hand-made controllers, {trials} trials each"
                      if len(baselines) > 1 else f"the baseline controller, {trials} trials")
     if leader:
         lb = [r for r in leader if r["config"] == "leaderboard"]
@@ -796,6 +797,7 @@ def build_context(
         "baselines": baselines,
         "further_figures": further_figures,
         "leader_figure": leader_figure,
+        "leader_figure_ref": next((f for f in figs if f["name"] == "algorithms"), None),  # drawn here or at a claim
         "seed_files": seed_files,
         "seed_rows": str(sum(len(t["rows"]) for t in appendix)),
         "data_dir": str(data_dir),
