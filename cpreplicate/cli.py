@@ -783,7 +783,8 @@ def _all_gammas(data_dir: Path) -> list[float]:
 def report(
     data_dir: Path = typer.Option(Path("data"), "--data-dir", help="Pipeline outputs to report on; read only."),
     paper_dir: Path = typer.Option(Path("paper"), "--paper-dir",
-                                   help="Holds templates/, figures/ and published.yaml; report.md and report.tex go here."),
+                                   help="Holds templates/, figures/ and published.yaml; report.md, report.tex and the per-seed "
+                                        "seeds.md, seeds.tex go here."),
     gammas: Optional[str] = typer.Option(
         None, "--gammas", help="Gammas to report on, comma-separated.  [default: train.gammas]"),
     allow_partial: bool = typer.Option(
@@ -793,7 +794,7 @@ def report(
              "the top saying so, instead of refusing."),
     params_path: Optional[Path] = PARAMS_OPTION,
 ) -> None:
-    """Render paper/report.md and paper/report.tex: published vs reproduced, with verdicts."""
+    """Render paper/report.md and paper/report.tex (published vs reproduced, with verdicts) and the per-seed paper/seeds.md, seeds.tex."""
     from cpreplicate.config import resolve_params_path
     from cpreplicate.files import check_output_dir
 

@@ -715,3 +715,30 @@ def test_metrics_are_the_reports_own_numbers(synthetic_data, paper_dir):
 
     words = Counter(verdicts_of((paper_dir / "report.md").read_text()).values())
     assert tally == {Label(w).name.lower(): n for w, n in words.items()}
+
+
+def test_a_claim_subsection_shows_further_tables(synthetic_data, paper_dir, tmp_path):
+    """A claim row's `tables` (e.g. an IQM or probability-of-improvement table a later check
+    adds) appear in that claim's subsection, in Markdown and in LaTeX; empty, nothing shows."""
+    from cpreplicate.report import _environments
+
+    ctx = build_context(synthetic_data, Params(), paper_dir / "published.yaml", paper_dir / "figures", paper_dir=paper_dir)
+    md_env, tex_env = _environments(paper_dir / "templates")
+    plain = md_env.get_template("report.md.j2").render(**ctx)
+    target = ctx["claims"][1]
+    target["tables"] = [{"title": "Aggregate scores", "caption": "IQM & co.", "header": ["method", "IQM"],
+                         "rows": [["REINFORCE", "199.5 [198.0, 200.0]"], ["physics", "193.2"]]}]
+    md = md_env.get_template("report.md.j2").render(**ctx)
+    assert "Aggregate scores" not in plain
+    body = claim_sections(md)[target["id"]]["body"]
+    assert "*Aggregate scores.* IQM & co." in body
+    rows = pipe_tables("### x\n" + body.split("*Aggregate scores.*", 1)[1])["x"]
+    assert rows == [["method", "IQM"], ["REINFORCE", "199.5 [198.0, 200.0]"], ["physics", "193.2"]]
+    tex = tex_env.get_template("report.tex.j2").render(**ctx)
+    sub = tex.split(r"\label{claim:" + target["id"] + "}", 1)[1].split(r"\subsection{", 1)[0]
+    assert r"\caption*{Aggregate scores. IQM \& co.}" in sub and r"\cell{REINFORCE} & \cell{199.5 [198.0, 200.0]}" in sub
+    if shutil.which("pdflatex"):
+        (paper_dir / "report.tex").write_text(tex)
+        r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"],
+                           cwd=paper_dir, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stdout[-3000:]
