@@ -18,17 +18,17 @@ from typing import Sequence
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from cpreplicate import formats  # noqa: E402
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD  # noqa: E402
-from cpreplicate.config import CONTROLLER_NAMES, Params, gamma_dirname  # noqa: E402
-from cpreplicate.analysis.loading import load_published  # noqa: E402
-from cpreplicate.errors import BadInput  # noqa: E402
-from cpreplicate.files import write_bytes_atomic, write_csv_atomic  # noqa: E402
-from cpreplicate.leaderdata import REFERENCE, LeaderRun, expected_configs, read_leader  # noqa: E402
-from cpreplicate.rundata import (  # noqa: E402
+from cpreplicate import formats
+from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.config import CONTROLLER_NAMES, Params, gamma_dirname
+from cpreplicate.analysis.loading import load_published
+from cpreplicate.errors import BadInput
+from cpreplicate.files import write_bytes_atomic, write_csv_atomic
+from cpreplicate.leaderdata import REFERENCE, LeaderRun, expected_configs, read_leader
+from cpreplicate.rundata import (
     REPRESENTATIVE_RULE,
     MissingInput,
     RunData,
@@ -44,7 +44,7 @@ from cpreplicate.rundata import (  # noqa: E402
     solved_share,
     time_to_solve,
 )
-from cpreplicate.stats import km_curve, median_ci, proportion_ci, trailing_means  # noqa: E402
+from cpreplicate.stats import km_curve, median_ci, proportion_ci, trailing_means
 
 __all__ = ["render_figures", "figure_catalog", "representative_seed", "moving_average", "HIGH_GAMMA",
            "performance_profile", "profile_band", "km_curves", "PROFILE_MODE"]

@@ -39,7 +39,7 @@ from cpreplicate.analysis.claims import Subject
 from cpreplicate.analysis.gather import RunEvidence, gather_censored, leader_run
 from cpreplicate.analysis.loading import load_published, load_reference_timing
 from cpreplicate.analysis.prose import fmt, fmt_ci, fmt_p, pct
-from cpreplicate.analysis.seeds import fate_shares, seed_rows
+from cpreplicate.analysis.seeds import fate_shares, iqm_table, iqm_table_rows, seed_rows
 from cpreplicate.analysis.verdict import (
     CLAIM_KINDS,
     COLLAPSE_STEPS,
@@ -72,6 +72,7 @@ from cpreplicate.rundata import (
     diverged_seeds,
     budget,
     eval_across,
+    eval_seed_means,
     missing_inputs,
     refuse_partial,
     median_to_solve,
@@ -81,7 +82,7 @@ from cpreplicate.rundata import (
     solve_episodes,
     solved_map,
 )
-from cpreplicate.stats import bootstrap_ci, holm, iqm, median_ci, min_rank_n, proportion_ci
+from cpreplicate.stats import bootstrap_ci, holm, iqm, iqm_ci, median_ci, min_rank_n, proportion_ci
 
 # =========================================================================================
 # Context pieces
@@ -131,9 +132,11 @@ def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tupl
         erow = {"gamma": _g(g), "trials": Label.NOT_RUN if ev is None else str(ev.trials)}
         for mode in formats.EVAL_MODES:
             acr = eval_across(ev, mode)
-            if acr is not None:
-                erow[mode] = (f"{fmt(acr.mean)} {fmt_ci(acr.ci95)}; median {fmt(acr.median)}, "
-                              f"IQM {fmt(acr.iqm)} (n = {acr.n})")
+            if acr is not None:  # BCa, from the per-seed means (the eval file's ci95 is a percentile one)
+                means = eval_seed_means(ev, mode)
+                q, q_lo, q_hi = iqm_ci(means, confidence)
+                erow[mode] = (f"{fmt(acr.mean)} {fmt_ci(bootstrap_ci(means, 'mean', confidence, method='BCa'))}; "
+                              f"median {fmt(acr.median)}, IQM {fmt(q)} {fmt_ci((q_lo, q_hi))} (n = {acr.n})")
             else:
                 erow[mode] = Label.NOT_RUN
         eval_rows.append(erow)
@@ -754,6 +757,20 @@ def build_context(
     sweep_train, sweep_eval = sweep_rows(run, gammas, confidence)
     collapse, appendix = collapse_rows(run, gammas, confidence), appendix_tables(run, gammas)
     leader, leader_missing = leader_rows(run, confidence)
+    # the reward-ordering claim's subsection: IQM and probability of improvement per gamma (Agarwal et al. 2021)
+    iqm_rows = iqm_table_rows(iqm_table(run, gammas, mode="sample", reference=1.0, confidence=confidence))
+    for row in claim_rows:
+        if row["id"] == "gamma-ordering-reward" and any(r["seeds"] != "0" for r in iqm_rows):
+            row["tables"].append({
+                "title": "IQM and probability of improvement",
+                "caption": (f"Per gamma, the interquartile mean (IQM) of the seeds' evaluation scores (sample mode) "
+                            f"with its {pct(confidence)} BCa interval, and the probability of improvement "
+                            "P(X_gamma > X_other) of a seed of this gamma over one of gamma = 1 and over one of the "
+                            "next higher gamma (Mann-Whitney U / (n m), ties half, BCa interval). The last row pools "
+                            "every gamma's seeds, resampled within each gamma."),
+                "header": ["gamma", "seeds", "IQM", "P(better than gamma = 1)", "next higher gamma", "P(better than it)"],
+                "rows": [[r["gamma"], r["seeds"], r["iqm"], r["vs_reference"], r["adjacent"], r["vs_adjacent"]]
+                         for r in iqm_rows]})
 
     figs, figures_missing = figure_rows(figures_dir, paper_dir)
     sensitivity = sensitivity_context(Path(data_dir), figs)

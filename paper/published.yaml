@@ -108,7 +108,7 @@ claims:
     printed: "6,579 episodes"
     what: "Episodes REINFORCE (gamma = 1) trained for"
     plain: "REINFORCE with gamma = 1 trained for 6,579 episodes."
-    figures: [episodes-to-solve]
+    figures: [episodes-to-solve, km-episodes]
     quote: "The REINFORCE algorithm achieved an average reward of 200.0 ± 0.0 after training for 6,579 episodes."
     kind: single-run
     check: single_run_time    # episodes until Gym's rule is met; unsolved runs censored at the budget
@@ -267,6 +267,7 @@ claims:
     section: "5"
     what: "Higher gamma gives higher average reward"
     plain: "The higher the discount factor, the higher the average reward."
+    figures: [performance-profile]
     quote: "It was found that higher discount factors lead to higher average rewards, with a discount factor of one yielding the perfect average reward."
     kind: population
     check: trend
