@@ -82,14 +82,14 @@ report:
 # cpreplicate/config.py: LeaderParams, DQNConfig, PPOConfig). Budgets: zoo's n_timesteps
 # (DQN 5e4, PPO 1e5; DLR-RM/rl-baselines3-zoo hyperparams/{dqn,ppo}.yml, CartPole-v1, commit 22e3ff2).
 leader:
-  configs: [leaderboard, zoo, ppo]
+  configs: [leaderboard, ppo]  # zoo met Gym's rule in no pilot run within 200,000 steps (benchmarks/leader_pilot.json)
   n_seeds: 10
   workers: 2
   reference_seeds: 10
   reference_max_episodes: 10000  # train.max_episodes: censors as REINFORCE's own runs do
   arithmetic: native  # pinned: the same bytes on every CPU, about 2x the stage's time
   leaderboard:  # published: 16-16 ReLU, Adam 1e-3, gamma 0.99, replay 1000; the rest chosen
-    total_timesteps: 50000
+    total_timesteps: 200000  # the pilot's runs met Gym's rule at 145,871 and 146,134 steps (benchmarks/leader_pilot.json)
     net_arch: [16, 16]
     learning_rate: 0.001
     buffer_size: 1000

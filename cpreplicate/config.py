@@ -308,8 +308,9 @@ def _with_defaults(name: str, base: type[_Block], doc: str, **defaults) -> type[
 # The Gym leaderboard entry (docs/sources.md): 16-16 ReLU, Adam 1e-3, gamma 0.99,
 # replay 1,000. Everything else is unknown: SB3's DQN defaults where they fit a 1,000-step
 # memory (batch 32, learning_starts 100, train_freq 4, epsilon 1 -> 0.05 over 10% of the
-# budget, gradient clipping 10); the budget is zoo's tuned CartPole DQN budget (no budget
-# is published for the entry). The target network is copied every 500 steps, the default
+# budget, gradient clipping 10); no budget is published for the entry: 200,000 steps, chosen
+# by a pilot on seeds 100-101 (benchmarks/leader_pilot.json), whose runs met Gym's rule at about
+# 146,000 steps (a run stops when the rule fires, so the budget censors only the slower ones). The target network is copied every 500 steps, the default
 # of the DQN reference implementation of the entry's time (BASELINES_DQN_SOURCE), not
 # SB3's 10,000 (five copies in the whole budget). An earlier choice, every 100 steps, made
 # the Q-values diverge (past 400 by step 5,000 and about 1e5 by the end, where no policy is
@@ -318,7 +319,7 @@ BASELINES_DQN_SOURCE = ("OpenAI baselines deepq.learn's target_network_update_fr
                         "(baselines/deepq/simple.py at commit 2dd7d307d7d163a02b37c87c62b7949af02d99ad, 2017)")
 LeaderboardDQN = _with_defaults(
     "LeaderboardDQN", DQNConfig, "`leader.leaderboard:` (defaults: the entry's published setup and documented choices).",
-    total_timesteps=50_000, net_arch=[16, 16], learning_rate=1e-3, buffer_size=1_000, learning_starts=100,
+    total_timesteps=200_000, net_arch=[16, 16], learning_rate=1e-3, buffer_size=1_000, learning_starts=100,
     batch_size=32, gamma=0.99, train_freq=4, gradient_steps=1, target_update_interval=500,
     exploration_fraction=0.1, exploration_final_eps=0.05)
 # rl-baselines3-zoo's tuned CartPole DQN (ZOO_SOURCE), budget = its n_timesteps.
