@@ -152,7 +152,6 @@ stages:
       - cpreplicate/executors.py
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
-      - cpreplicate/leaderdata.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/verdict.py
       - cpreplicate/analysis/prose.py
