@@ -49,6 +49,7 @@ stages:
         - cpreplicate/compiled.py
         - cpreplicate/reinforce.py
         - cpreplicate/executors.py
+        - cpreplicate/torchfile.py
       params:
         - train.seeds
         - train.gamma1_seeds
@@ -112,6 +113,7 @@ stages:
       - cpreplicate/compiled.py
       - cpreplicate/executors.py
       - cpreplicate/reinforce.py
+      - cpreplicate/torchfile.py
       - cpreplicate/stats.py
       - cpreplicate/reference.py
       - cpreplicate/leaderdata.py
@@ -150,6 +152,7 @@ stages:
       - cpreplicate/compiled.py
       - cpreplicate/reinforce.py
       - cpreplicate/executors.py
+      - cpreplicate/torchfile.py
       - cpreplicate/stats.py
       - cpreplicate/rundata.py
       - cpreplicate/leaderdata.py

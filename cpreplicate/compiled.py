@@ -440,14 +440,12 @@ class Optimizer:
                          self.step_count, self.exp_avg[keep], self.exp_avg_sq[keep])
 
     def state(self) -> dict:
-        import torch  # checkpoints hold tensors (torch.load(weights_only=True) reads them back)
-
-        return {"step": self.step_count, "exp_avg": torch.from_numpy(self.exp_avg.copy()),
-                "exp_avg_sq": torch.from_numpy(self.exp_avg_sq.copy())}
+        """Plain data and arrays (a checkpoint's; its file holds them as tensors)."""
+        return {"step": self.step_count, "exp_avg": self.exp_avg.copy(), "exp_avg_sq": self.exp_avg_sq.copy()}
 
     @classmethod
     def restore(cls, name: str, lr: float, state: dict) -> "Optimizer":
-        m, v = state["exp_avg"].numpy(), state["exp_avg_sq"].numpy()
+        m, v = np.asarray(state["exp_avg"]), np.asarray(state["exp_avg_sq"])
         return cls(name, lr, m.shape, m.dtype, state["step"], m, v)
 
 

@@ -36,8 +36,6 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
 from cpreplicate import reinforce as R
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
@@ -75,7 +73,7 @@ def code_fingerprint() -> str:
     """What a shard's arithmetic depends on besides its inputs: the engine's source and the
     numeric packages' versions. A Ray worker checks it against the driver's."""
     h = hashlib.sha256()
-    for mod in ("reinforce", "compiled", "backprop", "physics", "cartpole", "config", "executors"):
+    for mod in ("reinforce", "compiled", "backprop", "physics", "cartpole", "config", "executors", "torchfile"):
         h.update((Path(__file__).parent / f"{mod}.py").read_bytes())
     h.update(repr(R.versions()).encode())
     return h.hexdigest()[:16]
@@ -205,9 +203,9 @@ def _shard_state(job: R.RunJob, k: int, data: bytes | None) -> dict | None:
 class LocalExecutor(_Sharded):
     """Shards pulled from a queue by up to `workers` worker processes. Each is a fork of
     the driver (multiprocessing's fork start, as torch's DataLoader workers are on Linux),
-    so it starts in milliseconds with torch and numba loaded, where a fresh interpreter
-    took seconds to import them: that start-up ate the gain of a second worker at the
-    pipeline's sizes. It runs in a session of its own, so a terminal's Ctrl-C reaches only
+    so it starts in milliseconds with the compiled kernels (and, for the torch and numpy
+    backends, torch) loaded, where a fresh interpreter took seconds to import them: that
+    start-up ate the gain of a second worker at the pipeline's sizes. It runs in a session of its own, so a terminal's Ctrl-C reaches only
     the driver, which stops the workers in order, and talks to the driver over its own
     socket, so one that dies takes no shared lock or queue with it."""
 
@@ -321,8 +319,9 @@ class _Worker:
 
 
 def _send(conn, msg) -> None:
-    """Plain pickle: multiprocessing's pickler would hand tensors over as shared-memory
-    file descriptors, which need a process tree multiprocessing made."""
+    """Plain pickle of plain data and numpy arrays (no tensors: training holds none), never
+    multiprocessing's pickler, which hands torch tensors over as shared-memory file
+    descriptors that need a process tree multiprocessing made."""
     conn.send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
 
 
@@ -352,7 +351,7 @@ def _worker_main(fd: int, driver: int) -> None:  # pragma: no cover - runs in a 
     die_with_parent(driver)
     conn = multiprocessing.connection.Connection(fd)
     _, job = _recv(conn)
-    torch.set_num_threads(job.params.threads)
+    R.set_threads(job.params)
     R.keep_freed_memory()
     while True:
         try:
@@ -520,7 +519,7 @@ def _ray_shard(job: R.RunJob, k: int, store, fingerprint: str):  # pragma: no co
     if code_fingerprint() != fingerprint:
         raise BadInput(f"the Ray worker on {socket.gethostname()} runs other cpreplicate code or package versions "
                        "than the driver; install the same cpreplicate (and torch, numpy, numba) on every node")
-    torch.set_num_threads(job.params.threads)
+    R.set_threads(job.params)
     R.keep_freed_memory()
     started = time.perf_counter()
     state = _shard_state(job, k, ray.get(store.load.remote(k)))

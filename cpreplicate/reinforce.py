@@ -26,6 +26,15 @@ machine.) The tests pin solo == batch for every dtype and backend, and
 tests/test_dispatch.py pins the compiled backend's files under every CPU dispatch it can
 force. That is also why a large seed set can be trained chunk after chunk with the same
 results.
+
+What it imports: parameters, gradients, checkpoints and policy.pt are numpy arrays and
+files (cpreplicate.torchfile writes torch.save's format without torch), so the compiled
+backend trains without importing torch at all (about 2 s of start-up, which forked
+workers would otherwise inherit and which decides how much a second worker gains). The
+torch and numpy backends import it where they need it: autograd over a copy of the rows
+in torch's memory, and torch.optim over the parameter matrix, which then lives in torch's
+memory and is seen here as a numpy view (`TorchOptimizer`). Reading a checkpoint back
+(a resume) uses torch.load(weights_only=True).
 """
 
 from __future__ import annotations
@@ -45,14 +54,12 @@ import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-import torch
 from gymnasium.utils import seeding
-from torch import nn
 
-from cpreplicate import compiled
+from cpreplicate import compiled, torchfile
 from cpreplicate.backprop import PARAM_SHAPES
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
 from cpreplicate import formats as F
@@ -61,6 +68,10 @@ from cpreplicate.errors import BadInput
 from cpreplicate.files import (TRAIN_RUN, check_own_dir, claim_output_dir, read_regular, remove_leftovers, staged_dir,
                                write_bytes_atomic)
 from cpreplicate.signals import InterruptFlag, StageInterrupted
+
+if TYPE_CHECKING:  # the torch and numpy backends import torch when they run, never this module
+    import torch
+    from torch import nn
 
 HIDDEN = 128
 EPS = float(np.finfo(np.float32).eps)  # the PyTorch example's eps in (G - mean) / (std + eps)
@@ -124,21 +135,23 @@ def make_policy(dropout: float = 0.0) -> nn.Sequential:
     """The paper's 4-128-2 network. Dropout (if any) sits after the ReLU; its module has
     no parameters, and `state_dict_of` always exports keys 0.* and 2.* so policy.pt loads
     into the plain three-layer Sequential."""
+    from torch import nn
+
     layers: list[nn.Module] = [nn.Linear(4, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, 2)]
     if dropout > 0:
         layers.insert(2, nn.Dropout(dropout))
     return nn.Sequential(*layers)
 
 
-def initial_row(init_seed: int) -> torch.Tensor:
+def initial_row(init_seed: int) -> np.ndarray:
     """PyTorch's default initialisation of the 4-128-2 network under `init_seed`, as a
     float32 row of the flat layout: `make_policy()` after `torch.manual_seed(init_seed)`,
     as torch's baseline kernels compute it (compiled.initial_params; torch's AVX2 kernels
     fuse a multiply-add there and give other bits, so torch itself is not asked)."""
-    return pack({k: torch.from_numpy(v)[None] for k, v in compiled.initial_params(init_seed).items()})[0]
+    return pack({k: v[None] for k, v in compiled.initial_params(init_seed).items()})[0]
 
 
-def unpack(rows: torch.Tensor | np.ndarray) -> dict:
+def unpack(rows: np.ndarray | torch.Tensor) -> dict:
     """Views W1 (N,128,4), b1 (N,128), W2 (N,2,128), b2 (N,2) into flat rows (N, ROW)."""
     out, start = {}, 0
     for key, shape in _LAYOUT:
@@ -148,17 +161,20 @@ def unpack(rows: torch.Tensor | np.ndarray) -> dict:
     return out
 
 
-def pack(params: dict) -> torch.Tensor:
-    """The inverse of `unpack`: batched tensors or arrays by state_dict key -> rows (N, ROW)."""
-    parts = [torch.as_tensor(params[key]).reshape(len(params[key]), -1) for key, _ in _LAYOUT]
-    flat = torch.cat(parts, dim=1)
-    return torch.nn.functional.pad(flat, (0, ROW - flat.shape[1]))
+def pack(params: dict) -> np.ndarray:
+    """The inverse of `unpack`: batched arrays by state_dict key -> rows (N, ROW), zero-padded."""
+    parts = [np.asarray(params[key]).reshape(len(params[key]), -1) for key, _ in _LAYOUT]
+    flat = np.concatenate(parts, axis=1)
+    rows = np.zeros((flat.shape[0], ROW), dtype=flat.dtype)
+    rows[:, : flat.shape[1]] = flat
+    return rows
 
 
-def state_dict_of(row: torch.Tensor) -> dict[str, torch.Tensor]:
-    """One learner's row as a plain float32 state_dict of the three-layer Sequential."""
-    views = unpack(row.detach().reshape(1, -1))
-    return {k: v[0].to(torch.float32).clone().contiguous() for k, v in views.items()}
+def state_dict_of(row: np.ndarray) -> dict[str, np.ndarray]:
+    """One learner's row as a plain float32 state_dict of the three-layer Sequential (arrays
+    of its own: torchfile writes them as policy.pt's tensors)."""
+    views = unpack(np.asarray(row).reshape(1, -1))
+    return {k: np.array(v[0], dtype=np.float32, order="C") for k, v in views.items()}
 
 
 def log_probs_torch(params: dict, obs: torch.Tensor, actions: torch.Tensor, drop: torch.Tensor | None) -> torch.Tensor:
@@ -166,6 +182,8 @@ def log_probs_torch(params: dict, obs: torch.Tensor, actions: torch.Tensor, drop
 
     With two actions, log softmax(z)[a] = log sigmoid(+-(z_1 - z_0)) (+ for a = 1): the
     same function in fewer autograd nodes."""
+    import torch
+
     h = torch.relu(torch.baddbmm(params["0.bias"][:, None, :], obs, params["0.weight"].transpose(1, 2)))
     if drop is not None:
         h = h * drop
@@ -260,6 +278,8 @@ def batch_returns(mask: np.ndarray, choices: list["Choices"]) -> np.ndarray:
 def loss_torch(rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
     """Minus Eq. 23 summed over learners: -sum_n sum_t log pi(a_t|s_t) G_t. Each learner's
     gradient is that of its own term, since its parameters appear in no other term."""
+    import torch
+
     logp = log_probs_torch(
         unpack(rows),
         torch.from_numpy(ep.obs),
@@ -277,48 +297,54 @@ def loss_torch(rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.T
 PAD_LENGTHS = (32, 64, 128, MAX_STEPS)
 
 
-def compute_gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
+def compute_gradient(backend: str, rows: np.ndarray, ep: Episodes, returns: np.ndarray) -> np.ndarray:
     """d(-Eq. 23)/d(rows), (N, ROW). The compiled backend reads each learner's real steps
     only; the torch and numpy backends take one group of learners per padded length
     (PAD_LENGTHS)."""
+    rows = np.asarray(rows)
     if backend == "compiled":
-        np_rows = np.ascontiguousarray(rows.detach().numpy())
+        np_rows = np.ascontiguousarray(rows)
         same = ep.pre is not None and ep.pre.dtype == np_rows.dtype  # the rollout's forward pass, of these rows
-        return torch.from_numpy(compiled.gradient_of(np_rows, ep.obs, ep.actions, returns, ep.lengths, ep.drop,
-                                                     ep.pre if same else None, ep.gaps if same else None))
+        return compiled.gradient_of(np_rows, ep.obs, ep.actions, returns, ep.lengths, ep.drop,
+                                    ep.pre if same else None, ep.gaps if same else None)
     bucket = np.searchsorted(PAD_LENGTHS, ep.lengths)  # the shortest padded length >= each episode
     buckets = np.unique(bucket)
     if len(buckets) == 1:  # one group: no gather/scatter
         t = PAD_LENGTHS[buckets[0]]
         return _gradient(backend, rows, ep.select(slice(None), t), np.ascontiguousarray(returns[:, :t]))
-    grad = torch.zeros_like(rows)
+    grad = np.zeros_like(rows)
     for b in buckets:
         group, t = np.flatnonzero(bucket == b), PAD_LENGTHS[b]
-        g = torch.from_numpy(group)
-        grad[g] = _gradient(backend, rows[g], ep.select(group, t), np.ascontiguousarray(returns[group, :t]))
+        grad[group] = _gradient(backend, rows[group], ep.select(group, t), np.ascontiguousarray(returns[group, :t]))
     return grad
 
 
-def _gradient(backend: str, rows: torch.Tensor, ep: Episodes, returns: np.ndarray) -> torch.Tensor:
+def _gradient(backend: str, rows: np.ndarray, ep: Episodes, returns: np.ndarray) -> np.ndarray:
     """By torch autograd, or by the hand-written backprop of Algorithm 1
     (cpreplicate.backprop), which never sees torch."""
     if backend == "torch":
+        import torch
+
         with torch.enable_grad():
-            leaf = rows.detach().requires_grad_(True)
+            # a copy in torch's own (64-byte aligned) memory, where torch's kernels always had
+            # the rows: a BLAS may split its work by the alignment of what it is given, and
+            # the torch backend's bits stay what they were
+            leaf = torch.from_numpy(rows).clone().requires_grad_(True)
             loss_torch(leaf, ep, returns).backward()
-        return leaf.grad
+        return leaf.grad.numpy()
     from cpreplicate import backprop
 
-    np_rows = rows.detach().numpy()
     if ep.drop is not None:
         raise BadInput(_NUMPY_NO_DROPOUT)
     # A diverging learner overflows (exp, matmul); that is found after the step, per learner
     with np.errstate(over="ignore", invalid="ignore"):
-        grads = backprop.reinforce_gradient(unpack(np_rows), ep.obs, ep.actions, returns.astype(np_rows.dtype), ep.mask)
+        grads = backprop.reinforce_gradient(unpack(rows), ep.obs, ep.actions, returns.astype(rows.dtype), ep.mask)
     return pack(grads)
 
 
 def make_optimizer(name: str, param: torch.Tensor, lr: float) -> torch.optim.Optimizer:
+    import torch
+
     if name == "adam":
         # fused: one element-wise kernel over the (N, 912) matrix; rows are multiples of 16
         # floats, so every learner's slice meets the same vector code whatever N is
@@ -471,9 +497,9 @@ class Finished:
     steps: np.ndarray  # int16: the length of every episode it played
     stopped: str
     running: float
-    row: torch.Tensor  # (ROW,) its final parameters
+    row: np.ndarray  # (ROW,) its final parameters
     fired: dict[str, int] = field(default_factory=dict)  # rule -> 1-based episode it first fired
-    snapshots: dict[str, torch.Tensor] = field(default_factory=dict)  # rule -> parameters then (stop none/all)
+    snapshots: dict[str, np.ndarray] = field(default_factory=dict)  # rule -> parameters then (stop none/all)
 
 
 @dataclass
@@ -605,7 +631,8 @@ def _config_key(gamma: float, seeds: list[int], p: TrainParams) -> dict:
 
 
 # The file is this line, the SHA-256 (hex) of the payload and a newline, then the payload:
-# torch.save of plain data (tensors, dicts, lists, numbers, strings, None), which
+# torch.save's format of plain data (arrays as tensors, dicts, lists, numbers, strings,
+# None), written by cpreplicate.torchfile (no torch while training), which
 # torch.load(weights_only=True) reads without running any code the file could name.
 CHECKPOINT_MAGIC = b"cpreplicate checkpoint 2\n"
 _CHECKPOINT_KEYS = {"config", "plan", "chunk", "finished", "batch"}
@@ -613,10 +640,9 @@ _SHARD_KEYS = {"config", "shard", "learners", "batch"}  # a shard checkpoint (sh
 
 
 def checkpoint_bytes(blob: dict) -> bytes:
-    """The checkpoint file's bytes for `blob`: header, checksum, torch.save payload."""
-    buf = io.BytesIO()
-    torch.save(blob, buf)
-    payload = buf.getvalue()
+    """The checkpoint file's bytes for `blob` (plain data and numpy arrays): header,
+    checksum, torch.save-format payload."""
+    payload = torchfile.dumps(blob)
     return CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
 
 
@@ -671,13 +697,29 @@ def parse_checkpoint(path: Path, data: bytes, keys: set[str] = _CHECKPOINT_KEYS)
         raise corrupt("checksum mismatch: truncated or altered")
     try:
         F.check_torch_zip(payload, "payload")  # nothing in it unpacks to more than the file holds
+        import torch  # only to read a checkpoint back: training itself never loads torch
+
         blob = torch.load(io.BytesIO(payload), weights_only=True)
         F.check_checkpoint(blob, keys)  # a valid SHA over the wrong structure, meta tensors, bombs
     except BadInput as exc:
         raise corrupt(str(exc)) from exc
     except Exception as exc:  # whatever the safe unpickler refuses; its advice to unpickle unsafely is not repeated
         raise corrupt(f"not plain data: {type(exc).__name__}") from exc
-    return blob
+    return _arrays_of(blob)
+
+
+def _arrays_of(obj):
+    """A checked payload with its tensors as numpy arrays (views of their data), as the
+    engine holds them. check_checkpoint bounded its nesting."""
+    import torch
+
+    if isinstance(obj, torch.Tensor):
+        return obj.numpy()
+    if isinstance(obj, dict):
+        return {k: _arrays_of(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_arrays_of(v) for v in obj)
+    return obj
 
 
 def resumable_checkpoint(ckpt: Path, key: dict, resume: bool, fresh: bool, n_learners: int) -> dict | None:
@@ -766,39 +808,49 @@ def run_shard(specs: list[Spec], params: TrainParams, state: dict | None, save, 
             save(batch.state())
             unsaved = False
         report(batch)
-    return _pack_finished(batch.finished(offset), getattr(torch, params.dtype))
+    return _pack_finished(batch.finished(offset), np.dtype(params.dtype))
 
 
-def _pack_rows(rows: list[torch.Tensor], dtype: torch.dtype) -> torch.Tensor:
-    return torch.stack(rows) if rows else torch.zeros((0, ROW), dtype=dtype)
+def set_threads(params: TrainParams) -> None:
+    """torch's intra-op threads, for the backends that compute with torch; the compiled
+    backend's kernels are single-threaded, and loading torch only to set them would cost
+    its ~2 s import."""
+    if params.backend != "compiled":
+        import torch
+
+        torch.set_num_threads(params.threads)
 
 
-def _pack_snapshots(owners: list[int], snapshots: list[dict[str, torch.Tensor]], dtype: torch.dtype) -> dict:
+def _pack_rows(rows: list[np.ndarray], dtype: np.dtype) -> np.ndarray:
+    return np.stack(rows) if rows else np.zeros((0, ROW), dtype=dtype)
+
+
+def _pack_snapshots(owners: list[int], snapshots: list[dict[str, np.ndarray]], dtype: np.dtype) -> dict:
     """Rule snapshots of many learners as plain data: owner, rule and row per snapshot."""
     flat = [(o, r, row) for o, snap in zip(owners, snapshots) for r, row in snap.items()]
     return {"owner": [o for o, _, _ in flat], "rule": [r for _, r, _ in flat],
             "rows": _pack_rows([row for _, _, row in flat], dtype)}
 
 
-def _unpack_snapshots(packed: dict) -> dict[int, dict[str, torch.Tensor]]:
-    out: dict[int, dict[str, torch.Tensor]] = {}
+def _unpack_snapshots(packed: dict) -> dict[int, dict[str, np.ndarray]]:
+    out: dict[int, dict[str, np.ndarray]] = {}
     for o, r, row in zip(packed["owner"], packed["rule"], packed["rows"]):
         out.setdefault(o, {})[r] = row
     return out
 
 
 def _pack_curves(curves: list) -> dict:
-    """Episode lengths of many learners as two tensors (compact, and plain data)."""
-    lengths = torch.tensor([len(c) for c in curves], dtype=torch.int64)
+    """Episode lengths of many learners as two arrays (compact, and plain data)."""
+    lengths = np.array([len(c) for c in curves], dtype=np.int64)
     flat = np.concatenate([np.asarray(c, dtype=np.int16) for c in curves]) if curves else np.zeros(0, np.int16)
-    return {"lengths": lengths, "steps": torch.from_numpy(flat)}
+    return {"lengths": lengths, "steps": flat}
 
 
 def _unpack_curves(packed: dict) -> list[np.ndarray]:
-    return np.split(packed["steps"].numpy(), np.cumsum(packed["lengths"].numpy())[:-1]) if len(packed["lengths"]) else []
+    return np.split(packed["steps"], np.cumsum(packed["lengths"])[:-1]) if len(packed["lengths"]) else []
 
 
-def _pack_finished(finished: list[Finished], dtype: torch.dtype) -> dict:
+def _pack_finished(finished: list[Finished], dtype: np.dtype) -> dict:
     return {
         "index": [f.index for f in finished],
         "seeds": [f.seed for f in finished],
@@ -823,6 +875,61 @@ def _unpack_finished(packed: dict) -> list[Finished]:
 # --------------------------------------------------------------------------------------
 # One batch of learners
 # --------------------------------------------------------------------------------------
+class TorchOptimizer:
+    """torch.optim's Adam or SGD (`make_optimizer`) over a parameter matrix that lives in
+    torch's memory (64-byte aligned, as torch's kernels always had it) and is seen by the
+    batch as the numpy view `param`; the torch and numpy backends' optimizer."""
+
+    def __init__(self, name: str, lr: float, tensor: torch.Tensor):
+        self.name, self.lr, self.tensor = name, float(lr), tensor
+        self.param = tensor.numpy()  # the same memory: the batch reads and writes it as numpy
+        self.opt = make_optimizer(name, tensor, lr)
+
+    @classmethod
+    def start(cls, name: str, lr: float, rows: np.ndarray) -> "TorchOptimizer":
+        import torch
+
+        return cls(name, lr, torch.from_numpy(np.ascontiguousarray(rows)).clone())
+
+    def step(self, grad: np.ndarray) -> None:
+        import torch
+
+        self.tensor.grad = torch.from_numpy(np.ascontiguousarray(grad)).clone()  # in torch's memory too
+        self.opt.step()
+
+    def state(self) -> dict:
+        """torch.optim's state_dict with its tensors as numpy arrays (plain data for a checkpoint)."""
+        import torch
+
+        sd = self.opt.state_dict()
+        return {"state": {i: {k: v.numpy().copy() if torch.is_tensor(v) else v for k, v in st.items()}
+                          for i, st in sd["state"].items()},
+                "param_groups": sd["param_groups"]}
+
+    @classmethod
+    def restore(cls, name: str, lr: float, param: np.ndarray, state: dict) -> "TorchOptimizer":
+        import torch
+
+        new = cls.start(name, lr, param)
+        tensors = {i: {k: torch.from_numpy(np.asarray(v)).clone() if isinstance(v, np.ndarray) else v
+                       for k, v in st.items()} for i, st in state["state"].items()}
+        new.opt.load_state_dict({"state": tensors, "param_groups": state["param_groups"]})
+        return new
+
+    def select(self, keep: list[int]) -> "TorchOptimizer":
+        """The optimizer of rows `keep` only, its state (moments, step) carried over."""
+        import torch
+
+        new = TorchOptimizer(self.name, self.lr, self.tensor.detach()[keep].clone())
+        old_state = self.opt.state.get(self.tensor, {})
+        if old_state:
+            new.opt.state[new.tensor] = {
+                k: (v[keep].clone() if torch.is_tensor(v) and v.ndim > 0 else v.clone() if torch.is_tensor(v) else v)
+                for k, v in old_state.items()
+            }
+        return new
+
+
 @dataclass
 class Group:
     """The active learners of a batch that share an optimizer and step size: their rows of
@@ -830,55 +937,44 @@ class Group:
 
     optimizer: str
     lr: float
-    param: torch.Tensor
-    opt: torch.optim.Optimizer | compiled.Optimizer  # the compiled backend's own, else torch's
+    param: np.ndarray  # (rows, ROW); a TorchOptimizer's own memory, for the torch and numpy backends
+    opt: compiled.Optimizer | TorchOptimizer  # the compiled backend's own, else torch's
     active: list[int]  # learner indices, row by row
 
     @classmethod
-    def start(cls, optimizer: str, lr: float, rows: torch.Tensor, active: list[int], backend: str) -> "Group":
-        param = rows.clone()
+    def start(cls, optimizer: str, lr: float, rows: np.ndarray, active: list[int], backend: str) -> "Group":
         if backend == "compiled":
-            return cls(optimizer, lr, param, compiled.Optimizer(optimizer, lr, tuple(param.shape), param.numpy().dtype), active)
-        return cls(optimizer, lr, param, make_optimizer(optimizer, param, lr), active)
+            param = np.array(rows, order="C")
+            return cls(optimizer, lr, param, compiled.Optimizer(optimizer, lr, param.shape, param.dtype), active)
+        opt = TorchOptimizer.start(optimizer, lr, rows)
+        return cls(optimizer, lr, opt.param, opt, active)
 
-    def step(self, grad: torch.Tensor) -> None:
+    def step(self, grad: np.ndarray) -> None:
         """One update of every row by its gradient."""
         if isinstance(self.opt, compiled.Optimizer):
-            self.opt.step(self.param.numpy(), grad.numpy())
+            self.opt.step(self.param, grad)
         else:
-            self.param.grad = grad
-            self.opt.step()
+            self.opt.step(grad)
 
     def state(self) -> dict:
-        opt = self.opt.state() if isinstance(self.opt, compiled.Optimizer) else self.opt.state_dict()
         return {"optimizer": self.optimizer, "lr": self.lr, "active": list(self.active),
-                "param": self.param.detach(), "state": opt}
+                "param": self.param.copy(), "state": self.opt.state()}
 
     @classmethod
     def restore(cls, st: dict, backend: str) -> "Group":
-        param = st["param"].clone()
+        name, lr, active = st["optimizer"], st["lr"], list(st["active"])
         if backend == "compiled":
-            return cls(st["optimizer"], st["lr"], param, compiled.Optimizer.restore(st["optimizer"], st["lr"], st["state"]),
-                       list(st["active"]))
-        opt = make_optimizer(st["optimizer"], param, st["lr"])
-        opt.load_state_dict(st["state"])
-        return cls(st["optimizer"], st["lr"], param, opt, list(st["active"]))
+            return cls(name, lr, np.array(st["param"], order="C"), compiled.Optimizer.restore(name, lr, st["state"]), active)
+        opt = TorchOptimizer.restore(name, lr, st["param"], st["state"])
+        return cls(name, lr, opt.param, opt, active)
 
     def compact(self, keep: list[int]) -> None:
         """Keep rows `keep` only (stopped learners leave the matrix and the optimizer state)."""
-        new = self.param.detach()[keep].clone()
         if isinstance(self.opt, compiled.Optimizer):
-            self.param, self.opt = new, self.opt.select(keep)
-            self.active = [self.active[j] for j in keep]
-            return
-        new_opt = make_optimizer(self.optimizer, new, self.lr)
-        old_state = self.opt.state.get(self.param, {})
-        if old_state:
-            new_opt.state[new] = {
-                k: (v[keep].clone() if torch.is_tensor(v) and v.ndim > 0 else v.clone() if torch.is_tensor(v) else v)
-                for k, v in old_state.items()
-            }
-        self.param, self.opt = new, new_opt
+            self.param, self.opt = self.param[keep], self.opt.select(keep)  # fancy indexing: a C-contiguous copy
+        else:
+            self.opt = self.opt.select(keep)
+            self.param = self.opt.param
         self.active = [self.active[j] for j in keep]
 
 
@@ -888,8 +984,8 @@ class Batch:
     learner's result never depends on its batch-mates: see the module docstring). A
     learner that stops leaves its group, its final parameters kept in `final_rows`."""
 
-    def __init__(self, learners: list[Learner], final_rows: torch.Tensor, groups: list[Group], episode: int,
-                 snapshots: dict[int, dict[str, torch.Tensor]] | None = None):
+    def __init__(self, learners: list[Learner], final_rows: np.ndarray, groups: list[Group], episode: int,
+                 snapshots: dict[int, dict[str, np.ndarray]] | None = None):
         self.learners, self.final_rows, self.groups, self.episode = learners, final_rows, groups, episode
         self.snapshots = snapshots if snapshots is not None else {}  # learner -> rule -> parameters when it fired
 
@@ -900,7 +996,7 @@ class Batch:
     @classmethod
     def start(cls, specs: list[Spec], params: TrainParams) -> "Batch":
         learners = [Learner(s, Streams.for_seed(s), c) for s, c in specs]
-        rows = torch.stack([initial_row(l.streams.init_seed) for l in learners]).to(getattr(torch, params.dtype))
+        rows = np.stack([initial_row(l.streams.init_seed) for l in learners]).astype(params.dtype)
         members: dict[tuple[str, float], list[int]] = {}
         for i, l in enumerate(learners):
             members.setdefault((l.choices.optimizer, l.choices.lr), []).append(i)
@@ -915,7 +1011,7 @@ class Batch:
             l.rules = RuleState(**st["rules"])
             l.streams.restore(st["streams"])
         groups = [Group.restore(g, params.backend) for g in state["groups"]]
-        return cls(learners, state["final_rows"], groups, state["episode"], _unpack_snapshots(state["snapshots"]))
+        return cls(learners, np.array(state["final_rows"]), groups, state["episode"], _unpack_snapshots(state["snapshots"]))
 
     def state(self) -> dict:
         owners = sorted(self.snapshots)
@@ -935,22 +1031,21 @@ class Batch:
         """Algorithm 2's loop body for every active learner: play one episode, update once."""
         active = self.active
         batch = [self.learners[i] for i in active]
-        rows = self.groups[0].param.detach() if len(self.groups) == 1 else torch.cat([g.param.detach() for g in self.groups])
-        with torch.no_grad():
-            ep = rollout(rows.numpy(), [l.streams for l in batch], params.dropout, np.dtype(params.dtype))
+        rows = self.groups[0].param if len(self.groups) == 1 else np.concatenate([g.param for g in self.groups])
+        ep = rollout(rows, [l.streams for l in batch], params.dropout, np.dtype(params.dtype))
         returns = batch_returns(ep.mask, [l.choices for l in batch])
-        before = rows.clone()  # the last finite parameters, should this step diverge
+        before = rows.copy()  # the last finite parameters, should this step diverge
         grad = compute_gradient(params.backend, rows, ep, returns)
         start = 0
         for g in self.groups:
             g.step(grad[start : start + len(g.active)])
             start += len(g.active)
         self.episode += 1
-        after = self.groups[0].param.detach() if len(self.groups) == 1 else torch.cat([g.param.detach() for g in self.groups])
+        after = self.groups[0].param if len(self.groups) == 1 else np.concatenate([g.param for g in self.groups])
         # A learner whose update left a non-finite parameter has diverged: it can learn no
         # more, and it keeps the parameters it played its last episode with. The test is
         # per row, so the other learners go on exactly as they would have alone.
-        diverged = (~np.isfinite(after.numpy()).all(axis=1)).tolist()  # numpy: ~10x faster here
+        diverged = (~np.isfinite(after).all(axis=1)).tolist()
         snapshot = params.stop in SNAPSHOT_STOPS
         for j, (i, l, length, bad) in enumerate(zip(active, batch, ep.lengths.tolist(), diverged)):
             fired = l.record(int(length), params.stop)
@@ -959,7 +1054,7 @@ class Batch:
             elif l.stopped is None and self.episode >= params.max_episodes:
                 l.stopped = "max_episodes"
             if snapshot and fired:
-                row = (before if bad else after)[j].clone()
+                row = (before if bad else after)[j].copy()
                 self.snapshots.setdefault(i, {}).update({r: row for r in fired})
             if l.stopped is not None:
                 self.final_rows[i] = (before if bad else after)[j]
@@ -992,7 +1087,7 @@ class Batch:
         active = self.active
         batch = [self.learners[i] for i in active]
         n, dt = len(active), np.dtype(params.dtype)
-        rows = np.ascontiguousarray(np.concatenate([g.param.numpy() for g in self.groups]))
+        rows = np.ascontiguousarray(np.concatenate([g.param for g in self.groups]))
         exp_avg = np.ascontiguousarray(np.concatenate([g.opt.exp_avg for g in self.groups]))
         exp_avg_sq = np.ascontiguousarray(np.concatenate([g.opt.exp_avg_sq for g in self.groups]))
         group = np.repeat(np.arange(len(self.groups)), [len(g.active) for g in self.groups])
@@ -1035,11 +1130,11 @@ class Batch:
             for episode, r in new:  # in the order they fired, as RuleState.update adds them
                 l.rules.fired[STOP_RULES[r]] = episode
                 if snapped[j, r]:
-                    self.snapshots.setdefault(i, {})[STOP_RULES[r]] = torch.from_numpy(snaps[j, r].copy())
+                    self.snapshots.setdefault(i, {})[STOP_RULES[r]] = snaps[j, r].copy()
             code = int(stopped[j])
             if code != compiled.ACTIVE:
                 l.stopped = STOP_RULES[code] if code < compiled.N_RULES else names[code]
-                self.final_rows[i] = torch.from_numpy(final[j])
+                self.final_rows[i] = final[j]
                 if k < block:  # it drew episodes it never played: its streams as after episode k
                     l.streams.env.bit_generator.state, l.streams.actions.bit_generator.state = states[j]
                     l.streams.env.uniform(low=-0.05, high=0.05, size=(k, 4))
@@ -1047,7 +1142,7 @@ class Batch:
         start = 0
         for g in self.groups:
             end = start + len(g.active)
-            g.param.numpy()[:] = rows[start:end]
+            g.param[:] = rows[start:end]
             g.opt.exp_avg[:], g.opt.exp_avg_sq[:] = exp_avg[start:end], exp_avg_sq[start:end]
             if g.optimizer == "adam":
                 g.opt.step_count += block
@@ -1215,7 +1310,7 @@ def _execute(specs: list[Spec], params: TrainParams, key: dict, ckpt: Path, sdir
         if fresh:
             ckpt.unlink(missing_ok=True)
             executors.remove_shards(sdir)
-        torch.set_num_threads(params.threads)
+        set_threads(params)
         keep_freed_memory()
         if plan is None:
             workers = executor.workers if params.workers is not None or worth_splitting(len(specs), params) else 1
@@ -1277,7 +1372,7 @@ class RunJob:
 
     def save(self, finished: list[Finished], chunk: int, batch: "Batch | None" = None) -> None:
         blob = {"config": self.key, "plan": self.plan, "chunk": chunk,
-                "finished": _pack_finished(finished, getattr(torch, self.params.dtype)),
+                "finished": _pack_finished(finished, np.dtype(self.params.dtype)),
                 "batch": None if batch is None else batch.state()}
         write_checkpoint(self.ckpt, blob)
 
@@ -1341,17 +1436,15 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
     return finished
 
 
-def write_policy(path: Path, row: torch.Tensor, sync: bool = True) -> None:
-    """policy.pt of `row`; `sync=False` inside a staged directory (files.write_bytes_atomic).
-    What it writes passes the checks load_policy reads it through (dense CPU tensors of
-    exactly their storage's size, finite values)."""
+def write_policy(path: Path, row: np.ndarray, sync: bool = True) -> None:
+    """policy.pt of `row` (torch.save's format, by cpreplicate.torchfile); `sync=False`
+    inside a staged directory (files.write_bytes_atomic). What it writes passes the checks
+    load_policy reads it through (float32 tensors of exactly their storage's size, as
+    torchfile writes every array; finite values)."""
     sd = state_dict_of(row)
-    F.check_plain(sd, str(path))
-    if not all(bool(torch.isfinite(v).all()) for v in sd.values()):
+    if not all(bool(np.isfinite(v).all()) for v in sd.values()):
         raise ValueError(f"{path}: a policy to write holds non-finite parameters")  # a bug, never a result
-    buf = io.BytesIO()
-    torch.save(sd, buf)
-    write_bytes_atomic(path, buf.getvalue(), sync=sync)
+    write_bytes_atomic(path, torchfile.dumps(sd), sync=sync)
 
 
 def write_curves(path: Path, finished: list[Finished]) -> None:

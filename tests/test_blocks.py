@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from cpreplicate import reinforce
 from cpreplicate.config import TrainParams
@@ -73,10 +72,8 @@ def _same(a, b, where: str = "state") -> None:
         assert len(a) == len(b), where
         for i, (x, y) in enumerate(zip(a, b)):
             _same(x, y, f"{where}[{i}]")
-    elif torch.is_tensor(a):
-        assert torch.equal(a, b), where
-    elif isinstance(a, np.ndarray):
-        assert np.array_equal(a, b), where
+    elif isinstance(a, np.ndarray):  # states hold numpy arrays (checkpoints write them as tensors)
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b), where
     else:
         assert a == b, where
 

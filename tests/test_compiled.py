@@ -63,12 +63,12 @@ def test_gradient_equals_algorithm_1_by_numpy_in_float64():
 def test_gradient_with_dropout_equals_autograd():
     params, obs, actions, returns, lengths = _episodes(3, 30, 2, np.float64)
     drop = (np.random.default_rng(3).random((3, 30, 128)) >= 0.3) / 0.7
-    rows = R.pack({k: torch.from_numpy(v) for k, v in params.items()}).to(torch.float64)
+    rows = R.pack(params).astype(np.float64)
     mask = np.arange(30) < lengths[:, None]
     ep = R.Episodes(obs, actions, mask, drop, lengths)
     want = R.compute_gradient("torch", rows, ep, np.where(mask, returns, 0.0))
     got = R.compute_gradient("compiled", rows, ep, returns)
-    assert torch.allclose(got, want, rtol=0, atol=1e-12 * float(want.abs().max()))
+    assert np.allclose(got, want, rtol=0, atol=1e-12 * float(np.abs(want).max()))
 
 
 def test_a_learners_gradient_ignores_padding_and_batch_mates():
@@ -181,7 +181,7 @@ def test_kernels_contain_no_fused_multiply_add(tmp_path):
         for dt in (np.float32, np.float64):
             p = init_params(2, 0, dt)
             compiled.gradient(p, np.zeros((2, 3, 4), dt), np.zeros((2, 3), np.int64), np.ones((2, 3), dt), np.array([3, 2]))
-            rows = R.pack({k: __import__("torch").from_numpy(v) for k, v in p.items()}).numpy()
+            rows = R.pack(p)
             R.rollout(rows, [R.Streams.for_seed(s) for s in (0, 1)], 0.0, np.dtype(dt))
             opt = compiled.Optimizer("adam", 1e-2, rows.shape, dt); opt.step(rows, rows.copy())
             compiled.Optimizer("sgd", 1e-2, rows.shape, dt).step(rows, rows.copy())

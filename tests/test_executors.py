@@ -146,6 +146,52 @@ def test_interrupted_sharded_run_resumes_in_one_process_to_the_same_files(tmp_pa
     assert not R.checkpoint_path(out).exists() and not R.shard_dir(out).exists()
 
 
+_NO_TORCH = """
+import sys
+sys.modules["torch"] = None  # any import of torch now fails, in this process and in its forked workers
+from pathlib import Path
+from cpreplicate import TrainParams, reinforce as R, train
+written = []
+real = R.write_checkpoint
+R.write_checkpoint = lambda path, blob: (written.append(path), real(path, blob))
+train(1.0, list(range(6)), TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers={workers}),
+      Path({out!r}), stats=(stats := {{}}))
+print(stats["executor"], len(written), [m for m in ("torch", "torch._C") if sys.modules.get(m) is not None])
+"""
+
+
+@pytest.mark.parametrize("workers, executor", [(1, "here"), (2, "local")])
+def test_the_compiled_backend_trains_and_checkpoints_without_torch(tmp_path, workers, executor):
+    """Importing torch costs ~2 s of a run's serial start-up, which forked workers inherit:
+    the default backend, its checkpoints and its policy.pt files never import it. With torch
+    made unimportable, the run (its workers too) must still write the files of one process."""
+    import subprocess
+
+    out = tmp_path / "run"
+    code = _NO_TORCH.format(workers=workers, out=str(out))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    ran, saves, loaded = res.stdout.split(maxsplit=2)
+    assert ran == executor and int(saves) > 0 and loaded.strip() == "[]"  # it did write checkpoints
+    ref = tmp_path / "ref"  # trained here, where torch is loaded (by the tests)
+    R.train(1.0, list(range(6)), TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers=1), ref)
+    assert _files(out) == _files(ref)
+
+
+def test_the_train_command_runs_without_torch(tmp_path):
+    """`cpreplicate train` itself (its option parsing, progress lines and summary) with torch
+    unimportable, two workers."""
+    import subprocess
+
+    code = ("import runpy, sys; sys.modules['torch'] = None; "
+            f"sys.argv = ['cpreplicate', 'train', '--gamma', '1.0', '--seeds', '0-5', '--max-episodes', '40', "
+            f"'--stop', 'none', '--workers', '2', '--out', {str(tmp_path / 'run')!r}]; "
+            "runpy.run_module('cpreplicate', run_name='__main__')")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "wrote" in res.stdout and (tmp_path / "run" / "seed-5" / "policy.pt").is_file()
+
+
 def test_leftover_shards_without_their_run_checkpoint_are_refused(tmp_path):
     out = tmp_path / "run"
     R.shard_dir(out).mkdir()

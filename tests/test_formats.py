@@ -416,7 +416,8 @@ def test_a_checkpoint_payload_that_unpacks_beyond_its_size_is_refused(interrupte
     data = R.CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
     with pytest.raises(BadInput, match="is compressed"):
         R.parse_checkpoint(tmp_path / "x.ckpt", data)
-    F_ok = R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(interrupted_blob))  # the real one passes
+    # the real one, as training writes it (its tensors as numpy arrays), passes
+    F_ok = R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(R._arrays_of(interrupted_blob)))
     assert F_ok["batch"]["episode"] == 6
 
 
@@ -430,4 +431,4 @@ def test_a_checkpoints_stop_rules_must_be_its_curves(interrupted_blob, tmp_path)
     blob = copy.deepcopy(interrupted_blob)
     blob["batch"]["learners"][1]["rules"]["fired"] = {"ema-2017": 2}
     with pytest.raises(BadInput, match=r"learners\[1\]\.rules\.fired is not what"):
-        R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(blob))
+        R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(R._arrays_of(blob)))

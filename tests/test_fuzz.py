@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import hashlib
 import io
 import json
 import os
@@ -272,7 +273,11 @@ def test_fuzz_checkpoints(data, checkpoint_blob, tmp_path_factory):
         path = data.draw(st.sampled_from(paths))
         with contextlib.suppress(KeyError, IndexError, TypeError):
             _set(blob, path, data.draw(st.one_of(_values, _tensor_values)))
-    payload = R.checkpoint_bytes(blob)
+    # torch.save, not training's writer (cpreplicate.torchfile, plain data and arrays only):
+    # a hostile file holds whatever torch can write, meta tensors and large views among it
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    payload = R.CHECKPOINT_MAGIC + hashlib.sha256(buf.getvalue()).hexdigest().encode() + b"\n" + buf.getvalue()
     if data.draw(st.integers(0, 5)) == 5:  # damaged bytes: the checksum catches them
         at = data.draw(st.integers(0, len(payload) - 1))
         payload = payload[:at] + bytes([payload[at] ^ data.draw(st.integers(1, 255))]) + payload[at + 1 :]

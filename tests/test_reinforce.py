@@ -55,8 +55,8 @@ def test_episode_returns_match_naive_loop_with_masking():
 
 def _random_episodes(n: int, seed: int, dtype=np.float64) -> R.Episodes:
     streams = [R.Streams.for_seed(seed + i) for i in range(n)]
-    rows = torch.stack([R.initial_row(s.init_seed) for s in streams]).to(torch.float64)
-    return rows, R.rollout(rows.numpy(), streams, 0.0, np.dtype(dtype))
+    rows = np.stack([R.initial_row(s.init_seed) for s in streams]).astype(np.float64)
+    return rows, R.rollout(rows, streams, 0.0, np.dtype(dtype))
 
 
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
@@ -66,7 +66,7 @@ def test_gradient_equals_autograd_of_written_out_eq23(backend):
     grad = R.compute_gradient(backend, rows, ep, returns)
     for n in range(3):
         net = R.make_policy().double()
-        net.load_state_dict({k: v.double() for k, v in R.state_dict_of(rows[n]).items()})
+        net.load_state_dict({k: torch.from_numpy(v).double() for k, v in R.state_dict_of(rows[n]).items()})
         # the paper's Eq. 23, written out step by step: sum_t grad log pi(a_t|s_t) G_t
         objective = sum(
             torch.log_softmax(net(torch.from_numpy(ep.obs[n, t])), -1)[ep.actions[n, t]] * returns[n, t]
@@ -75,9 +75,9 @@ def test_gradient_equals_autograd_of_written_out_eq23(backend):
         net.zero_grad()
         (-objective).backward()
         want = torch.cat([p.grad.reshape(-1) for p in net.parameters()])
-        got = grad[n, : want.numel()]
+        got = torch.from_numpy(grad[n, : want.numel()])
         torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
-        assert torch.all(grad[n, want.numel() :] == 0)  # the row's padding never moves
+        assert np.all(grad[n, want.numel() :] == 0)  # the row's padding never moves
 
 
 # ------------------------------------------------------------------ the environment
@@ -86,12 +86,12 @@ def test_rollout_replays_gymnasium_cartpole_v0_exactly():
     once with train_env_seed), same float32 observations, same lengths, given the actions."""
     seeds = [5, 6, 7]
     streams = [R.Streams.for_seed(s) for s in seeds]
-    rows = torch.stack([R.initial_row(s.init_seed) for s in streams])
+    rows = np.stack([R.initial_row(s.init_seed) for s in streams])
     rows[1] *= 3  # a more decisive policy: long episodes, far from the reset state
     envs = [gym.make("CartPole-v0") for _ in seeds]
     obs = [env.reset(seed=R.train_env_seed(s))[0] for env, s in zip(envs, seeds)]
     for episode in range(15):
-        ep = R.rollout(rows.numpy(), streams, 0.0, np.dtype("float32"))
+        ep = R.rollout(rows, streams, 0.0, np.dtype("float32"))
         for n, env in enumerate(envs):
             o = obs[n] if episode == 0 else env.reset()[0]
             for t in range(int(ep.lengths[n])):
@@ -248,16 +248,14 @@ def test_numpy_backend_update_matches_torch_in_float64():
     returns = R.episode_returns(ep.mask, 0.99, normalize=True)
     g_torch = R.compute_gradient("torch", rows, ep, returns)
     g_numpy = R.compute_gradient("numpy", rows, ep, returns)
-    torch.testing.assert_close(g_numpy, g_torch, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(g_numpy, g_torch, rtol=1e-10, atol=1e-10)
     stepped = []
     for g in (g_torch, g_numpy):
-        p = rows.clone()
-        opt = R.make_optimizer("adam", p, 1e-2)
-        p.grad = g
-        opt.step()
-        stepped.append(p)
-    torch.testing.assert_close(stepped[0], stepped[1], rtol=1e-10, atol=1e-10)
-    assert not torch.equal(stepped[0], rows)  # the step did move the parameters
+        opt = R.TorchOptimizer.start("adam", 1e-2, rows)
+        opt.step(g)
+        stepped.append(opt.param)
+    np.testing.assert_allclose(stepped[0], stepped[1], rtol=1e-10, atol=1e-10)
+    assert not np.array_equal(stepped[0], rows)  # the step did move the parameters
 
 
 def test_numpy_backend_short_run_gives_the_same_curve(tmp_path):

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from cpreplicate import reinforce as R
+from cpreplicate import torchfile
 from cpreplicate.config import TrainParams
 from cpreplicate.errors import BadInput
 
@@ -192,7 +193,7 @@ def test_a_run_shorter_than_checkpoint_every_is_saved_before_its_outputs(tmp_pat
     """If writing the outputs fails, the finished run is not lost: a rerun only writes them."""
     p = TrainParams(workers=1, max_episodes=30, stop="none")  # checkpoint_every 500: no periodic checkpoint
     R.train(0.99, SEEDS, p, tmp_path / "ref")
-    out, real, calls = tmp_path / "run", torch.save, []
+    out, real, calls = tmp_path / "run", torchfile.dumps, []
 
     def failing_save(*args, **kwargs):
         calls.append(1)
@@ -200,7 +201,7 @@ def test_a_run_shorter_than_checkpoint_every_is_saved_before_its_outputs(tmp_pat
             raise OSError(5, "Input/output error")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(torch, "save", failing_save)
+    monkeypatch.setattr(torchfile, "dumps", failing_save)
     with pytest.raises(OSError):
         R.train(0.99, SEEDS, p, out)
     monkeypatch.undo()

@@ -35,7 +35,7 @@ def test_absurd_learning_rate_diverges_and_keeps_the_last_finite_policy(tmp_path
         # its last finite parameters are the ones it played that episode with: the initial ones
         want = R.state_dict_of(R.initial_row(R.Streams.for_seed(s).init_seed))
         got = _policy(tmp_path, s)
-        assert all(torch.isfinite(v).all() and torch.equal(v, want[k]) for k, v in got.items())
+        assert all(torch.isfinite(v).all() and torch.equal(v, torch.from_numpy(want[k])) for k, v in got.items())
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +74,7 @@ def test_an_infinite_step_is_divergence_not_a_crash(backend, dtype):
     with np.errstate(all="raise"):  # nor may it warn
         batch.play_and_learn(p)
     assert [l.stopped for l in batch.learners] == ["diverged", "diverged"] and not batch.active
-    assert torch.isfinite(batch.final_rows).all()
+    assert np.isfinite(batch.final_rows).all()
 
 
 # ------------------------------------------------------------------ item 17: independence in every dtype
@@ -88,16 +88,14 @@ def test_standardised_returns_do_not_depend_on_the_batch():
             assert np.array_equal(R.episode_returns(mask[n : n + 1], gamma, normalize=True)[0], batch[n]), (gamma, n)
 
 
-def _updated_rows(seeds: list[int], gamma: float, dtype: str, backend: str, episodes: int) -> torch.Tensor:
+def _updated_rows(seeds: list[int], gamma: float, dtype: str, backend: str, episodes: int) -> np.ndarray:
     """The engine's update loop by hand (no stop rule): every learner's parameters after `episodes`."""
     streams = [R.Streams.for_seed(s) for s in seeds]
-    param = torch.stack([R.initial_row(s.init_seed) for s in streams]).to(getattr(torch, dtype))
-    opt = R.make_optimizer("adam", param, 1e-2)
+    opt = R.TorchOptimizer.start("adam", 1e-2, np.stack([R.initial_row(s.init_seed) for s in streams]).astype(dtype))
     for _ in range(episodes):
-        ep = R.rollout(param.numpy(), streams, 0.0, np.dtype(dtype))
-        param.grad = R.compute_gradient(backend, param, ep, R.episode_returns(ep.mask, gamma, True))
-        opt.step()
-    return param
+        ep = R.rollout(opt.param, streams, 0.0, np.dtype(dtype))
+        opt.step(R.compute_gradient(backend, opt.param, ep, R.episode_returns(ep.mask, gamma, True)))
+    return opt.param
 
 
 COMBOS = list(itertools.product([1.0, 0.9, 0.5], ["float32", "float64"], ["torch", "numpy"]))
@@ -108,7 +106,7 @@ def test_parameters_alone_equal_parameters_in_a_batch_bit_for_bit(gamma, dtype, 
     """In the parameters' own precision (policy.pt rounds to float32 and would hide float64 differences)."""
     solo = _updated_rows([3], gamma, dtype, backend, 25)
     batch = _updated_rows(list(range(5)), gamma, dtype, backend, 25)
-    assert torch.equal(solo[0], batch[3])
+    assert solo[0].tobytes() == batch[3].tobytes()
 
 
 @pytest.mark.parametrize("gamma, dtype, backend", COMBOS)
@@ -125,14 +123,14 @@ def test_seed_alone_equals_seed_in_a_batch_for_every_dtype_and_backend(tmp_path,
 def test_rollout_actions_are_the_torch_networks_decisions(dropout):
     seeds = [0, 1, 2, 3]
     streams = [R.Streams.for_seed(s) for s in seeds]
-    rows = torch.stack([R.initial_row(s.init_seed) for s in streams])
-    rows[1:] *= torch.tensor([[2.0], [4.0], [8.0]])  # decisive policies too: long episodes, large gaps
+    rows = np.stack([R.initial_row(s.init_seed) for s in streams])
+    rows[1:] *= np.array([[2.0], [4.0], [8.0]], dtype=np.float32)  # decisive policies too: long episodes, large gaps
     checked = 0
     for _ in range(25):
-        ep = R.rollout(rows.numpy(), streams, dropout, np.dtype("float32"))
+        ep = R.rollout(rows, streams, dropout, np.dtype("float32"))
         for n in range(len(seeds)):
             net = R.make_policy()
-            net.load_state_dict(R.state_dict_of(rows[n]))
+            net.load_state_dict({k: torch.from_numpy(v) for k, v in R.state_dict_of(rows[n]).items()})
             t = int(ep.lengths[n])
             with torch.no_grad():
                 h = torch.relu(net[0](torch.from_numpy(ep.obs[n, :t])))

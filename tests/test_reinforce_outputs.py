@@ -9,9 +9,9 @@ import tracemalloc
 from pathlib import Path
 
 import pytest
-import torch
 
 from cpreplicate import reinforce as R
+from cpreplicate import torchfile
 from cpreplicate.config import MAX_SEEDS, TrainParams
 from cpreplicate.errors import BadInput
 
@@ -44,16 +44,16 @@ def test_failure_while_writing_outputs_leaves_the_previous_run_whole(tmp_path, m
     out = tmp_path / "run"
     R.train(1.0, [0, 1, 2, 3], P, out)
     before = _all_files(out)  # timing.json included: nothing of it may change
-    real, calls = torch.save, []
+    real, calls = torchfile.dumps, []
 
-    def failing_save(*args, **kwargs):  # the 3rd torch.save: a policy.pt of the new run
+    def failing_save(*args, **kwargs):  # the 3rd file written: a policy.pt of the new run
         calls.append(1)
         if len(calls) == 3:
             raise OSError(28, "No space left on device")
         return real(*args, **kwargs)
 
     new = P.model_copy(update={"lr": 0.02})
-    monkeypatch.setattr(torch, "save", failing_save)
+    monkeypatch.setattr(torchfile, "dumps", failing_save)
     with pytest.raises(OSError):
         R.train(1.0, [0, 1, 2, 3], new, out)
     monkeypatch.undo()
