@@ -17,6 +17,7 @@ import itertools
 import json
 import math
 import re
+import sys
 from pathlib import Path
 from enum import StrEnum
 from typing import Annotated, Any, Literal, TypeVar
@@ -605,7 +606,8 @@ def rule_state_of(steps: np.ndarray) -> dict[str, Any]:
 # torch.load(weights_only=True) runs no code, but it allocates what the file claims: a zip
 # entry deflated from 1 GiB to 1 MB, a storage of 1 GiB behind a (128, 4) view, a tensor on
 # the meta device (no data at all). These checks, shared by every reader of a torch file
-# (evaluate.load_policy; checkpoints through check_checkpoint), refuse them in one line.
+# (policy.load_policy; checkpoints, read by torchfile.loads, which admits only exact dense
+# CPU tensors, through check_checkpoint), refuse them in one line.
 
 MAX_POLICY_BYTES = 1 << 20  # a 4-128-2 policy is about 4 KB (float32) or 8 KB (float64)
 _MAX_ZIP_ENTRIES = 100_000
@@ -674,16 +676,20 @@ def load_torch(data: bytes, where: Path | str, max_depth: int = 64) -> Any:
 
 def check_plain(obj: Any, where: str, max_depth: int = 64) -> None:
     """Plain data as our torch files hold it: dicts (string or integer keys), lists,
-    tuples, numbers, strings, None, torch dtypes and `check_tensor` tensors, nested at most
-    `max_depth` deep. Iterative: a deep structure is an error, never a RecursionError."""
-    import torch
-
+    tuples, numbers, strings, None and arrays, nested at most `max_depth` deep. Arrays are
+    numpy's, as torchfile.loads returns them (each exactly its own data), or, read by
+    torch.load, `check_tensor` tensors (torch dtypes allowed beside them). Iterative: a deep
+    structure is an error, never a RecursionError."""
+    torch = sys.modules.get("torch")  # tensors can only be here if torch is loaded: never import it
+    tensor, dtype = (torch.Tensor, (torch.dtype,)) if torch is not None else ((), ())
     todo: list[tuple[Any, str, int]] = [(obj, where, 0)]
     while todo:
         x, at, depth = todo.pop()
         if depth > max_depth:
             raise BadInput(f"{at}: nested deeper than {max_depth} levels")
-        if isinstance(x, torch.Tensor):
+        if type(x) is np.ndarray:
+            continue
+        if isinstance(x, tensor):
             check_tensor(x, at)
         elif isinstance(x, dict):
             for k, v in x.items():
@@ -692,7 +698,7 @@ def check_plain(obj: Any, where: str, max_depth: int = 64) -> None:
                 todo.append((v, f"{at}.{str(k)[:40]}", depth + 1))
         elif isinstance(x, (list, tuple)):
             todo.extend((v, f"{at}[{i}]", depth + 1) for i, v in enumerate(x))
-        elif not (x is None or isinstance(x, (bool, int, float, str, torch.dtype))):
+        elif not (x is None or isinstance(x, (bool, int, float, str, *dtype))):
             raise BadInput(f"{at}: a {type(x).__name__}; expected plain data")
 
 
@@ -700,7 +706,8 @@ def check_plain(obj: Any, where: str, max_depth: int = 64) -> None:
 # A checkpoint whose SHA-256 is valid can still hold the wrong structure (written by other
 # code, or crafted): resuming it raised TypeError or RuntimeError, or trained on meta
 # tensors and wrote policies without data. reinforce.parse_checkpoint calls
-# check_checkpoint on what torch.load returned, so such a file is one "corrupt" line.
+# check_checkpoint on what torchfile.loads returned (tensors as numpy arrays), so such a
+# file is one "corrupt" line.
 # The structure is RunJob.save's and RunJob.shard_blob's, with Batch.state's batch: keep
 # _check_batch in step with reinforce.Batch / Group.
 
@@ -734,21 +741,18 @@ def _dict(x: Any, where: str, keys: set[str] | None = None) -> dict:
 
 
 def _no_tensors(x: Any, where: str) -> None:
-    """Values the caller compares with == (a run's config, a shard's learners): no tensor,
-    whose truth value would raise instead of comparing."""
-    import torch
-
+    """Values the caller compares with == (a run's config, a shard's learners): no tensor
+    (array), whose truth value would raise instead of comparing."""
     todo = [x]
     while todo:
         v = todo.pop()
-        _need(not isinstance(v, torch.Tensor), f"{where} holds a tensor")
+        _need(not isinstance(v, np.ndarray), f"{where} holds a tensor")
         todo.extend(v.values() if isinstance(v, dict) else v if isinstance(v, (list, tuple)) else ())
 
 
 def _tensor(x: Any, where: str, ndim: int, dtypes: tuple[str, ...]) -> Any:
-    import torch
-
-    _need(isinstance(x, torch.Tensor) and x.ndim == ndim and str(x.dtype).removeprefix("torch.") in dtypes,
+    """A tensor of the file, as torchfile.loads returns it: a numpy array."""
+    _need(isinstance(x, np.ndarray) and x.ndim == ndim and x.dtype.name in dtypes,
           f"{where} is not a {ndim}-d {' or '.join(dtypes)} tensor")
     return x
 
@@ -772,8 +776,8 @@ def _check_curves_blob(c: Any, where: str, n: int) -> None:
 
 
 def _curves_of(c: dict) -> list[np.ndarray]:
-    ends = np.cumsum(c["lengths"].numpy())
-    steps = c["steps"].numpy()
+    ends = np.cumsum(c["lengths"])
+    steps = c["steps"]
     return [steps[e - n : e] for e, n in zip(ends.tolist(), c["lengths"].tolist())]
 
 
@@ -825,10 +829,8 @@ def _check_optimizer(st: Any, where: str, param: Any, name: str, lr: float, back
     _need(groups[0] == _optimizer_group(name, lr), f"{where}.param_groups holds other hyperparameters than {name}'s")
     state = _dict(st["state"], f"{where}.state")
     _need(set(state) <= {0}, f"{where}.state is not of parameter 0")
-    import torch
-
     for name, v in _dict(state.get(0, {}), f"{where}.state.0").items():
-        _need(v is None or isinstance(v, torch.Tensor) and v.dtype.is_floating_point
+        _need(v is None or isinstance(v, np.ndarray) and v.dtype.kind == "f"
               and (v.ndim == 0 or tuple(v.shape) == tuple(param.shape)), f"{where}.state.0.{name} is not of the parameter's shape")
 
 
@@ -918,9 +920,9 @@ def _backend_of(config: dict) -> str:
 
 def check_checkpoint(blob: Any, keys: set[str]) -> None:
     """The structure of a training checkpoint's payload (a run's: config, plan, chunk,
-    finished, batch; a shard's: config, shard, learners, batch), every tensor through
-    check_tensor; BadInput naming the first problem. What the checkpoint is *of* (its
-    config against the run's) is the caller's to compare."""
+    finished, batch; a shard's: config, shard, learners, batch) as torchfile.loads returns
+    it, tensors as numpy arrays; BadInput naming the first problem. What the checkpoint is
+    *of* (its config against the run's) is the caller's to compare."""
     try:
         check_plain(blob, "payload")
     except BadInput as exc:

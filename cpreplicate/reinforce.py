@@ -28,13 +28,12 @@ force. That is also why a large seed set can be trained chunk after chunk with t
 results.
 
 What it imports: parameters, gradients, checkpoints and policy.pt are numpy arrays and
-files (cpreplicate.torchfile writes torch.save's format without torch), so the compiled
-backend trains without importing torch at all (about 2 s of start-up, which forked
+files (cpreplicate.torchfile writes and reads torch.save's format without torch), so the
+compiled backend trains, checkpoints and resumes without importing torch at all (about 2 s of start-up, which forked
 workers would otherwise inherit and which decides how much a second worker gains). The
 torch and numpy backends import it where they need it: autograd over a copy of the rows
 in torch's memory, and torch.optim over the parameter matrix, which then lives in torch's
-memory and is seen here as a numpy view (`TorchOptimizer`). Reading a checkpoint back
-(a resume) uses torch.load(weights_only=True).
+memory and is seen here as a numpy view (`TorchOptimizer`).
 """
 
 from __future__ import annotations
@@ -44,7 +43,6 @@ import csv
 import ctypes
 import functools
 import hashlib
-import io
 import itertools
 import json
 import math
@@ -632,8 +630,8 @@ def _config_key(gamma: float, seeds: list[int], p: TrainParams) -> dict:
 
 # The file is this line, the SHA-256 (hex) of the payload and a newline, then the payload:
 # torch.save's format of plain data (arrays as tensors, dicts, lists, numbers, strings,
-# None), written by cpreplicate.torchfile (no torch while training), which
-# torch.load(weights_only=True) reads without running any code the file could name.
+# None), written and read by cpreplicate.torchfile without torch (and readable by
+# torch.load(weights_only=True)); reading runs no code the file could name.
 CHECKPOINT_MAGIC = b"cpreplicate checkpoint 2\n"
 _CHECKPOINT_KEYS = {"config", "plan", "chunk", "finished", "batch"}
 _SHARD_KEYS = {"config", "shard", "learners", "batch"}  # a shard checkpoint (shard_path)
@@ -697,29 +695,13 @@ def parse_checkpoint(path: Path, data: bytes, keys: set[str] = _CHECKPOINT_KEYS)
         raise corrupt("checksum mismatch: truncated or altered")
     try:
         F.check_torch_zip(payload, "payload")  # nothing in it unpacks to more than the file holds
-        import torch  # only to read a checkpoint back: training itself never loads torch
-
-        blob = torch.load(io.BytesIO(payload), weights_only=True)
-        F.check_checkpoint(blob, keys)  # a valid SHA over the wrong structure, meta tensors, bombs
+        blob = torchfile.loads(payload)  # plain data and arrays only: no code, no torch
+        F.check_checkpoint(blob, keys)  # a valid SHA over the wrong structure, bombs
     except BadInput as exc:
         raise corrupt(str(exc)) from exc
-    except Exception as exc:  # whatever the safe unpickler refuses; its advice to unpickle unsafely is not repeated
-        raise corrupt(f"not plain data: {type(exc).__name__}") from exc
-    return _arrays_of(blob)
-
-
-def _arrays_of(obj):
-    """A checked payload with its tensors as numpy arrays (views of their data), as the
-    engine holds them. check_checkpoint bounded its nesting."""
-    import torch
-
-    if isinstance(obj, torch.Tensor):
-        return obj.numpy()
-    if isinstance(obj, dict):
-        return {k: _arrays_of(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return type(obj)(_arrays_of(v) for v in obj)
-    return obj
+    except Exception as exc:  # whatever the restricted unpickler refuses, in one line
+        raise corrupt(f"not plain data: {type(exc).__name__}: {' '.join(str(exc).split())[:120]}") from exc
+    return blob
 
 
 def resumable_checkpoint(ckpt: Path, key: dict, resume: bool, fresh: bool, n_learners: int) -> dict | None:

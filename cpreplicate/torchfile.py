@@ -1,8 +1,8 @@
-"""torch.save's file format, written without torch: policy.pt and checkpoint payloads.
+"""torch.save's file format without torch: policy.pt and checkpoint payloads.
 
 Importing torch costs about two seconds, more than the compiled backend needs to train a
-small run, and forked workers inherit whatever the driver loaded; so the training path
-writes its torch files itself. `dumps(obj)` is the zip archive torch.save(obj) writes,
+small run, and forked workers inherit whatever the driver loaded; so training writes and
+reads its torch files itself. `dumps(obj)` is the zip archive torch.save(obj) writes,
 record for record (archive/data.pkl, .format_version, .storage_alignment, byteorder,
 data/N, version), for plain data: dicts, lists, tuples, strings, integers, floats,
 booleans, None, and numpy arrays, which become tensors of their dtype and shape.
@@ -17,12 +17,21 @@ deterministic and machine-independent: every entry stored, dated 1980-01-01, its
 64-byte aligned as torch aligns it, little-endian data; torch's
 `.data/serialization_id` (a hash of libstdc++'s std::hash) is left out, as torch.load
 allows.
+
+`loads(data)` reads such a file back, whoever wrote it, as torch.load(weights_only=True)
+does and narrower still: pickle's pure-Python unpickler with only the opcodes protocol 2
+uses for plain data (none that builds or calls an object but REDUCE), and only three
+globals, whatever the file names: the tensor rebuild (a dense CPU tensor exactly the size
+of its storage, no autograd state: an array), the storage types of `STORAGES`, and an
+empty OrderedDict (a tensor's hooks). Anything else is a ValueError before any object of
+it exists; no code the file names ever runs.
 """
 
 from __future__ import annotations
 
 import collections
 import io
+import math
 import pickle
 import struct
 import zipfile
@@ -148,3 +157,100 @@ def dumps(obj) -> bytes:
         for name, data in records:
             _write_aligned(z, f"{ARCHIVE}/{name}", data)
     return buf.getvalue()
+
+
+# --------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------
+# The opcodes of protocol 2 for plain data (what torch.save and `dumps` write); a file with
+# any other (BUILD, INST, OBJ, NEWOBJ, EXT*, STACK_GLOBAL, ...) is refused.
+_OPCODES = {getattr(pickle, name)[0] for name in (
+    "PROTO", "STOP", "MARK", "NONE", "NEWTRUE", "NEWFALSE",
+    "BININT", "BININT1", "BININT2", "LONG1", "LONG4", "BINFLOAT", "BINUNICODE",
+    "EMPTY_TUPLE", "TUPLE", "TUPLE1", "TUPLE2", "TUPLE3", "EMPTY_LIST", "APPEND", "APPENDS",
+    "EMPTY_DICT", "SETITEM", "SETITEMS", "BINPUT", "LONG_BINPUT", "BINGET", "LONG_BINGET",
+    "GLOBAL", "REDUCE", "BINPERSID")}
+_STORAGE_DTYPES = {name: dt for dt, name in STORAGES.items()}
+
+
+class _Loaded:
+    """One storage read from the archive: its dtype and data (a flat array of its own)."""
+
+    def __init__(self, array: np.ndarray):
+        self.array = array
+
+
+def _rebuild_tensor(storage, offset, size, stride, requires_grad, hooks, metadata=None) -> np.ndarray:
+    """torch._utils._rebuild_tensor_v2 of a tensor as our writers save it: the whole of its
+    own storage, contiguous, offset 0, no autograd state (check_tensor's rules for
+    torch.load's tensors); anything else, a view of a larger storage among it, is refused."""
+    if type(storage) is not _Loaded:
+        raise ValueError("a tensor without a storage of the archive")
+    if not (type(size) is tuple and all(type(n) is int and n >= 0 for n in size)):
+        raise ValueError("a tensor whose size is not a tuple of sizes")
+    numel = math.prod(size)  # exact: no overflow to match a storage's size by accident
+    if offset != 0 or stride != contiguous_strides(size) or numel != storage.array.size:
+        raise ValueError(f"a {size} tensor stored in {storage.array.size} elements at offset {offset!r}, "
+                         f"strides {stride!r}; expected exactly its own contiguous data")
+    if requires_grad is not False or type(hooks) is not collections.OrderedDict or hooks or metadata:
+        raise ValueError("a tensor with autograd state (requires_grad, hooks or metadata)")
+    return storage.array.reshape(size).copy()  # its own memory: storages may be shared
+
+
+_GLOBALS = {("torch._utils", "_rebuild_tensor_v2"): _rebuild_tensor, ("collections", "OrderedDict"): collections.OrderedDict}
+_GLOBALS.update({("torch", name.name): name for name in _STORAGE_NAMES.values()})
+
+
+class _Unpickler(pickle._Unpickler):  # pure Python: its dispatch table is a dict we may restrict
+    dispatch = {k: v for k, v in pickle._Unpickler.dispatch.items() if k in _OPCODES}
+
+    def __init__(self, file, record, byteorder: str):
+        super().__init__(file)
+        self.record, self.order, self.storages = record, byteorder, {}
+
+    def find_class(self, module, name):
+        try:
+            return _GLOBALS[(module, name)]
+        except (KeyError, TypeError):
+            raise ValueError(f"the global {str(module)[:40]!r}.{str(name)[:40]!r} is not plain data") from None
+
+    def persistent_load(self, pid):
+        if not (type(pid) is tuple and len(pid) == 5 and pid[0] == "storage" and type(pid[1]) is _Name
+                and type(pid[2]) is str and pid[3] == "cpu" and type(pid[4]) is int and pid[4] >= 0):
+            raise ValueError(f"a storage {ascii(pid)[:80]}; expected a CPU storage of this archive")
+        _, kind, key, _, numel = pid
+        if key not in self.storages:
+            dtype = _STORAGE_DTYPES[kind.name]
+            data = self.record(f"data/{key}")
+            if len(data) != numel * dtype.itemsize:
+                raise ValueError(f"storage {key[:20]!r} holds {len(data)} bytes, not {numel} {dtype} elements")
+            self.storages[key] = _Loaded(np.frombuffer(data, dtype.newbyteorder(self.order)).astype(dtype))
+        return self.storages[key]
+
+
+def loads(data: bytes):
+    """The plain data of a torch.save archive (`dumps`' or torch's), tensors as numpy arrays
+    of their native byte order; ValueError for anything but what the module docstring
+    allows. The caller bounds the archive (formats.check_torch_zip: stored entries, sizes
+    within the file)."""
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        infos = z.infolist()
+        if not infos or "/" not in infos[0].filename:
+            raise ValueError("not a torch.save archive")
+        prefix = infos[0].filename.split("/", 1)[0]  # torch reads the first record's directory
+        sizes = {i.filename: i.file_size for i in infos}
+
+        def record(name: str) -> bytes:
+            full = f"{prefix}/{name}"
+            if full not in sizes:
+                raise ValueError(f"the archive has no record {name[:60]!r}")
+            return z.read(full)
+
+        order = record("byteorder").decode("ascii", "replace") if f"{prefix}/byteorder" in sizes else "little"
+        if order not in ("little", "big"):
+            raise ValueError(f"byte order {order[:20]!r}")
+        unpickler = _Unpickler(io.BytesIO(record("data.pkl")), record, "<" if order == "little" else ">")
+        try:
+            return unpickler.load()
+        except KeyError as exc:  # an opcode not in the restricted dispatch table
+            raise ValueError(f"a pickle opcode outside plain data ({exc})") from None

@@ -21,9 +21,9 @@ CLI = str(Path(sys.executable).parent / "cpreplicate")
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 @pytest.mark.parametrize("delay", [0.15, 0.4, 0.9])
 def test_a_signal_during_start_up_or_training_exits_128_plus_signum(sig, code, delay, tmp_path):
-    out = tmp_path / "run"
+    out = tmp_path / "run"  # a run of about 10 s of training: still under way at every delay
     proc = subprocess.Popen(
-        [CLI, "train", "--gamma", "1.0", "--seeds", "0-1", "--max-episodes", "3000", "--stop", "none", "--out", str(out)],
+        [CLI, "train", "--gamma", "1.0", "--seeds", "0-39", "--max-episodes", "10000", "--stop", "none", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     time.sleep(delay)
@@ -39,9 +39,11 @@ def test_a_signal_during_start_up_or_training_exits_128_plus_signum(sig, code, d
 @pytest.mark.parametrize("delay", [0.3, 1.0, 2.5])
 def test_int_term_int_within_10_ms_exit_quietly_with_a_signals_code(delay, tmp_path):
     """Issue 19: a burst of signals in any phase (imports, start-up, training, the exit
-    itself) exits 130 or 143, never by the signal (-2/-15), never with an atexit traceback."""
+    itself) exits 130 or 143, never by the signal (-2/-15), never with an atexit traceback.
+    The run is long enough (about 10 s of one core's training) to be still training at the
+    last delay: without torch to import, 2 seeds x 3000 episodes end within 2 s."""
     proc = subprocess.Popen(
-        [CLI, "train", "--gamma", "1.0", "--seeds", "0-1", "--max-episodes", "3000", "--stop", "none", "--out", str(tmp_path / "run")],
+        [CLI, "train", "--gamma", "1.0", "--seeds", "0-39", "--max-episodes", "10000", "--stop", "none", "--out", str(tmp_path / "run")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     time.sleep(delay)

@@ -178,6 +178,49 @@ def test_the_compiled_backend_trains_and_checkpoints_without_torch(tmp_path, wor
     assert _files(out) == _files(ref)
 
 
+_RESUME_NO_TORCH = """
+import signal, sys, time
+sys.modules["torch"] = None
+from pathlib import Path
+from cpreplicate import TrainParams, reinforce as R
+R.BLOCK_EPISODES = 1  # a report after every episode
+advance = R.Batch.advance
+R.Batch.advance = lambda self, p: (time.sleep(0.02), advance(self, p))  # slow enough to interrupt mid-run
+p = TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers={workers})
+out, sent = Path({out!r}), []
+
+def stop(prog):
+    if prog.episode >= 15 and not sent:
+        sent.append(signal.raise_signal(signal.SIGINT))
+
+try:
+    R.train(1.0, list(range(6)), p, out, progress=stop)
+    raise SystemExit("not interrupted")
+except R.Interrupted as exc:
+    assert exc.checkpoint is not None and R.checkpoint_path(out).exists()
+resumed = []
+R.train(1.0, list(range(6)), p, out, progress=lambda prog: resumed.append(prog.resumed))  # reads them back
+print(max(r or 0 for r in resumed), [m for m in ("torch", "torch._C") if sys.modules.get(m) is not None])
+"""
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_interrupted_run_resumes_without_torch(tmp_path, workers):
+    """Resuming reads the checkpoints (the run's, and the shards' in the workers) with
+    torchfile.loads: torch stays unloaded, and the files are an uninterrupted run's."""
+    import subprocess
+
+    out = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-c", _RESUME_NO_TORCH.format(workers=workers, out=str(out))],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    resumed_at, loaded = res.stdout.split(maxsplit=1)
+    assert int(resumed_at) >= 10 and loaded.strip() == "[]"  # it resumed from a checkpoint, not afresh
+    ref = tmp_path / "ref"
+    R.train(1.0, list(range(6)), TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers=1), ref)
+    assert _files(out) == _files(ref)
+
+
 def test_the_train_command_runs_without_torch(tmp_path):
     """`cpreplicate train` itself (its option parsing, progress lines and summary) with torch
     unimportable, two workers."""

@@ -331,6 +331,20 @@ def interrupted_torch_blob(tmp_path_factory):
     return _interrupted_payload(tmp_path_factory.mktemp("ckpt-torch") / "run", "torch")
 
 
+def _as_arrays(blob):
+    """A torch.load'ed blob as training holds it, tensors as numpy arrays (torch.save, then
+    read back by torchfile.loads as a resume reads it)."""
+    import io
+
+    import torch
+
+    from cpreplicate import torchfile
+
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    return torchfile.loads(buf.getvalue())
+
+
 def _meta(t):
     import torch
 
@@ -417,7 +431,7 @@ def test_a_checkpoint_payload_that_unpacks_beyond_its_size_is_refused(interrupte
     with pytest.raises(BadInput, match="is compressed"):
         R.parse_checkpoint(tmp_path / "x.ckpt", data)
     # the real one, as training writes it (its tensors as numpy arrays), passes
-    F_ok = R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(R._arrays_of(interrupted_blob)))
+    F_ok = R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(_as_arrays(interrupted_blob)))
     assert F_ok["batch"]["episode"] == 6
 
 
@@ -431,4 +445,4 @@ def test_a_checkpoints_stop_rules_must_be_its_curves(interrupted_blob, tmp_path)
     blob = copy.deepcopy(interrupted_blob)
     blob["batch"]["learners"][1]["rules"]["fired"] = {"ema-2017": 2}
     with pytest.raises(BadInput, match=r"learners\[1\]\.rules\.fired is not what"):
-        R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(R._arrays_of(blob)))
+        R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(_as_arrays(blob)))

@@ -1,4 +1,5 @@
-"""cpreplicate.torchfile, the torch-free writer of torch.save's format, against torch itself."""
+"""cpreplicate.torchfile, the torch-free writer and reader of torch.save's format, against
+torch itself: the bytes torch writes, what torch.load reads, and what the reader refuses."""
 
 from __future__ import annotations
 
@@ -72,20 +73,108 @@ _plain = st.recursive(
     max_leaves=20)
 
 
-@given(_plain)
-def test_plain_data_round_trips_through_torch_load(obj):
-    """Checkpoints hold nested plain data (128-bit generator states among it): torch.load
-    returns the same structure, arrays as tensors with their bits."""
-    def same(a, b):
-        if isinstance(a, np.ndarray):
-            return isinstance(b, torch.Tensor) and b.numpy().tobytes() == a.tobytes() and tuple(b.shape) == a.shape
-        if isinstance(a, (list, tuple)):
-            return type(a) is type(b) and len(a) == len(b) and all(map(same, a, b))
-        if isinstance(a, dict):
-            return type(b) is dict and list(a) == list(b) and all(same(a[k], b[k]) for k in a)
-        return type(a) is type(b) and a == b
+def _same(a, b, array_type) -> bool:
+    """The same structure and types, arrays (as `array_type`) of the same dtype, shape and bits."""
+    if isinstance(a, np.ndarray):
+        got = b.numpy() if isinstance(b, torch.Tensor) else b
+        return (isinstance(b, array_type) and got.dtype == a.dtype and got.shape == a.shape
+                and got.tobytes() == a.tobytes())
+    if isinstance(a, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y, array_type) for x, y in zip(a, b))
+    if isinstance(a, dict):
+        return type(b) is dict and list(a) == list(b) and all(_same(a[k], b[k], array_type) for k in a)
+    return type(a) is type(b) and a == b
 
-    assert same(obj, torch.load(io.BytesIO(T.dumps(obj)), weights_only=True))
+
+@given(_plain)
+def test_plain_data_round_trips_through_torch_load_and_loads(obj):
+    """Checkpoints hold nested plain data (128-bit generator states among it): torch.load
+    returns the same structure, arrays as tensors with their bits; `loads` as arrays."""
+    data = T.dumps(obj)
+    assert _same(obj, torch.load(io.BytesIO(data), weights_only=True), torch.Tensor)
+    assert _same(obj, T.loads(data), np.ndarray)
+
+
+@given(st.dictionaries(_keys, _arrays, max_size=5))
+def test_loads_reads_what_torch_save_wrote_as_torch_load_does(sd):
+    data = _torch_save({k: _as_torch(v) for k, v in sd.items()})
+    assert _same(sd, T.loads(data), np.ndarray)
+    got = T.loads(data)
+    assert all(v.flags.writeable and v.flags.c_contiguous for v in got.values())  # arrays of their own
+
+
+class _Plant:
+    """A pickle that would run code when loaded."""
+
+    def __reduce__(self):
+        return (print, ("planted code ran",))
+
+
+def _pickled(obj, protocol: int = 2) -> bytes:
+    """`obj` as the data.pkl of an otherwise valid archive (one storage, data/0, of 4 floats)."""
+    import pickle
+
+    records = _records(T.dumps({"x": np.zeros(4, np.float32)}))
+    records["archive/data.pkl"] = pickle.dumps(obj, protocol=protocol)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for name, data in records.items():
+            z.writestr(name, data)
+    return buf.getvalue()
+
+
+def _with_record(data: bytes, name: str, value: bytes | None) -> bytes:
+    records = _records(data)
+    if value is None:
+        del records[name]
+    else:
+        records[name] = value
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for n, d in records.items():
+            z.writestr(n, d)
+    return buf.getvalue()
+
+
+_REFUSED = {
+    # what torch.save writes but our files never hold
+    "a view of a larger storage": lambda: _torch_save({"x": torch.zeros(64)[:4]}),
+    "a view at an offset": lambda: _torch_save({"x": torch.zeros(8)[4:]}),
+    "a transposed tensor": lambda: _torch_save({"x": torch.zeros(3, 4).t()}),
+    "a meta tensor": lambda: _torch_save({"x": torch.empty(3, device="meta")}),
+    "autograd state": lambda: _torch_save({"x": torch.zeros(3, requires_grad=True)}),
+    "a Parameter": lambda: _torch_save({"x": torch.nn.Parameter(torch.zeros(3))}),
+    "a torch dtype": lambda: _torch_save({"x": torch.float32}),
+    "a complex tensor": lambda: _torch_save({"x": torch.zeros(2, dtype=torch.complex64)}),
+    "a planted reduce": lambda: _torch_save({"x": _Plant()}),
+    # what no writer of plain data writes
+    "a planted pickle": lambda: _pickled(_Plant()),
+    "protocol 4 (FRAME, STACK_GLOBAL)": lambda: _pickled({"x": 1}, protocol=4),
+    "BUILD on an allowed object (sets its attributes)": lambda: _with_record(
+        T.dumps({"x": 1}), "archive/data.pkl", b"\x80\x02ccollections\nOrderedDict\n)R}b."),
+    "a storage record missing": lambda: _with_record(T.dumps({"x": np.zeros(4)}), "archive/data/0", None),
+    "a storage record short": lambda: _with_record(T.dumps({"x": np.zeros(4)}), "archive/data/0", b"\0" * 8),
+    "no data.pkl": lambda: _with_record(T.dumps({"x": 1}), "archive/data.pkl", None),
+    "a byte order of neither kind": lambda: _with_record(T.dumps({"x": 1}), "archive/byteorder", b"middle"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_REFUSED))
+def test_loads_refuses_anything_but_plain_data_and_exact_tensors(case, capsys):
+    """torch.load(weights_only=True) admits some of these (views, meta tensors, dtypes),
+    which check_tensor then refused; `loads` refuses them itself, and never runs code."""
+    with pytest.raises(ValueError):
+        T.loads(_REFUSED[case]())
+    assert "planted code ran" not in capsys.readouterr().out
+
+
+def test_a_big_endian_archive_reads_as_its_values():
+    """torch.load reads byteorder "big" files (written on such machines); so does `loads`,
+    into native arrays."""
+    data = _with_record(T.dumps({"x": np.zeros(3)}), "archive/byteorder", b"big")
+    data = _with_record(data, "archive/data/0", np.array([1.5, -2.0, 3.25], ">f8").tobytes())
+    got = T.loads(data)["x"]
+    assert got.dtype == np.float64 and got.dtype.isnative and got.tolist() == [1.5, -2.0, 3.25]
 
 
 def test_the_bytes_do_not_depend_on_when_or_where_they_are_written():
@@ -111,9 +200,9 @@ def test_anything_but_plain_data_and_arrays_is_refused(bad):
         T.dumps({"x": bad})
 
 
-def test_the_writer_never_imports_torch():
+def test_the_writer_and_reader_never_import_torch():
     code = ("import sys, numpy as np; from cpreplicate import torchfile as T; "
-            "T.dumps({'w': np.zeros((2, 3), np.float32), 'n': [1, (2, 'x')]}); print('torch' in sys.modules)")
+            "T.loads(T.dumps({'w': np.zeros((2, 3), np.float32), 'n': [1, (2, 'x')]})); print('torch' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout == "False\n"
 
 
