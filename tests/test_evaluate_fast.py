@@ -125,13 +125,14 @@ def test_close_calls_are_replayed_by_the_reference(monkeypatch):
     zero = {k: v[1:2] for k, v in params.items()}
     kernel_alone, closest = E.compiled_returns(zero, [99], TRIALS, "greedy", 0)
     assert closest[0] == 0.0 and kernel_alone[0].tolist() == E.evaluate_policy(zero, TRIALS, "greedy", 0, 99)  # a tie pushes right
+    # the real reference's returns, before it is replaced (alone, no earlier test has cached them)
+    want = [list(_reference(name, "greedy", 0)) for name in ("gamma-0.1-seed-13", "gamma-0.5-seed-3")]
     monkeypatch.setattr(E, "evaluate_policy", fake_reference)
     monkeypatch.setattr(E, "MAX_UNIFORMS", TRIALS * MAX_STEPS)
     got = E.evaluate_batch(params, seeds, TRIALS, "greedy", 0)
     assert calls == [99]
     assert got[1].tolist() == [-1] * TRIALS
-    assert got[0].tolist() == list(_reference("gamma-0.1-seed-13", "greedy", 0))
-    assert got[2].tolist() == list(_reference("gamma-0.5-seed-3", "greedy", 0))
+    assert [got[0].tolist(), got[2].tolist()] == want
 
 
 def test_sample_mode_in_groups_gives_the_same_returns(monkeypatch):
