@@ -397,7 +397,7 @@ def _picklable(exc: BaseException) -> bool:
     try:
         pickle.loads(pickle.dumps(exc))
         return True
-    except Exception:  # noqa: BLE001
+    except Exception:  # noqa: BLE001 - any failure to round-trip means: send it as text
         return False
 
 

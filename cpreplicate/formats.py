@@ -571,7 +571,10 @@ def derived_from_curve(steps: np.ndarray) -> dict[str, Any]:
     run100 = p[PERFECT_RUN:] - p[: max(n - PERFECT_RUN + 1, 0)] if n >= PERFECT_RUN else np.zeros(0, np.int64)
     solved_ema = _first(ema > SOLVE_THRESHOLD)
     first_perfect = _first(perfect)
-    at = lambda i, plus: None if i is None else i + plus  # noqa: E731
+
+    def at(i: int | None, plus: int) -> int | None:
+        return None if i is None else i + plus
+
     perfect100 = _first(run100 == PERFECT_RUN)
     return {
         "episodes": n, "env_steps": int(c[-1]), "solved_gym": solved_gym, "solved_ema": at(solved_ema, 1),

@@ -212,7 +212,9 @@ class Episodes:
 
     def select(self, which: np.ndarray | slice, t: int) -> "Episodes":
         """Learners `which`, steps 0..t-1 only (t >= their lengths loses nothing)."""
-        cut = lambda arr: np.ascontiguousarray(arr[which, :t])  # noqa: E731
+        def cut(arr: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(arr[which, :t])
+
         return Episodes(cut(self.obs), cut(self.actions), cut(self.mask), None if self.drop is None else cut(self.drop), self.lengths[which])
 
 
