@@ -339,7 +339,9 @@ def _solve_figure(run: RunData, gammas: list[float], paper: dict[float, tuple[fl
         med = float(np.median(arr))
         lo, hi = median_ci(arr)  # exact order-statistic interval; the budget ranks censored seeds last
         # too few seeds for a bounded interval (n < 6 at 95%): the bar runs to the frame's edge
-        lo, hi = (lo if math.isfinite(lo) else GYM_WINDOW * 0.8), (hi if math.isfinite(hi) else b * 1.6)
+        # (a tiny run's median can lie below that edge: the bar then starts at the median)
+        lo = lo if math.isfinite(lo) else min(med, GYM_WINDOW * 0.8)
+        hi = hi if math.isfinite(hi) else max(med, b * 1.6)
         ax.errorbar([x], [med], yerr=[[med - lo], [hi - med]], fmt="o", color="C3", capsize=4, zorder=3,
                     label=once("median over seeds, exact 95% CI"))
         if float(g) in paper:
