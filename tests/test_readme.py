@@ -8,7 +8,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DOCS = sorted((ROOT / "docs").glob("*.md"))
-MAX_README_WORDS = 1_600
+MAX_README_WORDS = 1_550
 
 
 def _table(text: str, header: str) -> list[str]:
