@@ -150,7 +150,10 @@ class _Run:
         self.job.save(self.finished, todo[0] if todo else len(self.job.plan))
 
     def done(self, k: int, packed: dict) -> None:
-        self.finished += R._unpack_finished(packed)
+        new = R._unpack_finished(packed)
+        for f in new:  # encoded now, while other shards train: the run's end then only writes
+            f.files = R.policy_files(f)
+        self.finished += new
         self.live.pop(k, None)
         self.save()
         R.shard_path(self.job.sdir, k).unlink(missing_ok=True)  # its learners are in the run checkpoint

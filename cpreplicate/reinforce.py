@@ -500,6 +500,9 @@ class Finished:
     row: np.ndarray  # (ROW,) its final parameters
     fired: dict[str, int] = field(default_factory=dict)  # rule -> 1-based episode it first fired
     snapshots: dict[str, np.ndarray] = field(default_factory=dict)  # rule -> parameters then (stop none/all)
+    # its policy files' bytes (policy_files), when a driver encoded them while other shards
+    # trained; never checkpointed: write_outputs encodes whatever is not here
+    files: dict[str, bytes] | None = None
 
 
 @dataclass
@@ -1420,15 +1423,28 @@ def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Fi
     return finished
 
 
-def write_policy(path: Path, row: np.ndarray, sync: bool = True) -> None:
-    """policy.pt of `row` (torch.save's format, by cpreplicate.torchfile); `sync=False`
-    inside a staged directory (files.write_bytes_atomic). What it writes passes the checks
-    load_policy reads it through (float32 tensors of exactly their storage's size, as
-    torchfile writes every array; finite values)."""
+def encode_policy(path: Path, row: np.ndarray) -> bytes:
+    """policy.pt's bytes for `row` (torch.save's format, by cpreplicate.torchfile). They pass
+    the checks load_policy reads them through (float32 tensors of exactly their storage's
+    size, as torchfile writes every array; finite values); `path` names the file in errors."""
     sd = state_dict_of(row)
     if not all(bool(np.isfinite(v).all()) for v in sd.values()):
         raise ValueError(f"{path}: a policy to write holds non-finite parameters")  # a bug, never a result
-    write_bytes_atomic(path, torchfile.dumps(sd), sync=sync)
+    return torchfile.dumps(sd)
+
+
+def write_policy(path: Path, row: np.ndarray, sync: bool = True) -> None:
+    """policy.pt of `row` (encode_policy); `sync=False` inside a staged directory
+    (files.write_bytes_atomic)."""
+    write_bytes_atomic(path, encode_policy(path, row), sync=sync)
+
+
+def policy_files(f: Finished) -> dict[str, bytes]:
+    """A finished learner's policy files, by path inside the run's directory: policy.pt,
+    and policy-<rule>.pt per fired rule with stop none or all. A sharded run's driver
+    encodes them as each shard finishes, while the others still train (executors)."""
+    rows = {F.POLICY_NAME: f.row, **{F.snapshot_name(rule): row for rule, row in sorted(f.snapshots.items())}}
+    return {f"seed-{f.seed}/{name}": encode_policy(Path(f"seed-{f.seed}") / name, row) for name, row in rows.items()}
 
 
 def write_curves(path: Path, finished: list[Finished]) -> None:
@@ -1456,9 +1472,8 @@ def write_outputs(gamma: float, finished: list[Finished], params: TrainParams, o
     }
     checked = F.validate(F.TrainSummary, summary, out / F.SUMMARY_NAME)  # the schema readers hold it to
     for f in finished:
-        write_policy(out / f"seed-{f.seed}" / F.POLICY_NAME, f.row, sync=False)
-        for rule, row in sorted(f.snapshots.items()):
-            write_policy(out / f"seed-{f.seed}" / F.snapshot_name(rule), row, sync=False)
+        for name, data in (f.files if f.files is not None else policy_files(f)).items():
+            write_bytes_atomic(out / name, data, sync=False)
     write_curves(out / F.CURVES_NAME, finished)
     F.write(out / F.SUMMARY_NAME, checked)
     return summary
