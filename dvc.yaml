@@ -134,7 +134,9 @@ stages:
   # One stage for the whole grid, not one per cell: its learners train in one batch across
   # cells and gammas (benchmarks/results.md: 100 learners in a batch run 2.2 times the
   # per-learner speed of 10), and the best cell at gamma = 1, which the second round sweeps,
-  # is only known once every cell has run. An interrupted study resumes from its work in
+  # is only known once every cell has run. So is the winning (cell, rule), which a third round
+  # retrains with the default cell on fresh seeds (sensitivity.fresh_seeds, after the study's)
+  # to confirm it or not (scores.json `fresh`). An interrupted study resumes from its work in
   # data/.sensitivity.ckpt, round by round and episode by episode.
   sensitivity:
     cmd: cpreplicate sensitivity
@@ -163,6 +165,7 @@ stages:
       - cpreplicate/analysis/claims.py
       - cpreplicate/analysis/loading.py
       - cpreplicate/analysis/study.py
+      - cpreplicate/analysis/study_text.py
       - cpreplicate/sensitivity.py
       - cpreplicate/episodes.py
       - cpreplicate/policy.py
@@ -255,6 +258,7 @@ stages:
       - cpreplicate/analysis/seeds.py
       - cpreplicate/analysis/loading.py
       - cpreplicate/analysis/study.py
+      - cpreplicate/analysis/study_text.py
       - cpreplicate/report.py
       - cpreplicate/fingerprints.json
       - paper/published.yaml

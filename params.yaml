@@ -34,6 +34,11 @@ sensitivity:
   sweep: [default, sgd, sgd-scaled, discount-weights]  # and the best cell at gamma = 1
   max_episodes: 10000
   default: default
+  control: float64   # the negative control: its difference from default is the noise floor
+  fresh_seeds: 20    # the winning (cell, rule) and default retrain seeds 20..39 at gamma = 1
+  resamples: 1000    # paired bootstrap (one draw of seed numbers for every cell)
+  bootstrap_seed: 20190501
+  min_effect: 0.25   # a claim hinges on a choice moving its outcome share by >= this
   pilot:
     lrs: [0.1, 0.03, 0.01, 0.003, 0.001, 0.0003, 0.0001, 0.00003, 0.00001]
     seeds: [100, 101, 102, 103, 104]

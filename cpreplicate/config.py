@@ -438,13 +438,26 @@ class SensitivityParams(_Block):
     """Episode budget per learner; a learner stops earlier once every stop rule has fired."""
     pilot: PilotParams = PilotParams()
     """How the step of `lr: pilot` cells is chosen."""
+    control: str | None = None
+    """The negative control cell (params.yaml: float64): what it changes should matter nothing, so
+    its difference from `default` is the noise floor below which a difference explains nothing
+    (null: no control, a floor of 0)."""
+    fresh_seeds: int = Field(20, ge=2, le=MAX_SEEDS)
+    """Once the winning (cell, rule) is known, it and the default cell train seeds
+    seeds..seeds+fresh_seeds-1 at gamma = 1, which confirm the winner or not."""
+    resamples: int = Field(1000, ge=1, le=100_000)
+    """Paired bootstrap resamples of the seeds."""
+    bootstrap_seed: int = Field(20190501, ge=0)
+    """Seed of the bootstrap's numpy Generator."""
+    min_effect: float = Field(0.25, gt=0.0, le=1.0)
+    """A claim hinges on a choice that moves its outcome share by at least this (and beyond the noise floor)."""
 
     @model_validator(mode="after")
     def _names(self) -> "SensitivityParams":
         for name in self.cells:
             if not re.fullmatch(r"[a-z0-9][a-z0-9.-]*", name):
                 raise ValueError(f"cell name {name!r} is not allowed; use lower-case letters, digits, '.' and '-'")
-        unknown = [c for c in [self.default, *self.sweep] if c not in self.cells]
+        unknown = [c for c in [self.default, *self.sweep, *([self.control] if self.control else [])] if c not in self.cells]
         if unknown:
             raise ValueError(f"cell {unknown[0]!r} is not in cells ({', '.join(self.cells)})")
         return self

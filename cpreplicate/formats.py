@@ -1122,20 +1122,45 @@ class ScoreVerdictRow(_Format):
     """Why, in a sentence or two."""
 
 
-class ScoreTerms(_Format):
-    """scores.json `cells[].rules[].terms`: the log-probabilities of the paper's single-run
-    outcomes under the cell, smoothed as (k + 0.5) / (n + 1); null where the cell lacks the gammas."""
+class ShareTerm(_Format):
+    """k of n seeds showing one of the paper's outcomes, with its exact interval."""
 
-    stop_near_published: float
-    """(a) log Kaplan-Meier mass of the rule's gamma-1 stop within the episode band around the paper's count."""
-    perfect_eval: float
-    """(b) log share of gamma-1 seeds whose rule snapshot scores the cap on every trial."""
-    gamma025_never_perfect: float | None
-    """(c) log share of gamma-0.25 seeds never playing a perfect episode within the claim's horizon."""
-    gamma01_never_balances: float | None
-    """(d) log share of gamma-0.1 seeds that never balance (analysis.verdict.NEVER_BALANCES_MAX_MEAN)."""
-    gamma1_fastest: float | None
-    """(e) log probability that gamma = 1 stops first with one draw per gamma (analysis.checks.win_probability)."""
+    k: NonNegInt
+    """Seeds with the outcome."""
+    n: PosInt
+    """Seeds whose outcome is known."""
+    share: Share
+    """k / n."""
+    ci: Interval
+    """Clopper-Pearson (exact) interval of the share at `confidence`."""
+
+
+class ShareAt(ShareTerm):
+    """A share under one (cell, stop rule)."""
+
+    cell: str
+    """The cell."""
+    rule: StopRule
+    """The stop rule."""
+
+
+class ScoreTerms(_Format):
+    """scores.json `cells[].rules[].terms`: per outcome, the share of seeds showing it (one
+    outcome per seed); null where the cell lacks the gammas."""
+
+    published_run: ShareTerm | None
+    """The paper's run, one joint outcome per seed: the rule fired within the episode band of the paper's count
+    at gamma = 1 and that snapshot then scored the cap on every trial."""
+    stop_near_published: ShareTerm | None
+    """Its first half alone: the rule fired within the band (shown, never multiplied with the second)."""
+    perfect_eval: ShareTerm | None
+    """Its second half alone: the rule's snapshot scored the cap on every trial."""
+    gamma025_never_perfect: ShareTerm | None
+    """Gamma-0.25 seeds never playing a perfect episode within the claim's horizon."""
+    gamma01_never_balances: ShareTerm | None
+    """Gamma-0.1 seeds that never balance (analysis.verdict.NEVER_BALANCES_MAX_MEAN)."""
+    gamma1_fastest: ShareTerm | None
+    """Seeds whose gamma = 1 run fired strictly before their run at every other gamma of the claim's range."""
 
 
 class RuleScore(_Format):
@@ -1152,17 +1177,18 @@ class RuleScore(_Format):
     win_probability: Share | None
     """P(gamma = 1 stops first, one draw per gamma among the claim's range); null when not swept."""
     terms: ScoreTerms
-    """The score's log-probability terms."""
-    gamma1_score: float
-    """Consistency score at gamma = 1: terms (a) + (b); comparable across every cell."""
+    """The share of seeds showing each of the paper's outcomes."""
+    gamma1_score: Share
+    """Consistency score at gamma = 1: the share of the paper's run (terms.published_run); comparable across cells."""
     gamma1_ci: Interval
-    """Percentile bootstrap interval of the gamma-1 score (seeds resampled, `confidence`)."""
-    full_score: float | None
-    """Sum of all five terms (swept cells only)."""
+    """Its exact (Clopper-Pearson) interval."""
+    full_score: Share | None
+    """Product of the shares of published_run and the three swept outcomes, each gamma its own run (swept cells)."""
     full_ci: Interval | None
-    """Its bootstrap interval (swept cells only)."""
+    """Its paired-bootstrap percentile interval (swept cells only)."""
     top_share: Share
-    """Share of bootstrap resamples in which this (cell, rule) has the top gamma-1 score (ties share)."""
+    """Share of paired bootstrap resamples in which this (cell, rule) has the top gamma-1 score (ties share; a
+    cell identical at gamma = 1 to an earlier one has that cell's)."""
 
 
 class CellScore(_Format):
@@ -1172,6 +1198,8 @@ class CellScore(_Format):
     """The cell's name."""
     describe: str
     """One line: what differs from the default cell."""
+    same_as: str | None
+    """The earlier cell whose gamma-1 runs are identical to this one's, seed by seed (one cell at gamma = 1)."""
     choices: dict[str, Choice]
     """Its training choices (key -> value; non-scalar values as text)."""
     gammas: list[float]
@@ -1185,20 +1213,24 @@ class CellScore(_Format):
 
 
 class ClaimHolds(_Format):
-    """scores.json `holds[]`: whether a claim holds across cells."""
+    """scores.json `holds[]`: whether a claim's outcome stays likely across cells."""
 
     claim: str
     """The claim's id."""
+    term: str | None
+    """The outcome share that judges it (null: the claim has none, and is not judged so)."""
     rules: list[StopRule]
-    """The rules under which it holds (confirmed, or consistent) in every cell where it was run."""
+    """The rules under which its share is at least `hold_share` in every cell where it was run."""
     cells_run: NonNegInt
     """Cells in which it was run under some rule."""
     everywhere: bool
     """It holds under every rule with data and every cell where run."""
+    lowest: ShareAt | None
+    """Its lowest share over cells and rules."""
 
 
 class ScoreHinge(_Format):
-    """scores.json `hinges[]`: a verdict that one choice changes."""
+    """scores.json `hinges[]`: an outcome share that one choice moves by at least `min_effect`, beyond the floor."""
 
     claim: str
     """The claim's id."""
@@ -1208,10 +1240,69 @@ class ScoreHinge(_Format):
     """The cell differing from the default cell in one choice."""
     choice: str
     """That choice's key."""
-    default_verdict: ScoreVerdict
-    """The verdict under the default cell."""
-    cell_verdict: ScoreVerdict
-    """The verdict under `cell`."""
+    default_share: Share
+    """The claim's outcome share under the default cell."""
+    cell_share: Share
+    """Under `cell`."""
+    difference: float
+    """cell_share - default_share."""
+    difference_ci: Interval
+    """Its paired-bootstrap percentile interval."""
+
+
+class NoiseFloor(_Format):
+    """scores.json `noise_floor`: what float64 arithmetic alone changes."""
+
+    control: str | None
+    """The control cell (null: none, and the floor is 0)."""
+    value: Share
+    """The largest |control - default| of a gamma-1 outcome share under any rule."""
+    term: str | None
+    """The outcome it was reached on."""
+    rule: StopRule | None
+    """The rule it was reached under."""
+
+
+class Winner(_Format):
+    """scores.json `winner`: the (cell, rule) with the paper's run most frequent on the study's seeds."""
+
+    cell: str
+    """The cell (the first of its gamma-1 twins)."""
+    rule: StopRule
+    """The stop rule."""
+    same_as: list[str]
+    """Cells identical to it at gamma = 1."""
+    run: ShareTerm | None
+    """Its share of the paper's run."""
+    baseline: ShareAt | None
+    """The default cell's best other (cell, rule)."""
+    lead: float
+    """run.share - baseline.share."""
+    lead_ci: Interval
+    """Its paired-bootstrap percentile interval."""
+    beyond_floor: bool
+    """lead > noise_floor.value."""
+
+
+class FreshCheck(_Format):
+    """scores.json `fresh`: the winner and its baseline retrained on fresh seeds."""
+
+    seeds: list[NonNegInt]
+    """The fresh seeds."""
+    cell: str
+    """The winner's cell."""
+    rule: StopRule
+    """Its rule."""
+    run: ShareTerm
+    """Its share of the paper's run on the fresh seeds."""
+    baseline: ShareAt
+    """The baseline's, on the same seeds."""
+    lead: float
+    """run.share - baseline.share."""
+    lead_ci: Interval
+    """Its paired-bootstrap percentile interval."""
+    confirmed: bool
+    """The lead is beyond the noise floor here and was on the study's seeds."""
 
 
 class OrderingEntry(_Format):
@@ -1243,27 +1334,41 @@ class SensitivityScores(_Format):
     confidence: float = Field(gt=0.0, lt=1.0)
     """Confidence level of the tests and intervals."""
     resamples: PosInt
-    """Bootstrap resamples of the seeds."""
+    """Paired bootstrap resamples of the seeds."""
+    bootstrap_seed: NonNegInt
+    """Seed of the bootstrap's numpy Generator."""
     episode_band: float = Field(gt=1.0)
     """Ratio band of term (a): the paper's episodes divided and multiplied by it."""
     published_episodes: float = Field(gt=0.0)
     """The paper's episode count (published.yaml reinforce-train-episodes)."""
+    hold_share: Share
+    """A claim holds under a (cell, rule) when its outcome share is at least this."""
+    min_effect: Share
+    """A claim hinges on a choice that moves its outcome share by at least this (and beyond the noise floor)."""
     claims: list[str]
     """The claims scored, in column order."""
     rules: list[StopRule]
     """The stop rules, in order."""
     default: str
     """The default cell's name."""
+    control: str | None
+    """The negative control cell (float64), if the study has one."""
     study_best: str | None
     """The cell the study swept as best at gamma = 1, as the loader recorded it."""
     best: str
-    """The cell whose best rule has the top gamma-1 score here (study.best_cell)."""
+    """The cell whose best rule has the top gamma-1 score here (study.best_cell): the winner's."""
+    noise_floor: NoiseFloor
+    """What float64 arithmetic alone moves a share by."""
+    winner: Winner
+    """The winning (cell, rule) on the study's seeds."""
+    fresh: FreshCheck | None
+    """The winner on fresh seeds (null: not retrained)."""
     cells: list[CellScore]
     """Every cell, in study order."""
     holds: list[ClaimHolds]
-    """Per claim: where it holds across cells."""
+    """Per claim: where its outcome share stays at least hold_share across cells."""
     hinges: list[ScoreHinge]
-    """Verdicts that change with one choice from the default cell."""
+    """Outcome shares that one choice from the default cell moves by at least min_effect."""
     ordering: ScoreOrdering
     """The gamma1-fastest verdicts across (cell, rule)."""
 
@@ -1272,7 +1377,7 @@ class SensitivityScores(_Format):
         names = [c.name for c in self.cells]
         if len(set(names)) != len(names):
             raise ValueError("cells: names must be unique")
-        for name in (self.default, self.best):
+        for name in (self.default, self.best, self.winner.cell, *([self.control] if self.control else [])):
             if name not in names:
                 raise ValueError(f"{name!r} is not a cell")
         for c in self.cells:
@@ -1285,7 +1390,7 @@ class SensitivityScores(_Format):
 
 
 MODELS = MODELS + (SensitivityScores, CellScore, RuleScore, ScoreVerdictRow, ScoreTerms, ClaimHolds, ScoreHinge,
-                   ScoreOrdering, OrderingEntry)
+                   ScoreOrdering, OrderingEntry, ShareTerm, ShareAt, NoiseFloor, Winner, FreshCheck)
 
 
 # --- data/sensitivity/pilot.json and evals.json -------------------------------------------

@@ -564,7 +564,12 @@ assert set(VERDICT_ABBREV) == set(LABELS)
 
 
 def _score(x: float | None, ci: Sequence[float] | None) -> str:
-    return "n/a" if x is None else f"{x:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
+    return "n/a" if x is None or ci is None else f"{x:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def _share(t: dict | None) -> str:
+    """k/n (share) [exact interval]."""
+    return "n/a" if t is None else f"{t['k']}/{t['n']} ({t['share']:.2f}) [{t['ci'][0]:.2f}, {t['ci'][1]:.2f}]"
 
 
 def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
@@ -576,26 +581,36 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
         return {"ran": False, "missing": f"The sensitivity study was not run ({path} not found).", "figure": None}
     scores = formats.load(formats.SensitivityScores, path).model_dump(mode="json")
     ranked = study.ranked(scores)
-    top = [{"cell": c["name"], "describe": c["describe"], "rule": r["rule"],
-            "gamma1": _score(r["gamma1_score"], r["gamma1_ci"]), "top_share": f"{r['top_share']:.0%}",
+    top = [{"cell": c["name"] + "".join(f" = {t['name']}" for t in scores["cells"] if t["same_as"] == c["name"]),
+            "describe": c["describe"], "rule": r["rule"],
+            "gamma1": _share(r["terms"]["published_run"]), "top_share": f"{r['top_share']:.0%}",
             "full": _score(r["full_score"], r["full_ci"]),
             "km": "n/a" if r["km_cdf"] is None else f"{r['km_cdf']:.2f}",
             "verdicts": [VERDICT_ABBREV[v["verdict"]] for v in r["verdicts"]]} for c, r in ranked]
     per_rule = [{"cell": c["name"], "scores": [f"{r['gamma1_score']:.2f}" for r in c["rules"]]} for c in scores["cells"]]
-    holds = [{"claim": h["claim"], "text": (f"holds under every rule, in all {h['cells_run']} cells where it was run"
-                                              if h["everywhere"] else
-                                              f"holds in every cell where run under {', '.join(h['rules'])} only"
-                                              if h["rules"] else "under no rule does it hold in every cell")}
+    holds = [{"claim": h["claim"], "text": ("no per-seed outcome share judges it" if h["term"] is None else
+                                             f"its outcome share is at least {scores['hold_share']:.2f} under every rule, "
+                                             f"in all {h['cells_run']} cells where it was run" if h["everywhere"] else
+                                             f"its outcome share is at least {scores['hold_share']:.2f} in every cell "
+                                             f"only under {', '.join(h['rules'])}" if h["rules"] else
+                                             f"under no rule is its outcome share at least {scores['hold_share']:.2f} in "
+                                             "every cell")
+                                            + ("" if h["lowest"] is None else f"; lowest {_share(h['lowest'])} "
+                                               f"({h['lowest']['cell']}, {h['lowest']['rule']})")}
              for h in scores["holds"]]
-    grouped: dict[tuple[str, str, str, str, str], list[str]] = {}  # one line per change, its rules listed
-    for h in scores["hinges"]:
-        key = (h["claim"], h["cell"], h["choice"], h["default_verdict"], h["cell_verdict"])
-        grouped.setdefault(key, []).append(h["rule"])
-    hinges = [f"{claim}: {dv} under {scores['default']}, {cv} under {cell} (changes {choice}; rules {', '.join(rules)})"
-              for (claim, cell, choice, dv, cv), rules in grouped.items()]
+    hinges = [f"{h['claim']} ({h['rule']}): {h['default_share']:.2f} under {scores['default']}, {h['cell_share']:.2f} "
+              f"under {h['cell']} (changes {h['choice']}; difference {h['difference']:+.2f} "
+              f"[{h['difference_ci'][0]:+.2f}, {h['difference_ci'][1]:+.2f}])" for h in scores["hinges"]]
     od = scores["ordering"]
     ordering = "; ".join(f"{k.replace('_', ' ')} in " + (", ".join(f"{e['cell']}/{e['rule']}" for e in od[k]) or "none")
                          for k in od)
+    w, fr, nf = scores["winner"], scores["fresh"], scores["noise_floor"]
+    confirm = [{"seeds": "study's", "run": _share(w["run"]), "baseline": _share(w["baseline"]),
+                "lead": _score(w["lead"], w["lead_ci"]), "beyond": "yes" if w["beyond_floor"] else "no"}]
+    if fr is not None:
+        confirm.append({"seeds": f"fresh ({min(fr['seeds'])}-{max(fr['seeds'])})", "run": _share(fr["run"]),
+                        "baseline": _share(fr["baseline"]), "lead": _score(fr["lead"], fr["lead_ci"]),
+                        "beyond": "yes" if fr["lead"] > nf["value"] else "no"})
     return {
         "ran": True, "missing": "", "path": str(path), "figure": figure,
         "confidence": pct(scores["confidence"]), "resamples": str(scores["resamples"]),
@@ -605,6 +620,12 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
         "key": ", ".join(f"{a} {v}" for v, a in VERDICT_ABBREV.items()),
         "top": top, "per_rule": per_rule, "holds": holds, "hinges": hinges, "ordering": ordering,
         "paragraph": study.explain_paragraph(scores),
+        "winner": f"{w['cell']} / {w['rule']}",
+        "baseline": "n/a" if w["baseline"] is None else f"{w['baseline']['cell']} / {w['baseline']['rule']}",
+        "floor": f"{nf['value']:.2f}", "control": nf["control"] or "none", "min_effect": f"{scores['min_effect']:.2f}",
+        "hold_share": f"{scores['hold_share']:.2f}", "confirm": confirm,
+        "verdict": ("not retrained on fresh seeds" if fr is None else
+                    "confirmed on fresh seeds" if fr["confirmed"] else "not confirmed on fresh seeds"),
     }
 
 

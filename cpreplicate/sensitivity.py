@@ -10,7 +10,12 @@ Reads top to bottom:
      not swept already. Every learner runs with `stop: all`: it records each stop rule's
      first firing and a policy snapshot then, and stops once every rule has fired.
   4. the 100-trial evaluation (sample mode, the paper's reading) of every snapshot
-  5. `analysis.study.score_study` against the published claims (params report.published) -> scores.json
+  5. `analysis.study.score_study` against the published claims (params report.published),
+     which names the winning (cell, rule) on seeds 0..seeds-1
+  6. round 3, the fresh seeds: the winner's cell and the default cell train seeds
+     seeds..seeds+fresh_seeds-1 at gamma = 1 (runs/<cell>/fresh-gamma-1.0/), are evaluated,
+     and the study is scored again with them: scores.json's `fresh` says whether they confirm
+     the winner. The winner is fixed before these seeds are trained.
 
 Outputs (`out`, default data/sensitivity/): pilot.json, runs/<cell>/gamma-<G>/ (train's
 files), evals.json and scores.json. Work in progress lives in `work_dir(out)`, beside it:
@@ -43,6 +48,7 @@ from cpreplicate.signals import InterruptFlag
 
 EVAL_MODE = "sample"  # the paper's policy acts stochastically; published.yaml judges sample mode
 PILOT_NAME, EVALS_NAME, SCORES_NAME, RUNS_NAME = "pilot.json", "evals.json", "scores.json", "runs"
+FRESH_DIR = "fresh-" + gamma_dirname(1.0)  # runs/<cell>/FRESH_DIR: the fresh seeds at gamma = 1
 PILOT_TAIL = 50  # a pilot seed has collapsed if its last PILOT_TAIL episodes average < COLLAPSE_STEPS
 
 
@@ -194,23 +200,39 @@ def evaluate_snapshots(run_dir: Path, trials: int, eval_seed: int) -> dict[str, 
 # --------------------------------------------------------------------------------------
 # 5. The study as analysis.study.Study, and the whole command
 # --------------------------------------------------------------------------------------
-def load_study(root: Path, evals: dict, described: dict[str, dict], default: str, best: str | None):
-    """runs/<cell>/gamma-<G>/ and evals.json's content as an analysis.study.Study."""
-    cells = {}
+def _cell_run(d: Path, evals: dict) -> CellRun:
+    """One run directory and its snapshots' evaluations (evals.json's entry for it)."""
+    summary, curves = read_run(d)
+    return CellRun(
+        gamma=summary.gamma, budget=summary.params["max_episodes"],
+        stops={r: {int(k): v.stops[r] for k, v in summary.seeds.items()} for r in STOP_RULES},
+        curves={s: np.asarray(v) for s, v in curves.items()},
+        diverged=tuple(sorted(int(k) for k, v in summary.seeds.items() if v.stopped == formats.DIVERGED)),
+        evals={r: {int(s): v for s, v in evals[r].items()} for r in STOP_RULES},
+    )
+
+
+def load_study(root: Path, evals: dict, described: dict[str, dict], default: str, best: str | None,
+               control: str | None = None) -> Study:
+    """runs/<cell>/gamma-<G>/ (and runs/<cell>/FRESH_DIR/, the fresh seeds) and evals.json's
+    content as an analysis.study.Study."""
+    cells, fresh = {}, {}
     for name, info in described.items():
         runs = {}
         for d in sorted((root / name).glob("gamma-*")):
-            summary, curves = read_run(d)
-            g = summary.gamma
-            runs[g] = CellRun(
-                gamma=g, budget=summary.params["max_episodes"],
-                stops={r: {int(k): v.stops[r] for k, v in summary.seeds.items()} for r in STOP_RULES},
-                curves={s: np.asarray(v) for s, v in curves.items()},
-                diverged=tuple(sorted(int(k) for k, v in summary.seeds.items() if v.stopped == formats.DIVERGED)),
-                evals={r: {int(s): v for s, v in evals[name][gamma_dirname(g)][r].items()} for r in STOP_RULES},
-            )
+            run = _cell_run(d, evals[name][d.name])
+            runs[run.gamma] = run
+        if (root / name / FRESH_DIR).is_dir():
+            fresh[name] = _cell_run(root / name / FRESH_DIR, evals[name][FRESH_DIR])
         cells[name] = Cell(name=name, describe=info["describe"], choices=info["choices"], runs=runs)
-    return Study(cells=cells, default=default, best=best)
+    return Study(cells=cells, default=default, best=best, control=control, fresh=fresh)
+
+
+def fresh_runs(p: Params, names: list[str], pilot_lr: float | None, root: Path) -> list[reinforce.Run]:
+    """The fresh seeds (after the study's) at gamma = 1 for each cell of `names`."""
+    s = p.sensitivity
+    seeds = list(range(s.seeds, s.seeds + s.fresh_seeds))
+    return [reinforce.Run(1.0, seeds, cell_params(p, s.cells[n], 1.0, pilot_lr), root / n / FRESH_DIR) for n in names]
 
 
 def run_study(p: Params, out: Path, published: Published, reference_timing: dict | None, confidence: float,
@@ -253,9 +275,23 @@ def _study(p: Params, out: Path, work: Path, published: Published, reference_tim
             _train_round(round2, work / "round2.ckpt", flag, _echo(progress))
             with flag.immediate(_stopped("evaluating round 2", work)):
                 evals = _merge(evals, _evaluate_all(round2, p))
+        def scored(study: Study) -> dict:
+            return score_study(study, published, reference_timing, confidence, resamples=s.resamples,
+                               seed=s.bootstrap_seed, min_effect=s.min_effect)
+
         with flag.immediate(_stopped("scoring", work)):
-            study = load_study(runs_dir, evals, described, s.default, best)
-            scores = score_study(study, published, reference_timing, confidence)
+            winner = scored(load_study(runs_dir, evals, described, s.default, best, s.control))["winner"]
+        # round 3: the winner, fixed above, and its baseline on seeds it was not chosen on
+        names = list(dict.fromkeys([winner["cell"], winner["baseline"]["cell"] if winner["baseline"] else s.default]))
+        round3 = fresh_runs(p, names, lr, runs_dir)
+        progress(f"round 3: {winner['cell']} with {winner['rule']} and its baseline on fresh seeds "
+                 f"{s.seeds}-{s.seeds + s.fresh_seeds - 1}")
+        _train_round(round3, work / "round3.ckpt", flag, _echo(progress))
+        with flag.immediate(_stopped("scoring", work)):
+            evals = _merge(evals, _evaluate_all(round3, p))
+            scores = scored(load_study(runs_dir, evals, described, s.default, best, s.control))
+            if scores["winner"] != winner:
+                raise AssertionError("the fresh seeds changed the study's winner")
     # the study's files, each whole: runs/ in one rename, then the JSON files
     with staged_dir(out / RUNS_NAME) as staging:
         for cell in sorted(runs_dir.iterdir()):

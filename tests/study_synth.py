@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 import numpy as np
 
 from cpreplicate.analysis.study import Cell, CellRun, Study
@@ -11,37 +13,45 @@ GAMMAS = (1.0, 0.99, 0.95, 0.9, 0.75, 0.5, 0.25, 0.1)
 BUDGET = 10_000
 
 
-def cell_run(gamma: float, stops: dict[int, int | None], perfect: bool = True, budget: int = BUDGET,
-             low_steps: int | None = None) -> CellRun:
+def cell_run(gamma: float, stops: dict[int, int | None], perfect: bool | Collection[int] = True, budget: int = BUDGET,
+             low_steps: int | None = None, base_steps: int = 20) -> CellRun:
     """Every rule fires at `stops[seed]` (None: never); a seed that fires evaluates at the cap
-    if `perfect`. Curves: `low_steps` every episode if given, else 20 steps then 200 from the stop."""
+    if `perfect` (True: every seed; a collection: those seeds). Curves: `low_steps` every
+    episode if given, else `base_steps` steps then 200 from the stop."""
     curves = {}
     for s, t in stops.items():
         if low_steps is not None:
             curves[s] = np.full(budget, low_steps, dtype=np.int64)
         else:
-            c = np.full(budget, 20, dtype=np.int64)
+            c = np.full(budget, base_steps, dtype=np.int64)
             if t is not None:
                 c[t - 1:] = 200
             curves[s] = c
-    evals = {r: {s: [200 if perfect else 150] * 100 for s, t in stops.items() if t is not None} for r in STOP_RULES}
+
+    def cap(s: int) -> bool:
+        return perfect if isinstance(perfect, bool) else s in perfect
+
+    evals = {r: {s: [200 if cap(s) else 150] * 100 for s, t in stops.items() if t is not None} for r in STOP_RULES}
     return CellRun(gamma, budget, {r: dict(stops) for r in STOP_RULES}, curves, (), evals)
 
 
-def cell(name: str, choices: dict, g1_stop: int | None, *, seeds: int = 20, perfect: bool = True,
-         swept: bool = False, step: int = 300, swept_seeds: int = 10) -> Cell:
-    """gamma-1 seeds stop at g1_stop + 10 * seed; swept cells also get every gamma of GAMMAS,
-    with stops growing by `step` per gamma below 1 down to 0.5, and 0.25 / 0.1 never learning."""
+def cell(name: str, choices: dict, g1_stop: int | None, *, seeds: int = 20, perfect: bool | Collection[int] = True,
+         swept: bool = False, step: int = 300, swept_seeds: int = 10, stops: dict[int, int | None] | None = None,
+         base_steps: int = 20, first_seed: int = 0) -> Cell:
+    """gamma-1 seeds first_seed.. stop at g1_stop + 10 * seed (or as `stops` says); swept cells
+    also get every gamma of GAMMAS, with stops growing by `step` per gamma below 1 down to 0.5,
+    and 0.25 / 0.1 never learning. `base_steps` changes the curves only (not the outcomes)."""
 
     def jitter(s: int) -> int | None:
-        return None if g1_stop is None else g1_stop + 10 * s
+        return stops[s] if stops is not None else None if g1_stop is None else g1_stop + 10 * s
 
-    runs = {1.0: cell_run(1.0, {s: jitter(s) for s in range(seeds)}, perfect)}
+    seed_ids = range(first_seed, first_seed + seeds) if stops is None else sorted(stops)
+    runs = {1.0: cell_run(1.0, {s: jitter(s) for s in seed_ids}, perfect, base_steps=base_steps)}
     if swept:
         for i, g in enumerate(GAMMAS[1:], start=1):
             if g >= 0.5:
-                base = {s: None if jitter(s) is None else jitter(s) + step * i for s in range(swept_seeds)}
-                runs[g] = cell_run(g, base, perfect)
+                t = {s: jitter(s) for s in range(swept_seeds)}
+                runs[g] = cell_run(g, {s: None if v is None else v + step * i for s, v in t.items()}, perfect)
             else:
                 runs[g] = cell_run(g, dict.fromkeys(range(swept_seeds)), perfect,
                                    low_steps=10 if g < 0.2 else 60)
@@ -51,5 +61,5 @@ def cell(name: str, choices: dict, g1_stop: int | None, *, seeds: int = 20, perf
 DEFAULT = {"optimizer": "adam", "lr": 1e-2, "normalize_returns": True}
 
 
-def study(**cells: Cell) -> Study:
-    return Study(dict(cells), default=next(iter(cells)), best=None)
+def study(control: str | None = None, fresh: dict[str, CellRun] | None = None, **cells: Cell) -> Study:
+    return Study(dict(cells), default=next(iter(cells)), best=None, control=control, fresh=fresh or {})

@@ -26,7 +26,7 @@ TINY = Params(
         cells={"default": CellParams(describe="defaults"),
                "sgd": CellParams(describe="sgd", optimizer="sgd", lr="pilot", normalize_returns=False),
                "float64": CellParams(describe="control", dtype="float64")},
-        seeds=2, sweep=["default"], sweep_seeds=2, max_episodes=30,
+        seeds=2, sweep=["default"], sweep_seeds=2, max_episodes=30, fresh_seeds=2, resamples=50, control="float64",
         pilot=PilotParams(lrs=[10.0, 1e-4], seeds=[100, 101], episodes=60),
     ),
 )
@@ -60,6 +60,15 @@ def test_the_study_writes_its_files_and_leaves_no_work_behind(study):
     assert sgd.params["optimizer"] == "sgd" and sgd.params["lr"] == 1e-4 and sgd.params["stop"] == "all"
     evals = formats.load(formats.SnapshotEvals, study / "evals.json")
     assert set(evals.cells) == {"default", "sgd", "float64"} and evals.mode == "sample"
+    # round 3: the winner, chosen on seeds 0-1, and its baseline retrained on the fresh seeds 2-3
+    fresh = sorted(str(p.relative_to(study / "runs")) for p in (study / "runs").glob(f"*/{sensitivity.FRESH_DIR}"))
+    winner = scores.winner
+    assert fresh == sorted({f"{winner.cell}/{sensitivity.FRESH_DIR}", f"default/{sensitivity.FRESH_DIR}"})
+    assert scores.fresh is not None and scores.fresh.seeds == [2, 3] and scores.fresh.cell == winner.cell
+    summary = formats.load(formats.TrainSummary, study / "runs" / fresh[0] / "summary.json")
+    assert summary.seed_ids() == [2, 3] and summary.gamma == 1.0
+    assert all(sensitivity.FRESH_DIR in evals.cells[c.split("/")[0]] for c in fresh)
+    assert scores.control == "float64" and scores.noise_floor.control == "float64"
 
 
 @pytest.mark.slow
@@ -125,6 +134,9 @@ def test_bad_input_is_one_line_exit_2(args, needles, tmp_path, monkeypatch):
 def test_a_sweep_of_an_unknown_cell_is_refused():
     with pytest.raises(ValueError, match="'nope' is not in cells"):
         SensitivityParams(sweep=["nope"])
+    with pytest.raises(ValueError, match="'nope' is not in cells"):
+        SensitivityParams(control="nope")
+    assert SensitivityParams(control=None).control is None
 
 
 @pytest.mark.slow

@@ -7,24 +7,34 @@ that into
 
 - a verdict per (cell, stop rule, claim), decided by the dispatcher that judges the main run
   (claims.decide, on the evidence of one cell under one stop rule: CellEvidence);
-- a consistency score per (cell, rule): the summed log-probability, under the cell, of the
-  paper's single-run outcomes (stopping near its episode count, a perfect evaluation, and
-  for cells swept over every gamma the low-gamma outcomes and gamma = 1 being fastest),
-  with a seed bootstrap giving its interval and how often the (cell, rule) comes out on top;
-- which claims hold under every cell and which hinge on one choice.
+- per (cell, rule), the share of seeds showing each of the paper's single-run outcomes, one
+  outcome per seed: above all the paper's run itself (the rule fired within the episode band
+  of the paper's count AND that snapshot then evaluated perfectly: one joint event per run),
+  each share with its exact (Clopper-Pearson) interval;
+- one paired seed bootstrap for every cell (one resample of seed numbers applied to every
+  cell, rule and gamma), which gives how often a (cell, rule) comes out on top, the
+  intervals of differences and of the full score; cells whose gamma-1 runs are identical
+  (sgd-scaled is sgd and discount-weights is default there) are one cell at gamma = 1;
+- the noise floor: the largest change of a gamma-1 share that float64 arithmetic alone makes
+  (the control cell against the default); a difference within it explains nothing;
+- the winner (cell, rule) on the study's seeds, its lead over the default cell, and whether
+  fresh seeds (Study.fresh, trained after the winner is known) confirm that lead;
+- which claims hold under every cell (the paper's outcome at least as likely as not) and
+  which hinge on one choice (its share moves by at least `min_effect` and beyond the floor):
+  effect sizes, not verdict labels.
 
 The loader (the other half of the study, cpreplicate.sensitivity) fills the dataclasses
 below; `score_study` returns a JSON-able dict whose schema is formats.SensitivityScores
-(data/sensitivity/scores.json); `explain_paragraph` says in words what it found. No published
-number is written here: they come from paper/published.yaml (params report.published).
+(data/sensitivity/scores.json); `explain_paragraph` (analysis.study_text) says in words
+what it found. No published number is written here: they come from paper/published.yaml.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 
@@ -42,12 +52,14 @@ from cpreplicate.analysis.checks import (
 )
 from cpreplicate.analysis.claims import ClaimSpec, Evidence, Published
 from cpreplicate.analysis.comparisons import check_hardware
-from cpreplicate.analysis.verdict import EPISODE_BAND, HOLDS, NEVER_BALANCES_MAX_MEAN, Verdict, not_run
+from cpreplicate.analysis.study_text import explain_paragraph as explain_paragraph  # the paragraph, re-exported
+from cpreplicate.analysis.study_text import ranked as ranked
+from cpreplicate.analysis.verdict import EPISODE_BAND, NEVER_BALANCES_MAX_MEAN, Verdict, not_run
 from cpreplicate.cartpole import MAX_STEPS
 from cpreplicate.config import STOP_RULES
 from cpreplicate.errors import BadInput
 from cpreplicate.formats import Label
-from cpreplicate.stats import BOOTSTRAP_SEED, km_survival
+from cpreplicate.stats import BOOTSTRAP_SEED, km_survival, proportion_ci
 
 # The claims scored per (cell, rule), in the column order of the tables and the heat map.
 CLAIMS = (
@@ -64,10 +76,24 @@ CLAIMS = (
 # "Stopping near the paper's episode count" uses verdict.EPISODE_BAND, the band the report's
 # joint outcome uses too (a ratio band around the paper's episodes; see there why).
 BOOTSTRAP_B = 1000
-TERMS = ("stop_near_published", "perfect_eval", "gamma025_never_perfect", "gamma01_never_balances",
+TERMS = ("published_run", "stop_near_published", "perfect_eval", "gamma025_never_perfect", "gamma01_never_balances",
          "gamma1_fastest")
-"""The log-probabilities summed into the consistency score: (a), (b) at gamma = 1; (c)-(e) swept cells only."""
-GAMMA1_TERMS = TERMS[:2]
+"""The per-seed outcomes whose shares are scored. published_run is the paper's run as one joint
+outcome per seed (stopped within the band, then evaluated perfectly); stop_near_published and
+perfect_eval are its two halves, shown but never multiplied; the other three need the swept gammas."""
+GAMMA1_TERMS = TERMS[:3]
+FULL_TERMS = ("published_run", "gamma025_never_perfect", "gamma01_never_balances", "gamma1_fastest")
+"""Multiplied into the full score: one outcome per gamma, each gamma its own run, as in the paper."""
+CLAIM_TERM = {"reinforce-train-episodes": "stop_near_published", "reinforce-eval-gamma1": "published_run",
+              "gamma025-never-perfect": "gamma025_never_perfect", "gamma01-never-balances": "gamma01_never_balances",
+              "gamma1-fastest": "gamma1_fastest"}
+"""The outcome share by which "holds" and "hinges" judge a claim (claims without one are not judged so)."""
+Key = tuple[str, str]  # (cell, stop rule)
+Terms = Mapping[Key, Mapping[str, Any]]  # (cell, rule) -> term -> share_term (or None)
+HOLD_SHARE = 0.5
+"""A claim holds under a (cell, rule) when the paper's outcome is at least as likely as not there."""
+MIN_EFFECT = 0.25
+"""A choice the claim hinges on moves its outcome share by at least this much (and beyond the noise floor)."""
 
 
 # =========================================================================================
@@ -100,6 +126,8 @@ class Study:
     cells: dict[str, Cell]
     default: str  # name of the default cell
     best: str | None  # the best cell at gamma = 1 (chosen by `best_cell`)
+    control: str | None = None  # the negative control (float64): the noise floor
+    fresh: dict[str, CellRun] = field(default_factory=dict)  # cell -> its gamma-1 run on fresh seeds
 
 
 # =========================================================================================
@@ -111,7 +139,7 @@ class Study:
 class RuleData:
     """What the checks and the score need of one (cell, rule), per seed."""
 
-    seeds: tuple[int, ...]  # every seed of the cell at any gamma: the bootstrap's pool
+    seeds: tuple[int, ...]  # every seed of the cell at any gamma
     budget: int
     episodes: dict[float, dict[int, float]]  # gamma -> seed -> firing episode (+inf: never fired)
     perfect: dict[int, bool]  # gamma = 1: the rule's snapshot scored the cap on every trial
@@ -128,7 +156,7 @@ def _gamma_of(claim: ClaimSpec) -> float:
 
 def never_perfect(run: CellRun, horizon: int, level: float) -> dict[int, bool | None]:
     """checks.never_perfect_outcomes on a CellRun, by seed."""
-    return dict(zip(sorted(run.curves), never_perfect_outcomes(run.curves, set(run.diverged), horizon, level)))
+    return dict(zip(sorted(run.curves), never_perfect_outcomes(cast(Mapping[int, Sequence[int]], run.curves), set(run.diverged), horizon, level)))
 
 
 def gather(cell: Cell, rule: str, published: Published) -> RuleData:
@@ -149,11 +177,36 @@ def gather(cell: Cell, rule: str, published: Published) -> RuleData:
     np_claim, nb_claim = published.claim("gamma025-never-perfect"), published.claim("gamma01-never-balances")
     run_np, run_nb = cell.runs.get(_gamma_of(np_claim)), cell.runs.get(_gamma_of(nb_claim))
     nperf = never_perfect(run_np, int(np_claim.value or 0), float(MAX_STEPS)) if run_np else {}
-    nbal = (dict(zip(sorted(run_nb.curves), never_balances_outcomes(run_nb.curves, NEVER_BALANCES_MAX_MEAN)))
+    nbal = (dict(zip(sorted(run_nb.curves), never_balances_outcomes(cast(Mapping[int, Sequence[int]], run_nb.curves),
+                                                                   NEVER_BALANCES_MAX_MEAN)))
             if run_nb else {})
     seeds = tuple(sorted({s for e in episodes.values() for s in e}))
     budget = max((r.budget for r in cell.runs.values()), default=0)
     return RuleData(seeds, budget, episodes, perfect, nperf, nbal, mix)
+
+
+def outcomes(d: RuleData, published: Published) -> dict[str, dict[int, bool]]:
+    """term of TERMS -> seed -> whether that seed shows the paper's outcome; a term is absent
+    when the cell lacks its gammas, a seed when its outcome is unknown. Every term is one
+    outcome per seed, so its share is a binomial proportion."""
+    ep = published.claim("reinforce-train-episodes")
+    g1, value = _gamma_of(ep), float(ep.value or 0)
+    at = d.episodes.get(g1, {})
+    near = {s: value / EPISODE_BAND <= t <= value * EPISODE_BAND for s, t in at.items()}
+    out = {"published_run": {s: near[s] and d.perfect.get(s, False) for s in near},
+           "stop_near_published": near, "perfect_eval": dict(d.perfect)}
+    if d.never_perfect:
+        out["gamma025_never_perfect"] = {s: v for s, v in d.never_perfect.items() if v is not None}
+    if d.never_balances:
+        out["gamma01_never_balances"] = {s: v for s, v in d.never_balances.items() if v is not None}
+    fa = published.claim("gamma1-fastest")
+    best = float(fa.best_gamma or 1)
+    others = [g for g in sorted(d.episodes) if g >= float(fa.among_from or 0) and g != best]
+    if best in d.episodes and others:
+        paired = sorted(set(d.episodes[best]).intersection(*(d.episodes[g] for g in others)))
+        # this seed's gamma = 1 run fired strictly before its run at every other gamma
+        out["gamma1_fastest"] = {s: all(d.episodes[best][s] < d.episodes[g][s] for g in others) for s in paired}
+    return {k: v for k, v in out.items() if v}
 
 
 # =========================================================================================
@@ -257,105 +310,88 @@ def verdicts(d: RuleData, published: Published, reference_timing: Mapping[str, A
 
 
 # =========================================================================================
-# Consistency score
+# Shares, the paired bootstrap, identical cells
 # =========================================================================================
 
 
-def smoothed(k: float, n: int) -> float:
-    """(k + 0.5) / (n + 1): a share that an unseen outcome (k = 0) does not make 0, so its
-    log stays finite and a cell is not ruled out by a handful of seeds."""
-    return (k + 0.5) / (n + 1)
+def share_term(o: Mapping[int, bool], confidence: float) -> dict | None:
+    """k of n seeds with the outcome, its share and exact (Clopper-Pearson) interval."""
+    n, k = len(o), sum(bool(v) for v in o.values())
+    if n == 0:
+        return None
+    lo, hi = proportion_ci(k, n, confidence)
+    return {"k": k, "n": n, "share": k / n, "ci": [lo, hi]}
 
 
-def _km_mass(times: Sequence[float], events: Sequence[bool], lo: float, hi: float) -> float:
-    """Kaplan-Meier P(lo < T <= hi). When no run is censored before hi (the usual case: only
-    at the budget), Kaplan-Meier is the empirical distribution there, so the share is exact
-    and much cheaper than scipy's ecdf (the bootstrap calls this thousands of times)."""
-    t, e = np.asarray(times, dtype=np.float64), np.asarray(events, dtype=bool)
-    if t.size == 0:
-        return 0.0
-    if np.all(t[~e] >= hi):
-        return float(np.mean(e & (t > lo) & (t <= hi)))
-    return km_survival(t, e, lo)[0] - km_survival(t, e, hi)[0]
+def share_samples(o: Mapping[int, bool], pool: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """The share of `o` in each resample: row i of `idx` indexes `pool` (seed numbers); a
+    drawn seed without a known outcome is left out; NaN where none is known."""
+    x = np.array([bool(o.get(int(s), False)) for s in pool])
+    v = np.array([int(s) in o for s in pool])
+    if not pool.size:
+        return np.full(idx.shape[0], np.nan)
+    k, n = (x & v)[idx].sum(axis=1), v[idx].sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, k / np.maximum(n, 1), np.nan)
 
 
-def terms(d: RuleData, published: Published, sample: Sequence[int]) -> dict[str, float | None]:
-    """The log-probabilities of TERMS over the seeds `sample` (with repeats, for the
-    bootstrap; paired across gammas since a seed number stands for all its gammas). None:
-    the cell lacks the gammas the term needs."""
-    ep = published.claim("reinforce-train-episodes")
-    g1, value = _gamma_of(ep), float(ep.value or 0)
-    at1 = [d.episodes.get(g1, {})[s] for s in sample if s in d.episodes.get(g1, {})]
-    out: dict[str, float | None] = dict.fromkeys(TERMS)
-    n = len(at1)
-    mass = _km_mass([d.budget if math.isinf(x) else x for x in at1], [not math.isinf(x) for x in at1],
-                    value / EPISODE_BAND, value * EPISODE_BAND)
-    out["stop_near_published"] = math.log(smoothed(mass * n, n))
-    perf = [d.perfect[s] for s in sample if s in d.perfect]
-    out["perfect_eval"] = math.log(smoothed(sum(perf), len(perf)))
-    if d.never_perfect:
-        known = [d.never_perfect[s] for s in sample if d.never_perfect.get(s) is not None]
-        out["gamma025_never_perfect"] = math.log(smoothed(sum(known), len(known)))
-    if d.never_balances:
-        nb = [d.never_balances[s] for s in sample if d.never_balances.get(s) is not None]
-        out["gamma01_never_balances"] = math.log(smoothed(sum(nb), len(nb)))
-    fa = published.claim("gamma1-fastest")
-    best = float(fa.best_gamma or 1)
-    others = [g for g in d.episodes if g >= float(fa.among_from or 0) and g != best]
-    if best in d.episodes and others:
-        b = [d.episodes[best][s] for s in sample if s in d.episodes[best]]
-        rest = [[d.episodes[g][s] for s in sample if s in d.episodes[g]] for g in sorted(others)]
-        if b and all(rest):
-            out["gamma1_fastest"] = math.log(smoothed(win_probability(b, rest) * len(b), len(b)))
-    return out
+def resample(pool: Sequence[int], b: int, rng: np.random.Generator) -> np.ndarray:
+    """`b` resamples of seed positions with replacement: ONE draw, applied to every cell,
+    rule and gamma, so cells are compared on the same seeds (paired) and gammas stay paired."""
+    return rng.integers(0, len(pool), size=(b, len(pool))) if len(pool) else np.zeros((b, 0), dtype=np.int64)
 
 
-def totals(t: Mapping[str, float | None]) -> tuple[float, float | None]:
-    """(gamma-1 score, full score); the full score only when every term is there."""
-    g1 = sum(t[k] for k in GAMMA1_TERMS)
-    full = None if any(t[k] is None for k in TERMS) else sum(t[k] for k in TERMS)
-    return g1, full
-
-
-def _interval(x: np.ndarray, confidence: float) -> list[float]:
+def interval(x: np.ndarray, confidence: float) -> list[float] | None:
+    """Percentile interval of bootstrap samples (NaN left out); None if none is finite."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return None
     q = 100 * (1 - confidence) / 2
     lo, hi = np.percentile(x, [q, 100 - q])
     return [float(lo), float(hi)]
 
 
-def bootstrap(data: Mapping[tuple[str, str], RuleData], published: Published,
-              b: int = BOOTSTRAP_B) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray | None]]:
-    """Per (cell, rule): `b` resampled gamma-1 and full scores. Seed numbers are resampled
-    with replacement within each cell (the same draw for all its rules and gammas, so gammas
-    stay paired); one Generator seeded with stats.BOOTSTRAP_SEED, cells in study order."""
-    rng = np.random.default_rng(BOOTSTRAP_SEED)
-    draws: dict[str, np.ndarray] = {}
-    out = {}
-    for (cell, rule), d in data.items():
-        if cell not in draws:
-            pool = np.asarray(d.seeds)
-            draws[cell] = pool[rng.integers(0, pool.size, size=(b, pool.size))] if pool.size else np.zeros((b, 0), int)
-        g1, full = np.empty(b), np.empty(b)
-        has_full = True
-        for i, sample in enumerate(draws[cell]):
-            g1[i], f = totals(terms(d, published, sample.tolist()))
-            has_full = has_full and f is not None
-            full[i] = f if f is not None else np.nan
-        out[(cell, rule)] = (g1, full if has_full else None)
+def same_run(a: CellRun, b: CellRun) -> bool:
+    """Two runs with the same outcome, seed by seed: every stop, evaluation and curve."""
+    return (a.budget == b.budget and a.stops == b.stops and a.evals == b.evals and a.diverged == b.diverged
+            and a.curves.keys() == b.curves.keys() and all(np.array_equal(a.curves[s], b.curves[s]) for s in a.curves))
+
+
+def twins(cells: Mapping[str, Cell], gamma: float) -> dict[str, str]:
+    """cell -> the first cell (in study order) whose run at `gamma` is identical to its own
+    (itself if none): at gamma = 1, sgd-scaled is sgd and discount-weights is default."""
+    out: dict[str, str] = {}
+    for name, c in cells.items():
+        run = c.runs.get(gamma)
+        out[name] = next((m for m in out if out[m] == m and run is not None and cells[m].runs.get(gamma) is not None
+                          and same_run(cells[m].runs[gamma], run)), name)
     return out
 
 
 def top_shares(g1: Mapping[tuple[str, str], np.ndarray]) -> dict[tuple[str, str], float]:
     """Share of resamples in which each (cell, rule) has the top gamma-1 score (a tie shares)."""
     keys = list(g1)
-    m = np.vstack([g1[k] for k in keys])
+    m = np.nan_to_num(np.vstack([g1[k] for k in keys]), nan=-1.0)
     top = m == m.max(axis=0, keepdims=True)
     share = (top / top.sum(axis=0, keepdims=True)).mean(axis=1)
     return {k: float(s) for k, s in zip(keys, share)}
 
 
+def _share(t: Mapping[str, Any] | None) -> float:
+    return 0.0 if t is None else float(t["share"])
+
+
+def _first_max(keys: Sequence[tuple[str, str]], value: Mapping[tuple[str, str], float]) -> tuple[str, str] | None:
+    return max(keys, key=lambda k: value[k], default=None)  # max keeps the first of ties: study, then rule order
+
+
+def _at(key: tuple[str, str], term: Mapping[str, Any] | None) -> dict | None:
+    return None if term is None else {"cell": key[0], "rule": key[1], **term}
+
+
 # =========================================================================================
-# Across cells: what holds everywhere, what hinges on one choice
+# Across cells: the noise floor, the winner, what holds everywhere, what hinges on one choice
 # =========================================================================================
 
 
@@ -364,43 +400,61 @@ def differing(a: Mapping[str, object], b: Mapping[str, object]) -> list[str]:
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
 
-def holds_everywhere(cells: Sequence[dict]) -> list[dict]:
-    """Per claim: the rules under which it holds in every cell where it was run (and the number
-    of such cells); `everywhere` if that is every rule with data."""
+def noise_floor(terms_of: Terms, default: str,
+                control: str | None) -> dict:
+    """The largest difference between the control cell's and the default cell's share of a
+    gamma-1 outcome under any rule: what float64 arithmetic alone moves a share by."""
+    best: dict = {"control": control, "value": 0.0, "term": None, "rule": None}
+    if control is None:
+        return best
+    for rule in STOP_RULES:
+        for t in GAMMA1_TERMS:
+            a, b = terms_of[(default, rule)].get(t), terms_of[(control, rule)].get(t)
+            if a is not None and b is not None and abs(a["share"] - b["share"]) > best["value"]:
+                best = {"control": control, "value": abs(a["share"] - b["share"]), "term": t, "rule": rule}
+    return best
+
+
+def holds_everywhere(terms_of: Terms, hold: float) -> list[dict]:
+    """Per claim with an outcome share: the rules under which the paper's outcome is at least
+    `hold` likely in every cell where it was run, and the lowest share with its interval."""
     out = []
-    for i, claim in enumerate(CLAIMS):
-        held, run_cells, rules_run = [], set(), []
-        for rule in STOP_RULES:
-            got = [(c["name"], r["verdicts"][i]["verdict"]) for c in cells for r in c["rules"] if r["rule"] == rule]
-            got = [(n, v) for n, v in got if v != Label.NOT_TESTED]
-            if not got:
-                continue
-            rules_run.append(rule)
-            run_cells |= {n for n, _ in got}
-            if all(v in HOLDS for _, v in got):
-                held.append(rule)
-        out.append({"claim": claim, "rules": held, "cells_run": len(run_cells),
-                    "everywhere": bool(rules_run) and held == rules_run})
+    for claim in CLAIMS:
+        term = CLAIM_TERM.get(claim)
+        got = {k: v[term] for k, v in terms_of.items() if term is not None and v.get(term) is not None}
+        rules = [r for r in STOP_RULES if any(k[1] == r for k in got)]
+        held = [r for r in rules if all(v["share"] >= hold for k, v in got.items() if k[1] == r)]
+        low = min(got, key=lambda k: got[k]["share"], default=None)
+        out.append({"claim": claim, "term": term, "rules": held, "cells_run": len({k[0] for k in got}),
+                    "everywhere": bool(rules) and held == rules, "lowest": None if low is None else _at(low, got[low])})
     return out
 
 
-def hinges(cells: Sequence[dict], default: str) -> list[dict]:
-    """(claim, rule) whose verdict under the default cell differs from that under a cell
-    that differs from default in one choice; both run."""
-    by = {c["name"]: c for c in cells}
-    if default not in by:
-        return []
-    base = by[default]
+def hinges(cells: Mapping[str, Cell], default: str, terms_of: Terms, samples: Mapping[Key, Mapping[str, np.ndarray]],
+           floor: float, min_effect: float,
+           confidence: float) -> list[dict]:
+    """(claim, rule, cell): a cell differing from default in one choice moves the claim's
+    outcome share by at least `min_effect` and by more than the noise floor; the difference
+    has a paired-bootstrap interval."""
     out = []
-    for c in cells:
-        diff = differing(base["choices"], c["choices"])
-        if c["name"] == default or len(diff) != 1:
+    for name, c in cells.items():
+        diff = differing(cells[default].choices, c.choices)
+        if name == default or len(diff) != 1:
             continue
-        for rb, rc in zip(base["rules"], c["rules"]):
-            for vb, vc in zip(rb["verdicts"], rc["verdicts"]):
-                if Label.NOT_TESTED not in (vb["verdict"], vc["verdict"]) and vb["verdict"] != vc["verdict"]:
-                    out.append({"claim": vb["claim"], "rule": rb["rule"], "cell": c["name"], "choice": diff[0],
-                                "default_verdict": vb["verdict"], "cell_verdict": vc["verdict"]})
+        for rule in STOP_RULES:
+            for claim in CLAIMS:
+                term = CLAIM_TERM.get(claim)
+                if term is None:
+                    continue
+                a, b = terms_of[(default, rule)].get(term), terms_of[(name, rule)].get(term)
+                if a is None or b is None:
+                    continue
+                d = b["share"] - a["share"]
+                if abs(d) >= min_effect and abs(d) > floor:
+                    ci = interval(samples[(name, rule)][term] - samples[(default, rule)][term], confidence)
+                    out.append({"claim": claim, "rule": rule, "cell": name, "choice": diff[0],
+                                "default_share": a["share"], "cell_share": b["share"], "difference": d,
+                                "difference_ci": ci if ci is not None else [d, d]})
     return out
 
 
@@ -418,6 +472,35 @@ def ordering(cells: Sequence[dict]) -> dict[str, list[dict]]:
     return out
 
 
+def fresh_check(study: Study, winner: Mapping[str, Any], published: Published, confidence: float, resamples: int,
+                seed: int, floor: float) -> dict | None:
+    """The winner (cell, rule) and its baseline on the fresh seeds (Study.fresh), trained once
+    the winner was known: its share, the baseline's, the lead with a paired-bootstrap
+    interval, and `confirmed`: the lead is beyond the noise floor there too (and was on the
+    study's seeds). None until both cells have fresh runs."""
+    w, base = (winner["cell"], winner["rule"]), (winner["baseline"]["cell"], winner["baseline"]["rule"])
+    if w[0] not in study.fresh or base[0] not in study.fresh:
+        return None
+    g1 = _gamma_of(published.claim("reinforce-train-episodes"))
+
+    def joint(key: tuple[str, str]) -> dict[int, bool]:
+        c = study.cells[key[0]]
+        d = gather(Cell(c.name, c.describe, c.choices, {g1: study.fresh[key[0]]}), key[1], published)
+        return outcomes(d, published).get("published_run", {})
+
+    ow, ob = joint(w), joint(base)
+    pool = np.asarray(sorted(set(ow) | set(ob)))
+    idx = resample(pool.tolist(), resamples, np.random.default_rng([seed, 1]))
+    tw, tb = share_term(ow, confidence), share_term(ob, confidence)
+    if tw is None or tb is None:
+        return None
+    lead = tw["share"] - tb["share"]
+    ci = interval(share_samples(ow, pool, idx) - share_samples(ob, pool, idx), confidence)
+    return {"seeds": [int(s) for s in pool], "cell": w[0], "rule": w[1], "run": tw,
+            "baseline": _at(base, tb), "lead": lead, "lead_ci": ci if ci is not None else [lead, lead],
+            "confirmed": bool(winner["beyond_floor"] and lead > floor)}
+
+
 # =========================================================================================
 # The whole study
 # =========================================================================================
@@ -428,68 +511,95 @@ def _jsonable(v: object) -> object:
 
 
 def score_study(study: Study, published: Published, reference_timing: dict | None, confidence: float = 0.95,
-                *, resamples: int = BOOTSTRAP_B) -> dict:
+                *, resamples: int = BOOTSTRAP_B, seed: int = BOOTSTRAP_SEED, min_effect: float = MIN_EFFECT) -> dict:
     """Every (cell, rule) scored against the paper (schema: formats.SensitivityScores)."""
     ep = published.claim("reinforce-train-episodes")
     g1, value = _gamma_of(ep), float(ep.value or 0)
-    data = {(name, rule): gather(cell, rule, published) for name, cell in study.cells.items() for rule in STOP_RULES}
-    boot = bootstrap(data, published, resamples)
-    tops = top_shares({k: v[0] for k, v in boot.items()})
+    keys: list[Key] = [(name, rule) for name in study.cells for rule in STOP_RULES]
+    data = {k: gather(study.cells[k[0]], k[1], published) for k in keys}
+    outs = {k: outcomes(d, published) for k, d in data.items()}
+    terms_of: dict[Key, dict[str, Any]] = {k: {t: share_term(o[t], confidence) if t in o else None for t in TERMS}
+                                                  for k, o in outs.items()}
+    pool = np.asarray(sorted({s for d in data.values() for s in d.seeds}))
+    idx = resample(pool.tolist(), resamples, np.random.default_rng(seed))  # one draw for every cell: paired
+    samples = {k: {t: share_samples(o.get(t, {}), pool, idx) for t in TERMS} for k, o in outs.items()}
+    same = twins(study.cells, g1)
+    reps = [k for k in keys if same[k[0]] == k[0]]
+    tops = top_shares({k: samples[k]["published_run"] for k in reps})
+    score = {k: _share(terms_of[k]["published_run"]) for k in keys}
+    floor = noise_floor(terms_of, study.default, study.control if study.control in study.cells else None)
+    win = _first_max(reps, score)
+    base = _first_max([k for k in reps if k[0] == same[study.default] and k != win], score) or win
+    if win is None or base is None:
+        raise ValueError("score_study: the study has no cells")
+    lead = score[win] - score[base]
+    lead_ci = interval(samples[win]["published_run"] - samples[base]["published_run"], confidence)
+    winner = {"cell": win[0], "rule": win[1], "same_as": [n for n in study.cells if same[n] == win[0] and n != win[0]],
+              "run": terms_of[win]["published_run"], "baseline": _at(base, terms_of[base]["published_run"]),
+              "lead": lead, "lead_ci": lead_ci if lead_ci is not None else [lead, lead],
+              "beyond_floor": lead > floor["value"]}
     fa = published.claim("gamma1-fastest")
     best_gamma, among_from = float(fa.best_gamma or 1), float(fa.among_from or 0)
     cells = []
     for name, cell in study.cells.items():
         rules = []
         for rule in STOP_RULES:
-            d = data[(name, rule)]
-            t = terms(d, published, list(d.seeds))
-            g1_score, full = totals(t)
+            k, d = (name, rule), data[(name, rule)]
+            t = terms_of[k]
             cdf = km_cdf(d, value, g1, confidence)
-            samples_g1, samples_full = boot[(name, rule)]
+            full = None if any(t[x] is None for x in FULL_TERMS) else float(np.prod([t[x]["share"] for x in FULL_TERMS]))
+            full_s = np.prod([samples[k][x] for x in FULL_TERMS], axis=0)
             others = [g for g in d.episodes if g >= among_from and g != best_gamma]
-            win = (win_probability(list(d.episodes[best_gamma].values()),
-                                   [list(d.episodes[g].values()) for g in sorted(others)])
-                   if others and best_gamma in d.episodes else None)
+            win_p = (win_probability(list(d.episodes[best_gamma].values()),
+                                     [list(d.episodes[g].values()) for g in sorted(others)])
+                     if others and best_gamma in d.episodes else None)
+            run = t["published_run"]
             rules.append({
                 "rule": rule,
                 "verdicts": verdicts(d, published, reference_timing, confidence),
                 "km_cdf": None if cdf is None else cdf[0],
                 "km_cdf_ci": None if cdf is None else [cdf[1], cdf[2]],
-                "win_probability": win,
-                "terms": {k: t[k] for k in TERMS},
-                "gamma1_score": g1_score,
-                "gamma1_ci": _interval(samples_g1, confidence),
+                "win_probability": win_p,
+                "terms": t,
+                "gamma1_score": score[k],
+                "gamma1_ci": [0.0, 1.0] if run is None else run["ci"],
                 "full_score": full,
-                "full_ci": None if samples_full is None or full is None else _interval(samples_full, confidence),
-                "top_share": tops[(name, rule)],
+                "full_ci": None if full is None else interval(full_s, confidence),
+                "top_share": tops[(same[name], rule)],
             })
         run1 = cell.runs.get(g1)
-        cells.append({"name": name, "describe": cell.describe,
+        cells.append({"name": name, "describe": cell.describe, "same_as": None if same[name] == name else same[name],
                       "choices": {k: _jsonable(v) for k, v in sorted(cell.choices.items())},
                       "gammas": sorted(cell.runs, reverse=True),
                       "seeds_gamma1": 0 if run1 is None else len(run1.curves),
                       "swept": all(r["full_score"] is not None for r in rules), "rules": rules})
-    scores = {"confidence": confidence, "resamples": resamples, "episode_band": EPISODE_BAND,
-              "published_episodes": value, "claims": list(CLAIMS), "rules": list(STOP_RULES), "default": study.default,
-              "study_best": study.best, "cells": cells, "holds": holds_everywhere(cells),
-              "hinges": hinges(cells, study.default), "ordering": ordering(cells)}
-    scores["best"] = best_cell(scores)
+    scores = {"confidence": confidence, "resamples": resamples, "bootstrap_seed": seed, "episode_band": EPISODE_BAND,
+              "published_episodes": value, "hold_share": HOLD_SHARE, "min_effect": min_effect,
+              "claims": list(CLAIMS), "rules": list(STOP_RULES), "default": study.default,
+              "control": study.control if study.control in study.cells else None,
+              "study_best": study.best, "best": win[0], "noise_floor": floor, "winner": winner,
+              "fresh": fresh_check(study, winner, published, confidence, resamples, seed, floor["value"]),
+              "cells": cells, "holds": holds_everywhere(terms_of, HOLD_SHARE),
+              "hinges": hinges(study.cells, study.default, terms_of, samples, floor["value"], min_effect, confidence),
+              "ordering": ordering(cells)}
     return formats.validate(formats.SensitivityScores, scores, "sensitivity scores").model_dump(mode="json")
 
 
 def best_cell(study_or_scores: Study | Mapping[str, Any], published: Published | None = None) -> str:
-    """The cell whose best rule has the highest gamma-1 consistency score (ties: the earlier
-    cell). On a Study (as after training gamma = 1 only) the scores are computed here, without
-    the bootstrap, against `published` (needed then)."""
+    """The cell whose best rule shows the paper's run (the joint outcome at gamma = 1) in the
+    largest share of seeds (ties: the earlier cell). On a Study (as after training gamma = 1
+    only) the shares are computed here, against `published` (needed then); it is the winner
+    score_study names."""
     if isinstance(study_or_scores, Study):
         if published is None:
             raise ValueError("best_cell: scoring a Study needs the published claims")
         scored = {}
         for name, cell in study_or_scores.cells.items():
-            scored[name] = max(totals(terms(d, published, list(d.seeds)))[0]
-                               for d in (gather(cell, rule, published) for rule in STOP_RULES))
+            joint = [outcomes(gather(cell, rule, published), published).get("published_run", {}) for rule in STOP_RULES]
+            scored[name] = max(sum(o.values()) / len(o) if o else 0.0 for o in joint)
     else:
-        scored = {c["name"]: max(r["gamma1_score"] for r in c["rules"]) for c in study_or_scores["cells"]}
+        scored = {c["name"]: max(r["gamma1_score"] for r in c["rules"]) for c in study_or_scores["cells"]
+                  if c.get("same_as") is None}
     if not scored:
         raise ValueError("best_cell: the study has no cells")
     top = max(scored.values())
@@ -499,86 +609,3 @@ def best_cell(study_or_scores: Study | Mapping[str, Any], published: Published |
 def write_scores(path: Path | str, scores: Mapping[str, Any]) -> Path:
     """data/sensitivity/scores.json, validated."""
     return formats.write(path, formats.validate(formats.SensitivityScores, scores, path))
-
-
-# =========================================================================================
-# In words
-# =========================================================================================
-
-
-def ranked(scores: Mapping[str, Any]) -> list[tuple[dict, dict]]:
-    """Each cell with its most consistent rule, by gamma-1 score, best first (ties: study
-    order, then STOP_RULES order)."""
-    pairs = [(c, max(c["rules"], key=lambda r: r["gamma1_score"])) for c in scores["cells"]]
-    return sorted(pairs, key=lambda p: -p[1]["gamma1_score"])
-
-
-def _score_text(r: Mapping[str, Any], conf: str) -> str:
-    lo, hi = r["gamma1_ci"]
-    return (f"{r['gamma1_score']:.2f} ({conf} bootstrap interval {lo:.2f} to {hi:.2f}; this cell and rule top in "
-            f"{r['top_share']:.0%} of resamples)")
-
-
-def _join(items: Sequence[str]) -> str:
-    items = list(items)
-    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
-
-
-def explain_paragraph(scores: Mapping[str, Any], top: int = 3) -> str:
-    """One plain-English paragraph: which choices make the paper's numbers plausible and which
-    claims survive every cell. Every number and direction comes from `scores`."""
-    conf = f"{scores['confidence']:.0%}"
-    best = ranked(scores)[:top]
-    c0, r0 = best[0]
-    lead = (f"Of {len(scores['cells'])} training cells and {len(scores['rules'])} stop rules, the paper's single run "
-            f"(stopping within a factor {scores['episode_band']:g} of {scores['published_episodes']:,.0f} episodes and "
-            f"then evaluating perfectly at gamma = 1) is most plausible under the {c0['name']} cell ({c0['describe']}) "
-            f"with the {r0['rule']} rule, whose gamma-1 consistency score (a summed log-probability; 0 would be certain) is "
-            f"{_score_text(r0, conf)}")
-    rest = [f"{c['name']} with {r['rule']} at {_score_text(r, conf)}" for c, r in best[1:]]
-    text = lead + (f"; next come {_join(rest)}." if rest else ".")
-    default = next((c for c in scores["cells"] if c["name"] == scores["default"]), None)
-    if default is not None and all(default is not c for c, _ in best):  # not already named above
-        dr = max(default["rules"], key=lambda r: r["gamma1_score"])
-        text += f" The default cell's best rule, {dr['rule']}, scores {_score_text(dr, conf)}."
-    swept = [(c, r) for c in scores["cells"] for r in c["rules"] if r["full_score"] is not None]
-    if swept:
-        fs = max(swept, key=lambda p: p[1]["full_score"])
-        lo, hi = fs[1]["full_ci"]
-        text += (f" Adding the low-gamma outcomes and gamma = 1 being fastest, the most consistent swept cell is "
-                 f"{fs[0]['name']} with {fs[1]['rule']} ({fs[1]['full_score']:.2f}, interval {lo:.2f} to {hi:.2f}).")
-    held = [f"{h['claim']} ({h['cells_run']} cell{'s' if h['cells_run'] != 1 else ''})"
-            for h in scores["holds"] if h["everywhere"]]
-    text += (f" Claims that hold under every cell and rule where they were run (cells run): {_join(held)}." if held
-             else " No claim holds under every cell and rule where it was run.")
-    hinge = scores["hinges"]
-    if hinge:
-        shown = sorted({(h["claim"], h["cell"], h["choice"]) for h in hinge})
-        text += " Claims that hinge on one choice: " + _join(
-            [f"{cl} (changing {ch}, cell {ce})" for cl, ce, ch in shown]) + "."
-    od = scores["ordering"]  # word -> (cell, rule) pairs, in the order the study wrote them
-    parts = [f"{len(v)} {k.replace('_', ' ')}" for k, v in od.items() if v]
-    if parts:
-        held_cells = sorted({x["cell"] for x in od.get(Label.CONFIRMED.value, [])})
-        text += (f" Gamma = 1 learning fastest is, over the swept cells' (cell, rule) pairs, {_join(parts)}"
-                 + (f" (confirmed in {_join(held_cells)})." if held_cells else "."))
-        text += _win_sentence(scores)
-    return text
-
-
-def _win_sentence(scores: Mapping[str, Any]) -> str:
-    """How likely gamma = 1 is fastest with one draw per gamma, as the paper had, per swept
-    cell (over its stop rules), with the cell's return treatment: where the ordering lives."""
-    per = []
-    for c in scores["cells"]:
-        wins = [r["win_probability"] for r in c["rules"] if r["win_probability"] is not None]
-        if not wins:
-            continue
-        span = f"{min(wins):.2f}" if min(wins) == max(wins) else f"{min(wins):.2f} to {max(wins):.2f}"
-        returns = c["choices"].get("normalize_returns")
-        treat = "" if returns is None else " (standardised returns)" if returns else " (raw returns)"
-        per.append(f"{span} under {c['name']}{treat}")
-    if not per:
-        return ""
-    return (" With one draw per gamma, as the paper had, gamma = 1 is the fastest of gamma >= 0.5 with probability "
-            + _join(per) + ".")
