@@ -1254,13 +1254,15 @@ class NoiseFloor(_Format):
     """scores.json `noise_floor`: what float64 arithmetic alone changes."""
 
     control: str | None
-    """The control cell (null: none, and the floor is 0)."""
+    """The control cell (null: none, and every floor is 0)."""
     value: Share
-    """The largest |control - default| of a gamma-1 outcome share under any rule."""
-    term: str | None
-    """The outcome it was reached on."""
+    """The largest |control - default| of the paper's run's share (the gamma-1 score) under any rule: the winner's floor."""
     rule: StopRule | None
-    """The rule it was reached under."""
+    """The rule it was reached under (null: 0 everywhere)."""
+    terms: dict[str, Share]
+    """The same per gamma-1 outcome (published_run, stop_near_published, perfect_eval): each hinge's floor."""
+    largest: Share
+    """The largest of `terms`: the floor of the swept outcomes, which the control lacks."""
 
 
 class Winner(_Format):

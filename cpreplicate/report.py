@@ -610,7 +610,7 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
     if fr is not None:
         confirm.append({"seeds": f"fresh ({min(fr['seeds'])}-{max(fr['seeds'])})", "run": _share(fr["run"]),
                         "baseline": _share(fr["baseline"]), "lead": _score(fr["lead"], fr["lead_ci"]),
-                        "beyond": "yes" if fr["lead"] > nf["value"] else "no"})
+                        "beyond": "yes" if study.beyond(fr["lead"], nf["value"]) and fr["lead"] > 0 else "no"})
     return {
         "ran": True, "missing": "", "path": str(path), "figure": figure,
         "confidence": pct(scores["confidence"]), "resamples": str(scores["resamples"]),
@@ -622,7 +622,7 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
         "paragraph": study.explain_paragraph(scores),
         "winner": f"{w['cell']} / {w['rule']}",
         "baseline": "n/a" if w["baseline"] is None else f"{w['baseline']['cell']} / {w['baseline']['rule']}",
-        "floor": f"{nf['value']:.2f}", "control": nf["control"] or "none", "min_effect": f"{scores['min_effect']:.2f}",
+        "floor": f"{nf['value']:.2f}", "floor_largest": f"{nf['largest']:.2f}", "control": nf["control"] or "none", "min_effect": f"{scores['min_effect']:.2f}",
         "hold_share": f"{scores['hold_share']:.2f}", "confirm": confirm,
         "verdict": ("not retrained on fresh seeds" if fr is None else
                     "confirmed on fresh seeds" if fr["confirmed"] else "not confirmed on fresh seeds"),

@@ -15,8 +15,9 @@ that into
   cell, rule and gamma), which gives how often a (cell, rule) comes out on top, the
   intervals of differences and of the full score; cells whose gamma-1 runs are identical
   (sgd-scaled is sgd and discount-weights is default there) are one cell at gamma = 1;
-- the noise floor: the largest change of a gamma-1 share that float64 arithmetic alone makes
-  (the control cell against the default); a difference within it explains nothing;
+- the noise floor: per gamma-1 outcome, the largest change of its share that float64
+  arithmetic alone makes (the control cell against the default); a difference within it
+  explains nothing;
 - the winner (cell, rule) on the study's seeds, its lead over the default cell, and whether
   fresh seeds (Study.fresh, trained after the winner is known) confirm that lead;
 - which claims hold under every cell (the paper's outcome at least as likely as not) and
@@ -400,19 +401,29 @@ def differing(a: Mapping[str, object], b: Mapping[str, object]) -> list[str]:
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
 
-def noise_floor(terms_of: Terms, default: str,
-                control: str | None) -> dict:
-    """The largest difference between the control cell's and the default cell's share of a
-    gamma-1 outcome under any rule: what float64 arithmetic alone moves a share by."""
-    best: dict = {"control": control, "value": 0.0, "term": None, "rule": None}
+def noise_floor(terms_of: Terms, default: str, control: str | None) -> dict:
+    """Per gamma-1 outcome, the largest |control - default| of its share under any rule: what
+    float64 arithmetic alone moves that share by. `value` is the paper's run's (the score's),
+    `largest` the largest of all (the floor of the swept outcomes, which the control lacks)."""
+    out: dict = {"control": control, "value": 0.0, "rule": None, "terms": dict.fromkeys(GAMMA1_TERMS, 0.0),
+                 "largest": 0.0}
     if control is None:
-        return best
+        return out
     for rule in STOP_RULES:
         for t in GAMMA1_TERMS:
             a, b = terms_of[(default, rule)].get(t), terms_of[(control, rule)].get(t)
-            if a is not None and b is not None and abs(a["share"] - b["share"]) > best["value"]:
-                best = {"control": control, "value": abs(a["share"] - b["share"]), "term": t, "rule": rule}
-    return best
+            if a is not None and b is not None and abs(b["k"] * a["n"] - a["k"] * b["n"]) / (a["n"] * b["n"]) > out["terms"][t]:
+                out["terms"][t] = abs(b["k"] * a["n"] - a["k"] * b["n"]) / (a["n"] * b["n"])
+                if t == "published_run":
+                    out["rule"] = rule
+    out["value"], out["largest"] = out["terms"]["published_run"], max(out["terms"].values())
+    return out
+
+
+def beyond(effect: float, floor: float) -> bool:
+    """|effect| exceeds the floor (a lead of as many seeds as the floor is not beyond it,
+    whatever the rounding of k / n)."""
+    return abs(effect) > floor + 1e-9
 
 
 def holds_everywhere(terms_of: Terms, hold: float) -> list[dict]:
@@ -431,10 +442,11 @@ def holds_everywhere(terms_of: Terms, hold: float) -> list[dict]:
 
 
 def hinges(cells: Mapping[str, Cell], default: str, terms_of: Terms, samples: Mapping[Key, Mapping[str, np.ndarray]],
-           floor: float, min_effect: float,
+           floor: Mapping[str, Any], min_effect: float,
            confidence: float) -> list[dict]:
     """(claim, rule, cell): a cell differing from default in one choice moves the claim's
-    outcome share by at least `min_effect` and by more than the noise floor; the difference
+    outcome share by at least `min_effect` and by more than the noise floor (the term's own,
+    or the largest for the swept outcomes the control lacks); the difference
     has a paired-bootstrap interval."""
     out = []
     for name, c in cells.items():
@@ -450,7 +462,7 @@ def hinges(cells: Mapping[str, Cell], default: str, terms_of: Terms, samples: Ma
                 if a is None or b is None:
                     continue
                 d = b["share"] - a["share"]
-                if abs(d) >= min_effect and abs(d) > floor:
+                if abs(d) >= min_effect - 1e-9 and beyond(d, floor["terms"].get(term, floor["largest"])):
                     ci = interval(samples[(name, rule)][term] - samples[(default, rule)][term], confidence)
                     out.append({"claim": claim, "rule": rule, "cell": name, "choice": diff[0],
                                 "default_share": a["share"], "cell_share": b["share"], "difference": d,
@@ -498,7 +510,7 @@ def fresh_check(study: Study, winner: Mapping[str, Any], published: Published, c
     ci = interval(share_samples(ow, pool, idx) - share_samples(ob, pool, idx), confidence)
     return {"seeds": [int(s) for s in pool], "cell": w[0], "rule": w[1], "run": tw,
             "baseline": _at(base, tb), "lead": lead, "lead_ci": ci if ci is not None else [lead, lead],
-            "confirmed": bool(winner["beyond_floor"] and lead > floor)}
+            "confirmed": bool(winner["beyond_floor"] and beyond(lead, floor) and lead > 0)}
 
 
 # =========================================================================================
@@ -537,7 +549,7 @@ def score_study(study: Study, published: Published, reference_timing: dict | Non
     winner = {"cell": win[0], "rule": win[1], "same_as": [n for n in study.cells if same[n] == win[0] and n != win[0]],
               "run": terms_of[win]["published_run"], "baseline": _at(base, terms_of[base]["published_run"]),
               "lead": lead, "lead_ci": lead_ci if lead_ci is not None else [lead, lead],
-              "beyond_floor": lead > floor["value"]}
+              "beyond_floor": lead > 0 and beyond(lead, floor["value"])}
     fa = published.claim("gamma1-fastest")
     best_gamma, among_from = float(fa.best_gamma or 1), float(fa.among_from or 0)
     cells = []
@@ -580,7 +592,7 @@ def score_study(study: Study, published: Published, reference_timing: dict | Non
               "study_best": study.best, "best": win[0], "noise_floor": floor, "winner": winner,
               "fresh": fresh_check(study, winner, published, confidence, resamples, seed, floor["value"]),
               "cells": cells, "holds": holds_everywhere(terms_of, HOLD_SHARE),
-              "hinges": hinges(study.cells, study.default, terms_of, samples, floor["value"], min_effect, confidence),
+              "hinges": hinges(study.cells, study.default, terms_of, samples, floor, min_effect, confidence),
               "ordering": ordering(cells)}
     return formats.validate(formats.SensitivityScores, scores, "sensitivity scores").model_dump(mode="json")
 

@@ -66,8 +66,9 @@ def explain_paragraph(scores: Mapping[str, Any], top: int = 3) -> str:
                  f"(paired bootstrap interval {lo:+.2f} to {hi:+.2f}).")
     nf = scores["noise_floor"]
     if nf["control"] is not None:
-        text += (f" Float64 arithmetic alone (the {nf['control']} cell) moves a gamma-1 share by up to "
-                 f"{nf['value']:.2f}, the noise floor, and the lead is {'beyond' if w['beyond_floor'] else 'within'} it.")
+        text += (f" Float64 arithmetic alone (the {nf['control']} cell) moves that share by up to {nf['value']:.2f}, "
+                 f"the noise floor (and any gamma-1 share by up to {nf['largest']:.2f}): the lead is "
+                 f"{'beyond' if w['beyond_floor'] else 'within'} it.")
     else:
         text += " The study has no control cell, so no noise floor: any lead counts."
     fr = scores.get("fresh")

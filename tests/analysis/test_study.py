@@ -125,24 +125,33 @@ def test_the_bootstrap_is_paired_across_cells():
     assert shares == [pytest.approx(1 / 8)] * 8
 
 
-def test_the_float64_cell_is_the_noise_floor_of_the_winners_lead():
+def _floor_study(n_default: int, n_control: int, n_better: int) -> dict:
     control = {**DEFAULT, "dtype": "float64"}
+    st_ = make_study(control="float64", default=_near("default", DEFAULT, n_default),
+                     float64=_near("float64", control, n_control), better=_near("better", {**DEFAULT, "lr": 1e-3}, n_better))
+    return study.score_study(st_, PUBLISHED, None, resamples=B)
 
-    def scored(n_better: int) -> dict:
-        st_ = make_study(control="float64", default=_near("default", DEFAULT, 8), float64=_near("float64", control, 4),
-                         better=_near("better", {**DEFAULT, "lr": 1e-3}, n_better))
-        return study.score_study(st_, PUBLISHED, None, resamples=B)
 
-    within, beyond = scored(11), scored(13)
+def test_the_float64_cell_is_the_noise_floor_of_the_winners_lead():
+    within, beyond = _floor_study(8, 4, 11), _floor_study(8, 4, 13)
     for sc in (within, beyond):
-        assert sc["noise_floor"] == {"control": "float64", "value": pytest.approx(0.2), "term": "published_run",
-                                     "rule": "gym"}
+        nf = sc["noise_floor"]
+        assert (nf["control"], nf["value"], nf["rule"], nf["largest"]) == ("float64", 0.2, "gym", 0.2)
+        assert nf["terms"] == {"published_run": 0.2, "stop_near_published": 0.2, "perfect_eval": 0.0}
         assert sc["winner"]["cell"] == "better" and sc["winner"]["baseline"]["cell"] == "default"
     assert within["winner"]["lead"] == pytest.approx(0.15) and not within["winner"]["beyond_floor"]
     assert beyond["winner"]["lead"] == pytest.approx(0.25) and beyond["winner"]["beyond_floor"]
     lo, hi = beyond["winner"]["lead_ci"]
     assert lo <= 0.25 <= hi
     assert "within it" in study.explain_paragraph(within) and "beyond it" in study.explain_paragraph(beyond)
+
+
+def test_a_lead_of_as_many_seeds_as_the_floor_is_within_it():
+    # 16/20 - 12/20 is 0.20000000000000007 and 12/20 - 8/20 is 0.19999999999999996 in floats: both are
+    # 4 seeds of 20, and a lead of 4 seeds does not beat a floor of 4 seeds
+    sc = _floor_study(12, 8, 16)
+    assert sc["noise_floor"]["value"] == 0.2 and sc["winner"]["cell"] == "better"
+    assert not sc["winner"]["beyond_floor"]
 
 
 def _fresh_near(n_near: int) -> object:
