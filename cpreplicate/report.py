@@ -598,9 +598,12 @@ def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
                                             + ("" if h["lowest"] is None else f"; lowest {_share(h['lowest'])} "
                                                f"({h['lowest']['cell']}, {h['lowest']['rule']})")}
              for h in scores["holds"]]
-    hinges = [f"{h['claim']} ({h['rule']}): {h['default_share']:.2f} under {scores['default']}, {h['cell_share']:.2f} "
-              f"under {h['cell']} (changes {h['choice']}; difference {h['difference']:+.2f} "
-              f"[{h['difference_ci'][0]:+.2f}, {h['difference_ci'][1]:+.2f}])" for h in scores["hinges"]]
+    grouped: dict[str, list[str]] = {}  # one line per change, its rules listed
+    for h in scores["hinges"]:
+        grouped.setdefault(f"{h['claim']}: {h['default_share']:.2f} under {scores['default']}, {h['cell_share']:.2f} "
+                           f"under {h['cell']} (changes {h['choice']}; difference {h['difference']:+.2f} "
+                           f"[{h['difference_ci'][0]:+.2f}, {h['difference_ci'][1]:+.2f}]", []).append(h["rule"])
+    hinges = [f"{line}; rules {', '.join(rules)})" for line, rules in grouped.items()]
     od = scores["ordering"]
     ordering = "; ".join(f"{k.replace('_', ' ')} in " + (", ".join(f"{e['cell']}/{e['rule']}" for e in od[k]) or "none")
                          for k in od)
