@@ -439,9 +439,8 @@ class SensitivityParams(_Block):
     pilot: PilotParams = PilotParams()
     """How the step of `lr: pilot` cells is chosen."""
     control: str | None = None
-    """The negative control cell (params.yaml: float64): what it changes should matter nothing, so
-    its difference from `default` is the noise floor below which a difference explains nothing
-    (null: no control, a floor of 0)."""
+    """The negative control cell (float64): its difference from `default` is the noise floor, below
+    which a difference explains nothing (null: none, a floor of 0)."""
     fresh_seeds: int = Field(20, ge=2, le=MAX_SEEDS)
     """Once the winning (cell, rule) is known, it and the default cell train seeds
     seeds..seeds+fresh_seeds-1 at gamma = 1, which confirm the winner or not."""
