@@ -79,9 +79,10 @@ def explain_paragraph(scores: Mapping[str, Any], top: int = 3) -> str:
         fb = fr["baseline"]
         text += (f" On fresh seeds {_span(fr['seeds'])}, trained after it was chosen, {fr['cell']} with {fr['rule']} "
                  f"gives {share_text(fr['run'], conf)}, against {share_text(fb, conf)} for {fb['cell']} with "
-                 f"{fb['rule']}: a lead of {fr['lead']:+.2f} (interval {flo:+.2f} to {fhi:+.2f}), so the fresh seeds "
-                 + ("confirm it as the explanation." if fr["confirmed"] else
-                    "do not confirm it: no (cell, rule) is the explanation."))
+                 f"{fb['rule']}: a lead of {fr['lead']:+.2f} (interval {flo:+.2f} to {fhi:+.2f}), so "
+                 + ("the fresh seeds confirm it as the explanation." if fr["confirmed"] else
+                    "the fresh seeds do not confirm it: no (cell, rule) is the explanation." if w["beyond_floor"] else
+                    "with its lead within the noise floor on the study's seeds, no (cell, rule) is the explanation."))
     rest = [f"{c['name']} with {r['rule']} ({r['terms']['published_run']['k']} of {r['terms']['published_run']['n']})"
             for c, r in ranked(scores)[:top] if (c["name"], r["rule"]) != (w["cell"], w["rule"])
             and r["terms"]["published_run"] is not None][: top - 1]

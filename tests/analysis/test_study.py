@@ -172,6 +172,12 @@ def test_fresh_seeds_confirm_the_winner_or_not(fresh_better, confirmed):
     text = study.explain_paragraph(sc)
     assert "fresh seeds 20-39" in text
     assert ("confirm it as the explanation" in text) is confirmed and ("do not confirm it" in text) is not confirmed
+    # a lead within the floor on the study's seeds is no explanation, whatever the fresh seeds say
+    within = study.score_study(make_study(control="float64", fresh=fresh, default=_near("default", DEFAULT, 8),
+                                          float64=_near("float64", control, 4),
+                                          better=_near("better", {**DEFAULT, "lr": 1e-3}, 11)), PUBLISHED, None, resamples=20)
+    assert not within["winner"]["beyond_floor"] and within["fresh"]["confirmed"] is False
+    assert "within the noise floor on the study's seeds, no (cell, rule) is the explanation" in study.explain_paragraph(within)
     # without fresh runs the study says it has not checked, and calls nothing the explanation
     bare = study.score_study(make_study(default=_near("default", DEFAULT, 8),
                                         better=_near("better", {**DEFAULT, "lr": 1e-3}, 14)), PUBLISHED, None, resamples=20)
