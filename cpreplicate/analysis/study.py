@@ -1,33 +1,24 @@
 """Which training choices explain the paper: scoring a sensitivity study against its claims.
 
 The study trains a grid of named cells (each a full set of REINFORCE choices) over many
-seeds. From one run per learner it records, for each stop rule (config.STOP_RULES), the episode at
-which the rule first fired and a 100-trial evaluation of the policy then. This module turns
-that into
+seeds and records, per stop rule (config.STOP_RULES), the episode at which the rule first
+fired and a 100-trial evaluation of the policy then. This module turns that into
+- a verdict per (cell, rule, claim), by the dispatcher that judges the main run (claims.decide
+  on CellEvidence);
+- per (cell, rule), the share of seeds showing each of the paper's outcomes, one outcome per
+  seed, with its exact (Clopper-Pearson) interval; above all the paper's run, one joint event
+  (the rule fired within the episode band AND that snapshot then evaluated perfectly);
+- one paired seed bootstrap (one resample of seed numbers for every cell, rule and gamma):
+  how often a (cell, rule) is on top, intervals of differences; cells identical at gamma = 1
+  (sgd-scaled is sgd, discount-weights is default there) are one cell there;
+- the noise floor (what float64 arithmetic alone moves a share by: the control against the
+  default), the winner (cell, rule) and its lead, and whether fresh seeds (Study.fresh,
+  trained once the winner is known) confirm it;
+- which claims hold in every cell and which hinge on one choice, by effect size.
 
-- a verdict per (cell, stop rule, claim), decided by the dispatcher that judges the main run
-  (claims.decide, on the evidence of one cell under one stop rule: CellEvidence);
-- per (cell, rule), the share of seeds showing each of the paper's single-run outcomes, one
-  outcome per seed: above all the paper's run itself (the rule fired within the episode band
-  of the paper's count AND that snapshot then evaluated perfectly: one joint event per run),
-  each share with its exact (Clopper-Pearson) interval;
-- one paired seed bootstrap for every cell (one resample of seed numbers applied to every
-  cell, rule and gamma), which gives how often a (cell, rule) comes out on top, the
-  intervals of differences and of the full score; cells whose gamma-1 runs are identical
-  (sgd-scaled is sgd and discount-weights is default there) are one cell at gamma = 1;
-- the noise floor: per gamma-1 outcome, the largest change of its share that float64
-  arithmetic alone makes (the control cell against the default); a difference within it
-  explains nothing;
-- the winner (cell, rule) on the study's seeds, its lead over the default cell, and whether
-  fresh seeds (Study.fresh, trained after the winner is known) confirm that lead;
-- which claims hold under every cell (the paper's outcome at least as likely as not) and
-  which hinge on one choice (its share moves by at least `min_effect` and beyond the floor):
-  effect sizes, not verdict labels.
-
-The loader (the other half of the study, cpreplicate.sensitivity) fills the dataclasses
-below; `score_study` returns a JSON-able dict whose schema is formats.SensitivityScores
-(data/sensitivity/scores.json); `explain_paragraph` (analysis.study_text) says in words
-what it found. No published number is written here: they come from paper/published.yaml.
+The loader (cpreplicate.sensitivity) fills the dataclasses below; `score_study` returns a
+JSON-able dict (formats.SensitivityScores, data/sensitivity/scores.json); `explain_paragraph`
+(analysis.study_text) says it in words. Published numbers come from paper/published.yaml.
 """
 
 from __future__ import annotations
@@ -97,9 +88,7 @@ MIN_EFFECT = 0.25
 """A choice the claim hinges on moves its outcome share by at least this much (and beyond the noise floor)."""
 
 
-# =========================================================================================
-# The contract with the loader
-# =========================================================================================
+# --- The contract with the loader --------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -131,9 +120,7 @@ class Study:
     fresh: dict[str, CellRun] = field(default_factory=dict)  # cell -> its gamma-1 run on fresh seeds
 
 
-# =========================================================================================
-# Per-seed outcomes, gathered once (the bootstrap resamples them)
-# =========================================================================================
+# --- Per-seed outcomes, gathered once (the bootstrap resamples them) ---------------------
 
 
 @dataclass(frozen=True)
@@ -210,9 +197,7 @@ def outcomes(d: RuleData, published: Published) -> dict[str, dict[int, bool]]:
     return {k: v for k, v in out.items() if v}
 
 
-# =========================================================================================
-# Verdicts per (cell, rule): claims.decide on a cell's evidence
-# =========================================================================================
+# --- Verdicts per (cell, rule): claims.decide on a cell's evidence -----------------------
 
 
 class CellEvidence(Evidence):
@@ -310,9 +295,7 @@ def verdicts(d: RuleData, published: Published, reference_timing: Mapping[str, A
     return [_row(cid, claims.decide(published.claim(cid), evidence)) for cid in CLAIMS]
 
 
-# =========================================================================================
-# Shares, the paired bootstrap, identical cells
-# =========================================================================================
+# --- Shares, the paired bootstrap, identical cells ---------------------------------------
 
 
 def share_term(o: Mapping[int, bool], confidence: float) -> dict | None:
@@ -391,9 +374,7 @@ def _at(key: tuple[str, str], term: Mapping[str, Any] | None) -> dict | None:
     return None if term is None else {"cell": key[0], "rule": key[1], **term}
 
 
-# =========================================================================================
-# Across cells: the noise floor, the winner, what holds everywhere, what hinges on one choice
-# =========================================================================================
+# --- Across cells: the noise floor, the winner, what holds everywhere, what hinges on one choice ---
 
 
 def differing(a: Mapping[str, object], b: Mapping[str, object]) -> list[str]:
@@ -513,9 +494,7 @@ def fresh_check(study: Study, winner: Mapping[str, Any], published: Published, c
             "confirmed": bool(winner["beyond_floor"] and beyond(lead, floor) and lead > 0)}
 
 
-# =========================================================================================
-# The whole study
-# =========================================================================================
+# --- The whole study ---------------------------------------------------------------------
 
 
 def _jsonable(v: object) -> object:
