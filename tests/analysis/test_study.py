@@ -143,7 +143,8 @@ def test_the_float64_cell_is_the_noise_floor_of_the_winners_lead():
     assert beyond["winner"]["lead"] == pytest.approx(0.25) and beyond["winner"]["beyond_floor"]
     lo, hi = beyond["winner"]["lead_ci"]
     assert lo <= 0.25 <= hi
-    assert "within it" in study.explain_paragraph(within) and "beyond it" in study.explain_paragraph(beyond)
+    assert "within the noise floor of 0.20" in study.explain_paragraph(within)
+    assert "beyond the noise floor of 0.20" in study.explain_paragraph(beyond)
 
 
 def test_a_lead_of_as_many_seeds_as_the_floor_is_within_it():
@@ -286,7 +287,7 @@ def test_paragraph_numbers_come_from_the_scores(scores):
     changed = json.loads(json.dumps(scores))
     changed["winner"]["run"] = {"k": 7, "n": 80, "share": 7 / 80, "ci": [0.0123, 0.4567]}
     other = study.explain_paragraph(changed)
-    assert "7 of 80 seeds (9%" in other and "1% to 46%" in other and "7 of 80" not in text
+    assert "7 of 80 seeds (9%, 95% CI 1% to 46%)" in other and "7 of 80" not in text
     assert f"{len(scores['cells'])} training cells" in text
     assert f"{_rule(scores, 'default')['full_score']:.3f}" in text
-    assert f"{len(scores['ordering']['confirmed'])} confirmed" in text
+    assert "gamma01-never-balances" in text  # it holds in the one cell where it was run
