@@ -12,16 +12,20 @@ stages:
       deps:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
-        - cpreplicate/config.py
         - cpreplicate/errors.py
-        - cpreplicate/files.py
-        - cpreplicate/cartpole.py
-        - cpreplicate/formats.py
-        - cpreplicate/physics.py
-        - cpreplicate/controllers.py
-        - cpreplicate/baseline.py
-        - cpreplicate/stats.py
-        - cpreplicate/episodes.py
+        - cpreplicate/analysis/__init__.py
+        - cpreplicate/analysis/stats.py
+        - cpreplicate/dataio/__init__.py
+        - cpreplicate/dataio/config.py
+        - cpreplicate/dataio/files.py
+        - cpreplicate/dataio/formats.py
+        - cpreplicate/stages/__init__.py
+        - cpreplicate/stages/baseline.py
+        - cpreplicate/task/__init__.py
+        - cpreplicate/task/cartpole.py
+        - cpreplicate/task/controllers.py
+        - cpreplicate/task/episodes.py
+        - cpreplicate/task/physics.py
       params:
         - baseline.trials
         - baseline.seed
@@ -38,18 +42,21 @@ stages:
       deps:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
-        - cpreplicate/config.py
         - cpreplicate/errors.py
-        - cpreplicate/files.py
-        - cpreplicate/cartpole.py
-        - cpreplicate/formats.py
-        - cpreplicate/physics.py
         - cpreplicate/signals.py
-        - cpreplicate/backprop.py
-        - cpreplicate/compiled.py
-        - cpreplicate/reinforce.py
-        - cpreplicate/executors.py
-        - cpreplicate/torchfile.py
+        - cpreplicate/dataio/__init__.py
+        - cpreplicate/dataio/config.py
+        - cpreplicate/dataio/files.py
+        - cpreplicate/dataio/formats.py
+        - cpreplicate/dataio/torchfile.py
+        - cpreplicate/engine/__init__.py
+        - cpreplicate/engine/backprop.py
+        - cpreplicate/engine/compiled.py
+        - cpreplicate/engine/executors.py
+        - cpreplicate/engine/reinforce.py
+        - cpreplicate/task/__init__.py
+        - cpreplicate/task/cartpole.py
+        - cpreplicate/task/physics.py
       params:
         - train.seeds
         - train.gamma1_seeds
@@ -74,20 +81,25 @@ stages:
       deps:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
-        - cpreplicate/config.py
         - cpreplicate/errors.py
-        - cpreplicate/files.py
-        - cpreplicate/cartpole.py
-        - cpreplicate/formats.py
-        - cpreplicate/physics.py
-        - cpreplicate/backprop.py
-        - cpreplicate/compiled.py
-        - cpreplicate/stats.py
-        - cpreplicate/rundata.py
-        - cpreplicate/evaluate.py
-        - cpreplicate/episodes.py
-        - cpreplicate/policy.py
-        - cpreplicate/trials.py
+        - cpreplicate/analysis/__init__.py
+        - cpreplicate/analysis/stats.py
+        - cpreplicate/dataio/__init__.py
+        - cpreplicate/dataio/config.py
+        - cpreplicate/dataio/files.py
+        - cpreplicate/dataio/formats.py
+        - cpreplicate/dataio/rundata.py
+        - cpreplicate/engine/__init__.py
+        - cpreplicate/engine/backprop.py
+        - cpreplicate/engine/compiled.py
+        - cpreplicate/engine/policy.py
+        - cpreplicate/engine/trials.py
+        - cpreplicate/stages/__init__.py
+        - cpreplicate/stages/evaluate.py
+        - cpreplicate/task/__init__.py
+        - cpreplicate/task/cartpole.py
+        - cpreplicate/task/episodes.py
+        - cpreplicate/task/physics.py
         - data/train/gamma-${item}
       params:
         - evaluate.trials
@@ -102,25 +114,30 @@ stages:
     deps:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/config.py
       - cpreplicate/errors.py
-      - cpreplicate/files.py
-      - cpreplicate/cartpole.py
-      - cpreplicate/formats.py
-      - cpreplicate/physics.py
       - cpreplicate/signals.py
-      - cpreplicate/backprop.py
-      - cpreplicate/compiled.py
-      - cpreplicate/executors.py
-      - cpreplicate/reinforce.py
-      - cpreplicate/torchfile.py
-      - cpreplicate/stats.py
-      - cpreplicate/reference.py
-      - cpreplicate/leaderdata.py
-      - cpreplicate/leader.py
-      - cpreplicate/episodes.py
-      - cpreplicate/policy.py
-      - cpreplicate/trials.py
+      - cpreplicate/analysis/__init__.py
+      - cpreplicate/analysis/stats.py
+      - cpreplicate/dataio/__init__.py
+      - cpreplicate/dataio/config.py
+      - cpreplicate/dataio/files.py
+      - cpreplicate/dataio/formats.py
+      - cpreplicate/dataio/leaderdata.py
+      - cpreplicate/dataio/torchfile.py
+      - cpreplicate/engine/__init__.py
+      - cpreplicate/engine/backprop.py
+      - cpreplicate/engine/compiled.py
+      - cpreplicate/engine/executors.py
+      - cpreplicate/engine/policy.py
+      - cpreplicate/engine/reference.py
+      - cpreplicate/engine/reinforce.py
+      - cpreplicate/engine/trials.py
+      - cpreplicate/stages/__init__.py
+      - cpreplicate/stages/leader.py
+      - cpreplicate/task/__init__.py
+      - cpreplicate/task/cartpole.py
+      - cpreplicate/task/episodes.py
+      - cpreplicate/task/physics.py
     params:
       - leader
       - train.seeds
@@ -141,32 +158,36 @@ stages:
     deps:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/config.py
       - cpreplicate/errors.py
-      - cpreplicate/files.py
-      - cpreplicate/cartpole.py
-      - cpreplicate/formats.py
-      - cpreplicate/physics.py
       - cpreplicate/signals.py
-      - cpreplicate/backprop.py
-      - cpreplicate/compiled.py
-      - cpreplicate/reinforce.py
-      - cpreplicate/executors.py
-      - cpreplicate/torchfile.py
-      - cpreplicate/stats.py
-      - cpreplicate/rundata.py
       - cpreplicate/analysis/__init__.py
-      - cpreplicate/analysis/verdict.py
-      - cpreplicate/analysis/prose.py
       - cpreplicate/analysis/checks.py
-      - cpreplicate/analysis/comparisons.py
       - cpreplicate/analysis/claims.py
+      - cpreplicate/analysis/comparisons.py
       - cpreplicate/analysis/loading.py
+      - cpreplicate/analysis/prose.py
+      - cpreplicate/analysis/stats.py
       - cpreplicate/analysis/study.py
-      - cpreplicate/sensitivity.py
-      - cpreplicate/episodes.py
-      - cpreplicate/policy.py
-      - cpreplicate/trials.py
+      - cpreplicate/analysis/verdict.py
+      - cpreplicate/dataio/__init__.py
+      - cpreplicate/dataio/config.py
+      - cpreplicate/dataio/files.py
+      - cpreplicate/dataio/formats.py
+      - cpreplicate/dataio/rundata.py
+      - cpreplicate/dataio/torchfile.py
+      - cpreplicate/engine/__init__.py
+      - cpreplicate/engine/backprop.py
+      - cpreplicate/engine/compiled.py
+      - cpreplicate/engine/executors.py
+      - cpreplicate/engine/policy.py
+      - cpreplicate/engine/reinforce.py
+      - cpreplicate/engine/trials.py
+      - cpreplicate/stages/__init__.py
+      - cpreplicate/stages/sensitivity.py
+      - cpreplicate/task/__init__.py
+      - cpreplicate/task/cartpole.py
+      - cpreplicate/task/episodes.py
+      - cpreplicate/task/physics.py
       - paper/published.yaml
       - paper/reference_timing.json
     params:
@@ -200,19 +221,22 @@ stages:
     deps:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/config.py
       - cpreplicate/errors.py
-      - cpreplicate/files.py
-      - cpreplicate/cartpole.py
-      - cpreplicate/formats.py
-      - cpreplicate/stats.py
-      - cpreplicate/rundata.py
-      - cpreplicate/leaderdata.py
       - cpreplicate/analysis/__init__.py
-      - cpreplicate/analysis/verdict.py
       - cpreplicate/analysis/claims.py
       - cpreplicate/analysis/loading.py
-      - cpreplicate/figures.py
+      - cpreplicate/analysis/stats.py
+      - cpreplicate/analysis/verdict.py
+      - cpreplicate/dataio/__init__.py
+      - cpreplicate/dataio/config.py
+      - cpreplicate/dataio/files.py
+      - cpreplicate/dataio/formats.py
+      - cpreplicate/dataio/leaderdata.py
+      - cpreplicate/dataio/rundata.py
+      - cpreplicate/stages/__init__.py
+      - cpreplicate/stages/figures.py
+      - cpreplicate/task/__init__.py
+      - cpreplicate/task/cartpole.py
       - paper/published.yaml
       - data/train
       - data/eval
@@ -237,25 +261,28 @@ stages:
     deps:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/config.py
       - cpreplicate/errors.py
-      - cpreplicate/files.py
-      - cpreplicate/cartpole.py
-      - cpreplicate/formats.py
-      - cpreplicate/stats.py
-      - cpreplicate/rundata.py
-      - cpreplicate/leaderdata.py
       - cpreplicate/analysis/__init__.py
-      - cpreplicate/analysis/verdict.py
-      - cpreplicate/analysis/prose.py
       - cpreplicate/analysis/checks.py
-      - cpreplicate/analysis/comparisons.py
       - cpreplicate/analysis/claims.py
+      - cpreplicate/analysis/comparisons.py
       - cpreplicate/analysis/gather.py
-      - cpreplicate/analysis/seeds.py
       - cpreplicate/analysis/loading.py
+      - cpreplicate/analysis/prose.py
+      - cpreplicate/analysis/seeds.py
+      - cpreplicate/analysis/stats.py
       - cpreplicate/analysis/study.py
-      - cpreplicate/report.py
+      - cpreplicate/analysis/verdict.py
+      - cpreplicate/dataio/__init__.py
+      - cpreplicate/dataio/config.py
+      - cpreplicate/dataio/files.py
+      - cpreplicate/dataio/formats.py
+      - cpreplicate/dataio/leaderdata.py
+      - cpreplicate/dataio/rundata.py
+      - cpreplicate/stages/__init__.py
+      - cpreplicate/stages/report.py
+      - cpreplicate/task/__init__.py
+      - cpreplicate/task/cartpole.py
       - cpreplicate/fingerprints.json
       - paper/published.yaml
       - paper/errata.yaml

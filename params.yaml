@@ -1,5 +1,5 @@
 # One block per pipeline stage (dvc.yaml lists which keys each stage reads).
-# Every field is documented in cpreplicate/config.py; unknown keys are errors.
+# Every field is documented in cpreplicate/dataio/config.py; unknown keys are errors.
 baseline:
   controllers: [paper, pole-and-cart, lqr]
   trials: 1000
@@ -23,7 +23,7 @@ train:
   executor: local
   workers: null  # every available core; never changes a result
 
-# Why the paper differs (issue 11; docs in cpreplicate/config.py: SensitivityParams, CellParams).
+# Why the paper differs (issue 11; docs in cpreplicate/dataio/config.py: SensitivityParams, CellParams).
 # Each cell changes the train block's choices named in it; every learner records every stop
 # rule (gym, ema, ema-2017, perfect-100) and its policy then, and stops once all have fired.
 sensitivity:
@@ -79,7 +79,7 @@ report:
   published: paper/published.yaml
 
 # The Gym leaderboard's DQN, zoo's DQN and PPO beside REINFORCE (issue 13; docs in
-# cpreplicate/config.py: LeaderParams, DQNConfig, PPOConfig). Budgets: zoo's n_timesteps
+# cpreplicate/dataio/config.py: LeaderParams, DQNConfig, PPOConfig). Budgets: zoo's n_timesteps
 # (DQN 5e4, PPO 1e5; DLR-RM/rl-baselines3-zoo hyperparams/{dqn,ppo}.yml, CartPole-v1, commit 22e3ff2).
 leader:
   configs: [leaderboard, ppo]  # zoo met Gym's rule in no pilot run within 200,000 steps (benchmarks/leader_pilot.json)

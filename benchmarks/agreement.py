@@ -18,8 +18,8 @@ import tempfile
 from pathlib import Path
 
 from cpreplicate.cli import parse_seeds
-from cpreplicate.config import TrainParams
-from cpreplicate.reinforce import train
+from cpreplicate.dataio.config import TrainParams
+from cpreplicate.engine.reinforce import train
 
 
 def curve(out: Path, seed: int) -> list[int]:

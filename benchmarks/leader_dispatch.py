@@ -63,9 +63,9 @@ def _sha(b: bytes) -> str:
 
 def child(raw: bool, steps_scale: float) -> None:
     """One variant: every job in this process; one JSON line on stdout."""
-    import cpreplicate.leader as L
-    from cpreplicate.config import Params
-    from cpreplicate.leaderdata import REFERENCE
+    import cpreplicate.stages.leader as L
+    from cpreplicate.dataio.config import Params
+    from cpreplicate.dataio.leaderdata import REFERENCE
 
     if not raw:
         L.pin_arithmetic()  # what a leader worker does before torch loads

@@ -28,8 +28,8 @@ CONFIGS = ("zoo", "leaderboard")  # PPO met the rule within 36,000 steps in ever
 
 
 def main() -> None:
-    from cpreplicate import leader
-    from cpreplicate.config import load_params
+    from cpreplicate.stages import leader
+    from cpreplicate.dataio.config import load_params
 
     params = load_params(ROOT / "params.yaml")
     jobs = []

@@ -1,4 +1,4 @@
-"""Time the paper-style reference loop (cpreplicate/reference.py) on this machine.
+"""Time the paper-style reference loop (cpreplicate/engine/reference.py) on this machine.
 
 Writes paper/reference_timing.json, which the report stage reads to normalise the
 paper's wall time (8.86 minutes for its gamma = 1 run): the paper's time per episode against
@@ -30,7 +30,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from cpreplicate.reference import reference_train
+    from cpreplicate.engine.reference import reference_train
 
     reference_train(5, seed=99)  # warm-up: imports, allocator, gymnasium registration
     seconds, steps, episodes = 0.0, 0, 0

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cpreplicate.backprop import PARAM_SHAPES
-from cpreplicate.policy import MODES, load_policy
-from cpreplicate.trials import evaluate_batch, evaluate_policy
+from cpreplicate.engine.backprop import PARAM_SHAPES
+from cpreplicate.engine.policy import MODES, load_policy
+from cpreplicate.engine.trials import evaluate_batch, evaluate_policy
 
 POLICIES = sorted((Path(__file__).parents[1] / "tests" / "data" / "policies").glob("*.pt"))
 N, TRIALS = 20, 100

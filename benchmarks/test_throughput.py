@@ -11,9 +11,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from cpreplicate.config import TrainParams
-from cpreplicate.reference import reference_train
-from cpreplicate.reinforce import train
+from cpreplicate.dataio.config import TrainParams
+from cpreplicate.engine.reference import reference_train
+from cpreplicate.engine.reinforce import train
 
 from conftest import RESULTS
 

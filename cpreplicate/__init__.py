@@ -23,7 +23,7 @@ hundred episodes, evaluate them, and play one policy in Gymnasium's CartPole-v0.
 summary.json); `evaluate_run` returns (and with `out=` writes) what `cpreplicate
 evaluate` does. The names are imported on first use: `import cpreplicate` loads neither
 torch nor matplotlib. (They are not called `evaluate` and `baseline`: those are the
-submodules cpreplicate.evaluate and cpreplicate.baseline.)
+submodules cpreplicate.stages.evaluate and cpreplicate.baseline.)
 
 - `train(gamma, seeds, params, out)`: REINFORCE, one learner per seed (cpreplicate.reinforce.train)
 - `evaluate_run(train_dir, gamma=None, trials=100, mode="both", seed=0, out=None)`: a run's policies
@@ -38,17 +38,17 @@ from __future__ import annotations
 
 # name -> (module, attribute): imported when first asked for (module __getattr__)
 _API = {
-    "train": ("cpreplicate.reinforce", "train"),
-    "evaluate_run": ("cpreplicate.evaluate", "evaluate_run"),
-    "evaluate_single": ("cpreplicate.evaluate", "evaluate_single"),
-    "actor": ("cpreplicate.policy", "actor"),
-    "load_policy": ("cpreplicate.policy", "load_policy"),
-    "run_baseline": ("cpreplicate.baseline", "run_baseline"),
-    "render_figures": ("cpreplicate.figures", "render_figures"),
-    "TrainParams": ("cpreplicate.config", "TrainParams"),
-    "EvaluateParams": ("cpreplicate.config", "EvaluateParams"),
-    "Params": ("cpreplicate.config", "Params"),
-    "load_params": ("cpreplicate.config", "load_params"),
+    "train": ("cpreplicate.engine.reinforce", "train"),
+    "evaluate_run": ("cpreplicate.stages.evaluate", "evaluate_run"),
+    "evaluate_single": ("cpreplicate.stages.evaluate", "evaluate_single"),
+    "actor": ("cpreplicate.engine.policy", "actor"),
+    "load_policy": ("cpreplicate.engine.policy", "load_policy"),
+    "run_baseline": ("cpreplicate.stages.baseline", "run_baseline"),
+    "render_figures": ("cpreplicate.stages.figures", "render_figures"),
+    "TrainParams": ("cpreplicate.dataio.config", "TrainParams"),
+    "EvaluateParams": ("cpreplicate.dataio.config", "EvaluateParams"),
+    "Params": ("cpreplicate.dataio.config", "Params"),
+    "load_params": ("cpreplicate.dataio.config", "load_params"),
     "BadInput": ("cpreplicate.errors", "BadInput"),
 }
 

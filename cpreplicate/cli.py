@@ -23,7 +23,7 @@ import typer
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from cpreplicate import __version__
-from cpreplicate.config import (
+from cpreplicate.dataio.config import (
     MAX_SEED,
     MAX_SEEDS,
     BaselineParams,
@@ -90,7 +90,7 @@ class _Command(TyperCommand):
 def _help_defaults(block: str, args: list[str]) -> tuple[dict, str | None]:
     """`block`'s values in the params file the command line names (or ./params.yaml), and
     that file's name; the built-in values and None when there is none or it is unusable."""
-    from cpreplicate.config import load_params, resolve_params_path
+    from cpreplicate.dataio.config import load_params, resolve_params_path
 
     given = None
     for i, arg in enumerate(args):
@@ -279,7 +279,7 @@ LONG_HELP = 200  # characters of a description above which a field needs a SHORT
 
 
 def _block_of(model: type) -> str:
-    from cpreplicate.config import Params
+    from cpreplicate.dataio.config import Params
 
     [block] = [n for n, f in Params.model_fields.items() if f.annotation is model]
     return block
@@ -333,7 +333,7 @@ def with_params_options(model: type[BaseModel], skip: tuple[str, ...] = ()) -> C
 def resolve_params(params_path: Path | None, block: str, overrides: dict):
     """The params: the params file's values (or the defaults), with the options given on
     the command line over `block`'s; a bad value names the option it came from, or the key."""
-    from cpreplicate.config import load_params, validate_block
+    from cpreplicate.dataio.config import load_params, validate_block
 
     params = load_params(params_path)
     values = getattr(params, block)
@@ -371,7 +371,7 @@ def baseline(
     overrides: dict = {},
 ) -> None:
     """Run physics controllers on CartPole-v0 (the paper's Section 3.1 baseline and stronger ones)."""
-    from cpreplicate.baseline import run_baseline, summary_line
+    from cpreplicate.stages.baseline import run_baseline, summary_line
 
     p = resolve_params(params_path, "baseline", overrides).baseline
     if controller is None and out is not None:
@@ -533,7 +533,7 @@ def train(
 
         label = f"gamma={gamma} x{len(seed_list)} seeds"
         started = time.perf_counter()
-        from cpreplicate.reinforce import checkpoint_path, train as run_train
+        from cpreplicate.engine.reinforce import checkpoint_path, train as run_train
 
         ckpt = checkpoint_path(out)
         resuming = resume and not fresh and ckpt.is_file()
@@ -575,7 +575,7 @@ def evaluate(
     overrides: dict = {},
 ) -> None:
     """100-trial evaluation of trained policies, sampled and greedy."""
-    from cpreplicate.files import check_output_file, output_lock
+    from cpreplicate.dataio.files import check_output_file, output_lock
 
     params = resolve_params(params_path, "evaluate", overrides)
     p = params.evaluate
@@ -586,7 +586,7 @@ def evaluate(
     if policy is not None:
         if out is not None:
             check_output_file(out)
-        from cpreplicate.evaluate import evaluate_single
+        from cpreplicate.stages.evaluate import evaluate_single
 
         with output_lock(out) if out is not None else contextlib.nullcontext():
             result = evaluate_single(policy, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
@@ -600,7 +600,7 @@ def evaluate(
     if out is not None:
         check_output_file(out)
     if train_dir is not None:  # the run says its gamma
-        from cpreplicate.rundata import read_summary
+        from cpreplicate.dataio.rundata import read_summary
 
         recorded = read_summary(train_dir).gamma
         if gamma is not None and float(gamma) != recorded:
@@ -615,7 +615,7 @@ def evaluate(
         allowed = ", ".join(repr(float(g)) for g in gammas)
         raise BadInput(f"--gamma {gamma} is not in train.gammas ({allowed}) and {train_dir} does not exist")
     out = check_output_file(out or Path("data/eval") / f"{name}.json")
-    from cpreplicate.evaluate import evaluate_run
+    from cpreplicate.stages.evaluate import evaluate_run
 
     with output_lock(out):  # a second evaluate onto the same file refuses
         result = evaluate_run(train_dir, gamma, trials=p.trials, mode=p.mode, seed=p.seed, out=out)
@@ -645,7 +645,7 @@ def leader(
     """Train the Gym leaderboard's DQN, zoo's DQN and PPO (stable-baselines3) on REINFORCE's seeds; evaluate them alike."""
     with interruptible("leader") as interrupt:
         params = resolve_params(params_path, "leader", overrides)
-        from cpreplicate.leader import parse_configs, run_leader
+        from cpreplicate.stages.leader import parse_configs, run_leader
 
         names = parse_configs(configs) if configs is not None else None
         started = time.perf_counter()
@@ -677,7 +677,7 @@ def sensitivity(
     with interruptible("sensitivity") as interrupt:
         params = resolve_params(params_path, "sensitivity", overrides)
         from cpreplicate.analysis.loading import load_published, load_reference_timing
-        from cpreplicate.sensitivity import run_study
+        from cpreplicate.stages.sensitivity import run_study
 
         started = time.perf_counter()
         published = load_published(Path(params.report.published))
@@ -727,7 +727,7 @@ def figures(
     overrides: dict = {},
 ) -> None:
     """Render the paper's Figures 4 and 5 and the extra figures (PNG and PDF)."""
-    from cpreplicate.files import FIGURES, check_output_dir, output_lock
+    from cpreplicate.dataio.files import FIGURES, check_output_dir, output_lock
 
     p = resolve_params(params_path, "figures", overrides)
     if plots_dir is None:
@@ -736,7 +736,7 @@ def figures(
     check_output_dir(out_dir, "--out-dir", kind=FIGURES)  # writes only into a figures directory
     check_output_dir(plots_dir, "--plots-dir")
     wanted = parse_gammas(gammas) if gammas is not None else [float(g) for g in p.train.gammas]
-    from cpreplicate.figures import needed_inputs, present_gammas, render_figures
+    from cpreplicate.stages.figures import needed_inputs, present_gammas, render_figures
 
     present = present_gammas(data_dir, wanted)
     absent = [g for g in wanted if g not in present]
@@ -778,7 +778,7 @@ def parse_gammas(spec: str) -> list[float]:
 
 
 def _all_gammas(data_dir: Path) -> list[float]:
-    from cpreplicate.rundata import RunData
+    from cpreplicate.dataio.rundata import RunData
 
     return RunData(data_dir).gammas()
 
@@ -800,12 +800,12 @@ def report(
     params_path: Optional[Path] = PARAMS_OPTION,
 ) -> None:
     """Render paper/report.md and paper/report.tex (published vs reproduced, with verdicts) and the per-seed paper/seeds.md, seeds.tex."""
-    from cpreplicate.config import resolve_params_path
-    from cpreplicate.files import check_output_dir
+    from cpreplicate.dataio.config import resolve_params_path
+    from cpreplicate.dataio.files import check_output_dir
 
     check_output_dir(paper_dir, "--paper-dir")
     wanted = parse_gammas(gammas) if gammas is not None else None
-    from cpreplicate.report import render_report
+    from cpreplicate.stages.report import render_report
 
     for path in render_report(data_dir=data_dir, paper_dir=paper_dir, params_path=resolve_params_path(params_path),
                               gammas=wanted, allow_partial=allow_partial):
@@ -820,7 +820,7 @@ def gradcheck(
     seed: int = typer.Option(0, "--seed", parser=ascii_int, help="Seed of the network, the environment and the actions."),
 ) -> None:
     """Check the compiled and the hand-written (Algorithm 1) gradients against autograd."""
-    from cpreplicate.gradcheck import format_table, run_gradcheck
+    from cpreplicate.engine.gradcheck import format_table, run_gradcheck
 
     result = run_gradcheck(episodes=episodes, seed=seed)
     typer.echo(format_table(result))
@@ -837,7 +837,7 @@ def verify(
     update: bool = typer.Option(False, "--update", help="Rewrite the committed fingerprints with this machine's (after a change that moves the arithmetic on purpose)."),
 ) -> None:
     """Check that this machine reproduces the committed arithmetic (a small training slice, in seconds)."""
-    from cpreplicate.verify import verify as run_verify
+    from cpreplicate.stages.verify import verify as run_verify
 
     ok, lines = run_verify(update=update)
     for line in lines:

@@ -1,5 +1,5 @@
 """Shared fixtures: a small, deterministic fake data/ tree, built through the schema of
-cpreplicate.formats (so it is in the formats docs/formats.md describes, and in nothing else)."""
+cpreplicate.dataio.formats (so it is in the formats docs/formats.md describes, and in nothing else)."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 import pytest
 
-from cpreplicate import formats as F
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
-from cpreplicate.config import TrainParams, gamma_dirname
-from cpreplicate.files import write_csv_atomic
-from cpreplicate.reinforce import stop_episodes
-from cpreplicate.stats import across_seeds, describe
+from cpreplicate.dataio import formats as F
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.dataio.config import TrainParams, gamma_dirname
+from cpreplicate.dataio.files import write_csv_atomic
+from cpreplicate.engine.reinforce import stop_episodes
+from cpreplicate.analysis.stats import across_seeds, describe
 
 REPO = Path(__file__).resolve().parents[1]
 CAP = MAX_STEPS  # the fake curves are clipped to CartPole-v0's episode cap
@@ -222,7 +222,7 @@ def every_episode(monkeypatch):
     """Training reports progress (and polls for a signal) after every episode: the compiled
     backend's blocks (reinforce.Batch.advance) hold one episode each. For tests that stop
     a run at a given episode; results never depend on the block size."""
-    from cpreplicate import reinforce
+    from cpreplicate.engine import reinforce
 
     monkeypatch.setattr(reinforce, "BLOCK_EPISODES", 1)
 
@@ -234,7 +234,7 @@ def slow_episodes(monkeypatch):
     Forked local workers inherit the patch; nothing about the results changes."""
     import time
 
-    from cpreplicate import reinforce
+    from cpreplicate.engine import reinforce
 
     monkeypatch.setattr(reinforce, "BLOCK_EPISODES", 1)
     advance = reinforce.Batch.advance

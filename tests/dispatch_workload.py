@@ -14,10 +14,10 @@ import json
 import sys
 from pathlib import Path
 
-from cpreplicate.config import TrainParams
-from cpreplicate.evaluate import evaluate_run
-from cpreplicate.reinforce import Run, train, train_many
-from cpreplicate.verify import fingerprint_run
+from cpreplicate.dataio.config import TrainParams
+from cpreplicate.stages.evaluate import evaluate_run
+from cpreplicate.engine.reinforce import Run, train, train_many
+from cpreplicate.stages.verify import fingerprint_run
 
 
 def main(out: Path, backend: str) -> dict:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cpreplicate.analysis.study import Cell, CellRun, Study
-from cpreplicate.config import STOP_RULES
+from cpreplicate.dataio.config import STOP_RULES
 
 GAMMAS = (1.0, 0.99, 0.95, 0.9, 0.75, 0.5, 0.25, 0.1)
 BUDGET = 10_000

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from cpreplicate import __version__
 from cpreplicate.cli import app, parse_seeds
-from cpreplicate.config import gamma_dirname
+from cpreplicate.dataio.config import gamma_dirname
 from cpreplicate.errors import BadInput
 
 from conftest import assert_usage_error
@@ -182,7 +182,7 @@ def test_an_explicit_params_file_is_read_and_a_missing_default_means_defaults(tm
 
 def test_yaml_floats_without_a_dot_are_floats(tmp_path, monkeypatch):
     """`dvc exp run -S train.lr=1e-3` writes `lr: 1e-3`, a string to YAML 1.1 readers."""
-    from cpreplicate.config import load_params
+    from cpreplicate.dataio.config import load_params
 
     Path(tmp_path / "p.yaml").write_text("train:\n  lr: 1e-3\n  gammas: [1e0, 0.5]\n")
     p = load_params(tmp_path / "p.yaml").train
@@ -217,7 +217,7 @@ def test_an_oserror_mid_run_is_one_line_naming_the_path(tmp_path, monkeypatch):
     """Item 10: a full disk is reported, not a traceback."""
     import errno
 
-    from cpreplicate import baseline
+    from cpreplicate.stages import baseline
 
     def full(path, *a, **k):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
@@ -232,7 +232,7 @@ def test_an_oserror_mid_run_is_one_line_naming_the_path(tmp_path, monkeypatch):
 
 def test_help_lists_every_train_choice():
     """Item 23: the options come from TrainParams, so none is missing from --help."""
-    from cpreplicate.config import TrainParams
+    from cpreplicate.dataio.config import TrainParams
 
     out = " ".join(run("train", "--help").output.split())
     for name, field in TrainParams.model_fields.items():
@@ -253,7 +253,7 @@ def test_params_are_read_as_dvc_reads_them(text, tmp_path):
     see the file: `010` is 10 (8 in YAML 1.1)."""
     from dvc.utils.serialize import parse_yaml
 
-    from cpreplicate.config import Params, load_params
+    from cpreplicate.dataio.config import Params, load_params
 
     (tmp_path / "p.yaml").write_text(text)
     assert load_params(tmp_path / "p.yaml") == Params.model_validate(parse_yaml(text, "p.yaml"))
@@ -284,7 +284,7 @@ def test_params_bounds_and_yaml_1_2_are_one_short_line(text, needles, tmp_path, 
 
 
 def test_params_billion_laughs_is_refused_at_once(tmp_path):
-    from cpreplicate.config import load_params
+    from cpreplicate.dataio.config import load_params
 
     lines = ['a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
     lines += [f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]" for p, c in zip("abcdefgh", "bcdefghi")]
@@ -323,7 +323,7 @@ def test_numbers_with_a_resource_meaning_are_bounded_before_any_work(args, needl
 
 
 def test_evaluation_size_is_bounded_by_trials_times_seeds(tmp_path):
-    from cpreplicate.evaluate import MAX_RETURNS, _validate
+    from cpreplicate.stages.evaluate import MAX_RETURNS, _validate
 
     assert _validate(10_000, "both", 0, MAX_RETURNS // 10_000) == ["sample", "greedy"]
     with pytest.raises(BadInput, match="episodes per mode"):

@@ -18,7 +18,8 @@ def test_the_docstring_example_runs(tmp_path, monkeypatch):
 
 
 def test_every_exported_name_resolves_to_the_function_it_names():
-    from cpreplicate import evaluate as evaluate_module, reinforce
+    from cpreplicate.stages import evaluate as evaluate_module
+    from cpreplicate.engine import reinforce
 
     for name in cpreplicate.__all__:
         assert getattr(cpreplicate, name) is not None, name

@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cpreplicate.cli import LONG_HELP, SHORT_HELP, app
-from cpreplicate.config import TrainParams
+from cpreplicate.dataio.config import TrainParams
 
 from conftest import REPO
 
@@ -104,7 +104,7 @@ def test_stop_help_is_short_at_80_columns():
 def test_every_long_description_has_a_short_help_and_a_docs_entry():
     """A params field whose description fills a screen gets a short --help text; the whole
     description is in docs/cli.md."""
-    from cpreplicate import config
+    from cpreplicate.dataio import config
 
     docs = " ".join((REPO / "docs" / "cli.md").read_text().split())
     for block, name in SHORT_HELP:

@@ -16,7 +16,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cpreplicate.backprop import PARAM_SHAPES
+from cpreplicate.engine.backprop import PARAM_SHAPES
 from cpreplicate.cli import _Reporter, _solved_median, _start_line, app
 
 from conftest import assert_usage_error
@@ -179,7 +179,7 @@ def test_a_wait_before_the_first_episode_is_explained_once(capsys):
 
 
 def test_the_start_line_names_the_workers_and_a_resume():
-    from cpreplicate.config import TrainParams
+    from cpreplicate.dataio.config import TrainParams
 
     line = _start_line("gamma=1.0 x40 seeds", 40, TrainParams(workers=2), Path("data/train/.gamma-1.0.ckpt"))
     assert "resuming the interrupted run in data/train/.gamma-1.0.ckpt" in line

@@ -110,7 +110,7 @@ def test_stage_deps_list_exactly_the_modules_its_command_imports(name):
 
 
 def test_every_params_key_a_stage_reads_exists_and_checkpoints_are_dvcignored():
-    from cpreplicate.config import Params
+    from cpreplicate.dataio.config import Params
 
     fields = {b: set(m.model_fields) for b, m in ((b, type(getattr(Params(), b))) for b in Params.model_fields)}
     for name, stage in _stages().items():
@@ -126,9 +126,9 @@ def test_closure_finds_function_level_imports():
     evaluate.py needs policy.py (logit_gap): both must be found. The evaluation borrows
     nothing from a sibling stage or the training engine: editing them leaves it current."""
     got = command_closure("evaluate")
-    assert {"cpreplicate.evaluate", "cpreplicate.policy", "cpreplicate.config"} <= got
-    assert not got & {"cpreplicate.reinforce", "cpreplicate.executors", "cpreplicate.baseline"}
-    assert "cpreplicate.figures" not in command_closure("baseline")
+    assert {"cpreplicate.stages.evaluate", "cpreplicate.engine.policy", "cpreplicate.dataio.config"} <= got
+    assert not got & {"cpreplicate.engine.reinforce", "cpreplicate.engine.executors", "cpreplicate.stages.baseline"}
+    assert "cpreplicate.stages.figures" not in command_closure("baseline")
 
 
 def _outputs() -> list[tuple[str, dict]]:
@@ -235,7 +235,7 @@ def _module_imports() -> dict[str, set[str]]:
     return found
 
 
-STAGES = {f"cpreplicate.{s}" for s in ("baseline", "evaluate", "leader", "sensitivity", "figures", "report")}
+STAGES = {f"cpreplicate.stages.{s}" for s in ("baseline", "evaluate", "leader", "sensitivity", "figures", "report")}
 
 
 def test_no_stage_imports_a_stage():
@@ -269,5 +269,5 @@ def test_import_circles_are_only_the_known_one():
         return seen
 
     in_circle = {m for m in imports if m in reaches(m)}
-    assert circles == {frozenset(("cpreplicate.reinforce", "cpreplicate.executors"))}
-    assert in_circle == {"cpreplicate.reinforce", "cpreplicate.executors"}
+    assert circles == {frozenset(("cpreplicate.engine.reinforce", "cpreplicate.engine.executors"))}
+    assert in_circle == {"cpreplicate.engine.reinforce", "cpreplicate.engine.executors"}

@@ -32,12 +32,12 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from conftest import write_synthetic_data
-from cpreplicate import formats as F
-from cpreplicate import reinforce as R
-from cpreplicate.backprop import PARAM_SHAPES
+from cpreplicate.dataio import formats as F
+from cpreplicate.engine import reinforce as R
+from cpreplicate.engine.backprop import PARAM_SHAPES
 from cpreplicate.cli import app
-from cpreplicate.config import TrainParams
-from cpreplicate.rundata import RunData
+from cpreplicate.dataio.config import TrainParams
+from cpreplicate.dataio.rundata import RunData
 
 _COMMON = dict(deadline=None, derandomize=False, database=None,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
@@ -273,7 +273,7 @@ def test_fuzz_checkpoints(data, checkpoint_blob, tmp_path_factory):
         path = data.draw(st.sampled_from(paths))
         with contextlib.suppress(KeyError, IndexError, TypeError):
             _set(blob, path, data.draw(st.one_of(_values, _tensor_values)))
-    # torch.save, not training's writer (cpreplicate.torchfile, plain data and arrays only):
+    # torch.save, not training's writer (cpreplicate.dataio.torchfile, plain data and arrays only):
     # a hostile file holds whatever torch can write, meta tensors and large views among it
     buf = io.BytesIO()
     torch.save(blob, buf)
@@ -287,8 +287,8 @@ def test_fuzz_checkpoints(data, checkpoint_blob, tmp_path_factory):
         run = RunData(root)
         summary = F.load(F.TrainSummary, root / "run" / F.SUMMARY_NAME)
         curves = F.read_curves(root / "run" / F.CURVES_NAME, {int(k): v.episodes for k, v in summary.seeds.items()})
-        from cpreplicate.rundata import check_curves, check_seed_dirs
-        from cpreplicate.policy import load_policy
+        from cpreplicate.dataio.rundata import check_curves, check_seed_dirs
+        from cpreplicate.engine.policy import load_policy
 
         check_curves(root / "run" / F.CURVES_NAME, summary, curves)
         for p in check_seed_dirs(root / "run", summary, require_policies=True).values():
@@ -397,7 +397,7 @@ def test_fuzz_command_lines(data, tmp_path_factory, policy_file):
         if command == "train":
             s = F.load(F.TrainSummary, root / "run" / F.SUMMARY_NAME)
             curves = F.read_curves(root / "run" / F.CURVES_NAME, {int(k): v.episodes for k, v in s.seeds.items()})
-            from cpreplicate.rundata import check_curves
+            from cpreplicate.dataio.rundata import check_curves
 
             check_curves(root / "run" / F.CURVES_NAME, s, curves)
         elif command == "evaluate":

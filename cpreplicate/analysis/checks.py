@@ -22,10 +22,10 @@ from cpreplicate.analysis.verdict import (
     alphas,
     not_run,
 )
-from cpreplicate.cartpole import GYM_WINDOW, SOLVE_THRESHOLD
-from cpreplicate.formats import Label
-from cpreplicate.rundata import max_trailing_mean
-from cpreplicate.stats import (
+from cpreplicate.task.cartpole import GYM_WINDOW, SOLVE_THRESHOLD
+from cpreplicate.dataio.formats import Label
+from cpreplicate.dataio.rundata import max_trailing_mean
+from cpreplicate.analysis.stats import (
     bootstrap_ci,
     bootstrap_diff_ci,
     ci_pvalue,

@@ -19,9 +19,9 @@ from typing import Any, ClassVar, Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from cpreplicate.analysis.verdict import CHECK_KINDS, UNCHECKED_KINDS, CheckName, ClaimKind, Verdict, untestable
-from cpreplicate.config import ControllerName
+from cpreplicate.dataio.config import ControllerName
 from cpreplicate.errors import BadInput
-from cpreplicate.formats import EvalMode, Label, LeaderConfigName
+from cpreplicate.dataio.formats import EvalMode, Label, LeaderConfigName
 
 Source = Literal["baseline", "eval", "train", "curves", "leader"]
 """Where a subject's data come from: data/baseline/, data/eval/, data/train/ (summary.json),

@@ -15,9 +15,9 @@ import numpy as np
 
 from cpreplicate.analysis.prose import fmt, fmt_ci, pct, unsolved
 from cpreplicate.analysis.verdict import HARDWARE_FACTOR, Verdict, alphas, not_run
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
-from cpreplicate.formats import Label
-from cpreplicate.stats import ci_pvalue, median_ci, ratio_ci
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.dataio.formats import Label
+from cpreplicate.analysis.stats import ci_pvalue, median_ci, ratio_ci
 
 
 def check_hardware(published_minutes: float, published_episodes: float, steps_per_episode: Sequence[float],

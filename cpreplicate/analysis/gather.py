@@ -15,7 +15,7 @@ from typing import Any, Mapping, Sequence, TypeVar
 
 import numpy as np
 
-from cpreplicate import rundata
+from cpreplicate.dataio import rundata
 from cpreplicate.analysis.checks import (
     check_arithmetic,
     check_below_threshold,
@@ -43,11 +43,11 @@ from cpreplicate.analysis.verdict import (
     equivalence_margin,
     not_run,
 )
-from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.errors import BadInput
-from cpreplicate.formats import Label
-from cpreplicate.leaderdata import REFERENCE, LeaderRun, read_config_dir
-from cpreplicate.stats import median_ci
+from cpreplicate.dataio.formats import Label
+from cpreplicate.dataio.leaderdata import REFERENCE, LeaderRun, read_config_dir
+from cpreplicate.analysis.stats import median_ci
 
 T = TypeVar("T")
 Diverged = Sequence[tuple[float, Sequence[int]]]  # (gamma, its diverged seeds)

@@ -11,7 +11,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from cpreplicate.analysis.claims import Published, error_line
-from cpreplicate.config import read_yaml_file
+from cpreplicate.dataio.config import read_yaml_file
 from cpreplicate.errors import BadInput
 
 

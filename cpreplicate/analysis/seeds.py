@@ -9,10 +9,10 @@ import math
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
-from cpreplicate import rundata
+from cpreplicate.dataio import rundata
 from cpreplicate.analysis.verdict import COLLAPSE_STEPS, NEVER_BALANCES_MAX_MEAN
 from cpreplicate.analysis.prose import fmt, fmt_ci
-from cpreplicate.stats import iqm_ci, probability_of_improvement, proportion_ci, stratified_iqm_ci
+from cpreplicate.analysis.stats import iqm_ci, probability_of_improvement, proportion_ci, stratified_iqm_ci
 
 Fate = Literal["learned", "collapsed", "never learned", "not evaluated"]
 

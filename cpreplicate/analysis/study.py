@@ -28,7 +28,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cpreplicate import formats
+from cpreplicate.dataio import formats
 from cpreplicate.analysis import claims
 from cpreplicate.analysis.checks import (
     check_fastest,
@@ -43,11 +43,11 @@ from cpreplicate.analysis.checks import (
 from cpreplicate.analysis.claims import ClaimSpec, Evidence, Published
 from cpreplicate.analysis.comparisons import check_hardware
 from cpreplicate.analysis.verdict import EPISODE_BAND, HOLDS, NEVER_BALANCES_MAX_MEAN, Verdict, not_run
-from cpreplicate.cartpole import MAX_STEPS
-from cpreplicate.config import STOP_RULES
+from cpreplicate.task.cartpole import MAX_STEPS
+from cpreplicate.dataio.config import STOP_RULES
 from cpreplicate.errors import BadInput
-from cpreplicate.formats import Label
-from cpreplicate.stats import BOOTSTRAP_SEED, km_survival
+from cpreplicate.dataio.formats import Label
+from cpreplicate.analysis.stats import BOOTSTRAP_SEED, km_survival
 
 # The claims scored per (cell, rule), in the column order of the tables and the heat map.
 CLAIMS = (

@@ -65,9 +65,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
-from cpreplicate.cartpole import MAX_STEPS
-from cpreplicate.formats import Label
-from cpreplicate.stats import min_rank_n
+from cpreplicate.task.cartpole import MAX_STEPS
+from cpreplicate.dataio.formats import Label
+from cpreplicate.analysis.stats import min_rank_n
 
 # --- labels (formats.Label) ---------------------------------------------------------------
 VERDICTS = (Label.CONFIRMED, Label.CONSISTENT, Label.CONTRADICTED, Label.UNDETERMINED, Label.UNTESTABLE)

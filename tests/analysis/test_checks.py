@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from cpreplicate.analysis import checks, comparisons, seeds, verdict
-from cpreplicate.cartpole import MAX_STEPS
-from cpreplicate.formats import Label
-from cpreplicate.stats import bootstrap_ci, proportion_ci, trailing_means
+from cpreplicate.task.cartpole import MAX_STEPS
+from cpreplicate.dataio.formats import Label
+from cpreplicate.analysis.stats import bootstrap_ci, proportion_ci, trailing_means
 
 
 def old_mean_in_ci(published: float, values) -> bool:
@@ -352,7 +352,7 @@ def test_beats_reference_judges_the_expected_return_not_the_share_of_seeds():
 
 
 def test_bca_interval_is_not_the_percentile_one_for_a_bimodal_mean():
-    from cpreplicate.stats import bootstrap_diff_ci
+    from cpreplicate.analysis.stats import bootstrap_diff_ci
     vals = [200.0] * 32 + [9.4] * 8
     assert bootstrap_diff_ci(vals, _BASELINE, method="BCa") != bootstrap_diff_ci(vals, _BASELINE)
 
@@ -503,7 +503,7 @@ def test_leader_hardware_bounds_the_paper_runs_steps():
 def test_the_highest_trailing_mean_counts_full_windows_only():
     """The random initial policy's first, longer episodes are no balancing: with a partial
     window at the start, 5 episodes of 40 steps then 200 of 10 read as a mean of 40."""
-    from cpreplicate.rundata import max_trailing_mean
+    from cpreplicate.dataio.rundata import max_trailing_mean
 
     curve = [40] * 5 + [10] * 200
     assert max_trailing_mean(curve) == (5 * 40 + 95 * 10) / 100

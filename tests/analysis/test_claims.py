@@ -17,10 +17,10 @@ from cpreplicate.analysis.claims import Published
 from cpreplicate.analysis.gather import RunEvidence
 from cpreplicate.analysis.loading import load_published
 from cpreplicate.analysis.verdict import CHECK_KINDS, not_run
-from cpreplicate.config import Params
+from cpreplicate.dataio.config import Params
 from cpreplicate.errors import BadInput
-from cpreplicate.formats import Label
-from cpreplicate.report import build_context
+from cpreplicate.dataio.formats import Label
+from cpreplicate.stages.report import build_context
 from study_synth import DEFAULT, cell
 from study_synth import study as make_study
 

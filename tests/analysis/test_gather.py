@@ -6,12 +6,12 @@ from __future__ import annotations
 import pytest
 
 from conftest import REPO
-from cpreplicate import rundata
+from cpreplicate.dataio import rundata
 from cpreplicate.analysis import claims
 from cpreplicate.analysis.gather import RunEvidence
 from cpreplicate.analysis.loading import load_published
 from cpreplicate.analysis.verdict import Verdict
-from cpreplicate.formats import Label
+from cpreplicate.dataio.formats import Label
 
 PUBLISHED = load_published(REPO / "paper" / "published.yaml")
 

@@ -7,8 +7,8 @@ import pytest
 from scipy import stats as st
 
 from cpreplicate.analysis.seeds import iqm_table, iqm_table_rows
-from cpreplicate.rundata import RunData, eval_seed_means
-from cpreplicate.stats import iqm_ci, probability_of_improvement, stratified_iqm_ci
+from cpreplicate.dataio.rundata import RunData, eval_seed_means
+from cpreplicate.analysis.stats import iqm_ci, probability_of_improvement, stratified_iqm_ci
 
 
 def test_iqm_table_per_gamma_against_gamma_1_and_the_adjacent_one(make_data):

@@ -8,12 +8,12 @@ import math
 import pytest
 
 from conftest import REPO
-from cpreplicate import formats
+from cpreplicate.dataio import formats
 from cpreplicate.analysis import study
 from cpreplicate.analysis.loading import load_published
 from cpreplicate.analysis.verdict import LABELS
-from cpreplicate.config import STOP_RULES
-from cpreplicate.formats import Label
+from cpreplicate.dataio.config import STOP_RULES
+from cpreplicate.dataio.formats import Label
 from study_synth import DEFAULT, cell
 from study_synth import study as make_study
 

@@ -1,0 +1,721 @@
+"""Figures 4 and 5 of the paper, and the figures beyond it, as PNG and PDF.
+
+Deterministic: matplotlib's default style (whatever matplotlibrc says), fixed sizes and
+dpi, and no timestamps or software tags in the files, so the same data give the same bytes.
+Beside the figures, manifest.json (cpreplicate.formats.FigureManifest) lists what was
+written with titles and captions, and what was not and why: the report reads it, so the
+report never imports this module (nor matplotlib). The data are read through
+cpreplicate.dataio.rundata, as the report reads them.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from cpreplicate.dataio import formats
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
+from cpreplicate.dataio.config import CONTROLLER_NAMES, Params, gamma_dirname
+from cpreplicate.analysis.loading import load_published
+from cpreplicate.errors import BadInput
+from cpreplicate.dataio.files import write_bytes_atomic, write_csv_atomic
+from cpreplicate.dataio.leaderdata import REFERENCE, LeaderRun, expected_configs, read_leader
+from cpreplicate.dataio.rundata import (
+    REPRESENTATIVE_RULE,
+    MissingInput,
+    RunData,
+    budget,
+    episodes_to_solve,
+    eval_seed_means,
+    is_solved,
+    missing_inputs,
+    refuse_partial,
+    representative_seed,
+    seeds_of,
+    solved_map,
+    solved_share,
+    time_to_solve,
+)
+from cpreplicate.analysis.stats import km_curve, median_ci, proportion_ci, trailing_means
+
+__all__ = ["render_figures", "figure_catalog", "representative_seed", "moving_average", "HIGH_GAMMA",
+           "performance_profile", "profile_band", "km_curves", "PROFILE_MODE"]
+
+DPI = 150
+PANEL_W, PANEL_H = 5.0, 3.2  # inches per panel
+HIGH_GAMMA = 0.5  # Figure 4 shows gammas >= this; Figure 5 the ones below
+PNG_METADATA = {"Software": None}
+PDF_METADATA = {"CreationDate": None, "ModDate": None, "Producer": None, "Creator": None}
+
+
+def moving_average(steps: Sequence[float], window: int) -> np.ndarray:
+    """Simple moving average of the last `window` episodes (fewer for the first ones)."""
+    return trailing_means(steps, window)
+
+
+PROFILE_MODE = "sample"  # the evaluation mode the claims judge (published.yaml's eval subjects)
+
+
+def figure_catalog(window: int = 10) -> list[dict]:
+    """Names, titles and captions of every figure render_figures may write."""
+    rep = (f"One representative seed per gamma, the median seed: {REPRESENTATIVE_RULE}; "
+           "the seed is named in each panel's title.")
+    rule = (f"The dashed line is Gym's threshold ({SOLVE_THRESHOLD:g} steps); a red dot marks where a seed meets "
+            f"Gym's rule (its last {GYM_WINDOW} episodes average at least {SOLVE_THRESHOLD:g}).")
+    band = (f"Each seed's {window}-episode moving average (grey) runs to that seed's stop; the median over seeds "
+            "and the interquartile band (a seed that stopped keeps its last value) are drawn to the last episode "
+            f"at which a seed met Gym's rule. {rule} Episodes on a log scale; panels share their axes.")
+    return [
+        {"name": "figure4", "title": "Learning curves, high discount factors (the paper's Figure 4)",
+         "caption": f"Steps per training episode (blue) and their {window}-episode simple moving average "
+                    f"(orange), one panel per gamma >= {HIGH_GAMMA:g}; panels share their axes. {rule} {rep}"},
+        {"name": "figure5", "title": "Learning curves, low discount factors (the paper's Figure 5)",
+         "caption": f"As the paper's Figure 4, for gamma < {HIGH_GAMMA:g}. {rep}"},
+        {"name": "figure4-all-seeds", "title": "Learning curves over all seeds, high discount factors",
+         "caption": f"Beyond the paper: the panels of the paper's Figure 4 over all seeds. {band}"},
+        {"name": "figure5-all-seeds", "title": "Learning curves over all seeds, low discount factors",
+         "caption": f"Beyond the paper: the panels of the paper's Figure 5 over all seeds. {band}"},
+        {"name": "episodes-to-solve", "title": "Episodes to solve against gamma",
+         "caption": "Beyond the paper: per seed, the episodes trained until Gym's rule is met (points; unsolved or "
+                    "diverged seeds as open triangles at the episode budget, where they are censored), their median "
+                    "with its exact 95% order-statistic CI (distribution-free; censored seeds rank last), and the "
+                    "paper's single run (star; its number from paper/published.yaml). Log scale: the counts span two "
+                    "decades."},
+        {"name": "performance-profile", "title": "Performance profiles of the evaluation scores",
+         "caption": f"Beyond the paper (Agarwal et al. 2021): for each gamma, the share of seeds whose evaluation score "
+                    f"(the mean return over its evaluation trials, {PROFILE_MODE} mode) exceeds tau, as tau sweeps 0 to "
+                    f"the episode cap ({MAX_STEPS} steps; no score exceeds it), with its exact pointwise 95% "
+                    "Clopper-Pearson band (a bootstrap band of a share of 20 seeds under-covers); one panel per "
+                    "gamma, gamma = 1's profile in grey for comparison; panels share their axes. A curve above "
+                    "another at every tau dominates it. The scores are bimodal: each curve steps down near 10 "
+                    "steps (seeds whose policy never balances) and again near the cap."},
+        {"name": "km-episodes", "title": "Kaplan-Meier curves of the episodes to Gym's rule",
+         "caption": "Beyond the paper: for each gamma, the Kaplan-Meier estimate of the share of seeds that have not "
+                    "yet met Gym's rule after a number of training episodes (episodes trained, as in the "
+                    "episodes-to-solve figure), with its pointwise 95% log-log band (before the first seed meets "
+                    "it, where that band is undefined, the exact Clopper-Pearson bound of n of n still unsolved); "
+                    "a seed that never met it (or "
+                    "diverged) is right-censored at its episode budget (marked |), so no number stands in for it. "
+                    "One panel per gamma, gamma = 1's curve in grey for comparison; panels share their axes; "
+                    "episodes on a log scale, as in the episodes-to-solve figure. The dotted line is the paper's "
+                    "single run (its number from paper/published.yaml)."},
+        {"name": "baseline-returns", "title": "Baseline controllers' returns",
+         "caption": "Beyond the paper: histogram of the returns of every baseline controller's trials, on the range "
+                    "the returns take (panels share their axes), with the mean and Gym's threshold."},
+        {"name": "algorithms", "title": "REINFORCE beside the Gym leaderboard's DQN, zoo's DQN and PPO",
+         "caption": f"Section 4.2 re-run. Median over seeds of the {window}-episode moving average of steps per "
+                    "training episode, with the interquartile band, against episodes (left) and against wall time "
+                    "on this machine (right). Two REINFORCE loops appear: this package's engine (the gamma = 1 run "
+                    "of the figures above; it trains its seeds batched and has no per-learner time, so it is on the "
+                    "left only) and the paper-style loop (PyTorch, one forward pass and one Gym step at a time, as "
+                    "the paper's code and SB3 run; the leader stage runs it to Gym's rule). A run stops at Gym's rule "
+                    "or at its budget and keeps its last value after that; on the left the bands end at the last "
+                    "episode a seed met the rule. Both axes are logarithmic."},
+        {"name": "sensitivity", "title": "Which choices explain the paper: verdicts per cell and stop rule",
+         "caption": "The sensitivity study (data/sensitivity/scores.json): one row per training cell and stop rule, "
+                    "one column per claim of the paper; the colour is the claim's verdict under that cell and rule "
+                    "(not run: the cell was not trained at the gammas the claim needs)."},
+    ]
+
+
+def _grid(n: int) -> tuple[plt.Figure, list[plt.Axes]]:
+    """n panels, two a row, sharing both axes (so panels compare at a glance); every panel
+    keeps its tick labels."""
+    ncols = 1 if n == 1 else 2
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(PANEL_W * ncols, PANEL_H * nrows), dpi=DPI, squeeze=False,
+                             sharex=True, sharey=True)
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.remove()
+    for ax in flat[:n]:
+        ax.tick_params(labelbottom=True, labelleft=True)
+    return fig, flat[:n]
+
+
+THRESHOLD_STYLE = {"color": "0.45", "linestyle": "--", "linewidth": 0.8, "zorder": 1}
+SOLVE_STYLE = {"marker": "o", "s": 16, "color": "C3", "edgecolors": "white", "linewidths": 0.4, "zorder": 4}
+
+
+def _threshold(ax: plt.Axes, label: bool = True) -> None:
+    ax.axhline(SOLVE_THRESHOLD, label=f"Gym's threshold ({SOLVE_THRESHOLD:g} steps)" if label else None,
+               **THRESHOLD_STYLE)
+
+
+def solve_episode(seed: formats.TrainSeed) -> int | None:
+    """The episode (1-based) at whose end Gym's rule is met: the last of the first
+    GYM_WINDOW episodes averaging >= 195; None if the seed never met it (or diverged)."""
+    return seed.solved_gym + GYM_WINDOW if is_solved(seed) else None
+
+
+def _ylim(ax: plt.Axes, cap: int | None) -> None:
+    if cap:
+        ax.set_ylim(0, cap * 1.025)
+
+
+def width_fraction(fig: plt.Figure) -> float:
+    """The figure's width as a share of a two-panel figure's, so every figure keeps one
+    scale in print (the report sizes it so)."""
+    return round(max(0.3, min(1.0, float(fig.get_size_inches()[0]) / (2 * PANEL_W))), 4)
+
+
+def _save(fig: plt.Figure, out_dir: Path, name: str, entries: dict[str, formats.FigureEntry], catalog: dict[str, dict]) -> list[Path]:
+    paths = []
+    for ext, meta in (("png", PNG_METADATA), ("pdf", PDF_METADATA)):
+        buf = io.BytesIO()
+        fig.savefig(buf, format=ext, dpi=DPI, metadata=meta)
+        paths.append(write_bytes_atomic(out_dir / f"{name}.{ext}", buf.getvalue()))
+    entries[name] = formats.FigureEntry(name=name, title=catalog[name]["title"], caption=catalog[name]["caption"],
+                                  png=f"{name}.png", pdf=f"{name}.pdf", width_fraction=width_fraction(fig))
+    plt.close(fig)
+    return paths
+
+
+def _finish(fig: plt.Figure, axes: plt.Axes | Sequence[plt.Axes], title: str) -> plt.Figure:
+    """Suptitle, and one legend below the panels so it never hides a curve (each label
+    once, from whichever panel has it)."""
+    handles, labels = [], []
+    for ax in ([axes] if isinstance(axes, plt.Axes) else axes):
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.suptitle(title)
+    w, h = fig.get_size_inches()
+    # as many entries a row as fit the width (about 13 characters an inch at this font size,
+    # and a marker's width each)
+    ncol = max(1, min(len(labels), int(w * 13 // max(len(lab) + 6 for lab in labels)))) if labels else 1
+    rows = math.ceil(len(labels) / ncol) if labels else 0
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize="small", frameon=False)
+    fig.tight_layout(rect=(0, (0.1 + 0.22 * rows) / h, 1, 1))
+    return fig
+
+
+def _curve_panels(run: RunData, gammas: list[float], window: int, cap: int | None, title: str) -> plt.Figure:
+    fig, axes = _grid(len(gammas))
+    longest = 1
+    for ax, g in zip(axes, gammas):
+        curves = run.curves(g) or {}
+        seeds = seeds_of(run.summary(g))
+        seed = representative_seed(solved_map(run.summary(g)), list(curves))
+        steps = curves[seed]
+        ep = np.arange(1, steps.size + 1)
+        ax.plot(ep, steps, color="C0", linewidth=0.5, label="steps per episode")
+        ma = moving_average(steps, window)
+        ax.plot(ep, ma, color="C1", linewidth=1.2, label=f"{window}-episode moving average")
+        _threshold(ax)
+        at = solve_episode(seeds[seed]) if seed in seeds else None
+        if at is not None:
+            ax.axvline(at, color="C3", linestyle=":", linewidth=1.0, zorder=1)
+            ax.scatter([at], [SOLVE_THRESHOLD], label="Gym's rule met (100-episode mean >= 195)", **SOLVE_STYLE)
+        when = f"solved at episode {at}" if at is not None else "unsolved"
+        ax.set_title(f"γ = {g!r}: seed {seed}, the median of {len(curves)}; {when}", fontsize="medium")
+        ax.set_xlabel("episode")
+        ax.set_ylabel("steps balanced")
+        _ylim(ax, cap)
+        longest = max(longest, steps.size)
+    axes[0].set_xlim(0, longest * 1.02)  # shared by every panel
+    return _finish(fig, axes, title)
+
+
+def seed_bands(curves: dict, window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """episode, and the 25th/50th/75th percentile over seeds of the `window`-episode moving
+    average; a seed that stopped learning keeps its last value."""
+    length = max(c.size for c in curves.values())
+    mas = np.empty((len(curves), length))
+    for i, s in enumerate(sorted(curves)):
+        ma = moving_average(curves[s], window)
+        mas[i, : ma.size] = ma
+        mas[i, ma.size :] = ma[-1]
+    q25, q50, q75 = np.percentile(mas, [25, 50, 75], axis=0)
+    return np.arange(1, length + 1), q25, q50, q75
+
+
+SOLVED_PLOT, SOLVED_STEP, CURVE_STEP = "solved.csv", 50, 10
+
+
+def write_plot_data(run: RunData, gammas: list[float], window: int, plots_dir: Path) -> list[Path]:
+    """data/plots/gamma-G.csv: the all-seeds learning curve as DVC plots reads it
+    (`dvc plots show`: x episode, y median_sma), every CURVE_STEP-th episode and the last
+    (the whole curve would make an HTML page of megabytes); data/plots/solved.csv: per gamma, the share
+    of seeds that met Gym's rule within each multiple of SOLVED_STEP episodes trained
+    (rundata.solved_share). dvc.yaml's top-level plots overlay the gammas."""
+    written = []
+    for g in gammas:
+        ep, q25, q50, q75 = seed_bands(run.curves(g), window)
+        keep = (ep % CURVE_STEP == 0) | (ep == ep[-1])  # a moving average of `window`: every 10th episode shows it all
+        rows = ((int(e), f"{a:.4f}", f"{b:.4f}", f"{c:.4f}") for e, a, b, c in zip(ep[keep], q50[keep], q25[keep], q75[keep]))
+        written.append(write_csv_atomic(plots_dir / f"{gamma_dirname(g)}.csv", ["episode", "median_sma", "q25_sma", "q75_sma"], rows))
+    summaries = {g: run.summary(g) for g in gammas if run.summary(g) is not None}
+    if summaries:  # solved.csv: share of seeds that met Gym's rule by each episode, a column per gamma
+        top = int(max(budget(s) for s in summaries.values()))
+        at = list(range(0, top + 1, SOLVED_STEP)) + ([top] if top % SOLVED_STEP else [])
+        shares = {g: solved_share(s, at) for g, s in summaries.items()}
+        rows = ([a, *(f"{shares[g][i]:.4f}" for g in summaries)] for i, a in enumerate(at))
+        written.append(write_csv_atomic(plots_dir / SOLVED_PLOT, ["episode", *map(gamma_dirname, summaries)], rows))
+    return written
+
+
+def band_end(curves: dict, solved: dict[int, int | None]) -> int:
+    """Where an all-seeds band stops: the last episode at which a seed met Gym's rule (after
+    it, the band would only hold stopped seeds' last values flat); the longest curve when
+    none solved."""
+    ends = [v for v in solved.values() if v is not None]
+    return max(ends) if ends else max(c.size for c in curves.values())
+
+
+def _band_panels(run: RunData, gammas: list[float], window: int, cap: int | None, title: str) -> plt.Figure:
+    fig, axes = _grid(len(gammas))
+    longest = 1
+    for ax, g in zip(axes, gammas):
+        curves = run.curves(g) or {}
+        seeds = seeds_of(run.summary(g))
+        solved = {s: solve_episode(seeds[s]) if s in seeds else None for s in curves}
+        for i, s in enumerate(sorted(curves)):  # each seed to its own stop
+            ma = moving_average(curves[s], window)
+            ax.plot(np.arange(1, ma.size + 1), ma, color="0.55", alpha=0.35, linewidth=0.5, zorder=1,
+                    label="one seed, to its stop" if i == 0 else None)
+        ep, q25, q50, q75 = seed_bands(curves, window)
+        end = band_end(curves, solved)
+        ax.fill_between(ep[:end], q25[:end], q75[:end], color="C1", alpha=0.25, linewidth=0, zorder=2,
+                        label="interquartile range over seeds")
+        ax.plot(ep[:end], q50[:end], color="C1", linewidth=1.4, zorder=3, label="median over seeds")
+        at = sorted(v for v in solved.values() if v is not None)
+        if at:
+            ax.scatter(at, [SOLVE_THRESHOLD] * len(at), label="a seed meets Gym's rule", **{**SOLVE_STYLE, "s": 10})
+        _threshold(ax)
+        ax.set_title(f"γ = {g!r}: {len(at)} of {len(curves)} seeds solved", fontsize="medium")
+        ax.set_xscale("log")
+        ax.set_xlabel("episode (log scale)")
+        ax.set_ylabel("steps balanced")
+        _ylim(ax, cap)
+        longest = max(longest, ep.size)
+    axes[0].set_xlim(1, longest * 1.1)  # shared by every panel
+    return _finish(fig, axes, title)
+
+
+def published_runs(published) -> dict[float, tuple[float, str]]:
+    """gamma -> (value, printed) of each single-run time claim on a training run in
+    published.yaml (the paper's episodes at gamma = 1): what the figure marks."""
+    out = {}
+    for c in published.claims if published is not None else ():
+        if c.check == "single_run_time" and c.subject is not None and c.subject.source == "train":
+            out[float(c.subject.gamma)] = (float(c.value), c.printed or f"{c.value:g}")
+    return out
+
+
+def _solve_figure(run: RunData, gammas: list[float], paper: dict[float, tuple[float, str]]) -> plt.Figure:
+    fig, ax = plt.subplots(figsize=(PANEL_W * 1.4, PANEL_H * 1.3), dpi=DPI)
+    asc = sorted(gammas)
+    budgets = []
+    shown: set[str] = set()
+
+    def once(label: str) -> str | None:  # each legend entry once
+        if label in shown:
+            return None
+        shown.add(label)
+        return label
+    for x, g in enumerate(asc):
+        tt = time_to_solve(run.summary(g))
+        if not tt:
+            continue
+        b = budget(run.summary(g))
+        budgets.append(b)
+        arr = np.array([tt[s][0] for s in sorted(tt)], dtype=np.float64)
+        solved = np.array([tt[s][1] for s in sorted(tt)])
+        offs = np.linspace(-0.18, 0.18, arr.size) if arr.size > 1 else np.zeros(1)
+        ax.scatter(x + offs[solved], arr[solved], s=12, color="0.45", alpha=0.8, zorder=2,
+                   label=once("one seed (solved)") if solved.any() else None)
+        ax.scatter(x + offs[~solved], arr[~solved], s=18, marker="v", facecolors="none", edgecolors="0.3",
+                   zorder=2, label=once("one seed, unsolved (at the budget)") if (~solved).any() else None)
+        med = float(np.median(arr))
+        lo, hi = median_ci(arr)  # exact order-statistic interval; the budget ranks censored seeds last
+        # too few seeds for a bounded interval (n < 6 at 95%): the bar runs to the frame's edge
+        # (a tiny run's median can lie below that edge: the bar then starts at the median)
+        lo = lo if math.isfinite(lo) else min(med, GYM_WINDOW * 0.8)
+        hi = hi if math.isfinite(hi) else max(med, b * 1.6)
+        ax.errorbar([x], [med], yerr=[[med - lo], [hi - med]], fmt="o", color="C3", capsize=4, zorder=3,
+                    label=once("median over seeds, exact 95% CI"))
+        if float(g) in paper:
+            value, printed = paper[float(g)]
+            ax.scatter([x + 0.28], [value], marker="*", s=110, color="C0", edgecolors="black", linewidths=0.5,
+                       zorder=4, label=once("the paper's single run"))
+            ax.annotate(f"paper: {printed}", (x + 0.28, value), xytext=(-8, -3), textcoords="offset points",
+                        ha="right", va="top", fontsize="small", color="C0")
+    if budgets:
+        ax.axhline(max(budgets), color="0.6", linestyle="--", linewidth=0.8, zorder=1,
+                   label=f"episode budget ({max(budgets):,.0f})")
+    ax.set_xticks(range(len(asc)), [repr(g) for g in asc])
+    ax.set_xlim(-0.5, len(asc) - 0.35)
+    ax.set_xlabel("discount factor γ")
+    ax.set_yscale("log")
+    ax.set_ylabel("episodes until Gym's rule is met")
+    ax.set_ylim(GYM_WINDOW * 0.8, max(budgets, default=GYM_WINDOW * 10) * 1.6)
+    return _finish(fig, ax, "Episodes to solve against γ")
+
+
+def performance_profile(scores: Sequence[float], taus: Sequence[float]) -> np.ndarray:
+    """The share of `scores` strictly above each tau (Agarwal et al. 2021's run-score
+    distribution): non-increasing in tau; 1 below the lowest score, 0 from the highest on."""
+    x = np.sort(np.asarray(scores, dtype=np.float64))
+    if x.size == 0:
+        raise ValueError("performance_profile needs at least one score")
+    return 1.0 - np.searchsorted(x, np.asarray(taus, dtype=np.float64), side="right") / x.size
+
+
+def profile_band(scores: Sequence[float], taus: Sequence[float], confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Pointwise exact (Clopper-Pearson, stats.proportion_ci) interval of performance_profile:
+    at each tau, k of n seeds above it."""
+    n = len(scores)
+    k = np.rint(performance_profile(scores, taus) * n).astype(int)
+    cache = {int(v): proportion_ci(int(v), n, confidence) for v in np.unique(k)}
+    return np.array([cache[int(v)][0] for v in k]), np.array([cache[int(v)][1] for v in k])
+
+
+GAMMA_COLORS = ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C8", "C9")  # the default cycle without its grey (C7)
+
+
+def _gamma_colors(gammas: Sequence[float]) -> dict[float, str]:
+    """One colour per gamma, highest first, none of them the grey of the comparison curve."""
+    return {g: GAMMA_COLORS[i % len(GAMMA_COLORS)] for i, g in enumerate(sorted(gammas, reverse=True))}
+
+
+REFERENCE_GAMMA = 1.0  # drawn in grey in every other gamma's panel, as the comparison the report makes
+REFERENCE_STYLE = {"color": "0.55", "linewidth": 1.0, "zorder": 2}
+
+
+PROFILE_TAUS = np.linspace(0.0, float(MAX_STEPS), 4 * MAX_STEPS + 1)
+
+
+def _profile_figure(run: RunData, gammas: list[float], colors: dict[float, str]) -> plt.Figure:
+    """One panel per gamma: its profile and exact band, and gamma = 1's profile in grey."""
+    fig, axes = _grid(len(gammas))
+    scores = {g: eval_seed_means(run.evaluation(g), PROFILE_MODE) for g in gammas}
+    ref = scores.get(REFERENCE_GAMMA)
+    for ax, g in zip(axes, gammas):
+        x = scores[g]
+        prof = performance_profile(x, PROFILE_TAUS)
+        lo, hi = profile_band(x, PROFILE_TAUS)
+        if ref and g != REFERENCE_GAMMA:
+            ax.step(PROFILE_TAUS, performance_profile(ref, PROFILE_TAUS), where="post",
+                    label=f"γ = {REFERENCE_GAMMA!r}, for comparison", **REFERENCE_STYLE)
+        ax.fill_between(PROFILE_TAUS, lo, hi, step="post", color=colors[g], alpha=0.2, linewidth=0,
+                        label="exact 95% band (Clopper-Pearson, pointwise)")
+        ax.step(PROFILE_TAUS, prof, where="post", color=colors[g], linewidth=1.5, zorder=3, label="this γ")
+        ax.axvline(SOLVE_THRESHOLD, label=f"Gym's threshold ({SOLVE_THRESHOLD:g} steps)", **THRESHOLD_STYLE)
+        above = int(np.sum(np.asarray(x) > SOLVE_THRESHOLD))
+        ax.set_title(f"γ = {g!r}: {above} of {len(x)} seeds score above {SOLVE_THRESHOLD:g}", fontsize="medium")
+        ax.set_xlabel("τ: evaluation score (mean steps over the trials)")
+        ax.set_ylabel("share of seeds above τ")
+    axes[0].set_xlim(0, MAX_STEPS * 1.02)
+    axes[0].set_ylim(-0.02, 1.02)
+    return _finish(fig, axes, f"Performance profiles of the evaluation scores ({PROFILE_MODE} mode)")
+
+
+def km_curves(run: RunData, gammas: Sequence[float], confidence: float = 0.95) -> dict[float, dict[str, np.ndarray]]:
+    """Per gamma with a training summary: the Kaplan-Meier curve of the episodes trained until
+    Gym's rule is met (rundata.time_to_solve: a seed that never met it is censored at the
+    budget), as stats.km_curve gives it (t, s, lo, hi) extended to the last censoring time
+    (`end`), and the censoring times (`censored`)."""
+    out = {}
+    for g in gammas:
+        tt = time_to_solve(run.summary(g))
+        if not tt:
+            continue
+        times = np.array([v[0] for v in tt.values()], dtype=np.float64)
+        events = np.array([v[1] for v in tt.values()], dtype=bool)
+        t, s, lo, hi = km_curve(times, events, confidence)
+        out[float(g)] = {"t": t, "s": s, "lo": lo, "hi": hi, "censored": np.sort(times[~events]),
+                         "end": np.array(max(float(times.max()), float(t[-1])))}
+    return out
+
+
+def _km_figure(run: RunData, gammas: list[float], colors: dict[float, str], paper: dict[float, tuple[float, str]]) -> plt.Figure:
+    """One panel per gamma: its Kaplan-Meier step curve and band, and gamma = 1's in grey."""
+    curves = km_curves(run, gammas)
+    shown = [g for g in gammas if g in curves]
+    fig, axes = _grid(len(shown))
+    left = GYM_WINDOW * 0.8  # no seed can meet the rule before GYM_WINDOW episodes: t = 0 is drawn here
+
+    def xs(c: dict) -> np.ndarray:
+        return np.append(np.maximum(c["t"], left), float(c["end"]))
+
+    def ys(v: np.ndarray) -> np.ndarray:
+        return np.append(v, v[-1])
+
+    ref = curves.get(REFERENCE_GAMMA)
+    for ax, g in zip(axes, shown):
+        c = curves[g]
+        n = len(time_to_solve(run.summary(g)))
+        if ref is not None and g != REFERENCE_GAMMA:
+            ax.step(xs(ref), ys(ref["s"]), where="post", label=f"γ = {REFERENCE_GAMMA!r}, for comparison", **REFERENCE_STYLE)
+        ax.fill_between(xs(c), ys(c["lo"]), ys(c["hi"]), step="post", color=colors[g], alpha=0.2, linewidth=0,
+                        label="95% pointwise band (log-log)")
+        ax.step(xs(c), ys(c["s"]), where="post", color=colors[g], linewidth=1.5, zorder=3, label="Kaplan-Meier, this γ")
+        if c["censored"].size:
+            ax.scatter([float(c["end"])], [c["s"][-1]], marker="|", s=120, color=colors[g], zorder=4,
+                       label="censored at the budget (never met the rule)")
+        if g in paper:
+            value, printed = paper[g]
+            ax.axvline(value, color="C3", linestyle=":", linewidth=1.2, label="the paper's single run")
+            ax.annotate(f"paper: {printed}", (value, 0.97), xytext=(-4, 0), textcoords="offset points", ha="right",
+                        va="top", fontsize="small", color="C3")
+        solved = n - c["censored"].size
+        ax.set_title(f"γ = {g!r}: {solved} of {n} seeds met Gym's rule", fontsize="medium")
+        ax.set_xscale("log")
+        ax.set_xlabel("episodes trained (log scale)")
+        ax.set_ylabel("share not yet solved")
+    ends = [float(c["end"]) for c in curves.values()]
+    axes[0].set_xlim(left, max(ends, default=GYM_WINDOW * 10) * 1.6)
+    axes[0].set_ylim(-0.02, 1.02)
+    return _finish(fig, axes, "Kaplan-Meier: episodes to Gym's rule, unsolved seeds censored at the budget")
+
+
+def baseline_bins(all_returns: Sequence[np.ndarray], cap: int) -> np.ndarray:
+    """Histogram edges over the range the returns take (not from 0): whole steps per bin,
+    about 25 bins from the lowest return (rounded down to 5) to the cap."""
+    low = min(float(r.min()) for r in all_returns)
+    lo = max(0.0, math.floor(min(low, SOLVE_THRESHOLD - 5) / 5) * 5)
+    width = max(1, math.ceil((cap - lo) / 25))
+    return np.arange(lo, cap + width + 1, width) - 0.5  # integer returns sit mid-bin; the cap is inside the last
+
+
+def _baseline_figure(run: RunData, controllers: list[str], cap: int | None, threshold: float | None) -> plt.Figure:
+    fig, axes = _grid(len(controllers))
+    all_returns = [run.baseline(c).returns for c in controllers]
+    top = cap or int(max(float(r.max()) for r in all_returns))
+    bins = baseline_bins(all_returns, top)
+    for ax, c, r in zip(axes, controllers, all_returns):
+        ax.hist(r, bins=bins, color="C0", edgecolor="white", linewidth=0.5)
+        ax.axvline(r.mean(), color="C1", linewidth=1.2, label="mean of the trials")
+        if threshold is not None:
+            ax.axvline(threshold, label=f"Gym's threshold ({threshold:g} steps)", **THRESHOLD_STYLE)
+        ax.set_title(f"{c}: mean {r.mean():.2f} over {r.size} trials", fontsize="medium")
+        ax.set_xlabel("return (steps balanced)")
+        ax.set_ylabel("trials")
+        ax.set_xlim(bins[0] - 1, bins[-1] + 1)
+    return _finish(fig, axes, "Baseline controllers")
+
+
+ALGO_LABELS = {"leaderboard": "DQN, leaderboard setup", "zoo": "DQN, zoo's tuned setup", "ppo": "PPO, SB3 defaults"}
+
+
+def time_bands(curves: dict, wall_ms: dict, window: int, points: int = 300) -> tuple[np.ndarray, ...]:
+    """Seconds (a log-spaced grid from when every seed has finished an episode to the last
+    episode's end) and the 25th/50th/75th percentile over seeds of the `window`-episode
+    moving average at that time: a seed's value is that of its last finished episode, and
+    a seed that stopped keeps its last value."""
+    ends = {s: np.asarray(wall_ms[s], dtype=np.float64) / 1000.0 for s in curves}
+    start = max(max(e[0] for e in ends.values()), 1e-3)
+    stop = max(e[-1] for e in ends.values())
+    grid = np.geomspace(start, max(stop, start * 1.001), points)
+    vals = np.empty((len(curves), points))
+    for i, s in enumerate(sorted(curves)):
+        ma = moving_average(curves[s], window)
+        idx = np.searchsorted(ends[s], grid, side="right") - 1
+        vals[i] = ma[np.clip(idx, 0, ma.size - 1)]
+    q25, q50, q75 = np.percentile(vals, [25, 50, 75], axis=0)
+    return grid, q25, q50, q75
+
+
+ENGINE_LABEL = "REINFORCE, this package's engine (γ = 1)"
+REFERENCE_LABEL = "REINFORCE, paper-style loop (PyTorch, per step)"
+
+
+def _algorithms_figure(run: RunData, leader: dict[str, LeaderRun], window: int, cap: int) -> plt.Figure:
+    fig, (ax_ep, ax_t) = plt.subplots(1, 2, figsize=(PANEL_W * 2, PANEL_H * 1.45), dpi=DPI, sharey=True)
+    engine = run.curves(1.0) if 1.0 in run.gammas() else None
+    engine_solved = ({s: solve_episode(v) for s, v in seeds_of(run.summary(1.0)).items()} if engine else {})
+    series = [(ENGINE_LABEL, "C0", engine, None, engine_solved)]  # the engine has no per-learner wall time
+    series_t = []
+    ref = leader.get(REFERENCE)
+    if ref is not None:
+        solved = {int(k): solve_episode(v) for k, v in ref.summary.seeds.items()}
+        series.append((REFERENCE_LABEL, "C4", ref.curves, ref.wall, solved))
+        series_t.append(series[-1])
+    for i, c in enumerate(ALGO_LABELS):
+        if c in leader:
+            solved = {int(k): solve_episode(v) for k, v in leader[c].summary.seeds.items()}
+            series.append((ALGO_LABELS[c], f"C{i + 1}", leader[c].curves, leader[c].wall, solved))
+            series_t.append(series[-1])
+
+    def named(label: str, curves: dict) -> str:
+        return f"{label} ({len(curves)} seed{'s' if len(curves) != 1 else ''})"
+    for label, color, curves, _, solved in series:
+        if not curves:
+            continue
+        ep, q25, q50, q75 = seed_bands(curves, window)
+        end = band_end(curves, solved)
+        ax_ep.fill_between(ep[:end], q25[:end], q75[:end], color=color, alpha=0.18, linewidth=0)
+        ax_ep.plot(ep[:end], q50[:end], color=color, linewidth=1.2, label=named(label, curves))
+    for label, color, curves, wall, solved in series_t:
+        t, q25, q50, q75 = time_bands(curves, wall, window)
+        ax_t.fill_between(t, q25, q75, color=color, alpha=0.18, linewidth=0)
+        ax_t.plot(t, q50, color=color, linewidth=1.2, label=named(label, curves))
+    for ax, xlabel in ((ax_ep, "training episode (log scale)"), (ax_t, "wall time since the run started (s, log scale)")):
+        ax.set_xscale("log")
+        _threshold(ax, label=ax is ax_ep)
+        ax.set_xlabel(xlabel)
+        ax.tick_params(labelleft=True)
+        _ylim(ax, cap)
+    ax_ep.set_ylabel("steps balanced")
+    ax_ep.set_title("against episodes", fontsize="medium")
+    ax_t.set_title("against wall time (the engine trains its seeds batched: no per-seed time)", fontsize="small")
+    return _finish(fig, [ax_ep, ax_t], "REINFORCE beside DQN and PPO (stable-baselines3)")
+
+
+# one colour per verdict, colour-blind safe (Okabe-Ito) and in the order of formats.SCORE_VERDICTS
+VERDICT_COLORS = {formats.Label.CONFIRMED: "#009E73", formats.Label.CONSISTENT: "#56B4E9",
+                  formats.Label.CONTRADICTED: "#D55E00", formats.Label.UNDETERMINED: "#F0E442",
+                  formats.Label.UNTESTABLE: "#CC79A7", formats.Label.NOT_TESTED: "#DDDDDD"}
+
+
+def _sensitivity_figure(scores: formats.SensitivityScores) -> plt.Figure:
+    """Heat map: rows cell / rule, columns claims, colour the verdict."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    rows = [(c.name, r) for c in scores.cells for r in c.rules]
+    codes = np.array([[formats.SCORE_VERDICTS.index(v.verdict) for v in r.verdicts] for _, r in rows])
+    fig, ax = plt.subplots(figsize=(PANEL_W * 2, 1.6 + 0.22 * len(rows)), dpi=DPI)
+    ax.imshow(codes, cmap=ListedColormap([VERDICT_COLORS[v] for v in formats.SCORE_VERDICTS]),
+              vmin=-0.5, vmax=len(formats.SCORE_VERDICTS) - 0.5, aspect="auto", interpolation="nearest")
+    ax.set_xticks(range(len(scores.claims)), scores.claims, rotation=30, ha="right", fontsize="small")
+    ax.set_yticks(range(len(rows)), [f"{n} / {r.rule}" for n, r in rows], fontsize="small")
+    # a line between cells, so each cell's rules read as one block
+    for i in range(1, len(rows)):
+        if rows[i][0] != rows[i - 1][0]:
+            ax.axhline(i - 0.5, color="white", linewidth=2)
+    used = [v for v in formats.SCORE_VERDICTS if (codes == formats.SCORE_VERDICTS.index(v)).any()]
+    ax.legend(handles=[Patch(facecolor=VERDICT_COLORS[v], edgecolor="0.5", label=v) for v in used],
+              loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", title="verdict")
+    ax.set_title("Verdicts per training cell and stop rule")
+    fig.tight_layout()
+    return fig
+
+
+def present_gammas(data_dir: Path, gammas: Sequence[float]) -> list[float]:
+    """Of `gammas`, those with learning curves under data_dir (train/gamma-G/curves.csv),
+    in the order given."""
+    run = RunData(Path(data_dir))
+    have = set(run.gammas())
+    return [float(g) for g in gammas if float(g) in have and run.curves(float(g))]
+
+
+def needed_inputs(data_dir: Path, gammas: Sequence[float], params: Params) -> list[MissingInput]:
+    """What the figures need that is absent: each gamma's training run and evaluation, each
+    of baseline.controllers' returns, each leader configuration's run and the sensitivity
+    study's scores under data_dir, and the published numbers (report.published)."""
+    missing = missing_inputs(data_dir, gammas, controllers=params.baseline.controllers,
+                             leader_configs=expected_configs(params), evaluations=True, sensitivity=True)
+    published = Path(params.report.published)
+    if not published.is_file():  # the paper's numbers the figures mark (report.published)
+        missing.append(MissingInput("no published numbers", published))
+    return missing
+
+
+def render_figures(
+    data_dir: Path = Path("data"),
+    out_dir: Path = Path("paper/figures"),
+    window: int = 10,
+    gammas: list[float] | None = None,
+    plots_dir: Path | None = None,
+    *,
+    params: Params | None = None,
+    allow_partial: bool = False,
+) -> list[Path]:
+    """Render every figure the data allow into out_dir as <name>.png and <name>.pdf, list
+    them in out_dir/manifest.json, and write the all-seeds learning curves as CSV into
+    plots_dir (None: no CSV; nothing is ever written into data_dir).
+
+    gammas: draw these (each must have data/train/gamma-<G>/curves.csv); default: params'
+    train.gammas. Every input the figures need (`needed_inputs`: params' gammas, baseline
+    controllers and leader configurations, the sensitivity scores) must be present, or
+    BadInput names what is missing and nothing is written; with allow_partial, the figures
+    the data present allow are drawn (the gammas present of train.gammas) and the manifest
+    says what was not. params: default the built-in ones.
+    Returns the written paths (the manifest last)."""
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    if window < 1:
+        raise BadInput(f"window: must be >= 1 (got {window})")
+    params = params if params is not None else Params()
+    run = RunData(data_dir)
+    have = [g for g in run.gammas() if run.curves(g)]
+    if gammas is not None:
+        for g in gammas:
+            if float(g) not in have:
+                raise BadInput(f"{data_dir / 'train' / gamma_dirname(g) / 'curves.csv'}: not found")
+    wanted = [float(g) for g in (gammas if gammas is not None else params.train.gammas)]
+    if not allow_partial:
+        refuse_partial("figures", needed_inputs(data_dir, wanted, params), "the figures")
+    have = sorted({g for g in wanted if g in have}, reverse=True)
+    controllers = [c for c in list(CONTROLLER_NAMES) + sorted(set(run.controllers()) - set(CONTROLLER_NAMES))
+                   if run.baseline(c) is not None and run.baseline(c).returns is not None]
+    if not have and not controllers:
+        raise BadInput(f"{data_dir}: no learning curves (train/gamma-*/curves.csv) or baseline returns to plot")
+    cap, threshold = MAX_STEPS, SOLVE_THRESHOLD
+    catalog = {f["name"]: f for f in figure_catalog(window)}
+    entries: dict[str, formats.FigureEntry] = {}
+    skipped: dict[str, str] = {}
+
+    written: list[Path] = []
+    high = [g for g in have if g >= HIGH_GAMMA]
+    low = [g for g in have if g < HIGH_GAMMA]
+    with plt.style.context("default"):
+        plt.rcParams["svg.hashsalt"] = "cpreplicate"
+        for name, sel, label, rel in (("figure4", high, "high", ">="), ("figure5", low, "low", "<")):
+            if not sel:
+                skipped[name] = skipped[f"{name}-all-seeds"] = f"no gamma {rel} {HIGH_GAMMA:g} with learning curves"
+                continue
+            written += _save(_curve_panels(run, sel, window, cap, f"REINFORCE learning curves, {label} γ"),
+                             out_dir, name, entries, catalog)
+            written += _save(_band_panels(run, sel, window, cap, f"REINFORCE learning curves over seeds, {label} γ"),
+                             out_dir, f"{name}-all-seeds", entries, catalog)
+        if any(episodes_to_solve(run.summary(g))[0] for g in have):
+            published_path = Path(params.report.published)
+            paper = published_runs(load_published(published_path) if published_path.is_file() else None)
+            written += _save(_solve_figure(run, [g for g in have if run.summary(g)], paper), out_dir, "episodes-to-solve",
+                             entries, catalog)
+        else:
+            skipped["episodes-to-solve"] = skipped["km-episodes"] = "no training summaries"
+        colors = _gamma_colors(have)
+        evaluated = [g for g in have if eval_seed_means(run.evaluation(g), PROFILE_MODE)]
+        if evaluated:
+            written += _save(_profile_figure(run, evaluated, colors), out_dir, "performance-profile", entries, catalog)
+        else:
+            skipped["performance-profile"] = f"no evaluations ({PROFILE_MODE} mode)"
+        if "episodes-to-solve" in entries:
+            written += _save(_km_figure(run, [g for g in have if run.summary(g)], colors, paper), out_dir, "km-episodes",
+                             entries, catalog)
+        if controllers:
+            written += _save(_baseline_figure(run, controllers, cap, threshold), out_dir, "baseline-returns",
+                             entries, catalog)
+        else:
+            skipped["baseline-returns"] = "no baseline returns"
+        leader = read_leader(data_dir)
+        if any(c in leader for c in ALGO_LABELS):
+            written += _save(_algorithms_figure(run, leader, window, cap), out_dir, "algorithms", entries, catalog)
+        else:
+            skipped["algorithms"] = "no leader runs (data/leader/<config>/)"
+        # the sensitivity study is optional: without its scores the heat map is simply not part of the figures
+        scores_path = data_dir / formats.SENSITIVITY_DIR / formats.SCORES_NAME
+        if scores_path.is_file():
+            written += _save(_sensitivity_figure(formats.load(formats.SensitivityScores, scores_path)), out_dir, "sensitivity",
+                             entries, catalog)
+    # after the figures: a run that fails drawing leaves no CSV in a directory it created
+    if plots_dir is not None:
+        written += write_plot_data(run, have, window, Path(plots_dir))
+    manifest = formats.FigureManifest(
+        figures=[entries[n] for n in catalog if n in entries],
+        not_rendered=[formats.FigureSkipped(name=n, reason=skipped[n]) for n in catalog if n in skipped],
+    )
+    written.append(formats.write(out_dir / formats.MANIFEST_NAME, manifest))
+    return written
