@@ -13,12 +13,19 @@ stages:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
         - cpreplicate/errors.py
+        - cpreplicate/options.py
+        - cpreplicate/signals.py
         - cpreplicate/analysis/__init__.py
         - cpreplicate/analysis/stats.py
         - cpreplicate/dataio/__init__.py
         - cpreplicate/dataio/config.py
         - cpreplicate/dataio/files.py
-        - cpreplicate/dataio/formats.py
+        - cpreplicate/dataio/formats/__init__.py
+        - cpreplicate/dataio/formats/checkpoint.py
+        - cpreplicate/dataio/formats/core.py
+        - cpreplicate/dataio/formats/evals.py
+        - cpreplicate/dataio/formats/runs.py
+        - cpreplicate/dataio/formats/sensitivity.py
         - cpreplicate/stages/__init__.py
         - cpreplicate/stages/baseline.py
         - cpreplicate/task/__init__.py
@@ -43,17 +50,31 @@ stages:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
         - cpreplicate/errors.py
+        - cpreplicate/options.py
         - cpreplicate/signals.py
         - cpreplicate/dataio/__init__.py
         - cpreplicate/dataio/config.py
         - cpreplicate/dataio/files.py
-        - cpreplicate/dataio/formats.py
+        - cpreplicate/dataio/formats/__init__.py
+        - cpreplicate/dataio/formats/checkpoint.py
+        - cpreplicate/dataio/formats/core.py
+        - cpreplicate/dataio/formats/evals.py
+        - cpreplicate/dataio/formats/runs.py
+        - cpreplicate/dataio/formats/sensitivity.py
         - cpreplicate/dataio/torchfile.py
         - cpreplicate/engine/__init__.py
         - cpreplicate/engine/backprop.py
+        - cpreplicate/engine/batch.py
+        - cpreplicate/engine/checkpoints.py
         - cpreplicate/engine/compiled.py
         - cpreplicate/engine/executors.py
+        - cpreplicate/engine/outputs.py
         - cpreplicate/engine/reinforce.py
+        - cpreplicate/engine/rows.py
+        - cpreplicate/engine/shards.py
+        - cpreplicate/engine/stops.py
+        - cpreplicate/engine/streams.py
+        - cpreplicate/engine/update.py
         - cpreplicate/task/__init__.py
         - cpreplicate/task/cartpole.py
         - cpreplicate/task/physics.py
@@ -82,12 +103,19 @@ stages:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
         - cpreplicate/errors.py
+        - cpreplicate/options.py
+        - cpreplicate/signals.py
         - cpreplicate/analysis/__init__.py
         - cpreplicate/analysis/stats.py
         - cpreplicate/dataio/__init__.py
         - cpreplicate/dataio/config.py
         - cpreplicate/dataio/files.py
-        - cpreplicate/dataio/formats.py
+        - cpreplicate/dataio/formats/__init__.py
+        - cpreplicate/dataio/formats/checkpoint.py
+        - cpreplicate/dataio/formats/core.py
+        - cpreplicate/dataio/formats/evals.py
+        - cpreplicate/dataio/formats/runs.py
+        - cpreplicate/dataio/formats/sensitivity.py
         - cpreplicate/dataio/rundata.py
         - cpreplicate/engine/__init__.py
         - cpreplicate/engine/backprop.py
@@ -115,22 +143,27 @@ stages:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
       - cpreplicate/errors.py
+      - cpreplicate/options.py
       - cpreplicate/signals.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/stats.py
       - cpreplicate/dataio/__init__.py
       - cpreplicate/dataio/config.py
       - cpreplicate/dataio/files.py
-      - cpreplicate/dataio/formats.py
+      - cpreplicate/dataio/formats/__init__.py
+      - cpreplicate/dataio/formats/checkpoint.py
+      - cpreplicate/dataio/formats/core.py
+      - cpreplicate/dataio/formats/evals.py
+      - cpreplicate/dataio/formats/runs.py
+      - cpreplicate/dataio/formats/sensitivity.py
       - cpreplicate/dataio/leaderdata.py
-      - cpreplicate/dataio/torchfile.py
       - cpreplicate/engine/__init__.py
       - cpreplicate/engine/backprop.py
       - cpreplicate/engine/compiled.py
-      - cpreplicate/engine/executors.py
       - cpreplicate/engine/policy.py
       - cpreplicate/engine/reference.py
-      - cpreplicate/engine/reinforce.py
+      - cpreplicate/engine/stops.py
+      - cpreplicate/engine/streams.py
       - cpreplicate/engine/trials.py
       - cpreplicate/stages/__init__.py
       - cpreplicate/stages/leader.py
@@ -159,6 +192,7 @@ stages:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
       - cpreplicate/errors.py
+      - cpreplicate/options.py
       - cpreplicate/signals.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/checks.py
@@ -172,16 +206,29 @@ stages:
       - cpreplicate/dataio/__init__.py
       - cpreplicate/dataio/config.py
       - cpreplicate/dataio/files.py
-      - cpreplicate/dataio/formats.py
+      - cpreplicate/dataio/formats/__init__.py
+      - cpreplicate/dataio/formats/checkpoint.py
+      - cpreplicate/dataio/formats/core.py
+      - cpreplicate/dataio/formats/evals.py
+      - cpreplicate/dataio/formats/runs.py
+      - cpreplicate/dataio/formats/sensitivity.py
       - cpreplicate/dataio/rundata.py
       - cpreplicate/dataio/torchfile.py
       - cpreplicate/engine/__init__.py
       - cpreplicate/engine/backprop.py
+      - cpreplicate/engine/batch.py
+      - cpreplicate/engine/checkpoints.py
       - cpreplicate/engine/compiled.py
       - cpreplicate/engine/executors.py
+      - cpreplicate/engine/outputs.py
       - cpreplicate/engine/policy.py
       - cpreplicate/engine/reinforce.py
+      - cpreplicate/engine/rows.py
+      - cpreplicate/engine/shards.py
+      - cpreplicate/engine/stops.py
+      - cpreplicate/engine/streams.py
       - cpreplicate/engine/trials.py
+      - cpreplicate/engine/update.py
       - cpreplicate/stages/__init__.py
       - cpreplicate/stages/sensitivity.py
       - cpreplicate/task/__init__.py
@@ -222,6 +269,8 @@ stages:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
       - cpreplicate/errors.py
+      - cpreplicate/options.py
+      - cpreplicate/signals.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/claims.py
       - cpreplicate/analysis/loading.py
@@ -230,11 +279,17 @@ stages:
       - cpreplicate/dataio/__init__.py
       - cpreplicate/dataio/config.py
       - cpreplicate/dataio/files.py
-      - cpreplicate/dataio/formats.py
+      - cpreplicate/dataio/formats/__init__.py
+      - cpreplicate/dataio/formats/checkpoint.py
+      - cpreplicate/dataio/formats/core.py
+      - cpreplicate/dataio/formats/evals.py
+      - cpreplicate/dataio/formats/runs.py
+      - cpreplicate/dataio/formats/sensitivity.py
       - cpreplicate/dataio/leaderdata.py
       - cpreplicate/dataio/rundata.py
       - cpreplicate/stages/__init__.py
-      - cpreplicate/stages/figures.py
+      - cpreplicate/stages/figures/__init__.py
+      - cpreplicate/stages/figures/panels.py
       - cpreplicate/task/__init__.py
       - cpreplicate/task/cartpole.py
       - paper/published.yaml
@@ -262,6 +317,8 @@ stages:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
       - cpreplicate/errors.py
+      - cpreplicate/options.py
+      - cpreplicate/signals.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/checks.py
       - cpreplicate/analysis/claims.py
@@ -276,7 +333,12 @@ stages:
       - cpreplicate/dataio/__init__.py
       - cpreplicate/dataio/config.py
       - cpreplicate/dataio/files.py
-      - cpreplicate/dataio/formats.py
+      - cpreplicate/dataio/formats/__init__.py
+      - cpreplicate/dataio/formats/checkpoint.py
+      - cpreplicate/dataio/formats/core.py
+      - cpreplicate/dataio/formats/evals.py
+      - cpreplicate/dataio/formats/runs.py
+      - cpreplicate/dataio/formats/sensitivity.py
       - cpreplicate/dataio/leaderdata.py
       - cpreplicate/dataio/rundata.py
       - cpreplicate/stages/__init__.py

@@ -25,7 +25,7 @@ evaluate` does. The names are imported on first use: `import cpreplicate` loads 
 torch nor matplotlib. (They are not called `evaluate` and `baseline`: those are the
 submodules cpreplicate.stages.evaluate and cpreplicate.baseline.)
 
-- `train(gamma, seeds, params, out)`: REINFORCE, one learner per seed (cpreplicate.reinforce.train)
+- `train(gamma, seeds, params, out)`: REINFORCE, one learner per seed (cpreplicate.engine.reinforce.train)
 - `evaluate_run(train_dir, gamma=None, trials=100, mode="both", seed=0, out=None)`: a run's policies
 - `evaluate_single(policy, trials=100, mode="both", seed=0, out=None)`: one policy.pt
 - `actor(policy, mode="greedy", seed=0)`: obs -> action of a policy.pt; `load_policy(path)`: its arrays

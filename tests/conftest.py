@@ -14,7 +14,7 @@ from cpreplicate.dataio import formats as F
 from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.dataio.config import TrainParams, gamma_dirname
 from cpreplicate.dataio.files import write_csv_atomic
-from cpreplicate.engine.reinforce import stop_episodes
+from cpreplicate.engine.stops import stop_episodes
 from cpreplicate.analysis.stats import across_seeds, describe
 
 REPO = Path(__file__).resolve().parents[1]
@@ -220,11 +220,11 @@ def write_leader_config(root: Path, config: str, curves: Mapping[int, Sequence[i
 @pytest.fixture
 def every_episode(monkeypatch):
     """Training reports progress (and polls for a signal) after every episode: the compiled
-    backend's blocks (reinforce.Batch.advance) hold one episode each. For tests that stop
+    backend's blocks (batch.Batch.advance) hold one episode each. For tests that stop
     a run at a given episode; results never depend on the block size."""
-    from cpreplicate.engine import reinforce
+    from cpreplicate.engine import batch
 
-    monkeypatch.setattr(reinforce, "BLOCK_EPISODES", 1)
+    monkeypatch.setattr(batch, "BLOCK_EPISODES", 1)
 
 
 @pytest.fixture
@@ -234,13 +234,13 @@ def slow_episodes(monkeypatch):
     Forked local workers inherit the patch; nothing about the results changes."""
     import time
 
-    from cpreplicate.engine import reinforce
+    from cpreplicate.engine import batch
 
-    monkeypatch.setattr(reinforce, "BLOCK_EPISODES", 1)
-    advance = reinforce.Batch.advance
+    monkeypatch.setattr(batch, "BLOCK_EPISODES", 1)
+    advance = batch.Batch.advance
 
     def slow(self, params):
         time.sleep(0.002)
         advance(self, params)
 
-    monkeypatch.setattr(reinforce.Batch, "advance", slow)
+    monkeypatch.setattr(batch.Batch, "advance", slow)

@@ -17,7 +17,7 @@ from pathlib import Path
 from cpreplicate.dataio.config import TrainParams
 from cpreplicate.stages.evaluate import evaluate_run
 from cpreplicate.engine.reinforce import Run, train, train_many
-from cpreplicate.stages.verify import fingerprint_run
+from cpreplicate.verify import fingerprint_run
 
 
 def main(out: Path, backend: str) -> dict:

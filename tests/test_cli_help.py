@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from cpreplicate.cli import LONG_HELP, SHORT_HELP, app
+from cpreplicate.cli import app
+from cpreplicate.options import LONG_HELP, SHORT_HELP
 from cpreplicate.dataio.config import TrainParams
 
 from conftest import REPO

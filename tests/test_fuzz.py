@@ -33,7 +33,7 @@ from typer.testing import CliRunner
 
 from conftest import write_synthetic_data
 from cpreplicate.dataio import formats as F
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import batch, checkpoints, reinforce, shards
 from cpreplicate.engine.backprop import PARAM_SHAPES
 from cpreplicate.cli import app
 from cpreplicate.dataio.config import TrainParams
@@ -232,11 +232,11 @@ def checkpoint_blob(tmp_path_factory) -> dict:
         if prog.episode == 5:
             signal.raise_signal(signal.SIGINT)
 
-    with pytest.MonkeyPatch.context() as mp, pytest.raises(R.Interrupted):
-        mp.setattr(R, "BLOCK_EPISODES", 1)  # a report after every episode
-        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=12, stop="none"), out, progress=stop)
-    data = R.checkpoint_path(out).read_bytes()
-    return torch.load(io.BytesIO(data[len(R.CHECKPOINT_MAGIC) + 65 :]), weights_only=True)
+    with pytest.MonkeyPatch.context() as mp, pytest.raises(shards.Interrupted):
+        mp.setattr(batch, "BLOCK_EPISODES", 1)  # a report after every episode
+        reinforce.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=12, stop="none"), out, progress=stop)
+    data = checkpoints.checkpoint_path(out).read_bytes()
+    return torch.load(io.BytesIO(data[len(checkpoints.CHECKPOINT_MAGIC) + 65 :]), weights_only=True)
 
 
 def _paths(obj, prefix=()):
@@ -277,7 +277,7 @@ def test_fuzz_checkpoints(data, checkpoint_blob, tmp_path_factory):
     # a hostile file holds whatever torch can write, meta tensors and large views among it
     buf = io.BytesIO()
     torch.save(blob, buf)
-    payload = R.CHECKPOINT_MAGIC + hashlib.sha256(buf.getvalue()).hexdigest().encode() + b"\n" + buf.getvalue()
+    payload = checkpoints.CHECKPOINT_MAGIC + hashlib.sha256(buf.getvalue()).hexdigest().encode() + b"\n" + buf.getvalue()
     if data.draw(st.integers(0, 5)) == 5:  # damaged bytes: the checksum catches them
         at = data.draw(st.integers(0, len(payload) - 1))
         payload = payload[:at] + bytes([payload[at] ^ data.draw(st.integers(1, 255))]) + payload[at + 1 :]

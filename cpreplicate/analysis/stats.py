@@ -15,6 +15,8 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy import stats as st
 
+from cpreplicate.task.cartpole import MAX_STEPS
+
 BOOTSTRAP_SEED = 20190501  # fixed so every file that holds a CI is deterministic
 BOOTSTRAP_RESAMPLES = 10_000
 
@@ -29,6 +31,13 @@ def describe(values: Sequence[float]) -> dict[str, float]:
         "max": float(arr.max()),
     }
 
+
+
+def per_seed_stats(returns: list[int]) -> dict:
+    """One seed's evaluation returns: `describe`, the share of perfect (MAX_STEPS) episodes,
+    and the returns themselves."""
+    arr = np.asarray(returns)
+    return {**describe(arr), "perfect_fraction": float(np.mean(arr >= MAX_STEPS)), "returns": [int(r) for r in returns]}
 
 def iqm(values: Sequence[float]) -> float:
     """Interquartile mean: the mean of the middle 50% (scipy's trim_mean(x, 0.25), as rliable's

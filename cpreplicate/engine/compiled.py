@@ -99,7 +99,7 @@ def _tree(a):  # pragma: no cover - compiled
 
 
 # A learner's parameters are one flat row: [W1 (128 x 4, row-major) | b1 | W2 (2 x 128) | b2 | pad]
-# (reinforce.ROW floats; the pad is zeros with zero gradient, so no optimizer moves it).
+# (rows.ROW floats; the pad is zeros with zero gradient, so no optimizer moves it).
 W1, B1, W2, B2 = 0, 4 * HIDDEN, 5 * HIDDEN, 7 * HIDDEN
 N_PARAMS = 7 * HIDDEN + 2
 
@@ -464,10 +464,10 @@ def learn_block(rows, exp_avg, exp_avg_sq, group, kind, scalars, gammas, normali
                 snaps, snapped):  # pragma: no cover - compiled
     """Up to K episodes of Algorithm 2 for each of N learners, each learner on its own (its
     arrays are touched by its own iterations alone), with the kernels and the order of
-    operations of one `reinforce.Batch` step: `play`, `returns_into` (cast to the
+    operations of one `batch.Batch` step: `play`, `returns_into` (cast to the
     parameters' dtype), `gradient_rows` from the rollout's activations, the group's
     optimizer step (`_adam` or `_sgd`), then the divergence test and the stop rules of
-    `reinforce.RuleState` (same float64 arithmetic). A learner ends the block early when it
+    `stops.RuleState` (same float64 arithmetic). A learner ends the block early when it
     stops.
 
     rows, exp_avg, exp_avg_sq (N, ROW) dtype, updated in place; group (N,) the learner's
@@ -517,7 +517,7 @@ def learn_block(rows, exp_avg, exp_avg_sq, group, kind, scalars, gammas, normali
             for i in range(rows.shape[1]):
                 if not np.isfinite(rows[n, i]):
                     bad = True
-            # the stop rules (reinforce.RuleState.update), after this episode
+            # the stop rules (stops.RuleState.update), after this episode
             lengths[n, k] = steps
             c = count[n]
             running[n, 0] = 0.05 * steps + 0.95 * running[n, 0]

@@ -1,7 +1,7 @@
 """Where a run's shards of seeds train: this process, local worker processes, or Ray tasks.
 
 A learner's run depends only on its seed and its settings (gamma among them): `reinforce` pins solo ==
-batch bit for bit. So a run's seeds split into shards (`reinforce.plan_shards`, contiguous
+batch bit for bit. So a run's seeds split into shards (`shards.plan_shards`, contiguous
 ranges of the sorted seeds) that train anywhere, and their learners merge into exactly the
 files one process writes. The executor and the worker count are not part of a run's
 configuration (summary.json, the checkpoint's key): a run resumed elsewhere is the same run.
@@ -11,7 +11,7 @@ configuration (summary.json, the checkpoint's key): a run resumed elsewhere is t
     ray    one Ray task per shard on the cluster RAY_ADDRESS names (`ray start --head`,
            `ray start --address=...`), or on a local Ray instance when it is unset
 
-Faults. Each shard saves its own checkpoint (`reinforce.shard_path`, beside the run's) every
+Faults. Each shard saves its own checkpoint (`checkpoints.shard_path`, beside the run's) every
 `checkpoint_every` episodes; the run's checkpoint holds the plan and every finished shard's
 learners. A worker process that dies is replaced and its shard re-submitted; a Ray task
 whose worker or node dies is retried by Ray. Either resumes from the shard's checkpoint, so
@@ -37,7 +37,12 @@ import sys
 import time
 from pathlib import Path
 
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import checkpoints
+from cpreplicate.engine.batch import Batch, Finished, unpack_finished, warm_kernels
+from cpreplicate.engine.checkpoints import SHARD_KEYS, checkpoint_bytes, corrupt, newest_state, parse_checkpoint, read_shard_bytes, shard_path
+from cpreplicate.engine.outputs import policy_files, versions
+from cpreplicate.engine.shards import Interrupted, Progress, RunJob, keep_freed_memory, run_shard, set_threads
+from cpreplicate.engine.stops import SOLVED_STOPS
 from cpreplicate.dataio.config import TrainParams
 from cpreplicate.errors import BadInput
 from cpreplicate.dataio.files import real_dir, write_bytes_atomic
@@ -49,7 +54,10 @@ _RAY_MISSING = ("train.executor 'ray' needs Ray, which is not installed; install
                 "(pip install 'cpreplicate[cluster]') or use --executor local")
 
 # The modules whose source a shard's arithmetic depends on (code_fingerprint)
-ENGINE_SOURCES = ("cpreplicate.engine.reinforce", "cpreplicate.engine.compiled", "cpreplicate.engine.backprop",
+ENGINE_SOURCES = ("cpreplicate.engine.reinforce", "cpreplicate.engine.streams", "cpreplicate.engine.rows",
+                  "cpreplicate.engine.update", "cpreplicate.engine.stops", "cpreplicate.engine.batch",
+                  "cpreplicate.engine.checkpoints", "cpreplicate.engine.shards", "cpreplicate.engine.outputs",
+                  "cpreplicate.engine.compiled", "cpreplicate.engine.backprop",
                   "cpreplicate.task.physics", "cpreplicate.task.cartpole", "cpreplicate.dataio.config",
                   "cpreplicate.engine.executors", "cpreplicate.dataio.torchfile")
 
@@ -65,7 +73,7 @@ def available_cores() -> int:
 def remove_shards(sdir: Path) -> None:
     """Delete a run's shard checkpoints (and temporaries of their writes), then the directory;
     only in a real directory: through a symlink planted there it would delete another
-    directory's shard-* files (the run refused it before any work: reinforce.check_shard_dir)."""
+    directory's shard-* files (the run refused it before any work: checkpoints.check_shard_dir)."""
     if not real_dir(sdir):
         return
     for path in sdir.iterdir():
@@ -83,7 +91,7 @@ def code_fingerprint() -> str:
         spec = importlib.util.find_spec(mod)
         assert spec is not None and spec.origin is not None, mod
         h.update(Path(spec.origin).read_bytes())
-    h.update(repr(R.versions()).encode())
+    h.update(repr(versions()).encode())
     return h.hexdigest()[:16]
 
 
@@ -112,14 +120,14 @@ class _Sharded:
 
     def __init__(self, workers: int):
         self.workers = workers
-        # shards in one machine's memory at once (reinforce.plan_shards): all of them for
+        # shards in one machine's memory at once (shards.plan_shards): all of them for
         # local workers; a Ray task may have a node to itself, and Ray schedules by memory
         self.per_machine = workers if self.name == "local" else 1
 
     def in_process(self, todo: list[int]) -> bool:
         return False
 
-    def run(self, job: R.RunJob, saved, states, finished, flag, progress, stats) -> list[R.Finished]:
+    def run(self, job: RunJob, saved, states, finished, flag, progress, stats) -> list[Finished]:
         run = _Run(job, saved, states, finished, flag, progress)
         started = time.perf_counter()
         try:
@@ -139,15 +147,15 @@ class _Run:
     """The driver's side of a sharded run: which shards are left, the run checkpoint, the
     progress of the shards under way."""
 
-    def __init__(self, job: R.RunJob, saved, states, finished, flag, progress):
+    def __init__(self, job: RunJob, saved, states, finished, flag, progress):
         self.job, self.finished, self.flag, self.progress = job, list(finished), flag, progress
         self.todo_at_start = job.todo(self.finished)
         # A state of the run checkpoint's own (trained in-process) moves to its shard file,
         # unless that holds one further along; then the run checkpoint holds no batch.
         if saved is not None and saved["batch"] is not None and saved["chunk"] in self.todo_at_start:
             k = saved["chunk"]
-            if R.newest_state(saved["batch"], states.get(k)) is saved["batch"]:
-                R.write_checkpoint(R.shard_path(job.sdir, k), job.shard_blob(k, saved["batch"]))
+            if newest_state(saved["batch"], states.get(k)) is saved["batch"]:
+                checkpoints.write_checkpoint(shard_path(job.sdir, k), job.shard_blob(k, saved["batch"]))
         self.save()  # the plan, before any shard starts: a resumed run keeps it
         self.live: dict[int, tuple] = {}  # shard -> (episode, active, solved, running sum, learners)
         self.busy: list[float] = []
@@ -158,13 +166,13 @@ class _Run:
         self.job.save(self.finished, todo[0] if todo else len(self.job.plan))
 
     def done(self, k: int, packed: dict) -> None:
-        new = R._unpack_finished(packed)
+        new = unpack_finished(packed)
         for f in new:  # encoded now, while other shards train: the run's end then only writes
-            f.files = R.policy_files(f)
+            f.files = policy_files(f)
         self.finished += new
         self.live.pop(k, None)
         self.save()
-        R.shard_path(self.job.sdir, k).unlink(missing_ok=True)  # its learners are in the run checkpoint
+        shard_path(self.job.sdir, k).unlink(missing_ok=True)  # its learners are in the run checkpoint
 
     def report(self, k: int, prog: tuple) -> None:
         self.live[k] = prog
@@ -172,11 +180,11 @@ class _Run:
             return
         fin, live = self.finished, self.live.values()
         n = len(fin) + sum(p[4] for p in live)
-        self.progress(R.Progress(
+        self.progress(Progress(
             episode=min(p[0] for p in live),
             max_episodes=self.job.params.max_episodes,
             active=sum(p[1] for p in live),
-            solved=sum(f.stopped in R.SOLVED_STOPS for f in fin) + sum(p[2] for p in live),
+            solved=sum(f.stopped in SOLVED_STOPS for f in fin) + sum(p[2] for p in live),
             total=len(self.job.specs),
             recent_mean=(sum(f.running for f in fin) + sum(p[3] for p in live)) / n,
             chunk=len(self.job.plan) - len(self.job.todo(fin)),
@@ -185,26 +193,26 @@ class _Run:
                         default=None),
         ))
 
-    def interrupted(self) -> R.Interrupted:
+    def interrupted(self) -> Interrupted:
         ckpt = self.job.ckpt
         episode = min((p[0] for p in self.live.values()), default=0)
-        return R.Interrupted(ckpt if ckpt.exists() else None, episode, self.flag.signum)
+        return Interrupted(ckpt if ckpt.exists() else None, episode, self.flag.signum)
 
 
-def _progress_of(k: int, batch: R.Batch) -> tuple:
+def _progress_of(k: int, batch: Batch) -> tuple:
     ours = batch.learners
-    return (batch.episode, len(batch.active), sum(l.stopped in R.SOLVED_STOPS for l in ours),
+    return (batch.episode, len(batch.active), sum(l.stopped in SOLVED_STOPS for l in ours),
             sum(l.running for l in ours), len(ours))
 
 
-def _shard_state(job: R.RunJob, k: int, data: bytes | None) -> dict | None:
+def _shard_state(job: RunJob, k: int, data: bytes | None) -> dict | None:
     """The batch state of shard k's checkpoint bytes (checked as the driver checks them)."""
     if data is None:
         return None
-    path = R.shard_path(job.sdir, k)
-    blob = R.parse_checkpoint(path, data, R._SHARD_KEYS)
+    path = shard_path(job.sdir, k)
+    blob = parse_checkpoint(path, data, SHARD_KEYS)
     if blob["config"] != job.key or blob["shard"] != k or blob["learners"] != job.shard_blob(k, None)["learners"]:
-        raise R._corrupt(path, "it is not a shard of the run checkpoint beside it")
+        raise corrupt(path, "it is not a shard of the run checkpoint beside it")
     return blob["batch"]
 
 
@@ -231,7 +239,7 @@ class LocalExecutor(_Sharded):
         workers: list[_Worker] = []
         stopping, deaths = False, 0
         try:
-            R.warm_kernels(run.job.params)  # once here, not in every worker
+            warm_kernels(run.job.params)  # once here, not in every worker
             workers = [_Worker.start(run.job) for _ in range(min(self.workers, len(queue)))]
             while workers:
                 if run.flag.signum is not None and not stopping:
@@ -304,7 +312,7 @@ class _Worker:
         self.proc, self.conn, self.shard = proc, conn, None
 
     @classmethod
-    def start(cls, job: R.RunJob) -> "_Worker":
+    def start(cls, job: RunJob) -> "_Worker":
         ours, theirs = socket.socketpair()
         # the child closes the driver's ends (its own and its siblings'), so a worker sees
         # EOF when the driver closes its socket
@@ -362,8 +370,8 @@ def _worker_main(fd: int, driver: int) -> None:  # pragma: no cover - runs in a 
     die_with_parent(driver)
     conn = multiprocessing.connection.Connection(fd)
     _, job = _recv(conn)
-    R.set_threads(job.params)
-    R.keep_freed_memory()
+    set_threads(job.params)
+    keep_freed_memory()
     while True:
         try:
             msg = _recv(conn)
@@ -373,17 +381,17 @@ def _worker_main(fd: int, driver: int) -> None:  # pragma: no cover - runs in a 
             return
         k = msg[1]
         started = time.perf_counter()
-        path = R.shard_path(job.sdir, k)
+        path = shard_path(job.sdir, k)
         try:
-            state = _shard_state(job, k, R.read_shard_bytes(path))
+            state = _shard_state(job, k, read_shard_bytes(path))
             _send(conn, ("start", k, 0 if state is None else state["episode"]))
             last = [0.0]
             stop = [False]
 
             def save(st: dict) -> None:
-                R.write_checkpoint(path, job.shard_blob(k, st))
+                checkpoints.write_checkpoint(path, job.shard_blob(k, st))
 
-            def report(batch: R.Batch) -> None:
+            def report(batch: Batch) -> None:
                 now = time.perf_counter()
                 if now - last[0] >= REPORT_SECONDS or not batch.learning(job.params):
                     last[0] = now
@@ -394,7 +402,7 @@ def _worker_main(fd: int, driver: int) -> None:  # pragma: no cover - runs in a 
                     stop[0] = _recv(conn)[0] == "stop"
                 return stop[0]
 
-            result = R.run_shard(job.shard_specs(k), job.params, state, save, report, should_stop, job.bounds()[k])
+            result = run_shard(job.shard_specs(k), job.params, state, save, report, should_stop, job.bounds()[k])
         except BaseException as exc:  # noqa: BLE001 - the driver re-raises it
             _send(conn, ("error", k, exc if _picklable(exc) else RuntimeError(f"{type(exc).__name__}: {exc}")))
             return
@@ -502,10 +510,10 @@ class ShardStore:
         self.sdir, self.progress, self.stop, self.starts = Path(sdir), {}, False, []
 
     def load(self, k: int) -> bytes | None:
-        return R.read_shard_bytes(R.shard_path(self.sdir, k))
+        return read_shard_bytes(shard_path(self.sdir, k))
 
     def save(self, k: int, data: bytes) -> bool:
-        write_bytes_atomic(R.shard_path(self.sdir, k), data)
+        write_bytes_atomic(shard_path(self.sdir, k), data)
         return self.stop
 
     def started(self, k: int, episode: int) -> None:
@@ -522,7 +530,7 @@ class ShardStore:
         self.stop = True
 
 
-def _ray_shard(job: R.RunJob, k: int, store, fingerprint: str):  # pragma: no cover - runs in a Ray worker
+def _ray_shard(job: RunJob, k: int, store, fingerprint: str):  # pragma: no cover - runs in a Ray worker
     """One shard as a Ray task: resumes from the shard's latest checkpoint (so a retry after
     its worker or node died loses only the episodes since), saves through `store`."""
     import ray
@@ -530,23 +538,23 @@ def _ray_shard(job: R.RunJob, k: int, store, fingerprint: str):  # pragma: no co
     if code_fingerprint() != fingerprint:
         raise BadInput(f"the Ray worker on {socket.gethostname()} runs other cpreplicate code or package versions "
                        "than the driver; install the same cpreplicate (and torch, numpy, numba) on every node")
-    R.set_threads(job.params)
-    R.keep_freed_memory()
+    set_threads(job.params)
+    keep_freed_memory()
     started = time.perf_counter()
     state = _shard_state(job, k, ray.get(store.load.remote(k)))
     ray.get(store.started.remote(k, 0 if state is None else state["episode"]))
     flags = {"stop": False, "last": 0.0}
 
     def save(st: dict) -> None:
-        flags["stop"] |= ray.get(store.save.remote(k, R.checkpoint_bytes(job.shard_blob(k, st))))
+        flags["stop"] |= ray.get(store.save.remote(k, checkpoint_bytes(job.shard_blob(k, st))))
 
-    def report(batch: R.Batch) -> None:
+    def report(batch: Batch) -> None:
         now = time.perf_counter()
         if now - flags["last"] >= REPORT_SECONDS:
             flags["last"] = now
             flags["stop"] |= ray.get(store.report.remote(k, _progress_of(k, batch)))
 
-    result = R.run_shard(job.shard_specs(k), job.params, state, save, report, lambda: flags["stop"], job.bounds()[k])
+    result = run_shard(job.shard_specs(k), job.params, state, save, report, lambda: flags["stop"], job.bounds()[k])
     return k, result, time.perf_counter() - started
 
 

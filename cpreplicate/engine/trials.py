@@ -12,7 +12,7 @@ number them), so no draw of one stream shares entropy with the other:
 * environments, spawn key ``(0, i)``: trial i resets ``gymnasium.make("CartPole-v0")``
   with ``2 * SeedSequence([S, s], spawn_key=(0, i)).generate_state(1)[0] + 1``. These are
   odd; training environments are seeded with the even ``2 * s``
-  (`reinforce.train_env_seed`), so an evaluation episode never replays a training stream.
+  (`streams.train_env_seed`), so an evaluation episode never replays a training stream.
   Both modes use the same environment seeds (a paired comparison).
 * action sampling, spawn key ``(1,)``: ``PCG64(SeedSequence([S, s], spawn_key=(1,)))``
   draws the sample mode's actions, trial after trial (greedy mode draws nothing).
@@ -39,7 +39,6 @@ from cpreplicate.engine.backprop import PARAM_SHAPES
 from cpreplicate.task.cartpole import MAX_STEPS
 from cpreplicate.task.episodes import run_episodes
 from cpreplicate.engine.policy import MODES, make_actor
-from cpreplicate.analysis.stats import describe
 
 ENV_STREAM, SAMPLER_STREAM = 0, 1  # spawn keys of the two child streams of SeedSequence([S, s])
 ENV_SEED_DERIVATION = (
@@ -196,8 +195,3 @@ def evaluate_batch(
             one = {key: v[k : k + 1] for key, v in part.items()}
             returns[start + k] = evaluate_policy(one, trials, mode, eval_seed, learner_seeds[start + int(k)])
     return returns
-
-
-def per_seed_stats(returns: list[int]) -> dict:
-    arr = np.asarray(returns)
-    return {**describe(arr), "perfect_fraction": float(np.mean(arr >= MAX_STEPS)), "returns": [int(r) for r in returns]}

@@ -17,9 +17,9 @@ each on the first `n_seeds` of REINFORCE's seeds (train.seeds). Per run:
   100 episodes average >= 195 (Gym's rule, `stop: gym`), or when its step budget
   (`total_timesteps`) is used up (then it is censored, `stopped: max_steps`); the episode
   that the budget cuts short is not an episode of the curve. Gym's "episodes before solve"
-  is `reinforce.gym_solved_at` of the curve, the function REINFORCE's summaries use;
+  is `stops.gym_solved_at` of the curve, the function REINFORCE's summaries use;
 * seeds: SB3's `seed=s` (python, numpy and torch generators, the action space), torch
-  threads 1, and the training environment reset with `reinforce.train_env_seed(s)` (even,
+  threads 1, and the training environment reset with `streams.train_env_seed(s)` (even,
   as REINFORCE's); a run is bit-reproducible (tests/stages/test_leader.py);
 * the evaluation is REINFORCE's 100 trials (evaluate.trials, evaluate.seed), on the same
   environments: trial i of seed s resets with `trials.eval_env_seed(S, s, i)`. Mode
@@ -159,12 +159,12 @@ def _quiet() -> None:
 
 def make_model(config: str, hyper: dict, seed: int):
     """The SB3 model of `config` for `seed`, its training environment reset with the even
-    `reinforce.train_env_seed(seed)` (SB3's `seed=` seeds its own generators)."""
+    `streams.train_env_seed(seed)` (SB3's `seed=` seeds its own generators)."""
     import gymnasium as gym
     from stable_baselines3 import DQN, PPO
     from stable_baselines3.common.logger import Logger
 
-    from cpreplicate.engine.reinforce import train_env_seed
+    from cpreplicate.engine.streams import train_env_seed
 
     _quiet()
     h = {k: v for k, v in hyper.items() if k != "total_timesteps"}
@@ -255,7 +255,7 @@ def run_job(job: Job, should_stop: Callable[[], bool] = lambda: False) -> RunRes
         solved = len(steps) >= GYM_WINDOW and sum(steps[-GYM_WINDOW:]) >= STOP_SUM
         return RunResult(job.config, job.seed, steps, elapsed, "gym" if solved else "max_episodes", seconds, [], 0.0)
     # imported before the clock starts: a worker's first run must not pay for them
-    for module in ("gymnasium", "stable_baselines3", "cpreplicate.engine.reinforce"):
+    for module in ("gymnasium", "stable_baselines3", "cpreplicate.engine.stops"):
         importlib.import_module(module)
 
     started = time.perf_counter()
@@ -328,7 +328,7 @@ def versions() -> dict[str, str]:
 
 
 def _seed_summary(steps: list[int], stopped: str) -> dict:
-    from cpreplicate.engine.reinforce import ema_solved_at, first_perfect, gym_solved_at, stop_episodes
+    from cpreplicate.engine.stops import ema_solved_at, first_perfect, gym_solved_at, stop_episodes
 
     return {"episodes": len(steps), "solved_gym": gym_solved_at(steps), "solved_ema": ema_solved_at(steps),
             "first_perfect": first_perfect(steps), "env_steps": int(sum(steps)), "stopped": stopped,
@@ -338,8 +338,8 @@ def _seed_summary(steps: list[int], stopped: str) -> dict:
 def build_outputs(config: str, jobs: list[Job], results: list[RunResult], workers: int, load: list[float],
                   out: Path) -> dict[str, Any]:
     """The validated models and rows of one configuration's directory (nothing written)."""
-    from cpreplicate.engine.trials import ENV_SEED_DERIVATION, per_seed_stats
-    from cpreplicate.analysis.stats import across_seeds
+    from cpreplicate.engine.trials import ENV_SEED_DERIVATION
+    from cpreplicate.analysis.stats import across_seeds, per_seed_stats
 
     hyper = jobs[0].hyper
     sb3 = config != REFERENCE

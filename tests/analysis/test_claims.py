@@ -110,7 +110,7 @@ def test_the_published_path_is_a_params_key():
     assert yaml.safe_load((REPO / "params.yaml").read_text())["report"]["published"] == "paper/published.yaml"
     # the only spelling of the path in code is the params default; no module derives it
     sources = {p.relative_to(REPO): p.read_text() for p in (REPO / "cpreplicate").rglob("*.py")}
-    assert [str(n) for n, t in sources.items() if '"paper/published.yaml"' in t] == ["cpreplicate/config.py"]
+    assert [str(n) for n, t in sources.items() if '"paper/published.yaml"' in t] == ["cpreplicate/dataio/config.py"]
     assert not [n for n, t in sources.items() for line in t.splitlines() if "__file__" in line and "paper" in line]
 
 

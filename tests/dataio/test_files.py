@@ -21,7 +21,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cpreplicate.dataio import files
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import checkpoints, reinforce
 from cpreplicate.cli import app
 from cpreplicate.dataio.config import TrainParams
 from cpreplicate.errors import BadInput
@@ -206,26 +206,26 @@ def _memory_bound() -> None:  # a child that reads without bound fails instead o
 
 @pytest.mark.slow
 def test_a_checkpoint_symlink_to_dev_zero_or_an_oversized_one_is_refused(tmp_path, monkeypatch):
-    ckpt = R.checkpoint_path(tmp_path / "run")
+    ckpt = checkpoints.checkpoint_path(tmp_path / "run")
     ckpt.symlink_to("/dev/zero")
     proc = subprocess.run([CLI, "train", "--gamma", "0.9", "--seed", "0", *QUICK, "--out", str(tmp_path / "run")],
                           capture_output=True, text=True, timeout=120, preexec_fn=_memory_bound)
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert ".run.ckpt is corrupt (unreadable: a symbolic link" in proc.stderr
     ckpt.unlink()
-    ckpt.write_bytes(R.CHECKPOINT_MAGIC + b"0" * 2000)
-    monkeypatch.setattr(R, "CHECKPOINT_LIMIT", 1000)
+    ckpt.write_bytes(checkpoints.CHECKPOINT_MAGIC + b"0" * 2000)
+    monkeypatch.setattr(checkpoints, "CHECKPOINT_LIMIT", 1000)
     with pytest.raises(BadInput, match=r"unreadable: larger than 1000 bytes"):
-        R.train(0.9, [0], P, tmp_path / "run", progress=_no_progress)
+        reinforce.train(0.9, [0], P, tmp_path / "run", progress=_no_progress)
 
 
 def test_fresh_never_deletes_through_a_shard_directory_symlink(tmp_path):
     victim = tmp_path / "victim"
     victim.mkdir()
     (victim / "shard-0.ckpt").write_text("someone else's\n")
-    R.shard_dir(tmp_path / "run").symlink_to(victim)
+    checkpoints.shard_dir(tmp_path / "run").symlink_to(victim)
     with pytest.raises(BadInput, match=r"shard checkpoint directory .*\.run\.shards\.ckpt is not a directory this"):
-        R.train(0.9, [0], P, tmp_path / "run", fresh=True, progress=_no_progress)
+        reinforce.train(0.9, [0], P, tmp_path / "run", fresh=True, progress=_no_progress)
     assert (victim / "shard-0.ckpt").read_text() == "someone else's\n"
 
 
@@ -271,7 +271,7 @@ def test_leftover_temporaries_of_the_stages_own_names_are_removed(tmp_path):
         (tmp_path / name / "x" / "policy.pt").write_text("stale\n")
     for name in own[2:] + foreign:
         (tmp_path / name).write_text("x\n")
-    R.train(0.9, [0], P, tmp_path / "run")
+    reinforce.train(0.9, [0], P, tmp_path / "run")
     assert sorted(os.listdir(tmp_path)) == sorted([*foreign, "run"])
 
 

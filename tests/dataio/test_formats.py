@@ -273,7 +273,7 @@ def test_baseline_metrics_are_checked_against_returns(synthetic_data, edit, matc
 def test_rule_episodes_from_a_curve_are_the_training_engines():
     """rundata's recomputation and reinforce's RuleState / gym_solved_at agree on curves
     around every threshold."""
-    from cpreplicate.engine.reinforce import ema_solved_at, first_perfect, gym_solved_at, stop_episodes
+    from cpreplicate.engine.stops import ema_solved_at, first_perfect, gym_solved_at, stop_episodes
     from cpreplicate.dataio.rundata import derived_from_curve
 
     rng = np.random.default_rng(0)
@@ -305,18 +305,18 @@ def _interrupted_payload(out, backend: str):
 
     import torch
 
-    from cpreplicate.engine import reinforce as R
+    from cpreplicate.engine import batch, checkpoints, reinforce, shards
     from cpreplicate.dataio.config import TrainParams
 
     def stop(prog):
         if prog.episode == 6:
             signal.raise_signal(signal.SIGINT)
 
-    with pytest.MonkeyPatch.context() as mp, pytest.raises(R.Interrupted):
-        mp.setattr(R, "BLOCK_EPISODES", 1)  # a report after every episode
-        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none", backend=backend), out, progress=stop)
-    data = R.checkpoint_path(out).read_bytes()
-    return torch.load(__import__("io").BytesIO(data[len(R.CHECKPOINT_MAGIC) + 65:]), weights_only=True)
+    with pytest.MonkeyPatch.context() as mp, pytest.raises(shards.Interrupted):
+        mp.setattr(batch, "BLOCK_EPISODES", 1)  # a report after every episode
+        reinforce.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none", backend=backend), out, progress=stop)
+    data = checkpoints.checkpoint_path(out).read_bytes()
+    return torch.load(__import__("io").BytesIO(data[len(checkpoints.CHECKPOINT_MAGIC) + 65:]), weights_only=True)
 
 
 @pytest.fixture(scope="module")
@@ -394,7 +394,7 @@ def test_a_checkpoint_of_the_wrong_structure_is_corrupt_in_one_line(interrupted_
 
     import torch
 
-    from cpreplicate.engine import reinforce as R
+    from cpreplicate.engine import checkpoints, reinforce
     from cpreplicate.dataio.config import TrainParams
 
     backend = "torch" if edit.startswith("torch:") else "compiled"
@@ -403,10 +403,10 @@ def test_a_checkpoint_of_the_wrong_structure_is_corrupt_in_one_line(interrupted_
     out = tmp_path / "run"
     buf = io.BytesIO()
     torch.save(blob, buf)
-    ckpt = R.checkpoint_path(out)
-    ckpt.write_bytes(R.CHECKPOINT_MAGIC + hashlib.sha256(buf.getvalue()).hexdigest().encode() + b"\n" + buf.getvalue())
+    ckpt = checkpoints.checkpoint_path(out)
+    ckpt.write_bytes(checkpoints.CHECKPOINT_MAGIC + hashlib.sha256(buf.getvalue()).hexdigest().encode() + b"\n" + buf.getvalue())
     with pytest.raises(BadInput) as err:
-        R.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none", backend=backend), out)
+        reinforce.train(0.99, [0, 1, 2], TrainParams(workers=1, max_episodes=20, stop="none", backend=backend), out)
     msg = str(err.value)
     assert f"checkpoint {ckpt} is corrupt" in msg and "--fresh" in msg and "\n" not in msg, msg
     assert not out.exists()
@@ -418,7 +418,7 @@ def test_a_checkpoint_payload_that_unpacks_beyond_its_size_is_refused(interrupte
 
     import torch
 
-    from cpreplicate.engine import reinforce as R
+    from cpreplicate.engine import checkpoints
 
     buf = io.BytesIO()
     torch.save(interrupted_blob, buf)
@@ -427,11 +427,11 @@ def test_a_checkpoint_payload_that_unpacks_beyond_its_size_is_refused(interrupte
         for info in zin.infolist():
             zout.writestr(info.filename, zin.read(info.filename))
     payload = packed.getvalue()
-    data = R.CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
+    data = checkpoints.CHECKPOINT_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
     with pytest.raises(BadInput, match="is compressed"):
-        R.parse_checkpoint(tmp_path / "x.ckpt", data)
+        checkpoints.parse_checkpoint(tmp_path / "x.ckpt", data)
     # the real one, as training writes it (its tensors as numpy arrays), passes
-    F_ok = R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(_as_arrays(interrupted_blob)))
+    F_ok = checkpoints.parse_checkpoint(tmp_path / "x.ckpt", checkpoints.checkpoint_bytes(_as_arrays(interrupted_blob)))
     assert F_ok["batch"]["episode"] == 6
 
 
@@ -440,9 +440,9 @@ def test_a_checkpoints_stop_rules_must_be_its_curves(interrupted_blob, tmp_path)
     resume into a summary.json whose stops curves.csv contradicts."""
     import copy
 
-    from cpreplicate.engine import reinforce as R
+    from cpreplicate.engine import checkpoints
 
     blob = copy.deepcopy(interrupted_blob)
     blob["batch"]["learners"][1]["rules"]["fired"] = {"ema-2017": 2}
     with pytest.raises(BadInput, match=r"learners\[1\]\.rules\.fired is not what"):
-        R.parse_checkpoint(tmp_path / "x.ckpt", R.checkpoint_bytes(_as_arrays(blob)))
+        checkpoints.parse_checkpoint(tmp_path / "x.ckpt", checkpoints.checkpoint_bytes(_as_arrays(blob)))

@@ -201,7 +201,7 @@ def test_anything_but_plain_data_and_arrays_is_refused(bad):
 
 
 def test_the_writer_and_reader_never_import_torch():
-    code = ("import sys, numpy as np; from cpreplicate import torchfile as T; "
+    code = ("import sys, numpy as np; from cpreplicate.dataio import torchfile as T; "
             "T.loads(T.dumps({'w': np.zeros((2, 3), np.float32), 'n': [1, (2, 'x')]})); print('torch' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout == "False\n"
 
@@ -209,15 +209,15 @@ def test_the_writer_and_reader_never_import_torch():
 def test_a_non_finite_policy_is_still_never_written(tmp_path):
     """reinforce.write_policy refuses it (a diverged learner keeps its last finite row),
     and load_policy refuses such a file written by anyone."""
-    from cpreplicate.engine import reinforce as R
+    from cpreplicate.engine import outputs, rows
     from cpreplicate.engine.policy import load_policy
 
-    row = R.initial_row(0)
+    row = rows.initial_row(0)
     row[3] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
-        R.write_policy(tmp_path / "p.pt", row)
+        outputs.write_policy(tmp_path / "p.pt", row)
     assert not (tmp_path / "p.pt").exists()
-    sd = R.state_dict_of(row)
+    sd = rows.state_dict_of(row)
     (tmp_path / "q.pt").write_bytes(T.dumps(sd))
     with pytest.raises(BadInput, match="non-finite"):
         load_policy(tmp_path / "q.pt")

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cpreplicate.engine import reinforce
+from cpreplicate.engine import batch, reinforce
 from cpreplicate.dataio.config import TrainParams
 
 
@@ -21,7 +21,7 @@ def _files(out: Path) -> dict[str, str]:
 
 
 def _one_at_a_time(monkeypatch) -> None:
-    monkeypatch.setattr(reinforce.Batch, "advance", lambda self, params: self.play_and_learn(params))
+    monkeypatch.setattr(batch.Batch, "advance", lambda self, params: self.play_and_learn(params))
 
 
 CASES = {
@@ -82,8 +82,8 @@ def test_the_batch_state_after_a_block_is_that_of_its_episodes_one_at_a_time():
     """Checkpoints hold this state: the streams of a learner that stopped inside a block
     are rewound to where its last episode left them."""
     p = TrainParams(workers=1, max_episodes=300, stop="ema", checkpoint_every=50)
-    specs = reinforce.specs_of(1.0, [0, 1, 2, 4], p)
-    blocks, episodes = reinforce.Batch.start(specs, p), reinforce.Batch.start(specs, p)
+    specs = batch.specs_of(1.0, [0, 1, 2, 4], p)
+    blocks, episodes = batch.Batch.start(specs, p), batch.Batch.start(specs, p)
     stopped_inside = 0
     while blocks.learning(p):
         before = blocks.episode

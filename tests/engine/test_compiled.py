@@ -19,7 +19,8 @@ import pytest
 import torch
 
 from cpreplicate.engine import backprop, compiled
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import update
+from cpreplicate.engine import rows as rows_module
 
 
 # ------------------------------------------------------------------ exp and the logistic
@@ -63,11 +64,11 @@ def test_gradient_equals_algorithm_1_by_numpy_in_float64():
 def test_gradient_with_dropout_equals_autograd():
     params, obs, actions, returns, lengths = _episodes(3, 30, 2, np.float64)
     drop = (np.random.default_rng(3).random((3, 30, 128)) >= 0.3) / 0.7
-    rows = R.pack(params).astype(np.float64)
+    rows = rows_module.pack(params).astype(np.float64)
     mask = np.arange(30) < lengths[:, None]
-    ep = R.Episodes(obs, actions, mask, drop, lengths)
-    want = R.compute_gradient("torch", rows, ep, np.where(mask, returns, 0.0))
-    got = R.compute_gradient("compiled", rows, ep, returns)
+    ep = update.Episodes(obs, actions, mask, drop, lengths)
+    want = update.compute_gradient("torch", rows, ep, np.where(mask, returns, 0.0))
+    got = update.compute_gradient("compiled", rows, ep, returns)
     assert np.allclose(got, want, rtol=0, atol=1e-12 * float(np.abs(want).max()))
 
 
@@ -103,7 +104,7 @@ def _torch_formulas(name: str, p, g, m, v, step: int, lr: float):
 @pytest.mark.parametrize("name", ["adam", "sgd"])
 def test_optimizer_is_torchs_update_formula_bit_for_bit(name, dtype):
     rng = np.random.default_rng(5)
-    p = rng.normal(size=(3, R.ROW)).astype(dtype)
+    p = rng.normal(size=(3, rows_module.ROW)).astype(dtype)
     ref, m, v = p.copy(), np.zeros_like(p), np.zeros_like(p)
     opt = compiled.Optimizer(name, 1e-2, p.shape, dtype)
     torch_p = torch.from_numpy(p.copy())
@@ -122,7 +123,7 @@ def test_optimizer_is_torchs_update_formula_bit_for_bit(name, dtype):
 
 def test_optimizer_state_round_trips_and_selects_rows():
     rng = np.random.default_rng(6)
-    p = rng.normal(size=(4, R.ROW)).astype(np.float32)
+    p = rng.normal(size=(4, rows_module.ROW)).astype(np.float32)
     opt = compiled.Optimizer("adam", 1e-2, p.shape, np.float32)
     for _ in range(3):
         opt.step(p, rng.normal(size=p.shape).astype(np.float32))
@@ -176,20 +177,22 @@ def test_kernels_contain_no_fused_multiply_add(tmp_path):
     in a fresh cache (cached code cannot be inspected)."""
     code = textwrap.dedent("""
         import re, numpy as np
-        from cpreplicate.engine import compiled, reinforce as R, trials as E
+        from cpreplicate.engine import compiled, trials as E
+        from cpreplicate.engine import batch, streams, update
+        from cpreplicate.engine import rows as rows_module
         from cpreplicate.engine.backprop import init_params
         for dt in (np.float32, np.float64):
             p = init_params(2, 0, dt)
             compiled.gradient(p, np.zeros((2, 3, 4), dt), np.zeros((2, 3), np.int64), np.ones((2, 3), dt), np.array([3, 2]))
-            rows = R.pack(p)
-            R.rollout(rows, [R.Streams.for_seed(s) for s in (0, 1)], 0.0, np.dtype(dt))
+            rows = rows_module.pack(p)
+            update.rollout(rows, [streams.Streams.for_seed(s) for s in (0, 1)], 0.0, np.dtype(dt))
             opt = compiled.Optimizer("adam", 1e-2, rows.shape, dt); opt.step(rows, rows.copy())
             compiled.Optimizer("sgd", 1e-2, rows.shape, dt).step(rows, rows.copy())
         E.compiled_returns({k: v.astype(np.float64) for k, v in init_params(1, 0).items()}, [0], 2, "sample", 0)
-        R.episode_returns(np.ones((2, 5), bool), 0.9, True, True)
+        update.episode_returns(np.ones((2, 5), bool), 0.9, True, True)
         from cpreplicate.dataio.config import TrainParams
         for dtype in ("float32", "float64"):
-            R.warm_kernels(TrainParams(dtype=dtype))  # learn_block and the scalars of Adam
+            batch.warm_kernels(TrainParams(dtype=dtype))  # learn_block and the scalars of Adam
         n = 0
         for f in (compiled.gradient_rows, compiled.activations, compiled.returns_into, compiled._adam, compiled._sgd,
                   compiled._adam_scalars, compiled.play, compiled.learn_block, E._play_trials):

@@ -13,7 +13,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cpreplicate.engine import executors as X
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import checkpoints, reinforce
+from cpreplicate.engine import shards as shards_module
 from cpreplicate.cli import app
 from cpreplicate.dataio.config import TrainParams
 from cpreplicate.errors import BadInput
@@ -33,7 +34,7 @@ def _files(out: Path) -> dict[str, bytes]:
 def one_process(tmp_path_factory) -> dict[str, bytes]:
     out = tmp_path_factory.mktemp("one") / "run"
     stats: dict = {}
-    R.train(1.0, SEEDS, P.model_copy(update={"workers": 1}), out, stats=stats)
+    reinforce.train(1.0, SEEDS, P.model_copy(update={"workers": 1}), out, stats=stats)
     assert stats["executor"] == "here" and stats["shards"] == 1
     return _files(out)
 
@@ -41,8 +42,8 @@ def one_process(tmp_path_factory) -> dict[str, bytes]:
 @pytest.fixture
 def small_shards(monkeypatch):
     """Shards of one learner: more shards than workers, pulled from the queue."""
-    monkeypatch.setattr(R, "MIN_SHARD", 1)
-    monkeypatch.setattr(R, "SHARDS_PER_WORKER", 3)
+    monkeypatch.setattr(shards_module, "MIN_SHARD", 1)
+    monkeypatch.setattr(shards_module, "SHARDS_PER_WORKER", 3)
 
 
 def _our_workers() -> list[int]:
@@ -62,40 +63,40 @@ def _our_workers() -> list[int]:
 
 def test_plan_shards_balances_and_batches():
     p = TrainParams()
-    assert R.plan_shards(10, p, 1) == [10]  # one worker: the chunks of one process
-    assert R.plan_shards(10, p, 2) == [5, 5]  # few learners: one shard per worker
-    assert R.plan_shards(6, p, 2) == [3, 3]  # below 2 MIN_SHARD: one shard per worker
-    assert R.plan_shards(20, p, 2) == [5] * 4  # never below MIN_SHARD while every worker has one
-    assert R.plan_shards(100, p, 2) == [13] * 7 + [9]  # SHARDS_PER_WORKER shards per worker
-    assert R.plan_shards(2_000, p, 2) == [250] * 8  # SHARDS_PER_WORKER shards per worker
-    cap = R.MEMORY_BUDGET // 2 // R.bytes_per_learner(p)  # each of the 2 workers holds a shard at once
-    assert max(R.plan_shards(10_000, p, 2)) == cap < 1250
-    assert sum(R.plan_shards(9_999, p, 7)) == 9_999
-    assert R.plan_shards(10_000, p, 80, per_machine=1) == [32] * 312 + [16]  # a cluster: SHARDS_PER_WORKER per worker
+    assert shards_module.plan_shards(10, p, 1) == [10]  # one worker: the chunks of one process
+    assert shards_module.plan_shards(10, p, 2) == [5, 5]  # few learners: one shard per worker
+    assert shards_module.plan_shards(6, p, 2) == [3, 3]  # below 2 MIN_SHARD: one shard per worker
+    assert shards_module.plan_shards(20, p, 2) == [5] * 4  # never below MIN_SHARD while every worker has one
+    assert shards_module.plan_shards(100, p, 2) == [13] * 7 + [9]  # SHARDS_PER_WORKER shards per worker
+    assert shards_module.plan_shards(2_000, p, 2) == [250] * 8  # SHARDS_PER_WORKER shards per worker
+    cap = shards_module.MEMORY_BUDGET // 2 // shards_module.bytes_per_learner(p)  # each of the 2 workers holds a shard at once
+    assert max(shards_module.plan_shards(10_000, p, 2)) == cap < 1250
+    assert sum(shards_module.plan_shards(9_999, p, 7)) == 9_999
+    assert shards_module.plan_shards(10_000, p, 80, per_machine=1) == [32] * 312 + [16]  # a cluster: SHARDS_PER_WORKER per worker
     big = TrainParams(max_episodes=10**7)  # memory: each of W workers holds a shard at once
-    assert max(R.plan_shards(1000, big, 4)) * R.bytes_per_learner(big) <= R.MEMORY_BUDGET // 4
+    assert max(shards_module.plan_shards(1000, big, 4)) * shards_module.bytes_per_learner(big) <= shards_module.MEMORY_BUDGET // 4
 
 
 @pytest.mark.skipif(X.available_cores() < 2, reason="needs 2 cores for the default worker count")
 def test_a_run_left_to_the_machine_splits_only_where_the_cost_model_says_it_gains(tmp_path):
     """workers: null (the default) is the machine's cores, unless the run is too small for a
     split to pay a worker's start; an explicit worker count is honoured whatever the size."""
-    small = TrainParams(max_episodes=R.SPLIT_MIN // 4 - 1)  # 4 learners: just below SPLIT_MIN learner-episodes
-    assert not R.worth_splitting(4, small) and R.worth_splitting(4, small.model_copy(update={"max_episodes": R.SPLIT_MIN}))
-    assert not R.worth_splitting(1, TrainParams())
+    small = TrainParams(max_episodes=shards_module.SPLIT_MIN // 4 - 1)  # 4 learners: just below SPLIT_MIN learner-episodes
+    assert not shards_module.worth_splitting(4, small) and shards_module.worth_splitting(4, small.model_copy(update={"max_episodes": shards_module.SPLIT_MIN}))
+    assert not shards_module.worth_splitting(1, TrainParams())
     tiny = TrainParams(max_episodes=30, stop="none")
     for workers, executor in ((None, "here"), (2, "local")):
         stats: dict = {}
-        R.train(1.0, [0, 1, 2, 3], tiny.model_copy(update={"workers": workers}), tmp_path / f"w{workers}", stats=stats)
+        reinforce.train(1.0, [0, 1, 2, 3], tiny.model_copy(update={"workers": workers}), tmp_path / f"w{workers}", stats=stats)
         assert stats["executor"] == executor, stats
     stats = {}
-    R.train(1.0, list(range(10)), TrainParams(max_episodes=R.SPLIT_MIN // 10 + 1, stop="gym"), tmp_path / "big", stats=stats)
+    reinforce.train(1.0, list(range(10)), TrainParams(max_episodes=shards_module.SPLIT_MIN // 10 + 1, stop="gym"), tmp_path / "big", stats=stats)
     assert stats["executor"] == "local" and stats["workers"] == 2, stats
 
 
 def test_two_local_workers_write_the_files_of_one_process(tmp_path, one_process, small_shards):
     stats: dict = {}
-    R.train(1.0, SEEDS, P.model_copy(update={"workers": 2}), tmp_path / "run", stats=stats)
+    reinforce.train(1.0, SEEDS, P.model_copy(update={"workers": 2}), tmp_path / "run", stats=stats)
     assert stats["executor"] == "local" and stats["workers"] == 2 and stats["shards"] == 6
     assert _files(tmp_path / "run") == one_process
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no checkpoint, no shard directory left
@@ -106,18 +107,18 @@ def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path, slow_
     # stop "none" and slow episodes: both shards are still under way long after their first
     # checkpoints, however fast this machine trains
     p = P.model_copy(update={"max_episodes": 1500, "stop": "none"})
-    R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
+    reinforce.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
     killed: list[int] = []
-    shards = R.shard_dir(tmp_path / "run")
+    shards = checkpoints.shard_dir(tmp_path / "run")
 
-    def kill_one(prog: R.Progress) -> None:  # once both shards have saved a checkpoint, well before their end
+    def kill_one(prog: shards_module.Progress) -> None:  # once both shards have saved a checkpoint, well before their end
         if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2 and prog.episode < 1000:
             pid = _our_workers()[0]
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
 
     stats: dict = {}
-    R.train(1.0, SEEDS, p.model_copy(update={"workers": 2}), tmp_path / "run", progress=kill_one, stats=stats)
+    reinforce.train(1.0, SEEDS, p.model_copy(update={"workers": 2}), tmp_path / "run", progress=kill_one, stats=stats)
     assert killed and _files(tmp_path / "run") == _files(tmp_path / "one")
     starts = stats["starts"]  # shard -> the episodes it started at
     assert sorted(len(v) for v in starts.values()) == [1, 2], starts  # one shard re-submitted, once
@@ -128,22 +129,22 @@ def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path, slow_
 @pytest.mark.slow
 def test_interrupted_sharded_run_resumes_in_one_process_to_the_same_files(tmp_path, slow_episodes):
     p = P.model_copy(update={"max_episodes": 400})  # slow episodes: shards surely stopped under way
-    R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
+    reinforce.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), tmp_path / "one")
     out = tmp_path / "run"
 
-    def stop(prog: R.Progress) -> None:  # once a shard under way has saved a checkpoint
-        if prog.episode >= 30 and list(R.shard_dir(out).glob("shard-*.ckpt")):
+    def stop(prog: shards_module.Progress) -> None:  # once a shard under way has saved a checkpoint
+        if prog.episode >= 30 and list(checkpoints.shard_dir(out).glob("shard-*.ckpt")):
             signal.raise_signal(signal.SIGINT)
 
-    with pytest.raises(R.Interrupted) as info:
-        R.train(1.0, SEEDS, p.model_copy(update={"workers": 2}), out, progress=stop)
-    assert info.value.checkpoint == R.checkpoint_path(out) and not out.exists()
-    assert R.read_checkpoint(R.checkpoint_path(out))["plan"] == [3, 3]
-    assert list(R.shard_dir(out).glob("shard-*.ckpt"))  # the shards under way saved their own
+    with pytest.raises(shards_module.Interrupted) as info:
+        reinforce.train(1.0, SEEDS, p.model_copy(update={"workers": 2}), out, progress=stop)
+    assert info.value.checkpoint == checkpoints.checkpoint_path(out) and not out.exists()
+    assert checkpoints.read_checkpoint(checkpoints.checkpoint_path(out))["plan"] == [3, 3]
+    assert list(checkpoints.shard_dir(out).glob("shard-*.ckpt"))  # the shards under way saved their own
     # a run resumed under another executor (here: one process) is the same run
-    R.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), out)
+    reinforce.train(1.0, SEEDS, p.model_copy(update={"workers": 1}), out)
     assert _files(out) == _files(tmp_path / "one")
-    assert not R.checkpoint_path(out).exists() and not R.shard_dir(out).exists()
+    assert not checkpoints.checkpoint_path(out).exists() and not checkpoints.shard_dir(out).exists()
 
 
 _NO_TORCH = """
@@ -151,10 +152,11 @@ import sys
 sys.modules["torch"] = None  # any import of torch now fails, in this process and in its forked workers
 from pathlib import Path
 from cpreplicate import TrainParams, train
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import batch, checkpoints, reinforce
+from cpreplicate.engine import shards as shards_module
 written = []
-real = R.write_checkpoint
-R.write_checkpoint = lambda path, blob: (written.append(path), real(path, blob))
+real = checkpoints.write_checkpoint
+checkpoints.write_checkpoint = lambda path, blob: (written.append(path), real(path, blob))
 train(1.0, list(range(6)), TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers={workers}),
       Path({out!r}), stats=(stats := {{}}))
 print(stats["executor"], len(written), [m for m in ("torch", "torch._C") if sys.modules.get(m) is not None])
@@ -175,7 +177,7 @@ def test_the_compiled_backend_trains_and_checkpoints_without_torch(tmp_path, wor
     ran, saves, loaded = res.stdout.split(maxsplit=2)
     assert ran == executor and int(saves) > 0 and loaded.strip() == "[]"  # it did write checkpoints
     ref = tmp_path / "ref"  # trained here, where torch is loaded (by the tests)
-    R.train(1.0, list(range(6)), TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers=1), ref)
+    reinforce.train(1.0, list(range(6)), TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers=1), ref)
     assert _files(out) == _files(ref)
 
 
@@ -184,10 +186,11 @@ import signal, sys, time
 sys.modules["torch"] = None
 from pathlib import Path
 from cpreplicate import TrainParams
-from cpreplicate.engine import reinforce as R
-R.BLOCK_EPISODES = 1  # a report after every episode
-advance = R.Batch.advance
-R.Batch.advance = lambda self, p: (time.sleep(0.02), advance(self, p))  # slow enough to interrupt mid-run
+from cpreplicate.engine import batch, checkpoints, reinforce
+from cpreplicate.engine import shards as shards_module
+batch.BLOCK_EPISODES = 1  # a report after every episode
+advance = batch.Batch.advance
+batch.Batch.advance = lambda self, p: (time.sleep(0.02), advance(self, p))  # slow enough to interrupt mid-run
 p = TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers={workers})
 out, sent = Path({out!r}), []
 
@@ -196,12 +199,12 @@ def stop(prog):
         sent.append(signal.raise_signal(signal.SIGINT))
 
 try:
-    R.train(1.0, list(range(6)), p, out, progress=stop)
+    reinforce.train(1.0, list(range(6)), p, out, progress=stop)
     raise SystemExit("not interrupted")
-except R.Interrupted as exc:
-    assert exc.checkpoint is not None and R.checkpoint_path(out).exists()
+except shards_module.Interrupted as exc:
+    assert exc.checkpoint is not None and checkpoints.checkpoint_path(out).exists()
 resumed = []
-R.train(1.0, list(range(6)), p, out, progress=lambda prog: resumed.append(prog.resumed))  # reads them back
+reinforce.train(1.0, list(range(6)), p, out, progress=lambda prog: resumed.append(prog.resumed))  # reads them back
 print(max(r or 0 for r in resumed), [m for m in ("torch", "torch._C") if sys.modules.get(m) is not None])
 """
 
@@ -219,7 +222,7 @@ def test_an_interrupted_run_resumes_without_torch(tmp_path, workers):
     resumed_at, loaded = res.stdout.split(maxsplit=1)
     assert int(resumed_at) >= 10 and loaded.strip() == "[]"  # it resumed from a checkpoint, not afresh
     ref = tmp_path / "ref"
-    R.train(1.0, list(range(6)), TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers=1), ref)
+    reinforce.train(1.0, list(range(6)), TrainParams(max_episodes=40, stop="none", checkpoint_every=10, workers=1), ref)
     assert _files(out) == _files(ref)
 
 
@@ -239,20 +242,20 @@ def test_the_train_command_runs_without_torch(tmp_path):
 
 def test_leftover_shards_without_their_run_checkpoint_are_refused(tmp_path):
     out = tmp_path / "run"
-    R.shard_dir(out).mkdir()
-    (R.shard_dir(out) / "shard-0.ckpt").write_bytes(b"x")
+    checkpoints.shard_dir(out).mkdir()
+    (checkpoints.shard_dir(out) / "shard-0.ckpt").write_bytes(b"x")
     with pytest.raises(BadInput, match="shard checkpoints") as info:
-        R.train(1.0, [0], P.model_copy(update={"workers": 1}), out)
+        reinforce.train(1.0, [0], P.model_copy(update={"workers": 1}), out)
     assert "--fresh" in str(info.value) and "\n" not in str(info.value) and not out.exists()
-    R.train(1.0, [0], P.model_copy(update={"workers": 1, "max_episodes": 3}), out, fresh=True)
-    assert not R.shard_dir(out).exists()
+    reinforce.train(1.0, [0], P.model_copy(update={"workers": 1, "max_episodes": 3}), out, fresh=True)
+    assert not checkpoints.shard_dir(out).exists()
 
 
 def test_executor_and_workers_are_not_part_of_the_results(tmp_path):
-    R.train(1.0, [0], TrainParams(max_episodes=3, workers=1), tmp_path / "run")
+    reinforce.train(1.0, [0], TrainParams(max_episodes=3, workers=1), tmp_path / "run")
     text = (tmp_path / "run" / "summary.json").read_text()
     assert '"executor"' not in text and '"workers"' not in text
-    assert R._config_key(1.0, [0], TrainParams(executor="ray", workers=7)) == R._config_key(1.0, [0], TrainParams())
+    assert checkpoints.config_key(1.0, [0], TrainParams(executor="ray", workers=7)) == checkpoints.config_key(1.0, [0], TrainParams())
 
 
 def test_local_default_uses_every_available_core_and_one_process_on_one_core(monkeypatch):

@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 
 from cpreplicate.engine import executors
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import checkpoints, reinforce
+from cpreplicate.engine import shards as shards_module
 from cpreplicate.dataio.config import TrainParams
 
 ray = pytest.importorskip("ray")
@@ -54,14 +55,14 @@ def on_cluster(cluster, monkeypatch):
 @pytest.fixture(scope="module")
 def one_process(tmp_path_factory) -> dict[str, bytes]:
     out = tmp_path_factory.mktemp("one") / "run"
-    R.train(1.0, SEEDS, P.model_copy(update={"executor": "local", "workers": 1}), out)
+    reinforce.train(1.0, SEEDS, P.model_copy(update={"executor": "local", "workers": 1}), out)
     return _files(out)
 
 
 @pytest.mark.slow
 def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, on_cluster, one_process):
     stats: dict = {}
-    R.train(1.0, SEEDS, P, tmp_path / "run", stats=stats)
+    reinforce.train(1.0, SEEDS, P, tmp_path / "run", stats=stats)
     assert stats["executor"] == "ray" and stats["workers"] == 2 and stats["shards"] == 2
     assert _files(tmp_path / "run") == one_process
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
@@ -93,15 +94,15 @@ class _HoldingStore(executors.ShardStore):
 @pytest.mark.slow
 def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_cluster, monkeypatch):
     p = P.model_copy(update={"max_episodes": 400, "checkpoint_every": 5})
-    R.train(1.0, SEEDS, p.model_copy(update={"executor": "local", "workers": 1}), tmp_path / "one")
+    reinforce.train(1.0, SEEDS, p.model_copy(update={"executor": "local", "workers": 1}), tmp_path / "one")
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     monkeypatch.setattr(executors, "ShardStore", _HoldingStore)
     cluster = on_cluster
     (worker_node,) = [n for n in cluster.worker_nodes]
-    shards = R.shard_dir(tmp_path / "run")
+    shards = checkpoints.shard_dir(tmp_path / "run")
     killed: list[bool] = []
 
-    def kill_node(prog: R.Progress) -> None:  # once both shards have saved a checkpoint
+    def kill_node(prog: shards_module.Progress) -> None:  # once both shards have saved a checkpoint
         if not killed and len(list(shards.glob("shard-*.ckpt"))) == 2:
             cluster.remove_node(worker_node, allow_graceful=False)
             killed.append(True)
@@ -110,7 +111,7 @@ def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_
     stats: dict = {}
     started = time.perf_counter()
     try:
-        R.train(1.0, SEEDS, p, tmp_path / "run", progress=kill_node, stats=stats)
+        reinforce.train(1.0, SEEDS, p, tmp_path / "run", progress=kill_node, stats=stats)
     finally:
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     assert killed, f"no node was killed ({time.perf_counter() - started:.0f} s)"

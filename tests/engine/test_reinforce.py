@@ -16,7 +16,11 @@ import pytest
 import torch
 from torch import nn
 
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import checkpoints, reinforce, shards, stops, update
+
+from cpreplicate.engine import rows as rows_module
+
+from cpreplicate.engine import streams as streams_module
 from cpreplicate.engine.policy import logit_gap
 from cpreplicate.dataio.config import TrainParams
 from cpreplicate.errors import BadInput
@@ -40,33 +44,33 @@ def test_episode_returns_match_naive_loop_with_masking():
     for i, n in enumerate(lengths):
         mask[i, :n] = True
     for gamma in (0.0, 0.5, 0.99, 1.0):
-        got = R.episode_returns(mask, gamma, normalize=False)
+        got = update.episode_returns(mask, gamma, normalize=False)
         for i, n in enumerate(lengths):
             naive = [sum(gamma ** (k - t) for k in range(t, n)) for t in range(n)]
             np.testing.assert_allclose(got[i, :n], naive, rtol=1e-12)
             assert np.all(got[i, n:] == 0)  # nothing leaks past the end of an episode
-        norm = R.episode_returns(mask, gamma, normalize=True)
+        norm = update.episode_returns(mask, gamma, normalize=True)
         for i, n in enumerate(lengths):
             g = torch.tensor(got[i, :n])
-            ref = (g - g.mean()) / ((g.std() if n > 1 else torch.tensor(0.0)) + R.EPS)
+            ref = (g - g.mean()) / ((g.std() if n > 1 else torch.tensor(0.0)) + update.EPS)
             np.testing.assert_allclose(norm[i, :n], ref.numpy(), rtol=1e-10, atol=1e-12)
     del rng
 
 
-def _random_episodes(n: int, seed: int, dtype=np.float64) -> R.Episodes:
-    streams = [R.Streams.for_seed(seed + i) for i in range(n)]
-    rows = np.stack([R.initial_row(s.init_seed) for s in streams]).astype(np.float64)
-    return rows, R.rollout(rows, streams, 0.0, np.dtype(dtype))
+def _random_episodes(n: int, seed: int, dtype=np.float64) -> update.Episodes:
+    streams = [streams_module.Streams.for_seed(seed + i) for i in range(n)]
+    rows = np.stack([rows_module.initial_row(s.init_seed) for s in streams]).astype(np.float64)
+    return rows, update.rollout(rows, streams, 0.0, np.dtype(dtype))
 
 
 @pytest.mark.parametrize("backend", ["torch", "numpy"])
 def test_gradient_equals_autograd_of_written_out_eq23(backend):
     rows, ep = _random_episodes(3, seed=11)
-    returns = R.episode_returns(ep.mask, 0.95, normalize=True)
-    grad = R.compute_gradient(backend, rows, ep, returns)
+    returns = update.episode_returns(ep.mask, 0.95, normalize=True)
+    grad = update.compute_gradient(backend, rows, ep, returns)
     for n in range(3):
-        net = R.make_policy().double()
-        net.load_state_dict({k: torch.from_numpy(v).double() for k, v in R.state_dict_of(rows[n]).items()})
+        net = rows_module.make_policy().double()
+        net.load_state_dict({k: torch.from_numpy(v).double() for k, v in rows_module.state_dict_of(rows[n]).items()})
         # the paper's Eq. 23, written out step by step: sum_t grad log pi(a_t|s_t) G_t
         objective = sum(
             torch.log_softmax(net(torch.from_numpy(ep.obs[n, t])), -1)[ep.actions[n, t]] * returns[n, t]
@@ -85,13 +89,13 @@ def test_rollout_replays_gymnasium_cartpole_v0_exactly():
     """The engine's episodes are gymnasium CartPole-v0 episodes: same resets (env seeded
     once with train_env_seed), same float32 observations, same lengths, given the actions."""
     seeds = [5, 6, 7]
-    streams = [R.Streams.for_seed(s) for s in seeds]
-    rows = np.stack([R.initial_row(s.init_seed) for s in streams])
+    streams = [streams_module.Streams.for_seed(s) for s in seeds]
+    rows = np.stack([rows_module.initial_row(s.init_seed) for s in streams])
     rows[1] *= 3  # a more decisive policy: long episodes, far from the reset state
     envs = [gym.make("CartPole-v0") for _ in seeds]
-    obs = [env.reset(seed=R.train_env_seed(s))[0] for env, s in zip(envs, seeds)]
+    obs = [env.reset(seed=streams_module.train_env_seed(s))[0] for env, s in zip(envs, seeds)]
     for episode in range(15):
-        ep = R.rollout(rows, streams, 0.0, np.dtype("float32"))
+        ep = update.rollout(rows, streams, 0.0, np.dtype("float32"))
         for n, env in enumerate(envs):
             o = obs[n] if episode == 0 else env.reset()[0]
             for t in range(int(ep.lengths[n])):
@@ -104,7 +108,7 @@ def test_rollout_replays_gymnasium_cartpole_v0_exactly():
 # ------------------------------------------------------------------ interchange format
 def test_policy_pt_loads_into_plain_sequential_and_acts_like_the_engine(tmp_path):
     p = TrainParams(workers=1, max_episodes=5, stop="none", dropout=0.2)  # dropout must not shift keys
-    R.train(1.0, [0, 1], p, tmp_path)
+    reinforce.train(1.0, [0, 1], p, tmp_path)
     sd = torch.load(tmp_path / "seed-1" / "policy.pt", weights_only=True)
     net = nn.Sequential(nn.Linear(4, 128), nn.ReLU(), nn.Linear(128, 2))
     net.load_state_dict(sd)  # strict: exactly these keys and shapes
@@ -119,8 +123,8 @@ def test_policy_pt_loads_into_plain_sequential_and_acts_like_the_engine(tmp_path
 # ------------------------------------------------------------------ determinism & independence
 def test_same_command_twice_gives_identical_files(tmp_path):
     p = TrainParams(workers=1, max_episodes=60, stop="none")
-    R.train(0.99, [0, 1, 2], p, tmp_path / "a")
-    R.train(0.99, [0, 1, 2], p, tmp_path / "b")
+    reinforce.train(0.99, [0, 1, 2], p, tmp_path / "a")
+    reinforce.train(0.99, [0, 1, 2], p, tmp_path / "b")
     a, b = _files(tmp_path / "a"), _files(tmp_path / "b")
     assert a.keys() == b.keys() and len(a) == 5
     assert a == b
@@ -128,8 +132,8 @@ def test_same_command_twice_gives_identical_files(tmp_path):
 
 def test_seed_alone_equals_seed_inside_batch_over_300_episodes(tmp_path):
     p = TrainParams(workers=1, max_episodes=300, stop="none")
-    R.train(1.0, [3], p, tmp_path / "solo")
-    R.train(1.0, list(range(10)), p, tmp_path / "batch")
+    reinforce.train(1.0, [3], p, tmp_path / "solo")
+    reinforce.train(1.0, list(range(10)), p, tmp_path / "batch")
     assert _curve(tmp_path / "solo", 3) == _curve(tmp_path / "batch", 3)
     assert (tmp_path / "solo/seed-3/policy.pt").read_bytes() == (tmp_path / "batch/seed-3/policy.pt").read_bytes()
     # and the learners really are different from one another
@@ -138,67 +142,67 @@ def test_seed_alone_equals_seed_inside_batch_over_300_episodes(tmp_path):
 
 def test_stopped_learners_freeze_and_leave_the_batch(tmp_path):
     p = TrainParams(workers=1, max_episodes=400, stop="ema")
-    summary = R.train(1.0, list(range(6)), p, tmp_path)
+    summary = reinforce.train(1.0, list(range(6)), p, tmp_path)
     stopped = {s: v for s, v in summary["seeds"].items() if v["stopped"] == "ema"}
     assert stopped, "expected some seed to meet the ema rule within 400 episodes"
     for s, v in stopped.items():
         assert v["episodes"] == v["solved_ema"]  # stopped the episode the rule was met
     # a seed that stops early gets the same curve as when it is trained alone
     s = min(stopped, key=lambda k: stopped[k]["episodes"])
-    R.train(1.0, [int(s)], p, tmp_path / "alone")
+    reinforce.train(1.0, [int(s)], p, tmp_path / "alone")
     assert _curve(tmp_path / "alone", int(s)) == _curve(tmp_path, int(s))
 
 
 def test_solve_rules():
     steps = [10] * 50 + [200] * 150
-    assert R.gym_solved_at(steps) == 48  # first i with mean(steps[i:i+100]) >= 195
+    assert stops.gym_solved_at(steps) == 48  # first i with mean(steps[i:i+100]) >= 195
     assert np.mean(steps[48:148]) >= 195 and np.mean(steps[47:147]) < 195
-    assert R.first_perfect(steps) == 51
+    assert stops.first_perfect(steps) == 51
     running, i = 10.0, 0
     for i, r in enumerate(steps, 1):
         running = 0.05 * r + 0.95 * running
         if running > 195:
             break
-    assert R.ema_solved_at(steps) == i
-    assert R.gym_solved_at([200] * 99) is None and R.ema_solved_at([10] * 500) is None
+    assert stops.ema_solved_at(steps) == i
+    assert stops.gym_solved_at([200] * 99) is None and stops.ema_solved_at([10] * 500) is None
 
 
 # ------------------------------------------------------------------ resume
 def test_interrupt_saves_checkpoint_and_resume_is_bit_identical(tmp_path, every_episode):
     p = TrainParams(workers=1, max_episodes=150, stop="none", checkpoint_every=40)
-    R.train(0.95, [0, 1, 2], p, tmp_path / "full")
+    reinforce.train(0.95, [0, 1, 2], p, tmp_path / "full")
 
-    def interrupt_at_70(prog: R.Progress) -> None:
+    def interrupt_at_70(prog: shards.Progress) -> None:
         if prog.episode == 70:
             signal.raise_signal(signal.SIGINT)
 
-    with pytest.raises(R.Interrupted) as info:
-        R.train(0.95, [0, 1, 2], p, tmp_path / "cut", progress=interrupt_at_70)
-    assert info.value.episode == 70 and R.checkpoint_path(tmp_path / "cut").exists()
+    with pytest.raises(shards.Interrupted) as info:
+        reinforce.train(0.95, [0, 1, 2], p, tmp_path / "cut", progress=interrupt_at_70)
+    assert info.value.episode == 70 and checkpoints.checkpoint_path(tmp_path / "cut").exists()
     assert not (tmp_path / "cut" / "curves.csv").exists()  # nothing half-written
-    R.train(0.95, [0, 1, 2], p, tmp_path / "cut")
+    reinforce.train(0.95, [0, 1, 2], p, tmp_path / "cut")
     assert _files(tmp_path / "cut") == _files(tmp_path / "full")
-    assert not R.checkpoint_path(tmp_path / "cut").exists()
+    assert not checkpoints.checkpoint_path(tmp_path / "cut").exists()
 
 
 def test_checkpoint_of_another_config_is_kept_and_refused_until_fresh(tmp_path, every_episode):
     p = TrainParams(workers=1, max_episodes=60, stop="none", checkpoint_every=20)
-    R.train(1.0, [0], p, tmp_path / "ref")
+    reinforce.train(1.0, [0], p, tmp_path / "ref")
 
     def stop_at_30(prog):
         if prog.episode == 30:
             signal.raise_signal(signal.SIGTERM)
 
-    with pytest.raises(R.Interrupted):
-        R.train(1.0, [0], p.model_copy(update={"lr": 0.02}), tmp_path / "x", progress=stop_at_30)
-    ckpt = R.checkpoint_path(tmp_path / "x")
+    with pytest.raises(shards.Interrupted):
+        reinforce.train(1.0, [0], p.model_copy(update={"lr": 0.02}), tmp_path / "x", progress=stop_at_30)
+    ckpt = checkpoints.checkpoint_path(tmp_path / "x")
     kept = ckpt.read_bytes()
     # different lr: the interrupted run's checkpoint is neither resumed nor overwritten
     with pytest.raises(BadInput, match="another configuration") as info:
-        R.train(1.0, [0], p, tmp_path / "x")
+        reinforce.train(1.0, [0], p, tmp_path / "x")
     assert str(ckpt) in str(info.value) and "--fresh" in str(info.value) and "\n" not in str(info.value)
     assert ckpt.read_bytes() == kept and not (tmp_path / "x").exists()
-    R.train(1.0, [0], p, tmp_path / "x", fresh=True)  # asked to discard it: start afresh
+    reinforce.train(1.0, [0], p, tmp_path / "x", fresh=True)  # asked to discard it: start afresh
     assert _files(tmp_path / "x") == _files(tmp_path / "ref")
     assert not ckpt.exists()
 
@@ -226,7 +230,7 @@ def uninterrupted(tmp_path_factory) -> Path:
 def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig, uninterrupted):
     args = KILLED_ARGS
     proc = _cli(*args, cwd=tmp_path)
-    ckpt = R.checkpoint_path(tmp_path / "run")
+    ckpt = checkpoints.checkpoint_path(tmp_path / "run")
     deadline = time.time() + 60
     while not ckpt.exists() and time.time() < deadline:
         time.sleep(0.05)
@@ -245,13 +249,13 @@ def test_killed_cli_run_resumes_to_identical_files(tmp_path, sig, uninterrupted)
 # ------------------------------------------------------------------ numpy backend (Algorithm 1 by hand)
 def test_numpy_backend_update_matches_torch_in_float64():
     rows, ep = _random_episodes(4, seed=21)
-    returns = R.episode_returns(ep.mask, 0.99, normalize=True)
-    g_torch = R.compute_gradient("torch", rows, ep, returns)
-    g_numpy = R.compute_gradient("numpy", rows, ep, returns)
+    returns = update.episode_returns(ep.mask, 0.99, normalize=True)
+    g_torch = update.compute_gradient("torch", rows, ep, returns)
+    g_numpy = update.compute_gradient("numpy", rows, ep, returns)
     np.testing.assert_allclose(g_numpy, g_torch, rtol=1e-10, atol=1e-10)
     stepped = []
     for g in (g_torch, g_numpy):
-        opt = R.TorchOptimizer.start("adam", 1e-2, rows)
+        opt = update.TorchOptimizer.start("adam", 1e-2, rows)
         opt.step(g)
         stepped.append(opt.param)
     np.testing.assert_allclose(stepped[0], stepped[1], rtol=1e-10, atol=1e-10)
@@ -260,8 +264,8 @@ def test_numpy_backend_update_matches_torch_in_float64():
 
 def test_numpy_backend_short_run_gives_the_same_curve(tmp_path):
     p = TrainParams(workers=1, max_episodes=80, stop="none", dtype="float64")
-    R.train(0.99, [0, 1], p, tmp_path / "torch")
-    R.train(0.99, [0, 1], p.model_copy(update={"backend": "numpy"}), tmp_path / "numpy")
+    reinforce.train(0.99, [0, 1], p, tmp_path / "torch")
+    reinforce.train(0.99, [0, 1], p.model_copy(update={"backend": "numpy"}), tmp_path / "numpy")
     assert (tmp_path / "torch/curves.csv").read_bytes() == (tmp_path / "numpy/curves.csv").read_bytes()
     for s in (0, 1):
         a = torch.load(tmp_path / f"torch/seed-{s}/policy.pt", weights_only=True)

@@ -14,7 +14,11 @@ from pathlib import Path
 
 import pytest
 
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import batch, reinforce, shards, streams
+
+from cpreplicate.engine import stops as stops_module
+
+from cpreplicate.task import cartpole
 from cpreplicate.dataio.config import STOP_RULES, TrainParams
 from cpreplicate.errors import BadInput
 
@@ -34,8 +38,8 @@ def _files(out: Path) -> dict[str, bytes]:
     return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != "timing.json"}
 
 
-def _runs(root: Path) -> list[R.Run]:
-    return [R.Run(g, seeds, BASE.model_copy(update=u), root / f"run-{i}") for i, (g, seeds, u) in enumerate(RUNS)]
+def _runs(root: Path) -> list[reinforce.Run]:
+    return [reinforce.Run(g, seeds, BASE.model_copy(update=u), root / f"run-{i}") for i, (g, seeds, u) in enumerate(RUNS)]
 
 
 @pytest.fixture(scope="module")
@@ -43,14 +47,14 @@ def alone(tmp_path_factory) -> list[dict[str, bytes]]:
     root = tmp_path_factory.mktemp("alone")
     out = []
     for run in _runs(root):
-        R.train(run.gamma, run.seeds, run.params, run.out)
+        reinforce.train(run.gamma, run.seeds, run.params, run.out)
         out.append(_files(run.out))
     return out
 
 
 def test_runs_trained_together_write_the_files_each_writes_alone(tmp_path, alone):
     runs = _runs(tmp_path)
-    R.train_many(runs, tmp_path / ".study.ckpt")
+    reinforce.train_many(runs, tmp_path / ".study.ckpt")
     together = [_files(r.out) for r in runs]
     assert "seed-4/policy-ema.pt" in together[0] and "seed-4/policy-gym.pt" in together[0]
     for mine, theirs in zip(together, alone):
@@ -63,31 +67,31 @@ def test_runs_trained_together_write_the_files_each_writes_alone(tmp_path, alone
 def test_an_interrupted_joint_run_resumes_to_the_same_files(tmp_path, alone, every_episode):
     runs = _runs(tmp_path)
 
-    def stop(prog: R.Progress) -> None:
+    def stop(prog: shards.Progress) -> None:
         if prog.episode == 120:
             signal.raise_signal(signal.SIGINT)
 
-    with pytest.raises(R.Interrupted):
-        R.train_many(runs, tmp_path / ".study.ckpt", progress=stop)
+    with pytest.raises(shards.Interrupted):
+        reinforce.train_many(runs, tmp_path / ".study.ckpt", progress=stop)
     assert (tmp_path / ".study.ckpt").exists() and not any(r.out.exists() for r in runs)
-    R.train_many(runs, tmp_path / ".study.ckpt")
+    reinforce.train_many(runs, tmp_path / ".study.ckpt")
     assert [_files(r.out) for r in runs] == alone
 
 
 def test_runs_that_disagree_on_a_batch_setting_are_refused(tmp_path):
     runs = _runs(tmp_path)
-    runs[1] = R.Run(runs[1].gamma, runs[1].seeds, runs[1].params.model_copy(update={"dtype": "float64"}), runs[1].out)
+    runs[1] = reinforce.Run(runs[1].gamma, runs[1].seeds, runs[1].params.model_copy(update={"dtype": "float64"}), runs[1].out)
     with pytest.raises(BadInput, match="must agree"):
-        R.train_many(runs, tmp_path / ".study.ckpt")
+        reinforce.train_many(runs, tmp_path / ".study.ckpt")
     assert not any(r.out.exists() for r in runs)
 
 
 @pytest.mark.parametrize("rule", ["gym", "ema"])
 def test_a_rules_snapshot_is_the_policy_of_a_run_stopped_by_it(tmp_path, rule):
-    none = R.train(1.0, [4], BASE, tmp_path / "none")
+    none = reinforce.train(1.0, [4], BASE, tmp_path / "none")
     at = none["seeds"]["4"]["stops"][rule]
     assert at is not None and at < BASE.max_episodes
-    stopped = R.train(1.0, [4], BASE.model_copy(update={"stop": rule}), tmp_path / rule)
+    stopped = reinforce.train(1.0, [4], BASE.model_copy(update={"stop": rule}), tmp_path / rule)
     assert stopped["seeds"]["4"]["episodes"] == at and stopped["seeds"]["4"]["stopped"] == rule
     assert (tmp_path / rule / "seed-4/policy.pt").read_bytes() == (tmp_path / f"none/seed-4/policy-{rule}.pt").read_bytes()
 
@@ -95,7 +99,7 @@ def test_a_rules_snapshot_is_the_policy_of_a_run_stopped_by_it(tmp_path, rule):
 def test_stop_all_ends_a_learner_when_its_last_rule_fires(tmp_path):
     # seed 23 meets all four rules within 600 episodes at gamma = 1 (compiled backend)
     p = BASE.model_copy(update={"stop": "all", "max_episodes": 700})
-    seed = R.train(1.0, [23], p, tmp_path / "all")["seeds"]["23"]
+    seed = reinforce.train(1.0, [23], p, tmp_path / "all")["seeds"]["23"]
     assert seed["stopped"] == "all" and seed["episodes"] == max(seed["stops"].values()) < 700
     assert sorted(x.name for x in (tmp_path / "all/seed-23").iterdir()) == sorted(
         ["policy.pt", *(f"policy-{r}.pt" for r in STOP_RULES)])
@@ -105,7 +109,7 @@ def test_stop_all_ends_a_learner_when_its_last_rule_fires(tmp_path):
 
 
 # ------------------------------------------------------------------ each rule on crafted curves
-PERFECT = R.MAX_STEPS
+PERFECT = cartpole.MAX_STEPS
 
 
 @pytest.mark.parametrize(
@@ -129,8 +133,8 @@ PERFECT = R.MAX_STEPS
     ],
 )
 def test_each_stop_rule_fires_where_its_definition_says(rule, steps, fires_at):
-    assert R.stop_episodes(steps)[rule] == fires_at
-    learner = R.Learner(0, R.Streams.for_seed(0), R.Choices.of(1.0, BASE))
+    assert stops_module.stop_episodes(steps)[rule] == fires_at
+    learner = batch.Learner(0, streams.Streams.for_seed(0), batch.Choices.of(1.0, BASE))
     for i, length in enumerate(steps, start=1):
         learner.record(length, rule)
         if learner.stopped:
@@ -144,7 +148,7 @@ def test_stop_episodes_agree_with_the_summary_fields():
     rng = np.random.default_rng(0)
     for _ in range(50):
         steps = np.clip(rng.integers(120, 260, size=600), 1, PERFECT).tolist()
-        stops = R.stop_episodes(steps)
-        gym = R.gym_solved_at(steps)
-        assert stops["gym"] == (None if gym is None else gym + R.GYM_WINDOW)
-        assert stops["ema"] == R.ema_solved_at(steps)
+        stops = stops_module.stop_episodes(steps)
+        gym = stops_module.gym_solved_at(steps)
+        assert stops["gym"] == (None if gym is None else gym + cartpole.GYM_WINDOW)
+        assert stops["ema"] == stops_module.ema_solved_at(steps)

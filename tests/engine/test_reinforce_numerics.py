@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 import torch
 
-from cpreplicate.engine import reinforce as R
+from cpreplicate.engine import reinforce, stops, update
+
+from cpreplicate.engine import batch as batch_module
+
+from cpreplicate.engine import rows as rows_module
+
+from cpreplicate.engine import streams as streams_module
+
+from cpreplicate.task import cartpole
 from cpreplicate.dataio.config import TrainParams
 
 
@@ -27,13 +35,13 @@ def _policy(out: Path, seed: int) -> dict[str, torch.Tensor]:
 # ------------------------------------------------------------------ item 5: divergence
 def test_absurd_learning_rate_diverges_and_keeps_the_last_finite_policy(tmp_path):
     p = TrainParams(workers=1, max_episodes=20, stop="none", lr=1e300)  # lr * step = inf in float32
-    summary = R.train(1.0, [0, 1], p, tmp_path)
+    summary = reinforce.train(1.0, [0, 1], p, tmp_path)
     for s in (0, 1):
         info = summary["seeds"][str(s)]
         assert info["stopped"] == "diverged" and info["episodes"] == 1  # its first update diverged
         assert len(_curve(tmp_path, s)) == 1
         # its last finite parameters are the ones it played that episode with: the initial ones
-        want = R.state_dict_of(R.initial_row(R.Streams.for_seed(s).init_seed))
+        want = rows_module.state_dict_of(rows_module.initial_row(streams_module.Streams.for_seed(s).init_seed))
         got = _policy(tmp_path, s)
         assert all(torch.isfinite(v).all() and torch.equal(v, torch.from_numpy(want[k])) for k, v in got.items())
 
@@ -43,7 +51,7 @@ def sgd_raw(tmp_path_factory):
     """SGD on raw returns with a huge lr: some learners overflow at their 2nd update, some never."""
     p = TrainParams(workers=1, max_episodes=30, stop="none", optimizer="sgd", normalize_returns=False, lr=1e34)
     out = tmp_path_factory.mktemp("sgd") / "batch"
-    return p, out, R.train(1.0, list(range(8)), p, out)
+    return p, out, reinforce.train(1.0, list(range(8)), p, out)
 
 
 def test_diverged_learners_leave_the_batch_and_the_others_are_unaffected(tmp_path, sgd_raw):
@@ -56,13 +64,13 @@ def test_diverged_learners_leave_the_batch_and_the_others_are_unaffected(tmp_pat
         assert summary["seeds"][str(s)]["episodes"] == len(_curve(batch, s)) < p.max_episodes
         assert all(torch.isfinite(v).all() for v in _policy(batch, s).values())
     for s in (diverged[0], kept[0]):  # solo == batch, diverging or not
-        R.train(1.0, [s], p, tmp_path / f"solo-{s}")
+        reinforce.train(1.0, [s], p, tmp_path / f"solo-{s}")
         assert _curve(tmp_path / f"solo-{s}", s) == _curve(batch, s)
         assert (tmp_path / f"solo-{s}/seed-{s}/policy.pt").read_bytes() == (batch / f"seed-{s}/policy.pt").read_bytes()
     # the diverged learner's policy is the one after its last finite update
     s = diverged[0]
     n = summary["seeds"][str(s)]["episodes"]
-    R.train(1.0, [s], p.model_copy(update={"max_episodes": n - 1}), tmp_path / "before")
+    reinforce.train(1.0, [s], p.model_copy(update={"max_episodes": n - 1}), tmp_path / "before")
     assert (tmp_path / f"before/seed-{s}/policy.pt").read_bytes() == (batch / f"seed-{s}/policy.pt").read_bytes()
 
 
@@ -70,7 +78,7 @@ def test_diverged_learners_leave_the_batch_and_the_others_are_unaffected(tmp_pat
 def test_an_infinite_step_is_divergence_not_a_crash(backend, dtype):
     """train() refuses lr=inf (it cannot be recorded in summary.json); the update itself copes."""
     p = TrainParams(workers=1, max_episodes=5, stop="none", backend=backend, dtype=dtype).model_copy(update={"lr": float("inf")})
-    batch = R.Batch.start(R.specs_of(1.0, [0, 1], p), p)
+    batch = batch_module.Batch.start(batch_module.specs_of(1.0, [0, 1], p), p)
     with np.errstate(all="raise"):  # nor may it warn
         batch.play_and_learn(p)
     assert [l.stopped for l in batch.learners] == ["diverged", "diverged"] and not batch.active
@@ -83,18 +91,18 @@ def test_standardised_returns_do_not_depend_on_the_batch():
     lengths = rng.integers(1, 201, size=40)
     mask = np.arange(200) < lengths[:, None]
     for gamma in (1.0, 0.99, 0.9, 0.5):
-        batch = R.episode_returns(mask, gamma, normalize=True)
+        batch = update.episode_returns(mask, gamma, normalize=True)
         for n in range(len(lengths)):
-            assert np.array_equal(R.episode_returns(mask[n : n + 1], gamma, normalize=True)[0], batch[n]), (gamma, n)
+            assert np.array_equal(update.episode_returns(mask[n : n + 1], gamma, normalize=True)[0], batch[n]), (gamma, n)
 
 
 def _updated_rows(seeds: list[int], gamma: float, dtype: str, backend: str, episodes: int) -> np.ndarray:
     """The engine's update loop by hand (no stop rule): every learner's parameters after `episodes`."""
-    streams = [R.Streams.for_seed(s) for s in seeds]
-    opt = R.TorchOptimizer.start("adam", 1e-2, np.stack([R.initial_row(s.init_seed) for s in streams]).astype(dtype))
+    streams = [streams_module.Streams.for_seed(s) for s in seeds]
+    opt = update.TorchOptimizer.start("adam", 1e-2, np.stack([rows_module.initial_row(s.init_seed) for s in streams]).astype(dtype))
     for _ in range(episodes):
-        ep = R.rollout(opt.param, streams, 0.0, np.dtype(dtype))
-        opt.step(R.compute_gradient(backend, opt.param, ep, R.episode_returns(ep.mask, gamma, True)))
+        ep = update.rollout(opt.param, streams, 0.0, np.dtype(dtype))
+        opt.step(update.compute_gradient(backend, opt.param, ep, update.episode_returns(ep.mask, gamma, True)))
     return opt.param
 
 
@@ -112,8 +120,8 @@ def test_parameters_alone_equal_parameters_in_a_batch_bit_for_bit(gamma, dtype, 
 @pytest.mark.parametrize("gamma, dtype, backend", COMBOS)
 def test_seed_alone_equals_seed_in_a_batch_for_every_dtype_and_backend(tmp_path, gamma, dtype, backend):
     p = TrainParams(workers=1, max_episodes=60, stop="none", dtype=dtype, backend=backend)
-    R.train(gamma, [3], p, tmp_path / "solo")
-    R.train(gamma, list(range(5)), p, tmp_path / "batch")
+    reinforce.train(gamma, [3], p, tmp_path / "solo")
+    reinforce.train(gamma, list(range(5)), p, tmp_path / "batch")
     assert _curve(tmp_path / "solo", 3) == _curve(tmp_path / "batch", 3)
     assert (tmp_path / "solo/seed-3/policy.pt").read_bytes() == (tmp_path / "batch/seed-3/policy.pt").read_bytes()
 
@@ -122,15 +130,15 @@ def test_seed_alone_equals_seed_in_a_batch_for_every_dtype_and_backend(tmp_path,
 @pytest.mark.parametrize("dropout", [0.0, 0.3])
 def test_rollout_actions_are_the_torch_networks_decisions(dropout):
     seeds = [0, 1, 2, 3]
-    streams = [R.Streams.for_seed(s) for s in seeds]
-    rows = np.stack([R.initial_row(s.init_seed) for s in streams])
+    streams = [streams_module.Streams.for_seed(s) for s in seeds]
+    rows = np.stack([rows_module.initial_row(s.init_seed) for s in streams])
     rows[1:] *= np.array([[2.0], [4.0], [8.0]], dtype=np.float32)  # decisive policies too: long episodes, large gaps
     checked = 0
     for _ in range(25):
-        ep = R.rollout(rows, streams, dropout, np.dtype("float32"))
+        ep = update.rollout(rows, streams, dropout, np.dtype("float32"))
         for n in range(len(seeds)):
-            net = R.make_policy()
-            net.load_state_dict({k: torch.from_numpy(v) for k, v in R.state_dict_of(rows[n]).items()})
+            net = rows_module.make_policy()
+            net.load_state_dict({k: torch.from_numpy(v) for k, v in rows_module.state_dict_of(rows[n]).items()})
             t = int(ep.lengths[n])
             with torch.no_grad():
                 h = torch.relu(net[0](torch.from_numpy(ep.obs[n, :t])))
@@ -159,7 +167,7 @@ def test_rollout_actions_are_the_torch_networks_decisions(dropout):
     ],
 )
 def test_gym_rule_fires_on_the_first_episode_with_a_trailing_mean_of_195(steps, fires_at):
-    learner = R.Learner(0, R.Streams.for_seed(0), R.Choices.of(1.0, TrainParams()))
+    learner = batch_module.Learner(0, streams_module.Streams.for_seed(0), batch_module.Choices.of(1.0, TrainParams()))
     fired = None
     for i, length in enumerate(steps, start=1):
         learner.record(length, "gym")
@@ -167,33 +175,33 @@ def test_gym_rule_fires_on_the_first_episode_with_a_trailing_mean_of_195(steps, 
             fired = i
             break
     assert fired == fires_at
-    solved = R.gym_solved_at(steps[: fires_at or len(steps)])
-    assert solved == (None if fires_at is None else fires_at - R.GYM_WINDOW)
+    solved = stops.gym_solved_at(steps[: fires_at or len(steps)])
+    assert solved == (None if fires_at is None else fires_at - cartpole.GYM_WINDOW)
     if fires_at is not None:
-        assert R.gym_solved_at(steps[: fires_at - 1]) is None  # not one episode earlier
+        assert stops.gym_solved_at(steps[: fires_at - 1]) is None  # not one episode earlier
 
 
 def test_gym_rule_agrees_with_gym_solved_at_on_random_curves():
     rng = np.random.default_rng(1)
     for _ in range(200):
         steps = np.clip(rng.integers(150, 260, size=400), 1, 200).tolist()
-        learner = R.Learner(0, R.Streams.for_seed(0), R.Choices.of(1.0, TrainParams()))
+        learner = batch_module.Learner(0, streams_module.Streams.for_seed(0), batch_module.Choices.of(1.0, TrainParams()))
         for i, length in enumerate(steps, start=1):
             learner.record(length, "gym")
             if learner.stopped:
                 break
-        solved = R.gym_solved_at(steps)
+        solved = stops.gym_solved_at(steps)
         assert (learner.stopped == "gym") == (solved is not None)
         if solved is not None:
-            assert i == solved + R.GYM_WINDOW
+            assert i == solved + cartpole.GYM_WINDOW
 
 
 def test_a_learner_stops_the_episode_it_meets_gyms_rule(tmp_path):
     # with the default settings, seed 3 meets the rule within 400 episodes at gamma = 1
-    summary = R.train(1.0, [3], TrainParams(workers=1, max_episodes=400, stop="gym"), tmp_path / "gym")
+    summary = reinforce.train(1.0, [3], TrainParams(workers=1, max_episodes=400, stop="gym"), tmp_path / "gym")
     info = summary["seeds"]["3"]
-    assert info["stopped"] == "gym" and info["episodes"] == info["solved_gym"] + R.GYM_WINDOW < 400
+    assert info["stopped"] == "gym" and info["episodes"] == info["solved_gym"] + cartpole.GYM_WINDOW < 400
     assert len(_curve(tmp_path / "gym", 3)) == info["episodes"]
     # the rule only stops the run: the curve so far is the one of a run that does not stop
-    R.train(1.0, [3], TrainParams(workers=1, max_episodes=info["episodes"], stop="none"), tmp_path / "none")
+    reinforce.train(1.0, [3], TrainParams(workers=1, max_episodes=info["episodes"], stop="none"), tmp_path / "none")
     assert _curve(tmp_path / "none", 3) == _curve(tmp_path / "gym", 3)

@@ -135,7 +135,9 @@ def _points(ax) -> list[tuple[float, float]]:
 def test_learning_curve_panels_share_axes_and_mark_195_and_the_solve(synthetic_data):
     import matplotlib.pyplot as plt
 
-    from cpreplicate.stages.figures import _band_panels, _curve_panels, solve_episode
+    from cpreplicate.stages.figures import _band_panels, _curve_panels
+
+    from cpreplicate.stages.figures.panels import solve_episode
 
     run = RunData(synthetic_data)
     for draw in (_curve_panels, _band_panels):
@@ -158,7 +160,9 @@ def test_learning_curve_panels_share_axes_and_mark_195_and_the_solve(synthetic_d
 def test_all_seeds_bands_stop_at_the_last_solve(make_data):
     import matplotlib.pyplot as plt
 
-    from cpreplicate.stages.figures import _band_panels, band_end, solve_episode
+    from cpreplicate.stages.figures import _band_panels
+
+    from cpreplicate.stages.figures.panels import band_end, solve_episode
 
     run = RunData(make_data(learn_at={0.5: 150}, seeds=tuple(range(6))))  # the slowest seeds never solve in 300
     seeds = run.summary(0.5).seeds
@@ -196,7 +200,9 @@ def test_episodes_to_solve_is_log_and_marks_the_paper_from_published_yaml(synthe
 def test_baseline_histograms_cover_the_range_with_data(synthetic_data):
     import matplotlib.pyplot as plt
 
-    from cpreplicate.stages.figures import _baseline_figure, baseline_bins
+    from cpreplicate.stages.figures import _baseline_figure
+
+    from cpreplicate.stages.figures.panels import baseline_bins
 
     bins = baseline_bins([np.array([150, 180, 200]), np.array([200])], 200)
     assert bins[0] == 149.5 and bins[-1] >= 200.5 and np.all(np.diff(bins) == 2)  # whole steps, 150 to the cap
@@ -213,7 +219,8 @@ def test_the_algorithms_figure_names_both_reinforce_loops(make_data):
     import matplotlib.pyplot as plt
 
     from conftest import leader_curve, write_leader_config
-    from cpreplicate.stages.figures import ENGINE_LABEL, REFERENCE_LABEL, _algorithms_figure
+    from cpreplicate.stages.figures import _algorithms_figure
+    from cpreplicate.stages.figures.panels import ENGINE_LABEL, REFERENCE_LABEL
     from cpreplicate.dataio.leaderdata import read_leader
 
     data = make_data(learn_at={1.0: 40})
@@ -234,7 +241,8 @@ def test_the_algorithms_figure_names_both_reinforce_loops(make_data):
 
 
 def test_performance_profile_is_the_share_above_tau_and_non_increasing():
-    from cpreplicate.stages.figures import PROFILE_TAUS, performance_profile, profile_band
+    from cpreplicate.stages.figures import performance_profile, profile_band
+    from cpreplicate.stages.figures.panels import PROFILE_TAUS
     from cpreplicate.analysis.stats import proportion_ci
 
     x = [9.0, 9.5, 150.0, 200.0, 200.0]
@@ -286,7 +294,8 @@ def test_profile_figure_one_panel_per_evaluated_gamma_and_skipped_without_evalua
     import matplotlib.pyplot as plt
 
     from cpreplicate.dataio import formats as F
-    from cpreplicate.stages.figures import _gamma_colors, _profile_figure, performance_profile, PROFILE_TAUS
+    from cpreplicate.stages.figures import _gamma_colors, _profile_figure, performance_profile
+    from cpreplicate.stages.figures.panels import PROFILE_TAUS
 
     data = make_data(learn_at={1.0: 40, 0.5: 60}, eval_means={0.5: 120.0})
     run = RunData(data)

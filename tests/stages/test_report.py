@@ -367,7 +367,7 @@ def test_latex_escape():
 
 
 def test_no_published_number_is_restated_in_code_or_templates():
-    texts = {p: p.read_text() for p in [REPO / "cpreplicate" / f for f in ("report.py", "figures.py")]
+    texts = {p: p.read_text() for p in [REPO / "cpreplicate" / f for f in ("stages/report.py", "stages/figures/__init__.py", "stages/figures/panels.py")]
              + sorted((REPO / "cpreplicate" / "analysis").glob("*.py"))
              + sorted((REPO / "paper" / "templates").glob("*.j2"))}
     for c in PUBLISHED["claims"]:
@@ -566,7 +566,8 @@ def test_task_numbers_come_from_cartpole_only():
     import tokenize
 
     files = [REPO / "cpreplicate" / f"{m}.py" for m in
-             ("report", "figures", "evaluate", "stats", "rundata", "formats")] + [REPO / "tests" / "conftest.py"]
+             ("stages/report", "stages/figures", "stages/evaluate", "analysis/stats", "dataio/rundata")] + [REPO / "tests" / "conftest.py"]
+    files += sorted((REPO / "cpreplicate" / "dataio" / "formats").glob("*.py"))
     # the analysis layer but study.py, whose bootstrap percentiles are in percent (100 - q)
     files += sorted(p for p in (REPO / "cpreplicate" / "analysis").glob("*.py") if p.name != "study.py")
     for path in files:

@@ -17,6 +17,7 @@ from cpreplicate.stages import sensitivity
 from cpreplicate.cli import app
 from cpreplicate.dataio.config import CellParams, Params, PilotParams, SensitivityParams, TrainParams, load_params
 from cpreplicate.dataio.files import work_dir
+from cpreplicate.task.cartpole import MAX_STEPS
 from cpreplicate.analysis.loading import load_published
 
 from conftest import assert_usage_error
@@ -93,9 +94,9 @@ def test_scale_matched_steps_follow_the_largest_return():
     cell = CellParams(describe="x", optimizer="sgd", lr="pilot", normalize_returns=False, scale_lr=True)
     assert sensitivity.cell_params(p, cell, 1.0, 1e-4).lr == 1e-4
     for g in (0.99, 0.5, 0.1):
-        g_max = sum(g**t for t in range(reinforce.MAX_STEPS))
+        g_max = sum(g**t for t in range(MAX_STEPS))
         assert sensitivity.g_max(g) == pytest.approx(g_max)
-        assert sensitivity.cell_params(p, cell, g, 1e-4).lr == pytest.approx(1e-4 * reinforce.MAX_STEPS / g_max)
+        assert sensitivity.cell_params(p, cell, g, 1e-4).lr == pytest.approx(1e-4 * MAX_STEPS / g_max)
     plain = CellParams(describe="y", optimizer="sgd", lr="pilot", normalize_returns=False)
     assert sensitivity.cell_params(p, plain, 0.5, 1e-4).lr == 1e-4
 

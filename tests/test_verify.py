@@ -7,7 +7,7 @@ import json
 
 from typer.testing import CliRunner
 
-from cpreplicate.stages import verify as V
+from cpreplicate import verify as V
 from cpreplicate.cli import app
 
 

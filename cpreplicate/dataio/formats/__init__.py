@@ -1,0 +1,142 @@
+"""The pipeline's file formats, as code: the machine-readable form of docs/formats.md.
+
+One pydantic model per JSON file (and per nested entry), strict (no type coercion, no bools
+for ints, no NaN or infinity) and closed (`extra="forbid"`), plus the headers and value
+rules of the CSV files. Writers validate what they write through these models and readers
+validate what they read, so a file that does not match the contract is one `BadInput`
+naming the file and the offending field, never a silently different number.
+
+Cross-file rules (e.g. that curves.csv holds exactly the episodes summary.json counts) need
+both files and live with the readers in cpreplicate.dataio.rundata; the rules that need one file
+only are here.
+
+The contract is split by file family (core, runs, evals, checkpoint, sensitivity); this
+package holds every name of them, so `formats.X` reads whichever module defines X.
+"""
+
+from cpreplicate.dataio.config import EvalMode as EvalMode  # the evaluation modes, as the contract names them
+from cpreplicate.dataio.formats.core import (
+    _check_gamma as _check_gamma,
+    _check_steps as _check_steps,
+    _first_error as _first_error,
+    _Format as _Format,
+    CURVES_HEADER as CURVES_HEADER,
+    CURVES_NAME as CURVES_NAME,
+    DIVERGED as DIVERGED,
+    EVAL_MODES as EVAL_MODES,
+    EVAL_NAME as EVAL_NAME,
+    FINGERPRINTS as FINGERPRINTS,
+    Gamma as Gamma,
+    Label as Label,
+    load as load,
+    M as M,
+    MANIFEST_NAME as MANIFEST_NAME,
+    METRICS_NAME as METRICS_NAME,
+    NonNegInt as NonNegInt,
+    PLOTS_HEADER as PLOTS_HEADER,
+    POLICY_NAME as POLICY_NAME,
+    PosInt as PosInt,
+    read_curves as read_curves,
+    read_int_csv as read_int_csv,
+    read_returns as read_returns,
+    read_wall as read_wall,
+    RETURNS_HEADER as RETURNS_HEADER,
+    RETURNS_NAME as RETURNS_NAME,
+    RunDigest as RunDigest,
+    SeedKey as SeedKey,
+    Share as Share,
+    snapshot_name as snapshot_name,
+    Steps as Steps,
+    STEPS_RANGE as STEPS_RANGE,
+    Stopped as Stopped,
+    STOPPED as STOPPED,
+    SUMMARY_NAME as SUMMARY_NAME,
+    TIMING_NAME as TIMING_NAME,
+    validate as validate,
+    WALL_HEADER as WALL_HEADER,
+    WALL_NAME as WALL_NAME,
+    write as write,
+)
+from cpreplicate.dataio.formats.runs import (
+    _first as _first,
+    _running as _running,
+    BaselineMetrics as BaselineMetrics,
+    derived_from_curve as derived_from_curve,
+    EXECUTION_KEYS as EXECUTION_KEYS,
+    FigureEntry as FigureEntry,
+    FigureManifest as FigureManifest,
+    FigureName as FigureName,
+    FigureSkipped as FigureSkipped,
+    LeaderConfigName as LeaderConfigName,
+    LeaderSeedTiming as LeaderSeedTiming,
+    LeaderSummary as LeaderSummary,
+    LeaderTiming as LeaderTiming,
+    rule_state_of as rule_state_of,
+    RUN_PARAM_KEYS as RUN_PARAM_KEYS,
+    Timing as Timing,
+    TrainSeed as TrainSeed,
+    TrainSummary as TrainSummary,
+)
+from cpreplicate.dataio.formats.evals import (
+    _check_derived as _check_derived,
+    _check_trials as _check_trials,
+    _close as _close,
+    AcrossSeeds as AcrossSeeds,
+    describe_returns as describe_returns,
+    EvalRun as EvalRun,
+    EvalSingle as EvalSingle,
+    ModeEval as ModeEval,
+    PolicyEval as PolicyEval,
+    SeedEval as SeedEval,
+    trimmed_mean as trimmed_mean,
+)
+from cpreplicate.dataio.formats.checkpoint import (
+    _backend_of as _backend_of,
+    _Bad as _Bad,
+    _check_batch as _check_batch,
+    _check_compiled_optimizer as _check_compiled_optimizer,
+    _check_curves_blob as _check_curves_blob,
+    _check_finished as _check_finished,
+    _check_optimizer as _check_optimizer,
+    _check_rules as _check_rules,
+    _check_snapshots as _check_snapshots,
+    _check_streams as _check_streams,
+    _curves_of as _curves_of,
+    _dict as _dict,
+    _int as _int,
+    _ints as _ints,
+    _MAX_ZIP_ENTRIES as _MAX_ZIP_ENTRIES,
+    _need as _need,
+    _no_tensors as _no_tensors,
+    _optimizer_group as _optimizer_group,
+    _PCG_KEYS as _PCG_KEYS,
+    _rows as _rows,
+    _tensor as _tensor,
+    check_checkpoint as check_checkpoint,
+    check_plain as check_plain,
+    check_tensor as check_tensor,
+    check_torch_zip as check_torch_zip,
+    load_torch as load_torch,
+    MAX_POLICY_BYTES as MAX_POLICY_BYTES,
+)
+from cpreplicate.dataio.formats.sensitivity import (
+    CellScore as CellScore,
+    Choice as Choice,
+    ClaimHolds as ClaimHolds,
+    Interval as Interval,
+    MODELS as MODELS,
+    OrderingEntry as OrderingEntry,
+    Pilot as Pilot,
+    PilotCandidate as PilotCandidate,
+    RuleScore as RuleScore,
+    SCORE_VERDICTS as SCORE_VERDICTS,
+    ScoreHinge as ScoreHinge,
+    ScoreOrdering as ScoreOrdering,
+    SCORES_NAME as SCORES_NAME,
+    ScoreTerms as ScoreTerms,
+    ScoreVerdict as ScoreVerdict,
+    ScoreVerdictRow as ScoreVerdictRow,
+    SENSITIVITY_DIR as SENSITIVITY_DIR,
+    SensitivityScores as SensitivityScores,
+    SnapshotEvals as SnapshotEvals,
+)
