@@ -69,6 +69,7 @@ stages:
         - cpreplicate/engine/compiled.py
         - cpreplicate/engine/executors.py
         - cpreplicate/engine/outputs.py
+        - cpreplicate/engine/raysession.py
         - cpreplicate/engine/reinforce.py
         - cpreplicate/engine/rows.py
         - cpreplicate/engine/shards.py
@@ -116,7 +117,7 @@ stages:
         - cpreplicate/dataio/formats/evals.py
         - cpreplicate/dataio/formats/runs.py
         - cpreplicate/dataio/formats/sensitivity.py
-        - cpreplicate/dataio/rundata.py
+        - cpreplicate/dataio/rundirs.py
         - cpreplicate/engine/__init__.py
         - cpreplicate/engine/backprop.py
         - cpreplicate/engine/compiled.py
@@ -156,7 +157,8 @@ stages:
       - cpreplicate/dataio/formats/evals.py
       - cpreplicate/dataio/formats/runs.py
       - cpreplicate/dataio/formats/sensitivity.py
-      - cpreplicate/dataio/leaderdata.py
+      - cpreplicate/dataio/rundata.py
+      - cpreplicate/dataio/rundirs.py
       - cpreplicate/engine/__init__.py
       - cpreplicate/engine/backprop.py
       - cpreplicate/engine/compiled.py
@@ -213,6 +215,7 @@ stages:
       - cpreplicate/dataio/formats/runs.py
       - cpreplicate/dataio/formats/sensitivity.py
       - cpreplicate/dataio/rundata.py
+      - cpreplicate/dataio/rundirs.py
       - cpreplicate/dataio/torchfile.py
       - cpreplicate/engine/__init__.py
       - cpreplicate/engine/backprop.py
@@ -222,6 +225,7 @@ stages:
       - cpreplicate/engine/executors.py
       - cpreplicate/engine/outputs.py
       - cpreplicate/engine/policy.py
+      - cpreplicate/engine/raysession.py
       - cpreplicate/engine/reinforce.py
       - cpreplicate/engine/rows.py
       - cpreplicate/engine/shards.py
@@ -285,8 +289,8 @@ stages:
       - cpreplicate/dataio/formats/evals.py
       - cpreplicate/dataio/formats/runs.py
       - cpreplicate/dataio/formats/sensitivity.py
-      - cpreplicate/dataio/leaderdata.py
       - cpreplicate/dataio/rundata.py
+      - cpreplicate/dataio/rundirs.py
       - cpreplicate/stages/__init__.py
       - cpreplicate/stages/figures/__init__.py
       - cpreplicate/stages/figures/panels.py
@@ -339,8 +343,8 @@ stages:
       - cpreplicate/dataio/formats/evals.py
       - cpreplicate/dataio/formats/runs.py
       - cpreplicate/dataio/formats/sensitivity.py
-      - cpreplicate/dataio/leaderdata.py
       - cpreplicate/dataio/rundata.py
+      - cpreplicate/dataio/rundirs.py
       - cpreplicate/stages/__init__.py
       - cpreplicate/stages/report.py
       - cpreplicate/task/__init__.py

@@ -65,7 +65,7 @@ def child(raw: bool, steps_scale: float) -> None:
     """One variant: every job in this process; one JSON line on stdout."""
     import cpreplicate.stages.leader as L
     from cpreplicate.dataio.config import Params
-    from cpreplicate.dataio.leaderdata import REFERENCE
+    from cpreplicate.dataio.rundata import REFERENCE
 
     if not raw:
         L.pin_arithmetic()  # what a leader worker does before torch loads

@@ -312,7 +312,7 @@ def evaluate(
     if out is not None:
         check_output_file(out)
     if train_dir is not None:  # the run says its gamma
-        from cpreplicate.dataio.rundata import read_summary
+        from cpreplicate.dataio.rundirs import read_summary
 
         recorded = read_summary(train_dir).gamma
         if gamma is not None and float(gamma) != recorded:

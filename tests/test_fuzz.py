@@ -287,7 +287,7 @@ def test_fuzz_checkpoints(data, checkpoint_blob, tmp_path_factory):
         run = RunData(root)
         summary = F.load(F.TrainSummary, root / "run" / F.SUMMARY_NAME)
         curves = F.read_curves(root / "run" / F.CURVES_NAME, {int(k): v.episodes for k, v in summary.seeds.items()})
-        from cpreplicate.dataio.rundata import check_curves, check_seed_dirs
+        from cpreplicate.dataio.rundirs import check_curves, check_seed_dirs
         from cpreplicate.engine.policy import load_policy
 
         check_curves(root / "run" / F.CURVES_NAME, summary, curves)
@@ -397,7 +397,7 @@ def test_fuzz_command_lines(data, tmp_path_factory, policy_file):
         if command == "train":
             s = F.load(F.TrainSummary, root / "run" / F.SUMMARY_NAME)
             curves = F.read_curves(root / "run" / F.CURVES_NAME, {int(k): v.episodes for k, v in s.seeds.items()})
-            from cpreplicate.dataio.rundata import check_curves
+            from cpreplicate.dataio.rundirs import check_curves
 
             check_curves(root / "run" / F.CURVES_NAME, s, curves)
         elif command == "evaluate":

@@ -55,7 +55,6 @@ MAX_LINES = 600
 TOO_LONG_OK = {
     "cpreplicate/analysis/checks.py": "split on the analysis branch (pure checks by claim kind)",
     "cpreplicate/stages/report.py": "split on the analysis branch (context, tables, rendering)",
-    "cpreplicate/engine/executors.py": "trimmed in the next commit",
 }
 
 

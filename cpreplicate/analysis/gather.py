@@ -46,7 +46,7 @@ from cpreplicate.analysis.verdict import (
 from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.errors import BadInput
 from cpreplicate.dataio.formats import Label
-from cpreplicate.dataio.leaderdata import REFERENCE, LeaderRun, read_config_dir
+from cpreplicate.dataio.rundata import REFERENCE, LeaderRun, read_config_dir
 from cpreplicate.analysis.stats import median_ci
 
 T = TypeVar("T")

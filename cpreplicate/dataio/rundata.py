@@ -13,103 +13,19 @@ representative seed, ...) are defined here once.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence, get_args
 
 import numpy as np
 
 from cpreplicate.dataio import formats
 from cpreplicate.task.cartpole import GYM_WINDOW, SOLVE_THRESHOLD
-from cpreplicate.dataio.config import STOP_RULES, check_gamma, gamma_dirname
+from cpreplicate.dataio.config import check_gamma, gamma_dirname
 from cpreplicate.errors import BadInput
-
-# =========================================================================================
-# One training run's directory
-# =========================================================================================
-
-
-def read_summary(train_dir: Path) -> formats.TrainSummary:
-    """<train_dir>/summary.json, validated; BadInput if it is missing."""
-    path = Path(train_dir) / formats.SUMMARY_NAME
-    if not path.is_file():
-        raise BadInput(f"{path}: not found; a training run's directory holds its summary.json "
-                       f"(which lists its seeds)")
-    return formats.load(formats.TrainSummary, path)
-
-
-def check_seed_dirs(train_dir: Path, summary: formats.TrainSummary, *, require_policies: bool) -> dict[int, Path]:
-    """The seed-N/ directories of a training run must be exactly summary.json's seeds (an
-    older, larger run's leftovers would otherwise be read as part of this one). With
-    `require_policies`, every listed seed needs its seed-N/policy.pt. Returns seed -> policy path."""
-    train_dir = Path(train_dir)
-    expected = {f"seed-{s}": s for s in summary.seed_ids()}
-    listed = ", ".join(map(str, summary.seed_ids()))
-    for p in sorted(train_dir.glob("seed-*")):
-        if p.name not in expected:
-            raise BadInput(f"{p}: not a seed of {train_dir / formats.SUMMARY_NAME} (its seeds: {listed}); "
-                           "a leftover of another run? remove it or train again")
-    policies = {}
-    for name, s in expected.items():
-        policy = train_dir / name / formats.POLICY_NAME
-        if require_policies and not policy.is_file():
-            raise BadInput(f"{policy}: not found, but {train_dir / formats.SUMMARY_NAME} lists seed {s}")
-        policies[s] = policy
-    return policies
-
-
-def run_digest(train_dir: Path, summary: formats.TrainSummary) -> str:
-    """SHA-256 (hex) of what a training run's evaluation depends on: its summary.json and
-    every seed's policy files (policy.pt and the stop rules' snapshots), each named and
-    length-prefixed so no two runs share a digest. Recorded in the evaluation (EvalRun
-    train_run) and compared by the report: a retrained run is never paired with an
-    evaluation of the old one. timing.json is left out: wall time is not a result."""
-    train_dir = Path(train_dir)
-    h = hashlib.sha256()
-    names = [formats.SUMMARY_NAME] + [f"seed-{s}/{name}" for s in summary.seed_ids()
-                                for name in (formats.POLICY_NAME, *map(formats.snapshot_name, STOP_RULES))]
-    for name in names:
-        path = train_dir / name
-        if name != formats.SUMMARY_NAME and not path.is_file():
-            continue  # a snapshot of a rule that never fired
-        try:
-            with open(path, "rb") as fh:
-                data = fh.read(MAX_DIGEST_BYTES + 1)
-        except OSError as exc:
-            raise BadInput(f"{path}: cannot read ({exc.strerror})") from exc
-        if len(data) > MAX_DIGEST_BYTES:
-            raise BadInput(f"{path}: larger than {MAX_DIGEST_BYTES} bytes; not a training run's file")
-        h.update(f"{name}\0{len(data)}\0".encode())
-        h.update(data)
-    return h.hexdigest()
-
-
-MAX_DIGEST_BYTES = 1 << 28  # summary.json of 10,000 seeds is about 3 MB, a policy 8 KB
-
-
-derived_from_curve = formats.derived_from_curve  # what TrainSeed holds that follows from a curve
-
-
-def check_curves(path: Path, summary: formats.TrainSummary, curves: Mapping[int, np.ndarray]) -> None:
-    """Each seed's summary.json numbers must be what its curve gives (derived_from_curve)."""
-    for k, v in summary.seeds.items():
-        want = derived_from_curve(curves[int(k)])
-        for name, value in want.items():
-            got = getattr(v, name)
-            if got != value:
-                if name == "env_steps":
-                    raise BadInput(f"{path}: seed {k}'s steps sum to {value}, summary.json env_steps is {got}")
-                raise BadInput(f"{path}: seed {k}: summary.json {name} is {got}, its curve gives {value}; "
-                               "the files are not of one run")
-
-
-def _check_gamma_matches(where: Path, stated: float, expected: float) -> None:
-    if stated != expected:
-        raise BadInput(f"{where}: gamma {stated!r} does not match its name ({gamma_dirname(expected)})")
-
+from cpreplicate.dataio.rundirs import _check_gamma_matches, check_curves, check_seed_dirs, read_summary, run_digest
 
 # =========================================================================================
 # The data tree
@@ -191,7 +107,7 @@ class RunData:
         return sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
 
     def leader_dir(self, config: str) -> Path:
-        """data/leader/<config>/ (the leader stage's; read by cpreplicate.dataio.leaderdata)."""
+        """data/leader/<config>/ (the leader stage's; read by cpreplicate.dataio.rundata)."""
         return self.root / "leader" / config
 
     def _cached(self, key: tuple, fn: Callable[[], Any]) -> Any:
@@ -570,3 +486,67 @@ def refuse_partial(stage: str, missing: Sequence[MissingInput], writes: str, sho
     raise BadInput(f"{stage}: {n} input{'s' if n != 1 else ''} missing: {listed}. Run the stages that write "
                    f"{'them' if n != 1 else 'it'} (dvc repro), or give --allow-partial to write {writes} from "
                    "the data present")
+
+
+# =========================================================================================
+# data/leader/: one configuration's directory, validated across its files (the leader
+# stage writes it; the figures and the report read it here, without stable-baselines3)
+# =========================================================================================
+
+
+REFERENCE = "reference"
+DIRS: tuple[formats.LeaderConfigName, ...] = get_args(formats.LeaderConfigName)  # LEADER_CONFIGS, then REFERENCE
+
+
+@dataclass(frozen=True)
+class LeaderRun:
+    """One configuration's directory, validated across its files."""
+
+    summary: formats.LeaderSummary
+    curves: dict[int, np.ndarray]  # seed -> steps per episode
+    wall: dict[int, np.ndarray]  # seed -> elapsed ms at the end of each episode
+    timing: formats.LeaderTiming | None
+    evaluation: formats.EvalRun | None
+
+
+def read_config_dir(d: Path) -> LeaderRun:
+    d = Path(d)
+    summary = formats.load(formats.LeaderSummary, d / formats.SUMMARY_NAME)
+    if summary.config != d.name:
+        raise BadInput(f"{d / formats.SUMMARY_NAME}: config {summary.config!r} in the directory {d.name!r}")
+    episodes = {int(k): v.episodes for k, v in summary.seeds.items()}
+    curves = formats.read_curves(d / formats.CURVES_NAME, episodes)
+    for k, v in summary.seeds.items():
+        if int(curves[int(k)].sum()) != v.env_steps:
+            raise BadInput(f"{d / formats.CURVES_NAME}: seed {k}'s steps do not sum to summary.json's env_steps {v.env_steps}")
+    wall = formats.read_wall(d / formats.WALL_NAME, episodes)
+    timing = formats.load(formats.LeaderTiming, d / formats.TIMING_NAME) if (d / formats.TIMING_NAME).is_file() else None
+    if timing is not None and set(timing.per_seed) != set(summary.seeds):
+        raise BadInput(f"{d / formats.TIMING_NAME}: its seeds are not summary.json's")
+    evaluation = formats.load(formats.EvalRun, d / formats.EVAL_NAME) if (d / formats.EVAL_NAME).is_file() else None
+    if evaluation is not None:
+        for m, r in evaluation.modes.items():
+            if {k: v.stopped for k, v in r.per_seed.items()} != {k: v.stopped for k, v in summary.seeds.items()}:
+                raise BadInput(f"{d / formats.EVAL_NAME}: modes.{m} does not evaluate summary.json's seeds")
+    return LeaderRun(summary, curves, wall, timing, evaluation)
+
+
+def read_leader(data_dir: Path) -> dict[str, LeaderRun]:
+    """config -> its run, for every directory under data_dir/leader ({} if none)."""
+    root = Path(data_dir) / "leader"
+    if not root.is_dir():
+        return {}
+    out: dict[str, LeaderRun] = {}
+    for p in sorted(root.iterdir()):
+        if p.name.startswith("."):
+            continue
+        if p.name not in DIRS or not p.is_dir():
+            raise BadInput(f"{p}: not a leader configuration's directory ({', '.join(DIRS)})")
+        out[p.name] = read_config_dir(p)
+    return out
+
+
+def expected_configs(params) -> list[str]:
+    """The leader stage's directories params call for: leader.configs, and the reference loop
+    when leader.reference_seeds > 0 (params: a config.Params)."""
+    return [*params.leader.configs, *([REFERENCE] if params.leader.reference_seeds else [])]

@@ -5,6 +5,7 @@ checkpoint passes before a run resumes from it.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import os
@@ -13,11 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cpreplicate.dataio import torchfile
-from cpreplicate.dataio import formats
+from cpreplicate.dataio import formats, torchfile
 from cpreplicate.dataio.config import TrainParams
 from cpreplicate.errors import BadInput
-from cpreplicate.dataio.files import (check_own_dir, read_regular, remove_leftovers, write_bytes_atomic)
+from cpreplicate.dataio.files import check_own_dir, read_regular, real_dir, remove_leftovers, write_bytes_atomic
 
 
 def checkpoint_path(out: Path) -> Path:
@@ -187,3 +187,16 @@ def newest_state(*states: dict | None) -> dict | None:
     the one furthest along."""
     found = [s for s in states if s is not None]
     return max(found, key=lambda s: s["episode"]) if found else None
+
+
+def remove_shards(sdir: Path) -> None:
+    """Delete a run's shard checkpoints (and temporaries of their writes), then the directory;
+    only in a real directory: through a symlink planted there it would delete another
+    directory's shard-* files (the run refused it before any work: checkpoints.check_shard_dir)."""
+    if not real_dir(sdir):
+        return
+    for path in sdir.iterdir():
+        if path.name.startswith(("shard-", ".shard-")):
+            path.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):  # someone else's file in it: leave the directory
+        sdir.rmdir()

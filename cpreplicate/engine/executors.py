@@ -41,17 +41,16 @@ from cpreplicate.engine import checkpoints
 from cpreplicate.engine.batch import Batch, Finished, unpack_finished, warm_kernels
 from cpreplicate.engine.checkpoints import SHARD_KEYS, checkpoint_bytes, corrupt, newest_state, parse_checkpoint, read_shard_bytes, shard_path
 from cpreplicate.engine.outputs import policy_files, versions
+from cpreplicate.engine.raysession import ray_session
 from cpreplicate.engine.shards import Interrupted, Progress, RunJob, keep_freed_memory, run_shard, set_threads
 from cpreplicate.engine.stops import SOLVED_STOPS
 from cpreplicate.dataio.config import TrainParams
 from cpreplicate.errors import BadInput
-from cpreplicate.dataio.files import real_dir, write_bytes_atomic
+from cpreplicate.dataio.files import write_bytes_atomic
 from cpreplicate.signals import die_with_parent
 
 RETRIES = 3  # re-submissions of one shard after its worker died, before the run gives up
 REPORT_SECONDS = 0.25  # a worker reports its progress at most this often
-_RAY_MISSING = ("train.executor 'ray' needs Ray, which is not installed; install the cluster extra "
-                "(pip install 'cpreplicate[cluster]') or use --executor local")
 
 # The modules whose source a shard's arithmetic depends on (code_fingerprint)
 ENGINE_SOURCES = ("cpreplicate.engine.reinforce", "cpreplicate.engine.streams", "cpreplicate.engine.rows",
@@ -68,19 +67,6 @@ def available_cores() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
-
-
-def remove_shards(sdir: Path) -> None:
-    """Delete a run's shard checkpoints (and temporaries of their writes), then the directory;
-    only in a real directory: through a symlink planted there it would delete another
-    directory's shard-* files (the run refused it before any work: checkpoints.check_shard_dir)."""
-    if not real_dir(sdir):
-        return
-    for path in sdir.iterdir():
-        if path.name.startswith(("shard-", ".shard-")):
-            path.unlink(missing_ok=True)
-    with contextlib.suppress(OSError):  # someone else's file in it: leave the directory
-        sdir.rmdir()
 
 
 def code_fingerprint() -> str:
@@ -106,7 +92,7 @@ def open_executor(params: TrainParams, interrupt=None):
     if params.executor == "local":
         yield LocalExecutor(params.workers or max(1, available_cores() // params.threads))
     elif params.executor == "ray":
-        with _ray_session(interrupt) as ray:
+        with ray_session(interrupt) as ray:
             cpus = int(ray.cluster_resources().get("CPU", 1))
             yield RayExecutor(ray, params.workers or max(1, cpus // params.threads))
     else:  # TrainParams allows no other value
@@ -423,85 +409,6 @@ def _picklable(exc: BaseException) -> bool:
 # --------------------------------------------------------------------------------------
 # ray: one task per shard
 # --------------------------------------------------------------------------------------
-@contextlib.contextmanager
-def _ray_session(interrupt=None):
-    """Ray, connected to RAY_ADDRESS's cluster (or a local instance); disconnected after."""
-    try:
-        import ray
-    except ImportError:
-        raise BadInput(_RAY_MISSING) from None
-    if ray.is_initialized():  # the caller connected (a notebook, a test): use that
-        yield ray
-        return
-    address = os.environ.get("RAY_ADDRESS") or None
-    if address is not None:
-        _check_reachable(address, interrupt)
-    try:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
-                 configure_logging=True)
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        where = f"RAY_ADDRESS={address}" if address else "a local Ray instance"
-        detail = " ".join(str(exc).split())[:200]
-        raise BadInput(f"cannot connect to {where} ({detail}); start the cluster (ray start --head) "
-                       "and set RAY_ADDRESS to its address, or unset RAY_ADDRESS for a local instance") from None
-    try:
-        yield ray
-    finally:
-        ray.shutdown()
-
-
-# An address must answer as a gRPC (HTTP/2) server does, as Ray's GCS and client server
-# are: to the client's connection preface and an empty SETTINGS frame, a SETTINGS frame.
-_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
-_H2_SETTINGS = 4  # the frame type, the 4th byte of a frame's 9-byte header
-CONNECT_SECONDS, ANSWER_SECONDS, POLL_SECONDS = 3.0, 5.0, 0.1
-
-
-def _check_reachable(address: str, interrupt=None) -> None:
-    """A host:port RAY_ADDRESS must accept a connection now and answer as Ray's gRPC servers
-    do (Ray itself retries for a long time, and waits forever on a server that is not
-    Ray's): BadInput within CONNECT_SECONDS + ANSWER_SECONDS otherwise. `interrupt` (an
-    InterruptFlag) is polled meanwhile: a signal ends the wait (StageInterrupted)."""
-    hostport = address.removeprefix("ray://")
-    if hostport in ("auto", "local") or ":" not in hostport:
-        return
-    host, _, port = hostport.rpartition(":")
-    try:
-        with socket.create_connection((host, int(port)), timeout=CONNECT_SECONDS) as sock:
-            answer = _h2_answer(sock, interrupt, address)
-    except (OSError, ValueError) as exc:
-        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
-        raise BadInput(f"RAY_ADDRESS={address} is unreachable ({reason}); start the cluster there "
-                       "(ray start --head) or unset RAY_ADDRESS to use a local Ray instance") from None
-    if len(answer) < 9 or answer[3] != _H2_SETTINGS:
-        got = "no answer" if not answer else f"answered {answer[:16]!r}"
-        raise BadInput(f"RAY_ADDRESS={address} accepts connections but is not a Ray cluster ({got} "
-                       f"within {ANSWER_SECONDS:g} s); give the address `ray start --head` printed, "
-                       "or unset RAY_ADDRESS to use a local Ray instance")
-
-
-def _h2_answer(sock: socket.socket, interrupt, address: str) -> bytes:
-    """The first bytes (up to a frame header) the server sends after our HTTP/2 preface,
-    read in POLL_SECONDS slices so that a signal is honoured at once."""
-    from cpreplicate.signals import StageInterrupted
-
-    sock.sendall(_H2_PREFACE)
-    sock.settimeout(POLL_SECONDS)
-    answer, deadline = b"", time.monotonic() + ANSWER_SECONDS
-    while len(answer) < 9 and time.monotonic() < deadline:
-        if interrupt is not None and interrupt.raised:
-            raise StageInterrupted(f"interrupted by signal {interrupt.signum} while connecting to "
-                                   f"RAY_ADDRESS={address}; nothing was trained", interrupt.signum)
-        try:
-            chunk = sock.recv(9 - len(answer))
-        except socket.timeout:
-            continue
-        if not chunk:  # closed
-            break
-        answer += chunk
-    return answer
-
-
 class ShardStore:
     """A Ray actor on the driver's node: the shards' checkpoints (files beside the run's),
     their progress, and the driver's request to stop."""

@@ -56,7 +56,7 @@ from cpreplicate.dataio.files import TRAIN_RUN, claim_output_dir
 from cpreplicate.signals import InterruptFlag
 from cpreplicate.engine import executors
 from cpreplicate.engine.batch import Batch, CHOICE_KEYS, Finished, Spec, specs_of, unpack_finished
-from cpreplicate.engine.checkpoints import check_shard_dir, checkpoint_path, config_key, newest_state, remove_checkpoint_leftovers, resumable_checkpoint, shard_dir, shard_states
+from cpreplicate.engine.checkpoints import remove_shards, check_shard_dir, checkpoint_path, config_key, newest_state, remove_checkpoint_leftovers, resumable_checkpoint, shard_dir, shard_states
 from cpreplicate.engine.outputs import write_run
 from cpreplicate.engine.shards import Interrupted, Progress, RunJob, keep_freed_memory, plan_shards, set_threads, worth_splitting
 from cpreplicate.engine.stops import SOLVED_STOPS
@@ -186,7 +186,7 @@ def _execute(specs: list[Spec], params: TrainParams, key: dict, ckpt: Path, sdir
         executor = stack.enter_context(executors.open_executor(params, flag))
         if fresh:
             ckpt.unlink(missing_ok=True)
-            executors.remove_shards(sdir)
+            remove_shards(sdir)
         set_threads(params)
         keep_freed_memory()
         if plan is None:
@@ -208,7 +208,7 @@ def _execute(specs: list[Spec], params: TrainParams, key: dict, ckpt: Path, sdir
 def _discard_checkpoints(ckpt: Path, sdir: Path) -> None:
     """The outputs are in place: only now are the checkpoints of no use (shards first: a
     run checkpoint without shards is still a whole run's state)."""
-    executors.remove_shards(sdir)
+    remove_shards(sdir)
     ckpt.unlink(missing_ok=True)
 
 

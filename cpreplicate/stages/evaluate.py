@@ -16,7 +16,7 @@ from cpreplicate.task.cartpole import GYM_WINDOW
 from cpreplicate.dataio.config import MAX_SEED, MAX_TRIALS
 from cpreplicate.errors import BadInput
 from cpreplicate.engine.policy import MODES, load_policies, load_policy
-from cpreplicate.dataio.rundata import check_curves, check_seed_dirs, read_summary, run_digest
+from cpreplicate.dataio.rundirs import check_curves, check_seed_dirs, read_summary, run_digest
 from cpreplicate.analysis.stats import across_seeds, per_seed_stats
 from cpreplicate.engine.trials import ENV_SEED_DERIVATION, evaluate_batch
 

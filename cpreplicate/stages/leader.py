@@ -78,7 +78,7 @@ from cpreplicate.dataio.config import BASELINES_DQN_SOURCE, LEADER_CONFIGS, ZOO_
 from cpreplicate.errors import BadInput
 from cpreplicate.dataio.files import (LEADER_RUN, check_own_dir, claim_output_dir, dumps_json, read_regular, remove_leftovers,
                                staged_dir, work_dir, write_csv_atomic, write_json_atomic)
-from cpreplicate.dataio.leaderdata import REFERENCE
+from cpreplicate.dataio.rundata import REFERENCE
 from cpreplicate.signals import SIGNALS, InterruptFlag, StageInterrupted, die_with_parent
 
 ALGORITHM = {"leaderboard": "dqn", "zoo": "dqn", "ppo": "ppo", REFERENCE: "reinforce"}

@@ -63,8 +63,8 @@ from cpreplicate.dataio.config import (
 from cpreplicate.errors import BadInput
 from cpreplicate.dataio.files import write_json_atomic, write_text_atomic
 from cpreplicate.dataio.formats import Label
-from cpreplicate.dataio.leaderdata import DIRS as LEADER_DIRS
-from cpreplicate.dataio.leaderdata import expected_configs
+from cpreplicate.dataio.rundata import DIRS as LEADER_DIRS
+from cpreplicate.dataio.rundata import expected_configs
 from cpreplicate.dataio.rundata import (
     REPRESENTATIVE_RULE,
     MissingInput,

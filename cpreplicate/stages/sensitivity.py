@@ -40,7 +40,7 @@ from cpreplicate.dataio.config import STOP_RULES, CellParams, Params, TrainParam
 from cpreplicate.errors import BadInput
 from cpreplicate.dataio.files import (SENSITIVITY_RUN, STUDY_RUNS, check_own_dir, check_replaceable_dir, claim_output_dir,
                                remove_leftovers, staged_dir, work_dir)
-from cpreplicate.dataio.rundata import check_seed_dirs, read_summary
+from cpreplicate.dataio.rundirs import check_seed_dirs, read_summary
 from cpreplicate.signals import InterruptFlag
 
 EVAL_MODE = "sample"  # the paper's policy acts stochastically; published.yaml judges sample mode

@@ -274,7 +274,7 @@ def test_rule_episodes_from_a_curve_are_the_training_engines():
     """rundata's recomputation and reinforce's RuleState / gym_solved_at agree on curves
     around every threshold."""
     from cpreplicate.engine.stops import ema_solved_at, first_perfect, gym_solved_at, stop_episodes
-    from cpreplicate.dataio.rundata import derived_from_curve
+    from cpreplicate.dataio.rundirs import derived_from_curve
 
     rng = np.random.default_rng(0)
     curves = [np.full(150, 200), np.full(99, 200), np.array([195] * 100), np.array([194] * 99 + [295 - 100]),

@@ -221,7 +221,7 @@ def test_the_algorithms_figure_names_both_reinforce_loops(make_data):
     from conftest import leader_curve, write_leader_config
     from cpreplicate.stages.figures import _algorithms_figure
     from cpreplicate.stages.figures.panels import ENGINE_LABEL, REFERENCE_LABEL
-    from cpreplicate.dataio.leaderdata import read_leader
+    from cpreplicate.dataio.rundata import read_leader
 
     data = make_data(learn_at={1.0: 40})
     write_leader_config(data, "reference", {s: leader_curve(50 + 10 * s) for s in range(2)}, {0: 5.0, 1: 6.0},

@@ -18,7 +18,7 @@ from cpreplicate.task.cartpole import GYM_WINDOW
 from cpreplicate.dataio.config import Params, TrainParams
 from cpreplicate.errors import BadInput
 from cpreplicate.stages.leader import REFERENCE, Job, _callback, plan, run_job, run_leader
-from cpreplicate.dataio.leaderdata import read_leader
+from cpreplicate.dataio.rundata import read_leader
 from cpreplicate.engine.stops import gym_solved_at
 
 STEPS = 400

@@ -144,7 +144,7 @@ class EvalRun(_Format):
     """Mode (sample, greedy) -> its evaluation."""
     train_run: RunDigest | None = None
     """SHA-256 (hex) of the training run evaluated: its summary.json and every seed's policy
-    files (rundata.run_digest); the report refuses an evaluation whose training run has
+    files (rundirs.run_digest); the report refuses an evaluation whose training run has
     changed since. Absent in files written before it was recorded (then only the seeds and
     their `stopped` are compared)."""
 

@@ -25,7 +25,7 @@ from cpreplicate.dataio.config import CONTROLLER_NAMES, Params, gamma_dirname
 from cpreplicate.analysis.loading import load_published
 from cpreplicate.errors import BadInput
 from cpreplicate.dataio.files import write_bytes_atomic, write_csv_atomic
-from cpreplicate.dataio.leaderdata import expected_configs, read_leader
+from cpreplicate.dataio.rundata import expected_configs, read_leader
 from cpreplicate.dataio.rundata import (
     REPRESENTATIVE_RULE,
     MissingInput,

@@ -16,7 +16,7 @@ import numpy as np
 
 from cpreplicate.dataio import formats
 from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
-from cpreplicate.dataio.leaderdata import REFERENCE, LeaderRun
+from cpreplicate.dataio.rundata import REFERENCE, LeaderRun
 from cpreplicate.dataio.rundata import (
     RunData,
     budget,
