@@ -21,7 +21,7 @@ BOOTSTRAP_SEED = 20190501  # fixed so every file that holds a CI is deterministi
 BOOTSTRAP_RESAMPLES = 10_000
 
 
-def describe(values: Sequence[float]) -> dict[str, float]:
+def describe(values: Sequence[float] | np.ndarray) -> dict[str, float]:
     """mean, population std (ddof=0, as the paper's ± appears to be), min and max."""
     arr = np.asarray(values, dtype=np.float64)
     return {
@@ -39,7 +39,7 @@ def per_seed_stats(returns: list[int]) -> dict:
     arr = np.asarray(returns)
     return {**describe(arr), "perfect_fraction": float(np.mean(arr >= MAX_STEPS)), "returns": [int(r) for r in returns]}
 
-def iqm(values: Sequence[float]) -> float:
+def iqm(values: Sequence[float] | np.ndarray) -> float:
     """Interquartile mean: the mean of the middle 50% (scipy's trim_mean(x, 0.25), as rliable's
     aggregate_iqm)."""
     return float(st.trim_mean(np.asarray(values, dtype=np.float64), 0.25))
@@ -290,7 +290,7 @@ def holm(pvalues: Sequence[float]) -> list[float]:
 # --- distribution-free intervals -----------------------------------------------------------
 
 
-def quantile_ci(values: Sequence[float], q: float = 0.5, confidence: float = 0.95) -> tuple[float, float, float]:
+def quantile_ci(values: Sequence[float] | np.ndarray, q: float = 0.5, confidence: float = 0.95) -> tuple[float, float, float]:
     """Exact distribution-free CI of the q-quantile from order statistics: [x_(r), x_(s)]
     with r, s chosen from Binomial(n, q) quantiles so that the coverage is at least
     `confidence`. Returns (lo, hi, coverage); an end beyond the sample is -inf / +inf.
@@ -312,7 +312,7 @@ def quantile_ci(values: Sequence[float], q: float = 0.5, confidence: float = 0.9
     return lo, hi, cover
 
 
-def median_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float]:
+def median_ci(values: Sequence[float] | np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
     """Exact order-statistic CI of the median (see `quantile_ci`)."""
     lo, hi, _ = quantile_ci(values, 0.5, confidence)
     return lo, hi
@@ -324,7 +324,7 @@ def proportion_ci(k: int, n: int, confidence: float = 0.95) -> tuple[float, floa
     return float(ci.low), float(ci.high)
 
 
-def km_survival(times: Sequence[float], events: Sequence[bool], at: float,
+def km_survival(times: Sequence[float] | np.ndarray, events: Sequence[bool] | np.ndarray, at: float,
                 confidence: float = 0.95) -> tuple[float, float, float]:
     """Kaplan-Meier estimate of P(T > at) with its pointwise CI (scipy.stats.ecdf on
     CensoredData; "log-log" interval). `events[i]` False: run i is right-censored at times[i]
@@ -351,7 +351,7 @@ def km_survival(times: Sequence[float], events: Sequence[bool], at: float,
     return s, lo, hi
 
 
-def km_curve(times: Sequence[float], events: Sequence[bool], confidence: float = 0.95
+def km_curve(times: Sequence[float] | np.ndarray, events: Sequence[bool] | np.ndarray, confidence: float = 0.95
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The whole Kaplan-Meier curve of `km_survival`: (t, S, lo, hi) with t = 0 and then each
     distinct event time, S the estimate of P(T > t) from t on (a right-continuous step), lo/hi
@@ -425,7 +425,7 @@ def across_seeds(values: Sequence[float]) -> dict[str, float | list[float]]:
     }
 
 
-def trailing_means(steps: Sequence[float], window: int) -> np.ndarray:
+def trailing_means(steps: Sequence[float] | np.ndarray, window: int) -> np.ndarray:
     """Mean of the last `window` episodes at every episode (fewer at the start)."""
     arr = np.asarray(steps, dtype=np.float64)
     if arr.size == 0:

@@ -321,7 +321,7 @@ REPRESENTATIVE_RULE = ("seeds sorted by Gym episodes to solve (unsolved or diver
                        "lower seed, the lower median taken")
 
 
-def representative_seed(solved: Mapping[int | str, int | float | None], seeds: Sequence[int] | None = None) -> int:
+def representative_seed(solved: Mapping[Any, int | float | None], seeds: Sequence[int] | None = None) -> int:
     """The median seed by episodes to solve (Gym rule), as REPRESENTATIVE_RULE says: seeds
     sorted by (solved_gym, seed) with an unsolved seed (None, or absent from `solved`)
     counted as +inf; the lower median (index (n - 1) // 2), so ties and even counts go to

@@ -87,10 +87,10 @@ class _Pickler(pickle._Pickler):  # the pure-Python pickler: its dispatch table 
         self.storages: list[_Storage] = []
 
     def _save_name(self, obj: _Name) -> None:
-        self.write(pickle.GLOBAL + f"{obj.module}\n{obj.name}\n".encode("ascii"))
-        self.memoize(obj)
+        self.write(pickle.GLOBAL + f"{obj.module}\n{obj.name}\n".encode("ascii"))  # type: ignore[attr-defined]  # pickle._Pickler has it; typeshed stubs only Pickler
+        self.memoize(obj)  # type: ignore[attr-defined]  # as above
 
-    dispatch[_Name] = _save_name
+    dispatch[_Name] = _save_name  # type: ignore[assignment]  # the pure-Python dispatch table maps a type to its save method
 
     def persistent_id(self, obj):
         return obj.pid if type(obj) is _Storage else None
@@ -138,6 +138,7 @@ def _write_aligned(z: zipfile.ZipFile, name: str, data: bytes) -> None:
     info = zipfile.ZipInfo(name, date_time=_DATE)
     info.compress_type = zipfile.ZIP_STORED
     info.create_system = 0  # not the writing platform's: the same bytes everywhere
+    assert z.fp is not None  # an open ZipFile's file
     start = z.fp.tell() + 30 + len(name.encode("ascii"))  # where the data would start unpadded
     pad = -(start + 4) % ALIGNMENT
     info.extra = struct.pack("<HH", _PAD_ID, pad) + b"Z" * pad
@@ -206,7 +207,8 @@ class _Unpickler(pickle._Unpickler):  # pure Python: its dispatch table is a dic
 
     def __init__(self, file, record, byteorder: str):
         super().__init__(file)
-        self.record, self.order, self.storages = record, byteorder, {}
+        self.record, self.order = record, byteorder
+        self.storages: dict[str, _Loaded] = {}
 
     def find_class(self, module, name):
         try:

@@ -6,6 +6,7 @@ episode or a compiled block of episodes at a time, and what a finished learner l
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -170,6 +171,12 @@ class Group:
     opt: compiled.Optimizer | TorchOptimizer  # the compiled backend's own, else torch's
     active: list[int]  # learner indices, row by row
 
+    @property
+    def compiled_opt(self) -> compiled.Optimizer:
+        """The compiled backend's optimizer (learn_block's), with its moments as arrays."""
+        assert isinstance(self.opt, compiled.Optimizer)
+        return self.opt
+
     @classmethod
     def start(cls, optimizer: str, lr: float, rows: np.ndarray, active: list[int], backend: str) -> "Group":
         if backend == "compiled":
@@ -317,11 +324,11 @@ class Batch:
         batch = [self.learners[i] for i in active]
         n, dt = len(active), np.dtype(params.dtype)
         rows = np.ascontiguousarray(np.concatenate([g.param for g in self.groups]))
-        exp_avg = np.ascontiguousarray(np.concatenate([g.opt.exp_avg for g in self.groups]))
-        exp_avg_sq = np.ascontiguousarray(np.concatenate([g.opt.exp_avg_sq for g in self.groups]))
+        exp_avg = np.ascontiguousarray(np.concatenate([g.compiled_opt.exp_avg for g in self.groups]))
+        exp_avg_sq = np.ascontiguousarray(np.concatenate([g.compiled_opt.exp_avg_sq for g in self.groups]))
         group = np.repeat(np.arange(len(self.groups)), [len(g.active) for g in self.groups])
         kind = np.array([0 if g.optimizer == "adam" else 1 for g in self.groups], dtype=np.int64)
-        scalars = np.stack([g.opt.scalars(block, dt) for g in self.groups])
+        scalars = np.stack([g.compiled_opt.scalars(block, dt) for g in self.groups])
         # the streams' draws for the block, as `rollout` draws them episode by episode
         states = [(l.streams.env.bit_generator.state, l.streams.actions.bit_generator.state) for l in batch]
         state0 = np.stack([l.streams.env.uniform(low=-0.05, high=0.05, size=(block, 4)) for l in batch])
@@ -372,16 +379,16 @@ class Batch:
         for g in self.groups:
             end = start + len(g.active)
             g.param[:] = rows[start:end]
-            g.opt.exp_avg[:], g.opt.exp_avg_sq[:] = exp_avg[start:end], exp_avg_sq[start:end]
+            g.compiled_opt.exp_avg[:], g.compiled_opt.exp_avg_sq[:] = exp_avg[start:end], exp_avg_sq[start:end]
             if g.optimizer == "adam":
-                g.opt.step_count += block
+                g.compiled_opt.step_count += block
             start = end
         self._compact()
 
     def finished(self, offset: int = 0) -> list[Finished]:
         """Every learner, as Finished; `offset`: the index of this batch's first learner in its run."""
         return [
-            Finished(offset + i, l.seed, np.asarray(l.steps, dtype=np.int16), l.stopped, l.running, self.final_rows[i],
+            Finished(offset + i, l.seed, np.asarray(l.steps, dtype=np.int16), cast(str, l.stopped), l.running, self.final_rows[i],
                      dict(l.rules.fired), self.snapshots.get(i, {}))
             for i, l in enumerate(self.learners)
         ]

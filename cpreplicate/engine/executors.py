@@ -221,7 +221,7 @@ class LocalExecutor(_Sharded):
 
     def _run(self, run: _Run) -> None:
         queue = collections.deque(run.job.todo(run.finished))
-        retries = collections.Counter()
+        retries: collections.Counter[int] = collections.Counter()
         workers: list[_Worker] = []
         stopping, deaths = False, 0
         try:
@@ -414,7 +414,9 @@ class ShardStore:
     their progress, and the driver's request to stop."""
 
     def __init__(self, sdir: str):
-        self.sdir, self.progress, self.stop, self.starts = Path(sdir), {}, False, []
+        self.sdir, self.stop = Path(sdir), False
+        self.progress: dict[int, tuple] = {}
+        self.starts: list[tuple[int, int]] = []
 
     def load(self, k: int) -> bytes | None:
         return read_shard_bytes(shard_path(self.sdir, k))

@@ -85,6 +85,7 @@ def make_actor(params: dict[str, np.ndarray], mode: str, rng: np.random.Generato
         gap = float(logit_gap(params, obs[None].astype(np.float64))[0])
         if mode == "greedy":
             return int(gap >= 0.0)
+        assert rng is not None, "mode 'sample' needs a generator"
         return int(rng.random() < 1.0 / (1.0 + np.exp(-gap)))
 
     return act

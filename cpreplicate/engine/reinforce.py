@@ -176,7 +176,7 @@ def _execute(specs: list[Spec], params: TrainParams, key: dict, ckpt: Path, sdir
     check_shard_dir(sdir, ckpt, saved, fresh)
     plan = saved["plan"] if saved is not None else None
     plain = [[s, *c.plain()] for s, c in specs]
-    states = shard_states(sdir, key, plan, plain) if saved is not None else {}
+    states = shard_states(sdir, key, saved["plan"], plain) if saved is not None else {}
 
     with contextlib.ExitStack() as stack:
         flag = interrupt if interrupt is not None else stack.enter_context(InterruptFlag())
@@ -215,10 +215,12 @@ def _discard_checkpoints(ckpt: Path, sdir: Path) -> None:
 def _train_here(job: RunJob, saved: dict | None, states: dict, finished: list[Finished], flag, progress) -> list[Finished]:
     """Every shard in this process, one after another (one worker, or one shard left)."""
     params, plan = job.params, job.plan
-    batch, chunk = None, 0
+    batch: Batch | None = None
+    chunk = 0
     unsaved = False  # episodes played since the checkpoint on disk
 
     def report() -> None:
+        assert batch is not None  # reported while a chunk trains
         ours = batch.learners
         progress(
             Progress(

@@ -138,7 +138,7 @@ class RunJob:
                 "batch": None if batch is None else batch.state()}
         checkpoints.write_checkpoint(self.ckpt, blob)
 
-    def shard_blob(self, k: int, state: dict) -> dict:
+    def shard_blob(self, k: int, state: dict | None) -> dict:
         b = self.bounds()
         return {"config": self.key, "shard": k, "learners": self.plain[b[k] : b[k + 1]], "batch": state}
 

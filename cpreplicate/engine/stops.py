@@ -63,7 +63,7 @@ class RuleState:
             "ema-2017": self.running_2017 > SOLVE_THRESHOLD,
             "perfect-100": self.perfect_run >= PERFECT_RUN,
         }
-        new = [r for r in STOP_RULES if holds[r] and r not in self.fired]
+        new: list[str] = [r for r in STOP_RULES if holds[r] and r not in self.fired]
         for r in new:
             self.fired[r] = n
         return new

@@ -148,6 +148,7 @@ def _gradient(backend: str, rows: np.ndarray, ep: Episodes, returns: np.ndarray)
             # the torch backend's bits stay what they were
             leaf = torch.from_numpy(rows).clone().requires_grad_(True)
             loss_torch(leaf, ep, returns).backward()
+        assert leaf.grad is not None  # backward() filled it
         return leaf.grad.numpy()
     from cpreplicate.engine import backprop
 

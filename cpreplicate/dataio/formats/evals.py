@@ -121,7 +121,7 @@ class ModeEval(_Format):
         return self
 
 
-def _check_trials(trials: int, modes: dict[str, Any], per_seed: bool) -> None:
+def _check_trials(trials: int, modes: dict[EvalMode, Any], per_seed: bool) -> None:
     for m, r in modes.items():
         for k, e in (r.per_seed.items() if per_seed else [("", r)]):
             if len(e.returns) != trials:

@@ -66,7 +66,7 @@ class TrainSeed(_Format):
             raise ValueError(f"stops.ema {self.stops['ema']} disagrees with solved_ema {self.solved_ema}")
         if self.stopped in STOP_RULES and self.stops[self.stopped] != n:
             raise ValueError(f"stopped is {self.stopped!r} but stops.{self.stopped} is not the last episode {n}")
-        if self.stopped == "all" and (None in self.stops.values() or max(self.stops.values()) != n):
+        if self.stopped == "all" and (None in self.stops.values() or max(v for v in self.stops.values() if v is not None) != n):
             raise ValueError("stopped is 'all' but not every rule fired by the last episode")
         return self
 
@@ -171,7 +171,7 @@ class LeaderSummary(_Format):
             used = s.env_steps if sb3 else s.episodes
             if used > self.budget or (s.stopped == censored and not sb3 and used != self.budget):
                 raise ValueError(f"seeds.{k}: {used} {self.budget_unit} do not fit stopped {s.stopped!r} and budget {self.budget}")
-            if s.stopped == "gym" and s.solved_gym + GYM_WINDOW != s.episodes:
+            if s.stopped == "gym" and (s.solved_gym is None or s.solved_gym + GYM_WINDOW != s.episodes):
                 raise ValueError(f"seeds.{k}: stopped at Gym's rule, so episodes must be solved_gym + {GYM_WINDOW}")
         return self
 

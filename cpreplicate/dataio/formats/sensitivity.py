@@ -21,7 +21,7 @@ SCORES_NAME = "scores.json"
 SCORE_VERDICTS = tuple(label.value for label in Label if label is not Label.NOT_RUN)
 """The five verdict words and "not tested" (the cell lacks the data, e.g. a gamma ordering in
 a cell trained at gamma = 1 only)."""
-ScoreVerdict = Literal[SCORE_VERDICTS]
+ScoreVerdict = Literal[SCORE_VERDICTS]  # type: ignore[valid-type]  # the Label words computed above; pydantic reads them at run time
 Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
 Choice = str | int | float | bool | None
 

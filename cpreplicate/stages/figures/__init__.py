@@ -161,17 +161,19 @@ def write_plot_data(run: RunData, gammas: list[float], window: int, plots_dir: P
     (rundata.solved_share). dvc.yaml's top-level plots overlay the gammas."""
     written = []
     for g in gammas:
-        ep, q25, q50, q75 = seed_bands(run.curves(g), window)
+        curves = run.curves(g)
+        assert curves is not None  # the gammas with curves
+        ep, q25, q50, q75 = seed_bands(curves, window)
         keep = (ep % CURVE_STEP == 0) | (ep == ep[-1])  # a moving average of `window`: every 10th episode shows it all
         rows = ((int(e), f"{a:.4f}", f"{b:.4f}", f"{c:.4f}") for e, a, b, c in zip(ep[keep], q50[keep], q25[keep], q75[keep]))
         written.append(write_csv_atomic(plots_dir / f"{gamma_dirname(g)}.csv", ["episode", "median_sma", "q25_sma", "q75_sma"], rows))
-    summaries = {g: run.summary(g) for g in gammas if run.summary(g) is not None}
+    summaries = {g: s for g in gammas if (s := run.summary(g)) is not None}
     if summaries:  # solved.csv: share of seeds that met Gym's rule by each episode, a column per gamma
         top = int(max(budget(s) for s in summaries.values()))
         at = list(range(0, top + 1, SOLVED_STEP)) + ([top] if top % SOLVED_STEP else [])
         shares = {g: solved_share(s, at) for g, s in summaries.items()}
-        rows = ([a, *(f"{shares[g][i]:.4f}" for g in summaries)] for i, a in enumerate(at))
-        written.append(write_csv_atomic(plots_dir / SOLVED_PLOT, ["episode", *map(gamma_dirname, summaries)], rows))
+        solved_rows = ([a, *(f"{shares[g][i]:.4f}" for g in summaries)] for i, a in enumerate(at))
+        written.append(write_csv_atomic(plots_dir / SOLVED_PLOT, ["episode", *map(gamma_dirname, summaries)], solved_rows))
     return written
 
 
@@ -231,7 +233,7 @@ def render_figures(
         refuse_partial("figures", needed_inputs(data_dir, wanted, params), "the figures")
     have = sorted({g for g in wanted if g in have}, reverse=True)
     controllers = [c for c in list(CONTROLLER_NAMES) + sorted(set(run.controllers()) - set(CONTROLLER_NAMES))
-                   if run.baseline(c) is not None and run.baseline(c).returns is not None]
+                   if (b := run.baseline(c)) is not None and b.returns is not None]
     if not have and not controllers:
         raise BadInput(f"{data_dir}: no learning curves (train/gamma-*/curves.csv) or baseline returns to plot")
     cap, threshold = MAX_STEPS, SOLVE_THRESHOLD

@@ -6,7 +6,7 @@ __init__) chooses the figures, saves them and writes their manifest.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Any, Sequence
 
 import matplotlib
 
@@ -35,12 +35,12 @@ PANEL_W, PANEL_H = 5.0, 3.2  # inches per panel
 HIGH_GAMMA = 0.5  # Figure 4 shows gammas >= this; Figure 5 the ones below
 
 
-def moving_average(steps: Sequence[float], window: int) -> np.ndarray:
+def moving_average(steps: Sequence[float] | np.ndarray, window: int) -> np.ndarray:
     """Simple moving average of the last `window` episodes (fewer for the first ones)."""
     return trailing_means(steps, window)
 
 
-PROFILE_MODE = "sample"  # the evaluation mode the claims judge (published.yaml's eval subjects)
+PROFILE_MODE: formats.EvalMode = "sample"  # the evaluation mode the claims judge (published.yaml's eval subjects)
 
 
 def _grid(n: int) -> tuple[plt.Figure, list[plt.Axes]]:
@@ -58,8 +58,8 @@ def _grid(n: int) -> tuple[plt.Figure, list[plt.Axes]]:
     return fig, flat[:n]
 
 
-THRESHOLD_STYLE = {"color": "0.45", "linestyle": "--", "linewidth": 0.8, "zorder": 1}
-SOLVE_STYLE = {"marker": "o", "s": 16, "color": "C3", "edgecolors": "white", "linewidths": 0.4, "zorder": 4}
+THRESHOLD_STYLE: dict[str, Any] = {"color": "0.45", "linestyle": "--", "linewidth": 0.8, "zorder": 1}
+SOLVE_STYLE: dict[str, Any] = {"marker": "o", "s": 16, "color": "C3", "edgecolors": "white", "linewidths": 0.4, "zorder": 4}
 
 
 def _threshold(ax: plt.Axes, label: bool = True) -> None:
@@ -70,7 +70,7 @@ def _threshold(ax: plt.Axes, label: bool = True) -> None:
 def solve_episode(seed: formats.TrainSeed) -> int | None:
     """The episode (1-based) at whose end Gym's rule is met: the last of the first
     GYM_WINDOW episodes averaging >= 195; None if the seed never met it (or diverged)."""
-    return seed.solved_gym + GYM_WINDOW if is_solved(seed) else None
+    return seed.solved_gym + GYM_WINDOW if is_solved(seed) and seed.solved_gym is not None else None
 
 
 def _ylim(ax: plt.Axes, cap: int | None) -> None:
@@ -204,7 +204,9 @@ def _solve_figure(run: RunData, gammas: list[float], paper: dict[float, tuple[fl
         tt = time_to_solve(run.summary(g))
         if not tt:
             continue
-        b = budget(run.summary(g))
+        summary = run.summary(g)
+        assert summary is not None  # time_to_solve found seeds in it
+        b = budget(summary)
         budgets.append(b)
         arr = np.array([tt[s][0] for s in sorted(tt)], dtype=np.float64)
         solved = np.array([tt[s][1] for s in sorted(tt)])
@@ -239,7 +241,7 @@ def _solve_figure(run: RunData, gammas: list[float], paper: dict[float, tuple[fl
     return _finish(fig, ax, "Episodes to solve against γ")
 
 
-def performance_profile(scores: Sequence[float], taus: Sequence[float]) -> np.ndarray:
+def performance_profile(scores: Sequence[float] | np.ndarray, taus: Sequence[float] | np.ndarray) -> np.ndarray:
     """The share of `scores` strictly above each tau (Agarwal et al. 2021's run-score
     distribution): non-increasing in tau; 1 below the lowest score, 0 from the highest on."""
     x = np.sort(np.asarray(scores, dtype=np.float64))
@@ -248,7 +250,7 @@ def performance_profile(scores: Sequence[float], taus: Sequence[float]) -> np.nd
     return 1.0 - np.searchsorted(x, np.asarray(taus, dtype=np.float64), side="right") / x.size
 
 
-def profile_band(scores: Sequence[float], taus: Sequence[float], confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+def profile_band(scores: Sequence[float] | np.ndarray, taus: Sequence[float] | np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """Pointwise exact (Clopper-Pearson, stats.proportion_ci) interval of performance_profile:
     at each tau, k of n seeds above it."""
     n = len(scores)
@@ -266,7 +268,7 @@ def _gamma_colors(gammas: Sequence[float]) -> dict[float, str]:
 
 
 REFERENCE_GAMMA = 1.0  # drawn in grey in every other gamma's panel, as the comparison the report makes
-REFERENCE_STYLE = {"color": "0.55", "linewidth": 1.0, "zorder": 2}
+REFERENCE_STYLE: dict[str, Any] = {"color": "0.55", "linewidth": 1.0, "zorder": 2}
 PROFILE_TAUS = np.linspace(0.0, float(MAX_STEPS), 4 * MAX_STEPS + 1)
 
 
@@ -363,13 +365,20 @@ def baseline_bins(all_returns: Sequence[np.ndarray], cap: int) -> np.ndarray:
     return np.arange(lo, cap + width + 1, width) - 0.5  # integer returns sit mid-bin; the cap is inside the last
 
 
+def baseline_returns(run: RunData, controller: str) -> np.ndarray:
+    """A controller's returns.csv returns (the figure is drawn only for controllers that have them)."""
+    baseline = run.baseline(controller)
+    assert baseline is not None and baseline.returns is not None
+    return baseline.returns
+
+
 def _baseline_figure(run: RunData, controllers: list[str], cap: int | None, threshold: float | None) -> plt.Figure:
     fig, axes = _grid(len(controllers))
-    all_returns = [run.baseline(c).returns for c in controllers]
+    all_returns = [baseline_returns(run, c) for c in controllers]
     top = cap or int(max(float(r.max()) for r in all_returns))
     bins = baseline_bins(all_returns, top)
     for ax, c, r in zip(axes, controllers, all_returns):
-        ax.hist(r, bins=bins, color="C0", edgecolor="white", linewidth=0.5)
+        ax.hist(r, bins=bins, color="C0", edgecolor="white", linewidth=0.5)  # type: ignore[arg-type]  # bin edges as an array, which matplotlib takes
         ax.axvline(r.mean(), color="C1", linewidth=1.2, label="mean of the trials")
         if threshold is not None:
             ax.axvline(threshold, label=f"Gym's threshold ({threshold:g} steps)", **THRESHOLD_STYLE)
@@ -409,8 +418,8 @@ def _algorithms_figure(run: RunData, leader: dict[str, LeaderRun], window: int, 
     fig, (ax_ep, ax_t) = plt.subplots(1, 2, figsize=(PANEL_W * 2, PANEL_H * 1.45), dpi=DPI, sharey=True)
     engine = run.curves(1.0) if 1.0 in run.gammas() else None
     engine_solved = ({s: solve_episode(v) for s, v in seeds_of(run.summary(1.0)).items()} if engine else {})
-    series = [(ENGINE_LABEL, "C0", engine, None, engine_solved)]  # the engine has no per-learner wall time
-    series_t = []
+    series: list[tuple[str, str, Any, Any, dict]] = [(ENGINE_LABEL, "C0", engine, None, engine_solved)]  # the engine has no per-learner wall time
+    series_t: list[tuple[str, str, Any, Any, dict]] = []
     ref = leader.get(REFERENCE)
     if ref is not None:
         solved = {int(k): solve_episode(v) for k, v in ref.summary.seeds.items()}
@@ -448,7 +457,7 @@ def _algorithms_figure(run: RunData, leader: dict[str, LeaderRun], window: int, 
 
 
 # one colour per verdict, colour-blind safe (Okabe-Ito) and in the order of formats.SCORE_VERDICTS
-VERDICT_COLORS = {formats.Label.CONFIRMED: "#009E73", formats.Label.CONSISTENT: "#56B4E9",
+VERDICT_COLORS: dict[str, str] = {formats.Label.CONFIRMED: "#009E73", formats.Label.CONSISTENT: "#56B4E9",
                   formats.Label.CONTRADICTED: "#D55E00", formats.Label.UNDETERMINED: "#F0E442",
                   formats.Label.UNTESTABLE: "#CC79A7", formats.Label.NOT_TESTED: "#DDDDDD"}
 
