@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Optional
 import typer
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
-from cpreplicate.dataio.config import MAX_SEED, MAX_SEEDS, check_seeds
+from cpreplicate.dataio.config import check_seeds, MAX_SEED, MAX_SEEDS
 from cpreplicate.errors import BadInput
 
 if TYPE_CHECKING:

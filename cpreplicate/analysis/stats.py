@@ -252,7 +252,7 @@ def ci_pvalue(interval: Callable[[float], tuple[float, float]], null: float, flo
     """The two-sided p-value an interval method implies for `null`: the smallest alpha at which the
     (1 - alpha) interval `interval(confidence)` excludes it (intervals nested in the confidence, as a
     bootstrap with a fixed seed gives). Bisection to 1e-3 relative; `floor`: the p reported when even
-    the (1 - floor) interval excludes it (a bootstrap of 10,000 resamples resolves no smaller)."""
+    the (1 - floor) interval excludes it (a bootstrap of BOOTSTRAP_RESAMPLES resamples resolves no smaller)."""
     def excludes(alpha: float) -> bool:
         lo, hi = interval(1.0 - alpha)
         return lo > null or hi < null

@@ -22,10 +22,10 @@ from typing import Any, Callable, Mapping, Sequence, get_args
 import numpy as np
 
 from cpreplicate.dataio import formats
-from cpreplicate.task.cartpole import GYM_WINDOW, SOLVE_THRESHOLD
 from cpreplicate.dataio.config import check_gamma, gamma_dirname
-from cpreplicate.errors import BadInput
 from cpreplicate.dataio.rundirs import _check_gamma_matches, check_curves, check_seed_dirs, read_summary, run_digest
+from cpreplicate.errors import BadInput
+from cpreplicate.task.cartpole import GYM_WINDOW, SOLVE_THRESHOLD
 
 # =========================================================================================
 # The data tree

@@ -13,7 +13,7 @@ from typing import Mapping
 import numpy as np
 
 from cpreplicate.dataio import formats
-from cpreplicate.dataio.config import STOP_RULES, gamma_dirname
+from cpreplicate.dataio.config import gamma_dirname, STOP_RULES
 from cpreplicate.errors import BadInput
 
 

@@ -10,13 +10,13 @@ from typing import cast
 
 import numpy as np
 
-from cpreplicate.engine import compiled
-from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS
 from cpreplicate.dataio.config import STOP_RULES, TrainParams
-from cpreplicate.engine.rows import ROW, initial_row
+from cpreplicate.engine import compiled
+from cpreplicate.engine.rows import initial_row, ROW
 from cpreplicate.engine.stops import RuleState, SNAPSHOT_STOPS
 from cpreplicate.engine.streams import Streams
-from cpreplicate.engine.update import EPS, TorchOptimizer, compute_gradient, episode_returns, rollout
+from cpreplicate.engine.update import compute_gradient, episode_returns, EPS, rollout, TorchOptimizer
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS
 
 
 @dataclass(frozen=True)

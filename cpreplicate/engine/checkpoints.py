@@ -16,8 +16,8 @@ import numpy as np
 
 from cpreplicate.dataio import formats, torchfile
 from cpreplicate.dataio.config import TrainParams
-from cpreplicate.errors import BadInput
 from cpreplicate.dataio.files import check_own_dir, read_regular, real_dir, remove_leftovers, write_bytes_atomic
+from cpreplicate.errors import BadInput
 
 
 def checkpoint_path(out: Path) -> Path:

@@ -37,16 +37,24 @@ import sys
 import time
 from pathlib import Path
 
+from cpreplicate.dataio.config import TrainParams
+from cpreplicate.dataio.files import write_bytes_atomic
 from cpreplicate.engine import checkpoints
 from cpreplicate.engine.batch import Batch, Finished, unpack_finished, warm_kernels
-from cpreplicate.engine.checkpoints import SHARD_KEYS, checkpoint_bytes, corrupt, newest_state, parse_checkpoint, read_shard_bytes, shard_path
+from cpreplicate.engine.checkpoints import (
+    checkpoint_bytes,
+    corrupt,
+    newest_state,
+    parse_checkpoint,
+    read_shard_bytes,
+    SHARD_KEYS,
+    shard_path,
+)
 from cpreplicate.engine.outputs import policy_files, versions
 from cpreplicate.engine.raysession import ray_session
-from cpreplicate.engine.shards import Interrupted, Progress, RunJob, keep_freed_memory, run_shard, set_threads
+from cpreplicate.engine.shards import Interrupted, keep_freed_memory, Progress, run_shard, RunJob, set_threads
 from cpreplicate.engine.stops import SOLVED_STOPS
-from cpreplicate.dataio.config import TrainParams
 from cpreplicate.errors import BadInput
-from cpreplicate.dataio.files import write_bytes_atomic
 from cpreplicate.signals import die_with_parent
 
 RETRIES = 3  # re-submissions of one shard after its worker died, before the run gives up

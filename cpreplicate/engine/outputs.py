@@ -12,12 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cpreplicate.dataio import torchfile
-from cpreplicate.dataio import formats
+from cpreplicate.dataio import formats, torchfile
 from cpreplicate.dataio.config import STOP_RULES, TrainParams
-from cpreplicate.dataio.files import (staged_dir,
-                               write_bytes_atomic)
-
+from cpreplicate.dataio.files import staged_dir, write_bytes_atomic
 from cpreplicate.engine.batch import Finished
 from cpreplicate.engine.rows import state_dict_of
 from cpreplicate.engine.stops import ema_solved_at, first_perfect, gym_solved_at

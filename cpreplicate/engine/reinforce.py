@@ -50,17 +50,35 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from cpreplicate.dataio.config import TrainParams, check_gamma, check_seeds
-from cpreplicate.errors import BadInput
-from cpreplicate.dataio.files import TRAIN_RUN, claim_output_dir
-from cpreplicate.signals import InterruptFlag
+from cpreplicate.dataio.config import check_gamma, check_seeds, TrainParams
+from cpreplicate.dataio.files import claim_output_dir, TRAIN_RUN
 from cpreplicate.engine import executors
 from cpreplicate.engine.batch import Batch, CHOICE_KEYS, Finished, Spec, specs_of, unpack_finished
-from cpreplicate.engine.checkpoints import remove_shards, check_shard_dir, checkpoint_path, config_key, newest_state, remove_checkpoint_leftovers, resumable_checkpoint, shard_dir, shard_states
+from cpreplicate.engine.checkpoints import (
+    check_shard_dir,
+    checkpoint_path,
+    config_key,
+    newest_state,
+    remove_checkpoint_leftovers,
+    remove_shards,
+    resumable_checkpoint,
+    shard_dir,
+    shard_states,
+)
 from cpreplicate.engine.outputs import write_run
-from cpreplicate.engine.shards import Interrupted, Progress, RunJob, keep_freed_memory, plan_shards, set_threads, worth_splitting
+from cpreplicate.engine.shards import (
+    Interrupted,
+    keep_freed_memory,
+    plan_shards,
+    Progress,
+    RunJob,
+    set_threads,
+    worth_splitting,
+)
 from cpreplicate.engine.stops import SOLVED_STOPS
 from cpreplicate.engine.update import NUMPY_NO_DROPOUT
+from cpreplicate.errors import BadInput
+from cpreplicate.signals import InterruptFlag
 
 
 def check_inputs(gamma: float, seeds, params: TrainParams) -> list[int]:

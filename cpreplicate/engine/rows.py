@@ -10,7 +10,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cpreplicate.engine import compiled
-
 from cpreplicate.engine.backprop import PARAM_SHAPES
 
 if TYPE_CHECKING:  # the torch and numpy backends import torch when they run, never this module

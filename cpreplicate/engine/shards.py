@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cpreplicate.task.cartpole import MAX_STEPS
 from cpreplicate.dataio.config import TrainParams
-from cpreplicate.signals import StageInterrupted
-from cpreplicate.engine.batch import Batch, Finished, Spec, pack_finished
 from cpreplicate.engine import checkpoints
+from cpreplicate.engine.batch import Batch, Finished, pack_finished, Spec
 from cpreplicate.engine.rows import HIDDEN, ROW
+from cpreplicate.signals import StageInterrupted
+from cpreplicate.task.cartpole import MAX_STEPS
 
 
 @dataclass

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
 from cpreplicate.dataio.config import STOP_RULES
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
 
 
 def gym_solved_at(steps: list[int] | np.ndarray, threshold: float = SOLVE_THRESHOLD) -> int | None:

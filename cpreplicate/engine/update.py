@@ -11,11 +11,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cpreplicate.engine import compiled
-from cpreplicate.task.cartpole import MAX_STEPS
-from cpreplicate.errors import BadInput
 from cpreplicate.engine.rows import HIDDEN, log_probs_torch, pack, unpack
-
 from cpreplicate.engine.streams import Streams
+from cpreplicate.errors import BadInput
+from cpreplicate.task.cartpole import MAX_STEPS
 
 if TYPE_CHECKING:  # the torch and numpy backends import torch when they run, never this module
     import torch

@@ -566,7 +566,8 @@ def test_task_numbers_come_from_cartpole_only():
     import tokenize
 
     files = [REPO / "cpreplicate" / f"{m}.py" for m in
-             ("stages/report", "stages/figures", "stages/evaluate", "analysis/stats", "dataio/rundata")] + [REPO / "tests" / "conftest.py"]
+             ("stages/report", "stages/figures/__init__", "stages/figures/panels", "stages/evaluate", "analysis/stats",
+              "dataio/rundata", "dataio/rundirs")] + [REPO / "tests" / "conftest.py"]
     files += sorted((REPO / "cpreplicate" / "dataio" / "formats").glob("*.py"))
     # the analysis layer but study.py, whose bootstrap percentiles are in percent (100 - q)
     files += sorted(p for p in (REPO / "cpreplicate" / "analysis").glob("*.py") if p.name != "study.py")

@@ -14,7 +14,36 @@ The contract is split by file family (core, runs, evals, checkpoint, sensitivity
 package holds every name of them, so `formats.X` reads whichever module defines X.
 """
 
-from cpreplicate.dataio.config import EvalMode as EvalMode  # the evaluation modes, as the contract names them
+from cpreplicate.dataio.config import EvalMode as EvalMode
+from cpreplicate.dataio.formats.checkpoint import (
+    _backend_of as _backend_of,
+    _Bad as _Bad,
+    _check_batch as _check_batch,
+    _check_compiled_optimizer as _check_compiled_optimizer,
+    _check_curves_blob as _check_curves_blob,
+    _check_finished as _check_finished,
+    _check_optimizer as _check_optimizer,
+    _check_rules as _check_rules,
+    _check_snapshots as _check_snapshots,
+    _check_streams as _check_streams,
+    _curves_of as _curves_of,
+    _dict as _dict,
+    _int as _int,
+    _ints as _ints,
+    _MAX_ZIP_ENTRIES as _MAX_ZIP_ENTRIES,
+    _need as _need,
+    _no_tensors as _no_tensors,
+    _optimizer_group as _optimizer_group,
+    _PCG_KEYS as _PCG_KEYS,
+    _rows as _rows,
+    _tensor as _tensor,
+    check_checkpoint as check_checkpoint,
+    check_plain as check_plain,
+    check_tensor as check_tensor,
+    check_torch_zip as check_torch_zip,
+    load_torch as load_torch,
+    MAX_POLICY_BYTES as MAX_POLICY_BYTES,
+)
 from cpreplicate.dataio.formats.core import (
     _check_gamma as _check_gamma,
     _check_steps as _check_steps,
@@ -57,6 +86,19 @@ from cpreplicate.dataio.formats.core import (
     WALL_NAME as WALL_NAME,
     write as write,
 )
+from cpreplicate.dataio.formats.evals import (
+    _check_derived as _check_derived,
+    _check_trials as _check_trials,
+    _close as _close,
+    AcrossSeeds as AcrossSeeds,
+    describe_returns as describe_returns,
+    EvalRun as EvalRun,
+    EvalSingle as EvalSingle,
+    ModeEval as ModeEval,
+    PolicyEval as PolicyEval,
+    SeedEval as SeedEval,
+    trimmed_mean as trimmed_mean,
+)
 from cpreplicate.dataio.formats.runs import (
     _first as _first,
     _running as _running,
@@ -76,48 +118,6 @@ from cpreplicate.dataio.formats.runs import (
     Timing as Timing,
     TrainSeed as TrainSeed,
     TrainSummary as TrainSummary,
-)
-from cpreplicate.dataio.formats.evals import (
-    _check_derived as _check_derived,
-    _check_trials as _check_trials,
-    _close as _close,
-    AcrossSeeds as AcrossSeeds,
-    describe_returns as describe_returns,
-    EvalRun as EvalRun,
-    EvalSingle as EvalSingle,
-    ModeEval as ModeEval,
-    PolicyEval as PolicyEval,
-    SeedEval as SeedEval,
-    trimmed_mean as trimmed_mean,
-)
-from cpreplicate.dataio.formats.checkpoint import (
-    _backend_of as _backend_of,
-    _Bad as _Bad,
-    _check_batch as _check_batch,
-    _check_compiled_optimizer as _check_compiled_optimizer,
-    _check_curves_blob as _check_curves_blob,
-    _check_finished as _check_finished,
-    _check_optimizer as _check_optimizer,
-    _check_rules as _check_rules,
-    _check_snapshots as _check_snapshots,
-    _check_streams as _check_streams,
-    _curves_of as _curves_of,
-    _dict as _dict,
-    _int as _int,
-    _ints as _ints,
-    _MAX_ZIP_ENTRIES as _MAX_ZIP_ENTRIES,
-    _need as _need,
-    _no_tensors as _no_tensors,
-    _optimizer_group as _optimizer_group,
-    _PCG_KEYS as _PCG_KEYS,
-    _rows as _rows,
-    _tensor as _tensor,
-    check_checkpoint as check_checkpoint,
-    check_plain as check_plain,
-    check_tensor as check_tensor,
-    check_torch_zip as check_torch_zip,
-    load_torch as load_torch,
-    MAX_POLICY_BYTES as MAX_POLICY_BYTES,
 )
 from cpreplicate.dataio.formats.sensitivity import (
     CellScore as CellScore,

@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from cpreplicate.task.cartpole import MAX_STEPS
 from cpreplicate.dataio.config import STOP_RULES
-from cpreplicate.errors import BadInput
 from cpreplicate.dataio.formats.core import STEPS_RANGE, STOPPED
 from cpreplicate.dataio.formats.runs import rule_state_of
+from cpreplicate.errors import BadInput
+from cpreplicate.task.cartpole import MAX_STEPS
 
 
 # --- torch files: policies and checkpoints ---------------------------------------------

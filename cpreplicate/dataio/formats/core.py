@@ -15,10 +15,10 @@ from typing import Annotated, Any, Literal, TypeVar, get_args
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError
 
-from cpreplicate.task.cartpole import MAX_STEPS
-from cpreplicate.dataio.config import EvalMode, StopRule, check_gamma
-from cpreplicate.errors import BadInput
+from cpreplicate.dataio.config import check_gamma, EvalMode, StopRule
 from cpreplicate.dataio.files import write_json_atomic
+from cpreplicate.errors import BadInput
+from cpreplicate.task.cartpole import MAX_STEPS
 
 
 

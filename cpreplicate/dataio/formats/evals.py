@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 from pydantic import Field, model_validator
 
-from cpreplicate.task.cartpole import MAX_STEPS
 from cpreplicate.dataio.config import EvalMode
-from cpreplicate.dataio.formats.core import Gamma, NonNegInt, PosInt, RunDigest, SeedKey, Share, Steps, Stopped, _Format
+from cpreplicate.dataio.formats.core import _Format, Gamma, NonNegInt, PosInt, RunDigest, SeedKey, Share, Steps, Stopped
+from cpreplicate.task.cartpole import MAX_STEPS
 
 
 # --- data/eval/gamma-<G>.json and evaluate --policy --------------------------------------

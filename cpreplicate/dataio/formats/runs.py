@@ -10,10 +10,10 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, StringConstraints, ValidationError, field_validator, model_validator
 
-from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
-from cpreplicate.dataio.config import STOP_RULES, ControllerName, LeaderConfig, StopRule, TrainParams
+from cpreplicate.dataio.config import ControllerName, LeaderConfig, STOP_RULES, StopRule, TrainParams
+from cpreplicate.dataio.formats.core import _Format, Gamma, NonNegInt, PosInt, SeedKey, Share, STEPS_RANGE, Stopped
 from cpreplicate.dataio.formats.evals import AcrossSeeds, EvalRun, EvalSingle, ModeEval, PolicyEval, SeedEval
-from cpreplicate.dataio.formats.core import Gamma, NonNegInt, PosInt, STEPS_RANGE, SeedKey, Share, Stopped, _Format
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, PERFECT_RUN, SOLVE_THRESHOLD
 
 
 # --- data/train/gamma-<G>/ ---------------------------------------------------------------

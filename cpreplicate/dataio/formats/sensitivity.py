@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from cpreplicate.dataio.config import EvalMode, StopRule
-from cpreplicate.dataio.formats.core import Gamma, Label, NonNegInt, PosInt, SeedKey, Share, Steps, _Format
+from cpreplicate.dataio.formats.core import _Format, Gamma, Label, NonNegInt, PosInt, SeedKey, Share, Steps
 from cpreplicate.dataio.formats.runs import MODELS
 
 

@@ -19,34 +19,26 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from cpreplicate.dataio import formats
-from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
-from cpreplicate.dataio.config import CONTROLLER_NAMES, Params, gamma_dirname
 from cpreplicate.analysis.loading import load_published
-from cpreplicate.errors import BadInput
+from cpreplicate.dataio import formats
+from cpreplicate.dataio.config import CONTROLLER_NAMES, gamma_dirname, Params
 from cpreplicate.dataio.files import write_bytes_atomic, write_csv_atomic
-from cpreplicate.dataio.rundata import expected_configs, read_leader
 from cpreplicate.dataio.rundata import (
-    REPRESENTATIVE_RULE,
-    MissingInput,
-    RunData,
     budget,
     episodes_to_solve,
     eval_seed_means,
+    expected_configs,
     missing_inputs,
+    MissingInput,
+    read_leader,
     refuse_partial,
+    REPRESENTATIVE_RULE,
     representative_seed,
+    RunData,
     solved_share,
 )
+from cpreplicate.errors import BadInput
 from cpreplicate.stages.figures.panels import (
-    ALGO_LABELS,
-    CURVE_STEP,
-    DPI,
-    HIGH_GAMMA,
-    PANEL_W,
-    PROFILE_MODE,
-    SOLVED_PLOT,
-    SOLVED_STEP,
     _algorithms_figure,
     _band_panels,
     _baseline_figure,
@@ -56,13 +48,22 @@ from cpreplicate.stages.figures.panels import (
     _profile_figure,
     _sensitivity_figure,
     _solve_figure,
+    ALGO_LABELS,
+    CURVE_STEP,
+    DPI,
+    HIGH_GAMMA,
     km_curves,
     moving_average,
+    PANEL_W,
     performance_profile,
     profile_band,
+    PROFILE_MODE,
     published_runs,
     seed_bands,
+    SOLVED_PLOT,
+    SOLVED_STEP,
 )
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 
 
 __all__ = ["render_figures", "figure_catalog", "representative_seed", "moving_average", "HIGH_GAMMA",

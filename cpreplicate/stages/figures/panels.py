@@ -14,20 +14,21 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from cpreplicate.analysis.stats import km_curve, median_ci, proportion_ci, trailing_means
 from cpreplicate.dataio import formats
-from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
-from cpreplicate.dataio.rundata import REFERENCE, LeaderRun
 from cpreplicate.dataio.rundata import (
-    RunData,
     budget,
     eval_seed_means,
     is_solved,
+    LeaderRun,
+    REFERENCE,
     representative_seed,
+    RunData,
     seeds_of,
     solved_map,
     time_to_solve,
 )
-from cpreplicate.analysis.stats import km_curve, median_ci, proportion_ci, trailing_means
+from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 
 
 DPI = 150
