@@ -23,7 +23,7 @@ hundred episodes, evaluate them, and play one policy in Gymnasium's CartPole-v0.
 summary.json); `evaluate_run` returns (and with `out=` writes) what `cpreplicate
 evaluate` does. The names are imported on first use: `import cpreplicate` loads neither
 torch nor matplotlib. (They are not called `evaluate` and `baseline`: those are the
-submodules cpreplicate.stages.evaluate and cpreplicate.baseline.)
+stages cpreplicate.stages.evaluate and cpreplicate.stages.baseline.)
 
 - `train(gamma, seeds, params, out)`: REINFORCE, one learner per seed (cpreplicate.engine.reinforce.train)
 - `evaluate_run(train_dir, gamma=None, trials=100, mode="both", seed=0, out=None)`: a run's policies

@@ -1,7 +1,7 @@
 """The evaluation trials of trained policies on gymnasium's CartPole-v0: their seeds and
 the compiled kernel that plays them (the evaluate, leader and sensitivity stages share it).
 
-Modes (cpreplicate.formats.EVAL_MODES):
+Modes (cpreplicate.dataio.formats.EVAL_MODES):
   sample  acts as the paper's stochastic policy does: a ~ softmax(policy(obs));
   greedy  takes the likelier action (ties -> action 1, i.e. push right).
 

@@ -157,7 +157,7 @@ class LeaderSummary(_Format):
     seeds: dict[SeedKey, TrainSeed] = Field(min_length=1)
     """Seed (decimal string) -> its outcome; stopped is gym, or max_steps (SB3) / max_episodes (reference) when censored."""
     arithmetic: dict[str, str] | None = None
-    """The environment every run's torch loaded with (cpreplicate.leader.ARITHMETIC: ATEN_CPU_CAPABILITY, MKL_CBWR), which fixes its kernels' arithmetic whatever the CPU; null (or absent, in files written before it) when the runs took the machine's own kernels."""
+    """The environment every run's torch loaded with (cpreplicate.stages.leader.ARITHMETIC: ATEN_CPU_CAPABILITY, MKL_CBWR), which fixes its kernels' arithmetic whatever the CPU; null (or absent, in files written before it) when the runs took the machine's own kernels."""
 
     @model_validator(mode="after")
     def _consistent(self) -> "LeaderSummary":

@@ -2,7 +2,7 @@
 
 Deterministic: matplotlib's default style (whatever matplotlibrc says), fixed sizes and
 dpi, and no timestamps or software tags in the files, so the same data give the same bytes.
-Beside the figures, manifest.json (cpreplicate.formats.FigureManifest) lists what was
+Beside the figures, manifest.json (cpreplicate.dataio.formats.FigureManifest) lists what was
 written with titles and captions, and what was not and why: the report reads it, so the
 report never imports this module (nor matplotlib). The data are read through
 cpreplicate.dataio.rundata, as the report reads them.
