@@ -33,7 +33,6 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from cpreplicate.engine import compiled
-
 from cpreplicate.task import physics
 from cpreplicate.engine.backprop import PARAM_SHAPES
 from cpreplicate.task.cartpole import MAX_STEPS

@@ -30,7 +30,6 @@ from typing import Callable
 import numpy as np
 
 from cpreplicate.dataio import formats
-
 from cpreplicate.engine import reinforce
 from cpreplicate.analysis.claims import Published
 from cpreplicate.analysis.study import Cell, CellRun, Study, best_cell, score_study, write_scores

@@ -17,9 +17,7 @@ import torch
 from torch import nn
 
 from cpreplicate.engine import checkpoints, reinforce, shards, stops, update
-
 from cpreplicate.engine import rows as rows_module
-
 from cpreplicate.engine import streams as streams_module
 from cpreplicate.engine.policy import logit_gap
 from cpreplicate.dataio.config import TrainParams

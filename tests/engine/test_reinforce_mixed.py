@@ -15,9 +15,7 @@ from pathlib import Path
 import pytest
 
 from cpreplicate.engine import batch, reinforce, shards, streams
-
 from cpreplicate.engine import stops as stops_module
-
 from cpreplicate.task import cartpole
 from cpreplicate.dataio.config import STOP_RULES, TrainParams
 from cpreplicate.errors import BadInput

@@ -12,13 +12,9 @@ import pytest
 import torch
 
 from cpreplicate.engine import reinforce, stops, update
-
 from cpreplicate.engine import batch as batch_module
-
 from cpreplicate.engine import rows as rows_module
-
 from cpreplicate.engine import streams as streams_module
-
 from cpreplicate.task import cartpole
 from cpreplicate.dataio.config import TrainParams
 

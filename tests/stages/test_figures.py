@@ -136,7 +136,6 @@ def test_learning_curve_panels_share_axes_and_mark_195_and_the_solve(synthetic_d
     import matplotlib.pyplot as plt
 
     from cpreplicate.stages.figures import _band_panels, _curve_panels
-
     from cpreplicate.stages.figures.panels import solve_episode
 
     run = RunData(synthetic_data)
@@ -161,7 +160,6 @@ def test_all_seeds_bands_stop_at_the_last_solve(make_data):
     import matplotlib.pyplot as plt
 
     from cpreplicate.stages.figures import _band_panels
-
     from cpreplicate.stages.figures.panels import band_end, solve_episode
 
     run = RunData(make_data(learn_at={0.5: 150}, seeds=tuple(range(6))))  # the slowest seeds never solve in 300
@@ -201,7 +199,6 @@ def test_baseline_histograms_cover_the_range_with_data(synthetic_data):
     import matplotlib.pyplot as plt
 
     from cpreplicate.stages.figures import _baseline_figure
-
     from cpreplicate.stages.figures.panels import baseline_bins
 
     bins = baseline_bins([np.array([150, 180, 200]), np.array([200])], 200)

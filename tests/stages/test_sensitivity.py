@@ -10,9 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cpreplicate.dataio import formats
-
 from cpreplicate.engine import reinforce
-
 from cpreplicate.stages import sensitivity
 from cpreplicate.cli import app
 from cpreplicate.dataio.config import CellParams, Params, PilotParams, SensitivityParams, TrainParams, load_params
