@@ -19,7 +19,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from cpreplicate import formats
+from cpreplicate.dataio import formats
 
 FINGERPRINTS = formats.FINGERPRINTS
 GAMMA, SEEDS, EPISODES, TRIALS = 1.0, [0, 1, 2, 3], 300, 20
@@ -64,9 +64,9 @@ def fingerprint_run(train_dir: Path, eval_path: Path | None = None) -> dict[str,
 
 def run_slice(work: Path) -> dict[str, str]:
     """Train and evaluate the slice into `work`; its fingerprints."""
-    from cpreplicate.config import TrainParams
-    from cpreplicate.evaluate import evaluate_run
-    from cpreplicate.reinforce import train
+    from cpreplicate.dataio.config import TrainParams
+    from cpreplicate.stages.evaluate import evaluate_run
+    from cpreplicate.engine.reinforce import train
 
     params = TrainParams(max_episodes=EPISODES, stop="none", workers=1)
     train(GAMMA, SEEDS, params, work / "train")

@@ -14,9 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-from cpreplicate.config import TrainParams
-from cpreplicate.evaluate import evaluate_run
-from cpreplicate.reinforce import Run, train, train_many
+from cpreplicate.dataio.config import TrainParams
+from cpreplicate.stages.evaluate import evaluate_run
+from cpreplicate.engine.reinforce import Run, train, train_many
 from cpreplicate.verify import fingerprint_run
 
 

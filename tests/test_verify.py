@@ -27,8 +27,8 @@ def test_this_machine_reproduces_the_committed_fingerprints(monkeypatch, tmp_pat
 
 
 def test_fingerprints_ignore_package_versions_but_not_results(tmp_path):
-    from cpreplicate.config import TrainParams
-    from cpreplicate.reinforce import train
+    from cpreplicate.dataio.config import TrainParams
+    from cpreplicate.engine.reinforce import train
 
     train(1.0, [0], TrainParams(max_episodes=5, stop="none", workers=1), tmp_path / "run")
     before = V.fingerprint_run(tmp_path / "run")

@@ -16,10 +16,8 @@ fired and a 100-trial evaluation of the policy then. This module turns that into
   trained once the winner is known) confirm it;
 - which claims hold in every cell and which hinge on one choice, by effect size.
 
-The loader (cpreplicate.sensitivity) fills the dataclasses below; `score_study` returns a
-JSON-able dict (formats.SensitivityScores, data/sensitivity/scores.json); `explain_paragraph`
-(analysis.study_text) says it in words. Published numbers come from paper/published.yaml.
-"""
+The loader (stages.sensitivity) fills the dataclasses below; `score_study` returns scores.json
+(formats.SensitivityScores), which `explain_paragraph` (analysis.study_text) says in words."""
 
 from __future__ import annotations
 
@@ -30,7 +28,7 @@ from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 
-from cpreplicate import formats
+from cpreplicate.dataio import formats
 from cpreplicate.analysis import claims
 from cpreplicate.analysis.checks import (
     check_fastest,
@@ -44,14 +42,14 @@ from cpreplicate.analysis.checks import (
 )
 from cpreplicate.analysis.claims import ClaimSpec, Evidence, Published
 from cpreplicate.analysis.comparisons import check_hardware
+from cpreplicate.analysis.stats import BOOTSTRAP_SEED, km_survival, proportion_ci
 from cpreplicate.analysis.study_text import explain_paragraph as explain_paragraph  # the paragraph, re-exported
 from cpreplicate.analysis.study_text import ranked as ranked
 from cpreplicate.analysis.verdict import EPISODE_BAND, NEVER_BALANCES_MAX_MEAN, Verdict, not_run
-from cpreplicate.cartpole import MAX_STEPS
-from cpreplicate.config import STOP_RULES
+from cpreplicate.dataio.config import STOP_RULES
+from cpreplicate.dataio.formats import Label
 from cpreplicate.errors import BadInput
-from cpreplicate.formats import Label
-from cpreplicate.stats import BOOTSTRAP_SEED, km_survival, proportion_ci
+from cpreplicate.task.cartpole import MAX_STEPS
 
 # The claims scored per (cell, rule), in the column order of the tables and the heat map.
 CLAIMS = (

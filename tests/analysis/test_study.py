@@ -9,12 +9,12 @@ import pytest
 from scipy import stats as st
 
 from conftest import REPO
-from cpreplicate import formats
+from cpreplicate.dataio import formats
 from cpreplicate.analysis import study
 from cpreplicate.analysis.loading import load_published
 from cpreplicate.analysis.verdict import LABELS
-from cpreplicate.config import STOP_RULES
-from cpreplicate.formats import Label
+from cpreplicate.dataio.config import STOP_RULES
+from cpreplicate.dataio.formats import Label
 from study_synth import DEFAULT, cell, cell_run
 from study_synth import study as make_study
 
