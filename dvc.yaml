@@ -97,6 +97,78 @@ stages:
         - data/eval/gamma-${item}.json:
             cache: false
 
+  # The fresh seed set (report.fresh_seeds; issue 21, item 7): the same training, on seeds
+  # disjoint from train.seeds at every gamma, so each population verdict can be recomputed on
+  # seeds it has not seen. A learner does not depend on its batch-mates, so the first set's
+  # results are the same whether or not these train.
+  train-fresh:
+    foreach: ${train.gammas}
+    do:
+      cmd: cpreplicate train --gamma ${item} --seed-set fresh
+      deps:
+        - cpreplicate/__main__.py
+        - cpreplicate/cli.py
+        - cpreplicate/config.py
+        - cpreplicate/errors.py
+        - cpreplicate/files.py
+        - cpreplicate/cartpole.py
+        - cpreplicate/formats.py
+        - cpreplicate/physics.py
+        - cpreplicate/signals.py
+        - cpreplicate/backprop.py
+        - cpreplicate/compiled.py
+        - cpreplicate/reinforce.py
+        - cpreplicate/executors.py
+        - cpreplicate/torchfile.py
+      params:
+        - train.seeds
+        - report.fresh_seeds
+        - report.fresh_gamma1_seeds
+        - train.gamma1_seeds
+        - train.optimizer
+        - train.lr
+        - train.normalize_returns
+        - train.discount_weights
+        - train.dropout
+        - train.max_episodes
+        - train.stop
+        - train.threads
+        - train.backend
+        - train.dtype
+      outs:
+        - data/fresh/train/gamma-${item}:
+            cache: false
+
+  evaluate-fresh:
+    foreach: ${train.gammas}
+    do:
+      cmd: cpreplicate evaluate --train-dir data/fresh/train/gamma-${item} --out data/fresh/eval/gamma-${item}.json
+      deps:
+        - cpreplicate/__main__.py
+        - cpreplicate/cli.py
+        - cpreplicate/config.py
+        - cpreplicate/errors.py
+        - cpreplicate/files.py
+        - cpreplicate/cartpole.py
+        - cpreplicate/formats.py
+        - cpreplicate/physics.py
+        - cpreplicate/backprop.py
+        - cpreplicate/compiled.py
+        - cpreplicate/stats.py
+        - cpreplicate/rundata.py
+        - cpreplicate/evaluate.py
+        - cpreplicate/episodes.py
+        - cpreplicate/policy.py
+        - cpreplicate/trials.py
+        - data/fresh/train/gamma-${item}
+      params:
+        - evaluate.trials
+        - evaluate.mode
+        - evaluate.seed
+      outs:
+        - data/fresh/eval/gamma-${item}.json:
+            cache: false
+
   leader:
     cmd: cpreplicate leader
     deps:
@@ -253,6 +325,7 @@ stages:
       - cpreplicate/analysis/claims.py
       - cpreplicate/analysis/gather.py
       - cpreplicate/analysis/seeds.py
+      - cpreplicate/analysis/stability.py
       - cpreplicate/analysis/loading.py
       - cpreplicate/analysis/study.py
       - cpreplicate/report.py
@@ -267,6 +340,7 @@ stages:
       - data/baseline
       - data/leader
       - data/sensitivity/scores.json
+      - data/fresh
     params:
       - train
       - evaluate

@@ -77,6 +77,14 @@ report:
   confidence: 0.95
   reference_timing: paper/reference_timing.json
   published: paper/published.yaml
+  # Verdict stability (issue 21, item 7): the fresh seed set, trained and evaluated by the
+  # train-fresh and evaluate-fresh stages into data/fresh/ with the train block's settings;
+  # disjoint from train.seeds at every gamma (0-19, and 0-39 at gamma = 1), the same seeds at
+  # every gamma so the paired tests pair them
+  fresh_seeds: [40, 41, 42, 43, 44, 45, 46, 47, 48, 49, 50, 51, 52, 53, 54, 55, 56, 57, 58, 59]
+  fresh_gamma1_seeds: 40  # 40-79 at gamma = 1, as many as the first set has there
+  stability_resamples: 200  # seed-bootstrap resamples of each population verdict
+  stability_seed: 0
 
 # The Gym leaderboard's DQN, zoo's DQN and PPO beside REINFORCE (issue 13; docs in
 # cpreplicate/config.py: LeaderParams, DQNConfig, PPOConfig). Budgets: zoo's n_timesteps

@@ -511,6 +511,7 @@ def train(
     seeds: Optional[str] = typer.Option(None, "--seeds", help="Seeds like '0-9' or '0,3,7', each once.  [default: train.seeds; at gamma = 1, up to train.gamma1_seeds]"),
     seed: Optional[int] = typer.Option(None, "--seed", parser=ascii_int, help="A single seed (instead of --seeds)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory.  [default: data/train/gamma-G]"),
+    seed_set: str = typer.Option("first", "--seed-set", help="Default seeds: first (train.seeds) or fresh (report.fresh_seeds, disjoint from them; default output data/fresh/train/gamma-G)."),
     params_path: Optional[Path] = PARAMS_OPTION,
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Resume from the checkpoint of an interrupted run of the same command."),
     fresh: bool = typer.Option(False, "--fresh", help="Discard an existing checkpoint (of any configuration) and start over."),
@@ -527,9 +528,13 @@ def train(
             raise BadInput("give --seeds or --seed, not both")
         if seed is not None:
             check_seeds([seed], "--seed")
-        params = resolve_params(params_path, "train", overrides).train
-        seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else params.seeds_for(gamma)
-        out = out or Path("data/train") / gamma_dirname(gamma)
+        if seed_set not in ("first", "fresh"):
+            raise BadInput(f"--seed-set {seed_set!r} is not allowed; allowed: first, fresh")
+        resolved = resolve_params(params_path, "train", overrides)
+        params = resolved.train
+        default = params.seeds_for(gamma) if seed_set == "first" else resolved.report.fresh_seeds_for(params, gamma)
+        seed_list = [seed] if seed is not None else parse_seeds(seeds) if seeds is not None else default
+        out = out or Path("data/fresh/train" if seed_set == "fresh" else "data/train") / gamma_dirname(gamma)
 
         label = f"gamma={gamma} x{len(seed_list)} seeds"
         started = time.perf_counter()

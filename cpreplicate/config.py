@@ -178,15 +178,20 @@ class TrainParams(_Block):
     def seeds_for(self, gamma: float) -> list[int]:
         """The seeds `cpreplicate train --gamma G` trains by default, sorted: train.seeds, and
         at gamma = 1 as many more (the next unused integers above them) as gamma1_seeds asks."""
-        own = sorted(self.seeds)
-        if float(gamma) != 1.0 or self.gamma1_seeds <= len(own):
-            return own
-        extra: list[int] = []
-        s = own[-1] + 1
-        while len(own) + len(extra) < self.gamma1_seeds:
-            extra.append(s)
-            s += 1
-        return own + extra
+        return _with_gamma1(self.seeds, self.gamma1_seeds, gamma)
+
+
+def _with_gamma1(seeds: Iterable[int], gamma1_seeds: int, gamma: float) -> list[int]:
+    """`seeds` sorted, and at gamma = 1 the next unused integers above them up to `gamma1_seeds`."""
+    own = sorted(seeds)
+    if float(gamma) != 1.0 or gamma1_seeds <= len(own):
+        return own
+    extra: list[int] = []
+    s = own[-1] + 1
+    while len(own) + len(extra) < gamma1_seeds:
+        extra.append(s)
+        s += 1
+    return own + extra
 
 
 class EvaluateParams(_Block):
@@ -218,6 +223,40 @@ class ReportParams(_Block):
     published: str = "paper/published.yaml"
     """The paper's numbers and claims, each with the check that decides it (read by the report
     and the sensitivity study)."""
+    fresh_seeds: list[int] = list(range(40, 60))
+    """The fresh seed set (issue 21, item 7): seeds the train-fresh and evaluate-fresh stages
+    train and evaluate at every gamma (data/fresh/), with the train block's settings, disjoint
+    from train.seeds at every gamma; each population verdict must hold on it too. Seeds
+    40-59: at gamma = 1 train.gamma1_seeds takes 0-39, and the set must be the same at every
+    gamma, so the paired comparisons across gammas pair its seeds as they pair the first set's."""
+    fresh_gamma1_seeds: int = Field(40, ge=1, le=MAX_SEEDS)
+    """Fresh seeds at gamma = 1, as train.gamma1_seeds: fresh_seeds plus the next unused integers
+    above them (40-79), as many as the first set has there."""
+    stability_resamples: int = Field(200, ge=1, le=100_000)
+    """Seed-bootstrap resamples of each population verdict: the first set's seeds drawn with
+    replacement, jointly across gammas (a seed keeps its pairing), the verdict recomputed on each."""
+    stability_seed: int = Field(0, ge=0, le=MAX_SEED)
+    """Seed of those resamples (the report is bit-identical run to run)."""
+
+    @field_validator("fresh_seeds")
+    @classmethod
+    def _fresh_once_each(cls, v: list[int]) -> list[int]:
+        try:
+            check_seeds(v)
+        except BadInput as exc:
+            raise ValueError(str(exc)) from None
+        return v
+
+    def fresh_seeds_for(self, train: TrainParams, gamma: float) -> list[int]:
+        """The fresh seeds at `gamma`, sorted; BadInput if one is also a first-set seed there
+        (train.seeds_for): a fresh set must be disjoint from the first."""
+        fresh = _with_gamma1(self.fresh_seeds, self.fresh_gamma1_seeds, gamma)
+        both = sorted(set(fresh) & set(train.seeds_for(gamma)))
+        if both:
+            raise BadInput(f"report.fresh_seeds: seed{'s' if len(both) > 1 else ''} {', '.join(map(str, both[:5]))} "
+                           f"{'are' if len(both) > 1 else 'is'} also trained by train.seeds at gamma {float(gamma)!r}; "
+                           "the fresh set must be disjoint from the first at every gamma")
+        return fresh
 
 
 LeaderConfig = Literal["leaderboard", "zoo", "ppo"]

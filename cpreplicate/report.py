@@ -34,7 +34,7 @@ import numpy as np
 import yaml
 
 from cpreplicate import formats
-from cpreplicate.analysis import claims, study
+from cpreplicate.analysis import claims, stability, study
 from cpreplicate.analysis.claims import Subject
 from cpreplicate.analysis.gather import RunEvidence, gather_censored, leader_run
 from cpreplicate.analysis.loading import load_published, load_reference_timing
@@ -683,6 +683,17 @@ def multiplicity_text(rows: list[dict], alpha: float) -> str:
 # =========================================================================================
 
 
+def fresh_tree(data_dir: Path | str, gammas: Sequence[float] | None) -> RunData | None:
+    """The fresh seed set's data tree (<data_dir>/fresh: its train/ and eval/, validated as the
+    first set's), or None when it is absent."""
+    root = Path(data_dir) / stability.FRESH_DIR
+    if not root.is_dir():
+        return None
+    tree = RunData(root, gammas)
+    tree.check_all()
+    return tree if tree.gammas() else None
+
+
 def build_context(
     data_dir: Path | str,
     params: Params,
@@ -722,10 +733,13 @@ def build_context(
     timing_path = Path(reference_timing) if reference_timing is not None else None
     ref_timing = load_reference_timing(timing_path)
 
-    evidence = RunEvidence(run, pub, confidence, ref_timing, str(timing_path) if timing_path else "")
-    claim_rows, headline = [], []
+    def make_evidence(tree: Any) -> RunEvidence:
+        return RunEvidence(tree, pub, confidence, ref_timing, str(timing_path) if timing_path else "")
+
+    evidence = make_evidence(run)
+    claim_rows, headline, verdicts = [], [], {}
     for i, c in enumerate(pub.claims, 1):
-        v = claims.decide(c, evidence)
+        v = verdicts[c.id] = claims.decide(c, evidence)
         ran = v.ran  # False only from verdict.not_run, whose verdict is NOT_TESTED (Verdict checks both agree)
         label = v.verdict
         printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
@@ -743,6 +757,19 @@ def build_context(
         claim_rows.append(row)
         if c.value is not None:
             headline.append(row)
+    # verdict stability (issue 21, item 7): each population verdict across training seeds decided
+    # again on the fresh seeds and on seed-bootstrap resamples; one that flips is undetermined
+    fresh_run = fresh_tree(data_dir, gammas)
+    found = stability.assess(pub.claims, verdicts, run, fresh_run, make_evidence,
+                             resamples=params.report.stability_resamples, seed=params.report.stability_seed)
+    for row in claim_rows:
+        st = found.get(row["id"])
+        row["stability"] = st.text() if st is not None else "n/a (not a population claim across training seeds)"
+        row["first_verdict"] = row["verdict"]
+        if st is not None and st.first.value == row["verdict"]:
+            row["verdict"] = st.final.value
+            row["evidence"] += st.sentence()
+    fresh_text = stability.fresh_set_text(params.report, params.train)
     multiplicity = multiplicity_text(claim_rows, 1.0 - confidence)  # adds each row's "p" (with Holm's)
     tested = [c for c in claim_rows if c["testable"]]
     # the tally: every claim, each word counted on its own (a "consistent" that could have been
@@ -820,6 +847,7 @@ def build_context(
         "data_dir": str(data_dir),
         "confidence": pct(confidence),
         "alpha": f"{1.0 - confidence:.3g}",
+        "undetermined": Label.UNDETERMINED.value,
         "counts": counts,
         "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items() if n or k != Label.NOT_TESTED),
         "multiplicity": multiplicity,
@@ -835,6 +863,10 @@ def build_context(
         "leader_missing": leader_missing,
         "appendix": appendix,
         "seeds_note": seeds_note,
+        "stability": stability.stability_rows(pub.claims, found),
+        "stability_note": stability.stability_note(found, fresh_text, params.report.stability_resamples,
+                                                   params.report.stability_seed),
+        "registration": stability.registration_rows(pub.claims, found),
         "headline": headline,
         "claims": claim_rows,
         "sweep_train": sweep_train,

@@ -31,6 +31,12 @@
 #             is the leader stage's data/leader/<config>/ (the Section 4.2 claims)
 #   untestable  why the claim as stated cannot be tested here: its verdict is "untestable as stated",
 #             and its check's comparison on this machine is reported as its parts
+#   decided_by  (the population checks across training seeds: trend, fastest, low_fails,
+#             perfect_share, beats_reference) how many seeds per gamma decide it (`seeds`, the first
+#             set: train.seeds, train.gamma1_seeds) and how many fresh seeds (`fresh`:
+#             report.fresh_seeds) must give the same word, with `why`; written down before the fresh
+#             seeds were looked at. A verdict the fresh seeds do not repeat is undetermined
+#             (cpreplicate/analysis/stability.py)
 #   readings  (outperforms) other controllers that also do what the claim describes: each is judged
 #             as `better` is and shown beside the verdict, which stays the literal reading's
 
@@ -236,6 +242,10 @@ claims:
     direction: decreasing
     among_from: 0.5             # tested among gamma >= 0.5: below it the failure is low-gamma-fails' claim
     subject: {source: train}
+    decided_by:               # written before the fresh seeds were trained or looked at
+      seeds: 20
+      fresh: 20
+      why: "The 20 seeds every gamma trains, paired across the gammas it ranks; 20 fresh seeds paired the same way repeat the test at the same power, so a word they do not repeat hangs on the draw."
 
   - id: gamma1-fastest
     section: "4.1, Figure 4 caption, abstract"
@@ -249,6 +259,10 @@ claims:
     best_gamma: 1.0
     among_from: 0.5
     subject: {source: train}
+    decided_by:               # written before the fresh seeds were trained or looked at
+      seeds: 20
+      fresh: 20
+      why: "Its sign tests pair the 20 seeds every gamma trains; 20 fresh seeds, paired alike, repeat them at the same power."
 
   - id: low-gamma-fails
     section: "4.1, Figure 5 caption"
@@ -262,6 +276,10 @@ claims:
     low: [0.25, 0.1]
     moderate: 0.5
     subject: {source: train}
+    decided_by:               # written before the fresh seeds were trained or looked at
+      seeds: 20
+      fresh: 20
+      why: "Fisher's test compares 20 seeds per gamma, enough to tell 0 to 2 solved from gamma = 0.5's share; 20 fresh seeds per gamma repeat it at the same power."
 
   - id: gamma-ordering-reward
     section: "5"
@@ -275,6 +293,10 @@ claims:
     direction: increasing
     among_from: 0.5             # tested among gamma >= 0.5: below it the failure is low-gamma-fails' claim
     subject: {source: eval, mode: sample}
+    decided_by:               # written before the fresh seeds were trained or looked at
+      seeds: 20
+      fresh: 20
+      why: "The 20 seeds every gamma trains and evaluates, paired across the gammas it ranks; 20 fresh seeds paired the same way repeat the test at the same power."
 
   - id: gamma1-perfect-reward   # the second half of gamma-ordering-reward's sentence, judged on its own
     section: "5"
@@ -285,6 +307,10 @@ claims:
     check: perfect_share
     parents: [gamma-ordering-reward]
     subject: {source: eval, gamma: 1.0, mode: sample}
+    decided_by:               # written before the fresh seeds were trained or looked at
+      seeds: 40
+      fresh: 40
+      why: "Gamma = 1 trains 40 seeds (train.gamma1_seeds, chosen for its single-run claims), which narrows the share's interval to about 0.3; 40 fresh seeds repeat it at the same power."
 
   - id: reinforce-beats-physics
     section: "abstract, 5"
@@ -296,6 +322,10 @@ claims:
     check: beats_reference
     better: {source: eval, gamma: 1.0, mode: sample, label: "REINFORCE (gamma = 1)"}
     worse: {source: baseline, controller: paper, label: "physics baseline"}
+    decided_by:               # written before the fresh seeds were trained or looked at
+      seeds: 40
+      fresh: 40
+      why: "The 40 seeds gamma = 1 trains and evaluates against the baseline's 1,000 trials; 40 fresh seeds repeat the interval at the same width."
 
   - id: cart-velocity-benchmark
     section: "5"

@@ -677,6 +677,19 @@ def _diff_word(lo: float, hi: float) -> Label:
     return Label.CONFIRMED if lo > 0 else Label.CONTRADICTED if hi <= 0 else Label.UNDETERMINED
 
 
+def beats_reference_word(values: Sequence[float], reference: Sequence[float], confidence: float = 0.95) -> Label:
+    """check_beats_reference's word alone: the BCa interval of mean(values) - mean(reference)."""
+    arr, ref = np.asarray(values, dtype=np.float64), np.asarray(reference, dtype=np.float64)
+    return _diff_word(*bootstrap_diff_ci(arr, ref, confidence, method="BCa"))
+
+
+def perfect_share_word(fractions: Sequence[float], confidence: float = 0.95) -> Label:
+    """check_perfect_share's word alone: the share of seeds whose every trial is at the cap
+    (fractions: per seed the share of its trials at the cap) against MOST_SHARE."""
+    frac = np.asarray(fractions, dtype=np.float64)
+    return _share_word(int(np.sum(frac >= 1.0)), frac.size, confidence, MOST_SHARE)[0]
+
+
 def check_beats_reference(values: Sequence[float], reference: Sequence[float], *, label: str, reference_label: str,
                           confidence: float = 0.95, over: str = "seeds", reference_over: str = "trials") -> Verdict:
     """`values` (per-seed evaluation means) beat a fixed reference known by its trials (`reference`):
@@ -692,7 +705,7 @@ def check_beats_reference(values: Sequence[float], reference: Sequence[float], *
         return bootstrap_diff_ci(arr, ref, conf, method="BCa")
 
     lo, hi = ci(confidence)
-    verdict = _diff_word(lo, hi)
+    verdict = beats_reference_word(arr, ref, confidence)  # the interval (lo, hi)'s word
     poi, poi_lo, poi_hi = improvement_probability(arr, ref, confidence)
     q, q_lo, q_hi = iqm_ci(arr, confidence)
     dq, dq_lo, dq_hi = iqm_diff_ci(arr, ref, confidence, y_statistic="mean")
@@ -727,7 +740,8 @@ def check_perfect_share(per_seed: Sequence[tuple[float, float]], *, cap: float, 
     frac = np.asarray([f for f, _ in per_seed], dtype=np.float64)
     means = np.asarray([mm for _, mm in per_seed], dtype=np.float64)
     k, n = int(np.sum(frac >= 1.0)), frac.size
-    verdict, (lo, hi) = _share_word(k, n, confidence, MOST_SHARE)
+    _, (lo, hi) = _share_word(k, n, confidence, MOST_SHARE)
+    verdict = perfect_share_word(frac, confidence)
     e_lo, e_hi = bootstrap_ci(means, "mean", confidence, method="BCa")
     ev = (f"{k} of {n} {over} of {label} evaluate perfectly (every trial at {cap:g}): share {k / n:.0%}, {pct(confidence)} "
           f"Clopper-Pearson {fmt_ci((lo, hi), 3)} against {MOST_SHARE:g} (a typical run perfect). Read strictly (every run "

@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from cpreplicate.analysis.verdict import CHECK_KINDS, UNCHECKED_KINDS, CheckName, ClaimKind, Verdict, untestable
+from cpreplicate.analysis.verdict import CHECK_KINDS, STABLE_CHECKS, UNCHECKED_KINDS, CheckName, ClaimKind, Verdict, untestable
 from cpreplicate.config import ControllerName
 from cpreplicate.errors import BadInput
 from cpreplicate.formats import EvalMode, Label, LeaderConfigName
@@ -88,6 +88,16 @@ class Alternative(BaseModel):
     denominator: SubjectChange | None = None
 
 
+class DecidedBy(BaseModel):
+    """A population claim's pre-registration (issue 21, item 7), written before the fresh seeds
+    were looked at: how many seeds decide it and how many fresh seeds must repeat its word."""
+
+    model_config = _SCHEMA
+    seeds: int = Field(ge=1)  # first-set seeds per gamma its check reads (paired across gammas)
+    fresh: int = Field(ge=1)  # fresh seeds per gamma (report.fresh_seeds) that must give the same word
+    why: str = Field(min_length=1)  # one sentence on why that number
+
+
 # the keys each check reads (beyond id, section, quote, kind, check)
 REQUIRED: dict[CheckName, tuple[str, ...]] = {
     "trial_mean": ("value", "subject"), "below_threshold": ("threshold", "subject"),
@@ -146,9 +156,19 @@ class ClaimSpec(BaseModel):
     of: tuple[str, str] | None = None
     relation: Relation | None = None
     digits: int = 2
+    # a population claim decided across training seeds (verdict.STABLE_CHECKS): how many seeds
+    # decide it, written down before looking at the fresh seeds (analysis/stability.py)
+    decided_by: DecidedBy | None = None
 
     @model_validator(mode="after")
     def _check_fits(self) -> ClaimSpec:
+        stable = self.check in STABLE_CHECKS
+        if stable and self.decided_by is None:
+            raise ValueError(f"check {self.check!r} decides across training seeds: it needs 'decided_by' (how many "
+                             "seeds decide it, and how many fresh seeds must repeat it, written before looking)")
+        if not stable and self.decided_by is not None:
+            raise ValueError(f"'decided_by' is for the checks across training seeds ({', '.join(STABLE_CHECKS)}); "
+                             f"check {self.check!r} has no fresh seed set")
         if self.check is None:
             if self.kind not in UNCHECKED_KINDS:
                 raise ValueError(f"a {self.kind} claim needs a 'check'")

@@ -166,6 +166,10 @@ COLLAPSE_STEPS = 20.0
 HARDWARE_FACTOR = (0.5, 10.0)
 # Significance levels shown beside each test's verdict (the verdict uses 1 - confidence).
 ALPHA_SENSITIVITY = (0.10, 0.05, 0.01)
+# The population checks decided across training seeds: each such verdict is decided again on
+# the fresh seed set and on seed-bootstrap resamples (analysis/stability.py), and its claim
+# states beforehand how many seeds decide it (published.yaml `decided_by`).
+STABLE_CHECKS: tuple[str, ...] = ("trend", "fastest", "low_fails", "perfect_share", "beats_reference")
 # Searches for "how many seeds would decide" stop here (config.MAX_SEEDS).
 DECIDE_LIMIT = 10_000
 
