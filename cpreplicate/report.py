@@ -769,6 +769,8 @@ def build_context(
         if st is not None and st.first.value == row["verdict"]:
             row["verdict"] = st.final.value
             row["evidence"] += st.sentence()
+        row["first_set_note"] = (f" (the first set's verdict, {row['first_verdict']}, flips on fresh seeds)"
+                                 if row["verdict"] != row["first_verdict"] else "")
     fresh_text = stability.fresh_set_text(params.report, params.train)
     multiplicity = multiplicity_text(claim_rows, 1.0 - confidence)  # adds each row's "p" (with Holm's)
     tested = [c for c in claim_rows if c["testable"]]

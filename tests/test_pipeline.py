@@ -29,7 +29,8 @@ TINY = {
     },
     "evaluate": {"trials": 3, "mode": "both", "seed": 0},
     "figures": {"window": 10},
-    "report": {"confidence": 0.95, "reference_timing": "paper/reference_timing.json", "published": "paper/published.yaml"},
+    "report": {"confidence": 0.95, "reference_timing": "paper/reference_timing.json", "published": "paper/published.yaml",
+               "fresh_seeds": [2, 3], "fresh_gamma1_seeds": 2, "stability_resamples": 5},
     # the sensitivity study: two cells, two seeds, a few episodes
     "sensitivity": {
         "seeds": 2, "sweep_seeds": 2, "sweep": ["default"], "max_episodes": 20, "default": "default",
@@ -80,7 +81,8 @@ def test_pipeline_end_to_end(repo):
     first = _sh("dvc", "repro", cwd=repo)
     ran = _ran(first)
     baselines = {f"baseline@{c}" for c in TINY["baseline"]["controllers"]}
-    expected = baselines | {f"{s}@{g}" for s in ("train", "evaluate") for g in ("1.0", "0.5")} | (stages - {"baseline", "train", "evaluate"})
+    per_gamma = ("train", "evaluate", "train-fresh", "evaluate-fresh")
+    expected = baselines | {f"{s}@{g}" for s in per_gamma for g in ("1.0", "0.5")} | (stages - {"baseline", *per_gamma})
     assert ran == expected
     for g in ("1.0", "0.5"):
         assert (repo / f"data/train/gamma-{g}/curves.csv").exists()

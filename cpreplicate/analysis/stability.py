@@ -141,7 +141,8 @@ def seed_draws(run: Any, resamples: int, seed: int) -> list[dict[float, list[tup
         new = 0
         for gs in order:
             members = np.asarray(strata[gs])
-            for old in members[rng.integers(0, members.size, members.size)]:
+            # sorted: a resample is a multiset of seeds, so equal multisets are one draw (assess decides it once)
+            for old in np.sort(members[rng.integers(0, members.size, members.size)]):
                 for g in sorted(gs, reverse=True):
                     draw.setdefault(g, []).append((new, int(old)))
                 new += 1
@@ -176,7 +177,8 @@ def seeds_deciding(claim: ClaimSpec, run: Any) -> tuple[int, list[int]]:
 
 def seed_ranges(seeds: Sequence[int]) -> str:
     """0, 1, 2, 5 -> "0-2, 5"."""
-    out, run_ = [], []
+    out: list[str] = []
+    run_: list[int] = []
     for s in sorted(seeds):
         if run_ and s == run_[-1] + 1:
             run_.append(s)
@@ -240,6 +242,8 @@ class Stability:
         """"yes", "no", "n/a (...)" or "not run"."""
         if self.fresh is None or not self.fresh.ran:
             return "not run"
+        if self.first == Label.NOT_TESTED:
+            return f"n/a (not tested on the first set; fresh: {self.fresh.verdict.value})"
         if self.first not in DECIDED:
             return f"n/a (undetermined on the first set; fresh: {self.fresh.verdict.value})"
         return "yes" if self.fresh.verdict == self.first else f"no ({self.fresh.verdict.value})"
@@ -270,7 +274,14 @@ def stability(claim: ClaimSpec, first: Verdict, fresh_evidence: Evidence | None,
     """A stable claim's Stability: its first-set verdict `first`, decided again on the fresh
     evidence (None: no fresh data) and, for its word, on each resample's evidence."""
     fresh = decide(claim, fresh_evidence) if fresh_evidence is not None else None
-    words = tuple(quick_word(claim, e) for e in resample_evidence) if first.ran else ()
+    memo: dict[int, Label] = {}  # the same evidence (a repeated draw) is decided once
+
+    def word(e: Evidence) -> Label:
+        if id(e) not in memo:
+            memo[id(e)] = quick_word(claim, e)
+        return memo[id(e)]
+
+    words = tuple(word(e) for e in resample_evidence) if first.ran else ()
     first_n, _ = seeds_deciding(claim, first_run)
     fresh_n, fresh_seeds = seeds_deciding(claim, fresh_run) if fresh_run is not None else (0, [])
     reg = (claim.decided_by.seeds, claim.decided_by.fresh) if claim.decided_by is not None else None
@@ -295,9 +306,14 @@ def assess(claims: Sequence[ClaimSpec], first: Mapping[str, Verdict], run: Any, 
     if not stable:
         return {}
     draws = seed_draws(run, resamples, seed)
-    resampled = [make_evidence(SeedView(run, run, d)) for d in draws]
+    views: dict[tuple, Evidence] = {}  # a multiset drawn twice is decided once (few seeds repeat draws)
+    resampled = [views.setdefault(_key(d), make_evidence(SeedView(run, run, d))) for d in draws]
     fresh_ev = make_evidence(SeedView(fresh_run, run)) if fresh_run is not None else None
     return {c.id: stability(c, first[c.id], fresh_ev, resampled, run, fresh_run) for c in stable}
+
+
+def _key(draw: Draw) -> tuple:
+    return tuple((g, tuple(draw[g])) for g in sorted(draw))
 
 
 def stability_rows(claims: Sequence[ClaimSpec], found: Mapping[str, Stability]) -> list[dict[str, str]]:

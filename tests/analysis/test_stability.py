@@ -236,3 +236,11 @@ def test_the_report_shows_stability_and_counts_the_flipped_word(make_data, paper
     assert {r["id"] for r in ctx["registration"]} == {c.id for c in PUB.claims if c.decided_by is not None}
     other = next(c for c in ctx["claims"] if c["id"] == "baseline-mean")
     assert other["stability"].startswith("n/a") and other["verdict"] == other["first_verdict"]
+
+
+def test_a_claim_without_first_set_data_is_not_tested_whatever_the_fresh_seeds_say(make_data):
+    first = _tree(make_data, "data", 200.0, eval_gammas=[0.5])  # no gamma = 1 evaluation
+    fresh = _tree(make_data, "fresh", 200.0, seeds=range(40, 50))
+    st = _assess(first, fresh)
+    assert st.first == st.final == Label.NOT_TESTED and st.resample_words == ()
+    assert st.on_fresh == "n/a (not tested on the first set; fresh: confirmed)"
