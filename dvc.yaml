@@ -231,6 +231,7 @@ stages:
       - cpreplicate/analysis/verdict.py
       - cpreplicate/analysis/prose.py
       - cpreplicate/analysis/checks.py
+      - cpreplicate/analysis/single_run.py
       - cpreplicate/analysis/comparisons.py
       - cpreplicate/analysis/claims.py
       - cpreplicate/analysis/loading.py
@@ -321,11 +322,14 @@ stages:
       - cpreplicate/analysis/verdict.py
       - cpreplicate/analysis/prose.py
       - cpreplicate/analysis/checks.py
+      - cpreplicate/analysis/single_run.py
       - cpreplicate/analysis/comparisons.py
       - cpreplicate/analysis/claims.py
       - cpreplicate/analysis/gather.py
       - cpreplicate/analysis/seeds.py
       - cpreplicate/analysis/stability.py
+      - cpreplicate/analysis/tables.py
+      - cpreplicate/analysis/provenance.py
       - cpreplicate/analysis/loading.py
       - cpreplicate/analysis/study.py
       - cpreplicate/report.py

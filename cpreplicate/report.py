@@ -13,33 +13,42 @@ docs/formats.md), the published numbers (params report.published: paper/publishe
 params and the figures stage's manifest (paper/figures/manifest.json), decides every claim's
 verdict with cpreplicate.analysis (claims.decide on the data tree's evidence), and returns
 plain, pre-formatted strings; the two Jinja2 templates in
-paper/templates/ only lay them out. No published number is written here. The report does
+paper/templates/ only lay them out (the tables come from cpreplicate.analysis.tables, the
+provenance from cpreplicate.analysis.provenance, verdict stability from
+cpreplicate.analysis.stability). No published number is written here. The report does
 not import cpreplicate.figures (nor matplotlib): what the figures are is the manifest's.
 """
 
 from __future__ import annotations
 
-import hashlib
-import math
-import importlib.metadata
-import os
-import platform
 import re
-import subprocess
 import unicodedata
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
-import yaml
-
 from cpreplicate import formats
 from cpreplicate.analysis import claims, stability, study
-from cpreplicate.analysis.claims import Subject
-from cpreplicate.analysis.gather import RunEvidence, gather_censored, leader_run
+from cpreplicate.analysis.gather import RunEvidence
 from cpreplicate.analysis.loading import load_published, load_reference_timing
-from cpreplicate.analysis.prose import fmt, fmt_ci, fmt_p, pct
-from cpreplicate.analysis.seeds import fate_shares, iqm_table, iqm_table_rows, seed_rows
+from cpreplicate.analysis.prose import fmt_p, pct
+from cpreplicate.analysis.provenance import (
+    load_errata,
+    provenance,
+)
+from cpreplicate.analysis.seeds import iqm_table, iqm_table_rows
+from cpreplicate.analysis.tables import (
+    RawLatex,
+    _max_cp_width,
+    appendix_tables,
+    baseline_rows,
+    choice_rows,
+    collapse_rows,
+    figure_rows,
+    leader_rows,
+    place_figures,
+    sweep_rows,
+)
+from cpreplicate.analysis.tables import field_docs as field_docs
 from cpreplicate.analysis.verdict import (
     CLAIM_KINDS,
     COLLAPSE_STEPS,
@@ -48,434 +57,32 @@ from cpreplicate.analysis.verdict import (
     NEVER_BALANCES_MAX_MEAN,
     RULES,
     TESTABLE,
+    Verdict,
 )
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.config import (
-    BaselineParams,
-    EvaluateParams,
-    FiguresParams,
     Params,
-    ReportParams,
-    TrainParams,
     gamma_dirname,
     load_params,
 )
 from cpreplicate.errors import BadInput
 from cpreplicate.files import write_json_atomic, write_text_atomic
 from cpreplicate.formats import Label
-from cpreplicate.leaderdata import DIRS as LEADER_DIRS
 from cpreplicate.leaderdata import expected_configs
 from cpreplicate.rundata import (
     REPRESENTATIVE_RULE,
     MissingInput,
     RunData,
-    diverged_seeds,
-    budget,
-    eval_across,
-    eval_seed_means,
     missing_inputs,
     refuse_partial,
-    median_to_solve,
-    representative_seed,
     run_metrics,
-    seeds_of,
-    solve_episodes,
-    solved_map,
 )
-from cpreplicate.stats import bootstrap_ci, holm, iqm, iqm_ci, median_ci, min_rank_n, proportion_ci
+from cpreplicate.rundata import representative_seed as representative_seed  # one definition (rundata)
+from cpreplicate.stats import holm, min_rank_n
 
 # =========================================================================================
 # Context pieces
 # =========================================================================================
-
-
-def _g(g: float) -> str:
-    return repr(float(g))
-
-
-def _stat_text(values: Sequence[float], confidence: float) -> str:
-    m = float(np.mean(values))
-    lo, hi = bootstrap_ci(values, "mean", confidence)
-    return f"{fmt(m)} {fmt_ci((lo, hi))} (n = {len(values)})"
-
-
-def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tuple[list[dict], list[dict]]:
-    train_rows, eval_rows = [], []
-    for g in gammas:
-        summary = run.summary(g)
-        if summary is None:
-            train_rows.append({"gamma": _g(g), "seeds": Label.NOT_RUN, "solved": Label.NOT_RUN, "diverged": Label.NOT_RUN,
-                               "median": Label.NOT_RUN, "iqm": Label.NOT_RUN, "ci": Label.NOT_RUN, "rep_seed": Label.NOT_RUN,
-                               "budget": Label.NOT_RUN})
-        else:
-            vals = solve_episodes(summary)
-            b = budget(summary)
-            sm = solved_map(summary)
-            n = len(vals)
-            k = sum(v is not None for v in sm.values())
-            arr = list(vals.values())  # +inf: unsolved (or diverged) within the budget
-
-            def show(x: float) -> str:
-                return "unsolved" if math.isinf(x) else fmt(x, 1)
-
-            med = median_to_solve(summary)  # unsolved ranked last: the metrics' median_ep too
-            lo, hi = median_ci(arr, confidence)
-            q = iqm(arr) if n else math.nan
-            klo, khi = proportion_ci(k, n, confidence)
-            train_rows.append({"gamma": _g(g), "seeds": str(n), "budget": f"{b:g}",
-                               "solved": f"{k}/{n} ({k / n:.0%}) [{klo:.2f}, {khi:.2f}]",
-                               "diverged": f"{len(diverged_seeds(summary))}/{n}",
-                               "median": show(med), "iqm": "unsolved in the middle half" if math.isinf(q) else fmt(q, 1),
-                               "ci": "n/a (too few seeds)" if lo == -math.inf else f"[{show(lo)}, {show(hi)}]",
-                               "rep_seed": str(representative_seed(sm, list(vals)))})
-        ev = run.evaluation(g)
-        erow = {"gamma": _g(g), "trials": Label.NOT_RUN if ev is None else str(ev.trials)}
-        for mode in formats.EVAL_MODES:
-            acr = eval_across(ev, mode)
-            if acr is not None:  # BCa, from the per-seed means (the eval file's ci95 is a percentile one)
-                means = eval_seed_means(ev, mode)
-                q, q_lo, q_hi = iqm_ci(means, confidence)
-                erow[mode] = (f"{fmt(acr.mean)} {fmt_ci(bootstrap_ci(means, 'mean', confidence, method='BCa'))}; "
-                              f"median {fmt(acr.median)}, IQM {fmt(q)} {fmt_ci((q_lo, q_hi))} (n = {acr.n})")
-            else:
-                erow[mode] = Label.NOT_RUN
-        eval_rows.append(erow)
-    return train_rows, eval_rows
-
-
-def field_docs(model: type) -> dict[str, str]:
-    """Each field's docstring (pydantic's `use_attribute_docstrings` makes it the field's
-    description), on one line: the text `--help` shows too."""
-    return {name: " ".join((f.description or "").split()) for name, f in model.model_fields.items()}
-
-
-def _show_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return ", ".join(_show_value(x) for x in v)
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
-
-
-BLOCKS: tuple[tuple[str, type], ...] = (
-    ("baseline", BaselineParams),
-    ("train", TrainParams),
-    ("evaluate", EvaluateParams),
-    ("figures", FiguresParams),
-    ("report", ReportParams),
-)
-
-
-def choice_rows(params: Params, run: RunData | None = None) -> list[dict]:
-    """One row per params key: value used and the field's docstring. For the train block a
-    value that differs from what summary.json says the data were trained with is flagged."""
-    used: dict[str, set[str]] = {}
-    if run is not None:
-        for g in run.gammas():
-            summary = run.summary(g)
-            for k, v in (summary.params if summary is not None else {}).items():
-                used.setdefault(k, set()).add(_show_value(v))
-    rows = []
-    for block, model in BLOCKS:
-        docs = field_docs(model)
-        values = getattr(params, block)
-        for name in model.model_fields:
-            val = _show_value(getattr(values, name))
-            if block == "train" and name in used and used[name] != {val}:
-                val += f" (the data: {'; '.join(sorted(used[name]))})"
-            rows.append({"block": block, "key": name, "value": val, "doc": docs.get(name, "")})
-    return rows
-
-
-def load_errata(path: Path) -> list[dict] | None:
-    if not path.is_file():
-        return None
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
-    if isinstance(raw, dict) and "errata" in raw:
-        raw = raw["errata"]
-    if raw is None:
-        return []
-    if not isinstance(raw, list):
-        raise BadInput(f"{path}: expected a list of entries with where, printed, corrected, why")
-    out = []
-    for i, e in enumerate(raw):
-        if not isinstance(e, dict):
-            raise BadInput(f"{path}: entry {i} is not a mapping")
-        missing = [k for k in ("where", "printed", "corrected", "why") if k not in e]
-        if missing:
-            raise BadInput(f"{path}: entry {i} lacks {', '.join(missing)}")
-        out.append({k: " ".join(str(e[k]).split()) for k in ("where", "printed", "corrected", "why")})
-    return out
-
-
-CODE_PATHS = ("cpreplicate", "params.yaml", "dvc.yaml")
-"""What produces the results: a change here that is not committed means the report's
-numbers may not come from the commit it names."""
-
-
-def _git(args: Sequence[str], cwd: Path) -> str | None:
-    """git's stdout, or None when git is missing, fails or this is not a checkout."""
-    try:
-        r = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return r.stdout if r.returncode == 0 else None
-
-
-def code_state(repo_dir: Path | str | None = None) -> dict:
-    """The commit of the code that produced the results, and whether the working tree has
-    uncommitted changes under CODE_PATHS, at report time.
-
-    The commit is the last one that changed CODE_PATHS (not HEAD): committing the report
-    and dvc.lock afterwards does not change it, so `dvc repro` on a clean checkout writes
-    the committed report again byte for byte. Without git: "unknown"."""
-    cwd = Path(repo_dir) if repo_dir is not None else Path.cwd()
-    top = _git(["rev-parse", "--show-toplevel"], cwd)
-    log = _git(["log", "-1", "--format=%H", "--", *CODE_PATHS], Path(top.strip())) if top else None
-    status = _git(["status", "--porcelain", "--untracked-files=all", "--", *CODE_PATHS], Path(top.strip())) if top else None
-    commit = log.strip() if log and re.fullmatch(r"[0-9a-f]{40}", log.strip()) else None
-    paths = "cpreplicate/, params.yaml, dvc.yaml"
-    if commit is None or status is None:
-        return {"commit": "unknown", "dirty": None, "changed": [], "warning": "",
-                "note": f"unknown: no git, or no commit changing {paths}"}
-    changed = sorted({line[3:].strip() for line in status.splitlines() if line.strip()})
-    if not changed:
-        return {"commit": commit, "dirty": False, "changed": [], "warning": "",
-                "note": f"the last commit changing {paths}; no uncommitted changes there"}
-    shown = ", ".join(changed[:5]) + (f" and {len(changed) - 5} more" if len(changed) > 5 else "")
-    return {"commit": commit, "dirty": True, "changed": changed,
-            "warning": f"dirty: results may not match commit {commit}",
-            "note": f"the last commit changing {paths}; dirty: results may not match it, uncommitted changes: {shown}"}
-
-
-_LIBS = ("cpreplicate", "torch", "numpy", "gymnasium", "matplotlib", "jinja2", "pyyaml", "pydantic")
-
-
-def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | None = None) -> dict:
-    data_versions: dict[str, set[str]] = {}
-    threads: set[str] = set()
-    backends: set[str] = set()
-    for g in run.gammas():
-        s = run.summary(g)
-        if s is None:
-            continue
-        for k, v in s.versions.items():
-            data_versions.setdefault(str(k), set()).add(str(v))
-        threads.add(str(s.threads))
-        backends.add(str(s.params.get("backend", "torch")))
-    names = list(_LIBS) + sorted(set(data_versions) - set(_LIBS))
-    versions = []
-    for n in names:
-        try:
-            installed = importlib.metadata.version(n)
-        except importlib.metadata.PackageNotFoundError:
-            installed = "n/a"
-        versions.append({"name": n, "data": ", ".join(sorted(data_versions.get(n, ()))) or "n/a",
-                         "installed": installed})
-    if params_path is not None and Path(params_path).is_file():
-        sha = hashlib.sha256(Path(params_path).read_bytes()).hexdigest()
-        params_file = str(params_path)
-    else:
-        sha = "absent (all defaults)"
-        params_file = str(params_path) if params_path is not None else "not given"
-    code = code_state(repo_dir)
-    return {
-        "commit": code["commit"],
-        "code_note": code["note"],
-        "dirty": code["warning"],
-        "params_file": params_file,
-        "params_sha256": sha,
-        "versions": versions,
-        "threads": ", ".join(sorted(threads)) or "unknown",
-        "backend": ", ".join(sorted(backends)) or "unknown",
-        "arithmetic": ("bit-identical on every CPU (docs/arithmetic.md)" if backends == {"compiled"}
-                       else "reproducible only on the CPU that made it" if backends else "unknown"),
-        "fingerprint": hashlib.sha256(formats.FINGERPRINTS.read_bytes()).hexdigest()[:16],
-        "leader_arithmetic": leader_arithmetic(run),
-        "machine": f"{platform.system()} {platform.release()} {platform.machine()}, {os.cpu_count()} CPUs",
-        "python": platform.python_version(),
-    }
-
-
-def leader_arithmetic(run: RunData) -> str:
-    """What the leader stage's runs computed with (their summaries' `arithmetic`), and what
-    that means for reproducing them elsewhere."""
-    kinds = set()
-    for cfg in LEADER_DIRS:
-        lr = leader_run(run, cfg)
-        if lr is not None:
-            kinds.add("pinned" if lr.summary.arithmetic else "native")
-    if not kinds:
-        return "the leader stage was not run"
-    if kinds == {"pinned"}:
-        return ("pinned (ATEN_CPU_CAPABILITY=default, MKL_CBWR=COMPATIBLE): the leader outputs are the same on "
-                "every x86-64 CPU")
-    return ("native (this CPU's torch kernels, leader.arithmetic): data/leader/ (the SB3 and reference-loop curves, "
-            "evaluations and wall times), the algorithms figure and the Section 4.2 rows are reproducible on CPUs of "
-            "the same vector instruction sets only; leader.arithmetic: pinned makes them CPU-independent at about "
-            "twice the stage's time")
-
-
-def figure_rows(figures_dir: Path, paper_dir: Path) -> tuple[list[dict], str]:
-    """The figures of <figures_dir>/manifest.json (written by the figures stage) with paths
-    relative to paper_dir, and a sentence on what is not rendered ("" if nothing)."""
-    manifest_path = figures_dir / formats.MANIFEST_NAME
-    if not manifest_path.is_file():
-        return [], f"No figures: {manifest_path} not found (run `cpreplicate figures`)."
-    manifest = formats.load(formats.FigureManifest, manifest_path)
-    rel = Path(os.path.relpath(figures_dir, paper_dir)).as_posix()
-    rows = []
-    for f in manifest.figures:
-        for name in (f.png, f.pdf):
-            if not (figures_dir / name).is_file():
-                raise BadInput(f"{manifest_path}: lists {name}, but {figures_dir / name} does not exist")
-        rows.append({"name": f.name, "title": f.title, "caption": f.caption, "png": f"{rel}/{f.png}",
-                     "pdf": f"{rel}/{f.pdf}", "tex_width": RawLatex(f"{f.width_fraction:.2f}\\textwidth")})
-    missing = "; ".join(f"{m.name} ({m.reason})" for m in manifest.not_rendered)
-    return rows, f"Not rendered: {missing}." if missing else ""
-
-
-def _max_cp_width(n: int, confidence: float) -> float:
-    lo, hi = proportion_ci(n // 2, n, confidence)
-    return hi - lo
-
-
-def collapse_rows(run: RunData, gammas: Sequence[float], confidence: float) -> list[dict]:
-    """Per gamma: seeds whose final policy lasts under COLLAPSE_STEPS steps, split into those
-    that balanced earlier (collapsed) and those that never did, each with its CP interval."""
-    rows = []
-    for g in gammas:
-        seeds = seed_rows(run, g)
-        shares = fate_shares(seeds, confidence)
-        k_c, n, ci_c = shares["collapsed"]
-        k_n, _, ci_n = shares["never learned"]
-        if not n:
-            rows.append({"gamma": _g(g), "evaluated": Label.NOT_RUN, "collapsed": Label.NOT_RUN, "never": Label.NOT_RUN, "seeds": ""})
-            continue
-        rows.append({"gamma": _g(g), "evaluated": str(n),
-                     "collapsed": f"{k_c}/{n} [{ci_c[0]:.2f}, {ci_c[1]:.2f}]",
-                     "never": f"{k_n}/{n} [{ci_n[0]:.2f}, {ci_n[1]:.2f}]",
-                     "seeds": ", ".join(str(r.seed) for r in seeds if r.fate == "collapsed") or "none"})
-    return rows
-
-
-def appendix_tables(run: RunData, gammas: Sequence[float]) -> list[dict]:
-    """Per gamma, one row per seed: what it did in training and how its final policy evaluates."""
-    out = []
-    for g in gammas:
-        rows = seed_rows(run, g)
-        if not rows:
-            continue
-
-        def opt(x: float | None, digits: int = 2) -> str:
-            return "not evaluated" if x is None else fmt(x, digits)
-
-        out.append({"gamma": _g(g), "rows": [
-            {"seed": str(r.seed), "episodes": str(r.episodes),
-             "solved": "unsolved" if r.solved_gym is None else str(r.solved_gym),
-             "first_perfect": "none" if r.first_perfect is None else str(r.first_perfect),
-             "max_trailing": fmt(r.max_trailing, 1), "sample": opt(r.final_sample), "greedy": opt(r.final_greedy),
-             "stopped": r.stopped, "fate": r.fate} for r in rows]})
-    return out
-
-
-def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
-    """Section 4.2's algorithms on this machine (data/leader/, the leader stage): per
-    configuration its runs to Gym's rule, censored runs ranked last, and a sentence when the
-    stage did not run. Every configuration directory is read, so the report vouches for it."""
-    root = run.root / "leader"
-    if not root.is_dir():
-        return [], f"The leader stage was not run ({root} not found): the Section 4.2 claims say not run."
-    rows = []
-    for cfg in LEADER_DIRS:
-        lr = leader_run(run, cfg)
-        if lr is None:
-            continue
-        seeds = seeds_of(lr.summary)
-        subject = Subject(source="leader", config=cfg)
-        ep, _ = gather_censored(run, subject, "episodes")
-        secs = gather_censored(run, subject, "seconds")[0] if lr.timing else None
-        k, n = ep.solved, ep.n
-        klo, khi = proportion_ci(k, n, confidence)
-        steps = sum(v.env_steps for v in seeds.values())
-        total = sum(t.train_seconds for t in lr.timing.per_seed.values()) if lr.timing else None
-        greedy = eval_across(lr.evaluation, "greedy")
-        rows.append({
-            "config": cfg, "algorithm": lr.summary.algorithm, "runs": str(n), "k": k, "n": n,
-            "budget": f"{lr.summary.budget:,} {lr.summary.budget_unit}",
-            "solved": f"{k}/{n} [{klo:.2f}, {khi:.2f}]",
-            "episodes": ep.median_text(confidence).removeprefix("median "),
-            "seconds": Label.NOT_RUN if secs is None else secs.median_text(confidence).removeprefix("median "),
-            "per_step": Label.NOT_RUN if not total or not steps else f"{total / steps * 1e3:.3f}",
-            "greedy": Label.NOT_RUN if greedy is None else f"{fmt(greedy.mean)} {fmt_ci(greedy.ci95)} (n = {greedy.n})",
-        })
-    return rows, ""
-
-
-CONTROLLERS = {
-    "paper": "the paper's physics baseline: one-step lookahead, the push that minimises the pole's next angular velocity",
-    "pole-and-cart": "one-step lookahead on a cost of both the pole's and the cart's next velocities",
-    "lqr": "a linear-quadratic regulator about upright rest, its force snapped to the nearer allowed push",
-}
-"""What each baseline controller is (cpreplicate/controllers.py), for the baselines table."""
-
-
-def baseline_rows(run: RunData, confidence: float) -> list[dict]:
-    """One row per baseline controller with data: its trials, mean return with the bootstrap
-    CI of the mean, spread, range, share of perfect (200-step) trials."""
-    rows = []
-    known = list(CONTROLLERS)  # the paper's baseline first
-    for name in sorted(run.controllers(), key=lambda n: (known.index(n) if n in known else len(known), n)):
-        b = run.baseline(name)
-        if b is None or b.metrics is None:
-            continue
-        m = b.metrics
-        ci = bootstrap_ci(list(b.returns), "mean", confidence) if b.returns is not None and len(b.returns) > 1 else None
-        rows.append({"controller": name, "what": CONTROLLERS.get(name, name), "trials": str(m.trials),
-                     "mean": f"{fmt(m.mean)} ± {fmt(m.std)}" + (f" {fmt_ci(ci)}" if ci is not None else ""),
-                     "range": f"{fmt(m.min, 0)} to {fmt(m.max, 0)}", "perfect": f"{m.perfect_fraction:.0%}",
-                     "solved": "yes" if m.solved else "no"})
-    return rows
-
-
-def place_figures(claim_rows: list[dict], figs: list[dict], sensitivity: dict) -> tuple[list[dict], list[dict], dict | None]:
-    """Number the figures in the order the report draws them: each at the first claim whose
-    `figures` names it (later claims refer to it), then the sensitivity study's, then the
-    Section 4.2 algorithms figure if no claim drew it, then the rest ("further figures", where
-    a figure no claim names goes). Sets each claim row's "figures" (drawn there) and
-    "figure_refs" (drawn earlier); returns (all figures in order, further figures, the
-    leader section's figure or None)."""
-    by_name = {f["name"]: f for f in figs}
-    order: list[dict] = []
-
-    def place(f: dict) -> dict:
-        f["number"] = str(len(order) + 1)
-        f["label"] = RawLatex("fig:" + re.sub(r"[^A-Za-z0-9-]", "-", f["name"]))
-        order.append(f)
-        return f
-
-    for row in claim_rows:
-        row["figures"], row["figure_refs"] = [], []
-        for name in row.pop("figure_names"):
-            f = by_name.get(name)
-            if f is None:
-                continue  # not rendered: the figures' manifest says so
-            if "number" in f:
-                if f not in row["figures"] and f not in row["figure_refs"]:
-                    row["figure_refs"].append(f)
-            else:
-                row["figures"].append(place(f))
-    if sensitivity.get("figure") is not None:
-        place(sensitivity["figure"])
-    leader_fig = by_name.get("algorithms")
-    leader_fig = place(leader_fig) if leader_fig is not None and "number" not in leader_fig else None
-    further = [place(f) for f in figs if "number" not in f]
-    return order, further, leader_fig
 
 
 def _ids(rows: Sequence[dict]) -> str:
@@ -564,7 +171,7 @@ assert set(VERDICT_ABBREV) == set(LABELS)
 
 
 def _score(x: float | None, ci: Sequence[float] | None) -> str:
-    return "n/a" if x is None else f"{x:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
+    return "n/a" if x is None or ci is None else f"{x:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
 
 
 def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
@@ -737,14 +344,16 @@ def build_context(
         return RunEvidence(tree, pub, confidence, ref_timing, str(timing_path) if timing_path else "")
 
     evidence = make_evidence(run)
-    claim_rows, headline, verdicts = [], [], {}
+    claim_rows: list[dict[str, Any]] = []
+    headline: list[dict[str, Any]] = []
+    verdicts: dict[str, Verdict] = {}
     for i, c in enumerate(pub.claims, 1):
         v = verdicts[c.id] = claims.decide(c, evidence)
         ran = v.ran  # False only from verdict.not_run, whose verdict is NOT_TESTED (Verdict checks both agree)
         label = v.verdict
         printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
         what = c.what if c.what is not None else c.id
-        row = {"no": f"C{i}", "id": c.id, "section": c.section, "what": what,
+        row: dict[str, Any] = {"no": f"C{i}", "id": c.id, "section": c.section, "what": what,
                "plain": c.plain if c.plain is not None else what, "figure_names": list(c.figures),
                # further tables of a claim's subsection: {"title", "caption", "header": [...], "rows": [[...]]}
                "tables": [],
@@ -904,10 +513,6 @@ _LATEX_UNICODE = {
     "−": "-", "–": "--", "—": "---", "…": r"\ldots{}", "‘": "`", "’": "'", "“": "``", "”": "''",
     "°": r"\ensuremath{^\circ}", "\u00a0": "~",
 }
-
-
-class RawLatex(str):
-    """A string the LaTeX template must not escape (already LaTeX)."""
 
 
 def latex_escape(value: Any) -> str:
