@@ -45,7 +45,7 @@ from cpreplicate.analysis.verdict import (
 )
 from cpreplicate.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.errors import BadInput
-from cpreplicate.formats import Label
+from cpreplicate.formats import EvalMode, Label
 from cpreplicate.leaderdata import REFERENCE, LeaderRun, read_config_dir
 from cpreplicate.stats import median_ci
 
@@ -58,6 +58,20 @@ LEADER_LABELS = {"leaderboard": "leaderboard DQN", "zoo": "zoo DQN", "ppo": "PPO
 
 def _or(value: T | None, default: T) -> T:
     return default if value is None else value
+
+
+def _subj(subject: Subject | None) -> Subject:
+    """A subject the claim schema requires of the claim's check (claims.REQUIRED)."""
+    if subject is None:
+        raise BadInput("published.yaml: a claim's check reads a subject the claim does not name")
+    return subject
+
+
+def _num(value: float | None) -> float:
+    """A number the claim schema requires of the claim's check (claims.REQUIRED)."""
+    if value is None:
+        raise BadInput("published.yaml: a claim's check reads a number the claim does not give")
+    return float(value)
 
 
 def _div(gamma: float, seeds: Sequence[int]) -> tuple[tuple[float, tuple[int, ...]], ...]:
@@ -80,7 +94,7 @@ def _baseline_returns(run: rundata.RunData, controller: str) -> tuple[list[float
     return [float(x) for x in b.returns], str(d / "returns.csv")
 
 
-def _eval_means(run: rundata.RunData, gamma: float, mode: str) -> tuple[list[float] | None, str]:
+def _eval_means(run: rundata.RunData, gamma: float, mode: EvalMode) -> tuple[list[float] | None, str]:
     vals = rundata.eval_seed_means(run.evaluation(gamma), mode)
     return (vals or None), f"{run.eval_path(gamma)} missing or without mode {mode!r}"
 
@@ -99,7 +113,7 @@ def _gamma(subj: Subject | None) -> float:
     return float(subj.gamma)
 
 
-def perfect_eval_outcomes(run: rundata.RunData, gamma: float, mode: str) -> dict[str, list[bool]]:
+def perfect_eval_outcomes(run: rundata.RunData, gamma: float, mode: EvalMode) -> dict[str, list[bool]]:
     """Per seed, under each reading of "200.0 ± 0.0": every trial at the cap; mean at least
     one step short of it; Gym's solved threshold."""
     per = rundata.eval_per_seed(run.evaluation(gamma), mode)
@@ -127,6 +141,11 @@ def leader_run(run: rundata.RunData, config: str) -> LeaderRun | None:
     """data/leader/<config>/, validated across its files (cached); None if absent."""
     d = run.leader_dir(config)
     return run.cached(("leader", config), lambda: read_config_dir(d) if d.is_dir() else None)
+
+
+def _leader_seeds(lr: LeaderRun) -> dict[int, Any]:
+    """seed -> its outcome in a leader configuration's summary.json, by seed (as rundata.seeds_of)."""
+    return {int(k): v for k, v in sorted(lr.summary.seeds.items(), key=lambda kv: int(kv[0]))}
 
 
 def seconds_per_step(lr: LeaderRun | None) -> dict[int, float]:
@@ -180,7 +199,7 @@ def gather_censored(run: rundata.RunData, subj: Subject, measure: Measure | None
             secs = {int(k): v.train_seconds for k, v in lr.timing.per_seed.items()}
         elif measure == "seconds":
             return None, f"{run.leader_dir(cfg) / 'timing.json'} missing"
-        return _bounds(rundata.seeds_of(lr.summary), measure, secs, _or(subj.label, LEADER_LABELS.get(cfg, cfg)),
+        return _bounds(_leader_seeds(lr), measure, secs, _or(subj.label, LEADER_LABELS.get(cfg, cfg)),
                        f"{lr.summary.budget:,} {lr.summary.budget_unit}"), str(run.leader_dir(cfg))
     if subj.source == "train":
         g = _gamma(subj)
@@ -211,24 +230,24 @@ class RunEvidence(Evidence):
     # --- single-run and population tests ------------------------------------------------
 
     def trial_mean(self, claim: ClaimSpec) -> Verdict:
-        vals, where = _baseline_returns(self.run, _or(claim.subject.controller, ""))
+        vals, where = _baseline_returns(self.run, _or(_subj(claim.subject).controller, ""))
         if vals is None:
             return not_run(where)
-        value = float(claim.value)
+        value = _num(claim.value)
         margins = [(f"margin {f:g} x gap", equivalence_margin(value, f)) for f in EQUIVALENCE_SENSITIVITY]
         return check_trial_mean(value, vals, spread=claim.spread, margin=equivalence_margin(value),
                                 n_published=int(_or(claim.trials, len(vals))), alpha=1.0 - self.confidence,
                                 unit=_or(claim.unit, ""), margins=margins)
 
     def below_threshold(self, claim: ClaimSpec) -> Verdict:
-        vals, where = _baseline_returns(self.run, _or(claim.subject.controller, ""))
+        vals, where = _baseline_returns(self.run, _or(_subj(claim.subject).controller, ""))
         if vals is None:
             return not_run(where)
-        return check_below_threshold(float(claim.threshold), vals, confidence=self.confidence,
+        return check_below_threshold(_num(claim.threshold), vals, confidence=self.confidence,
                                      unit=_or(claim.unit, ""), window=GYM_WINDOW)
 
     def outcome_share(self, claim: ClaimSpec) -> Verdict:
-        run, subj, outcome = self.run, claim.subject, claim.outcome
+        run, subj, outcome = self.run, _subj(claim.subject), claim.outcome
         g = _gamma(subj)
         div = _div(g, rundata.diverged_seeds(run.summary(g)))
         if outcome == "published_run":
@@ -237,17 +256,17 @@ class RunEvidence(Evidence):
             mode = subj.mode
             if not rundata.eval_per_seed(run.evaluation(g), mode):
                 return not_run(f"{run.eval_path(g)} missing or without mode {mode!r}")
-            sens = perfect_eval_outcomes(run, g, mode)
-            first = next(iter(sens))
-            v = check_outcome_share(sens[first], outcome=f"evaluate perfectly ({first}, {mode} mode)",
-                                    confidence=self.confidence, sensitivity=list(sens.items()))
+            readings = perfect_eval_outcomes(run, g, mode)
+            first = next(iter(readings))
+            v = check_outcome_share(readings[first], outcome=f"evaluate perfectly ({first}, {mode} mode)",
+                                    confidence=self.confidence, sensitivity=list(readings.items()))
             return _with(v, div)
         curves = run.curves(g)
         if not curves:
             return not_run(f"{run.train_dir(g) / 'curves.csv'} missing")
         summary = run.summary(g)
         if outcome == "never_perfect":
-            horizon = int(claim.value)
+            horizon = int(_num(claim.value))
             levels = (float(MAX_STEPS), SOLVE_THRESHOLD, 150.0)
             diverged = set(rundata.diverged_seeds(summary))
             sens = [(f"perfect = {lv:g} steps", never_perfect_outcomes(curves, diverged, horizon, lv)) for lv in levels]
@@ -266,13 +285,13 @@ class RunEvidence(Evidence):
         """The paper's gamma = 1 run as one outcome per seed: it met Gym's rule within a factor
         EPISODE_BAND of the published episodes trained and its evaluation was perfect (every
         trial at the cap). The evaluation alone and wider bands are the sensitivity."""
-        run, subj = self.run, claim.subject
+        run, subj = self.run, _subj(claim.subject)
         g, mode = _gamma(subj), subj.mode
         per = rundata.eval_per_seed(run.evaluation(g), mode)
         summary = run.summary(g)
         if not per or summary is None:
             return not_run(f"{run.eval_path(g)} (mode {mode!r}) or {run.train_dir(g) / 'summary.json'} missing")
-        published = float(self.published.claim(_or(claim.episodes_from, "")).value)
+        published = _num(self.published.claim(_or(claim.episodes_from, "")).value)
         tt = rundata.time_to_solve(summary)
         seeds = sorted(set(per) & set(tt))
 
@@ -296,14 +315,14 @@ class RunEvidence(Evidence):
                                    confidence=self.confidence, sensitivity=sens)
 
     def single_run_time(self, claim: ClaimSpec) -> Verdict:
-        if claim.subject.source == "leader":
+        if _subj(claim.subject).source == "leader":
             return self._leader_single_run(claim)
-        g = _gamma(claim.subject)
+        g = _gamma(_subj(claim.subject))
         summary = self.run.summary(g)
         if summary is None:
             return not_run(f"{self.run.train_dir(g) / 'summary.json'} missing")
         tt = rundata.time_to_solve(summary)
-        v = check_single_run_time(float(claim.value), [t for t, _ in tt.values()], [e for _, e in tt.values()],
+        v = check_single_run_time(_num(claim.value), [t for t, _ in tt.values()], [e for _, e in tt.values()],
                                   confidence=self.confidence, unit=_or(claim.unit, "episodes"))
         return _with(v, _div(g, rundata.diverged_seeds(summary)))
 
@@ -318,7 +337,7 @@ class RunEvidence(Evidence):
                 per[g] = rundata.solve_episodes(summary)
                 diverged += _div(g, rundata.diverged_seeds(summary))
             else:  # eval_mean
-                mode = claim.subject.mode if claim.subject is not None else "sample"
+                mode = _subj(claim.subject).mode if _subj(claim.subject) is not None else "sample"
                 ev = self.run.evaluation(g)
                 vals = rundata.eval_per_seed(ev, mode)
                 if vals:
@@ -360,7 +379,7 @@ class RunEvidence(Evidence):
         return _with(v, diverged)
 
     def beats_reference(self, claim: ClaimSpec) -> Verdict:
-        b, w = claim.better, claim.worse
+        b, w = _subj(claim.better), _subj(claim.worse)
         vals, where = _eval_means(self.run, _gamma(b), b.mode)
         if vals is None:
             return not_run(where)
@@ -372,7 +391,7 @@ class RunEvidence(Evidence):
         return _with(v, _div(_gamma(b), rundata.eval_diverged(self.run.evaluation(_gamma(b)))))
 
     def perfect_share(self, claim: ClaimSpec) -> Verdict:
-        g, mode = _gamma(claim.subject), claim.subject.mode
+        g, mode = _gamma(_subj(claim.subject)), _subj(claim.subject).mode
         ev = self.run.evaluation(g)
         per = rundata.eval_per_seed(ev, mode)
         if not per:
@@ -382,16 +401,16 @@ class RunEvidence(Evidence):
         return _with(v, _div(g, rundata.eval_diverged(ev)))
 
     def outperforms(self, claim: ClaimSpec) -> Verdict:
-        b, bo = _gather_scores(self.run, claim.better)
-        w, wo = _gather_scores(self.run, claim.worse)
+        b, bo = _gather_scores(self.run, _subj(claim.better))
+        w, wo = _gather_scores(self.run, _subj(claim.worse))
         if b is None or w is None:
             return not_run(bo if b is None else wo)
         refs = []
         for r in claim.references:
             vals, over = _gather_scores(self.run, r)
             refs.append((_or(r.label, _or(r.controller, "reference")), vals, over))
-        worse_label = _or(claim.worse.label, "worse")
-        v = check_outperforms(b, w, better_label=_or(claim.better.label, "better"), worse_label=worse_label,
+        worse_label = _or(_subj(claim.worse).label, "worse")
+        v = check_outperforms(b, w, better_label=_or(_subj(claim.better).label, "better"), worse_label=worse_label,
                               confidence=self.confidence, better_over=bo, worse_over=wo, references=refs)
         for reading in claim.readings:
             vals, over = _gather_scores(self.run, reading)
@@ -399,28 +418,28 @@ class RunEvidence(Evidence):
             if vals is None:
                 v = replace(v, sensitivity=(*v.sensitivity, (label, Label.NOT_TESTED.value)))
                 continue
-            r = check_outperforms(vals, w, better_label=label, worse_label=worse_label, confidence=self.confidence,
-                                  better_over=over, worse_over=wo)
-            v = replace(v, sensitivity=(*v.sensitivity, (label, r.verdict.value)),
-                        evidence=f"{v.evidence} Read as {label}: {r.verdict.value}; {r.evidence}")
+            rv = check_outperforms(vals, w, better_label=label, worse_label=worse_label, confidence=self.confidence,
+                                   better_over=over, worse_over=wo)
+            v = replace(v, sensitivity=(*v.sensitivity, (label, rv.verdict.value)),
+                        evidence=f"{v.evidence} Read as {label}: {rv.verdict.value}; {rv.evidence}")
         return v
 
     def ratio(self, claim: ClaimSpec) -> Verdict:
         run = self.run
-        num, nwhere = gather_censored(run, claim.numerator)
-        den, dwhere = gather_censored(run, claim.denominator)
+        num, nwhere = gather_censored(run, _subj(claim.numerator))
+        den, dwhere = gather_censored(run, _subj(claim.denominator))
         if num is None or den is None:
             return not_run(nwhere if num is None else dwhere)
         alts = []
         for alt in claim.sensitivity:
-            n_alt = gather_censored(run, alt.numerator.applied(claim.numerator) if alt.numerator else claim.numerator)[0]
-            d_alt = gather_censored(run, alt.denominator.applied(claim.denominator) if alt.denominator
-                                    else claim.denominator)[0]
+            n_alt = gather_censored(run, alt.numerator.applied(_subj(claim.numerator)) if alt.numerator else _subj(claim.numerator))[0]
+            d_alt = gather_censored(run, alt.denominator.applied(_subj(claim.denominator)) if alt.denominator
+                                    else _subj(claim.denominator))[0]
             alts.append((alt.label, n_alt or Censored(alt.label, (), ()), d_alt or Censored(alt.label, (), ())))
-        bound, value = float(claim.bound), float(claim.value)
+        bound, value = _num(claim.bound), _num(claim.value)
         v = check_ratio(num, den, bound=bound, published=None if value == bound else value,
                         confidence=self.confidence, what=_or(claim.ratio, "ratio"), sensitivity=alts)
-        sides = (claim.numerator, claim.denominator)
+        sides = (_subj(claim.numerator), _subj(claim.denominator))
         if v.ran and all(x.measure == "seconds" for x in sides):
             loads: list[str] = []  # one entry per distinct stage run (usually both sides ran in one)
             for x in sides:
@@ -436,10 +455,10 @@ class RunEvidence(Evidence):
     # --- hardware, arithmetic ------------------------------------------------------------
 
     def hardware(self, claim: ClaimSpec) -> Verdict:
-        if claim.subject.source == "leader":
+        if _subj(claim.subject).source == "leader":
             return self._leader_hardware(claim)
-        g = _gamma(claim.subject)
-        episodes = float(self.published.claim(_or(claim.episodes_from, "")).value)
+        g = _gamma(_subj(claim.subject))
+        episodes = _num(self.published.claim(_or(claim.episodes_from, "")).value)
         curves = self.run.curves(g) or {}
         mix = [float(np.mean(s)) for s in curves.values() if len(s)]
         timing, summary = self.run.timing(g), self.run.summary(g)
@@ -448,7 +467,7 @@ class RunEvidence(Evidence):
             total = sum(v.episodes for v in rundata.seeds_of(summary).values())
             engine = timing.wall_seconds / total if total else None
         ref = self.reference_timing
-        return check_hardware(float(claim.value), episodes, mix,
+        return check_hardware(_num(claim.value), episodes, mix,
                               None if ref is None else float(ref["seconds_per_step"]),
                               engine_seconds_per_episode=engine,
                               where=self.reference_timing_path or "the reference timing",
@@ -457,9 +476,11 @@ class RunEvidence(Evidence):
                               repeats=reference_repeats(self.run))
 
     def arithmetic(self, claim: ClaimSpec) -> Verdict:
+        if claim.of is None:
+            raise BadInput(f"published.yaml: claim {claim.id}: check 'arithmetic' needs 'of'")
         a, b = claim.of
-        num, den = float(self.published.claim(a).value), float(self.published.claim(b).value)
-        return check_arithmetic(float(claim.value), num / den, relation=_or(claim.relation, "approx"),
+        num, den = _num(self.published.claim(a).value), _num(self.published.claim(b).value)
+        return check_arithmetic(_num(claim.value), num / den, relation=_or(claim.relation, "approx"),
                                 digits=claim.digits, what=f"{a} / {b} = {num:g} / {den:g}")
 
     # --- Section 4.2 -----------------------------------------------------------------------
@@ -467,13 +488,13 @@ class RunEvidence(Evidence):
     def _leader_single_run(self, claim: ClaimSpec) -> Verdict:
         """leaderboard-episodes: the published episodes before solve among our runs of the
         configuration, as check_single_run_time; each `sensitivity` configuration decided alike."""
-        subj = claim.subject
+        subj = _subj(claim.subject)
 
         def one(cfg: str) -> tuple[Verdict | None, Censored | None, str]:
             cen, where = gather_censored(self.run, subj.model_copy(update={"config": cfg}), "episodes")
             if cen is None:
                 return None, None, where
-            v = check_single_run_time(float(claim.value), cen.lower, [not math.isinf(u) for u in cen.upper],
+            v = check_single_run_time(_num(claim.value), cen.lower, [not math.isinf(u) for u in cen.upper],
                                       confidence=self.confidence, unit=_or(claim.unit, "episodes"))
             return v, cen, where
 
@@ -493,19 +514,19 @@ class RunEvidence(Evidence):
         return replace(v, evidence=ev, sensitivity=tuple(sens))
 
     def _leader_hardware(self, claim: ClaimSpec) -> Verdict:
-        run, cfg = self.run, _or(claim.subject.config, "")
+        run, cfg = self.run, _or(_subj(claim.subject).config, "")
         lr = leader_run(run, cfg)
         if lr is None:
             return not_run(f"{run.leader_dir(cfg)} missing (cpreplicate leader writes it)")
         if lr.timing is None:
             return not_run(f"{run.leader_dir(cfg) / 'timing.json'} missing")
-        seeds = rundata.seeds_of(lr.summary)
+        seeds = _leader_seeds(lr)
         steps = sum(v.env_steps for v in seeds.values())
         seconds = sum(t.train_seconds for t in lr.timing.per_seed.values())
-        cen, _ = gather_censored(run, claim.subject, "episodes")
+        cen, _ = gather_censored(run, _subj(claim.subject), "episodes")
         label = LEADER_LABELS.get(cfg, cfg)
-        episodes = float(self.published.claim(_or(claim.episodes_from, "")).value)
-        return check_leader_hardware(float(claim.value), episodes, seconds / steps if steps else None,
+        episodes = _num(self.published.claim(_or(claim.episodes_from, "")).value)
+        return check_leader_hardware(_num(claim.value), episodes, seconds / steps if steps else None,
                                      [float(v.env_steps) for v in seeds.values() if rundata.is_solved(v)],
                                      label=f"stable-baselines3's {label}" if lr.summary.algorithm != "reinforce"
                                      else label,

@@ -288,7 +288,7 @@ def check_single_run_time(published: float, times: Sequence[float], solved: Sequ
 # per-seed yes/no outcomes the single-run checks count (from learning curves)
 
 
-def never_perfect_outcomes(curves: Mapping[int, Sequence[int]], diverged: Collection[int], horizon: int,
+def never_perfect_outcomes(curves: Mapping[int, Sequence[int] | np.ndarray], diverged: Collection[int], horizon: int,
                            level: float) -> list[bool | None]:
     """Per seed (sorted): True if no episode of at least `level` steps among its first
     `horizon`; None if it stopped earlier without one for a reason other than divergence
@@ -305,7 +305,7 @@ def never_perfect_outcomes(curves: Mapping[int, Sequence[int]], diverged: Collec
     return out
 
 
-def never_balances_outcomes(curves: Mapping[int, Sequence[int]], level: float) -> list[bool | None]:
+def never_balances_outcomes(curves: Mapping[int, Sequence[int] | np.ndarray], level: float) -> list[bool | None]:
     """Per seed: whether no full GYM_WINDOW of its episodes averages above `level` steps
     (None: fewer episodes than one window, so no such mean exists)."""
     means = [max_trailing_mean(steps, GYM_WINDOW) for _, steps in sorted(curves.items())]
