@@ -12,9 +12,6 @@ stages:
       deps:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
-        - cpreplicate/errors.py
-        - cpreplicate/options.py
-        - cpreplicate/signals.py
         - cpreplicate/analysis/__init__.py
         - cpreplicate/analysis/stats.py
         - cpreplicate/dataio/__init__.py
@@ -27,6 +24,9 @@ stages:
         - cpreplicate/dataio/formats/runs.py
         - cpreplicate/dataio/formats/sensitivity.py
         - cpreplicate/dataio/yamlfile.py
+        - cpreplicate/errors.py
+        - cpreplicate/options.py
+        - cpreplicate/signals.py
         - cpreplicate/stages/__init__.py
         - cpreplicate/stages/baseline.py
         - cpreplicate/task/__init__.py
@@ -50,9 +50,6 @@ stages:
       deps:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
-        - cpreplicate/errors.py
-        - cpreplicate/options.py
-        - cpreplicate/signals.py
         - cpreplicate/dataio/__init__.py
         - cpreplicate/dataio/config.py
         - cpreplicate/dataio/files.py
@@ -78,6 +75,9 @@ stages:
         - cpreplicate/engine/stops.py
         - cpreplicate/engine/streams.py
         - cpreplicate/engine/update.py
+        - cpreplicate/errors.py
+        - cpreplicate/options.py
+        - cpreplicate/signals.py
         - cpreplicate/task/__init__.py
         - cpreplicate/task/cartpole.py
         - cpreplicate/task/physics.py
@@ -105,9 +105,6 @@ stages:
       deps:
         - cpreplicate/__main__.py
         - cpreplicate/cli.py
-        - cpreplicate/errors.py
-        - cpreplicate/options.py
-        - cpreplicate/signals.py
         - cpreplicate/analysis/__init__.py
         - cpreplicate/analysis/stats.py
         - cpreplicate/dataio/__init__.py
@@ -126,6 +123,9 @@ stages:
         - cpreplicate/engine/compiled.py
         - cpreplicate/engine/policy.py
         - cpreplicate/engine/trials.py
+        - cpreplicate/errors.py
+        - cpreplicate/options.py
+        - cpreplicate/signals.py
         - cpreplicate/stages/__init__.py
         - cpreplicate/stages/evaluate.py
         - cpreplicate/task/__init__.py
@@ -141,14 +141,115 @@ stages:
         - data/eval/gamma-${item}.json:
             cache: false
 
+  # The fresh seed set (report.fresh_seeds; issue 21, item 7): the same training, on seeds
+  # disjoint from train.seeds at every gamma, so each population verdict can be recomputed on
+  # seeds it has not seen. A learner does not depend on its batch-mates, so the first set's
+  # results are the same whether or not these train.
+  train-fresh:
+    foreach: ${train.gammas}
+    do:
+      cmd: cpreplicate train --gamma ${item} --seed-set fresh
+      deps:
+        - cpreplicate/__main__.py
+        - cpreplicate/cli.py
+        - cpreplicate/dataio/__init__.py
+        - cpreplicate/dataio/config.py
+        - cpreplicate/dataio/files.py
+        - cpreplicate/dataio/formats/__init__.py
+        - cpreplicate/dataio/formats/checkpoint.py
+        - cpreplicate/dataio/formats/core.py
+        - cpreplicate/dataio/formats/evals.py
+        - cpreplicate/dataio/formats/runs.py
+        - cpreplicate/dataio/formats/sensitivity.py
+        - cpreplicate/dataio/torchfile.py
+        - cpreplicate/dataio/yamlfile.py
+        - cpreplicate/engine/__init__.py
+        - cpreplicate/engine/backprop.py
+        - cpreplicate/engine/batch.py
+        - cpreplicate/engine/checkpoints.py
+        - cpreplicate/engine/compiled.py
+        - cpreplicate/engine/executors.py
+        - cpreplicate/engine/outputs.py
+        - cpreplicate/engine/raysession.py
+        - cpreplicate/engine/reinforce.py
+        - cpreplicate/engine/rows.py
+        - cpreplicate/engine/shards.py
+        - cpreplicate/engine/stops.py
+        - cpreplicate/engine/streams.py
+        - cpreplicate/engine/update.py
+        - cpreplicate/errors.py
+        - cpreplicate/options.py
+        - cpreplicate/signals.py
+        - cpreplicate/task/__init__.py
+        - cpreplicate/task/cartpole.py
+        - cpreplicate/task/physics.py
+      params:
+        - train.seeds
+        - report.fresh_seeds
+        - report.fresh_gamma1_seeds
+        - train.gamma1_seeds
+        - train.optimizer
+        - train.lr
+        - train.normalize_returns
+        - train.discount_weights
+        - train.dropout
+        - train.max_episodes
+        - train.stop
+        - train.threads
+        - train.backend
+        - train.dtype
+      outs:
+        - data/fresh/train/gamma-${item}:
+            cache: false
+
+  evaluate-fresh:
+    foreach: ${train.gammas}
+    do:
+      cmd: cpreplicate evaluate --train-dir data/fresh/train/gamma-${item} --out data/fresh/eval/gamma-${item}.json
+      deps:
+        - cpreplicate/__main__.py
+        - cpreplicate/cli.py
+        - cpreplicate/analysis/__init__.py
+        - cpreplicate/analysis/stats.py
+        - cpreplicate/dataio/__init__.py
+        - cpreplicate/dataio/config.py
+        - cpreplicate/dataio/files.py
+        - cpreplicate/dataio/formats/__init__.py
+        - cpreplicate/dataio/formats/checkpoint.py
+        - cpreplicate/dataio/formats/core.py
+        - cpreplicate/dataio/formats/evals.py
+        - cpreplicate/dataio/formats/runs.py
+        - cpreplicate/dataio/formats/sensitivity.py
+        - cpreplicate/dataio/rundirs.py
+        - cpreplicate/dataio/yamlfile.py
+        - cpreplicate/engine/__init__.py
+        - cpreplicate/engine/backprop.py
+        - cpreplicate/engine/compiled.py
+        - cpreplicate/engine/policy.py
+        - cpreplicate/engine/trials.py
+        - cpreplicate/errors.py
+        - cpreplicate/options.py
+        - cpreplicate/signals.py
+        - cpreplicate/stages/__init__.py
+        - cpreplicate/stages/evaluate.py
+        - cpreplicate/task/__init__.py
+        - cpreplicate/task/cartpole.py
+        - cpreplicate/task/episodes.py
+        - cpreplicate/task/physics.py
+        - data/fresh/train/gamma-${item}
+      params:
+        - evaluate.trials
+        - evaluate.mode
+        - evaluate.seed
+      outs:
+        - data/fresh/eval/gamma-${item}.json:
+            cache: false
+
   leader:
     cmd: cpreplicate leader
     deps:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/errors.py
-      - cpreplicate/options.py
-      - cpreplicate/signals.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/stats.py
       - cpreplicate/dataio/__init__.py
@@ -171,6 +272,9 @@ stages:
       - cpreplicate/engine/stops.py
       - cpreplicate/engine/streams.py
       - cpreplicate/engine/trials.py
+      - cpreplicate/errors.py
+      - cpreplicate/options.py
+      - cpreplicate/signals.py
       - cpreplicate/stages/__init__.py
       - cpreplicate/stages/leader.py
       - cpreplicate/task/__init__.py
@@ -199,15 +303,13 @@ stages:
     deps:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/errors.py
-      - cpreplicate/options.py
-      - cpreplicate/signals.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/checks.py
       - cpreplicate/analysis/claims.py
       - cpreplicate/analysis/comparisons.py
       - cpreplicate/analysis/loading.py
       - cpreplicate/analysis/prose.py
+      - cpreplicate/analysis/single_run.py
       - cpreplicate/analysis/stats.py
       - cpreplicate/analysis/study.py
       - cpreplicate/analysis/study_text.py
@@ -241,6 +343,9 @@ stages:
       - cpreplicate/engine/streams.py
       - cpreplicate/engine/trials.py
       - cpreplicate/engine/update.py
+      - cpreplicate/errors.py
+      - cpreplicate/options.py
+      - cpreplicate/signals.py
       - cpreplicate/stages/__init__.py
       - cpreplicate/stages/sensitivity.py
       - cpreplicate/task/__init__.py
@@ -280,9 +385,6 @@ stages:
     deps:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/errors.py
-      - cpreplicate/options.py
-      - cpreplicate/signals.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/claims.py
       - cpreplicate/analysis/loading.py
@@ -300,6 +402,9 @@ stages:
       - cpreplicate/dataio/rundata.py
       - cpreplicate/dataio/rundirs.py
       - cpreplicate/dataio/yamlfile.py
+      - cpreplicate/errors.py
+      - cpreplicate/options.py
+      - cpreplicate/signals.py
       - cpreplicate/stages/__init__.py
       - cpreplicate/stages/figures/__init__.py
       - cpreplicate/stages/figures/panels.py
@@ -329,9 +434,6 @@ stages:
     deps:
       - cpreplicate/__main__.py
       - cpreplicate/cli.py
-      - cpreplicate/errors.py
-      - cpreplicate/options.py
-      - cpreplicate/signals.py
       - cpreplicate/analysis/__init__.py
       - cpreplicate/analysis/checks.py
       - cpreplicate/analysis/claims.py
@@ -339,10 +441,15 @@ stages:
       - cpreplicate/analysis/gather.py
       - cpreplicate/analysis/loading.py
       - cpreplicate/analysis/prose.py
+      - cpreplicate/analysis/provenance.py
       - cpreplicate/analysis/seeds.py
+      - cpreplicate/analysis/single_run.py
+      - cpreplicate/analysis/stability.py
       - cpreplicate/analysis/stats.py
       - cpreplicate/analysis/study.py
+      - cpreplicate/analysis/study_section.py
       - cpreplicate/analysis/study_text.py
+      - cpreplicate/analysis/tables.py
       - cpreplicate/analysis/verdict.py
       - cpreplicate/dataio/__init__.py
       - cpreplicate/dataio/config.py
@@ -356,6 +463,9 @@ stages:
       - cpreplicate/dataio/rundata.py
       - cpreplicate/dataio/rundirs.py
       - cpreplicate/dataio/yamlfile.py
+      - cpreplicate/errors.py
+      - cpreplicate/options.py
+      - cpreplicate/signals.py
       - cpreplicate/stages/__init__.py
       - cpreplicate/stages/report.py
       - cpreplicate/task/__init__.py
@@ -371,6 +481,7 @@ stages:
       - data/baseline
       - data/leader
       - data/sensitivity/scores.json
+      - data/fresh
     params:
       - train
       - evaluate

@@ -52,10 +52,7 @@ MAX_LINES = 600
 # Modules allowed over MAX_LINES, each with its reason. The other sessions' modules are
 # split on their own branches (issue 20): until they merge, the analysis checks and the
 # report keep their present size.
-TOO_LONG_OK = {
-    "cpreplicate/analysis/checks.py": "split on the analysis branch (pure checks by claim kind)",
-    "cpreplicate/stages/report.py": "split on the analysis branch (context, tables, rendering)",
-}
+TOO_LONG_OK: dict[str, str] = {}  # path -> why it may be longer (none today)
 
 
 def _name(path: Path) -> str:

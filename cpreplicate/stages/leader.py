@@ -84,7 +84,7 @@ from cpreplicate.signals import SIGNALS, InterruptFlag, StageInterrupted, die_wi
 ALGORITHM = {"leaderboard": "dqn", "zoo": "dqn", "ppo": "ppo", REFERENCE: "reinforce"}
 SOURCE = {
     "leaderboard": ("Gym leaderboard's CartPole-v0 DQN entry (306 episodes; 16-16 ReLU, Adam 1e-3, gamma 0.99, "
-                    "replay 1,000); the unknowns are cpreplicate.config.LeaderboardDQN's documented choices, the target "
+                    "replay 1,000); the unknowns are cpreplicate.dataio.config.LeaderboardDQN's documented choices, the target "
                     "network's interval " + BASELINES_DQN_SOURCE),
     "zoo": ZOO_SOURCE + "; total_timesteps = its n_timesteps",
     "ppo": "stable-baselines3 PPO defaults; total_timesteps = " + ZOO_PPO_SOURCE,

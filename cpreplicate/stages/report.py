@@ -8,38 +8,48 @@ explains the differences), the claims with their kinds, the method, one subsecti
 `figures`, each drawn at the first claim naming it; a claim row's `tables` holds any further
 table of its subsection), what goes beyond the paper, the limitations and the appendices.
 
-`build_context` reads the data tree (through cpreplicate.rundata; formats:
+`build_context` reads the data tree (through cpreplicate.dataio.rundata; formats:
 docs/formats.md), the published numbers (params report.published: paper/published.yaml), the
 params and the figures stage's manifest (paper/figures/manifest.json), decides every claim's
 verdict with cpreplicate.analysis (claims.decide on the data tree's evidence), and returns
 plain, pre-formatted strings; the two Jinja2 templates in
-paper/templates/ only lay them out. No published number is written here. The report does
+paper/templates/ only lay them out (the tables come from cpreplicate.analysis.tables, the
+provenance from cpreplicate.analysis.provenance, verdict stability from
+cpreplicate.analysis.stability). No published number is written here. The report does
 not import cpreplicate.stages.figures (nor matplotlib): what the figures are is the manifest's.
 """
 
 from __future__ import annotations
 
-import hashlib
-import math
-import importlib.metadata
-import os
-import platform
 import re
-import subprocess
 import unicodedata
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
-import yaml
-
 from cpreplicate.dataio import formats
-from cpreplicate.analysis import claims, study
-from cpreplicate.analysis.claims import Subject
-from cpreplicate.analysis.gather import RunEvidence, gather_censored, leader_run
+from cpreplicate.analysis import claims, stability
+from cpreplicate.analysis.gather import RunEvidence
 from cpreplicate.analysis.loading import load_published, load_reference_timing
-from cpreplicate.analysis.prose import fmt, fmt_ci, fmt_p, pct
-from cpreplicate.analysis.seeds import fate_shares, iqm_table, iqm_table_rows, seed_rows
+from cpreplicate.analysis.prose import fmt_p, pct
+from cpreplicate.analysis.provenance import (
+    load_errata,
+    provenance,
+)
+from cpreplicate.analysis.seeds import iqm_table, iqm_table_rows
+from cpreplicate.analysis.study_section import sensitivity_context
+from cpreplicate.analysis.tables import (
+    RawLatex,
+    _max_cp_width,
+    appendix_tables,
+    baseline_rows,
+    choice_rows,
+    collapse_rows,
+    figure_rows,
+    leader_rows,
+    place_figures,
+    sweep_rows,
+)
+from cpreplicate.analysis.tables import field_docs as field_docs
 from cpreplicate.analysis.verdict import (
     CLAIM_KINDS,
     COLLAPSE_STEPS,
@@ -48,434 +58,32 @@ from cpreplicate.analysis.verdict import (
     NEVER_BALANCES_MAX_MEAN,
     RULES,
     TESTABLE,
+    Verdict,
 )
 from cpreplicate.task.cartpole import GYM_WINDOW, MAX_STEPS, SOLVE_THRESHOLD
 from cpreplicate.dataio.config import (
-    BaselineParams,
-    EvaluateParams,
-    FiguresParams,
     Params,
-    ReportParams,
-    TrainParams,
     gamma_dirname,
     load_params,
 )
 from cpreplicate.errors import BadInput
 from cpreplicate.dataio.files import write_json_atomic, write_text_atomic
 from cpreplicate.dataio.formats import Label
-from cpreplicate.dataio.rundata import DIRS as LEADER_DIRS
 from cpreplicate.dataio.rundata import expected_configs
 from cpreplicate.dataio.rundata import (
     REPRESENTATIVE_RULE,
     MissingInput,
     RunData,
-    diverged_seeds,
-    budget,
-    eval_across,
-    eval_seed_means,
     missing_inputs,
     refuse_partial,
-    median_to_solve,
-    representative_seed,
     run_metrics,
-    seeds_of,
-    solve_episodes,
-    solved_map,
 )
-from cpreplicate.analysis.stats import bootstrap_ci, holm, iqm, iqm_ci, median_ci, min_rank_n, proportion_ci
+from cpreplicate.dataio.rundata import representative_seed as representative_seed  # one definition (rundata)
+from cpreplicate.analysis.stats import holm, min_rank_n
 
 # =========================================================================================
 # Context pieces
 # =========================================================================================
-
-
-def _g(g: float) -> str:
-    return repr(float(g))
-
-
-def _stat_text(values: Sequence[float], confidence: float) -> str:
-    m = float(np.mean(values))
-    lo, hi = bootstrap_ci(values, "mean", confidence)
-    return f"{fmt(m)} {fmt_ci((lo, hi))} (n = {len(values)})"
-
-
-def sweep_rows(run: RunData, gammas: Sequence[float], confidence: float) -> tuple[list[dict], list[dict]]:
-    train_rows, eval_rows = [], []
-    for g in gammas:
-        summary = run.summary(g)
-        if summary is None:
-            train_rows.append({"gamma": _g(g), "seeds": Label.NOT_RUN, "solved": Label.NOT_RUN, "diverged": Label.NOT_RUN,
-                               "median": Label.NOT_RUN, "iqm": Label.NOT_RUN, "ci": Label.NOT_RUN, "rep_seed": Label.NOT_RUN,
-                               "budget": Label.NOT_RUN})
-        else:
-            vals = solve_episodes(summary)
-            b = budget(summary)
-            sm = solved_map(summary)
-            n = len(vals)
-            k = sum(v is not None for v in sm.values())
-            arr = list(vals.values())  # +inf: unsolved (or diverged) within the budget
-
-            def show(x: float) -> str:
-                return "unsolved" if math.isinf(x) else fmt(x, 1)
-
-            med = median_to_solve(summary)  # unsolved ranked last: the metrics' median_ep too
-            lo, hi = median_ci(arr, confidence)
-            q = iqm(arr) if n else math.nan
-            klo, khi = proportion_ci(k, n, confidence)
-            train_rows.append({"gamma": _g(g), "seeds": str(n), "budget": f"{b:g}",
-                               "solved": f"{k}/{n} ({k / n:.0%}) [{klo:.2f}, {khi:.2f}]",
-                               "diverged": f"{len(diverged_seeds(summary))}/{n}",
-                               "median": show(med), "iqm": "unsolved in the middle half" if math.isinf(q) else fmt(q, 1),
-                               "ci": "n/a (too few seeds)" if lo == -math.inf else f"[{show(lo)}, {show(hi)}]",
-                               "rep_seed": str(representative_seed(sm, list(vals)))})
-        ev = run.evaluation(g)
-        erow = {"gamma": _g(g), "trials": Label.NOT_RUN if ev is None else str(ev.trials)}
-        for mode in formats.EVAL_MODES:
-            acr = eval_across(ev, mode)
-            if acr is not None:  # BCa, from the per-seed means (the eval file's ci95 is a percentile one)
-                means = eval_seed_means(ev, mode)
-                q, q_lo, q_hi = iqm_ci(means, confidence)
-                erow[mode] = (f"{fmt(acr.mean)} {fmt_ci(bootstrap_ci(means, 'mean', confidence, method='BCa'))}; "
-                              f"median {fmt(acr.median)}, IQM {fmt(q)} {fmt_ci((q_lo, q_hi))} (n = {acr.n})")
-            else:
-                erow[mode] = Label.NOT_RUN
-        eval_rows.append(erow)
-    return train_rows, eval_rows
-
-
-def field_docs(model: type) -> dict[str, str]:
-    """Each field's docstring (pydantic's `use_attribute_docstrings` makes it the field's
-    description), on one line: the text `--help` shows too."""
-    return {name: " ".join((f.description or "").split()) for name, f in model.model_fields.items()}
-
-
-def _show_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return ", ".join(_show_value(x) for x in v)
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
-
-
-BLOCKS: tuple[tuple[str, type], ...] = (
-    ("baseline", BaselineParams),
-    ("train", TrainParams),
-    ("evaluate", EvaluateParams),
-    ("figures", FiguresParams),
-    ("report", ReportParams),
-)
-
-
-def choice_rows(params: Params, run: RunData | None = None) -> list[dict]:
-    """One row per params key: value used and the field's docstring. For the train block a
-    value that differs from what summary.json says the data were trained with is flagged."""
-    used: dict[str, set[str]] = {}
-    if run is not None:
-        for g in run.gammas():
-            summary = run.summary(g)
-            for k, v in (summary.params if summary is not None else {}).items():
-                used.setdefault(k, set()).add(_show_value(v))
-    rows = []
-    for block, model in BLOCKS:
-        docs = field_docs(model)
-        values = getattr(params, block)
-        for name in model.model_fields:
-            val = _show_value(getattr(values, name))
-            if block == "train" and name in used and used[name] != {val}:
-                val += f" (the data: {'; '.join(sorted(used[name]))})"
-            rows.append({"block": block, "key": name, "value": val, "doc": docs.get(name, "")})
-    return rows
-
-
-def load_errata(path: Path) -> list[dict] | None:
-    if not path.is_file():
-        return None
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
-    if isinstance(raw, dict) and "errata" in raw:
-        raw = raw["errata"]
-    if raw is None:
-        return []
-    if not isinstance(raw, list):
-        raise BadInput(f"{path}: expected a list of entries with where, printed, corrected, why")
-    out = []
-    for i, e in enumerate(raw):
-        if not isinstance(e, dict):
-            raise BadInput(f"{path}: entry {i} is not a mapping")
-        missing = [k for k in ("where", "printed", "corrected", "why") if k not in e]
-        if missing:
-            raise BadInput(f"{path}: entry {i} lacks {', '.join(missing)}")
-        out.append({k: " ".join(str(e[k]).split()) for k in ("where", "printed", "corrected", "why")})
-    return out
-
-
-CODE_PATHS = ("cpreplicate", "params.yaml", "dvc.yaml")
-"""What produces the results: a change here that is not committed means the report's
-numbers may not come from the commit it names."""
-
-
-def _git(args: Sequence[str], cwd: Path) -> str | None:
-    """git's stdout, or None when git is missing, fails or this is not a checkout."""
-    try:
-        r = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return r.stdout if r.returncode == 0 else None
-
-
-def code_state(repo_dir: Path | str | None = None) -> dict:
-    """The commit of the code that produced the results, and whether the working tree has
-    uncommitted changes under CODE_PATHS, at report time.
-
-    The commit is the last one that changed CODE_PATHS (not HEAD): committing the report
-    and dvc.lock afterwards does not change it, so `dvc repro` on a clean checkout writes
-    the committed report again byte for byte. Without git: "unknown"."""
-    cwd = Path(repo_dir) if repo_dir is not None else Path.cwd()
-    top = _git(["rev-parse", "--show-toplevel"], cwd)
-    log = _git(["log", "-1", "--format=%H", "--", *CODE_PATHS], Path(top.strip())) if top else None
-    status = _git(["status", "--porcelain", "--untracked-files=all", "--", *CODE_PATHS], Path(top.strip())) if top else None
-    commit = log.strip() if log and re.fullmatch(r"[0-9a-f]{40}", log.strip()) else None
-    paths = "cpreplicate/, params.yaml, dvc.yaml"
-    if commit is None or status is None:
-        return {"commit": "unknown", "dirty": None, "changed": [], "warning": "",
-                "note": f"unknown: no git, or no commit changing {paths}"}
-    changed = sorted({line[3:].strip() for line in status.splitlines() if line.strip()})
-    if not changed:
-        return {"commit": commit, "dirty": False, "changed": [], "warning": "",
-                "note": f"the last commit changing {paths}; no uncommitted changes there"}
-    shown = ", ".join(changed[:5]) + (f" and {len(changed) - 5} more" if len(changed) > 5 else "")
-    return {"commit": commit, "dirty": True, "changed": changed,
-            "warning": f"dirty: results may not match commit {commit}",
-            "note": f"the last commit changing {paths}; dirty: results may not match it, uncommitted changes: {shown}"}
-
-
-_LIBS = ("cpreplicate", "torch", "numpy", "gymnasium", "matplotlib", "jinja2", "pyyaml", "pydantic")
-
-
-def provenance(run: RunData, params_path: Path | None, repo_dir: Path | str | None = None) -> dict:
-    data_versions: dict[str, set[str]] = {}
-    threads: set[str] = set()
-    backends: set[str] = set()
-    for g in run.gammas():
-        s = run.summary(g)
-        if s is None:
-            continue
-        for k, v in s.versions.items():
-            data_versions.setdefault(str(k), set()).add(str(v))
-        threads.add(str(s.threads))
-        backends.add(str(s.params.get("backend", "torch")))
-    names = list(_LIBS) + sorted(set(data_versions) - set(_LIBS))
-    versions = []
-    for n in names:
-        try:
-            installed = importlib.metadata.version(n)
-        except importlib.metadata.PackageNotFoundError:
-            installed = "n/a"
-        versions.append({"name": n, "data": ", ".join(sorted(data_versions.get(n, ()))) or "n/a",
-                         "installed": installed})
-    if params_path is not None and Path(params_path).is_file():
-        sha = hashlib.sha256(Path(params_path).read_bytes()).hexdigest()
-        params_file = str(params_path)
-    else:
-        sha = "absent (all defaults)"
-        params_file = str(params_path) if params_path is not None else "not given"
-    code = code_state(repo_dir)
-    return {
-        "commit": code["commit"],
-        "code_note": code["note"],
-        "dirty": code["warning"],
-        "params_file": params_file,
-        "params_sha256": sha,
-        "versions": versions,
-        "threads": ", ".join(sorted(threads)) or "unknown",
-        "backend": ", ".join(sorted(backends)) or "unknown",
-        "arithmetic": ("bit-identical on every CPU (docs/arithmetic.md)" if backends == {"compiled"}
-                       else "reproducible only on the CPU that made it" if backends else "unknown"),
-        "fingerprint": hashlib.sha256(formats.FINGERPRINTS.read_bytes()).hexdigest()[:16],
-        "leader_arithmetic": leader_arithmetic(run),
-        "machine": f"{platform.system()} {platform.release()} {platform.machine()}, {os.cpu_count()} CPUs",
-        "python": platform.python_version(),
-    }
-
-
-def leader_arithmetic(run: RunData) -> str:
-    """What the leader stage's runs computed with (their summaries' `arithmetic`), and what
-    that means for reproducing them elsewhere."""
-    kinds = set()
-    for cfg in LEADER_DIRS:
-        lr = leader_run(run, cfg)
-        if lr is not None:
-            kinds.add("pinned" if lr.summary.arithmetic else "native")
-    if not kinds:
-        return "the leader stage was not run"
-    if kinds == {"pinned"}:
-        return ("pinned (ATEN_CPU_CAPABILITY=default, MKL_CBWR=COMPATIBLE): the leader outputs are the same on "
-                "every x86-64 CPU")
-    return ("native (this CPU's torch kernels, leader.arithmetic): data/leader/ (the SB3 and reference-loop curves, "
-            "evaluations and wall times), the algorithms figure and the Section 4.2 rows are reproducible on CPUs of "
-            "the same vector instruction sets only; leader.arithmetic: pinned makes them CPU-independent at about "
-            "twice the stage's time")
-
-
-def figure_rows(figures_dir: Path, paper_dir: Path) -> tuple[list[dict], str]:
-    """The figures of <figures_dir>/manifest.json (written by the figures stage) with paths
-    relative to paper_dir, and a sentence on what is not rendered ("" if nothing)."""
-    manifest_path = figures_dir / formats.MANIFEST_NAME
-    if not manifest_path.is_file():
-        return [], f"No figures: {manifest_path} not found (run `cpreplicate figures`)."
-    manifest = formats.load(formats.FigureManifest, manifest_path)
-    rel = Path(os.path.relpath(figures_dir, paper_dir)).as_posix()
-    rows = []
-    for f in manifest.figures:
-        for name in (f.png, f.pdf):
-            if not (figures_dir / name).is_file():
-                raise BadInput(f"{manifest_path}: lists {name}, but {figures_dir / name} does not exist")
-        rows.append({"name": f.name, "title": f.title, "caption": f.caption, "png": f"{rel}/{f.png}",
-                     "pdf": f"{rel}/{f.pdf}", "tex_width": RawLatex(f"{f.width_fraction:.2f}\\textwidth")})
-    missing = "; ".join(f"{m.name} ({m.reason})" for m in manifest.not_rendered)
-    return rows, f"Not rendered: {missing}." if missing else ""
-
-
-def _max_cp_width(n: int, confidence: float) -> float:
-    lo, hi = proportion_ci(n // 2, n, confidence)
-    return hi - lo
-
-
-def collapse_rows(run: RunData, gammas: Sequence[float], confidence: float) -> list[dict]:
-    """Per gamma: seeds whose final policy lasts under COLLAPSE_STEPS steps, split into those
-    that balanced earlier (collapsed) and those that never did, each with its CP interval."""
-    rows = []
-    for g in gammas:
-        seeds = seed_rows(run, g)
-        shares = fate_shares(seeds, confidence)
-        k_c, n, ci_c = shares["collapsed"]
-        k_n, _, ci_n = shares["never learned"]
-        if not n:
-            rows.append({"gamma": _g(g), "evaluated": Label.NOT_RUN, "collapsed": Label.NOT_RUN, "never": Label.NOT_RUN, "seeds": ""})
-            continue
-        rows.append({"gamma": _g(g), "evaluated": str(n),
-                     "collapsed": f"{k_c}/{n} [{ci_c[0]:.2f}, {ci_c[1]:.2f}]",
-                     "never": f"{k_n}/{n} [{ci_n[0]:.2f}, {ci_n[1]:.2f}]",
-                     "seeds": ", ".join(str(r.seed) for r in seeds if r.fate == "collapsed") or "none"})
-    return rows
-
-
-def appendix_tables(run: RunData, gammas: Sequence[float]) -> list[dict]:
-    """Per gamma, one row per seed: what it did in training and how its final policy evaluates."""
-    out = []
-    for g in gammas:
-        rows = seed_rows(run, g)
-        if not rows:
-            continue
-
-        def opt(x: float | None, digits: int = 2) -> str:
-            return "not evaluated" if x is None else fmt(x, digits)
-
-        out.append({"gamma": _g(g), "rows": [
-            {"seed": str(r.seed), "episodes": str(r.episodes),
-             "solved": "unsolved" if r.solved_gym is None else str(r.solved_gym),
-             "first_perfect": "none" if r.first_perfect is None else str(r.first_perfect),
-             "max_trailing": fmt(r.max_trailing, 1), "sample": opt(r.final_sample), "greedy": opt(r.final_greedy),
-             "stopped": r.stopped, "fate": r.fate} for r in rows]})
-    return out
-
-
-def leader_rows(run: RunData, confidence: float) -> tuple[list[dict], str]:
-    """Section 4.2's algorithms on this machine (data/leader/, the leader stage): per
-    configuration its runs to Gym's rule, censored runs ranked last, and a sentence when the
-    stage did not run. Every configuration directory is read, so the report vouches for it."""
-    root = run.root / "leader"
-    if not root.is_dir():
-        return [], f"The leader stage was not run ({root} not found): the Section 4.2 claims say not run."
-    rows = []
-    for cfg in LEADER_DIRS:
-        lr = leader_run(run, cfg)
-        if lr is None:
-            continue
-        seeds = seeds_of(lr.summary)
-        subject = Subject(source="leader", config=cfg)
-        ep, _ = gather_censored(run, subject, "episodes")
-        secs = gather_censored(run, subject, "seconds")[0] if lr.timing else None
-        k, n = ep.solved, ep.n
-        klo, khi = proportion_ci(k, n, confidence)
-        steps = sum(v.env_steps for v in seeds.values())
-        total = sum(t.train_seconds for t in lr.timing.per_seed.values()) if lr.timing else None
-        greedy = eval_across(lr.evaluation, "greedy")
-        rows.append({
-            "config": cfg, "algorithm": lr.summary.algorithm, "runs": str(n), "k": k, "n": n,
-            "budget": f"{lr.summary.budget:,} {lr.summary.budget_unit}",
-            "solved": f"{k}/{n} [{klo:.2f}, {khi:.2f}]",
-            "episodes": ep.median_text(confidence).removeprefix("median "),
-            "seconds": Label.NOT_RUN if secs is None else secs.median_text(confidence).removeprefix("median "),
-            "per_step": Label.NOT_RUN if not total or not steps else f"{total / steps * 1e3:.3f}",
-            "greedy": Label.NOT_RUN if greedy is None else f"{fmt(greedy.mean)} {fmt_ci(greedy.ci95)} (n = {greedy.n})",
-        })
-    return rows, ""
-
-
-CONTROLLERS = {
-    "paper": "the paper's physics baseline: one-step lookahead, the push that minimises the pole's next angular velocity",
-    "pole-and-cart": "one-step lookahead on a cost of both the pole's and the cart's next velocities",
-    "lqr": "a linear-quadratic regulator about upright rest, its force snapped to the nearer allowed push",
-}
-"""What each baseline controller is (cpreplicate/controllers.py), for the baselines table."""
-
-
-def baseline_rows(run: RunData, confidence: float) -> list[dict]:
-    """One row per baseline controller with data: its trials, mean return with the bootstrap
-    CI of the mean, spread, range, share of perfect (200-step) trials."""
-    rows = []
-    known = list(CONTROLLERS)  # the paper's baseline first
-    for name in sorted(run.controllers(), key=lambda n: (known.index(n) if n in known else len(known), n)):
-        b = run.baseline(name)
-        if b is None or b.metrics is None:
-            continue
-        m = b.metrics
-        ci = bootstrap_ci(list(b.returns), "mean", confidence) if b.returns is not None and len(b.returns) > 1 else None
-        rows.append({"controller": name, "what": CONTROLLERS.get(name, name), "trials": str(m.trials),
-                     "mean": f"{fmt(m.mean)} ± {fmt(m.std)}" + (f" {fmt_ci(ci)}" if ci is not None else ""),
-                     "range": f"{fmt(m.min, 0)} to {fmt(m.max, 0)}", "perfect": f"{m.perfect_fraction:.0%}",
-                     "solved": "yes" if m.solved else "no"})
-    return rows
-
-
-def place_figures(claim_rows: list[dict], figs: list[dict], sensitivity: dict) -> tuple[list[dict], list[dict], dict | None]:
-    """Number the figures in the order the report draws them: each at the first claim whose
-    `figures` names it (later claims refer to it), then the sensitivity study's, then the
-    Section 4.2 algorithms figure if no claim drew it, then the rest ("further figures", where
-    a figure no claim names goes). Sets each claim row's "figures" (drawn there) and
-    "figure_refs" (drawn earlier); returns (all figures in order, further figures, the
-    leader section's figure or None)."""
-    by_name = {f["name"]: f for f in figs}
-    order: list[dict] = []
-
-    def place(f: dict) -> dict:
-        f["number"] = str(len(order) + 1)
-        f["label"] = RawLatex("fig:" + re.sub(r"[^A-Za-z0-9-]", "-", f["name"]))
-        order.append(f)
-        return f
-
-    for row in claim_rows:
-        row["figures"], row["figure_refs"] = [], []
-        for name in row.pop("figure_names"):
-            f = by_name.get(name)
-            if f is None:
-                continue  # not rendered: the figures' manifest says so
-            if "number" in f:
-                if f not in row["figures"] and f not in row["figure_refs"]:
-                    row["figure_refs"].append(f)
-            else:
-                row["figures"].append(place(f))
-    if sensitivity.get("figure") is not None:
-        place(sensitivity["figure"])
-    leader_fig = by_name.get("algorithms")
-    leader_fig = place(leader_fig) if leader_fig is not None and "number" not in leader_fig else None
-    further = [place(f) for f in figs if "number" not in f]
-    return order, further, leader_fig
 
 
 def _ids(rows: Sequence[dict]) -> str:
@@ -554,85 +162,6 @@ def limitation_items(claim_rows: Sequence[dict], alpha: float, leader: Sequence[
 
 
 # =========================================================================================
-# The sensitivity study (optional: data/sensitivity/scores.json)
-# =========================================================================================
-
-# Short verdict labels, so a cell x claim table fits the page; the report prints the key.
-VERDICT_ABBREV = {Label.CONFIRMED: "CF", Label.CONSISTENT: "CS", Label.CONTRADICTED: "X", Label.UNDETERMINED: "U",
-                  Label.UNTESTABLE: "UT", Label.NOT_TESTED: "-"}
-assert set(VERDICT_ABBREV) == set(LABELS)
-
-
-def _score(x: float | None, ci: Sequence[float] | None) -> str:
-    return "n/a" if x is None or ci is None else f"{x:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
-
-
-def _share(t: dict | None) -> str:
-    """k/n (share) [exact interval]."""
-    return "n/a" if t is None else f"{t['k']}/{t['n']} ({t['share']:.2f}) [{t['ci'][0]:.2f}, {t['ci'][1]:.2f}]"
-
-
-def sensitivity_context(data_dir: Path, figures: Sequence[dict]) -> dict:
-    """What the section "Which choices explain the paper" shows, from scores.json (written by
-    the sensitivity study, cpreplicate.analysis.study); `ran` False with a sentence when it is absent."""
-    path = Path(data_dir) / formats.SENSITIVITY_DIR / formats.SCORES_NAME
-    figure = next((f for f in figures if f["name"] == "sensitivity"), None)
-    if not path.is_file():
-        return {"ran": False, "missing": f"The sensitivity study was not run ({path} not found).", "figure": None}
-    scores = formats.load(formats.SensitivityScores, path).model_dump(mode="json")
-    ranked = study.ranked(scores)
-    top = [{"cell": c["name"] + "".join(f" = {t['name']}" for t in scores["cells"] if t["same_as"] == c["name"]),
-            "describe": c["describe"], "rule": r["rule"],
-            "gamma1": _share(r["terms"]["published_run"]), "top_share": f"{r['top_share']:.0%}",
-            "full": _score(r["full_score"], r["full_ci"]),
-            "km": "n/a" if r["km_cdf"] is None else f"{r['km_cdf']:.2f}",
-            "verdicts": [VERDICT_ABBREV[v["verdict"]] for v in r["verdicts"]]} for c, r in ranked]
-    per_rule = [{"cell": c["name"], "scores": [f"{r['gamma1_score']:.2f}" for r in c["rules"]]} for c in scores["cells"]]
-    holds = [{"claim": h["claim"], "text": ("no per-seed outcome share judges it" if h["term"] is None else
-                                             f"its outcome share is at least {scores['hold_share']:.2f} under every rule, "
-                                             f"in all {h['cells_run']} cells where it was run" if h["everywhere"] else
-                                             f"its outcome share is at least {scores['hold_share']:.2f} in every cell "
-                                             f"only under {', '.join(h['rules'])}" if h["rules"] else
-                                             f"under no rule is its outcome share at least {scores['hold_share']:.2f} in "
-                                             "every cell")
-                                            + ("" if h["lowest"] is None else f"; lowest {_share(h['lowest'])} "
-                                               f"({h['lowest']['cell']}, {h['lowest']['rule']})")}
-             for h in scores["holds"]]
-    grouped: dict[str, list[str]] = {}  # one line per change, its rules listed
-    for h in scores["hinges"]:
-        grouped.setdefault(f"{h['claim']}: {h['default_share']:.2f} under {scores['default']}, {h['cell_share']:.2f} "
-                           f"under {h['cell']} (changes {h['choice']}; difference {h['difference']:+.2f} "
-                           f"[{h['difference_ci'][0]:+.2f}, {h['difference_ci'][1]:+.2f}]", []).append(h["rule"])
-    hinges = [f"{line}; rules {', '.join(rules)})" for line, rules in grouped.items()]
-    od = scores["ordering"]
-    ordering = "; ".join(f"{k.replace('_', ' ')} in " + (", ".join(f"{e['cell']}/{e['rule']}" for e in od[k]) or "none")
-                         for k in od)
-    w, fr, nf = scores["winner"], scores["fresh"], scores["noise_floor"]
-    confirm = [{"seeds": "study's", "run": _share(w["run"]), "baseline": _share(w["baseline"]),
-                "lead": _score(w["lead"], w["lead_ci"]), "beyond": "yes" if w["beyond_floor"] else "no"}]
-    if fr is not None:
-        confirm.append({"seeds": f"fresh ({min(fr['seeds'])}-{max(fr['seeds'])})", "run": _share(fr["run"]),
-                        "baseline": _share(fr["baseline"]), "lead": _score(fr["lead"], fr["lead_ci"]),
-                        "beyond": "yes" if study.beyond(fr["lead"], nf["value"]) and fr["lead"] > 0 else "no"})
-    return {
-        "ran": True, "missing": "", "path": str(path), "figure": figure,
-        "confidence": pct(scores["confidence"]), "resamples": str(scores["resamples"]),
-        "band": f"{scores['episode_band']:g}", "published_episodes": f"{scores['published_episodes']:,.0f}",
-        "best": scores["best"], "default": scores["default"],
-        "claims": scores["claims"], "rules": scores["rules"],
-        "key": ", ".join(f"{a} {v}" for v, a in VERDICT_ABBREV.items()),
-        "top": top, "per_rule": per_rule, "holds": holds, "hinges": hinges, "ordering": ordering,
-        "paragraph": study.explain_paragraph(scores),
-        "winner": f"{w['cell']} / {w['rule']}",
-        "baseline": "n/a" if w["baseline"] is None else f"{w['baseline']['cell']} / {w['baseline']['rule']}",
-        "floor": f"{nf['value']:.2f}", "floor_largest": f"{nf['largest']:.2f}", "control": nf["control"] or "none", "min_effect": f"{scores['min_effect']:.2f}",
-        "hold_share": f"{scores['hold_share']:.2f}", "confirm": confirm,
-        "verdict": ("not retrained on fresh seeds" if fr is None else
-                    "confirmed on fresh seeds" if fr["confirmed"] else "not confirmed on fresh seeds"),
-    }
-
-
-# =========================================================================================
 # Partial reports
 # =========================================================================================
 
@@ -707,6 +236,17 @@ def multiplicity_text(rows: list[dict], alpha: float) -> str:
 # =========================================================================================
 
 
+def fresh_tree(data_dir: Path | str, gammas: Sequence[float] | None) -> RunData | None:
+    """The fresh seed set's data tree (<data_dir>/fresh: its train/ and eval/, validated as the
+    first set's), or None when it is absent."""
+    root = Path(data_dir) / stability.FRESH_DIR
+    if not root.is_dir():
+        return None
+    tree = RunData(root, gammas)
+    tree.check_all()
+    return tree if tree.gammas() else None
+
+
 def build_context(
     data_dir: Path | str,
     params: Params,
@@ -746,15 +286,20 @@ def build_context(
     timing_path = Path(reference_timing) if reference_timing is not None else None
     ref_timing = load_reference_timing(timing_path)
 
-    evidence = RunEvidence(run, pub, confidence, ref_timing, str(timing_path) if timing_path else "")
-    claim_rows, headline = [], []
+    def make_evidence(tree: Any) -> RunEvidence:
+        return RunEvidence(tree, pub, confidence, ref_timing, str(timing_path) if timing_path else "")
+
+    evidence = make_evidence(run)
+    claim_rows: list[dict[str, Any]] = []
+    headline: list[dict[str, Any]] = []
+    verdicts: dict[str, Verdict] = {}
     for i, c in enumerate(pub.claims, 1):
-        v = claims.decide(c, evidence)
+        v = verdicts[c.id] = claims.decide(c, evidence)
         ran = v.ran  # False only from verdict.not_run, whose verdict is NOT_TESTED (Verdict checks both agree)
         label = v.verdict
         printed = c.printed if c.printed is not None else c.value if c.value is not None else ""
         what = c.what if c.what is not None else c.id
-        row = {"no": f"C{i}", "id": c.id, "section": c.section, "what": what,
+        row: dict[str, Any] = {"no": f"C{i}", "id": c.id, "section": c.section, "what": what,
                "plain": c.plain if c.plain is not None else what, "figure_names": list(c.figures),
                # further tables of a claim's subsection: {"title", "caption", "header": [...], "rows": [[...]]}
                "tables": [],
@@ -767,6 +312,21 @@ def build_context(
         claim_rows.append(row)
         if c.value is not None:
             headline.append(row)
+    # verdict stability (issue 21, item 7): each population verdict across training seeds decided
+    # again on the fresh seeds and on seed-bootstrap resamples; one that flips is undetermined
+    fresh_run = fresh_tree(data_dir, gammas)
+    found = stability.assess(pub.claims, verdicts, run, fresh_run, make_evidence,
+                             resamples=params.report.stability_resamples, seed=params.report.stability_seed)
+    for row in claim_rows:
+        st = found.get(row["id"])
+        row["stability"] = st.text() if st is not None else "n/a (not a population claim across training seeds)"
+        row["first_verdict"] = row["verdict"]
+        if st is not None and st.first.value == row["verdict"]:
+            row["verdict"] = st.final.value
+            row["evidence"] += st.sentence()
+        row["first_set_note"] = (f" (the first set's verdict, {row['first_verdict']}, flips on fresh seeds)"
+                                 if row["verdict"] != row["first_verdict"] else "")
+    fresh_text = stability.fresh_set_text(params.report, params.train)
     multiplicity = multiplicity_text(claim_rows, 1.0 - confidence)  # adds each row's "p" (with Holm's)
     tested = [c for c in claim_rows if c["testable"]]
     # the tally: every claim, each word counted on its own (a "consistent" that could have been
@@ -844,6 +404,7 @@ def build_context(
         "data_dir": str(data_dir),
         "confidence": pct(confidence),
         "alpha": f"{1.0 - confidence:.3g}",
+        "undetermined": Label.UNDETERMINED.value,
         "counts": counts,
         "counts_text": ", ".join(f"{n} {k}" for k, n in counts.items() if n or k != Label.NOT_TESTED),
         "multiplicity": multiplicity,
@@ -859,6 +420,10 @@ def build_context(
         "leader_missing": leader_missing,
         "appendix": appendix,
         "seeds_note": seeds_note,
+        "stability": stability.stability_rows(pub.claims, found),
+        "stability_note": stability.stability_note(found, fresh_text, params.report.stability_resamples,
+                                                   params.report.stability_seed),
+        "registration": stability.registration_rows(pub.claims, found),
         "headline": headline,
         "claims": claim_rows,
         "sweep_train": sweep_train,
@@ -894,10 +459,6 @@ _LATEX_UNICODE = {
     "−": "-", "–": "--", "—": "---", "…": r"\ldots{}", "‘": "`", "’": "'", "“": "``", "”": "''",
     "°": r"\ensuremath{^\circ}", "\u00a0": "~",
 }
-
-
-class RawLatex(str):
-    """A string the LaTeX template must not escape (already LaTeX)."""
 
 
 def latex_escape(value: Any) -> str:
