@@ -42,6 +42,7 @@ from cpreplicate.analysis.stats import (
     iqm_diff_ci,
     proportion_ci,
     seeds_to_decide,
+    Values,
 )
 
 # --- population checks ---------------------------------------------------------------------
@@ -60,7 +61,7 @@ def _alpha_words(decide, confidence: float) -> tuple[tuple[str, str], ...]:
     return tuple((f"alpha {a:g}", decide(a)) for a in alphas(confidence))
 
 
-def pass_probability(values: Sequence[float], threshold: float, window: int, resamples: int = 20_000) -> float:
+def pass_probability(values: Values, threshold: float, window: int, resamples: int = 20_000) -> float:
     """The probability that a fresh evaluation of `window` trials averages at least
     `threshold` (Gym's rule: 195 over 100 trials), estimated by drawing `window`-trial
     evaluations from the observed trials. Deterministic: the generator has a fixed seed."""
@@ -69,7 +70,7 @@ def pass_probability(values: Sequence[float], threshold: float, window: int, res
     return float(np.mean(draws.mean(axis=1) >= threshold))
 
 
-def check_below_threshold(threshold: float, values: Sequence[float], *, confidence: float = 0.95,
+def check_below_threshold(threshold: float, values: Values, *, confidence: float = 0.95,
                           over: str = "trials", unit: str = "", window: int | None = None) -> Verdict:
     """The claim "the mean does not reach `threshold`": whole BCa bootstrap CI below ->
     confirmed; whole CI at or above -> contradicted; straddling -> undetermined, with
@@ -401,20 +402,20 @@ def _diff_word(lo: float, hi: float) -> Label:
     return Label.CONFIRMED if lo > 0 else Label.CONTRADICTED if hi <= 0 else Label.UNDETERMINED
 
 
-def beats_reference_word(values: Sequence[float], reference: Sequence[float], confidence: float = 0.95) -> Label:
+def beats_reference_word(values: Values, reference: Values, confidence: float = 0.95) -> Label:
     """check_beats_reference's word alone: the BCa interval of mean(values) - mean(reference)."""
     arr, ref = np.asarray(values, dtype=np.float64), np.asarray(reference, dtype=np.float64)
     return _diff_word(*bootstrap_diff_ci(arr, ref, confidence, method="BCa"))
 
 
-def perfect_share_word(fractions: Sequence[float], confidence: float = 0.95) -> Label:
+def perfect_share_word(fractions: Values, confidence: float = 0.95) -> Label:
     """check_perfect_share's word alone: the share of seeds whose every trial is at the cap
     (fractions: per seed the share of its trials at the cap) against MOST_SHARE."""
     frac = np.asarray(fractions, dtype=np.float64)
     return _share_word(int(np.sum(frac >= 1.0)), frac.size, confidence, MOST_SHARE)[0]
 
 
-def check_beats_reference(values: Sequence[float], reference: Sequence[float], *, label: str, reference_label: str,
+def check_beats_reference(values: Values, reference: Values, *, label: str, reference_label: str,
                           confidence: float = 0.95, over: str = "seeds", reference_over: str = "trials") -> Verdict:
     """`values` (per-seed evaluation means) beat a fixed reference known by its trials (`reference`):
     the difference of expected returns mean(values) - mean(reference) with a BCa bootstrap interval,
@@ -495,7 +496,7 @@ def check_perfect_share(per_seed: Sequence[tuple[float, float]], *, cap: float, 
                    detect=detect, p=p)
 
 
-def check_outperforms(better: Sequence[float], worse: Sequence[float], *, better_label: str, worse_label: str,
+def check_outperforms(better: Values, worse: Values, *, better_label: str, worse_label: str,
                       confidence: float = 0.95, better_over: str = "trials", worse_over: str = "trials",
                       references: Sequence[tuple[str, Sequence[float] | None, str]] = ()) -> Verdict:
     """`better` has the higher mean: BCa bootstrap CI of the difference of means (both samples

@@ -116,7 +116,7 @@ def check_ratio(num: Censored, den: Censored, *, bound: float, published: float 
     if num.n == 0 or den.n == 0:
         return not_run(f"no runs of {num.label if num.n == 0 else den.label}")
 
-    def decide(n_: Censored, d_: Censored, conf: float) -> tuple[str, dict[str, float]]:
+    def decide(n_: Censored, d_: Censored, conf: float) -> tuple[Label, dict[str, float]]:
         r = ratio_ci(n_.lower, n_.upper, d_.lower, d_.upper, conf)
         if r["hi"] < bound:
             return Label.CONFIRMED, r

@@ -13,10 +13,9 @@ import subprocess
 from pathlib import Path
 from typing import Sequence
 
-import yaml
-
 from cpreplicate.dataio import formats
 from cpreplicate.analysis.tables import leader_arithmetic
+from cpreplicate.dataio.yamlfile import read_yaml_file
 from cpreplicate.errors import BadInput
 from cpreplicate.dataio.rundata import (
     RunData,
@@ -26,10 +25,7 @@ from cpreplicate.dataio.rundata import (
 def load_errata(path: Path) -> list[dict] | None:
     if not path.is_file():
         return None
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
+    raw = read_yaml_file(path, "errata files")  # as params.yaml and published.yaml are read
     if isinstance(raw, dict) and "errata" in raw:
         raw = raw["errata"]
     if raw is None:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Literal, Sequence
 
 from cpreplicate.dataio import rundata
+from cpreplicate.dataio.config import EvalMode
 from cpreplicate.analysis.verdict import COLLAPSE_STEPS, NEVER_BALANCES_MAX_MEAN
 from cpreplicate.analysis.prose import fmt, fmt_ci
 from cpreplicate.analysis.stats import iqm_ci, probability_of_improvement, proportion_ci, stratified_iqm_ci
@@ -91,7 +92,7 @@ class IqmRow:
     vs_adjacent: Interval | None
 
 
-def iqm_table(run: rundata.RunData, gammas: Sequence[float] | None = None, *, mode: str = "sample",
+def iqm_table(run: rundata.RunData, gammas: Sequence[float] | None = None, *, mode: EvalMode = "sample",
               reference: float = 1.0, confidence: float = 0.95, pooled: bool = True) -> list[IqmRow]:
     """Per gamma (highest first; default every gamma of the run), IqmRow of its evaluation
     scores in `mode` (stats.iqm_ci, stats.probability_of_improvement); with `pooled`, a last

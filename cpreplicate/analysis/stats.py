@@ -17,6 +17,9 @@ from scipy import stats as st
 
 from cpreplicate.task.cartpole import MAX_STEPS
 
+# a sample of numbers: a list, or a numpy array as the readers return them
+Values = Sequence[float] | np.ndarray
+
 BOOTSTRAP_SEED = 20190501  # fixed so every file that holds a CI is deterministic
 BOOTSTRAP_RESAMPLES = 10_000
 
@@ -50,7 +53,7 @@ def _iqm_axis(x: np.ndarray, axis: int = -1) -> np.ndarray:
 
 
 def bootstrap_ci(
-    values: Sequence[float],
+    values: Values,
     statistic: str = "mean",
     confidence: float = 0.95,
     resamples: int = BOOTSTRAP_RESAMPLES,
@@ -84,8 +87,8 @@ def bootstrap_ci(
 
 
 def bootstrap_diff_ci(
-    a: Sequence[float],
-    b: Sequence[float],
+    a: Values,
+    b: Values,
     confidence: float = 0.95,
     resamples: int = BOOTSTRAP_RESAMPLES,
     seed: int = BOOTSTRAP_SEED,
@@ -146,7 +149,7 @@ def _bootstrap_interval(samples: Sequence[np.ndarray], statistic: Callable[..., 
     return lo, hi
 
 
-def improvement_probability(x: Sequence[float], reference: Sequence[float], confidence: float = 0.95,
+def improvement_probability(x: Values, reference: Values, confidence: float = 0.95,
                             resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED,
                             method: str = "BCa") -> tuple[float, float, float]:
     """The probability of improvement (Agarwal et al. 2021) of runs `x` over a reference known by
@@ -168,7 +171,7 @@ def improvement_probability(x: Sequence[float], reference: Sequence[float], conf
     return est, lo, hi
 
 
-def iqm_ci(scores: Sequence[float], confidence: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES,
+def iqm_ci(scores: Values, confidence: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES,
            seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
     """The interquartile mean of per-run scores (scipy.stats.trim_mean(x, 0.25), as rliable's
     aggregate_iqm) with its BCa bootstrap interval (scipy.stats.bootstrap; the percentile one
@@ -211,7 +214,7 @@ def _poi_axis(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
     return st.mannwhitneyu(u, v, axis=axis, method="asymptotic").statistic / (n * m)
 
 
-def probability_of_improvement(x: Sequence[float], y: Sequence[float], confidence: float = 0.95,
+def probability_of_improvement(x: Values, y: Values, confidence: float = 0.95,
                                resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
     """P(X > Y) for a run X of `x` and a run Y of `y`, a tie counting half (Agarwal et al. 2021's
     probability of improvement): the Mann-Whitney U statistic of x over n m
@@ -228,7 +231,7 @@ def probability_of_improvement(x: Sequence[float], y: Sequence[float], confidenc
     return p, lo, hi
 
 
-def iqm_diff_ci(x: Sequence[float], y: Sequence[float], confidence: float = 0.95,
+def iqm_diff_ci(x: Values, y: Values, confidence: float = 0.95,
                 resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED,
                 y_statistic: str = "iqm") -> tuple[float, float, float]:
     """IQM(x) - IQM(y) (y_statistic "mean": IQM(x) - mean(y), for a reference whose one run is its
@@ -366,7 +369,7 @@ def km_curve(times: Sequence[float] | np.ndarray, events: Sequence[bool] | np.nd
     return at, s, lo, hi
 
 
-def rank_pvalues(x: float, lower: Sequence[float], upper: Sequence[float]) -> tuple[float, float]:
+def rank_pvalues(x: float, lower: Values, upper: Values) -> tuple[float, float]:
     """Two-sided distribution-free (conformal) p-value of a new draw `x` exchangeable with n
     runs whose values are only known to lie in [lower[i], upper[i]] (a run censored at c:
     [c, inf]). Returns (p, p_best): p counts every run that might be on x's side (valid
@@ -413,7 +416,7 @@ def seeds_to_decide(decides: Callable[[int], bool], start: int, limit: int = 10_
     return hi
 
 
-def across_seeds(values: Sequence[float]) -> dict[str, float | list[float]]:
+def across_seeds(values: Values) -> dict[str, float | list[float]]:
     """mean, median, IQM and the 95% bootstrap CI of the mean, over per-seed values."""
     lo, hi = bootstrap_ci(values, "mean")
     return {
@@ -458,8 +461,8 @@ def mann_whitney_null_cdf(n: int, m: int) -> np.ndarray:
     return np.minimum(np.cumsum(prev[m]), 1.0)
 
 
-def ratio_ci(num_lower: Sequence[float], num_upper: Sequence[float], den_lower: Sequence[float],
-             den_upper: Sequence[float], confidence: float = 0.95) -> dict[str, float]:
+def ratio_ci(num_lower: Values, num_upper: Values, den_lower: Values,
+             den_upper: Values, confidence: float = 0.95) -> dict[str, float]:
     """Distribution-free CI of the ratio of two positive quantities (say the times of two
     algorithms), from independent samples whose values may be right-censored: run i is only
     known to lie in [lower[i], upper[i]] (solved: lower = upper; censored at c: [c, inf]).

@@ -362,7 +362,7 @@ def time_to_solve(summary: formats.TrainSummary | None) -> dict[int, tuple[float
             for s, v in seeds_of(summary).items()}
 
 
-def max_trailing_mean(steps: Sequence[float], window: int = GYM_WINDOW, horizon: int | None = None) -> float:
+def max_trailing_mean(steps: Sequence[float] | np.ndarray, window: int = GYM_WINDOW, horizon: int | None = None) -> float:
     """The highest mean over `window` consecutive episodes among the first `horizon`,
     full windows only (NaN with fewer than `window` episodes): a partial window at the
     start would count the random initial policy's first episodes as balancing."""
