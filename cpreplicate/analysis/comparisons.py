@@ -44,7 +44,7 @@ def check_hardware(published_minutes: float, published_episodes: float, steps_pe
     k_lo, k_hi = paper / (slow * mix), paper / (fast * mix)
     ok = k_lo <= HARDWARE_FACTOR[1] and k_hi >= HARDWARE_FACTOR[0]
     ev = (f"The paper: {published_minutes:g} min / {published_episodes:g} episodes = {paper * 1000:.1f} ms per episode. "
-          f"The paper-style loop (cpreplicate/reference.py) here{' (' + measured + ')' if measured else ''}: "
+          f"The paper-style loop (cpreplicate/engine/reference.py) here{' (' + measured + ')' if measured else ''}: "
           f"{reference_seconds_per_step * 1e3:.3f} ms per step x "
           f"{mix:.1f} steps per episode (median over our gamma = 1 runs) = {ours * 1000:.1f} ms per episode. So the "
           f"paper's time is that loop on a machine k = {k:.2f} times slower than this one")

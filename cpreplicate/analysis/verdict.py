@@ -254,7 +254,7 @@ RULES: tuple[tuple[str, str, str], ...] = (
      "the interval"),
     ("hardware", f"factor {HARDWARE_FACTOR[0]:g} to {HARDWARE_FACTOR[1]:g}",
      "hardware, not a test across seeds: the paper's time per episode against the paper-style reference loop "
-     "(cpreplicate/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix. k is a "
+     "(cpreplicate/engine/reference.py) timed on this machine over our gamma = 1 runs' episode-length mix. k is a "
      "range, from the slowest to the fastest of the loop's repeated timings here (paper/reference_timing.json "
      "and the leader stage's reference runs): consistent if the paper's time is that loop on a machine k times "
      "slower than this one with some k of the range in the factor range, else contradicted (no straightforward "
