@@ -191,6 +191,15 @@ def test_the_committed_pipeline_is_up_to_date():
     assert json.loads(out.stdout) == {}, out.stdout[:2000]
 
 
+def test_the_committed_report_was_made_from_committed_code():
+    """The report states the code it came from: a committed report must not carry the
+    warning a run from a tree with uncommitted code changes writes (provenance.dirty)."""
+    for name in ("report.md", "report.tex"):
+        text = (ROOT / "paper" / name).read_text(encoding="utf-8")
+        assert "the working tree has uncommitted changes" not in text, name
+        assert "no uncommitted changes there" in text, name
+
+
 def test_top_level_plots_overlay_every_gamma_and_open_offline():
     """dvc.yaml's plots overlay the gammas params.yaml trains (a gamma added there must be
     added here), and the HTML template .dvc/config names carries Vega itself: no script
