@@ -6,6 +6,7 @@
     python3 tasks.py test --fast  # the fast tier (tests not marked slow; about a minute)
     python3 tasks.py bench    # the throughput benchmarks (not part of `test`)
     python3 tasks.py verify   # does this machine reproduce the committed arithmetic? (~30 s)
+    python3 tasks.py lint     # ruff and mypy, with pyproject.toml's configuration (CI runs it)
     python3 tasks.py fuzz     # tests/test_fuzz.py with many more examples (the suite runs a few)
 
 Needs only Python >= 3.11 and git. Extra arguments go to the underlying tool
@@ -55,7 +56,7 @@ def _env() -> dict[str, str]:
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] not in ("test", "repro", "bench", "verify", "fuzz"):
+    if not argv or argv[0] not in ("test", "repro", "bench", "verify", "fuzz", "lint"):
         print(__doc__)
         return 2
     task, rest = argv[0], argv[1:]
@@ -66,6 +67,9 @@ def main(argv: list[str]) -> int:
         if not any(a == "-n" or a.startswith(("-n", "--numprocesses")) for a in rest):
             rest = ["-n", "auto", *rest]  # pytest-xdist, a worker per core: no test shares state with another
         return _run([str(BIN / "python"), "-m", "pytest", *rest], env=_env())
+    if task == "lint":  # mypy from a cold cache takes about a minute: not a test, so the suite stays short
+        rc = _run([str(BIN / "python"), "-m", "ruff", "check", ".", *rest], env=_env())
+        return rc or _run([str(BIN / "python"), "-m", "mypy", "cpreplicate"], env=_env())
     if task == "verify":
         return _run([str(BIN / "cpreplicate"), "verify", *rest], env=_env())
     if task == "fuzz":  # the "fuzz" profile of tests/test_fuzz.py: 300 examples per target, not 8

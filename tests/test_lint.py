@@ -1,5 +1,5 @@
-"""The tree passes ruff and mypy with the project's configuration (pyproject.toml [tool.ruff],
-[tool.mypy])."""
+"""The tree passes ruff with the project's configuration (pyproject.toml [tool.ruff]); mypy
+runs in CI as `python3 tasks.py lint` (a minute from a cold cache, too long for a test)."""
 
 from __future__ import annotations
 
@@ -7,20 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_ruff_finds_nothing():
     proc = subprocess.run([sys.executable, "-m", "ruff", "check", "--output-format", "concise", "."], cwd=ROOT,
                           capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-
-
-@pytest.mark.slow  # about 50 s from a cold cache: the full suite's, not the fast tier's
-def test_mypy_finds_nothing():
-    proc = subprocess.run([sys.executable, "-m", "mypy", "cpreplicate"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
