@@ -644,6 +644,7 @@ def test_every_check_has_data_for_every_word_it_can_give_and_gives_more_than_one
     assert given | {Label.UNTESTABLE} == set(verdict.VERDICTS)
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_a_check_whose_floor_is_above_alpha_never_says_consistent_or_confirmed():
     """With 2 seeds x 3 gammas Page's smallest p is 1/36: at alpha 0.01 even a perfect order is
     undetermined; with 20 seeds an outcome share's best case (20 of 20) is undetermined too."""

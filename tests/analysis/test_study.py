@@ -95,6 +95,7 @@ def test_the_papers_run_is_one_joint_outcome_per_seed():
     assert t["published_run"]["k"] == 0 and _rule(sc, "split")["gamma1_score"] == 0.0
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_cells_identical_at_gamma1_are_one_cell_there():
     # twin trains like default at gamma = 1 (as discount-weights does) but differs at the other gammas
     base = cell("default", DEFAULT, 6000, swept=True)
@@ -132,6 +133,7 @@ def _floor_study(n_default: int, n_control: int, n_better: int) -> dict:
     return study.score_study(st_, PUBLISHED, None, resamples=B)
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_the_float64_cell_is_the_noise_floor_of_the_winners_lead():
     within, beyond = _floor_study(8, 4, 11), _floor_study(8, 4, 13)
     for sc in (within, beyond):
@@ -159,6 +161,7 @@ def _fresh_near(n_near: int) -> object:
     return cell_run(1.0, {s: NEAR if s < 20 + n_near else NEAR // 6 for s in range(20, 40)})
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 @pytest.mark.parametrize("fresh_better, confirmed", [(15, True), (9, False)])
 def test_fresh_seeds_confirm_the_winner_or_not(fresh_better, confirmed):
     control = {**DEFAULT, "dtype": "float64"}
@@ -234,6 +237,7 @@ def test_a_change_of_power_is_no_hinge():
     assert "No claim's outcome share moves that far" in study.explain_paragraph(sc)
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_a_small_effect_is_no_hinge_and_a_large_one_is():
     def hinged(n_cell: int) -> list:
         st_ = make_study(default=_near("default", DEFAULT, 4), cell=_near("cell", {**DEFAULT, "lr": 1e-3}, n_cell))
@@ -245,6 +249,7 @@ def test_a_small_effect_is_no_hinge_and_a_large_one_is():
     assert h["difference"] == pytest.approx(0.3) and h["difference_ci"][0] <= 0.3 <= h["difference_ci"][1]
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_bootstrap_is_deterministic_and_seeded():
     near = make_study(a=_near("a", DEFAULT, 9), b=_near("b", {**DEFAULT, "lr": 1e-3}, 10))
     first = study.score_study(near, PUBLISHED, TIMING, resamples=100)
@@ -255,6 +260,7 @@ def test_bootstrap_is_deterministic_and_seeded():
     assert 0.0 < _rule(first, "b")["top_share"] < 1.0
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_best_cell_on_gamma1_only_studies_and_on_scores(scores):
     st_ = make_study(early=cell("early", DEFAULT, 600), near=cell("near", DEFAULT, 6400), also=cell("also", DEFAULT, 6400))
     assert study.best_cell(st_, PUBLISHED) == "near"  # ties go to the earlier cell

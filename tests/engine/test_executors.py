@@ -209,6 +209,7 @@ print(max(r or 0 for r in resumed), [m for m in ("torch", "torch._C") if sys.mod
 """
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 @pytest.mark.parametrize("workers", [1, 2])
 def test_an_interrupted_run_resumes_without_torch(tmp_path, workers):
     """Resuming reads the checkpoints (the run's, and the shards' in the workers) with

@@ -135,6 +135,7 @@ def test_tables_are_well_formed(synthetic_data, paper_dir, tmp_path):
     assert "Holm's step-down adjustment over the" in dict(sections(md, 3))["How a claim is judged"]
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_the_summary_comes_first_and_gives_every_claims_verdict(synthetic_data, paper_dir, tmp_path):
     """A ReScience-style report: the summary is the first section and names each claim (in a
     plain sentence) with its verdict word; the sections follow in the paper's order."""
@@ -171,6 +172,7 @@ def _all_cells(md: str) -> list[tuple[str, str]]:
     return [(h, c) for h, rows in pipe_tables(md).items() for r in rows for c in r]
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_no_table_cell_is_longer_than_a_short_paragraph(synthetic_data, paper_dir, tmp_path):
     """Long text goes into prose (the claim subsections, the appendix lists), not into a table
     cell: in the generated reports and in the committed ones."""
@@ -186,6 +188,7 @@ def test_no_table_cell_is_longer_than_a_short_paragraph(synthetic_data, paper_di
         assert not long, (path, long)
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_the_per_seed_tables_live_in_their_own_file(make_data, paper_dir, tmp_path):
     """seeds.md (and seeds.tex) hold one row per seed of every gamma trained; report.md none."""
     from cpreplicate.dataio.rundata import RunData, seeds_of
@@ -611,6 +614,7 @@ def _write_synthetic_scores(data: Path) -> dict:
     return scores
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_sensitivity_section_from_scores(synthetic_data, paper_dir, tmp_path):
     from cpreplicate.analysis import study
     from cpreplicate.dataio.config import STOP_RULES
@@ -644,6 +648,7 @@ def test_latex_compiles_with_the_sensitivity_section(synthetic_data, paper_dir, 
     assert r.returncode == 0, r.stdout[-3000:]
 
 
+@pytest.mark.slow  # seconds each: the full suite's, to keep the fast tier within 90 s
 def test_section_42_table_and_verdicts_from_the_leader_stage(make_data, paper_dir, tmp_path):
     from conftest import leader_curve, write_leader_config
 
