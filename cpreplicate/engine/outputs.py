@@ -42,12 +42,6 @@ def encode_policy(path: Path, row: np.ndarray) -> bytes:
     return torchfile.dumps(sd)
 
 
-def write_policy(path: Path, row: np.ndarray, sync: bool = True) -> None:
-    """policy.pt of `row` (encode_policy); `sync=False` inside a staged directory
-    (files.write_bytes_atomic)."""
-    write_bytes_atomic(path, encode_policy(path, row), sync=sync)
-
-
 def policy_files(f: Finished) -> dict[str, bytes]:
     """A finished learner's policy files, by path inside the run's directory: policy.pt,
     and policy-<rule>.pt per fired rule with stop none or all. A sharded run's driver

@@ -207,16 +207,19 @@ def test_the_writer_and_reader_never_import_torch():
 
 
 def test_a_non_finite_policy_is_still_never_written(tmp_path):
-    """reinforce.write_policy refuses it (a diverged learner keeps its last finite row),
-    and load_policy refuses such a file written by anyone."""
+    """A run's outputs refuse it (outputs.encode_policy; a diverged learner keeps its last
+    finite row), and load_policy refuses such a file written by anyone."""
+    from cpreplicate.dataio.config import TrainParams
     from cpreplicate.engine import outputs, rows
+    from cpreplicate.engine.batch import Finished
     from cpreplicate.engine.policy import load_policy
 
     row = rows.initial_row(0)
     row[3] = np.nan
+    learner = Finished(0, 0, np.full(3, 20, dtype=np.int16), "diverged", 20.0, row)
     with pytest.raises(ValueError, match="non-finite"):
-        outputs.write_policy(tmp_path / "p.pt", row)
-    assert not (tmp_path / "p.pt").exists()
+        outputs.write_outputs(1.0, [learner], TrainParams(), tmp_path)
+    assert not (tmp_path / "seed-0" / "policy.pt").exists()
     sd = rows.state_dict_of(row)
     (tmp_path / "q.pt").write_bytes(T.dumps(sd))
     with pytest.raises(BadInput, match="non-finite"):
