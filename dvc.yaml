@@ -267,7 +267,9 @@ stages:
       - cpreplicate/engine/__init__.py
       - cpreplicate/engine/backprop.py
       - cpreplicate/engine/compiled.py
+      - cpreplicate/engine/jobs.py
       - cpreplicate/engine/policy.py
+      - cpreplicate/engine/raysession.py
       - cpreplicate/engine/reference.py
       - cpreplicate/engine/stops.py
       - cpreplicate/engine/streams.py

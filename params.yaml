@@ -39,6 +39,8 @@ sensitivity:
   resamples: 1000    # paired bootstrap (one draw of seed numbers for every cell)
   bootstrap_seed: 20190501
   min_effect: 0.25   # a claim hinges on a choice moving its outcome share by >= this
+  executor: local    # or ray (RAY_ADDRESS's cluster); never changes a result
+  workers: null      # every available core (or cluster CPU)
   pilot:
     lrs: [0.1, 0.03, 0.01, 0.003, 0.001, 0.0003, 0.0001, 0.00003, 0.00001]
     seeds: [100, 101, 102, 103, 104]
@@ -97,6 +99,7 @@ report:
 leader:
   configs: [leaderboard, ppo]  # zoo met Gym's rule in no pilot run within 200,000 steps (benchmarks/leader_pilot.json)
   n_seeds: 10
+  executor: local  # or ray (RAY_ADDRESS's cluster); never changes a result, wall times aside
   workers: 2
   reference_seeds: 10
   reference_max_episodes: 10000  # train.max_episodes: censors as REINFORCE's own runs do

@@ -244,3 +244,29 @@ def slow_episodes(monkeypatch):
         advance(self, params)
 
     monkeypatch.setattr(batch.Batch, "advance", slow)
+
+
+@pytest.fixture(scope="session")
+def ray_cluster():
+    """A two-node `ray.cluster_utils.Cluster` (a head and a worker node of one CPU each),
+    standing for a real cluster; fast failure detection, for the tests that kill a node
+    (they add one back)."""
+    pytest.importorskip("ray")
+    from ray.cluster_utils import Cluster
+
+    c = Cluster(initialize_head=True, head_node_args={
+        "num_cpus": 1, "include_dashboard": False,
+        "_system_config": {"health_check_period_ms": 500, "health_check_failure_threshold": 3,
+                           "health_check_initial_delay_ms": 0},
+    })  # fmt: skip
+    c.add_node(num_cpus=1)
+    c.wait_for_nodes()
+    yield c
+    c.shutdown()
+
+
+@pytest.fixture
+def on_ray_cluster(ray_cluster, monkeypatch):
+    """RAY_ADDRESS naming the two-node cluster, as a user sets it."""
+    monkeypatch.setenv("RAY_ADDRESS", ray_cluster.address)
+    return ray_cluster

@@ -377,8 +377,10 @@ class LeaderParams(_Block):
     """Configurations the leader stage trains (leaderboard, zoo, ppo)."""
     n_seeds: int = Field(10, ge=1, le=MAX_SEEDS)
     """Seeds per configuration: the first n_seeds of train.seeds (REINFORCE's seeds)."""
+    executor: Literal["local", "ray"] = "local"
+    """Where the runs go: local (worker processes on this machine) or ray (Ray tasks on RAY_ADDRESS's cluster); never changes a result."""
     workers: int = Field(2, ge=1, le=MAX_WORKERS)
-    """Worker processes (one run each at a time, torch threads 1)."""
+    """Worker processes, or Ray tasks at once (one run each at a time, torch threads 1)."""
     reference_seeds: int = Field(10, ge=0, le=MAX_SEEDS)
     """Seeds (the first of train.seeds) of the paper-style REINFORCE loop run to Gym's rule for the wall-time comparison; 0: none."""
     reference_max_episodes: int = Field(10_000, ge=1, le=MAX_EPISODES)
@@ -490,6 +492,10 @@ class SensitivityParams(_Block):
     """Seed of the bootstrap's numpy Generator."""
     min_effect: float = Field(0.25, gt=0.0, le=1.0)
     """A claim hinges on a choice that moves its outcome share by at least this (and beyond the noise floor)."""
+    executor: Literal["local", "ray"] = "local"
+    """Where the study's learners train: local (worker processes on this machine) or ray (Ray tasks on RAY_ADDRESS's cluster), as train.executor; never changes a result."""
+    workers: int | None = Field(None, ge=1, le=MAX_WORKERS)
+    """Processes (local) or concurrent Ray tasks (ray) at most; unset: every core or cluster CPU, as train.workers. Never changes a result."""
 
     @model_validator(mode="after")
     def _names(self) -> "SensitivityParams":

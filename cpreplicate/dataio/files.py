@@ -407,10 +407,12 @@ def lock_path(out: Path) -> Path:
 def output_lock(out: Path | str, option: str = "--out") -> Iterator[Path]:
     """Hold an exclusive flock on `.NAME.lock` beside output `out` for the block: a second
     command on the same output refuses (BadInput, one line) instead of racing this one.
-    The lock file is removed after; a waiter that locked a file removed meanwhile tries
-    again on the new one, so two holders never coexist."""
+    The lock file is removed after, and so is every directory made for it that is still
+    empty (a command refused after it locked leaves nothing behind); a waiter that locked a
+    file removed meanwhile tries again on the new one, so two holders never coexist."""
     lock = lock_path(Path(out))
     with naming(lock):
+        made = [d for d in (lock.parent, *lock.parent.parents) if not os.path.lexists(d)]  # deepest first
         lock.parent.mkdir(parents=True, exist_ok=True)
         while True:
             try:
@@ -444,6 +446,9 @@ def output_lock(out: Path | str, option: str = "--out") -> Iterator[Path]:
         with contextlib.suppress(OSError):
             os.unlink(lock)
         os.close(fd)
+        for d in made:  # only while empty: the output (or anyone's file) in it keeps it
+            with contextlib.suppress(OSError):
+                os.rmdir(d)
 
 
 @contextlib.contextmanager

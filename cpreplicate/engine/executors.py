@@ -51,7 +51,7 @@ from cpreplicate.engine.checkpoints import (
     shard_path,
 )
 from cpreplicate.engine.outputs import policy_files, versions
-from cpreplicate.engine.raysession import ray_session
+from cpreplicate.engine.raysession import ray_result, ray_session
 from cpreplicate.engine.shards import Interrupted, keep_freed_memory, Progress, run_shard, RunJob, set_threads
 from cpreplicate.engine.stops import SOLVED_STOPS
 from cpreplicate.errors import BadInput
@@ -504,15 +504,7 @@ class RayExecutor(_Sharded):
                 ready, _ = ray.wait(list(inflight), num_returns=1, timeout=0.2)
                 for ref in ready:
                     k = inflight.pop(ref)
-                    try:
-                        _, result, busy = ray.get(ref)
-                    except ray.exceptions.RayTaskError as exc:
-                        cause = exc.as_instanceof_cause()
-                        if isinstance(cause, BadInput):
-                            raise BadInput(str(cause).splitlines()[-1].split(": ", 1)[-1]) from None
-                        raise RuntimeError(f"shard {k} failed on the Ray cluster: {' '.join(str(exc).split())[:300]}") from None
-                    except ray.exceptions.RayError as exc:  # its worker or node died RETRIES + 1 times
-                        raise RuntimeError(f"shard {k} failed on the Ray cluster after {RETRIES} retries: {type(exc).__name__}") from None
+                    _, result, busy = ray_result(ray, ref, f"shard {k}")
                     run.busy.append(busy)
                     if result is not None:
                         run.done(k, result)

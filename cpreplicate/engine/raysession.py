@@ -45,6 +45,20 @@ def ray_session(interrupt=None):
         ray.shutdown()
 
 
+def ray_result(ray, ref, what: str):
+    """`ray.get(ref)` of a task doing `what` ("shard 3", "job 5"): a BadInput it raised is
+    raised here as one (its own message); any other failure is a RuntimeError naming it."""
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayTaskError as exc:
+        cause = exc.as_instanceof_cause()
+        if isinstance(cause, BadInput):
+            raise BadInput(str(cause).splitlines()[-1].split(": ", 1)[-1]) from None
+        raise RuntimeError(f"{what} failed on the Ray cluster: {' '.join(str(exc).split())[:300]}") from None
+    except ray.exceptions.RayError as exc:  # its worker or node died after every retry
+        raise RuntimeError(f"{what} failed on the Ray cluster after its retries: {type(exc).__name__}") from None
+
+
 # An address must answer as a gRPC (HTTP/2) server does, as Ray's GCS and client server
 # are: to the client's connection preface and an empty SETTINGS frame, a SETTINGS frame.
 _H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])

@@ -25,8 +25,11 @@ each on the first `n_seeds` of REINFORCE's seeds (train.seeds). Per run:
   environments: trial i of seed s resets with `trials.eval_env_seed(S, s, i)`. Mode
   greedy only, acting as SB3 does with deterministic=True (DQN: argmax of Q, ties to
   action 0; PPO: the likelier action);
-* wall time: the run's own (each run alone in a worker process, `workers` of them side by
-  side), and at the end of every episode (wall.csv), for a learning curve on a time axis;
+* where: the engine's job executor (`engine.jobs`, `leader.executor`): `local` runs
+  `workers` spawned processes side by side on this machine, `ray` one Ray task per run on
+  a cluster; the files are the same either way, wall times aside;
+* wall time: the run's own (each run alone in its process), and at the end of every
+  episode (wall.csv), for a learning curve on a time axis;
 * arithmetic (`leader.arithmetic`): `native` (the default) takes this CPU's kernels, so
   the curves, evaluations and summaries are reproducible on CPUs of the same vector
   instruction sets only; `pinned` loads every run's torch with `ARITHMETIC` in its
@@ -55,11 +58,9 @@ wall.csv, timing.json (formats.LeaderTiming) and eval.json (formats.EvalRun).
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import hashlib
 import importlib
 import json
-import multiprocessing
 import os
 import platform
 import shutil
@@ -67,7 +68,7 @@ import time
 import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Literal
 
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
@@ -79,7 +80,9 @@ from cpreplicate.errors import BadInput
 from cpreplicate.dataio.files import (LEADER_RUN, check_own_dir, claim_output_dir, dumps_json, read_regular, remove_leftovers,
                                staged_dir, work_dir, write_csv_atomic, write_json_atomic)
 from cpreplicate.dataio.rundata import REFERENCE
-from cpreplicate.signals import SIGNALS, InterruptFlag, StageInterrupted, die_with_parent
+from cpreplicate.engine.jobs import Abandoned
+from cpreplicate.engine.jobs import run_jobs as run_on_executor
+from cpreplicate.signals import InterruptFlag, StageInterrupted
 
 ALGORITHM = {"leaderboard": "dqn", "zoo": "dqn", "ppo": "ppo", REFERENCE: "reinforce"}
 SOURCE = {
@@ -235,14 +238,13 @@ def evaluate_model(model, trials: int, eval_seed: int, seed: int) -> list[int]:
     return run_episodes(greedy_actor(model), [eval_env_seed(eval_seed, seed, i) for i in range(trials)])
 
 
-class _Abandoned(Exception):
-    """An interrupt stopped the runs under way before they finished (nothing to keep)."""
-
-
 def run_job(job: Job, should_stop: Callable[[], bool] = lambda: False) -> RunResult:
-    """One run (in a worker process, or in this one). `should_stop` is polled every step
-    of an SB3 run (in this process only: workers ignore signals and are killed). The
-    stage's runs go through `run_jobs`, which runs a pinned one only where `arithmetic_pinned()`."""
+    """One run (in a worker process, a Ray task, or this process). `should_stop` is polled
+    every step of an SB3 run (in this process only: workers are killed instead). The
+    stage's runs go through `run_jobs`, which runs a pinned one only where `arithmetic_pinned()`;
+    here a pinned run refuses a torch loaded with other kernels (pin_arithmetic)."""
+    if job.arithmetic == "pinned":
+        pin_arithmetic()
     import torch
 
     torch.set_num_threads(THREADS)
@@ -263,7 +265,7 @@ def run_job(job: Job, should_stop: Callable[[], bool] = lambda: False) -> RunRes
     cb = _callback(job.hyper["total_timesteps"], started, should_stop)
     model.learn(total_timesteps=job.hyper["total_timesteps"], callback=cb)
     if should_stop():
-        raise _Abandoned
+        raise Abandoned
     train_seconds = time.perf_counter() - started
     t = time.perf_counter()
     returns = evaluate_model(model, job.trials, job.eval_seed, job.seed) if job.trials else []
@@ -381,91 +383,25 @@ class LeaderInterrupted(StageInterrupted):
         self.kept = kept
 
 
-def _init_worker(driver: int, pinned: bool) -> None:
-    """Worker initializer. Ctrl-C reaches the whole process group, but only the driver
-    decides (it kills the workers), so no run dies inside torch or SB3 on its own; and a
-    worker dies with a killed driver instead of training on as an orphan. The worker was
-    started with ARITHMETIC in its environment when `pinned` (`_spawn_env`); pin_arithmetic
-    checks that its torch, if something already loaded it, took it."""
-    import signal
-
-    if pinned:
-        pin_arithmetic()
-    die_with_parent(driver)
-    for sig in SIGNALS:
-        signal.signal(sig, signal.SIG_IGN)
-
-
-def _kill_workers(pool: cf.ProcessPoolExecutor) -> None:
-    """Stop the workers now, their runs unfinished (SIGKILL: they ignore SIGTERM). Python
-    3.14 has `pool.kill_workers()`; before it the processes are only in `_processes`."""
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
-        proc.kill()
-    pool.shutdown(wait=True, cancel_futures=True)
-
-
-class _spawn_env:
-    """ARITHMETIC in os.environ while the pool starts its workers (a spawned process gets
-    the environment of the moment it starts, and reads it before any import), and the
-    caller's environment back afterwards. ProcessPoolExecutor starts its spawned workers
-    in submit(), so every submit happens inside."""
-
-    def __init__(self, pinned: bool):
-        self.env = ARITHMETIC if pinned else {}
-
-    def __enter__(self) -> None:
-        self.saved = {k: os.environ.get(k) for k in self.env}
-        os.environ.update(self.env)
-
-    def __exit__(self, *exc) -> None:
-        for k, v in self.saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def run_jobs(jobs: list[Job], workers: int, progress: Callable[[RunResult, int, int], None] | None = None,
-             interrupt: InterruptFlag | None = None) -> list[RunResult]:
-    """Every job, `workers` at a time in spawned processes (started with ARITHMETIC when the
-    jobs are pinned); in this process instead when one worker would do (workers 1, or one
-    job) and the jobs are native or this process's torch runs with ARITHMETIC already
-    (`arithmetic_pinned`), else in one spawned worker, so that a pinned run's arithmetic
-    never depends on how this process loaded torch. Results in
-    job order, whatever order they finish in. `progress(result, done, total)` as each ends.
-    When `interrupt` is raised the unfinished runs are abandoned (_Abandoned)."""
-    report = progress or (lambda r, i, n: None)
-    stopped = (lambda: interrupt.raised) if interrupt is not None else (lambda: False)
-    if not jobs:
-        return []
-    pinned = jobs[0].arithmetic == "pinned"
-    if (workers == 1 or len(jobs) == 1) and (not pinned or arithmetic_pinned()):
-        out = []
-        for j in jobs:
-            if stopped():
-                raise _Abandoned
-            out.append(run_job(j, stopped))
-            report(out[-1], len(out), len(jobs))
-        return out
-    ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker,
-                               initargs=(os.getpid(), pinned))
-    with _spawn_env(pinned):
-        futures = [pool.submit(run_job, j) for j in jobs]
-    try:
-        pending, done = set(futures), 0
-        while pending:
-            finished, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
-            for f in sorted(finished, key=futures.index):
-                done += 1
-                report(f.result(), done, len(jobs))
-            if pending and stopped():
-                raise _Abandoned
-    except BaseException:
-        _kill_workers(pool)
-        raise
-    pool.shutdown()
-    return [f.result() for f in futures]
+             interrupt: InterruptFlag | None = None, executor: Literal["local", "ray"] = "local") -> list[RunResult]:
+    """Every job on the engine's job executor (`engine.jobs`: `workers` spawned processes,
+    or Ray tasks), each process started with ARITHMETIC when the jobs are pinned. In this
+    process instead when one local worker would do (workers 1, or one job) and the jobs are
+    native or this process's torch runs with ARITHMETIC already (`arithmetic_pinned`), else
+    in one spawned worker, so that a pinned run's arithmetic never depends on how this
+    process loaded torch. Results in job order; `progress(result, done, total)` as each
+    ends. When `interrupt` is raised the unfinished runs are abandoned (jobs.Abandoned)."""
+    pinned = bool(jobs) and jobs[0].arithmetic == "pinned"
+    count = [0]
+
+    def done(i: int, r: RunResult) -> None:
+        count[0] += 1
+        if progress is not None:
+            progress(r, count[0], len(jobs))
+
+    return run_on_executor(run_job, jobs, executor, workers, env=ARITHMETIC if pinned else None,
+                           here=not pinned or arithmetic_pinned(), done=done, interrupt=interrupt)
 
 
 # --------------------------------------------------------------------------------------
@@ -570,8 +506,8 @@ def _run_jobs_and_write(params: Params, jobs: list[Job], out: Path, work: Path, 
             progress(r, kept + done, len(jobs))
 
     try:
-        run_jobs([jobs[i] for i in todo], workers, finished, interrupt)
-    except _Abandoned:
+        run_jobs([jobs[i] for i in todo], workers, finished, interrupt, params.leader.executor)
+    except Abandoned:
         done = sum(r is not None for r in results)
         assert interrupt is not None and interrupt.signum is not None  # only a signal abandons the jobs
         raise LeaderInterrupted(interrupt.signum, done, len(jobs), work) from None

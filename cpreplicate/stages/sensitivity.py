@@ -5,7 +5,8 @@ Reads top to bottom:
      at once; the largest step at which no pilot seed diverges is the step of `lr: pilot` cells
   2. the cells (params.yaml `sensitivity.cells`) as train params at each gamma
   3. training, in two rounds of `reinforce.train_many` (every learner of a round in one job,
-     whatever its cell and gamma): round 1 is every cell at gamma = 1 and the swept cells at
+     whatever its cell and gamma, on the engine's executor: `sensitivity.executor` local
+     worker processes or Ray tasks, the same files either way): round 1 is every cell at gamma = 1 and the swept cells at
      every gamma; round 2 sweeps the best cell at gamma = 1 (`analysis.study.best_cell`), if it is
      not swept already. Every learner runs with `stop: all`: it records each stop rule's
      first firing and a policy snapshot then, and stops once every rule has fired.
@@ -36,6 +37,7 @@ import numpy as np
 
 from cpreplicate.dataio import formats
 from cpreplicate.engine import reinforce
+from cpreplicate.engine.raysession import ray_session
 from cpreplicate.analysis.claims import Published
 from cpreplicate.analysis.study import Cell, CellRun, Study, best_cell, score_study, write_scores
 from cpreplicate.analysis.verdict import COLLAPSE_STEPS
@@ -99,8 +101,11 @@ def read_run(run_dir: Path) -> tuple[formats.TrainSummary, dict[int, np.ndarray]
 
 
 def _study_train(p: Params) -> TrainParams:
-    """The train block as the study runs it: its budget, stop all (every rule recorded)."""
-    return p.train.model_copy(update={"max_episodes": p.sensitivity.max_episodes, "stop": "all"})
+    """The train block as the study runs it: its budget, stop all (every rule recorded), on
+    the study's executor."""
+    s = p.sensitivity
+    return p.train.model_copy(update={"max_episodes": s.max_episodes, "stop": "all", "executor": s.executor,
+                                      "workers": s.workers})
 
 
 def g_max(gamma: float) -> float:
@@ -256,6 +261,8 @@ def _study(p: Params, out: Path, work: Path, published: Published, reference_tim
     s = p.sensitivity
     with contextlib.ExitStack() as stack:
         flag = interrupt if interrupt is not None else stack.enter_context(InterruptFlag())
+        if s.executor == "ray":  # one connection for every round (each round's train_many uses it)
+            stack.enter_context(ray_session(flag))
         progress("pilot")
         pilot = run_pilot(p, work, flag)
         lr = pilot["chosen"]

@@ -246,6 +246,20 @@ def test_a_second_command_on_a_locked_output_refuses(cmd, tmp_path, monkeypatch)
     assert sorted(os.listdir(tmp_path)) == ["out"]  # the lock went with the run
 
 
+def test_a_command_refused_after_its_lock_leaves_no_directory_it_made(tmp_path, monkeypatch):
+    """An unreachable RAY_ADDRESS is refused once the output is locked: the lock's new parent
+    directories went with it (they used to stay behind, empty)."""
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")
+    monkeypatch.chdir(tmp_path)
+    Path("mine").mkdir()
+    result = run("train", "--gamma", "0.9", "--seed", "0", *QUICK, "--executor", "ray", "--out", "mine/new/deep/run")
+    assert_usage_error(result, "RAY_ADDRESS=127.0.0.1:1 is unreachable")
+    assert sorted(os.listdir(tmp_path)) == ["mine"] and os.listdir("mine") == []  # its own directory stays
+    with files.output_lock(tmp_path / "a" / "b" / "out"):
+        (tmp_path / "a" / "b" / "out").mkdir()  # an output written: its directories stay
+    assert (tmp_path / "a" / "b" / "out").is_dir() and not (tmp_path / "a" / "b" / ".out.lock").exists()
+
+
 def test_the_lock_is_exclusive_across_processes(tmp_path):
     code = ("import sys, time; from cpreplicate.dataio.files import output_lock\n"
             "with output_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(30)\n")

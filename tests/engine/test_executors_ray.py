@@ -22,7 +22,6 @@ from cpreplicate.dataio.config import TrainParams
 
 ray = pytest.importorskip("ray")
 from ray import cloudpickle  # noqa: E402 - after importorskip: the module is skipped without Ray
-from ray.cluster_utils import Cluster  # noqa: E402 - likewise
 
 P = TrainParams(max_episodes=130, stop="gym", checkpoint_every=10, executor="ray", workers=2)  # a split, however small
 SEEDS = list(range(4))
@@ -33,26 +32,6 @@ def _files(out: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def cluster():
-    # a head and a worker node of one CPU each; fast failure detection for the killed node
-    c = Cluster(initialize_head=True, head_node_args={
-        "num_cpus": 1, "include_dashboard": False,
-        "_system_config": {"health_check_period_ms": 500, "health_check_failure_threshold": 3,
-                           "health_check_initial_delay_ms": 0},
-    })  # fmt: skip
-    c.add_node(num_cpus=1)
-    c.wait_for_nodes()
-    yield c
-    c.shutdown()
-
-
-@pytest.fixture
-def on_cluster(cluster, monkeypatch):
-    monkeypatch.setenv("RAY_ADDRESS", cluster.address)
-    return cluster
-
-
-@pytest.fixture(scope="module")
 def one_process(tmp_path_factory) -> dict[str, bytes]:
     out = tmp_path_factory.mktemp("one") / "run"
     reinforce.train(1.0, SEEDS, P.model_copy(update={"executor": "local", "workers": 1}), out)
@@ -60,7 +39,7 @@ def one_process(tmp_path_factory) -> dict[str, bytes]:
 
 
 @pytest.mark.slow
-def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, on_cluster, one_process):
+def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, on_ray_cluster, one_process):
     stats: dict = {}
     reinforce.train(1.0, SEEDS, P, tmp_path / "run", stats=stats)
     assert stats["executor"] == "ray" and stats["workers"] == 2 and stats["shards"] == 2
@@ -92,12 +71,12 @@ class _HoldingStore(executors.ShardStore):
 
 
 @pytest.mark.slow
-def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_cluster, monkeypatch):
+def test_killed_ray_node_loses_only_its_shard_since_its_checkpoint(tmp_path, on_ray_cluster, monkeypatch):
     p = P.model_copy(update={"max_episodes": 400, "checkpoint_every": 5})
     reinforce.train(1.0, SEEDS, p.model_copy(update={"executor": "local", "workers": 1}), tmp_path / "one")
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     monkeypatch.setattr(executors, "ShardStore", _HoldingStore)
-    cluster = on_cluster
+    cluster = on_ray_cluster
     (worker_node,) = [n for n in cluster.worker_nodes]
     shards = checkpoints.shard_dir(tmp_path / "run")
     killed: list[bool] = []

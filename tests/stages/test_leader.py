@@ -260,6 +260,25 @@ def test_interrupted_stage_keeps_finished_runs_and_resumes_to_the_same_files(wor
             assert (out / config / name).read_bytes() == (stage / config / name).read_bytes(), (config, name)
 
 
+@pytest.mark.slow
+def test_two_ray_nodes_write_the_files_of_local_workers(stage, tmp_path, on_ray_cluster, monkeypatch):
+    import ray
+
+    from cpreplicate.engine import jobs
+
+    on_ray, calls = jobs._on_ray, []
+    monkeypatch.setattr(jobs, "_on_ray", lambda fn, js, *a: calls.append(len(js)) or on_ray(fn, js, *a))
+    out = tmp_path / "data" / "leader"
+    run_leader(tiny_params(workers=2, executor="ray"), out)
+    assert calls == [7]  # every run a Ray task: 2 seeds x 3 configurations, 1 reference seed
+    assert not ray.is_initialized()  # the stage connected, and disconnected
+    for config in ("leaderboard", "zoo", "ppo", REFERENCE):
+        names = sorted(p.name for p in (stage / config).iterdir())
+        assert sorted(p.name for p in (out / config).iterdir()) == names
+        for name in set(names) - {F.TIMING_NAME, F.WALL_NAME}:  # wall times differ
+            assert (out / config / name).read_bytes() == (stage / config / name).read_bytes(), (config, name)
+
+
 def test_kept_run_of_other_settings_is_rerun_and_a_damaged_one_is_refused(tmp_path):
     from cpreplicate.dataio.files import work_dir
     from cpreplicate.stages.leader import keep_result, kept_result, plan

@@ -29,7 +29,7 @@ TINY = Params(
         cells={"default": CellParams(describe="defaults"),
                "sgd": CellParams(describe="sgd", optimizer="sgd", lr="pilot", normalize_returns=False),
                "float64": CellParams(describe="control", dtype="float64")},
-        seeds=2, sweep=["default"], sweep_seeds=2, max_episodes=30, fresh_seeds=2, resamples=50, control="float64",
+        seeds=2, sweep=["default"], sweep_seeds=2, max_episodes=30, fresh_seeds=2, resamples=50, control="float64", workers=1,
         pilot=PilotParams(lrs=[10.0, 1e-4], seeds=[100, 101], episodes=60),
     ),
 )
@@ -72,6 +72,45 @@ def test_the_study_writes_its_files_and_leaves_no_work_behind(study):
     assert summary.seed_ids() == [2, 3] and summary.gamma == 1.0
     assert all(sensitivity.FRESH_DIR in evals.cells[c.split("/")[0]] for c in fresh)
     assert scores.control == "float64" and scores.noise_floor.control == "float64"
+
+
+def _on(executor: str, workers: int) -> Params:
+    return TINY.model_copy(update={"sensitivity": TINY.sensitivity.model_copy(update={"executor": executor,
+                                                                                     "workers": workers})})
+
+
+def _sharded_runs(monkeypatch) -> list[tuple[str, int]]:
+    """(executor, shards) of every round the executors split, as they are asked."""
+    from cpreplicate.engine import executors
+
+    seen: list[tuple[str, int]] = []
+    run = executors._Sharded.run
+
+    def spy(self, job, *args):
+        seen.append((self.name, len(job.plan)))
+        return run(self, job, *args)
+
+    monkeypatch.setattr(executors._Sharded, "run", spy)
+    return seen
+
+
+@pytest.mark.slow
+def test_two_local_workers_write_the_files_of_one_process(tmp_path, study, monkeypatch):
+    seen = _sharded_runs(monkeypatch)
+    sensitivity.run_study(_on("local", 2), tmp_path / "sensitivity", PUBLISHED, None, 0.95)
+    assert _files(tmp_path / "sensitivity") == _files(study)
+    assert len(seen) >= 4 and all(name == "local" and shards >= 2 for name, shards in seen), seen
+
+
+@pytest.mark.slow
+def test_two_ray_nodes_write_the_files_of_one_process(tmp_path, study, on_ray_cluster, monkeypatch):
+    import ray
+
+    seen = _sharded_runs(monkeypatch)
+    sensitivity.run_study(_on("ray", 2), tmp_path / "sensitivity", PUBLISHED, None, 0.95)
+    assert _files(tmp_path / "sensitivity") == _files(study)
+    assert len(seen) >= 4 and all(name == "ray" and shards >= 2 for name, shards in seen), seen
+    assert not ray.is_initialized()  # the study connected once, and disconnected
 
 
 @pytest.mark.slow
