@@ -556,7 +556,7 @@ def render_report(
     texts = {name: (md_env if name.endswith(".md") else tex_env).get_template(f"{name}.j2").render(**ctx)
              for name in TEMPLATES}
     return [*(write_text_atomic(paper_dir / name, text) for name, text in texts.items()),
-            *write_metrics(RunData(Path(data_dir)), ctx["counts"], paper_dir / METRICS_DIR)]
+            *write_metrics(RunData(Path(data_dir), wanted), ctx["counts"], paper_dir / METRICS_DIR)]
 
 
 SEEDS_NAME = "seeds"

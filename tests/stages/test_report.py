@@ -730,6 +730,13 @@ def test_metrics_are_the_reports_own_numbers(synthetic_data, paper_dir):
     assert tally == {Label(w).name.lower(): n for w, n in words.items()}
 
 
+def test_metrics_cover_only_the_gammas_reported_on(synthetic_data, paper_dir):
+    """report --gammas 1.0: paper/metrics/ holds gamma 1.0's numbers and no other gamma's,
+    as the report itself covers only gamma 1.0 (the tree has 1.0, 0.5 and 0.1)."""
+    render_report(synthetic_data, paper_dir, None, gammas=[1.0], allow_partial=True)
+    assert sorted(p.name for p in (paper_dir / "metrics").iterdir()) == ["gamma-1.0.json", "tally.json"]
+
+
 def test_a_claim_subsection_shows_further_tables(synthetic_data, paper_dir, tmp_path):
     """A claim row's `tables` (e.g. an IQM or probability-of-improvement table a later check
     adds) appear in that claim's subsection, in Markdown and in LaTeX; empty, nothing shows."""
