@@ -240,12 +240,15 @@ class LocalExecutor(_Sharded):
                     stopping = True
                     queue.clear()
                     for w in workers:
-                        w.send(("stop",))
+                        w.stop()
                 if not stopping:
-                    for w in workers:
-                        if w.shard is None and queue:
-                            w.shard = queue.popleft()
-                            w.send(("run", w.shard))
+                    for w in workers:  # every idle worker gets a shard, or is told to end
+                        if w.shard is None and not w.stopped:
+                            if queue:
+                                w.shard = queue.popleft()
+                                w.send(("run", w.shard))
+                            else:
+                                w.stop()
                 ready = multiprocessing.connection.wait([w.conn for w in workers], timeout=0.2)
                 error = None
                 for w in [w for w in workers if w.conn in ready]:
@@ -262,8 +265,6 @@ class LocalExecutor(_Sharded):
                                 run.done(k, msg[2])
                                 run.busy.append(msg[3])
                                 w.shard = None
-                                if stopping or not queue:
-                                    w.send(("stop",))
                             elif kind == "stopped":
                                 run.busy.append(msg[2])
                                 w.shard = None
@@ -303,7 +304,7 @@ class _Worker:
     open_fds: set[int] = set()  # the driver's ends of every live worker's socket
 
     def __init__(self, proc, conn):
-        self.proc, self.conn, self.shard = proc, conn, None
+        self.proc, self.conn, self.shard, self.stopped = proc, conn, None, False
 
     @classmethod
     def start(cls, job: RunJob) -> "_Worker":
@@ -324,6 +325,11 @@ class _Worker:
     def send(self, msg) -> None:
         with contextlib.suppress(OSError):  # it died: the loop sees it
             _send(self.conn, msg)
+
+    def stop(self) -> None:
+        """Tell it to end (it stops its shard, if any, and exits)."""
+        self.send(("stop",))
+        self.stopped = True
 
     def close(self) -> None:
         self.open_fds.discard(self.conn.fileno())

@@ -102,6 +102,37 @@ def test_two_local_workers_write_the_files_of_one_process(tmp_path, one_process,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no checkpoint, no shard directory left
 
 
+_TWO_DONE_AT_ONCE = """
+import multiprocessing.connection as mc, sys, time
+from pathlib import Path
+from cpreplicate.dataio.config import TrainParams
+from cpreplicate.engine import reinforce, shards
+shards.MIN_SHARD, shards.SHARDS_PER_WORKER = 1, 3  # 3 learners: 3 shards of one, for 2 workers
+real = mc.wait
+def late(objects, timeout=None):  # the driver looks late: both workers' shards of one round end before it does
+    time.sleep(0.5)
+    return real(objects, timeout)
+mc.wait = late
+out, stats = Path(sys.argv[1]), {}
+reinforce.train(1.0, [0, 1, 2], TrainParams(max_episodes=20, stop="none", workers=2), out, stats=stats)
+assert stats["executor"] == "local" and stats["shards"] == 3, stats
+"""
+
+
+@pytest.mark.slow
+def test_a_worker_left_without_a_shard_is_told_to_end(tmp_path):
+    """Both workers report their shard done in one round of the driver's loop, with one
+    shard left: one worker takes it, and the other is told to end, so the run ends (it
+    waited for that worker forever before) with the files of one process."""
+    import subprocess
+
+    proc = subprocess.run([sys.executable, "-c", _TWO_DONE_AT_ONCE, str(tmp_path / "two")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    reinforce.train(1.0, [0, 1, 2], TrainParams(max_episodes=20, stop="none", workers=1), tmp_path / "one")
+    assert _files(tmp_path / "two") == _files(tmp_path / "one")
+
+
 @pytest.mark.slow
 def test_killed_worker_loses_only_its_shard_since_its_checkpoint(tmp_path, slow_episodes):
     # stop "none" and slow episodes: both shards are still under way long after their first
