@@ -65,7 +65,9 @@ def main(argv: list[str]) -> int:
         if "--fast" in rest:  # the fast tier: the tests not marked slow (the full suite is what CI runs)
             rest = ["-m", "not slow", *[a for a in rest if a != "--fast"]]
         if not any(a == "-n" or a.startswith(("-n", "--numprocesses")) for a in rest):
-            rest = ["-n", "auto", *rest]  # pytest-xdist, a worker per core: no test shares state with another
+            # pytest-xdist, a worker per core: no test shares state with another; the Ray
+            # cluster tests keep to one worker (conftest), which starts the cluster once
+            rest = ["-n", "auto", "--dist", "loadgroup", *rest]
         return _run([str(BIN / "python"), "-m", "pytest", *rest], env=_env())
     if task == "lint":  # mypy from a cold cache takes about a minute: not a test, so the suite stays short
         rc = _run([str(BIN / "python"), "-m", "ruff", "check", ".", *rest], env=_env())

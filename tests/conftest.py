@@ -246,6 +246,14 @@ def slow_episodes(monkeypatch):
     monkeypatch.setattr(batch.Batch, "advance", slow)
 
 
+def pytest_collection_modifyitems(config, items):
+    """The tests on the two-node Ray cluster run on one xdist worker (tasks.py runs the suite
+    with --dist loadgroup), so the session starts one cluster, not one per worker."""
+    for item in items:
+        if "ray_cluster" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("ray"))
+
+
 @pytest.fixture(scope="session")
 def ray_cluster():
     """A two-node `ray.cluster_utils.Cluster` (a head and a worker node of one CPU each),
