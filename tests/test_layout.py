@@ -157,8 +157,8 @@ def test_no_module_is_over_600_lines():
 
 
 def test_the_package_holds_no_leftover_of_a_merge_or_an_editor():
-    # a conflicted merge once left formats/sensitivity.py.orig in the package: shipped in
-    # the wheel, never imported, and read by no one
+    # a conflicted merge once left formats/sensitivity.py.orig in the package tree, where
+    # it was committed, never imported, and read by no one
     leftovers = [p for p in PKG.rglob("*") if p.is_file() and (p.suffix in {".orig", ".rej", ".bak", ".swp"}
                                                                or p.name.endswith("~"))]
     assert leftovers == []
