@@ -130,12 +130,13 @@ def _on_workers(fn, jobs, workers: int, env: dict[str, str], report: Done, inter
                                   initargs=(os.getpid(),))
     with _environment(env):
         futures = [pool.submit(_call, fn, j) for j in jobs]
+    index = {f: i for i, f in enumerate(futures)}
     try:
         pending = set(futures)
         while pending:
             finished, pending = cf.wait(pending, timeout=POLL_SECONDS, return_when=cf.FIRST_COMPLETED)
-            for f in sorted(finished, key=futures.index):
-                report(futures.index(f), f.result())
+            for f in sorted(finished, key=index.__getitem__):
+                report(index[f], f.result())
             if pending and _stopped(interrupt):
                 raise Abandoned
     except BaseException:
